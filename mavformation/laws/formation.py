@@ -1,0 +1,58 @@
+"""Per-link formation terms, summed per agent: eqs. (6)-(9) and (13)-(17).
+
+Every topology of the paper is a set of directed links (seeker i -> sought j):
+all-to-all (13) links i to every other member, ring (14) to both ring
+neighbours, cyclic pursuit (15) and the chain (7)/(17), (6)/(16) to the agent
+ahead. The bearings passed in are to the actual agent or to its virtual agent
+(11)-(12); that choice is made by the caller, not here.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .geometry import wrap_pi
+
+
+def cosine_coupling_rps(beta_rad, cos_beta0, kappa) -> np.ndarray:
+    """Eqs. (7), (13)-(15), (17): per-link term -kappa (cos beta - cos beta0).
+
+    (13) and (14) are the case cos beta0 = 0, (15) is cos beta0 = cos(pi/n).
+    """
+    return -np.asarray(kappa) * (np.cos(beta_rad) - cos_beta0)
+
+
+def distance_coupling_rps(beta_rad, distance_m, separation_m, kv, cv) -> np.ndarray:
+    """Eqs. (6), (16): -kv beta ln(((cv - 1) d + d_s) / (cv d_s))."""
+    ratio = ((np.asarray(cv) - 1.0) * distance_m + separation_m) / (np.asarray(cv) * separation_m)
+    return -np.asarray(kv) * np.asarray(beta_rad) * np.log(ratio)
+
+
+def phase_coupling_rps(separation_rad, setpoint_rad, kappa) -> np.ndarray:
+    """Not in the paper: kappa sin(wrap(phi - phi_s)) on the angle at the target.
+
+    The side-aware alternative to (7) for set-points where cos beta cannot tell
+    the intended place from its mirror (see README, "Where the paper's law fails").
+    Too large a gap (the agent behind) gives a positive, inward turn that speeds
+    the agent up on its orbit, as (7) does near its own equilibrium.
+    """
+    return np.asarray(kappa) * np.sin(wrap_pi(np.asarray(separation_rad) - setpoint_rad))
+
+
+def cyclic_cos_beta0(n_members: int) -> float:
+    """Eq. (15): the set-point cos(pi/n) of balanced cyclic pursuit."""
+    return float(np.cos(np.pi / n_members))
+
+
+def beta0_from_distance_rad(separation_m, orbit_m) -> np.ndarray:
+    """Eq. (8): beta0 = pi/2 - acos(d_s / (2 rho_d))."""
+    return np.pi / 2 - np.arccos(np.asarray(separation_m) / (2.0 * np.asarray(orbit_m)))
+
+
+def separation_angle_from_distance_rad(separation_m, orbit_m) -> np.ndarray:
+    """Eq. (9), first branch: phi_s = 2 asin(d_s / (2 rho_d))."""
+    return 2.0 * np.arcsin(np.asarray(separation_m) / (2.0 * np.asarray(orbit_m)))
+
+
+def sum_per_agent(seeker_idx: np.ndarray, link_terms: np.ndarray, n_agents: int) -> np.ndarray:
+    """Add link terms into their seekers' yaw rates (an agent may seek several)."""
+    return np.bincount(seeker_idx, weights=link_terms, minlength=n_agents)

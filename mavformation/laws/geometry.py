@@ -1,0 +1,54 @@
+"""Angles and positions shared by the laws: eqs. (1), (3), (11), (12)."""
+from __future__ import annotations
+
+import numpy as np
+
+TWO_PI = 2.0 * np.pi
+
+
+def wrap_pi(angle_rad: np.ndarray | float) -> np.ndarray:
+    """Wrap angles to [-pi, pi)."""
+    return (np.asarray(angle_rad) + np.pi) % TWO_PI - np.pi
+
+
+def compass_bearing_rad(from_x_m, from_y_m, to_x_m, to_y_m) -> np.ndarray:
+    """Compass bearing (clockwise from north) of ``to`` seen from ``from``."""
+    return np.arctan2(np.asarray(to_x_m) - from_x_m, np.asarray(to_y_m) - from_y_m)
+
+
+def eta_rad(heading_rad, bearing_from_target_rad) -> np.ndarray:
+    """Eq. (1): angle between the velocity and the normal to the line of sight.
+
+    With the compass bearing alpha from the target to the UAV,
+    eta = wrap(psi - alpha - pi/2); eta = 0 flies a clockwise orbit.
+    """
+    return wrap_pi(np.asarray(heading_rad) - bearing_from_target_rad - np.pi / 2)
+
+
+def target_speed_heading(vx_mps, vy_mps) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (3): target speed and compass heading from east/north velocity."""
+    return np.hypot(vx_mps, vy_mps), np.arctan2(vx_mps, vy_mps)
+
+
+def virtual_agent_xy(x_j_m, y_j_m, target_x_m, target_y_m, orbit_i_m, orbit_j_m):
+    """Eq. (11): agent j projected through the target onto agent i's orbit."""
+    scale = np.asarray(orbit_i_m) / orbit_j_m
+    return (target_x_m + scale * (np.asarray(x_j_m) - target_x_m),
+            target_y_m + scale * (np.asarray(y_j_m) - target_y_m))
+
+
+def relative_bearing_rad(x_i_m, y_i_m, heading_i_rad, x_j_m, y_j_m) -> np.ndarray:
+    """Eq. (12): bearing of j from i, counter-clockwise from i's velocity.
+
+    theta_i = pi/2 - psi_i is the math angle of the velocity; result in [-pi, pi).
+    """
+    line_of_sight = np.arctan2(np.asarray(y_j_m) - y_i_m, np.asarray(x_j_m) - x_i_m)
+    return wrap_pi(line_of_sight - (np.pi / 2 - np.asarray(heading_i_rad)))
+
+
+def separation_angle_rad(bearing_from_rad, bearing_to_rad) -> np.ndarray:
+    """Angle at the target from one agent to another in the direction of travel.
+
+    Agents orbit clockwise, so the angle is the compass-bearing increase, in [0, 2 pi).
+    """
+    return (np.asarray(bearing_to_rad) - bearing_from_rad) % TWO_PI

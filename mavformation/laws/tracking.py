@@ -1,0 +1,39 @@
+"""Range tracking of a moving target by yaw rate alone: eqs. (2) and (5)."""
+from __future__ import annotations
+
+import numpy as np
+
+from .geometry import wrap_pi
+
+
+def zeta(airspeed_mps, target_speed_mps, target_heading_rad, heading_rad):
+    """Eq. (2): zeta1, zeta2 such that range rate = zeta1 sin(eta + zeta2).
+
+    zeta2 uses plain atan (not atan2), as printed; rho_s < 0 whenever V > Vt.
+    """
+    dpsi = np.asarray(target_heading_rad) - heading_rad
+    rho_s = -np.asarray(airspeed_mps) + target_speed_mps * np.cos(dpsi)
+    rho_c = target_speed_mps * np.sin(dpsi)
+    zeta1 = np.sign(rho_s) * np.hypot(rho_s, rho_c)
+    # rho_s is never 0 while the UAV outruns the target; guard the division anyway.
+    safe_s = np.where(rho_s == 0.0, -1e-12, rho_s)
+    zeta2 = np.arctan(rho_c / safe_s)
+    return zeta1, zeta2
+
+
+def tracking_yaw_rate_rps(range_m, eta, heading_rad, airspeed_mps, orbit_m,
+                          target_speed_mps, target_heading_rad,
+                          k1: float, k2: float) -> np.ndarray:
+    """Eq. (5): yaw rate that drives the 2D range to ``orbit_m`` (rho_d).
+
+    ``target_speed_mps`` and ``target_heading_rad`` are estimates, never truth.
+    The asin argument is clipped to [-1, 1]: far from the orbit the law saturates
+    into flying straight at (or away from) the orbit.
+    """
+    zeta1, zeta2 = zeta(airspeed_mps, target_speed_mps, target_heading_rad, heading_rad)
+    safe_z1 = np.where(zeta1 == 0.0, -1e-12, zeta1)
+    arg = np.clip(-k1 * (np.asarray(range_m) - orbit_m) / safe_z1, -1.0, 1.0)
+    eta_d = np.arcsin(arg) - zeta2
+    rel = np.asarray(target_heading_rad) - (np.asarray(heading_rad) - eta)
+    feedforward = (airspeed_mps * np.cos(eta) - target_speed_mps * np.cos(rel)) / range_m
+    return feedforward - k2 * wrap_pi(eta - eta_d)

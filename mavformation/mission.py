@@ -1,0 +1,448 @@
+"""Mission files: YAML parsed once into frozen, typed dataclasses.
+
+Every later layer works on :class:`Mission`, never on raw dicts. Every error is a
+:class:`MissionError` naming the file, the field and what was expected, e.g.
+``missions/x.yaml: formation.layers[1].members[2]: 7 is not a vehicle id``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .model import G_MPS2
+
+LAWS = {
+    "all_to_all": "(13) balanced circular, all-to-all",
+    "ring": "(14) balanced circular, ring",
+    "cyclic": "(15) balanced circular, cyclic pursuit",
+    "chain_angle": "(7)/(17) uniform spacing by separation angle, chain",
+    "chain_distance": "(6)/(16) uniform spacing by separation distance, chain",
+}
+BALANCED_LAWS = ("all_to_all", "ring", "cyclic")
+CHAIN_LAWS = ("chain_angle", "chain_distance")
+VARIANTS = ("paper", "phase")
+ORDERS = ("angular", "listed")
+
+
+class MissionError(ValueError):
+    """A mission file problem: ``file: field: what was expected``."""
+
+    def __init__(self, source: str, field_path: str, message: str):
+        self.source, self.field_path, self.message = source, field_path, message
+        where = f"{field_path}: " if field_path else ""
+        super().__init__(f"{source}: {where}{message}")
+
+
+@dataclass(frozen=True)
+class Pose:
+    x_m: float
+    y_m: float
+    heading_deg: float
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    id: int
+    orbit_m: float
+    airspeed_mps: float
+    roll_limit_deg: float
+    altitude_m: float
+    start: Pose | None
+
+
+@dataclass(frozen=True)
+class Spawn:
+    """Random starts: uniform in an annulus around the target, random heading."""
+    seed: int
+    min_range_m: float
+    max_range_m: float
+
+
+@dataclass(frozen=True)
+class Segment:
+    """Target motion at constant speed and turn rate; a heading restarts it."""
+    duration_s: float
+    speed_mps: float
+    heading_deg: float | None
+    turn_rate_dps: float
+
+
+@dataclass(frozen=True)
+class Measurement:
+    rate_hz: float
+    noise_m: float
+    dropout: float
+
+
+@dataclass(frozen=True)
+class Target:
+    start_x_m: float
+    start_y_m: float
+    segments: tuple[Segment, ...]
+    measurement: Measurement
+    accel_noise_mps2: float  # estimator's process noise: how hard the target may manoeuvre
+
+
+@dataclass(frozen=True)
+class Gains:
+    k1: float
+    k2: float
+
+
+@dataclass(frozen=True)
+class Layer:
+    name: str
+    law: str
+    members: tuple[int, ...]
+    order: str
+    virtual_agents: bool
+    variant: str
+    kappa: float
+    kv: float
+    cv: float
+    separation_m: float | None
+    separation_deg: float | None
+    beta0_deg: float | None
+
+
+@dataclass(frozen=True)
+class Avoidance:
+    enabled: bool
+    d_min_m: float
+    detect_m: float
+    gain: float
+    max_rps: float
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    range_m: float
+    angle_deg: float
+    distance_m: float
+
+
+@dataclass(frozen=True)
+class Mission:
+    name: str
+    source: str
+    duration_s: float
+    step_s: float
+    window_s: float
+    vehicles: tuple[Vehicle, ...]
+    spawn: Spawn | None
+    target: Target
+    gains: Gains
+    layers: tuple[Layer, ...]
+    avoidance: Avoidance
+    tolerances: Tolerances
+
+    @property
+    def vehicle_ids(self) -> tuple[int, ...]:
+        return tuple(v.id for v in self.vehicles)
+
+    def with_still_target(self) -> "Mission":
+        """The same mission with the target parked at its start (for exact checks)."""
+        still = tuple(replace(s, speed_mps=0.0, turn_rate_dps=0.0) for s in self.target.segments)
+        return replace(self, target=replace(self.target, segments=still))
+
+    def with_seed(self, seed: int) -> "Mission":
+        """Random starts for every vehicle from ``seed`` (needs a spawn section)."""
+        spawn = self.spawn or Spawn(seed, 20.0, 60.0)
+        vehicles = tuple(replace(v, start=None) for v in self.vehicles)
+        return replace(self, spawn=replace(spawn, seed=seed), vehicles=vehicles)
+
+
+class _Node:
+    """A view of one mapping in the YAML, knowing its path for error messages."""
+
+    def __init__(self, source: str, path: str, data: Any):
+        self.source, self.path = source, path
+        if not isinstance(data, dict):
+            raise MissionError(source, path, f"expected a mapping, got {_kind(data)}")
+        self.data = data
+        self.used: set[str] = set()
+
+    def _field(self, key: str) -> str:
+        return f"{self.path}.{key}" if self.path else key
+
+    def error(self, key: str, message: str) -> MissionError:
+        return MissionError(self.source, self._field(key), message)
+
+    def has(self, key: str) -> bool:
+        return key in self.data and self.data[key] is not None
+
+    def raw(self, key: str, default: Any = ...) -> Any:
+        self.used.add(key)
+        if key not in self.data or self.data[key] is None:
+            if default is ...:
+                raise self.error(key, "missing; this field is required")
+            return default
+        return self.data[key]
+
+    def number(self, key: str, default: Any = ..., *, lo: float | None = None,
+               hi: float | None = None, lo_open: bool = False) -> float:
+        value = self.raw(key, default)
+        if value is None:
+            return None  # type: ignore[return-value]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise self.error(key, f"expected a number, got {value!r}")
+        if lo is not None and (value < lo or (lo_open and value == lo)):
+            raise self.error(key, f"expected a number {'>' if lo_open else '>='} {lo:g}, got {value!r}")
+        if hi is not None and value > hi:
+            raise self.error(key, f"expected a number <= {hi:g}, got {value!r}")
+        return float(value)
+
+    def integer(self, key: str, default: Any = ..., *, lo: int | None = None, hi: int | None = None) -> int:
+        value = self.raw(key, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.error(key, f"expected a whole number, got {value!r}")
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
+            raise self.error(key, f"expected a whole number from {lo} to {hi}, got {value}")
+        return value
+
+    def choice(self, key: str, choices: tuple[str, ...], default: Any = ...) -> str:
+        value = self.raw(key, default)
+        if value not in choices:
+            raise self.error(key, f"expected one of {', '.join(choices)}, got {value!r}")
+        return value
+
+    def boolean(self, key: str, default: Any = ...) -> bool:
+        value = self.raw(key, default)
+        if not isinstance(value, bool):
+            raise self.error(key, f"expected true or false, got {value!r}")
+        return value
+
+    def string(self, key: str, default: Any = ...) -> str:
+        value = self.raw(key, default)
+        if not isinstance(value, str) or not value:
+            raise self.error(key, f"expected a non-empty string, got {value!r}")
+        return value
+
+    def child(self, key: str, default: Any = ...) -> "_Node | None":
+        value = self.raw(key, default)
+        if value is None:
+            return None
+        return _Node(self.source, self._field(key), value)
+
+    def items(self, key: str, default: Any = ...) -> list[tuple[str, Any]]:
+        value = self.raw(key, default)
+        if not isinstance(value, list) or not value:
+            raise self.error(key, f"expected a non-empty list, got {_kind(value)}")
+        return [(f"{self._field(key)}[{i}]", item) for i, item in enumerate(value)]
+
+    def done(self) -> None:
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            raise self.error(unknown[0], f"unknown field; expected one of {', '.join(sorted(self.used))}")
+
+
+def _kind(value: Any) -> str:
+    return {dict: "a mapping", list: "a list", str: "a string", type(None): "nothing"}.get(
+        type(value), f"{value!r}")
+
+
+def load_mission(path: str | Path) -> Mission:
+    """Read and validate a mission file. Raises :class:`MissionError`."""
+    source = str(path)
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise MissionError(source, "", f"cannot read the file ({exc.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        raise MissionError(source, "", f"{where}not valid YAML ({getattr(exc, 'problem', exc)})") from None
+    return parse_mission(data, source)
+
+
+def parse_mission(data: Any, source: str = "<mission>") -> Mission:
+    """Validate an already-loaded YAML document (see :func:`load_mission`)."""
+    root = _Node(source, "", data)
+    name = root.string("name", Path(source).stem)
+    duration = root.number("duration_s", lo=0, lo_open=True)
+    step = root.number("step_s", 0.01, lo=0, lo_open=True, hi=1.0)
+    if step > duration:
+        raise root.error("step_s", f"expected at most duration_s ({duration:g}), got {step:g}")
+    window = root.number("window_s", min(10.0, duration), lo=step, hi=duration)
+    orbit_rate = root.number("orbit_rate_rps", None, lo=0, lo_open=True)
+
+    spawn_node = root.child("spawn", None)
+    spawn = None
+    if spawn_node is not None:
+        lo_r = spawn_node.number("min_range_m", 20.0, lo=0)
+        spawn = Spawn(spawn_node.integer("seed", 0, lo=0, hi=2**32 - 1), lo_r,
+                      spawn_node.number("max_range_m", 60.0, lo=lo_r))
+        spawn_node.done()
+
+    vehicles = _vehicles(root, orbit_rate, spawn is not None)
+    target = _target(root.child("target"), duration)
+    gains_node = root.child("gains", {})
+    gains = Gains(gains_node.number("k1", 1.0, lo=0, lo_open=True),
+                  gains_node.number("k2", 5.0, lo=0, lo_open=True))
+    gains_node.done()
+    ids = {v.id: v for v in vehicles}
+    layers = _layers(root.child("formation", {"layers": []}), ids)
+    avoidance = _avoidance(root.child("avoidance", {"enabled": False}))
+    tol = root.child("tolerances", {})
+    tolerances = Tolerances(tol.number("range_m", 1.0, lo=0, lo_open=True),
+                            tol.number("angle_deg", 5.0, lo=0, lo_open=True),
+                            tol.number("distance_m", 1.0, lo=0, lo_open=True))
+    tol.done()
+    root.done()
+    return Mission(name, source, duration, step, window, vehicles, spawn, target, gains,
+                   layers, avoidance, tolerances)
+
+
+def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool) -> tuple[Vehicle, ...]:
+    out: list[Vehicle] = []
+    for path, item in root.items("vehicles"):
+        node = _Node(root.source, path, item)
+        vid = node.integer("id", lo=1, hi=255)
+        if any(v.id == vid for v in out):
+            raise node.error("id", f"{vid} is used by another vehicle; ids must be unique")
+        orbit = node.number("orbit_m", lo=0, lo_open=True)
+        if node.has("airspeed_mps"):
+            airspeed = node.number("airspeed_mps", lo=0, lo_open=True)
+        elif orbit_rate is not None:
+            airspeed = orbit_rate * orbit  # eq. (10): V = (V/rho) rho
+            node.used.add("airspeed_mps")
+        else:
+            raise node.error("airspeed_mps", "missing; give it, or orbit_rate_rps at the top "
+                             "level to derive every airspeed from eq. (10)")
+        roll_limit = node.number("roll_limit_deg", 45.0, lo=1, hi=89.5)
+        needed = math.degrees(math.atan(airspeed**2 / (G_MPS2 * orbit)))
+        if needed >= roll_limit:
+            raise node.error("orbit_m", f"a {orbit:g} m orbit at {airspeed:g} m/s needs {needed:.1f} deg "
+                             f"of bank, more than roll_limit_deg {roll_limit:g}")
+        start = None
+        start_node = node.child("start", None)
+        if start_node is not None:
+            start = Pose(start_node.number("x_m"), start_node.number("y_m"),
+                         start_node.number("heading_deg", lo=-360, hi=360))
+            start_node.done()
+        elif not has_spawn:
+            raise node.error("start", "missing; give a start {x_m, y_m, heading_deg} or a "
+                             "top-level spawn section")
+        out.append(Vehicle(vid, orbit, airspeed, roll_limit, node.number("altitude_m", 100.0), start))
+        node.done()
+    rates = [v.airspeed_mps / v.orbit_m for v in out]
+    for i, (v, rate) in enumerate(zip(out, rates)):
+        if abs(rate - rates[0]) > 1e-6 * rates[0]:
+            raise MissionError(root.source, f"vehicles[{i}].airspeed_mps",
+                               f"breaks eq. (10) V_i/rho_i = V_j/rho_j: {v.airspeed_mps:g}/{v.orbit_m:g} = "
+                               f"{rate:.4f} rad/s but vehicle {out[0].id} has {rates[0]:.4f} rad/s "
+                               f"(use {rates[0] * v.orbit_m:.4g} m/s, or omit airspeeds and set orbit_rate_rps)")
+    if orbit_rate is not None and abs(rates[0] - orbit_rate) > 1e-6 * orbit_rate:
+        raise root.error("orbit_rate_rps", f"is {orbit_rate:g} but the vehicles' V/rho is {rates[0]:.4f}")
+    return tuple(out)
+
+
+def _target(node: _Node, duration: float) -> Target:
+    start = node.child("start", {"x_m": 0.0, "y_m": 0.0})
+    x0, y0 = start.number("x_m"), start.number("y_m")
+    start.done()
+    segments = []
+    for i, (path, item) in enumerate(node.items("motion")):
+        seg = _Node(node.source, path, item)
+        heading = seg.number("heading_deg", None, lo=-360, hi=360)
+        if i == 0 and heading is None:
+            raise seg.error("heading_deg", "missing; the first segment needs a heading")
+        segments.append(Segment(seg.number("duration_s", lo=0, lo_open=True),
+                                seg.number("speed_mps", lo=0), heading,
+                                seg.number("turn_rate_dps", 0.0, lo=-90, hi=90)))
+        seg.done()
+    meas = node.child("measurement", {})
+    measurement = Measurement(meas.number("rate_hz", 10.0, lo=0, lo_open=True, hi=1000),
+                              meas.number("noise_m", 0.0, lo=0),
+                              meas.number("dropout", 0.0, lo=0, hi=0.9))
+    meas.done()
+    accel = node.number("accel_noise_mps2", 0.5, lo=0, lo_open=True)
+    node.done()
+    return Target(x0, y0, tuple(segments), measurement, accel)
+
+
+def _layers(node: _Node, vehicles: dict[int, Vehicle]) -> tuple[Layer, ...]:
+    layers: list[Layer] = []
+    seeks_in: dict[int, str] = {}
+    raw = node.raw("layers", [])
+    if not isinstance(raw, list):
+        raise node.error("layers", f"expected a list, got {_kind(raw)}")
+    for i, item in enumerate(raw):
+        path = f"{node.path}.layers[{i}]" if node.path else f"layers[{i}]"
+        ln = _Node(node.source, path, item)
+        lname = ln.string("name", f"layer{i + 1}")
+        law = ln.choice("law", tuple(LAWS))
+        members_raw = ln.raw("members")
+        if not isinstance(members_raw, list) or len(members_raw) < 2:
+            raise ln.error("members", f"expected a list of at least two vehicle ids, got {members_raw!r}")
+        for k, m in enumerate(members_raw):
+            if isinstance(m, bool) or m not in vehicles:
+                raise ln.error(f"members[{k}]", f"{m!r} is not a vehicle id "
+                               f"(vehicles: {', '.join(map(str, vehicles))})")
+            if members_raw.index(m) != k:
+                raise ln.error(f"members[{k}]", f"vehicle {m} is listed twice")
+        members = tuple(members_raw)
+        seekers = members if law in BALANCED_LAWS else members[1:]
+        for m in seekers:
+            if m in seeks_in:
+                raise ln.error(f"members[{members.index(m)}]",
+                               f"vehicle {m} already follows layer '{seeks_in[m]}'; a vehicle seeks "
+                               "others in one layer only (it may lead a chain in another)")
+            seeks_in[m] = lname
+        if law == "ring" and len(members) < 3:
+            raise ln.error("members", "a ring needs at least three members")
+        default_order = "angular"
+        if law in CHAIN_LAWS and any(members[0] in l.members for l in layers):
+            default_order = "listed"  # a subgroup keeps its leader at its head
+        order = ln.choice("order", ORDERS, default_order)
+        variant = ln.choice("variant", VARIANTS, "paper")
+        setpoints = {k: ln.number(k, None) for k in ("separation_m", "separation_deg", "beta0_deg")}
+        given = [k for k, v in setpoints.items() if v is not None]
+        if law in BALANCED_LAWS and given:
+            raise ln.error(given[0], f"law {law} spreads members evenly and takes no set-point")
+        if law == "chain_distance" and given != ["separation_m"]:
+            raise ln.error("separation_m" if not given else given[0],
+                           "law chain_distance takes exactly one set-point, separation_m")
+        if law == "chain_angle" and len(given) != 1:
+            raise ln.error("separation_deg", "law chain_angle takes exactly one of separation_deg, "
+                           f"separation_m, beta0_deg (got {', '.join(given) or 'none'})")
+        if variant == "phase" and law != "chain_angle":
+            raise ln.error("variant", "variant phase exists for law chain_angle only")
+        if setpoints["separation_m"] is not None:
+            if setpoints["separation_m"] <= 0:
+                raise ln.error("separation_m", f"expected a distance > 0, got {setpoints['separation_m']:g}")
+            if law == "chain_angle":
+                for m in seekers:
+                    if setpoints["separation_m"] > 2 * vehicles[m].orbit_m:
+                        raise ln.error("separation_m", f"{setpoints['separation_m']:g} m is more than the "
+                                       f"diameter of vehicle {m}'s {vehicles[m].orbit_m:g} m orbit (eq. (8))")
+        if setpoints["separation_deg"] is not None and not 0 <= setpoints["separation_deg"] < 360:
+            raise ln.error("separation_deg", f"expected an angle in [0, 360), got {setpoints['separation_deg']:g}")
+        if setpoints["beta0_deg"] is not None and not 0 <= setpoints["beta0_deg"] <= 180:
+            raise ln.error("beta0_deg", f"expected an angle in [0, 180], got {setpoints['beta0_deg']:g}")
+        layers.append(Layer(lname, law, members, order, ln.boolean("virtual_agents", True), variant,
+                            ln.number("kappa", 1.0, lo=0, lo_open=True),
+                            ln.number("kv", 1.0, lo=0, lo_open=True),
+                            ln.number("cv", 2.0, lo=1, lo_open=True),
+                            setpoints["separation_m"], setpoints["separation_deg"], setpoints["beta0_deg"]))
+        ln.done()
+    if len({l.name for l in layers}) != len(layers):
+        raise node.error("layers", "layer names must be unique")
+    node.done()
+    return tuple(layers)
+
+
+def _avoidance(node: _Node) -> Avoidance:
+    enabled = node.boolean("enabled", True)
+    d_min = node.number("d_min_m", 7.0, lo=0, lo_open=True)
+    out = Avoidance(enabled, d_min, node.number("detect_m", 1.5 * d_min, lo=d_min),
+                    node.number("gain", 1.0, lo=0, lo_open=True),
+                    node.number("max_rps", 3.0, lo=0, lo_open=True))
+    node.done()
+    return out

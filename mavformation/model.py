@@ -1,0 +1,43 @@
+"""Kinematic fixed-wing model: constant airspeed, yaw rate bounded by the roll limit.
+
+One model for the offline simulator and the SITL shim. A step at constant yaw
+rate is integrated exactly (an arc, not an Euler segment): Euler at 100 Hz
+leaves a 0.6 m range error on the paper's 15 m orbits that is the integrator's.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+G_MPS2 = 9.80665
+
+
+def max_yaw_rate_rps(airspeed_mps, roll_limit_rad) -> np.ndarray:
+    """Yaw rate of a coordinated turn at the roll limit: g tan(phi_max) / V."""
+    return G_MPS2 * np.tan(roll_limit_rad) / np.asarray(airspeed_mps)
+
+
+def bank_for_yaw_rate_rad(airspeed_mps, yaw_rate_rps) -> np.ndarray:
+    """Coordinated-turn bank: phi = atan(V r / g)."""
+    return np.arctan(np.asarray(airspeed_mps) * yaw_rate_rps / G_MPS2)
+
+
+def yaw_rate_for_bank_rps(airspeed_mps, bank_rad) -> np.ndarray:
+    """Coordinated-turn yaw rate: r = g tan(phi) / V."""
+    return G_MPS2 * np.tan(bank_rad) / np.asarray(airspeed_mps)
+
+
+def advance(x_m, y_m, heading_rad, airspeed_mps, yaw_rate_rps, dt_s,
+            wind_east_mps: float = 0.0, wind_north_mps: float = 0.0):
+    """Move every vehicle along its arc for ``dt_s`` at constant yaw rate.
+
+    x' = V sin(psi) + w_e, y' = V cos(psi) + w_n, psi' = r. Exact for constant r:
+    the chord is V dt sinc(r dt / 2) along the mid-step heading.
+    Returns new (x_m, y_m, heading_rad), heading wrapped to [-pi, pi).
+    """
+    half = 0.5 * np.asarray(yaw_rate_rps) * dt_s
+    mid = np.asarray(heading_rad) + half
+    chord = np.asarray(airspeed_mps) * dt_s * np.sinc(half / np.pi)
+    new_heading = (mid + half + np.pi) % (2.0 * np.pi) - np.pi
+    return (x_m + chord * np.sin(mid) + wind_east_mps * dt_s,
+            y_m + chord * np.cos(mid) + wind_north_mps * dt_s,
+            new_heading)

@@ -1,0 +1,95 @@
+"""Offline simulation: the kinematic model, the shared control step, noisy target reports."""
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+
+from .estimation import TargetEstimator
+from .mission import Mission
+from .model import advance
+from .plan import Plan, make_plan
+from .report import History, Recorder
+from .step import Snapshot, step
+from .target import target_truth
+
+
+@dataclass
+class SimResult:
+    report: dict
+    history: History
+    plan: Plan
+
+
+def initial_poses(mission: Mission, target_x_m: float, target_y_m: float):
+    """Start poses: as given, or drawn from the spawn seed for vehicles without one."""
+    n = len(mission.vehicles)
+    x, y, psi = np.zeros(n), np.zeros(n), np.zeros(n)
+    rng = np.random.default_rng(mission.spawn.seed) if mission.spawn else None
+    for k, v in enumerate(mission.vehicles):
+        if v.start is not None:
+            x[k], y[k], psi[k] = v.start.x_m, v.start.y_m, np.radians(v.start.heading_deg)
+        else:
+            sp = mission.spawn
+            r = np.sqrt(rng.uniform(sp.min_range_m ** 2, sp.max_range_m ** 2))
+            a = rng.uniform(0, 2 * np.pi)
+            x[k], y[k], psi[k] = target_x_m + r * np.sin(a), target_y_m + r * np.cos(a), rng.uniform(-np.pi, np.pi)
+    return x, y, psi
+
+
+def simulate(mission: Mission, seed: int = 0, progress: bool = False,
+             record_dt_s: float = 0.05) -> SimResult:
+    """Fly ``mission`` offline; the same ``seed`` gives the same run, bit for bit.
+
+    ``seed`` drives the target's measurement noise and dropouts; random starts
+    come from the mission's spawn seed (see :meth:`Mission.with_seed`).
+    """
+    dt = mission.step_s
+    steps = int(round(mission.duration_s / dt))
+    times = np.arange(steps) * dt
+    tx, ty, tvx, tvy = target_truth(mission.target, times)
+    meas = mission.target.measurement
+    noise_rng = np.random.default_rng(seed)
+    every = max(1, int(round(1.0 / (meas.rate_hz * dt))))
+    noise = noise_rng.normal(0.0, meas.noise_m, size=(steps, 2)) if meas.noise_m > 0 else np.zeros((steps, 2))
+    reported = (np.arange(steps) % every == 0) & (noise_rng.random(steps) >= meas.dropout)
+    reported[0] = True  # the formation engages on the first report
+
+    estimator = TargetEstimator(mission.target.accel_noise_mps2, meas.noise_m)
+    x, y, psi = initial_poses(mission, float(tx[0]), float(ty[0]))
+    plan = make_plan(mission, x, y, float(tx[0]), float(ty[0]))
+    recorder = Recorder(mission, plan, record_every=int(round(record_dt_s / dt)))
+    max_rate = plan.max_yaw_rate_rps
+    airspeed = plan.airspeed_mps
+    est_pos_err, est_vel_err = [], []
+
+    bar = _progress(steps, mission.name) if progress else None
+    for k in range(steps):
+        t = times[k]
+        if reported[k]:
+            estimator.report(t, tx[k] + noise[k, 0], ty[k] + noise[k, 1])
+        est = estimator.estimate(t)
+        est_pos_err.append(np.hypot(est.x_m - tx[k], est.y_m - ty[k]))
+        est_vel_err.append(np.hypot(est.vx_mps - tvx[k], est.vy_mps - tvy[k]))
+        rates = step(plan, Snapshot(x, y, psi, est))
+        command = np.clip(rates.total_rps, -max_rate, max_rate)
+        recorder.observe(t, x, y, psi, tx[k], ty[k], rates, np.abs(rates.total_rps) > max_rate)
+        x, y, psi = advance(x, y, psi, airspeed, command, dt)
+        if bar is not None and k % 500 == 0:
+            bar.update(min(500, steps - k))
+    if bar is not None:
+        bar.close()
+
+    settle_from = min(steps - 1, int(round(2.0 / dt)))  # after the filter's first 2 s
+    pos_err, vel_err = np.array(est_pos_err[settle_from:]), np.array(est_vel_err[settle_from:])
+    extra = {"seed": seed, "target_estimate_error": {
+        "position_m": {"mean": round(float(pos_err.mean()), 4), "max": round(float(pos_err.max()), 4)},
+        "velocity_mps": {"mean": round(float(vel_err.mean()), 4), "max": round(float(vel_err.max()), 4)},
+        "reports": estimator.reports}}
+    return SimResult(recorder.report("simulate", extra), recorder.history, plan)
+
+
+def _progress(total: int, name: str):
+    from tqdm import tqdm  # shown only on runs long enough to need it (delay)
+    return tqdm(total=total, desc=name, unit="step", delay=1.0, file=sys.stderr, leave=False)

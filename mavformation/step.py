@@ -1,0 +1,112 @@
+"""The control step shared by the offline simulator and the MAVLink controller.
+
+``step(plan, snapshot)`` is a plain function: everything it knows arrives in the
+snapshot (positions as last reported, their freshness, the target *estimate*),
+so the simulator and the controller agree by construction.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .laws.avoidance import avoidance_yaw_rate_rps
+from .laws.formation import (cosine_coupling_rps, distance_coupling_rps,
+                             phase_coupling_rps, sum_per_agent)
+from .laws.geometry import (TWO_PI, compass_bearing_rad, eta_rad,
+                            relative_bearing_rad, target_speed_heading)
+from .laws.tracking import tracking_yaw_rate_rps
+from .plan import COSINE, DISTANCE, Plan
+
+DENSE_PAIRS_MAX = 400  # above this many agents, close pairs come from a k-d tree
+
+
+@dataclass(frozen=True)
+class TargetEstimate:
+    x_m: float
+    y_m: float
+    vx_mps: float
+    vy_mps: float
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """What the controller knows at one tick; arrays are indexed like ``plan.ids``.
+
+    ``fresh`` marks agents whose position may be used by others' formation terms
+    (None: all); a stale neighbour drops out of its seekers' terms, tracking goes on.
+    """
+    x_m: np.ndarray
+    y_m: np.ndarray
+    heading_rad: np.ndarray
+    target: TargetEstimate
+    fresh: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class YawRates:
+    """Eq. (19): u = u_t + u_c + u_a, each per agent, rad/s (compass sense)."""
+    tracking_rps: np.ndarray
+    formation_rps: np.ndarray
+    avoidance_rps: np.ndarray
+    total_rps: np.ndarray
+    range_m: np.ndarray
+    bearing_rad: np.ndarray
+
+
+def close_pairs(x_m: np.ndarray, y_m: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Ordered pairs (i, j), i != j, closer than ``radius_m``."""
+    n = len(x_m)
+    if n <= DENSE_PAIRS_MAX:
+        d2 = (x_m[:, None] - x_m[None, :]) ** 2 + (y_m[:, None] - y_m[None, :]) ** 2
+        np.fill_diagonal(d2, np.inf)
+        i, j = np.nonzero(d2 < radius_m * radius_m)
+        return i, j
+    from scipy.spatial import cKDTree  # C neighbour search: O(n log n) where dense is O(n^2)
+    pairs = cKDTree(np.column_stack((x_m, y_m))).query_pairs(radius_m, output_type="ndarray")
+    return np.concatenate((pairs[:, 0], pairs[:, 1])), np.concatenate((pairs[:, 1], pairs[:, 0]))
+
+
+def step(plan: Plan, snap: Snapshot) -> YawRates:
+    """Yaw-rate components for every agent from one snapshot."""
+    x, y, psi, tgt = snap.x_m, snap.y_m, snap.heading_rad, snap.target
+    n = plan.n
+    range_m = np.maximum(np.hypot(x - tgt.x_m, y - tgt.y_m), 1e-6)
+    bearing = compass_bearing_rad(tgt.x_m, tgt.y_m, x, y)
+    vt, psi_t = target_speed_heading(tgt.vx_mps, tgt.vy_mps)
+    u_t = tracking_yaw_rate_rps(range_m, eta_rad(psi, bearing), psi, plan.airspeed_mps,
+                                plan.orbit_m, vt, psi_t, plan.k1, plan.k2)
+
+    u_c = np.zeros(n)
+    for fam in plan.families:
+        i, j = fam.seeker, fam.sought
+        if fam.kind == COSINE or fam.kind == DISTANCE:
+            xj, yj = x[j], y[j]
+            if fam.virtual.any():  # eq. (11): j projected onto i's orbit
+                scale = np.where(fam.virtual, plan.orbit_m[i] / plan.orbit_m[j], 1.0)
+                xj = tgt.x_m + scale * (xj - tgt.x_m)
+                yj = tgt.y_m + scale * (yj - tgt.y_m)
+            beta = relative_bearing_rad(x[i], y[i], psi[i], xj, yj)
+            if fam.kind == COSINE:
+                terms = cosine_coupling_rps(beta, fam.setpoint, fam.gain)
+            else:  # (16) regulates the actual distance, bearing to the virtual agent
+                terms = distance_coupling_rps(beta, np.hypot(x[j] - x[i], y[j] - y[i]),
+                                              fam.setpoint, fam.gain, fam.cv)
+        else:
+            terms = phase_coupling_rps((bearing[j] - bearing[i]) % TWO_PI, fam.setpoint, fam.gain)
+        if snap.fresh is not None:
+            terms = np.where(snap.fresh[j], terms, 0.0)
+        u_c += sum_per_agent(i, terms, n)
+
+    av = plan.avoidance
+    if av.enabled:
+        i, j = close_pairs(x, y, av.detect_m)
+        if snap.fresh is not None and len(i):
+            keep = snap.fresh[j]
+            i, j = i[keep], j[keep]
+        beta = relative_bearing_rad(x[i], y[i], psi[i], x[j], y[j])
+        u_a = avoidance_yaw_rate_rps(i, beta, np.hypot(x[j] - x[i], y[j] - y[i]),
+                                     av.d_min_m, av.gain, av.max_rps, n)
+    else:
+        u_a = np.zeros(n)
+    return YawRates(u_t, u_c, u_a, u_t + u_c + u_a, range_m, bearing)

@@ -1,0 +1,1 @@
+"""Multi-vehicle kinematic SITL speaking MAVLink (issue 3; not built yet)."""
