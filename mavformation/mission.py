@@ -26,6 +26,7 @@ BALANCED_LAWS = ("all_to_all", "ring", "cyclic")
 CHAIN_LAWS = ("chain_angle", "chain_distance")
 VARIANTS = ("paper", "phase")
 ORDERS = ("angular", "listed")
+VARIANTS_AVOIDANCE = ("paper", "orbit")
 
 
 class MissionError(ValueError):
@@ -56,10 +57,12 @@ class Vehicle:
 
 @dataclass(frozen=True)
 class Spawn:
-    """Random starts: uniform in an annulus around the target, random heading."""
+    """Random starts: uniform in an annulus around the target, random heading,
+    no two vehicles closer than ``min_spacing_m``."""
     seed: int
     min_range_m: float
     max_range_m: float
+    min_spacing_m: float
 
 
 @dataclass(frozen=True)
@@ -112,6 +115,7 @@ class Layer:
 @dataclass(frozen=True)
 class Avoidance:
     enabled: bool
+    variant: str  # "paper": eq. (18); "orbit": (18) plus an along-track part
     d_min_m: float
     detect_m: float
     gain: float
@@ -151,7 +155,7 @@ class Mission:
 
     def with_seed(self, seed: int) -> "Mission":
         """Random starts for every vehicle from ``seed`` (needs a spawn section)."""
-        spawn = self.spawn or Spawn(seed, 20.0, 60.0)
+        spawn = self.spawn or Spawn(seed, 20.0, 60.0, 15.0)
         vehicles = tuple(replace(v, start=None) for v in self.vehicles)
         return replace(self, spawn=replace(spawn, seed=seed), vehicles=vehicles)
 
@@ -276,8 +280,9 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
     spawn = None
     if spawn_node is not None:
         lo_r = spawn_node.number("min_range_m", 20.0, lo=0)
-        spawn = Spawn(spawn_node.integer("seed", 0, lo=0, hi=2**32 - 1), lo_r,
-                      spawn_node.number("max_range_m", 60.0, lo=lo_r))
+        hi_r = spawn_node.number("max_range_m", 60.0, lo=lo_r, lo_open=True)
+        spacing = spawn_node.number("min_spacing_m", 15.0, lo=0)
+        spawn = Spawn(spawn_node.integer("seed", 0, lo=0, hi=2**32 - 1), lo_r, hi_r, spacing)
         spawn_node.done()
 
     vehicles = _vehicles(root, orbit_rate, spawn is not None)
@@ -441,7 +446,8 @@ def _layers(node: _Node, vehicles: dict[int, Vehicle]) -> tuple[Layer, ...]:
 def _avoidance(node: _Node) -> Avoidance:
     enabled = node.boolean("enabled", True)
     d_min = node.number("d_min_m", 7.0, lo=0, lo_open=True)
-    out = Avoidance(enabled, d_min, node.number("detect_m", 1.5 * d_min, lo=d_min),
+    variant = node.choice("variant", VARIANTS_AVOIDANCE, "paper")
+    out = Avoidance(enabled, variant, d_min, node.number("detect_m", 1.5 * d_min, lo=d_min),
                     node.number("gain", 1.0, lo=0, lo_open=True),
                     node.number("max_rps", 3.0, lo=0, lo_open=True))
     node.done()

@@ -71,7 +71,10 @@ class Recorder:
         self._win_range: list[np.ndarray] = []
         self._win_angle: list[np.ndarray] = []
         self._win_dist: list[np.ndarray] = []
+        # balanced layers: members' bearings relative to the layer's first member
+        self._win_rel: list[list[np.ndarray]] = [[] for _ in plan.balanced]
         self._min_sep = float("inf")
+        self._min_sep_t = 0.0
         self._last_bad_t: float | None = None
         self._ever_ok = False
         self._saturated = np.zeros(plan.n)
@@ -88,7 +91,8 @@ class Recorder:
         angle = (bearing[j] - bearing[i]) % TWO_PI
         dist = np.hypot(x_m[j] - x_m[i], y_m[j] - y_m[i])
         sep = min_separation_m(x_m, y_m)
-        self._min_sep = min(self._min_sep, sep)
+        if sep < self._min_sep:
+            self._min_sep, self._min_sep_t = sep, t_s
         self._saturated += saturated
 
         ok = bool(range_err.max() <= self._tol_range)
@@ -110,6 +114,8 @@ class Recorder:
             self._win_range.append(range_err)
             self._win_angle.append(angle)
             self._win_dist.append(dist)
+            for k, chk in enumerate(plan.balanced):
+                self._win_rel[k].append((bearing[chk.members] - bearing[chk.members[0]]) % TWO_PI)
         if self.ticks % self.record_every == 0:
             h = self.history
             h.t_s.append(t_s)
@@ -151,6 +157,15 @@ class Recorder:
                 "intended_distance_m": _round(link.intended_distance_m),
                 "check": link.check,
             })
+        layers = []
+        for k, chk in enumerate(plan.balanced):
+            rel = np.array(self._win_rel[k]) if self._win_rel[k] else np.zeros((1, len(chk.members)))
+            mean_rel = np.angle(np.mean(np.exp(1j * rel), axis=0)) % TWO_PI  # the mean shape
+            order = np.argsort(mean_rel)
+            gaps = np.diff(np.append(mean_rel[order], TWO_PI))
+            layers.append({"name": chk.layer, "members": [plan.ids[m] for m in chk.members[order]],
+                           "gaps_deg": [_round(np.degrees(g)) for g in gaps],
+                           "gap_error_deg": _round(np.degrees(np.abs(gaps - TWO_PI / len(gaps)).max()))})
         report = {
             "version": REPORT_VERSION,
             "mission": m.name,
@@ -163,7 +178,9 @@ class Recorder:
                                          "mean": _round(win_range[:, k].mean())}
                               for k, vid in enumerate(plan.ids)},
             "links": links,
+            "balanced_layers": layers,
             "min_separation_m": _round(self._min_sep),
+            "min_separation_t_s": _round(self._min_sep_t),
             "settle_time_s": _round(self.settle_time_s()),
             "saturated_share": {str(vid): _round(self._saturated[k] / max(self.ticks, 1))
                                 for k, vid in enumerate(plan.ids)},
@@ -216,8 +233,10 @@ def _round(value, digits: int = 4):
 def formation_problems(report: dict, mission: Mission) -> list[str]:
     """What keeps a report's final window from the mission's intended geometry.
 
-    Empty when every range error, every link's mean angle or distance and every
-    balanced layer's final gaps are within the mission's tolerances.
+    Empty when, over the final window, every range error, every link's mean angle
+    or distance and every balanced layer's mean gaps are within the mission's
+    tolerances. Means, because a moving target makes the geometry ripple around
+    its set-points with the orbit period (CONVENTIONS.md trap 5).
     """
     tol = mission.tolerances
     problems = []
@@ -236,12 +255,10 @@ def formation_problems(report: dict, mission: Mission) -> list[str]:
             if off > tol.distance_m:
                 problems.append(f"{name}: distance {link['distance_m']['mean']:.2f} m, intended "
                                 f"{link['intended_distance_m']:.2f} m")
-    bearing = {v["id"]: np.radians(v["bearing_deg"]) for v in report["final"]["vehicles"]}
-    for layer in mission.layers:
-        if layer.law in ("all_to_all", "ring", "cyclic"):
-            err = np.degrees(balanced_gap_error_rad(np.array([bearing[m] for m in layer.members])))
-            if err > tol.angle_deg:
-                problems.append(f"layer {layer.name}: gaps off 360/{len(layer.members)} by {err:.1f} deg")
+    for layer in report["balanced_layers"]:
+        if layer["gap_error_deg"] > tol.angle_deg:
+            problems.append(f"layer {layer['name']}: mean gaps {layer['gaps_deg']} deg, off "
+                            f"360/{len(layer['members'])} by {layer['gap_error_deg']:.1f} deg")
     return problems
 
 

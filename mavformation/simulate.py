@@ -27,14 +27,26 @@ def initial_poses(mission: Mission, target_x_m: float, target_y_m: float):
     n = len(mission.vehicles)
     x, y, psi = np.zeros(n), np.zeros(n), np.zeros(n)
     rng = np.random.default_rng(mission.spawn.seed) if mission.spawn else None
+    placed: list[int] = []
     for k, v in enumerate(mission.vehicles):
         if v.start is not None:
             x[k], y[k], psi[k] = v.start.x_m, v.start.y_m, np.radians(v.start.heading_deg)
-        else:
-            sp = mission.spawn
+            placed.append(k)
+    for k, v in enumerate(mission.vehicles):
+        if v.start is not None:
+            continue
+        sp = mission.spawn
+        for _attempt in range(10000):  # rejection sampling keeps the starts apart
             r = np.sqrt(rng.uniform(sp.min_range_m ** 2, sp.max_range_m ** 2))
             a = rng.uniform(0, 2 * np.pi)
-            x[k], y[k], psi[k] = target_x_m + r * np.sin(a), target_y_m + r * np.cos(a), rng.uniform(-np.pi, np.pi)
+            x[k], y[k] = target_x_m + r * np.sin(a), target_y_m + r * np.cos(a)
+            if not placed or np.hypot(x[placed] - x[k], y[placed] - y[k]).min() >= sp.min_spacing_m:
+                break
+        else:
+            raise ValueError(f"{mission.source}: spawn: cannot place {len(mission.vehicles)} vehicles "
+                             f"{sp.min_spacing_m:g} m apart within {sp.max_range_m:g} m; widen the annulus")
+        psi[k] = rng.uniform(-np.pi, np.pi)
+        placed.append(k)
     return x, y, psi
 
 

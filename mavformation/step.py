@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .laws.avoidance import avoidance_yaw_rate_rps
+from .laws.avoidance import avoidance_yaw_rate_rps, orbit_avoidance_yaw_rate_rps
 from .laws.formation import (cosine_coupling_rps, distance_coupling_rps,
                              phase_coupling_rps, sum_per_agent)
 from .laws.geometry import (TWO_PI, compass_bearing_rad, eta_rad,
@@ -105,7 +105,8 @@ def step(plan: Plan, snap: Snapshot) -> YawRates:
             keep = snap.fresh[j]
             i, j = i[keep], j[keep]
         beta = relative_bearing_rad(x[i], y[i], psi[i], x[j], y[j])
-        u_a = avoidance_yaw_rate_rps(i, beta, np.hypot(x[j] - x[i], y[j] - y[i]),
+        law = avoidance_yaw_rate_rps if av.variant == "paper" else orbit_avoidance_yaw_rate_rps
+        u_a = law(i, beta, np.hypot(x[j] - x[i], y[j] - y[i]),
                                      av.d_min_m, av.gain, av.max_rps, n)
     else:
         u_a = np.zeros(n)

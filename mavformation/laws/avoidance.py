@@ -16,3 +16,19 @@ def avoidance_yaw_rate_rps(seeker_idx, beta_rad, distance_m, d_min_m: float,
     terms = gain * (d_min_m / np.maximum(distance_m, 1e-6)) * np.sin(beta_rad)
     total = np.bincount(seeker_idx, weights=terms, minlength=n_agents)
     return np.clip(total, -max_rps, max_rps)
+
+
+def orbit_avoidance_yaw_rate_rps(seeker_idx, beta_rad, distance_m, d_min_m: float,
+                                 gain: float, max_rps: float, n_agents: int) -> np.ndarray:
+    """Not in the paper: eq. (18) plus an along-track part, -K_r (d_min/d) cos(beta).
+
+    On a clockwise orbit every same-orbit neighbour, ahead or behind, lies on the
+    right, so (18) turns both agents outward: both slow, and a chain's head, with
+    only a neighbour behind it, is caught up. Turning inward speeds an agent up
+    on its orbit, so a neighbour ahead (cos beta > 0) should turn it outward and
+    one behind inward. The sum is (18) with the bearing rotated by 45 degrees:
+    sqrt(2) K_r (d_min/d) sin(beta - pi/4). Saturated like (18).
+    """
+    terms = gain * (d_min_m / np.maximum(distance_m, 1e-6)) * (np.sin(beta_rad) - np.cos(beta_rad))
+    total = np.bincount(seeker_idx, weights=terms, minlength=n_agents)
+    return np.clip(total, -max_rps, max_rps)

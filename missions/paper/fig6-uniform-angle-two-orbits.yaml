@@ -21,6 +21,7 @@ target:
   motion:
     - {duration_s: 90, speed_mps: 2.8, heading_deg: 45}
   measurement: {rate_hz: 10, noise_m: 0.3, dropout: 0.02}
+  accel_noise_mps2: 0.1   # the target keeps a constant velocity: a smooth estimate
 formation:
   layers:
     - name: chain
@@ -30,4 +31,5 @@ formation:
       separation_deg: 38.9424
       kappa: 1.0
       virtual_agents: true
-tolerances: {range_m: 1.0, angle_deg: 5.0, distance_m: 1.0}
+# Moving-target bounds (Proposition 1): about 0.6 m of range and +-5 deg ripple.
+tolerances: {range_m: 1.0, angle_deg: 6.0, distance_m: 1.5}

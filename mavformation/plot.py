@@ -1,0 +1,86 @@
+"""The paper's Figs. 6-7 panels from a run's history, as one PNG."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .plan import Plan
+from .report import History
+
+
+def plot_run(history: History, plan: Plan, report: dict, path: str | Path) -> None:
+    """Trajectories, range, final formation, link distance and angle, u_c over time."""
+    import matplotlib
+    matplotlib.use("Agg")  # files only: no display on ground-station servers or CI
+    import matplotlib.pyplot as plt
+
+    h = history.arrays()
+    t = h["t_s"]
+    ids = plan.ids
+    names = [f"{l.seeker_id}->{l.sought_id}" for l in plan.links]
+    fig, ax = plt.subplots(2, 3, figsize=(15, 9))
+    title = f"{report['mission']} ({report['mode']})"
+    if report.get("settle_time_s") is not None:
+        title += f", settled at {report['settle_time_s']:.1f} s"
+    fig.suptitle(title)
+
+    a = ax[0, 0]
+    for k, vid in enumerate(ids):
+        a.plot(h["x_m"][:, k], h["y_m"][:, k], lw=0.6, label=str(vid))
+    a.plot(h["target_x_m"], h["target_y_m"], "k--", lw=1.2, label="target")
+    a.set(title="(a) 2D trajectories", xlabel="east (m)", ylabel="north (m)", aspect="equal")
+    a.legend(fontsize=7, ncol=2)
+
+    a = ax[0, 1]
+    for k, vid in enumerate(ids):
+        a.plot(t, h["range_m"][:, k], lw=0.8, label=str(vid))
+    for r in sorted(set(plan.orbit_m)):
+        a.axhline(r, color="grey", ls=":", lw=0.8)
+    a.set(title="(b) 2D range to target", xlabel="t (s)", ylabel="range (m)",
+          ylim=(0, 2.5 * float(plan.orbit_m.max())))
+
+    a = ax[0, 2]
+    tx, ty = h["target_x_m"][-1], h["target_y_m"][-1]
+    for r in sorted(set(plan.orbit_m)):
+        c = np.linspace(0, 2 * np.pi, 200)
+        a.plot(tx + r * np.sin(c), ty + r * np.cos(c), color="grey", lw=0.6)
+    a.plot(tx, ty, "k+", ms=10)
+    for k, vid in enumerate(ids):
+        a.plot(h["x_m"][-1, k], h["y_m"][-1, k], "o")
+        a.annotate(str(vid), (h["x_m"][-1, k], h["y_m"][-1, k]), fontsize=8,
+                   xytext=(3, 3), textcoords="offset points")
+    for l in plan.links:
+        i, j = ids.index(l.seeker_id), ids.index(l.sought_id)
+        a.annotate("", xy=(h["x_m"][-1, j], h["y_m"][-1, j]), xytext=(h["x_m"][-1, i], h["y_m"][-1, i]),
+                   arrowprops=dict(arrowstyle="->", color="tab:grey", lw=0.6))
+    a.set(title="(c) formation at the end (arrows: seeks)", aspect="equal")
+
+    shown = [k for k, l in enumerate(plan.links) if l.check != "none"] or list(range(len(plan.links)))
+    a = ax[1, 0]
+    for k in shown:
+        a.plot(t, h["link_distance_m"][:, k], lw=0.8, label=names[k])
+    a.plot(t, h["min_separation_m"], "k:", lw=0.8, label="min sep.")
+    if plan.avoidance.enabled:
+        a.axhline(plan.avoidance.d_min_m, color="r", ls="--", lw=0.8, label="d_min")
+    a.set(title="(d) separation distance", xlabel="t (s)", ylabel="m",
+          ylim=(0, max(3 * float(np.nanmax([l.intended_distance_m or 10 for l in plan.links])), 1)))
+    a.legend(fontsize=7, ncol=2)
+
+    a = ax[1, 1]
+    for k in shown:
+        a.plot(t, h["link_angle_deg"][:, k], lw=0.8, label=names[k])
+    a.set(title="(e) separation angle at the target", xlabel="t (s)", ylabel="deg", ylim=(0, 360))
+
+    a = ax[1, 2]
+    for k, vid in enumerate(ids):
+        a.plot(t, h["formation_rps"][:, k], lw=0.6, label=str(vid))
+    if plan.avoidance.enabled:
+        a.plot(t, np.abs(h["avoidance_rps"]).max(axis=1), "r", lw=0.6, label="max |u_a|")
+    a.set(title="(f) formation control u_c", xlabel="t (s)", ylabel="rad/s")
+    fig.tight_layout()
+    path = Path(path)
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    tmp.replace(path)

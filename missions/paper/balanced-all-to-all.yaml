@@ -1,0 +1,26 @@
+# Balanced circular formation, law (13): 5 vehicles on one 15 m orbit at 30 m/s, 72 deg apart.
+# Random starts (spawn seed 3); with order: angular (the default) the pursuit order
+# follows the vehicles' places around the target when the formation engages.
+# Chosen here: target 2.5 m/s towards 300 deg, 10 Hz reports with 0.3 m noise, 90 s.
+name: balanced-all-to-all
+duration_s: 90
+step_s: 0.01
+window_s: 10
+gains: {k1: 1.0, k2: 5.0}
+spawn: {seed: 3, min_range_m: 20, max_range_m: 60}
+vehicles:
+  - {id: 1, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85}
+  - {id: 2, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85}
+  - {id: 3, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85}
+  - {id: 4, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85}
+  - {id: 5, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85}
+target:
+  start: {x_m: 0, y_m: 0}
+  motion:
+    - {duration_s: 90, speed_mps: 2.5, heading_deg: 300}
+  measurement: {rate_hz: 10, noise_m: 0.3, dropout: 0.02}
+  accel_noise_mps2: 0.1   # the target keeps a constant velocity: a smooth estimate
+formation:
+  layers:
+    - {name: all, law: all_to_all, members: [1, 2, 3, 4, 5], kappa: 1.0}
+tolerances: {range_m: 1.0, angle_deg: 6.0, distance_m: 1.0}

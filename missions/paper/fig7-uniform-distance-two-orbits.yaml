@@ -1,0 +1,36 @@
+# Fig. 7 of the paper: uniform spacing by separation distance, law (16), on two orbits.
+# Chain 1 -> 2 -> 3 -> 4 (1 seeks 2, 2 seeks 3, 3 seeks 4; 4 seeks no one): members
+# are listed front to back, so the head, 4, comes first.
+# d_s = 10 m between successive vehicles, whatever their orbits; k_v = 1, c_v = 2.
+# Values the paper leaves open, chosen here: start poses, target speed and heading
+# (2.8 m/s towards 045 deg), measurement 10 Hz with 0.3 m noise and 2 % dropouts.
+# The paper's 2 rad/s orbits need about 81 deg of bank: these are kinematic vehicles
+# (roll limit 85 deg), not aeroplanes; missions/fixed-wing/ has flyable ones.
+name: fig7-uniform-distance-two-orbits
+duration_s: 90
+step_s: 0.01
+window_s: 10
+gains: {k1: 1.0, k2: 5.0}
+vehicles:
+  - {id: 1, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, start: {x_m: -30, y_m: -20, heading_deg: 0}}
+  - {id: 2, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, start: {x_m: -35, y_m: 5, heading_deg: 30}}
+  - {id: 3, orbit_m: 18, airspeed_mps: 36, roll_limit_deg: 85, start: {x_m: -20, y_m: 30, heading_deg: 90}}
+  - {id: 4, orbit_m: 18, airspeed_mps: 36, roll_limit_deg: 85, start: {x_m: 10, y_m: 40, heading_deg: 120}}
+target:
+  start: {x_m: 0, y_m: 0}
+  motion:
+    - {duration_s: 90, speed_mps: 2.8, heading_deg: 45}
+  measurement: {rate_hz: 10, noise_m: 0.3, dropout: 0.02}
+  accel_noise_mps2: 0.1   # the target keeps a constant velocity: a smooth estimate
+formation:
+  layers:
+    - name: chain
+      law: chain_distance
+      members: [4, 3, 2, 1]
+      order: listed
+      separation_m: 10
+      kv: 1.0
+      cv: 2.0
+      virtual_agents: true
+# Moving-target bounds (Proposition 1): about 0.6 m of range and +-5 deg ripple.
+tolerances: {range_m: 1.0, angle_deg: 6.0, distance_m: 1.5}
