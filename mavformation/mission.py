@@ -143,6 +143,7 @@ class Mission:
     layers: tuple[Layer, ...]
     avoidance: Avoidance
     tolerances: Tolerances
+    engage_within_m: float  # formation engages once every range error is this small
 
     @property
     def vehicle_ids(self) -> tuple[int, ...]:
@@ -292,7 +293,11 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
                   gains_node.number("k2", 5.0, lo=0, lo_open=True))
     gains_node.done()
     ids = {v.id: v for v in vehicles}
-    layers = _layers(root.child("formation", {"layers": []}), ids)
+    formation = root.child("formation", {"layers": []})
+    # Engage on orbit: the pursuit order is read from the vehicles' places then, and
+    # vehicles still converging from afar overtake each other (CONVENTIONS.md trap 3).
+    engage_within = formation.number("engage_within_m", 2.0, lo=0, lo_open=True)
+    layers = _layers(formation, ids)
     avoidance = _avoidance(root.child("avoidance", {"enabled": False}))
     tol = root.child("tolerances", {})
     tolerances = Tolerances(tol.number("range_m", 1.0, lo=0, lo_open=True),
@@ -301,7 +306,7 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
     tol.done()
     root.done()
     return Mission(name, source, duration, step, window, vehicles, spawn, target, gains,
-                   layers, avoidance, tolerances)
+                   layers, avoidance, tolerances, engage_within)
 
 
 def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool) -> tuple[Vehicle, ...]:

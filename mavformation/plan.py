@@ -15,7 +15,7 @@ vehicles, not the file.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -82,6 +82,30 @@ class Plan:
     @property
     def n(self) -> int:
         return len(self.ids)
+
+
+class Engagement:
+    """When the formation laws switch on: once every vehicle is on its orbit.
+
+    Before that only tracking (and avoidance) fly, so that the pursuit order is
+    read from the vehicles' places on their orbits, not from where they started.
+    """
+
+    def __init__(self, mission: Mission):
+        self.within_m = mission.engage_within_m
+        self.engaged_at_s: float | None = None if mission.layers else 0.0
+
+    @property
+    def engaged(self) -> bool:
+        return self.engaged_at_s is not None
+
+    def before(self, plan: Plan) -> Plan:
+        """The plan to fly until engagement: no formation links."""
+        return replace(plan, families=()) if not self.engaged else plan
+
+    def ready(self, x_m: np.ndarray, y_m: np.ndarray, target, plan: Plan) -> bool:
+        rng = np.hypot(x_m - target.x_m, y_m - target.y_m)
+        return bool(np.all(np.abs(rng - plan.orbit_m) <= self.within_m))
 
 
 def resolve_order(layer: Layer, bearing_by_id: dict[int, float], head_is_leader: bool) -> tuple[int, ...]:

@@ -63,11 +63,8 @@ class Recorder:
         self.history = History()
         tol = mission.tolerances
         self._tol_range, self._tol_angle, self._tol_dist = tol.range_m, np.radians(tol.angle_deg), tol.distance_m
-        checks = [l.check for l in plan.links]
-        self._angle_links = np.array([c == "angle" for c in checks], dtype=bool)
-        self._dist_links = np.array([c == "distance" for c in checks], dtype=bool)
-        self._intended_angle = np.radians([l.intended_angle_deg or 0.0 for l in plan.links])
-        self._intended_dist = np.array([l.intended_distance_m or 0.0 for l in plan.links])
+        self.engaged_at_s: float | None = None
+        self.set_plan(plan)
         self._win_range: list[np.ndarray] = []
         self._win_angle: list[np.ndarray] = []
         self._win_dist: list[np.ndarray] = []
@@ -79,6 +76,16 @@ class Recorder:
         self._ever_ok = False
         self._saturated = np.zeros(plan.n)
         self._last = None
+
+    def set_plan(self, plan: Plan, engaged_at_s: float | None = None) -> None:
+        """Judge links as ``plan`` orders them (it changes when the formation engages)."""
+        self.plan = plan
+        self.engaged_at_s = engaged_at_s
+        checks = [l.check for l in plan.links]
+        self._angle_links = np.array([c == "angle" for c in checks], dtype=bool)
+        self._dist_links = np.array([c == "distance" for c in checks], dtype=bool)
+        self._intended_angle = np.radians([l.intended_angle_deg or 0.0 for l in plan.links])
+        self._intended_dist = np.array([l.intended_distance_m or 0.0 for l in plan.links])
 
     def observe(self, t_s: float, x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray,
                 target_x_m: float, target_y_m: float, rates: YawRates,
@@ -95,7 +102,7 @@ class Recorder:
             self._min_sep, self._min_sep_t = sep, t_s
         self._saturated += saturated
 
-        ok = bool(range_err.max() <= self._tol_range)
+        ok = bool(range_err.max() <= self._tol_range) and (self.engaged_at_s is not None or not plan.links)
         if ok and self._angle_links.any():
             ok = bool(np.all(np.abs(wrap_pi(angle - self._intended_angle))[self._angle_links] <= self._tol_angle))
         if ok and self._dist_links.any():
@@ -179,6 +186,7 @@ class Recorder:
                               for k, vid in enumerate(plan.ids)},
             "links": links,
             "balanced_layers": layers,
+            "engaged_at_s": _round(self.engaged_at_s),
             "min_separation_m": _round(self._min_sep),
             "min_separation_t_s": _round(self._min_sep_t),
             "settle_time_s": _round(self.settle_time_s()),

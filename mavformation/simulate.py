@@ -9,7 +9,7 @@ import numpy as np
 from .estimation import TargetEstimator
 from .mission import Mission
 from .model import advance
-from .plan import Plan, make_plan
+from .plan import Engagement, Plan, make_plan
 from .report import History, Recorder
 from .step import Snapshot, step
 from .target import target_truth
@@ -72,6 +72,8 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
     x, y, psi = initial_poses(mission, float(tx[0]), float(ty[0]))
     plan = make_plan(mission, x, y, float(tx[0]), float(ty[0]))
     recorder = Recorder(mission, plan, record_every=int(round(record_dt_s / dt)))
+    engagement = Engagement(mission)
+    active = engagement.before(plan)
     max_rate = plan.max_yaw_rate_rps
     airspeed = plan.airspeed_mps
     est_pos_err, est_vel_err = [], []
@@ -82,9 +84,13 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
         if reported[k]:
             estimator.report(t, tx[k] + noise[k, 0], ty[k] + noise[k, 1])
         est = estimator.estimate(t)
+        if not engagement.engaged and engagement.ready(x, y, est, plan):
+            active = plan = make_plan(mission, x, y, est.x_m, est.y_m)
+            engagement.engaged_at_s = t
+            recorder.set_plan(plan, t)
         est_pos_err.append(np.hypot(est.x_m - tx[k], est.y_m - ty[k]))
         est_vel_err.append(np.hypot(est.vx_mps - tvx[k], est.vy_mps - tvy[k]))
-        rates = step(plan, Snapshot(x, y, psi, est))
+        rates = step(active, Snapshot(x, y, psi, est))
         command = np.clip(rates.total_rps, -max_rate, max_rate)
         recorder.observe(t, x, y, psi, tx[k], ty[k], rates, np.abs(rates.total_rps) > max_rate)
         x, y, psi = advance(x, y, psi, airspeed, command, dt)

@@ -28,6 +28,6 @@ target:
   accel_noise_mps2: 0.5
 formation:
   layers:
-    - {name: chain, law: chain_angle, members: [1, 2, 3, 4, 5], separation_m: 10, kappa: 1.0}
+    - {name: chain, law: chain_distance, members: [1, 2, 3, 4, 5], order: listed, separation_m: 10, kv: 1.0, cv: 2.0}
 avoidance: {enabled: false, d_min_m: 7, detect_m: 7, gain: 3.0, max_rps: 3.0}
 tolerances: {range_m: 1.5, angle_deg: 6.0, distance_m: 1.5}

@@ -1,0 +1,144 @@
+"""The ``mavformation`` command: check, simulate and sweep missions."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from .mission import Mission, MissionError, load_mission
+
+
+def _load(path: str) -> Mission:
+    return load_mission(path)
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    failed = 0
+    for path in args.missions:
+        try:
+            m = _load(path)
+        except MissionError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            failed += 1
+            continue
+        laws = ", ".join(f"{l.name}: {l.law}{'' if l.variant == 'paper' else f' ({l.variant})'}"
+                         for l in m.layers) or "tracking only"
+        print(f"ok: {path}: {len(m.vehicles)} vehicles, {m.duration_s:g} s at {1 / m.step_s:g} Hz; {laws}")
+    return 1 if failed else 0
+
+
+def _apply_variant(m: Mission, variant: str | None) -> Mission:
+    if variant is None:
+        return m
+    layers = tuple(replace(l, variant=variant) if l.law == "chain_angle" else l for l in m.layers)
+    return replace(m, layers=layers)
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from .report import formation_problems, write_report
+    from .simulate import simulate
+
+    m = _apply_variant(_load(args.mission), args.variant)
+    if args.spawn_seed is not None:
+        m = m.with_seed(args.spawn_seed)
+    seed = args.seed if args.seed is not None else (m.spawn.seed if m.spawn else 0)
+    result = simulate(m, seed=seed, progress=not args.quiet)
+    rep = result.report
+    if args.report:
+        write_report(rep, args.report)
+    if args.plot:
+        from .plot import plot_run
+        plot_run(result.history, result.plan, rep, args.plot)
+    if args.json:
+        print(json.dumps(rep, indent=2))
+        return 0
+    problems = formation_problems(rep, m)
+    worst = max(v["max"] for v in rep["range_error_m"].values())
+    settle = rep["settle_time_s"]
+    print(f"{m.name}: {rep['duration_s']:g} s simulated, seed {seed}")
+    print(f"  range error over the last {m.window_s:g} s: max {worst:.2f} m")
+    for link in rep["links"]:
+        if link["check"] == "none":
+            continue
+        print(f"  link {link['from']}->{link['to']} ({link['layer']}): angle {link['angle_deg']['mean']:.1f} deg "
+              f"(intended {link['intended_angle_deg']:.1f}), distance {link['distance_m']['mean']:.2f} m "
+              f"(intended {link['intended_distance_m']:.2f})")
+    for layer in rep["balanced_layers"]:
+        print(f"  layer {layer['name']}: gaps {', '.join(f'{g:.1f}' for g in layer['gaps_deg'])} deg")
+    print(f"  closest approach {rep['min_separation_m']:.2f} m at {rep['min_separation_t_s']:.1f} s; "
+          f"settled {'at %.1f s' % settle if settle is not None else 'never (inside tolerances at every tick from then on)'}")
+    print("  formation reached" if not problems else "  formation NOT reached: " + "; ".join(problems))
+    for what, path in (("report", args.report), ("plot", args.plot)):
+        if path:
+            print(f"  {what}: {path}")
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .report import formation_problems
+    from .simulate import simulate
+    from tqdm import tqdm
+
+    m = _apply_variant(_load(args.mission), args.variant)
+    seeds = range(args.first, args.first + args.seeds)
+    rows = []
+    for s in tqdm(seeds, desc=m.name, unit="seed", file=sys.stderr, disable=args.quiet, leave=False):
+        ms = m.with_seed(s)
+        problems = formation_problems(simulate(ms, seed=s).report, ms)
+        rows.append((s, problems))
+        if problems and not args.quiet:
+            tqdm.write(f"  seed {s}: {problems[0]}" + (f" (+{len(problems) - 1} more)" if len(problems) > 1 else ""),
+                       file=sys.stderr)
+    ok = sum(1 for _, p in rows if not p)
+    variant = args.variant or "as in the mission"
+    print(f"{m.name}: formation reached from random starts in {ok}/{len(rows)} seeds "
+          f"({100 * ok / len(rows):.0f} %), seeds {seeds.start}-{seeds.stop - 1}, variant {variant}")
+    return 0 if ok == len(rows) or not args.strict else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="mavformation", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    c = sub.add_parser("check", help="validate mission files")
+    c.add_argument("missions", nargs="+")
+    c.set_defaults(func=cmd_check)
+    s = sub.add_parser("simulate", help="fly a mission offline")
+    s.add_argument("mission")
+    s.add_argument("--report", help="write the report JSON here")
+    s.add_argument("--plot", help="write the figure panels (PNG) here")
+    s.add_argument("--seed", type=int, help="noise seed (default: the spawn seed, else 0)")
+    s.add_argument("--spawn-seed", type=int, help="random starts from this seed for every vehicle")
+    s.add_argument("--variant", choices=("paper", "phase"), help="override chain_angle layers' variant")
+    s.add_argument("--json", action="store_true", help="print the report JSON instead of a summary")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=cmd_simulate)
+    w = sub.add_parser("sweep", help="success rate of a mission's formation from random starts")
+    w.add_argument("mission")
+    w.add_argument("--seeds", type=int, default=20)
+    w.add_argument("--first", type=int, default=0, help="first seed")
+    w.add_argument("--variant", choices=("paper", "phase"), help="override chain_angle layers' variant")
+    w.add_argument("--strict", action="store_true", help="exit 1 unless every seed succeeds")
+    w.add_argument("--quiet", action="store_true")
+    w.set_defaults(func=cmd_sweep)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except MissionError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"error: {exc.filename or ''}: {exc.strerror}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

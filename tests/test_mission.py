@@ -1,0 +1,97 @@
+"""Mission files: every error names the file, the field and what was expected."""
+import dataclasses
+
+import pytest
+
+from mavformation.mission import MissionError, load_mission
+
+BASE = """\
+name: t
+duration_s: 10
+vehicles:
+  - {id: 1, orbit_m: 100, airspeed_mps: 20, start: {x_m: 0, y_m: 200, heading_deg: 90}}
+  - {id: 2, orbit_m: 100, airspeed_mps: 20, start: {x_m: 200, y_m: 0, heading_deg: 180}}
+  - {id: 3, orbit_m: 120, airspeed_mps: 24, start: {x_m: 0, y_m: -200, heading_deg: 270}}
+target:
+  motion:
+    - {duration_s: 10, speed_mps: 2, heading_deg: 0}
+formation:
+  layers:
+    - {name: a, law: cyclic, members: [1, 2, 3]}
+"""
+
+
+def error_of(tmp_mission, text):
+    with pytest.raises(MissionError) as info:
+        load_mission(tmp_mission(text))
+    return str(info.value)
+
+
+def test_valid_mission_parses_into_frozen_dataclasses(tmp_mission):
+    m = load_mission(tmp_mission(BASE))
+    assert m.vehicle_ids == (1, 2, 3) and m.layers[0].members == (1, 2, 3)
+    assert m.layers[0].order == "angular" and m.gains.k1 == 1.0 and m.step_s == 0.01
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        m.duration_s = 5  # type: ignore[misc]
+
+
+def test_member_that_is_not_a_vehicle(tmp_mission):
+    msg = error_of(tmp_mission, BASE.replace("members: [1, 2, 3]", "members: [1, 2, 7]"))
+    assert msg.endswith("m.yaml: formation.layers[0].members[2]: 7 is not a vehicle id (vehicles: 1, 2, 3)")
+
+
+def test_airspeed_rule_eq10(tmp_mission):
+    msg = error_of(tmp_mission, BASE.replace("orbit_m: 120, airspeed_mps: 24", "orbit_m: 120, airspeed_mps: 25"))
+    assert "vehicles[2].airspeed_mps: breaks eq. (10)" in msg and "use 24 m/s" in msg
+
+
+def test_airspeeds_derived_from_orbit_rate(tmp_mission):
+    text = BASE.replace(", airspeed_mps: 20", "").replace(", airspeed_mps: 24", "")
+    m = load_mission(tmp_mission("orbit_rate_rps: 0.2\n" + text))
+    assert [v.airspeed_mps for v in m.vehicles] == [20.0, 20.0, 24.0]
+    msg = error_of(tmp_mission, text)
+    assert "vehicles[0].airspeed_mps: missing" in msg
+
+
+def test_orbit_beyond_roll_limit(tmp_mission):
+    msg = error_of(tmp_mission, BASE.replace("orbit_m: 100, airspeed_mps: 20, start: {x_m: 0",
+                                             "orbit_m: 15, airspeed_mps: 3, roll_limit_deg: 2, start: {x_m: 0"))
+    assert "vehicles[0].orbit_m: a 15 m orbit at 3 m/s needs" in msg and "roll_limit_deg 2" in msg
+
+
+def test_unknown_field_and_bad_types(tmp_mission):
+    assert "vehicles[1].colour: unknown field" in error_of(tmp_mission, BASE.replace("id: 2,", "id: 2, colour: red,"))
+    assert "duration_s: expected a number, got 'ten'" in error_of(tmp_mission, BASE.replace("duration_s: 10", "duration_s: ten"))
+    assert "formation.layers[0].law: expected one of all_to_all" in error_of(tmp_mission, BASE.replace("law: cyclic", "law: swarm"))
+    assert "vehicles[1].id: 1 is used by another vehicle" in error_of(tmp_mission, BASE.replace("id: 2,", "id: 1,"))
+
+
+def test_setpoints_per_law(tmp_mission):
+    msg = error_of(tmp_mission, BASE.replace("law: cyclic, members: [1, 2, 3]", "law: chain_angle, members: [1, 2, 3]"))
+    assert "layers[0].separation_deg: law chain_angle takes exactly one of" in msg
+    msg = error_of(tmp_mission, BASE.replace("members: [1, 2, 3]}", "members: [1, 2, 3], separation_m: 10}"))
+    assert "layers[0].separation_m: law cyclic spreads members evenly" in msg
+
+
+def test_a_vehicle_follows_one_layer(tmp_mission):
+    text = BASE + "    - {name: b, law: chain_distance, members: [3, 1], separation_m: 20}\n"
+    assert "layers[1].members[1]: vehicle 1 already follows layer 'a'" in error_of(tmp_mission, text)
+    # leading a chain from another layer is allowed: the head seeks no one there
+    m = load_mission(tmp_mission(BASE.replace("members: [1, 2, 3]}", "members: [1, 2]}")
+                                 + "    - {name: b, law: chain_distance, members: [1, 3], separation_m: 20}\n"))
+    assert m.layers[1].order == "listed"  # a subgroup keeps its leader at its head
+
+
+def test_bad_yaml_and_missing_file(tmp_mission, tmp_path):
+    msg = error_of(tmp_mission, "name: [unclosed\n")
+    assert "m.yaml: line" in msg and "not valid YAML" in msg
+    with pytest.raises(MissionError, match="cannot read the file"):
+        load_mission(tmp_path / "nope.yaml")
+
+
+def test_every_shipped_mission_is_valid():
+    from pathlib import Path
+    files = sorted((Path(__file__).parent.parent / "missions").rglob("*.yaml"))
+    assert len(files) >= 11
+    for f in files:
+        load_mission(f)
