@@ -288,6 +288,12 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
 
     vehicles = _vehicles(root, orbit_rate, spawn is not None)
     target = _target(root.child("target"), duration)
+    slowest = min(vehicles, key=lambda v: v.airspeed_mps)
+    for i, seg in enumerate(target.segments):
+        if seg.speed_mps >= slowest.airspeed_mps:
+            raise MissionError(source, f"target.motion[{i}].speed_mps",
+                               f"{seg.speed_mps:g} m/s: the target must be slower than every vehicle "
+                               f"(vehicle {slowest.id} flies {slowest.airspeed_mps:g} m/s; the laws assume V >> Vt)")
     gains_node = root.child("gains", {})
     gains = Gains(gains_node.number("k1", 1.0, lo=0, lo_open=True),
                   gains_node.number("k2", 5.0, lo=0, lo_open=True))

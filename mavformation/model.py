@@ -26,6 +26,14 @@ def yaw_rate_for_bank_rps(airspeed_mps, bank_rad) -> np.ndarray:
     return G_MPS2 * np.tan(bank_rad) / np.asarray(airspeed_mps)
 
 
+def _sinc(h):
+    """sin(h) / h, 1 at h = 0 (np.sinc is normalised and slower)."""
+    h = np.asarray(h, dtype=float)
+    small = np.abs(h) < 1e-4
+    safe = np.where(small, 1.0, h)
+    return np.where(small, 1.0 - h * h / 6.0, np.sin(safe) / safe)
+
+
 def advance(x_m, y_m, heading_rad, airspeed_mps, yaw_rate_rps, dt_s,
             wind_east_mps: float = 0.0, wind_north_mps: float = 0.0):
     """Move every vehicle along its arc for ``dt_s`` at constant yaw rate.
@@ -35,8 +43,8 @@ def advance(x_m, y_m, heading_rad, airspeed_mps, yaw_rate_rps, dt_s,
     Returns new (x_m, y_m, heading_rad), heading wrapped to [-pi, pi).
     """
     half = 0.5 * np.asarray(yaw_rate_rps) * dt_s
-    mid = np.asarray(heading_rad) + half
-    chord = np.asarray(airspeed_mps) * dt_s * np.sinc(half / np.pi)
+    mid = heading_rad + half
+    chord = airspeed_mps * dt_s * _sinc(half)
     new_heading = (mid + half + np.pi) % (2.0 * np.pi) - np.pi
     return (x_m + chord * np.sin(mid) + wind_east_mps * dt_s,
             y_m + chord * np.cos(mid) + wind_north_mps * dt_s,

@@ -42,6 +42,7 @@ class LinkFamily:
     gain: np.ndarray
     setpoint: np.ndarray
     cv: np.ndarray
+    virtual_scale: np.ndarray | None  # eq. (11) rho_i / rho_j where virtual, else 1; None: no virtual link
 
 
 @dataclass(frozen=True)
@@ -230,10 +231,11 @@ def make_plan(mission: Mission, x_m: np.ndarray, y_m: np.ndarray,
     for kind, r in rows.items():
         if r:
             cols = list(zip(*r))
-            families.append(LinkFamily(kind, np.array(cols[0], dtype=np.intp),
-                                       np.array(cols[1], dtype=np.intp), np.array(cols[2], dtype=bool),
-                                       np.array(cols[3], float), np.array(cols[4], float),
-                                       np.array(cols[5], float)))
+            seeker, sought = np.array(cols[0], dtype=np.intp), np.array(cols[1], dtype=np.intp)
+            virtual = np.array(cols[2], dtype=bool)
+            scale = np.where(virtual, orbit[seeker] / orbit[sought], 1.0) if virtual.any() else None
+            families.append(LinkFamily(kind, seeker, sought, virtual, np.array(cols[3], float),
+                                       np.array(cols[4], float), np.array(cols[5], float), scale))
     return Plan(ids, orbit, airspeed, max_yaw_rate_rps(airspeed, roll),
                 mission.gains.k1, mission.gains.k2, tuple(families), tuple(links),
                 np.array([index[l.seeker_id] for l in links], dtype=np.intp),

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .laws.geometry import TWO_PI, compass_bearing_rad, wrap_pi
+from .laws.geometry import TWO_PI, wrap_pi
 from .mission import Mission
 from .plan import Plan
 from .step import DENSE_PAIRS_MAX, YawRates
@@ -27,12 +27,31 @@ def min_separation_m(x_m: np.ndarray, y_m: np.ndarray) -> float:
     if n < 2:
         return float("inf")
     if n <= DENSE_PAIRS_MAX:
-        d2 = (x_m[:, None] - x_m[None, :]) ** 2 + (y_m[:, None] - y_m[None, :]) ** 2
-        np.fill_diagonal(d2, np.inf)
-        return float(np.sqrt(d2.min()))
+        i, j = _pairs(n)
+        return float(np.sqrt(((x_m[i] - x_m[j]) ** 2 + (y_m[i] - y_m[j]) ** 2).min()))
     from scipy.spatial import cKDTree
     dist, _ = cKDTree(np.column_stack((x_m, y_m))).query(np.column_stack((x_m, y_m)), k=2)
     return float(dist[:, 1].min())
+
+
+_PAIRS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    if n not in _PAIRS:
+        _PAIRS[n] = np.triu_indices(n, 1)
+    return _PAIRS[n]
+
+
+def _min_separation_rows(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+    """Closest distance between any two vehicles, for each row (tick) of (ticks, n) arrays."""
+    ticks, n = x_m.shape
+    if n < 2:
+        return np.full(ticks, np.inf)
+    if n <= DENSE_PAIRS_MAX:
+        i, j = _pairs(n)
+        return np.sqrt(((x_m[:, i] - x_m[:, j]) ** 2 + (y_m[:, i] - y_m[:, j]) ** 2).min(axis=1))
+    return np.array([min_separation_m(x_m[r], y_m[r]) for r in range(ticks)])
 
 
 @dataclass
@@ -55,7 +74,14 @@ class History:
 
 
 class Recorder:
-    def __init__(self, mission: Mission, plan: Plan, record_every: int = 1):
+    """Judges a run tick by tick, in blocks.
+
+    ``observe`` only copies a tick into a block buffer; every ``block`` ticks the
+    metrics are computed for the whole block at once, vectorised over time, so
+    the per-tick cost stays a few array copies whatever is measured.
+    """
+
+    def __init__(self, mission: Mission, plan: Plan, record_every: int = 1, block: int = 256):
         self.mission, self.plan = mission, plan
         self.window_start_s = mission.duration_s - mission.window_s
         self.record_every = max(1, record_every)
@@ -63,83 +89,123 @@ class Recorder:
         self.history = History()
         tol = mission.tolerances
         self._tol_range, self._tol_angle, self._tol_dist = tol.range_m, np.radians(tol.angle_deg), tol.distance_m
-        self.engaged_at_s: float | None = None
-        self.set_plan(plan)
+        n = plan.n
+        # keep a block of pairwise distances within ~4 M floats for the dense closest-pair search
+        self._block = max(8, min(block, 4_000_000 // max(n * (n - 1) // 2, 1)))
+        self._t = np.zeros(self._block)
+        self._x, self._y, self._psi = (np.zeros((self._block, n)) for _ in range(3))
+        self._tx, self._ty = np.zeros(self._block), np.zeros(self._block)
+        self._sat = np.zeros((self._block, n), dtype=bool)
+        self._fill = 0
         self._win_range: list[np.ndarray] = []
         self._win_angle: list[np.ndarray] = []
         self._win_dist: list[np.ndarray] = []
-        # balanced layers: members' bearings relative to the layer's first member
-        self._win_rel: list[list[np.ndarray]] = [[] for _ in plan.balanced]
+        self._win_rel: list[list[np.ndarray]] = []
         self._min_sep = float("inf")
         self._min_sep_t = 0.0
         self._last_bad_t: float | None = None
         self._ever_ok = False
-        self._saturated = np.zeros(plan.n)
-        self._last = None
+        self._last_ok = False
+        self._saturated = np.zeros(n)
+        self.engaged_at_s: float | None = None
+        self._configure(plan)
+
+    def _configure(self, plan: Plan) -> None:
+        self.plan = plan
+        checks = [l.check for l in plan.links]
+        self._angle_idx = np.array([k for k, c in enumerate(checks) if c == "angle"], dtype=np.intp)
+        self._dist_idx = np.array([k for k, c in enumerate(checks) if c == "distance"], dtype=np.intp)
+        self._intended_angle = np.radians([plan.links[k].intended_angle_deg for k in self._angle_idx])
+        self._intended_dist = np.array([plan.links[k].intended_distance_m for k in self._dist_idx])
+        self._win_rel = [[] for _ in plan.balanced]
 
     def set_plan(self, plan: Plan, engaged_at_s: float | None = None) -> None:
-        """Judge links as ``plan`` orders them (it changes when the formation engages)."""
-        self.plan = plan
+        """Judge links as ``plan`` orders them from now on (it changes when the formation engages)."""
+        self._flush()
         self.engaged_at_s = engaged_at_s
-        checks = [l.check for l in plan.links]
-        self._angle_links = np.array([c == "angle" for c in checks], dtype=bool)
-        self._dist_links = np.array([c == "distance" for c in checks], dtype=bool)
-        self._intended_angle = np.radians([l.intended_angle_deg or 0.0 for l in plan.links])
-        self._intended_dist = np.array([l.intended_distance_m or 0.0 for l in plan.links])
+        self._win_angle, self._win_dist = [], []
+        self._configure(plan)
 
     def observe(self, t_s: float, x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray,
                 target_x_m: float, target_y_m: float, rates: YawRates,
                 saturated: np.ndarray) -> None:
-        plan = self.plan
-        rng = np.hypot(x_m - target_x_m, y_m - target_y_m)
-        range_err = np.abs(rng - plan.orbit_m)
-        bearing = compass_bearing_rad(target_x_m, target_y_m, x_m, y_m)
-        i, j = plan.link_seeker, plan.link_sought
-        angle = (bearing[j] - bearing[i]) % TWO_PI
-        dist = np.hypot(x_m[j] - x_m[i], y_m[j] - y_m[i])
-        sep = min_separation_m(x_m, y_m)
-        if sep < self._min_sep:
-            self._min_sep, self._min_sep_t = sep, t_s
-        self._saturated += saturated
-
-        ok = bool(range_err.max() <= self._tol_range) and (self.engaged_at_s is not None or not plan.links)
-        if ok and self._angle_links.any():
-            ok = bool(np.all(np.abs(wrap_pi(angle - self._intended_angle))[self._angle_links] <= self._tol_angle))
-        if ok and self._dist_links.any():
-            ok = bool(np.all(np.abs(dist - self._intended_dist)[self._dist_links] <= self._tol_dist))
-        if ok:
-            for chk in plan.balanced:
-                if balanced_gap_error_rad(bearing[chk.members]) > self._tol_angle:
-                    ok = False
-                    break
-        if not ok:
-            self._last_bad_t = t_s
-        self._ever_ok |= ok
-        self._last_ok = ok
-
-        if t_s >= self.window_start_s - 1e-9:
-            self._win_range.append(range_err)
-            self._win_angle.append(angle)
-            self._win_dist.append(dist)
-            for k, chk in enumerate(plan.balanced):
-                self._win_rel[k].append((bearing[chk.members] - bearing[chk.members[0]]) % TWO_PI)
-        if self.ticks % self.record_every == 0:
-            h = self.history
-            h.t_s.append(t_s)
-            h.x_m.append(x_m.copy())
-            h.y_m.append(y_m.copy())
-            h.target_x_m.append(target_x_m)
-            h.target_y_m.append(target_y_m)
-            h.range_m.append(rng)
-            h.link_angle_deg.append(np.degrees(angle))
-            h.link_distance_m.append(dist)
-            h.formation_rps.append(rates.formation_rps.copy())
-            h.avoidance_rps.append(rates.avoidance_rps.copy())
-            h.min_separation_m.append(sep)
+        """One tick: positions, the target position they are judged against, yaw rates."""
+        k = self._fill
+        self._t[k] = t_s
+        self._x[k], self._y[k], self._psi[k] = x_m, y_m, heading_rad
+        self._tx[k], self._ty[k] = target_x_m, target_y_m
+        self._sat[k] = saturated
+        if self.ticks % self.record_every == 0:  # history rows: a few per second
+            self.history.formation_rps.append(rates.formation_rps.copy())
+            self.history.avoidance_rps.append(rates.avoidance_rps.copy())
         self.ticks += 1
-        self._last = (t_s, x_m.copy(), y_m.copy(), heading_rad.copy(), target_x_m, target_y_m, rng, bearing)
+        self._fill += 1
+        if self._fill == self._block:
+            self._flush()
+
+    def _flush(self) -> None:
+        """Metrics of the buffered ticks, all at once."""
+        m = self._fill
+        if m == 0:
+            return
+        plan = self.plan
+        t, x, y = self._t[:m], self._x[:m], self._y[:m]
+        dx, dy = x - self._tx[:m, None], y - self._ty[:m, None]
+        rng = np.hypot(dx, dy)
+        range_err = np.abs(rng - plan.orbit_m)
+        bearing = np.arctan2(dx, dy)
+        i, j = plan.link_seeker, plan.link_sought
+        angle = (bearing[:, j] - bearing[:, i]) % TWO_PI
+        dist = np.hypot(x[:, j] - x[:, i], y[:, j] - y[:, i])
+        sep = _min_separation_rows(x, y)
+        k = int(np.argmin(sep))
+        if sep[k] < self._min_sep:
+            self._min_sep, self._min_sep_t = float(sep[k]), float(t[k])
+        self._saturated += self._sat[:m].sum(axis=0)
+
+        ok = range_err.max(axis=1) <= self._tol_range
+        if plan.links and self.engaged_at_s is None:
+            ok[:] = False  # a formation not yet engaged is not settled
+        if len(self._angle_idx):
+            ok &= np.abs(wrap_pi(angle[:, self._angle_idx] - self._intended_angle)).max(axis=1) <= self._tol_angle
+        if len(self._dist_idx):
+            ok &= np.abs(dist[:, self._dist_idx] - self._intended_dist).max(axis=1) <= self._tol_dist
+        for chk in plan.balanced:
+            b = np.sort(bearing[:, chk.members] % TWO_PI, axis=1)
+            gaps = np.diff(np.concatenate((b, b[:, :1] + TWO_PI), axis=1), axis=1)
+            ok &= np.abs(gaps - TWO_PI / len(chk.members)).max(axis=1) <= self._tol_angle
+        bad = np.nonzero(~ok)[0]
+        if len(bad):
+            self._last_bad_t = float(t[bad[-1]])
+        self._ever_ok |= bool(ok.any())
+        self._last_ok = bool(ok[-1])
+
+        win = t >= self.window_start_s - 1e-9
+        if win.any():
+            self._win_range.append(range_err[win])
+            self._win_angle.append(angle[win])
+            self._win_dist.append(dist[win])
+            for c, chk in enumerate(plan.balanced):
+                rel = (bearing[win][:, chk.members] - bearing[win][:, chk.members[:1]]) % TWO_PI
+                self._win_rel[c].append(rel)
+        first = self.ticks - m  # tick number of the block's first row
+        rows = np.nonzero((np.arange(first, first + m) % self.record_every) == 0)[0]
+        h = self.history
+        h.t_s.extend(t[rows].tolist())
+        h.x_m.extend(x[rows].copy())
+        h.y_m.extend(y[rows].copy())
+        h.target_x_m.extend(self._tx[rows].tolist())
+        h.target_y_m.extend(self._ty[rows].tolist())
+        h.range_m.extend(rng[rows])
+        h.link_angle_deg.extend(np.degrees(angle[rows]))
+        h.link_distance_m.extend(dist[rows])
+        h.min_separation_m.extend(sep[rows].tolist())
+        self._final = (float(t[-1]), x[-1].copy(), y[-1].copy(), self._psi[m - 1].copy(),
+                       float(self._tx[m - 1]), float(self._ty[m - 1]), rng[-1].copy(), bearing[-1].copy())
+        self._fill = 0
 
     def settle_time_s(self) -> float | None:
+        self._flush()
         if not self._ever_ok or not self._last_ok:
             return None
         if self._last_bad_t is None:
@@ -147,13 +213,14 @@ class Recorder:
         return self._last_bad_t + self.mission.step_s
 
     def report(self, mode: str, extra: dict | None = None) -> dict:
+        self._flush()
         m, plan = self.mission, self.plan
-        if self._last is None:
+        if self.ticks == 0:
             raise RuntimeError("no tick was observed")
-        t_s, x, y, psi, tx, ty, rng, bearing = self._last
-        win_range = np.array(self._win_range) if self._win_range else np.zeros((1, plan.n))
-        win_angle = np.array(self._win_angle) if self._win_angle else np.zeros((1, len(plan.links)))
-        win_dist = np.array(self._win_dist) if self._win_dist else np.zeros((1, len(plan.links)))
+        t_s, x, y, psi, tx, ty, rng, bearing = self._final
+        win_range = np.concatenate(self._win_range) if self._win_range else np.zeros((1, plan.n))
+        win_angle = np.concatenate(self._win_angle) if self._win_angle else np.zeros((1, len(plan.links)))
+        win_dist = np.concatenate(self._win_dist) if self._win_dist else np.zeros((1, len(plan.links)))
         links = []
         for k, link in enumerate(plan.links):
             links.append({
@@ -166,7 +233,7 @@ class Recorder:
             })
         layers = []
         for k, chk in enumerate(plan.balanced):
-            rel = np.array(self._win_rel[k]) if self._win_rel[k] else np.zeros((1, len(chk.members)))
+            rel = np.concatenate(self._win_rel[k]) if self._win_rel[k] else np.zeros((1, len(chk.members)))
             mean_rel = np.angle(np.mean(np.exp(1j * rel), axis=0)) % TWO_PI  # the mean shape
             order = np.argsort(mean_rel)
             gaps = np.diff(np.append(mean_rel[order], TWO_PI))

@@ -1,6 +1,7 @@
 """Offline simulation: the kinematic model, the shared control step, noisy target reports."""
 from __future__ import annotations
 
+import math
 import sys
 from dataclasses import dataclass
 
@@ -60,17 +61,19 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
     dt = mission.step_s
     steps = int(round(mission.duration_s / dt))
     times = np.arange(steps) * dt
-    tx, ty, tvx, tvy = target_truth(mission.target, times)
+    tx, ty, tvx, tvy = (a.tolist() for a in target_truth(mission.target, times))  # floats: cheaper per tick
+    times = times.tolist()
     meas = mission.target.measurement
     noise_rng = np.random.default_rng(seed)
     every = max(1, int(round(1.0 / (meas.rate_hz * dt))))
     noise = noise_rng.normal(0.0, meas.noise_m, size=(steps, 2)) if meas.noise_m > 0 else np.zeros((steps, 2))
     reported = (np.arange(steps) % every == 0) & (noise_rng.random(steps) >= meas.dropout)
-    reported[0] = True  # the formation engages on the first report
+    reported[0] = True  # the controller needs a first report before it can steer
+    noise_x, noise_y, reported = noise[:, 0].tolist(), noise[:, 1].tolist(), reported.tolist()
 
     estimator = TargetEstimator(mission.target.accel_noise_mps2, meas.noise_m)
-    x, y, psi = initial_poses(mission, float(tx[0]), float(ty[0]))
-    plan = make_plan(mission, x, y, float(tx[0]), float(ty[0]))
+    x, y, psi = initial_poses(mission, tx[0], ty[0])
+    plan = make_plan(mission, x, y, tx[0], ty[0])
     recorder = Recorder(mission, plan, record_every=int(round(record_dt_s / dt)))
     engagement = Engagement(mission)
     active = engagement.before(plan)
@@ -82,17 +85,17 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
     for k in range(steps):
         t = times[k]
         if reported[k]:
-            estimator.report(t, tx[k] + noise[k, 0], ty[k] + noise[k, 1])
+            estimator.report(t, tx[k] + noise_x[k], ty[k] + noise_y[k])
         est = estimator.estimate(t)
         if not engagement.engaged and engagement.ready(x, y, est, plan):
             active = plan = make_plan(mission, x, y, est.x_m, est.y_m)
             engagement.engaged_at_s = t
             recorder.set_plan(plan, t)
-        est_pos_err.append(np.hypot(est.x_m - tx[k], est.y_m - ty[k]))
-        est_vel_err.append(np.hypot(est.vx_mps - tvx[k], est.vy_mps - tvy[k]))
+        est_pos_err.append(math.hypot(est.x_m - tx[k], est.y_m - ty[k]))
+        est_vel_err.append(math.hypot(est.vx_mps - tvx[k], est.vy_mps - tvy[k]))
         rates = step(active, Snapshot(x, y, psi, est))
-        command = np.clip(rates.total_rps, -max_rate, max_rate)
-        recorder.observe(t, x, y, psi, tx[k], ty[k], rates, np.abs(rates.total_rps) > max_rate)
+        command = np.minimum(np.maximum(rates.total_rps, -max_rate), max_rate)
+        recorder.observe(t, x, y, psi, tx[k], ty[k], rates, command != rates.total_rps)
         x, y, psi = advance(x, y, psi, airspeed, command, dt)
         if bar is not None and k % 500 == 0:
             bar.update(min(500, steps - k))

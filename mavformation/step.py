@@ -6,6 +6,7 @@ so the simulator and the controller agree by construction.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -13,8 +14,7 @@ import numpy as np
 from .laws.avoidance import avoidance_yaw_rate_rps, orbit_avoidance_yaw_rate_rps
 from .laws.formation import (cosine_coupling_rps, distance_coupling_rps,
                              phase_coupling_rps, sum_per_agent)
-from .laws.geometry import (TWO_PI, compass_bearing_rad, eta_rad,
-                            relative_bearing_rad, target_speed_heading)
+from .laws.geometry import TWO_PI, eta_rad, relative_bearing_rad
 from .laws.tracking import tracking_yaw_rate_rps
 from .plan import COSINE, DISTANCE, Plan
 
@@ -71,9 +71,10 @@ def step(plan: Plan, snap: Snapshot) -> YawRates:
     """Yaw-rate components for every agent from one snapshot."""
     x, y, psi, tgt = snap.x_m, snap.y_m, snap.heading_rad, snap.target
     n = plan.n
-    range_m = np.maximum(np.hypot(x - tgt.x_m, y - tgt.y_m), 1e-6)
-    bearing = compass_bearing_rad(tgt.x_m, tgt.y_m, x, y)
-    vt, psi_t = target_speed_heading(tgt.vx_mps, tgt.vy_mps)
+    dx, dy = x - tgt.x_m, y - tgt.y_m
+    range_m = np.maximum(np.hypot(dx, dy), 1e-6)
+    bearing = np.arctan2(dx, dy)  # compass bearing from the target
+    vt, psi_t = math.hypot(tgt.vx_mps, tgt.vy_mps), math.atan2(tgt.vx_mps, tgt.vy_mps)  # eq. (3)
     u_t = tracking_yaw_rate_rps(range_m, eta_rad(psi, bearing), psi, plan.airspeed_mps,
                                 plan.orbit_m, vt, psi_t, plan.k1, plan.k2)
 
@@ -82,10 +83,9 @@ def step(plan: Plan, snap: Snapshot) -> YawRates:
         i, j = fam.seeker, fam.sought
         if fam.kind == COSINE or fam.kind == DISTANCE:
             xj, yj = x[j], y[j]
-            if fam.virtual.any():  # eq. (11): j projected onto i's orbit
-                scale = np.where(fam.virtual, plan.orbit_m[i] / plan.orbit_m[j], 1.0)
-                xj = tgt.x_m + scale * (xj - tgt.x_m)
-                yj = tgt.y_m + scale * (yj - tgt.y_m)
+            if fam.virtual_scale is not None:  # eq. (11): j projected onto i's orbit
+                xj = tgt.x_m + fam.virtual_scale * (xj - tgt.x_m)
+                yj = tgt.y_m + fam.virtual_scale * (yj - tgt.y_m)
             beta = relative_bearing_rad(x[i], y[i], psi[i], xj, yj)
             if fam.kind == COSINE:
                 terms = cosine_coupling_rps(beta, fam.setpoint, fam.gain)

@@ -8,7 +8,7 @@ TWO_PI = 2.0 * np.pi
 
 def wrap_pi(angle_rad: np.ndarray | float) -> np.ndarray:
     """Wrap angles to [-pi, pi)."""
-    return (np.asarray(angle_rad) + np.pi) % TWO_PI - np.pi
+    return (angle_rad + np.pi) % TWO_PI - np.pi
 
 
 def compass_bearing_rad(from_x_m, from_y_m, to_x_m, to_y_m) -> np.ndarray:

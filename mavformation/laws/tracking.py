@@ -9,16 +9,13 @@ from .geometry import wrap_pi
 def zeta(airspeed_mps, target_speed_mps, target_heading_rad, heading_rad):
     """Eq. (2): zeta1, zeta2 such that range rate = zeta1 sin(eta + zeta2).
 
-    zeta2 uses plain atan (not atan2), as printed; rho_s < 0 whenever V > Vt.
+    zeta2 uses plain atan (not atan2), as printed. Needs V > Vt (the paper's
+    V >> Vt, checked when a mission is read), so that rho_s < 0 and zeta1 < 0.
     """
-    dpsi = np.asarray(target_heading_rad) - heading_rad
-    rho_s = -np.asarray(airspeed_mps) + target_speed_mps * np.cos(dpsi)
+    dpsi = target_heading_rad - np.asarray(heading_rad)
+    rho_s = target_speed_mps * np.cos(dpsi) - airspeed_mps
     rho_c = target_speed_mps * np.sin(dpsi)
-    zeta1 = np.sign(rho_s) * np.hypot(rho_s, rho_c)
-    # rho_s is never 0 while the UAV outruns the target; guard the division anyway.
-    safe_s = np.where(rho_s == 0.0, -1e-12, rho_s)
-    zeta2 = np.arctan(rho_c / safe_s)
-    return zeta1, zeta2
+    return np.sign(rho_s) * np.hypot(rho_s, rho_c), np.arctan(rho_c / rho_s)
 
 
 def tracking_yaw_rate_rps(range_m, eta, heading_rad, airspeed_mps, orbit_m,
@@ -31,9 +28,8 @@ def tracking_yaw_rate_rps(range_m, eta, heading_rad, airspeed_mps, orbit_m,
     into flying straight at (or away from) the orbit.
     """
     zeta1, zeta2 = zeta(airspeed_mps, target_speed_mps, target_heading_rad, heading_rad)
-    safe_z1 = np.where(zeta1 == 0.0, -1e-12, zeta1)
-    arg = np.clip(-k1 * (np.asarray(range_m) - orbit_m) / safe_z1, -1.0, 1.0)
+    arg = np.minimum(np.maximum(k1 * (range_m - orbit_m) / -zeta1, -1.0), 1.0)
     eta_d = np.arcsin(arg) - zeta2
-    rel = np.asarray(target_heading_rad) - (np.asarray(heading_rad) - eta)
+    rel = (target_heading_rad - heading_rad) + eta
     feedforward = (airspeed_mps * np.cos(eta) - target_speed_mps * np.cos(rel)) / range_m
     return feedforward - k2 * wrap_pi(eta - eta_d)
