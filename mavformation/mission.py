@@ -319,7 +319,7 @@ def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool) -> tuple[V
     out: list[Vehicle] = []
     for path, item in root.items("vehicles"):
         node = _Node(root.source, path, item)
-        vid = node.integer("id", lo=1, hi=255)
+        vid = node.integer("id", lo=1, hi=1_000_000)  # MAVLink flights need 1..250 (checked there)
         if any(v.id == vid for v in out):
             raise node.error("id", f"{vid} is used by another vehicle; ids must be unique")
         orbit = node.number("orbit_m", lo=0, lo_open=True)

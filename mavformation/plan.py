@@ -16,6 +16,7 @@ vehicles, not the file.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import lru_cache
 
 import numpy as np
 
@@ -46,6 +47,17 @@ class LinkFamily:
 
 
 @dataclass(frozen=True)
+class AllToAllGroup:
+    """An all-to-all layer (13), evaluated densely rather than as n (n - 1) links."""
+    members: np.ndarray
+    kappa: float
+    virtual: bool
+
+
+REPORTED_ALL_TO_ALL_MAX = 16  # larger all-to-all layers report their shape, not every pair
+
+
+@dataclass(frozen=True)
 class Link:
     """One formation link for reports and checks (ids, not indices)."""
     layer: str
@@ -73,6 +85,7 @@ class Plan:
     k1: float
     k2: float
     families: tuple[LinkFamily, ...]
+    all_to_all: tuple[AllToAllGroup, ...]
     links: tuple[Link, ...]
     link_seeker: np.ndarray
     link_sought: np.ndarray
@@ -102,7 +115,7 @@ class Engagement:
 
     def before(self, plan: Plan) -> Plan:
         """The plan to fly until engagement: no formation links."""
-        return replace(plan, families=()) if not self.engaged else plan
+        return replace(plan, families=(), all_to_all=()) if not self.engaged else plan
 
     def ready(self, x_m: np.ndarray, y_m: np.ndarray, target, plan: Plan) -> bool:
         rng = np.hypot(x_m - target.x_m, y_m - target.y_m)
@@ -131,6 +144,7 @@ def resolve_order(layer: Layer, bearing_by_id: dict[int, float], head_is_leader:
     return tuple(ring[start:] + ring[:start])
 
 
+@lru_cache(maxsize=4096)
 def intended_angle_for_beta0(beta0_rad: float, seeker_orbit_m: float, sought_orbit_m: float) -> float:
     """Separation angle at the target where a tangent-flying seeker sees |beta| = beta0.
 
@@ -139,20 +153,25 @@ def intended_angle_for_beta0(beta0_rad: float, seeker_orbit_m: float, sought_orb
     radial line and its mirror through the target when beta0 = pi/2); the
     intended one is the smaller.
     """
+    if seeker_orbit_m == sought_orbit_m:
+        return 2.0 * beta0_rad  # one orbit: the tangent-chord angle, eq. (9)
     phi = np.linspace(0.0, TWO_PI, 7201)
     dx = sought_orbit_m * np.sin(phi)
     dy = sought_orbit_m * np.cos(phi) - seeker_orbit_m
-    f = np.cos(np.arctan2(dy, dx)) - np.cos(beta0_rad)
-    f = np.where(np.hypot(dx, dy) < 1e-9, np.nan, f)
-    for k in range(len(phi) - 1):
-        a, b = f[k], f[k + 1]
-        if np.isnan(a) or np.isnan(b):
-            continue
-        if a == 0.0:
-            return float(phi[k])
-        if a * b < 0:
-            return float(phi[k] + (phi[k + 1] - phi[k]) * a / (a - b))
-    raise ValueError(f"no separation angle gives beta0 = {np.degrees(beta0_rad):.1f} deg")
+    with np.errstate(invalid="ignore"):
+        f = np.where(np.hypot(dx, dy) < 1e-9, np.nan, np.cos(np.arctan2(dy, dx)) - np.cos(beta0_rad))
+    a, b = f[:-1], f[1:]
+    exact = np.nonzero(a == 0.0)[0]
+    crossing = np.nonzero(a * b < 0)[0]  # NaN compares false: the singular point is skipped
+    candidates = []
+    if len(exact):
+        candidates.append(float(phi[exact[0]]))
+    if len(crossing):
+        k = crossing[0]
+        candidates.append(float(phi[k] + (phi[k + 1] - phi[k]) * a[k] / (a[k] - b[k])))
+    if not candidates:
+        raise ValueError(f"no separation angle gives beta0 = {np.degrees(beta0_rad):.1f} deg")
+    return min(candidates)
 
 
 def _chord_m(angle_rad: float, r1: float, r2: float) -> float:
@@ -173,6 +192,7 @@ def make_plan(mission: Mission, x_m: np.ndarray, y_m: np.ndarray,
     rows: dict[str, list[tuple]] = {COSINE: [], DISTANCE: [], PHASE: []}
     links: list[Link] = []
     balanced: list[BalancedCheck] = []
+    groups: list[AllToAllGroup] = []
     orders: dict[str, tuple[int, ...]] = {}
     for li, layer in enumerate(mission.layers):
         head_is_leader = any(layer.members[0] in other.members
@@ -184,7 +204,15 @@ def make_plan(mission: Mission, x_m: np.ndarray, y_m: np.ndarray,
             balanced.append(BalancedCheck(layer.name, np.array([index[m] for m in members])))
         pairs: list[tuple[int, int, float | None]] = []  # (seeker, sought, cos_beta0)
         if layer.law == "all_to_all":
-            pairs = [(a, b, 0.0) for a in members for b in members if a != b]
+            idx = np.array([index[m] for m in members])
+            groups.append(AllToAllGroup(idx, layer.kappa,
+                                        bool(layer.virtual_agents and np.ptp(orbit[idx]) > 0)))
+            if n <= REPORTED_ALL_TO_ALL_MAX:  # pairs for the report only
+                for a in members:
+                    for b in members:
+                        if a != b:
+                            links.append(Link(layer.name, layer.law, a, b, "none", None, None))
+            continue
         elif layer.law == "ring":
             for k, m in enumerate(members):
                 pairs += [(m, members[k - 1], 0.0), (m, members[(k + 1) % n], 0.0)]
@@ -198,9 +226,7 @@ def make_plan(mission: Mission, x_m: np.ndarray, y_m: np.ndarray,
             r_seen = ri if virtual else rj  # the orbit of what the seeker steers on
             gain = layer.kappa
             check, angle, dist = "angle", None, None
-            if layer.law == "all_to_all":
-                check = "none"
-            elif layer.law in ("ring", "cyclic"):
+            if layer.law in ("ring", "cyclic"):
                 ahead = members.index(sought) == (members.index(seeker) - 1) % n
                 angle = TWO_PI / n if ahead else TWO_PI - TWO_PI / n
             elif layer.law == "chain_distance":
@@ -237,7 +263,7 @@ def make_plan(mission: Mission, x_m: np.ndarray, y_m: np.ndarray,
             families.append(LinkFamily(kind, seeker, sought, virtual, np.array(cols[3], float),
                                        np.array(cols[4], float), np.array(cols[5], float), scale))
     return Plan(ids, orbit, airspeed, max_yaw_rate_rps(airspeed, roll),
-                mission.gains.k1, mission.gains.k2, tuple(families), tuple(links),
+                mission.gains.k1, mission.gains.k2, tuple(families), tuple(groups), tuple(links),
                 np.array([index[l.seeker_id] for l in links], dtype=np.intp),
                 np.array([index[l.sought_id] for l in links], dtype=np.intp),
                 tuple(balanced), mission.avoidance, orders)

@@ -69,8 +69,12 @@ def plot_run(history: History, plan: Plan, report: dict, path: str | Path) -> No
 
     a = ax[1, 1]
     for k in shown:
-        a.plot(t, h["link_angle_deg"][:, k], lw=0.8, label=names[k])
-    a.set(title="(e) separation angle at the target", xlabel="t (s)", ylabel="deg", ylim=(0, 360))
+        ref = plan.links[k].intended_angle_deg
+        values = h["link_angle_deg"][:, k]
+        if ref is not None:  # around its set-point, so a 0 deg line does not flip to 360
+            values = ref + (values - ref + 180.0) % 360.0 - 180.0
+        a.plot(t, values, lw=0.8, label=names[k])
+    a.set(title="(e) separation angle at the target", xlabel="t (s)", ylabel="deg")
 
     a = ax[1, 2]
     for k, vid in enumerate(ids):
@@ -80,6 +84,7 @@ def plot_run(history: History, plan: Plan, report: dict, path: str | Path) -> No
     a.set(title="(f) formation control u_c", xlabel="t (s)", ylabel="rad/s")
     fig.tight_layout()
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + ".tmp.png")
     fig.savefig(tmp, dpi=90)
     plt.close(fig)

@@ -340,6 +340,7 @@ def formation_problems(report: dict, mission: Mission) -> list[str]:
 def write_report(report: dict, path: str | Path) -> None:
     """Write atomically: a failed run never leaves half a report."""
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(report, indent=2) + "\n")
     tmp.replace(path)

@@ -77,6 +77,8 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
     recorder = Recorder(mission, plan, record_every=int(round(record_dt_s / dt)))
     engagement = Engagement(mission)
     active = engagement.before(plan)
+    if engagement.engaged:  # no formation layers: tracking alone, engaged from the start
+        recorder.set_plan(plan, 0.0)
     max_rate = plan.max_yaw_rate_rps
     airspeed = plan.airspeed_mps
     est_pos_err, est_vel_err = [], []

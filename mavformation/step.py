@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .laws.avoidance import avoidance_yaw_rate_rps, orbit_avoidance_yaw_rate_rps
-from .laws.formation import (cosine_coupling_rps, distance_coupling_rps,
+from .laws.formation import (all_to_all_rps, cosine_coupling_rps, distance_coupling_rps,
                              phase_coupling_rps, sum_per_agent)
 from .laws.geometry import TWO_PI, eta_rad, relative_bearing_rad
 from .laws.tracking import tracking_yaw_rate_rps
@@ -97,6 +97,11 @@ def step(plan: Plan, snap: Snapshot) -> YawRates:
         if snap.fresh is not None:
             terms = np.where(snap.fresh[j], terms, 0.0)
         u_c += sum_per_agent(i, terms, n)
+
+    for grp in plan.all_to_all:
+        m = grp.members
+        u_c[m] += all_to_all_rps(x[m], y[m], psi[m], plan.orbit_m[m], tgt.x_m, tgt.y_m, grp.kappa,
+                                 grp.virtual, None if snap.fresh is None else snap.fresh[m].astype(float))
 
     av = plan.avoidance
     if av.enabled:

@@ -183,3 +183,20 @@ def test_model_straight_and_wind():
 def test_coordinated_turn():
     assert math.degrees(bank_for_yaw_rate_rad(30.0, 2.0)) == pytest.approx(math.degrees(math.atan(60 / 9.80665)))
     assert max_yaw_rate_rps(20.0, math.radians(35)) == pytest.approx(9.80665 * math.tan(math.radians(35)) / 20)
+
+
+def test_dense_all_to_all_equals_sum_of_links():
+    from mavformation.laws.formation import all_to_all_rps
+    rng = np.random.default_rng(2)
+    n = 7
+    x, y, psi = rng.uniform(-30, 30, n), rng.uniform(-30, 30, n), rng.uniform(-3, 3, n)
+    orbit = rng.choice([15.0, 18.0], n)
+    for virtual in (False, True):
+        expected = np.zeros(n)
+        for i in range(n):
+            for j in range(n):
+                if i != j:
+                    xj, yj = (virtual_agent_xy(x[j], y[j], 1.0, 2.0, orbit[i], orbit[j]) if virtual else (x[j], y[j]))
+                    expected[i] += cosine_coupling_rps(relative_bearing_rad(x[i], y[i], psi[i], xj, yj), 0.0, 0.7)
+        got = all_to_all_rps(x, y, psi, orbit, 1.0, 2.0, 0.7, virtual, chunk=3)
+        assert np.allclose(got, expected)
