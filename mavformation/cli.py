@@ -5,7 +5,6 @@ import argparse
 import json
 import sys
 from dataclasses import replace
-from pathlib import Path
 
 from .mission import Mission, MissionError, load_mission
 

@@ -7,7 +7,7 @@ Every later layer works on :class:`Mission`, never on raw dicts. Every error is 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 

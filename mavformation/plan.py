@@ -20,8 +20,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .laws.formation import (beta0_from_distance_rad, cyclic_cos_beta0,
-                             separation_angle_from_distance_rad)
+from .laws.formation import (beta0_from_distance_rad, cyclic_cos_beta0)
 from .laws.geometry import TWO_PI, compass_bearing_rad
 from .mission import BALANCED_LAWS, Avoidance, Layer, Mission
 from .model import max_yaw_rate_rps

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .laws.geometry import TWO_PI, wrap_pi
+from .laws.geometry import TWO_PI, separation_angle_rad, wrap_pi
 from .mission import Mission
 from .plan import Plan
 from .step import DENSE_PAIRS_MAX, YawRates
@@ -155,7 +155,7 @@ class Recorder:
         range_err = np.abs(rng - plan.orbit_m)
         bearing = np.arctan2(dx, dy)
         i, j = plan.link_seeker, plan.link_sought
-        angle = (bearing[:, j] - bearing[:, i]) % TWO_PI
+        angle = separation_angle_rad(bearing[:, i], bearing[:, j])
         dist = np.hypot(x[:, j] - x[:, i], y[:, j] - y[:, i])
         sep = _min_separation_rows(x, y)
         k = int(np.argmin(sep))
@@ -272,13 +272,6 @@ class Recorder:
         if extra:
             report.update(extra)
         return report
-
-
-def balanced_gap_error_rad(bearing_rad: np.ndarray) -> float:
-    """Largest deviation of the gaps between angular neighbours from 2 pi / n."""
-    b = np.sort(bearing_rad % TWO_PI)
-    gaps = np.diff(np.append(b, b[0] + TWO_PI))
-    return float(np.abs(gaps - TWO_PI / len(b)).max())
 
 
 def circular_stats_deg(angle_rad: np.ndarray) -> dict:

@@ -6,7 +6,6 @@ so the simulator and the controller agree by construction.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,7 +13,7 @@ import numpy as np
 from .laws.avoidance import avoidance_yaw_rate_rps, orbit_avoidance_yaw_rate_rps
 from .laws.formation import (all_to_all_rps, cosine_coupling_rps, distance_coupling_rps,
                              phase_coupling_rps, sum_per_agent)
-from .laws.geometry import TWO_PI, eta_rad, relative_bearing_rad
+from .laws.geometry import eta_rad, relative_bearing_rad, separation_angle_rad, target_speed_heading
 from .laws.tracking import tracking_yaw_rate_rps
 from .plan import COSINE, DISTANCE, Plan
 
@@ -74,7 +73,7 @@ def step(plan: Plan, snap: Snapshot) -> YawRates:
     dx, dy = x - tgt.x_m, y - tgt.y_m
     range_m = np.maximum(np.hypot(dx, dy), 1e-6)
     bearing = np.arctan2(dx, dy)  # compass bearing from the target
-    vt, psi_t = math.hypot(tgt.vx_mps, tgt.vy_mps), math.atan2(tgt.vx_mps, tgt.vy_mps)  # eq. (3)
+    vt, psi_t = target_speed_heading(tgt.vx_mps, tgt.vy_mps)
     u_t = tracking_yaw_rate_rps(range_m, eta_rad(psi, bearing), psi, plan.airspeed_mps,
                                 plan.orbit_m, vt, psi_t, plan.k1, plan.k2)
 
@@ -93,7 +92,7 @@ def step(plan: Plan, snap: Snapshot) -> YawRates:
                 terms = distance_coupling_rps(beta, np.hypot(x[j] - x[i], y[j] - y[i]),
                                               fam.setpoint, fam.gain, fam.cv)
         else:
-            terms = phase_coupling_rps((bearing[j] - bearing[i]) % TWO_PI, fam.setpoint, fam.gain)
+            terms = phase_coupling_rps(separation_angle_rad(bearing[i], bearing[j]), fam.setpoint, fam.gain)
         if snap.fresh is not None:
             terms = np.where(snap.fresh[j], terms, 0.0)
         u_c += sum_per_agent(i, terms, n)

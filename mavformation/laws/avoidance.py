@@ -14,8 +14,7 @@ def avoidance_yaw_rate_rps(seeker_idx, beta_rad, distance_m, d_min_m: float,
     The caller passes only the pairs that are too close.
     """
     terms = gain * (d_min_m / np.maximum(distance_m, 1e-6)) * np.sin(beta_rad)
-    total = np.bincount(seeker_idx, weights=terms, minlength=n_agents)
-    return np.clip(total, -max_rps, max_rps)
+    return _saturated_sum(seeker_idx, terms, max_rps, n_agents)
 
 
 def orbit_avoidance_yaw_rate_rps(seeker_idx, beta_rad, distance_m, d_min_m: float,
@@ -30,5 +29,10 @@ def orbit_avoidance_yaw_rate_rps(seeker_idx, beta_rad, distance_m, d_min_m: floa
     sqrt(2) K_r (d_min/d) sin(beta - pi/4). Saturated like (18).
     """
     terms = gain * (d_min_m / np.maximum(distance_m, 1e-6)) * (np.sin(beta_rad) - np.cos(beta_rad))
+    return _saturated_sum(seeker_idx, terms, max_rps, n_agents)
+
+
+def _saturated_sum(seeker_idx, terms, max_rps: float, n_agents: int) -> np.ndarray:
+    """Sum each agent's pair terms, then saturate: |u_a| <= max_rps."""
     total = np.bincount(seeker_idx, weights=terms, minlength=n_agents)
     return np.clip(total, -max_rps, max_rps)

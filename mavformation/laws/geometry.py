@@ -1,6 +1,8 @@
 """Angles and positions shared by the laws: eqs. (1), (3), (11), (12)."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 TWO_PI = 2.0 * np.pi
@@ -25,9 +27,9 @@ def eta_rad(heading_rad, bearing_from_target_rad) -> np.ndarray:
     return wrap_pi(np.asarray(heading_rad) - bearing_from_target_rad - np.pi / 2)
 
 
-def target_speed_heading(vx_mps, vy_mps) -> tuple[np.ndarray, np.ndarray]:
-    """Eq. (3): target speed and compass heading from east/north velocity."""
-    return np.hypot(vx_mps, vy_mps), np.arctan2(vx_mps, vy_mps)
+def target_speed_heading(vx_mps: float, vy_mps: float) -> tuple[float, float]:
+    """Eq. (3): target speed and compass heading from east/north velocity (one target)."""
+    return math.hypot(vx_mps, vy_mps), math.atan2(vx_mps, vy_mps)
 
 
 def virtual_agent_xy(x_j_m, y_j_m, target_x_m, target_y_m, orbit_i_m, orbit_j_m):
@@ -51,4 +53,4 @@ def separation_angle_rad(bearing_from_rad, bearing_to_rad) -> np.ndarray:
 
     Agents orbit clockwise, so the angle is the compass-bearing increase, in [0, 2 pi).
     """
-    return (np.asarray(bearing_to_rad) - bearing_from_rad) % TWO_PI
+    return (bearing_to_rad - bearing_from_rad) % TWO_PI
