@@ -97,6 +97,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0 if ok == len(rows) or not args.strict else 1
 
 
+def cmd_sitl(args: argparse.Namespace) -> int:
+    from sitl_shim.__main__ import main as shim_main  # the shim is its own package
+    return shim_main([args.mission, *args.shim_args])
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mavformation", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -121,6 +126,10 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--strict", action="store_true", help="exit 1 unless every seed succeeds")
     w.add_argument("--quiet", action="store_true")
     w.set_defaults(func=cmd_sweep)
+    t = sub.add_parser("sitl", help="run the SITL shim for a mission's vehicles (see python -m sitl_shim -h)")
+    t.add_argument("mission")
+    t.add_argument("shim_args", nargs=argparse.REMAINDER, help="--speedup K, --base-port P, --key F, ...")
+    t.set_defaults(func=cmd_sitl)
     return p
 
 

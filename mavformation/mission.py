@@ -82,7 +82,16 @@ class Measurement:
 
 
 @dataclass(frozen=True)
+class Home:
+    """Where the local frame's origin is on Earth (x east, y north from here)."""
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+
+
+@dataclass(frozen=True)
 class Target:
+    sysid: int  # the MAVLink system that reports the target's position
     start_x_m: float
     start_y_m: float
     segments: tuple[Segment, ...]
@@ -144,6 +153,7 @@ class Mission:
     avoidance: Avoidance
     tolerances: Tolerances
     engage_within_m: float  # formation engages once every range error is this small
+    home: Home
 
     @property
     def vehicle_ids(self) -> tuple[int, ...]:
@@ -310,9 +320,15 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
                             tol.number("angle_deg", 5.0, lo=0, lo_open=True),
                             tol.number("distance_m", 1.0, lo=0, lo_open=True))
     tol.done()
+    # default home: ArduPilot SITL's (CMAC, Canberra)
+    hn = root.child("home", {"lat_deg": -35.363262, "lon_deg": 149.165237, "alt_m": 584.0})
+    home = Home(hn.number("lat_deg", lo=-89, hi=89), hn.number("lon_deg", lo=-180, hi=180), hn.number("alt_m", 0.0))
+    hn.done()
+    if target.sysid in {v.id for v in vehicles}:
+        raise MissionError(source, "target.sysid", f"{target.sysid} is also a vehicle id; MAVLink systems need their own ids")
     root.done()
     return Mission(name, source, duration, step, window, vehicles, spawn, target, gains,
-                   layers, avoidance, tolerances, engage_within)
+                   layers, avoidance, tolerances, engage_within, home)
 
 
 def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool) -> tuple[Vehicle, ...]:
@@ -379,8 +395,9 @@ def _target(node: _Node, duration: float) -> Target:
                               meas.number("dropout", 0.0, lo=0, hi=0.9))
     meas.done()
     accel = node.number("accel_noise_mps2", 0.5, lo=0, lo_open=True)
+    sysid = node.integer("sysid", 200, lo=1, hi=254)
     node.done()
-    return Target(x0, y0, tuple(segments), measurement, accel)
+    return Target(sysid, x0, y0, tuple(segments), measurement, accel)
 
 
 def _layers(node: _Node, vehicles: dict[int, Vehicle]) -> tuple[Layer, ...]:

@@ -8,7 +8,7 @@ from mavformation.target import target_truth
 
 
 def run(segments, noise_m=0.5, rate_hz=10.0, dropout=0.1, accel=0.5, seed=0, duration=60.0):
-    target = Target(0.0, 0.0, tuple(segments), Measurement(rate_hz, noise_m, dropout), accel)
+    target = Target(200, 0.0, 0.0, tuple(segments), Measurement(rate_hz, noise_m, dropout), accel)
     t = np.arange(0, duration, 1 / rate_hz)
     x, y, vx, vy = target_truth(target, t)
     rng = np.random.default_rng(seed)
@@ -24,7 +24,7 @@ def run(segments, noise_m=0.5, rate_hz=10.0, dropout=0.1, accel=0.5, seed=0, dur
 
 
 def test_truth_of_segments():
-    target = Target(0.0, 0.0, (Segment(10, 2.0, 90.0, 0.0), Segment(10, 2.0, None, 9.0)), Measurement(10, 0, 0), 0.5)
+    target = Target(200, 0.0, 0.0, (Segment(10, 2.0, 90.0, 0.0), Segment(10, 2.0, None, 9.0)), Measurement(10, 0, 0), 0.5)
     x, y, vx, vy = target_truth(target, np.array([10.0, 20.0, 25.0, 20.0 - 1e-9]))
     assert (x[0], y[0]) == (pytest.approx(20.0), pytest.approx(0.0))
     # 10 s at 9 deg/s: a quarter circle of radius 2 / rad(9) from heading east to south

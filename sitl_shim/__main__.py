@@ -1,0 +1,57 @@
+"""``python -m sitl_shim``: every vehicle of a mission, and its target, over MAVLink 2."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from mavformation.mission import MissionError, load_mission
+
+from .mavlink import load_key
+from .world import build_world, print_connections
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="sitl_shim", description=__doc__)
+    p.add_argument("mission", nargs="?", help="mission file: its vehicles, starts and target")
+    p.add_argument("--vehicles", type=int, default=0, help="without a mission: N planes around --home")
+    p.add_argument("--home", help="LAT,LON[,ALT] of the local origin (without a mission)")
+    p.add_argument("--base-port", type=int, default=14560,
+                   help="target on this UDP port, vehicle k on port+k (0: free ports, printed)")
+    p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second")
+    p.add_argument("--target-only", action="store_true", help="simulate only the target rover")
+    p.add_argument("--key", help="MAVLink 2 signing key file (64 hex digits or a passphrase)")
+    p.add_argument("--wind", default="0,0", help="steady wind EAST,NORTH in m/s")
+    p.add_argument("--seed", type=int, default=0, help="the target's noise and dropouts")
+    p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        mission = load_mission(args.mission) if args.mission else None
+        if mission is None and args.vehicles <= 0 and not args.target_only:
+            print("error: give a mission file, or --vehicles N", file=sys.stderr)
+            return 2
+        home = tuple(float(v) for v in args.home.split(",")) if args.home else None
+        if home is not None and len(home) == 2:
+            home = home + (0.0,)
+        wind = tuple(float(v) for v in args.wind.split(","))
+        if len(wind) != 2 or args.speedup <= 0:
+            raise ValueError("--wind takes EAST,NORTH and --speedup must be > 0")
+        key = load_key(args.key) if args.key else None
+        world = build_world(mission, args.vehicles, home, args.base_port, key, args.target_only, wind, args.seed)
+    except MissionError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except (OSError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print_connections(world)
+    world.run(args.speedup, args.duration)
+    print("sitl_shim: stopped", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,112 @@
+"""Flight model of every simulated aeroplane, vectorised, on mavformation.model.
+
+Lateral: the bank follows its command as a first-order lag (ROLL_TAU) with a
+roll-rate limit; the yaw rate is the coordinated turn's g tan(phi) / V; the
+horizontal step is the core's exact arc, plus a steady wind (ground speed then
+differs from airspeed).
+
+Longitudinal, two regimes, per vehicle:
+- held (LOITER, RTL, heading-path GUIDED, ...): as ArduPlane's TECS does, airspeed
+  and altitude go to their targets, first-order (SPEED_TAU, ALT_TAU) with a
+  climb-rate limit.
+- direct (SET_ATTITUDE_TARGET): a point-mass energy model. Thrust per unit mass
+  throttle * THRUST_MAX, drag DRAG_K V^2 / cos(phi) (a turn costs lift), flight-path
+  angle = commanded pitch: V' = T - D - g sin(pitch), h' = V sin(pitch).
+  DRAG_K is set so that trim throttle holds cruise airspeed in level flight;
+  with pitch 0 and no thrust the aeroplane slows, as ArduPlane does.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mavformation.model import G_MPS2, advance
+
+ROLL_TAU_S = 0.2
+ROLL_RATE_MAX_RPS = np.radians(120.0)
+SPEED_TAU_S = 2.0
+ALT_TAU_S = 3.0
+CLIMB_MAX_MPS = 5.0
+THRUST_MAX_MPS2 = 6.0        # full throttle, per unit mass
+STALL_FRACTION = 0.5         # below this share of AIRSPEED_MIN the model holds the speed up
+
+
+@dataclass
+class Fleet:
+    """State of n aeroplanes (local frame, metres, radians) and their commands."""
+    x_m: np.ndarray
+    y_m: np.ndarray
+    alt_m: np.ndarray
+    heading_rad: np.ndarray
+    airspeed_mps: np.ndarray
+    bank_rad: np.ndarray
+    pitch_rad: np.ndarray
+    # commands, written by the autopilots every tick
+    bank_cmd_rad: np.ndarray = field(default=None)
+    direct: np.ndarray = field(default=None)          # bool: energy model, else held
+    pitch_cmd_rad: np.ndarray = field(default=None)
+    throttle: np.ndarray = field(default=None)
+    airspeed_target_mps: np.ndarray = field(default=None)
+    alt_target_m: np.ndarray = field(default=None)
+    cruise_mps: np.ndarray = field(default=None)
+    trim_throttle: np.ndarray = field(default=None)
+    airspeed_min_mps: np.ndarray = field(default=None)
+    yaw_rate_rps: np.ndarray = field(default=None)     # last step's, for telemetry
+
+    def __post_init__(self):
+        n = len(self.x_m)
+        for name, value in (("bank_cmd_rad", 0.0), ("pitch_cmd_rad", 0.0), ("throttle", 0.45),
+                            ("trim_throttle", 0.45), ("airspeed_min_mps", 10.0), ("yaw_rate_rps", 0.0)):
+            if getattr(self, name) is None:
+                setattr(self, name, np.full(n, value))
+        if self.direct is None:
+            self.direct = np.zeros(n, dtype=bool)
+        if self.airspeed_target_mps is None:
+            self.airspeed_target_mps = self.airspeed_mps.copy()
+        if self.cruise_mps is None:
+            self.cruise_mps = self.airspeed_mps.copy()
+        if self.alt_target_m is None:
+            self.alt_target_m = self.alt_m.copy()
+
+    @classmethod
+    def at(cls, x_m, y_m, alt_m, heading_rad, airspeed_mps) -> "Fleet":
+        f = lambda v: np.array(v, dtype=float)
+        n = len(x_m)
+        return cls(f(x_m), f(y_m), f(alt_m), f(heading_rad), f(airspeed_mps), np.zeros(n), np.zeros(n))
+
+    def step(self, dt_s: float, wind_east_mps: float = 0.0, wind_north_mps: float = 0.0) -> None:
+        """Advance every aeroplane by ``dt_s`` under its current commands."""
+        # bank: first-order lag, roll-rate limited
+        rate = np.clip((self.bank_cmd_rad - self.bank_rad) / ROLL_TAU_S, -ROLL_RATE_MAX_RPS, ROLL_RATE_MAX_RPS)
+        self.bank_rad = self.bank_rad + rate * dt_s
+        v = self.airspeed_mps
+        yaw_rate = G_MPS2 * np.tan(self.bank_rad) / np.maximum(v, 1.0)
+        self.yaw_rate_rps = yaw_rate
+
+        # longitudinal
+        held = ~self.direct
+        dv_held = (self.airspeed_target_mps - v) / SPEED_TAU_S
+        climb_held = np.clip((self.alt_target_m - self.alt_m) / ALT_TAU_S, -CLIMB_MAX_MPS, CLIMB_MAX_MPS)
+        drag_k = self.trim_throttle * THRUST_MAX_MPS2 / np.maximum(self.cruise_mps, 1.0) ** 2
+        thrust = np.clip(self.throttle, 0.0, 1.0) * THRUST_MAX_MPS2
+        dv_direct = thrust - drag_k * v * v / np.maximum(np.cos(self.bank_rad), 0.2) \
+            - G_MPS2 * np.sin(self.pitch_cmd_rad)
+        climb_direct = v * np.sin(self.pitch_cmd_rad)
+        dv = np.where(held, dv_held, dv_direct)
+        climb = np.where(held, climb_held, climb_direct)
+        self.pitch_rad = np.where(held, np.arcsin(np.clip(climb / np.maximum(v, 1.0), -1, 1)), self.pitch_cmd_rad)
+
+        # horizontal: the core's exact arc at the start-of-step airspeed, plus wind
+        self.x_m, self.y_m, self.heading_rad = advance(self.x_m, self.y_m, self.heading_rad,
+                                                       v * np.cos(self.pitch_rad), yaw_rate, dt_s,
+                                                       wind_east_mps, wind_north_mps)
+        self.alt_m = self.alt_m + climb * dt_s
+        self.airspeed_mps = np.maximum(v + dv * dt_s, STALL_FRACTION * self.airspeed_min_mps)
+
+    def ground_velocity(self, wind_east_mps: float = 0.0, wind_north_mps: float = 0.0):
+        """(east, north, up) ground velocity in m/s."""
+        horizontal = self.airspeed_mps * np.cos(self.pitch_rad)
+        return (horizontal * np.sin(self.heading_rad) + wind_east_mps,
+                horizontal * np.cos(self.heading_rad) + wind_north_mps,
+                self.airspeed_mps * np.sin(self.pitch_rad))

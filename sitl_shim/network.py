@@ -1,0 +1,154 @@
+"""One UDP endpoint per MAVLink system on 127.0.0.1, one loop for them all.
+
+An endpoint answers every peer it has heard from (as ArduPilot's udpin does),
+with one parser per remote address so that two clients never share parser
+state, signs what it sends when a key is set and refuses what is unsigned or
+badly signed. Everything runs in one thread: a selector over the sockets and a
+fixed-step simulation clock that runs ``speedup`` times faster than the wall.
+"""
+from __future__ import annotations
+
+import selectors
+import socket
+import time
+from dataclasses import dataclass, field
+
+from .mavlink import mav
+
+PEER_TIMEOUT_S = 10.0       # wall seconds: a peer not heard for this long gets no telemetry
+MAX_DATAGRAMS_PER_WAKE = 200  # a flood cannot starve the simulation clock
+
+
+@dataclass
+class Counters:
+    datagrams: int = 0
+    messages: int = 0
+    bad_data: int = 0        # garbage, truncated frames, CRC failures
+    other_sysid: int = 0     # addressed to another system: ignored
+    unsigned: int = 0        # refused: signing is on
+    bad_signature: int = 0   # refused: wrong key or replayed
+    sent: int = 0
+
+
+@dataclass
+class Peer:
+    parser: object
+    last_heard_s: float
+    errors_seen: int = 0
+
+
+class Endpoint:
+    """A MAVLink system's socket: decode per peer, encode with the system's ids."""
+
+    def __init__(self, sysid: int, compid: int, port: int, key: bytes | None = None):
+        self.sysid, self.compid, self.key = sysid, compid, key
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.setblocking(False)
+        self.port = self.sock.getsockname()[1]
+        self.link = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)  # encoder
+        if key:
+            self.link.signing.secret_key = key
+            self.link.signing.sign_outgoing = True
+            self.link.signing.link_id = 0
+            self.link.signing.timestamp = _signing_timestamp()
+        self.peers: dict[tuple, Peer] = {}
+        self.counters = Counters()
+
+    @property
+    def connection_string(self) -> str:
+        return f"udpout:127.0.0.1:{self.port}"
+
+    def _parser(self, addr) -> Peer:
+        peer = self.peers.get(addr)
+        if peer is None:
+            parser = mav.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
+            parser.robust_parsing = True  # garbage becomes bad_data, not an exception
+            if self.key:
+                parser.signing.secret_key = self.key
+            peer = self.peers[addr] = Peer(parser, time.monotonic())
+        return peer
+
+    def receive(self) -> list:
+        """Drain the socket (bounded); returns decoded messages for this system."""
+        out = []
+        for _ in range(MAX_DATAGRAMS_PER_WAKE):
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break
+            self.counters.datagrams += 1
+            peer = self._parser(addr)
+            peer.last_heard_s = time.monotonic()
+            try:
+                msgs = peer.parser.parse_buffer(data) or []
+            except mav.MAVError:
+                # with a key, pymavlink refuses the frame; tell unsigned from badly signed
+                signed = len(data) > 2 and data[0] == mav.PROTOCOL_MARKER_V2 and data[2] & mav.MAVLINK_IFLAG_SIGNED
+                if signed:
+                    self.counters.bad_signature += 1
+                else:
+                    self.counters.unsigned += 1
+                peer.parser.buf = bytearray()  # resynchronise on the next datagram
+                peer.parser.buf_index = 0
+                continue
+            errors = peer.parser.total_receive_errors
+            if errors > peer.errors_seen:
+                self.counters.bad_data += errors - peer.errors_seen
+                peer.errors_seen = errors
+            for msg in msgs:
+                if msg.get_type() == "BAD_DATA":
+                    continue
+                target = getattr(msg, "target_system", 0)
+                if target not in (0, self.sysid):
+                    self.counters.other_sysid += 1
+                    continue
+                self.counters.messages += 1
+                out.append(msg)
+        return out
+
+    def send(self, msg) -> None:
+        """Pack once and send to every peer heard recently."""
+        buf = msg.pack(self.link)
+        now = time.monotonic()
+        for addr, peer in list(self.peers.items()):
+            if now - peer.last_heard_s > PEER_TIMEOUT_S:
+                continue
+            try:
+                self.sock.sendto(buf, addr)
+                self.counters.sent += 1
+            except OSError:
+                pass  # a peer that went away: dropped when its timeout passes
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _signing_timestamp() -> int:
+    """MAVLink signing time: 10 us units since 2015-01-01."""
+    return int((time.time() - 1420070400) * 1e5)
+
+
+class Clock:
+    """Simulated time running ``speedup`` times faster than the wall clock."""
+
+    def __init__(self, speedup: float):
+        self.speedup = speedup
+        self._wall0 = time.monotonic()
+
+    def now_s(self) -> float:
+        return (time.monotonic() - self._wall0) * self.speedup
+
+    def wall_until(self, sim_t_s: float) -> float:
+        return max(0.0, (sim_t_s - self.now_s()) / self.speedup)
+
+
+def make_selector(endpoints) -> selectors.DefaultSelector:
+    sel = selectors.DefaultSelector()
+    for ep in endpoints:
+        sel.register(ep.sock, selectors.EVENT_READ, ep)
+    return sel
+

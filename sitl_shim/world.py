@@ -1,0 +1,325 @@
+"""The shim's world: every plane and the target, their telemetry, the run loop."""
+from __future__ import annotations
+
+import math
+import signal
+import sys
+
+import numpy as np
+
+from mavformation.geo import LocalFrame
+from mavformation.laws.geometry import eta_rad, wrap_pi
+from mavformation.laws.tracking import tracking_yaw_rate_rps
+from mavformation.mission import Mission, Target
+from mavformation.model import G_MPS2
+from mavformation.target import target_truth
+
+from .autopilot import TELEMETRY, Plane
+from .flight import Fleet
+from .mavlink import mav
+from .network import Clock, Endpoint, make_selector
+
+PHYSICS_DT_S = 0.02   # 50 Hz simulation step
+GCS_COMPID = 1        # autopilots are component 1 (MAV_COMP_ID_AUTOPILOT1)
+UNIX_EPOCH_AT_BOOT_S = 1_767_225_600.0  # SYSTEM_TIME: 2026-01-01, plus simulated time
+STATS_PERIOD_S = 1.0
+LOITER_K1, LOITER_K2 = 0.5, 2.0  # the orbit guidance: the tracking law on a still point
+
+
+def loiter_radius_m(airspeed_mps: float, roll_limit_deg: float, orbit_m: float) -> float:
+    """A loiter the plane can fly inside its roll limit, at least 60 m (ArduPlane's default)."""
+    flyable = 1.3 * airspeed_mps ** 2 / (G_MPS2 * math.tan(math.radians(roll_limit_deg)))
+    return round(max(60.0, flyable, orbit_m), 1)
+
+
+class Rover:
+    """The target: a ground rover reporting its position, with noise and dropouts.
+
+    Velocity fields are sent as 0 and the heading as unknown: nothing tells the
+    controller the target's true velocity.
+    """
+
+    def __init__(self, target: Target, endpoint: Endpoint, seed: int = 0):
+        self.target, self.ep = target, endpoint
+        self.rng = np.random.default_rng(seed)
+        self.period_s = 1.0 / target.measurement.rate_hz
+        self.next_s = 0.0
+        self.reports = 0
+
+    def position(self, t_s: float) -> tuple[float, float]:
+        x, y, _, _ = target_truth(self.target, np.array([t_s]))
+        return float(x[0]), float(y[0])
+
+
+class World:
+    def __init__(self, planes: list[Plane], fleet: Fleet, frame: LocalFrame, endpoints: list[Endpoint],
+                 rover: Rover | None, wind=(0.0, 0.0)):
+        self.planes, self.fleet, self.frame = planes, fleet, frame
+        self.endpoints, self.rover = endpoints, rover
+        self.wind = wind
+        self.t_s = 0.0
+        self.ticks = 0
+        self.late_ticks = 0
+        self._next_due = [dict.fromkeys(TELEMETRY, 0.0) for _ in planes]
+        self._next_heartbeat = 0.0
+        self._next_stats = STATS_PERIOD_S
+        self._reported: dict[tuple[int, str], int] = {}
+
+    # ----- simulation -----------------------------------------------------
+    def step(self) -> None:
+        f, t = self.fleet, self.t_s
+        n = len(self.planes)
+        orbit = np.zeros(n, dtype=bool)
+        cx, cy, radius = np.zeros(n), np.zeros(n), np.ones(n)
+        for k, plane in enumerate(self.planes):
+            s = plane.steering(t, f.x_m[k], f.y_m[k])
+            roll_limit = math.radians(plane.params["ROLL_LIMIT_DEG"])
+            f.direct[k] = s.direct
+            f.airspeed_target_mps[k] = plane.airspeed_target_mps
+            f.alt_target_m[k] = plane.altitude_target_m
+            f.trim_throttle[k] = plane.params["TRIM_THROTTLE"] / 100.0
+            f.airspeed_min_mps[k] = plane.params["AIRSPEED_MIN"]
+            if s.direct:
+                lim = plane.params
+                f.pitch_cmd_rad[k] = min(max(s.pitch_rad, math.radians(lim["PTCH_LIM_MIN_DEG"])),
+                                         math.radians(lim["PTCH_LIM_MAX_DEG"]))
+                f.throttle[k] = s.throttle
+            if s.kind == "orbit":
+                orbit[k] = True
+                cx[k], cy[k], radius[k] = s.centre_x_m, s.centre_y_m, s.radius_m
+            elif s.kind == "bank":
+                f.bank_cmd_rad[k] = min(max(s.bank_rad, -roll_limit), roll_limit)
+            elif s.kind == "heading":
+                # turn towards the heading within the lateral-acceleration limit; the plane
+                # achieves SHIM_HDG_EFF of it, as ArduPlane's slower-than-asked turns do
+                err = float(wrap_pi(s.heading_rad - f.heading_rad[k]))
+                accel = f.airspeed_mps[k] * 0.5 * err
+                limit = s.lat_accel_mps2 * plane.params["SHIM_HDG_EFF"]
+                accel = min(max(accel, -limit), limit)
+                f.bank_cmd_rad[k] = min(max(math.atan(accel / G_MPS2), -roll_limit), roll_limit)
+            else:
+                f.bank_cmd_rad[k] = 0.0
+        if orbit.any():  # all orbiting planes at once: the tracking law around a still point
+            idx = np.nonzero(orbit)[0]
+            dx, dy = f.x_m[idx] - cx[idx], f.y_m[idx] - cy[idx]
+            rng = np.maximum(np.hypot(dx, dy), 1.0)
+            eta = eta_rad(f.heading_rad[idx], np.arctan2(dx, dy))
+            r = tracking_yaw_rate_rps(rng, eta, f.heading_rad[idx], f.airspeed_mps[idx], radius[idx],
+                                      0.0, 0.0, LOITER_K1, LOITER_K2)
+            bank = np.arctan(f.airspeed_mps[idx] * r / G_MPS2)
+            limits = np.radians([self.planes[k].params["ROLL_LIMIT_DEG"] for k in idx])
+            f.bank_cmd_rad[idx] = np.clip(bank, -limits, limits)
+        f.step(PHYSICS_DT_S, *self.wind)
+        self.t_s += PHYSICS_DT_S
+        self.ticks += 1
+
+    # ----- MAVLink ----------------------------------------------------------
+    def handle(self, endpoint: Endpoint, msgs: list) -> None:
+        if endpoint is self._rover_ep:
+            for msg in msgs:
+                self._handle_rover(msg)
+            return
+        k = self._index[endpoint.sysid]
+        plane = self.planes[k]
+        for msg in msgs:
+            for reply in plane.handle(msg, self.t_s, self.fleet.x_m[k], self.fleet.y_m[k], endpoint.link):
+                if isinstance(reply, int):  # REQUEST_MESSAGE for a telemetry message
+                    endpoint.send(self._telemetry(k, reply, endpoint.link))
+                elif reply == "HOME_POSITION":
+                    endpoint.send(self._home(plane, endpoint.link))
+                else:
+                    endpoint.send(reply)
+
+    def _handle_rover(self, msg) -> None:
+        ep = self._rover_ep
+        kind = msg.get_type()
+        if kind == "PARAM_REQUEST_LIST" or kind == "PARAM_REQUEST_READ":
+            # clients such as MAVProxy keep asking until a system has a parameter
+            ep.send(ep.link.param_value_encode(b"SYSID_THISMAV", float(ep.sysid), mav.MAV_PARAM_TYPE_REAL32, 1, 0))
+        elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+            ok = msg.command in (mav.MAV_CMD_GET_HOME_POSITION, mav.MAV_CMD_REQUEST_MESSAGE)
+            ep.send(ep.link.command_ack_encode(msg.command, mav.MAV_RESULT_ACCEPTED if ok else mav.MAV_RESULT_UNSUPPORTED))
+        elif kind == "TIMESYNC" and msg.tc1 == 0:
+            ep.send(ep.link.timesync_encode(int(self.t_s * 1e9), msg.ts1))
+
+    def emit(self) -> None:
+        """Send what is due at the current simulated time."""
+        t = self.t_s
+        if t >= self._next_heartbeat:
+            self._next_heartbeat = t + 1.0
+            for k, plane in enumerate(self.planes):
+                ep = self.endpoints[k]
+                ep.send(plane.heartbeat(ep.link))
+            if self.rover:
+                ep = self.rover.ep
+                ep.send(ep.link.heartbeat_encode(mav.MAV_TYPE_GROUND_ROVER, mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                                 mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0, mav.MAV_STATE_ACTIVE))
+        for k, plane in enumerate(self.planes):
+            ep = self.endpoints[k]
+            due = self._next_due[k]
+            for msg_id, interval in plane.intervals_s.items():
+                if interval is not None and t >= due[msg_id]:
+                    due[msg_id] = max(due[msg_id] + interval, t)
+                    ep.send(self._telemetry(k, msg_id, ep.link))
+            while plane.notes:
+                ep.send(ep.link.statustext_encode(mav.MAV_SEVERITY_INFO, plane.notes.pop(0).encode()[:50]))
+        if self.rover and t >= self.rover.next_s:
+            self._rover_report()
+        if t >= self._next_stats:
+            self._next_stats = t + STATS_PERIOD_S
+            self._stats()
+
+    def _rover_report(self) -> None:
+        rv = self.rover
+        rv.next_s += rv.period_s
+        meas = rv.target.measurement
+        if rv.reports and rv.rng.random() < meas.dropout:
+            rv.reports += 1
+            return
+        x, y = rv.position(self.t_s)
+        if meas.noise_m > 0:
+            x, y = x + rv.rng.normal(0, meas.noise_m), y + rv.rng.normal(0, meas.noise_m)
+        lat, lon = self.frame.to_global(x, y)
+        alt_mm = int(self.frame.alt_m * 1000)
+        rv.ep.send(rv.ep.link.global_position_int_encode(int(self.t_s * 1000), int(round(lat * 1e7)),
+                                                         int(round(lon * 1e7)), alt_mm, 0, 0, 0, 0, 65535))
+        rv.reports += 1
+
+    def _telemetry(self, k: int, msg_id: int, link):
+        f, plane = self.fleet, self.planes[k]
+        boot_ms = int(self.t_s * 1000)
+        lat, lon = self.frame.to_global(f.x_m[k], f.y_m[k])
+        lat_e7, lon_e7 = int(round(lat * 1e7)), int(round(lon * 1e7))
+        alt_amsl_mm = int((self.frame.alt_m + f.alt_m[k]) * 1000)
+        ve, vn, vu = (float(v[k]) for v in f.ground_velocity(*self.wind))
+        heading_deg = math.degrees(f.heading_rad[k]) % 360.0
+        if msg_id == mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            return link.global_position_int_encode(boot_ms, lat_e7, lon_e7, alt_amsl_mm, int(f.alt_m[k] * 1000),
+                                                   int(vn * 100), int(ve * 100), int(-vu * 100),
+                                                   int(heading_deg * 100) % 36000)
+        if msg_id == mav.MAVLINK_MSG_ID_ATTITUDE:
+            return link.attitude_encode(boot_ms, float(f.bank_rad[k]), float(f.pitch_rad[k]),
+                                        float(wrap_pi(f.heading_rad[k])), 0.0, 0.0, float(f.yaw_rate_rps[k]))
+        if msg_id == mav.MAVLINK_MSG_ID_VFR_HUD:
+            ground = math.hypot(ve, vn)
+            throttle = int(100 * (f.throttle[k] if f.direct[k] else plane.params["TRIM_THROTTLE"] / 100))
+            return link.vfr_hud_encode(float(f.airspeed_mps[k]), ground, int(heading_deg), throttle,
+                                       float(self.frame.alt_m + f.alt_m[k]), vu)
+        if msg_id == mav.MAVLINK_MSG_ID_SYS_STATUS:
+            sensors = SENSORS_ALL
+            return link.sys_status_encode(sensors, sensors, sensors, 200, 12600, 500, 90, 0, 0, 0, 0, 0, 0)
+        if msg_id == mav.MAVLINK_MSG_ID_GPS_RAW_INT:
+            cog = int(math.degrees(math.atan2(ve, vn)) % 360 * 100)
+            return link.gps_raw_int_encode(int(self.t_s * 1e6), mav.GPS_FIX_TYPE_3D_FIX, lat_e7, lon_e7,
+                                           alt_amsl_mm, 80, 120, int(math.hypot(ve, vn) * 100), cog, 14)
+        if msg_id == mav.MAVLINK_MSG_ID_SYSTEM_TIME:
+            return link.system_time_encode(int((UNIX_EPOCH_AT_BOOT_S + self.t_s) * 1e6), boot_ms)
+        raise ValueError(msg_id)
+
+    def _home(self, plane: Plane, link):
+        lat, lon = self.frame.to_global(*plane.home)
+        return link.home_position_encode(int(lat * 1e7), int(lon * 1e7), int(self.frame.alt_m * 1000),
+                                         0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
+
+    def _stats(self) -> None:
+        """Counters each system publishes as NAMED_VALUE_INT, and a STATUSTEXT when one grows."""
+        boot_ms = int(self.t_s * 1000)
+        for ep in self.endpoints + ([self.rover.ep] if self.rover else []):
+            c = ep.counters
+            for name, value in (("rx_bad", c.bad_data), ("rx_other", c.other_sysid),
+                                ("rx_unsign", c.unsigned), ("rx_badsig", c.bad_signature),
+                                ("rx_msgs", c.messages)):
+                ep.send(ep.link.named_value_int_encode(boot_ms, name.encode(), value))
+                key = (ep.sysid, name)
+                if name != "rx_msgs" and value > self._reported.get(key, 0):
+                    self._reported[key] = value
+                    ep.send(ep.link.statustext_encode(mav.MAV_SEVERITY_WARNING,
+                                                      f"shim: {name} {value}".encode()))
+
+    # ----- loop ---------------------------------------------------------------
+    def bind(self) -> None:
+        self._index = {ep.sysid: k for k, ep in enumerate(self.endpoints)}
+        self._rover_ep = self.rover.ep if self.rover else None
+
+    def run(self, speedup: float = 1.0, duration_s: float | None = None) -> None:
+        """Run until SIGINT/SIGTERM (or ``duration_s`` of simulated time)."""
+        self.bind()
+        stop = {"now": False}
+
+        def request_stop(*_):
+            stop["now"] = True
+        old = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+        all_eps = self.endpoints + ([self.rover.ep] if self.rover else [])
+        sel = make_selector(all_eps)
+        clock = Clock(speedup)
+        try:
+            while not stop["now"] and (duration_s is None or self.t_s < duration_s):
+                now = clock.now_s()
+                if now - self.t_s > 1.0:  # far behind the wall: skip ahead rather than spiral
+                    self.late_ticks += int((now - self.t_s) / PHYSICS_DT_S)
+                    self.t_s = now
+                while self.t_s + PHYSICS_DT_S <= now:
+                    self.step()
+                    self.emit()
+                for key, _ in sel.select(clock.wall_until(self.t_s + PHYSICS_DT_S)):
+                    ep = key.data
+                    msgs = ep.receive()
+                    if msgs:
+                        self.handle(ep, msgs)
+        finally:
+            for s, handler in old.items():
+                signal.signal(s, handler)
+            sel.close()
+            for ep in all_eps:
+                ep.close()
+
+
+SENSORS_ALL = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+               | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | mav.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
+               | mav.MAV_SYS_STATUS_SENSOR_GPS | mav.MAV_SYS_STATUS_GEOFENCE)
+
+
+def build_world(mission: Mission | None, vehicles: int = 0, home=None, base_port: int = 14560,
+                key: bytes | None = None, target_only: bool = False, wind=(0.0, 0.0), seed: int = 0) -> World:
+    """Planes at the mission's starts (or ``vehicles`` around ``home``) plus the target rover."""
+    if mission is not None:
+        frame = LocalFrame(mission.home.lat_deg, mission.home.lon_deg, mission.home.alt_m)
+        from mavformation.simulate import initial_poses
+        x0, y0, psi0 = initial_poses(mission, mission.target.start_x_m, mission.target.start_y_m)
+        specs = [(v.id, x0[k], y0[k], psi0[k], v.altitude_m, v.airspeed_mps, v.roll_limit_deg, v.orbit_m)
+                 for k, v in enumerate(mission.vehicles)]
+        target = mission.target
+        for v in mission.vehicles:
+            if not 1 <= v.id <= 250:
+                raise ValueError(f"{mission.source}: vehicle id {v.id}: MAVLink system ids run from 1 to 250")
+    else:
+        frame = LocalFrame(*(home or (-35.363262, 149.165237, 584.0)))
+        specs = []
+        for k in range(vehicles):
+            a = 2 * math.pi * k / max(vehicles, 1)
+            specs.append((k + 1, 300 * math.sin(a), 300 * math.cos(a), a + math.pi / 2, 100.0, 20.0, 35.0, 100.0))
+        from mavformation.mission import Measurement
+        target = Target(200, 0.0, 0.0, (), Measurement(5.0, 0.0, 0.0), 0.5)
+    if target_only:
+        specs = []
+    planes, endpoints = [], []
+    for k, (vid, x, y, psi, alt, v, roll, orbit) in enumerate(specs):
+        planes.append(Plane(vid, x, y, alt, v, roll, loiter_radius_m(v, roll, orbit)))
+        endpoints.append(Endpoint(vid, 1, 0 if base_port == 0 else base_port + 1 + k, key))
+    fleet = Fleet.at([s[1] for s in specs], [s[2] for s in specs], [s[4] for s in specs],
+                     [s[3] for s in specs], [s[5] for s in specs])
+    for k, s in enumerate(specs):
+        fleet.cruise_mps[k] = s[5]
+    rover = Rover(target, Endpoint(target.sysid, 1, base_port, key), seed)
+    world = World(planes, fleet, frame, endpoints, rover, wind)
+    world.bind()
+    return world
+
+
+def print_connections(world: World, out=sys.stdout) -> None:
+    for plane, ep in zip(world.planes, world.endpoints):
+        print(f"vehicle sysid {ep.sysid}: {ep.connection_string}", file=out)
+    if world.rover:
+        print(f"target sysid {world.rover.ep.sysid}: {world.rover.ep.connection_string}", file=out)
+    out.flush()
+

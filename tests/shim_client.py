@@ -1,0 +1,77 @@
+"""Test helpers: a real shim process and a real pymavlink client over UDP loopback."""
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import time
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+LINE = re.compile(r"^(vehicle|target) sysid (\d+): (\S+)$")
+
+
+class Shim:
+    """``python -m sitl_shim ARGS`` on free ports; stopped with SIGTERM."""
+
+    def __init__(self, *args: str):
+        self.proc = subprocess.Popen([sys.executable, "-m", "sitl_shim", "--base-port", "0", *args],
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.vehicles: dict[int, str] = {}
+        self.target: tuple[int, str] | None = None
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            line = self.proc.stdout.readline()
+            if not line:
+                raise RuntimeError(f"shim exited: {self.proc.stderr.read()}")
+            m = LINE.match(line.strip())
+            if m and m.group(1) == "vehicle":
+                self.vehicles[int(m.group(2))] = m.group(3)
+            elif m:
+                self.target = (int(m.group(2)), m.group(3))
+                return
+        raise RuntimeError("shim did not print its connections")
+
+    def stop(self, timeout: float = 10.0) -> int:
+        self.proc.terminate()
+        return self.proc.wait(timeout)
+
+
+class Client:
+    """A ground station on one system's port (sysid 255, component 190)."""
+
+    def __init__(self, connection: str, key: bytes | None = None, source_system: int = 255):
+        self.conn = mavutil.mavlink_connection(connection, source_system=source_system, source_component=190,
+                                               dialect="ardupilotmega")
+        if key:
+            self.conn.setup_signing(key, sign_outgoing=True)
+        self.conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+    @property
+    def mav(self):
+        return self.conn.mav
+
+    def wait(self, kind: str, timeout: float = 5.0, condition=None):
+        """The next message of ``kind`` (from any system) meeting ``condition``."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            msg = self.conn.recv_match(type=kind, blocking=True, timeout=max(0.01, deadline - time.monotonic()))
+            if msg is not None and (condition is None or condition(msg)):
+                return msg
+        raise TimeoutError(f"no {kind} within {timeout} s")
+
+    def latest(self, kind: str, sysid: int, timeout: float = 5.0):
+        """The first ``kind`` from ``sysid`` sent after now: drops what already queued."""
+        while self.conn.recv_match(blocking=False) is not None:
+            pass
+        return self.wait(kind, timeout, lambda m: m.get_srcSystem() == sysid)
+
+    def command(self, sysid: int, command: int, *params: float, timeout: float = 5.0) -> int:
+        p = list(params) + [0.0] * (7 - len(params))
+        self.mav.command_long_send(sysid, 1, command, 0, *p)
+        return self.wait("COMMAND_ACK", timeout, lambda m: m.command == command).result
+
+    def close(self) -> None:
+        self.conn.close()

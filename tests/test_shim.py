@@ -1,0 +1,201 @@
+"""sitl_shim as a real MAVLink client sees it: a real process, real UDP, pymavlink."""
+import math
+import socket
+import time
+
+import pytest
+
+from shim_client import Client, Shim, mavutil
+
+mav = mavutil.mavlink
+MISSION = "missions/fixed-wing/shim-test.yaml"
+G = 9.80665
+
+
+@pytest.fixture(scope="module")
+def shim():
+    s = Shim(MISSION, "--speedup", "4")
+    yield s
+    assert s.stop() == 0
+
+
+def from_sys(sysid):
+    return lambda m: m.get_srcSystem() == sysid
+
+
+def client(shim, sysid):
+    c = Client(shim.vehicles[sysid])
+    c.wait("HEARTBEAT", condition=from_sys(sysid))
+    return c
+
+
+def test_heartbeat_is_arduplane_airborne_in_loiter(shim):
+    assert sorted(shim.vehicles) == [1, 2, 3] and shim.target[0] == 200
+    c = client(shim, 1)
+    hb = c.latest("HEARTBEAT", 1)
+    assert hb.type == mav.MAV_TYPE_FIXED_WING and hb.autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA
+    assert hb.custom_mode == 12 and hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED
+    pos = c.latest("GLOBAL_POSITION_INT", 1)
+    assert pos.relative_alt == pytest.approx(120_000, abs=2000)  # the mission's altitude, mm
+    c.close()
+
+
+def test_modes_and_refusals(shim):
+    c = client(shim, 2)
+    assert c.command(2, mav.MAV_CMD_DO_SET_MODE, 1, 99) == mav.MAV_RESULT_DENIED      # unknown mode
+    assert c.command(2, mav.MAV_CMD_DO_SET_MODE, 1, 10) == mav.MAV_RESULT_DENIED      # AUTO: no mission
+    assert c.command(2, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0) == mav.MAV_RESULT_DENIED  # flying: no
+    assert c.command(2, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196) == mav.MAV_RESULT_ACCEPTED
+    assert c.command(2, mav.MAV_CMD_DO_SET_MODE, 1, 15) == mav.MAV_RESULT_TEMPORARILY_REJECTED  # disarmed
+    assert c.command(2, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
+    c.mav.set_mode_send(2, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 11)  # SET_MODE message: RTL
+    hb = c.wait("HEARTBEAT", condition=lambda m: from_sys(2)(m) and m.custom_mode == 11)
+    assert hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED
+    assert c.command(2, mav.MAV_CMD_DO_SET_MODE, 1, 12) == mav.MAV_RESULT_ACCEPTED
+    c.close()
+
+
+def test_message_interval_in_simulated_time(shim):
+    c = client(shim, 1)
+    assert c.command(1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_ATTITUDE, 100_000) == 0
+    c.latest("ATTITUDE", 1)
+    stamps = [c.wait("ATTITUDE", condition=from_sys(1)).time_boot_ms for _ in range(12)]
+    gaps = [b - a for a, b in zip(stamps[2:], stamps[3:])]
+    assert sum(gaps) / len(gaps) == pytest.approx(100, abs=12)  # 10 Hz of simulated time
+    c.mav.request_data_stream_send(1, 1, mav.MAV_DATA_STREAM_EXTRA2, 5, 1)  # VFR_HUD at 5 Hz
+    stamps = []
+    c.latest("VFR_HUD", 1)
+    for _ in range(8):
+        c.wait("VFR_HUD", condition=from_sys(1))
+        stamps.append(c.wait("ATTITUDE", condition=from_sys(1)).time_boot_ms)
+    assert (stamps[-1] - stamps[1]) / 6 == pytest.approx(200, abs=40)
+    c.close()
+
+
+def test_params_version_timesync(shim):
+    c = client(shim, 3)
+    c.mav.param_request_list_send(3, 1)
+    names = set()
+    first = c.wait("PARAM_VALUE", condition=from_sys(3))
+    names.add(first.param_id)
+    while len(names) < first.param_count:
+        names.add(c.wait("PARAM_VALUE", condition=from_sys(3)).param_id)
+    assert {"ROLL_LIMIT_DEG", "AIRSPEED_MIN", "AIRSPEED_MAX", "WP_LOITER_RAD", "GUID_TIMEOUT"} <= names
+    c.mav.param_set_send(3, 1, b"WP_LOITER_RAD", 150.0, mav.MAV_PARAM_TYPE_REAL32)
+    assert c.wait("PARAM_VALUE", condition=lambda m: m.param_id == "WP_LOITER_RAD").param_value == 150.0
+    assert c.command(3, mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == 0
+    v = c.wait("AUTOPILOT_VERSION", condition=from_sys(3))
+    assert v.capabilities & mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 and v.flight_sw_version >> 24 == 4
+    c.mav.timesync_send(0, 123456)
+    ts = c.wait("TIMESYNC", condition=lambda m: m.ts1 == 123456)
+    assert ts.tc1 > 0
+    c.close()
+
+
+def attitude_q(roll, pitch):
+    cr, sr, cp, sp = math.cos(roll / 2), math.sin(roll / 2), math.cos(pitch / 2), math.sin(pitch / 2)
+    return [cr * cp, sr * cp, cr * sp, -sr * sp]
+
+
+def test_guided_attitude_bank_turn_rate_and_timeout(shim):
+    c = client(shim, 1)
+    assert c.command(1, mav.MAV_CMD_DO_SET_MODE, 1, 15) == 0
+    entry = c.latest("GLOBAL_POSITION_INT", 1)
+    roll = math.radians(30)
+    for _ in range(40):  # 10 Hz of wall time = 2.5 Hz simulated at speedup 4: within 3 s
+        c.mav.set_attitude_target_send(0, 1, 1, 0, attitude_q(roll, math.radians(2)), 0, 0, 0.3, 0.5)
+        time.sleep(0.1)
+    att = c.latest("ATTITUDE", 1)
+    hud = c.latest("VFR_HUD", 1)
+    assert math.degrees(att.roll) == pytest.approx(30, abs=1)
+    assert att.yawspeed == pytest.approx(G * math.tan(roll) / hud.airspeed, rel=0.05)  # coordinated turn
+    # stop sending: after GUID_TIMEOUT (3 s) it loiters around where GUIDED was entered
+    time.sleep(3.5 / 4 + 12 / 4)
+    pos = c.latest("GLOBAL_POSITION_INT", 1)
+    att = c.latest("ATTITUDE", 1)
+    hb = c.latest("HEARTBEAT", 1)
+    assert hb.custom_mode == 15
+    d = math.hypot((pos.lat - entry.lat) * 1.11e-2, (pos.lon - entry.lon) * 1.11e-2 * math.cos(math.radians(-35.36)))
+    assert d < 2.5 * 100  # orbiting the entry point (WP_LOITER_RAD is 100 m here), not flying away
+    assert c.command(1, mav.MAV_CMD_DO_SET_MODE, 1, 12) == 0
+    c.close()
+
+
+def test_pitch_zero_and_no_thrust_loses_airspeed(shim):
+    c = client(shim, 3)
+    assert c.command(3, mav.MAV_CMD_DO_SET_MODE, 1, 15) == 0
+    v0 = c.latest("VFR_HUD", 3).airspeed
+    for _ in range(25):
+        c.mav.set_attitude_target_send(0, 3, 1, 0, attitude_q(0.0, 0.0), 0, 0, 0, 0.0)
+        time.sleep(0.1)
+    v1 = c.latest("VFR_HUD", 3).airspeed
+    assert v1 < v0 - 4
+    for _ in range(40):  # trim thrust and a little pitch up: gains it back and holds it
+        c.mav.set_attitude_target_send(0, 3, 1, 0, attitude_q(0.0, 0.0), 0, 0, 0, 0.6)
+        time.sleep(0.1)
+    v2 = c.latest("VFR_HUD", 3).airspeed
+    assert v2 > v1 + 3
+    assert c.command(3, mav.MAV_CMD_DO_SET_MODE, 1, 12) == 0
+    c.close()
+
+
+def test_heading_path_speed_and_altitude(shim):
+    c = client(shim, 2)
+    assert c.command(2, mav.MAV_CMD_DO_SET_MODE, 1, 15) == 0
+    hdg = c.latest("VFR_HUD", 2).heading
+    target = (hdg + 90) % 360
+    accel = 3.0  # m/s^2: bank limit atan(3 / g) = 17 deg
+    assert c.command(2, mav.MAV_CMD_GUIDED_CHANGE_HEADING, 1, target, accel) == 0
+    banks = [abs(math.degrees(c.wait("ATTITUDE", condition=from_sys(2)).roll)) for _ in range(6)]
+    assert max(banks) <= math.degrees(math.atan(accel / G)) + 0.5
+    assert c.command(2, mav.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 99) == mav.MAV_RESULT_DENIED  # over AIRSPEED_MAX
+    assert c.command(2, mav.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 24) == 0
+    c.mav.command_int_send(2, 1, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_CMD_GUIDED_CHANGE_ALTITUDE,
+                           0, 0, 0, 0, 0, 0, 0, 0, 140.0)
+    assert c.wait("COMMAND_ACK", condition=lambda m: m.command == mav.MAV_CMD_GUIDED_CHANGE_ALTITUDE).result == 0
+    time.sleep(20 / 4)
+    hud = c.latest("VFR_HUD", 2)
+    pos = c.latest("GLOBAL_POSITION_INT", 2)
+    assert abs((hud.heading - target + 180) % 360 - 180) < 5
+    assert hud.airspeed == pytest.approx(24, abs=0.3) and pos.relative_alt / 1000 == pytest.approx(140, abs=1)
+    assert c.command(2, mav.MAV_CMD_DO_CHANGE_SPEED, 0, 20, -1) == 0
+    assert c.command(2, mav.MAV_CMD_DO_SET_MODE, 1, 12) == 0
+    c.close()
+
+
+def test_target_reports_position_only(shim):
+    c = Client(shim.target[1])
+    stamps = []
+    for _ in range(6):
+        p = c.wait("GLOBAL_POSITION_INT", condition=from_sys(200))
+        assert (p.vx, p.vy, p.vz, p.hdg) == (0, 0, 0, 65535)  # no velocity from the truth
+        stamps.append(p.time_boot_ms)
+    assert (stamps[-1] - stamps[0]) / 5 == pytest.approx(200, abs=60)  # the mission's 5 Hz
+    c.close()
+
+
+def test_garbage_other_sysids_and_a_flood(shim):
+    port = int(shim.vehicles[3].rsplit(":", 1)[1])
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    for k in range(300):
+        raw.sendto(bytes((k * 7 + j) % 256 for j in range(40)), ("127.0.0.1", port))   # garbage
+    frame = mavutil.mavlink.MAVLink(None, 255, 190).command_long_encode(3, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    packed = frame.pack(mavutil.mavlink.MAVLink(None, 255, 190))
+    for _ in range(50):
+        raw.sendto(packed[: len(packed) // 2], ("127.0.0.1", port))  # truncated
+    other = mavutil.mavlink.MAVLink(None, 255, 190)
+    for _ in range(100):
+        raw.sendto(other.command_long_encode(77, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0).pack(other), ("127.0.0.1", port))
+    c = client(shim, 3)
+    for _ in range(3000):  # a command flood
+        c.mav.command_long_send(3, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0, mav.MAVLINK_MSG_ID_ATTITUDE, 0, 0, 0, 0, 0, 0)
+    t0 = time.monotonic()
+    hb = c.wait("HEARTBEAT", timeout=10, condition=from_sys(3))  # still alive
+    assert hb.custom_mode == 12 and hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED  # not disarmed by sysid 77
+    counters = {}
+    while set(counters) != {"rx_bad", "rx_other"} and time.monotonic() - t0 < 10:
+        m = c.wait("NAMED_VALUE_INT", condition=from_sys(3))
+        if m.name in ("rx_bad", "rx_other"):
+            counters[m.name] = m.value
+    assert counters["rx_bad"] > 0 and counters["rx_other"] >= 100
+    c.close()
