@@ -11,7 +11,7 @@ from __future__ import annotations
 import selectors
 import socket
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from .mavlink import mav
 
@@ -101,6 +101,14 @@ class Endpoint:
                 peer.errors_seen = errors
             for msg in msgs:
                 if msg.get_type() == "BAD_DATA":
+                    # robust parsing hands refused frames back: tell signing refusals apart
+                    if "signature" in str(getattr(msg, "reason", "")).lower():
+                        self.counters.bad_data -= 1  # counted above as a receive error
+                        raw = bytes(getattr(msg, "data", b""))
+                        if len(raw) > 2 and raw[0] == mav.PROTOCOL_MARKER_V2 and raw[2] & mav.MAVLINK_IFLAG_SIGNED:
+                            self.counters.bad_signature += 1
+                        else:
+                            self.counters.unsigned += 1
                     continue
                 target = getattr(msg, "target_system", 0)
                 if target not in (0, self.sysid):

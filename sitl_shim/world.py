@@ -99,13 +99,17 @@ class World:
                 f.bank_cmd_rad[k] = min(max(math.atan(accel / G_MPS2), -roll_limit), roll_limit)
             else:
                 f.bank_cmd_rad[k] = 0.0
-        if orbit.any():  # all orbiting planes at once: the tracking law around a still point
+        if orbit.any():  # all orbiting planes at once: the tracking law around the point
             idx = np.nonzero(orbit)[0]
             dx, dy = f.x_m[idx] - cx[idx], f.y_m[idx] - cy[idx]
             rng = np.maximum(np.hypot(dx, dy), 1.0)
             eta = eta_rad(f.heading_rad[idx], np.arctan2(dx, dy))
+            # in the air mass the fixed point drifts at minus the wind (the autopilot's wind
+            # estimate): the paper's moving-target case
+            drift_speed = math.hypot(*self.wind)
+            drift_heading = math.atan2(-self.wind[0], -self.wind[1])
             r = tracking_yaw_rate_rps(rng, eta, f.heading_rad[idx], f.airspeed_mps[idx], radius[idx],
-                                      0.0, 0.0, LOITER_K1, LOITER_K2)
+                                      drift_speed, drift_heading, LOITER_K1, LOITER_K2)
             bank = np.arctan(f.airspeed_mps[idx] * r / G_MPS2)
             limits = np.radians([self.planes[k].params["ROLL_LIMIT_DEG"] for k in idx])
             f.bank_cmd_rad[idx] = np.clip(bank, -limits, limits)
@@ -303,13 +307,11 @@ def build_world(mission: Mission | None, vehicles: int = 0, home=None, base_port
     if target_only:
         specs = []
     planes, endpoints = [], []
-    for k, (vid, x, y, psi, alt, v, roll, orbit) in enumerate(specs):
+    for k, (vid, x, y, _psi, alt, v, roll, orbit) in enumerate(specs):
         planes.append(Plane(vid, x, y, alt, v, roll, loiter_radius_m(v, roll, orbit)))
         endpoints.append(Endpoint(vid, 1, 0 if base_port == 0 else base_port + 1 + k, key))
     fleet = Fleet.at([s[1] for s in specs], [s[2] for s in specs], [s[4] for s in specs],
                      [s[3] for s in specs], [s[5] for s in specs])
-    for k, s in enumerate(specs):
-        fleet.cruise_mps[k] = s[5]
     rover = Rover(target, Endpoint(target.sysid, 1, base_port, key), seed)
     world = World(planes, fleet, frame, endpoints, rover, wind)
     world.bind()
@@ -317,7 +319,7 @@ def build_world(mission: Mission | None, vehicles: int = 0, home=None, base_port
 
 
 def print_connections(world: World, out=sys.stdout) -> None:
-    for plane, ep in zip(world.planes, world.endpoints):
+    for ep in world.endpoints:
         print(f"vehicle sysid {ep.sysid}: {ep.connection_string}", file=out)
     if world.rover:
         print(f"target sysid {world.rover.ep.sysid}: {world.rover.ep.connection_string}", file=out)

@@ -47,7 +47,14 @@ class Client:
                                                dialect="ardupilotmega")
         if key:
             self.conn.setup_signing(key, sign_outgoing=True)
-        self.conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        self._last_heartbeat = 0.0
+        self.heartbeat()
+
+    def heartbeat(self) -> None:
+        """A GCS heartbeat, at most once a second: vehicles answer peers they keep hearing."""
+        if time.monotonic() - self._last_heartbeat >= 1.0:
+            self._last_heartbeat = time.monotonic()
+            self.conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
 
     @property
     def mav(self):
@@ -57,7 +64,8 @@ class Client:
         """The next message of ``kind`` (from any system) meeting ``condition``."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            msg = self.conn.recv_match(type=kind, blocking=True, timeout=max(0.01, deadline - time.monotonic()))
+            self.heartbeat()
+            msg = self.conn.recv_match(type=kind, blocking=True, timeout=min(0.5, max(0.01, deadline - time.monotonic())))
             if msg is not None and (condition is None or condition(msg)):
                 return msg
         raise TimeoutError(f"no {kind} within {timeout} s")

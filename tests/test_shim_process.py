@@ -1,0 +1,102 @@
+"""The shim process itself: signing, speedup, target-only, wind, orbits, clean exit."""
+import math
+import subprocess
+import sys
+import time
+
+import pytest
+
+from shim_client import Client, Shim, mavutil
+
+mav = mavutil.mavlink
+MISSION = "missions/fixed-wing/shim-test.yaml"
+KEY = bytes(range(32))
+
+
+def from_sys(sysid):
+    return lambda m: m.get_srcSystem() == sysid
+
+
+@pytest.fixture
+def key_file(tmp_path):
+    p = tmp_path / "key"
+    p.write_text(KEY.hex())
+    return str(p)
+
+
+def test_signing_refuses_unsigned_and_wrong_commands_and_signs_telemetry(key_file):
+    shim = Shim(MISSION, "--key", key_file, "--speedup", "4")
+    try:
+        good = Client(shim.vehicles[1], key=KEY)
+        hb = good.wait("HEARTBEAT", condition=from_sys(1))
+        assert hb._signed  # telemetry is signed
+        plain = Client(shim.vehicles[1])
+        plain.mav.command_long_send(1, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, 11, 0, 0, 0, 0, 0)
+        wrong = Client(shim.vehicles[1], key=bytes(32))
+        wrong.mav.command_long_send(1, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, 11, 0, 0, 0, 0, 0)
+        counters = {}
+        deadline = time.monotonic() + 10
+        while (counters.get("rx_unsign", 0) < 1 or counters.get("rx_badsig", 0) < 1) and time.monotonic() < deadline:
+            m = good.wait("NAMED_VALUE_INT", condition=from_sys(1))
+            counters[m.name] = m.value
+        assert counters["rx_unsign"] >= 1 and counters["rx_badsig"] >= 1
+        assert good.latest("HEARTBEAT", 1).custom_mode == 12  # neither got through: still LOITER
+        assert good.command(1, mav.MAV_CMD_DO_SET_MODE, 1, 11) == mav.MAV_RESULT_ACCEPTED
+        for c in (good, plain, wrong):
+            c.close()
+    finally:
+        assert shim.stop() == 0
+
+
+def test_speedup_runs_simulated_time_faster():
+    shim = Shim(MISSION, "--speedup", "10")
+    try:
+        c = Client(shim.vehicles[2])
+        first = c.latest("GLOBAL_POSITION_INT", 2)
+        t0 = time.monotonic()
+        time.sleep(1.5)
+        last = c.latest("GLOBAL_POSITION_INT", 2)
+        rate = (last.time_boot_ms - first.time_boot_ms) / 1000 / (time.monotonic() - t0)
+        assert rate == pytest.approx(10, rel=0.2)
+        c.close()
+    finally:
+        assert shim.stop() == 0
+
+
+def test_target_only_and_vehicles_without_a_mission():
+    p = subprocess.run([sys.executable, "-m", "sitl_shim", MISSION, "--target-only", "--base-port", "0",
+                        "--duration", "1", "--speedup", "5"], capture_output=True, text=True, timeout=30)
+    assert p.returncode == 0
+    lines = p.stdout.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("target sysid 200: udpout:127.0.0.1:")
+    p = subprocess.run([sys.executable, "-m", "sitl_shim", "--vehicles", "4", "--home", "47.4,8.5",
+                        "--base-port", "0", "--duration", "1", "--speedup", "5"], capture_output=True, text=True, timeout=30)
+    assert p.returncode == 0 and p.stdout.count("vehicle sysid") == 4
+    p = subprocess.run([sys.executable, "-m", "sitl_shim", "nope.yaml"], capture_output=True, text=True, timeout=30)
+    assert p.returncode == 2 and "nope.yaml: cannot read the file" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_loiter_orbit_radius_and_wind():
+    shim = Shim(MISSION, "--speedup", "10", "--wind", "5,0")
+    try:
+        c = Client(shim.vehicles[1])
+        assert c.command(1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_VFR_HUD, 100_000) == 0
+        c.mav.param_request_read_send(1, 1, b"WP_LOITER_RAD", -1)
+        radius = c.wait("PARAM_VALUE", condition=lambda m: m.param_id == "WP_LOITER_RAD").param_value
+        time.sleep(6)  # a minute of simulated time: settled on the loiter
+        centre_lat, centre_lon = -35.363262 + 400 / 111_132.9, 149.165237  # start point: 400 m north of home
+        dists, ground, air = [], [], []
+        c.latest("GLOBAL_POSITION_INT", 1)  # what queued during the wait is the approach: drop it
+        for _ in range(135):  # 2 Hz for 67 s of simulated time: one whole orbit
+            p = c.wait("GLOBAL_POSITION_INT", condition=from_sys(1))
+            north = (p.lat / 1e7 - centre_lat) * 111_132.9
+            east = (p.lon / 1e7 - centre_lon) * 111_132.9 * math.cos(math.radians(-35.36))
+            dists.append(math.hypot(north, east))
+            h = c.wait("VFR_HUD", condition=from_sys(1))
+            ground.append(h.groundspeed)
+            air.append(h.airspeed)
+        assert sum(dists) / len(dists) == pytest.approx(radius, rel=0.02)  # wind-aware loiter
+        assert max(air) - min(air) < 0.5 and max(ground) - min(ground) > 9  # 5 m/s wind: 15..25 m/s
+        c.close()
+    finally:
+        assert shim.stop() == 0
