@@ -297,6 +297,8 @@ def build_world(mission: Mission | None, vehicles: int = 0, home=None, base_port
             if not 1 <= v.id <= 250:
                 raise ValueError(f"{mission.source}: vehicle id {v.id}: MAVLink system ids run from 1 to 250")
     else:
+        if not 0 <= vehicles <= 250:
+            raise ValueError(f"--vehicles {vehicles}: MAVLink system ids run from 1 to 250")
         frame = LocalFrame(*(home or (-35.363262, 149.165237, 584.0)))
         specs = []
         for k in range(vehicles):

@@ -100,3 +100,10 @@ def test_loiter_orbit_radius_and_wind():
         c.close()
     finally:
         assert shim.stop() == 0
+
+
+def test_mavformation_sitl_runs_the_shim():
+    p = subprocess.run([sys.executable, "-m", "mavformation", "sitl", MISSION, "--base-port", "0",
+                        "--duration", "1", "--speedup", "5"], capture_output=True, text=True, timeout=30)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.count("vehicle sysid") == 3 and "target sysid 200" in p.stdout

@@ -1,0 +1,64 @@
+"""The shim's autopilot logic, stepped in-process (deterministic, no wall clock)."""
+import math
+
+import pytest
+
+from mavformation.mission import load_mission
+from sitl_shim.mavlink import mav
+from sitl_shim.world import build_world
+
+
+@pytest.fixture
+def world():
+    w = build_world(load_mission("missions/fixed-wing/shim-test.yaml"), base_port=0)
+    yield w
+    for ep in w.endpoints + [w.rover.ep]:
+        ep.close()
+
+
+def command(world, k, cmd, *p):
+    link = world.endpoints[k].link
+    msg = link.command_long_encode(world.planes[k].sysid, 1, cmd, 0, *(list(p) + [0] * (7 - len(p))))
+    replies = world.planes[k].handle(msg, world.t_s, world.fleet.x_m[k], world.fleet.y_m[k], link)
+    return replies[0].result
+
+
+def fly(world, seconds):
+    for _ in range(int(seconds / 0.02)):
+        world.step()
+
+
+def test_rtl_orbits_home_at_the_parameter_radius(world):
+    world.planes[1].params["RTL_RADIUS"] = 150.0
+    assert command(world, 1, mav.MAV_CMD_DO_SET_MODE, 1, 11) == mav.MAV_RESULT_ACCEPTED
+    fly(world, 120)
+    d = [math.hypot(world.fleet.x_m[1], world.fleet.y_m[1])]
+    for _ in range(50):
+        fly(world, 1)
+        d.append(math.hypot(world.fleet.x_m[1], world.fleet.y_m[1]))
+    assert min(d) == pytest.approx(150, abs=2) and max(d) == pytest.approx(150, abs=2)
+
+
+def test_loiter_inside_the_roll_limit(world):
+    fly(world, 60)
+    banks = []
+    for _ in range(100):
+        fly(world, 0.5)
+        banks.append(abs(math.degrees(world.fleet.bank_rad[0])))
+        assert math.hypot(world.fleet.x_m[0], world.fleet.y_m[0] - 400) == pytest.approx(200, abs=2)
+    # a 200 m orbit at 20 m/s needs atan(V^2 / (g r)) = 11.5 deg of bank
+    assert sum(banks) / len(banks) == pytest.approx(math.degrees(math.atan(400 / (9.80665 * 200))), abs=0.5)
+    assert max(banks) <= 35.0
+
+
+def test_guided_attitude_expires_after_guid_timeout(world):
+    assert command(world, 0, mav.MAV_CMD_DO_SET_MODE, 1, 15) == mav.MAV_RESULT_ACCEPTED
+    link = world.endpoints[0].link
+    q = [math.cos(math.radians(15)), math.sin(math.radians(15)), 0.0, 0.0]  # 30 deg of roll
+    world.planes[0].handle(link.set_attitude_target_encode(0, 1, 1, 0, q, 0, 0, 0, 0.45),
+                           world.t_s, world.fleet.x_m[0], world.fleet.y_m[0], link)
+    fly(world, 2.5)
+    assert math.degrees(world.fleet.bank_rad[0]) == pytest.approx(30, abs=0.5)
+    assert world.planes[0].steering(world.t_s, 0, 0).kind == "bank"
+    fly(world, 1.0)  # 3.5 s after the last setpoint
+    assert world.planes[0].steering(world.t_s, 0, 0).kind == "orbit"

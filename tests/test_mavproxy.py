@@ -1,0 +1,67 @@
+"""A real ground station takes the shim for an autopilot: MAVProxy, headless, over UDP."""
+import importlib.util
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from shim_client import Shim
+
+HAVE_MAVPROXY = importlib.util.find_spec("MAVProxy") is not None
+if not HAVE_MAVPROXY and os.environ.get("CI") != "true":
+    pytest.skip("MAVProxy is not installed (pip install --no-deps mavproxy; CI installs it)",
+                allow_module_level=True)
+
+
+class Output:
+    """MAVProxy's output, read as it comes, so the test waits for events, not for time."""
+
+    def __init__(self, proc):
+        self.lines: list[str] = []
+        self._thread = threading.Thread(target=self._read, args=(proc,), daemon=True)
+        self._thread.start()
+
+    def _read(self, proc):
+        for line in proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    def wait_for(self, text: str, timeout: float = 30.0) -> str:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for line in list(self.lines):
+                if text in line:
+                    return line
+            time.sleep(0.1)
+        raise AssertionError(f"MAVProxy never printed {text!r}; it printed:\n" + "\n".join(self.lines[-40:]))
+
+
+def test_mavproxy_sees_mode_armed_state_and_position(tmp_path):
+    assert HAVE_MAVPROXY, "CI must install MAVProxy (see README, the test command)"
+    shim = Shim("missions/fixed-wing/shim-test.yaml")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "MAVProxy.mavproxy", "--master", shim.vehicles[1],
+         "--state-basedir", str(tmp_path), "--source-system", "250"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        cwd=tmp_path, env=dict(os.environ, MAVLINK20="1"))
+    out = Output(proc)
+    try:
+        out.wait_for("Detected vehicle 1:1")
+        out.wait_for("ARMED")
+        out.wait_for("Mode LOITER")
+        out.wait_for("Received 13 parameters", timeout=60)  # after its FTP attempt times out
+        proc.stdin.write("status GLOBAL_POSITION_INT\n")
+        proc.stdin.flush()
+        line = out.wait_for("GLOBAL_POSITION_INT {")
+    finally:
+        proc.terminate()  # its own "exit" can take long unloading modules: not what is tested
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        assert shim.stop() == 0
+    assert not any("fence breach" in l.lower() for l in out.lines)
+    lat = int(line.split("lat : ")[1].split(",")[0]) / 1e7
+    assert lat == pytest.approx(-35.363262 + 400 / 110_950, abs=0.003)  # near its start, 400 m north of home
