@@ -1,1 +1,5 @@
-"""Multi-vehicle kinematic SITL speaking MAVLink (issue 3; not built yet)."""
+"""A multi-vehicle kinematic SITL that MAVLink clients take for ArduPlane.
+
+``python -m sitl_shim MISSION``: every vehicle and the target, each its own
+MAVLink 2 system on its own UDP port (see README, "SITL shim").
+"""

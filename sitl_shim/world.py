@@ -44,7 +44,9 @@ class Rover:
         self.rng = np.random.default_rng(seed)
         self.period_s = 1.0 / target.measurement.rate_hz
         self.next_s = 0.0
-        self.reports = 0
+        self.reports = 0   # reports due
+        self.sent = 0      # reports sent (the rest dropped)
+        self.last_sent_xy: tuple[float, float] | None = None
 
     def position(self, t_s: float) -> tuple[float, float]:
         x, y, _, _ = target_truth(self.target, np.array([t_s]))
@@ -188,6 +190,8 @@ class World:
         rv.ep.send(rv.ep.link.global_position_int_encode(int(self.t_s * 1000), int(round(lat * 1e7)),
                                                          int(round(lon * 1e7)), alt_mm, 0, 0, 0, 0, 65535))
         rv.reports += 1
+        rv.sent += 1
+        rv.last_sent_xy = (x, y)
 
     def _telemetry(self, k: int, msg_id: int, link):
         f, plane = self.fleet, self.planes[k]

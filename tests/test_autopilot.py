@@ -62,3 +62,25 @@ def test_guided_attitude_expires_after_guid_timeout(world):
     assert world.planes[0].steering(world.t_s, 0, 0).kind == "bank"
     fly(world, 1.0)  # 3.5 s after the last setpoint
     assert world.planes[0].steering(world.t_s, 0, 0).kind == "orbit"
+
+
+def test_target_reports_with_noise_and_dropouts():
+    from dataclasses import replace
+    m = load_mission("missions/fixed-wing/shim-test.yaml")
+    m = replace(m, target=replace(m.target, measurement=replace(m.target.measurement, dropout=0.4, noise_m=2.0)))
+    w = build_world(m, base_port=0, seed=3)
+    try:
+        errors = []
+        while w.rover.reports < 400:
+            w.step()
+            sent = w.rover.sent
+            w.emit()
+            if w.rover.sent > sent:
+                tx, ty = w.rover.position(w.t_s)
+                errors.append(math.hypot(w.rover.last_sent_xy[0] - tx, w.rover.last_sent_xy[1] - ty))
+        assert w.rover.sent / w.rover.reports == pytest.approx(0.6, abs=0.08)
+        # 2 m per axis: the 2D error's RMS is 2 sqrt(2)
+        assert math.sqrt(sum(e * e for e in errors) / len(errors)) == pytest.approx(2 * math.sqrt(2), rel=0.15)
+    finally:
+        for ep in w.endpoints + [w.rover.ep]:
+            ep.close()
