@@ -84,3 +84,23 @@ def test_target_reports_with_noise_and_dropouts():
     finally:
         for ep in w.endpoints + [w.rover.ep]:
             ep.close()
+
+
+def test_attitude_path_pitch_and_thrust_hold_airspeed_and_altitude(world):
+    assert command(world, 2, mav.MAV_CMD_DO_SET_MODE, 1, 15) == mav.MAV_RESULT_ACCEPTED
+    link, plane = world.endpoints[2].link, world.planes[2]
+    v0, h0 = world.fleet.airspeed_mps[2], world.fleet.alt_m[2]
+
+    def hold(thrust, pitch_rad, seconds):
+        q = [math.cos(pitch_rad / 2), 0.0, math.sin(pitch_rad / 2), 0.0]
+        for _ in range(int(seconds)):
+            plane.handle(link.set_attitude_target_encode(0, 3, 1, 0, q, 0, 0, 0, thrust),
+                         world.t_s, world.fleet.x_m[2], world.fleet.y_m[2], link)
+            fly(world, 1.0)
+    hold(0.45, 0.0, 30)  # trim thrust (TRIM_THROTTLE 45 %), level: holds both
+    assert world.fleet.airspeed_mps[2] == pytest.approx(v0, abs=0.05)
+    assert world.fleet.alt_m[2] == pytest.approx(h0, abs=0.5)
+    hold(0.0, 0.0, 20)   # pitch 0, no thrust: the airspeed falls, as on ArduPlane
+    assert world.fleet.airspeed_mps[2] < v0 - 5
+    hold(0.8, math.radians(2), 10)  # thrust and a little pitch up: climbs and regains speed
+    assert world.fleet.alt_m[2] > h0 + 2 and world.fleet.airspeed_mps[2] > v0 - 5
