@@ -97,6 +97,56 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0 if ok == len(rows) or not args.strict else 1
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from .mav import load_key
+    from .report import formation_problems, write_report
+    from .runtime.controller import Controller, PreflightError, RunOptions
+    from .runtime.sitl import start_shim
+
+    m = _load(args.mission)
+    if not args.sitl and not args.connect:
+        print("error: give --sitl, or --connect SYSID=CONNECTION for every vehicle and --target CONNECTION",
+              file=sys.stderr)
+        return 2
+    key = load_key(args.key) if args.key else None
+    shim = None
+    try:
+        if args.sitl:
+            shim_args = ["--speedup", str(args.speedup)] + (["--key", args.key] if args.key else [])
+            shim = start_shim(m.source, *shim_args)
+            vehicle_links, target_link = shim.vehicles, shim.target[1]
+        else:
+            vehicle_links = {}
+            for item in args.connect:
+                sysid, _, conn = item.partition("=")
+                vehicle_links[int(sysid)] = conn
+            missing = set(m.vehicle_ids) - set(vehicle_links)
+            if missing or not args.target:
+                print(f"error: no --connect for vehicle(s) {sorted(missing)}" if missing else
+                      "error: --target CONNECTION is needed", file=sys.stderr)
+                return 2
+            target_link = args.target
+        log = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr))
+        ctl = Controller(m, vehicle_links, target_link, RunOptions(speedup=args.speedup, key=key), log)
+        try:
+            rep = ctl.run()
+        except PreflightError as exc:
+            print(f"error: preflight: {exc}", file=sys.stderr)
+            return 3
+        rep["disengage"] = {str(k): v for k, v in getattr(ctl, "disengage_outcome", {}).items()}
+    finally:
+        if shim is not None:
+            shim.stop()
+    if args.report:
+        write_report(rep, args.report)
+    problems = formation_problems(rep, m)
+    worst = max(v["max"] for v in rep["range_error_m"].values())
+    print(f"{m.name} over MAVLink: {rep['duration_s']:g} s; range error max {worst:.2f} m; "
+          f"missed ticks {rep['missed_ticks']}; tick p99 {rep['tick_latency_ms']['p99']:.2f} ms")
+    print("  formation reached" if not problems else "  formation NOT reached: " + "; ".join(problems))
+    return 0 if not rep.get("interrupted") else 130
+
+
 def cmd_sitl(args: argparse.Namespace) -> int:
     from sitl_shim.__main__ import main as shim_main  # the shim is its own package
     return shim_main([args.mission, *args.shim_args])
@@ -126,6 +176,17 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--strict", action="store_true", help="exit 1 unless every seed succeeds")
     w.add_argument("--quiet", action="store_true")
     w.set_defaults(func=cmd_sweep)
+    r = sub.add_parser("run", help="fly a mission over MAVLink (the bundled shim with --sitl, or real vehicles)")
+    r.add_argument("mission")
+    r.add_argument("--sitl", action="store_true", help="start the SITL shim for the mission and fly it")
+    r.add_argument("--speedup", type=float, default=1.0, help="with --sitl: the shim's speedup")
+    r.add_argument("--connect", nargs="*", default=[], metavar="SYSID=CONN",
+                   help="per-vehicle pymavlink connection strings (udpout:, udpin:, tcp:, serial)")
+    r.add_argument("--target", help="connection on which the target's GLOBAL_POSITION_INT arrives")
+    r.add_argument("--key", help="MAVLink 2 signing key file")
+    r.add_argument("--report", help="write the report JSON here")
+    r.add_argument("--quiet", action="store_true")
+    r.set_defaults(func=cmd_run)
     t = sub.add_parser("sitl", help="run the SITL shim for a mission's vehicles (see python -m sitl_shim -h)")
     t.add_argument("mission")
     t.add_argument("shim_args", nargs=argparse.REMAINDER, help="--speedup K, --base-port P, --key F, ...")

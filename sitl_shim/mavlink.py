@@ -1,25 +1,4 @@
-"""pymavlink set up once for MAVLink 2 (signing needs it), and signing keys."""
-from __future__ import annotations
-
-import hashlib
-import os
-from pathlib import Path
-
-os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported, or it speaks MAVLink 1
-from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
+"""The shim speaks the MAVLink of the link layer: one setup, MAVLink 2."""
+from mavformation.mav import load_key, mav
 
 __all__ = ["mav", "load_key"]
-
-
-def load_key(path: str | Path) -> bytes:
-    """A 32-byte signing key: 64 hex digits, or any passphrase (SHA-256, as MAVProxy's)."""
-    text = Path(path).read_text().strip()
-    try:
-        raw = bytes.fromhex(text)
-        if len(raw) == 32:
-            return raw
-    except ValueError:
-        pass
-    if not text:
-        raise ValueError(f"{path}: empty signing key file")
-    return hashlib.sha256(text.encode()).digest()

@@ -2,41 +2,22 @@
 from __future__ import annotations
 
 import os
-import re
-import subprocess
-import sys
 import time
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-LINE = re.compile(r"^(vehicle|target) sysid (\d+): (\S+)$")
-
-
 class Shim:
-    """``python -m sitl_shim ARGS`` on free ports; stopped with SIGTERM."""
+    """``python -m sitl_shim ARGS`` on free ports (the product's own launcher)."""
 
     def __init__(self, *args: str):
-        self.proc = subprocess.Popen([sys.executable, "-m", "sitl_shim", "--base-port", "0", *args],
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        self.vehicles: dict[int, str] = {}
-        self.target: tuple[int, str] | None = None
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline:
-            line = self.proc.stdout.readline()
-            if not line:
-                raise RuntimeError(f"shim exited: {self.proc.stderr.read()}")
-            m = LINE.match(line.strip())
-            if m and m.group(1) == "vehicle":
-                self.vehicles[int(m.group(2))] = m.group(3)
-            elif m:
-                self.target = (int(m.group(2)), m.group(3))
-                return
-        raise RuntimeError("shim did not print its connections")
+        from mavformation.runtime.sitl import start_shim
+        mission, rest = (args[0], args[1:]) if args and not args[0].startswith("-") else (None, args)
+        self._shim = start_shim(mission, *rest)
+        self.proc, self.vehicles, self.target = self._shim.proc, self._shim.vehicles, self._shim.target
 
     def stop(self, timeout: float = 10.0) -> int:
-        self.proc.terminate()
-        return self.proc.wait(timeout)
+        return self._shim.stop(timeout)
 
 
 class Client:

@@ -1,0 +1,1 @@
+"""The controller process: preflight, engage, the tick loop, disengage."""

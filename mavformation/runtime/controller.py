@@ -1,0 +1,243 @@
+"""The ground-station controller: preflight, engage, the tick loop, disengage.
+
+Every tick takes a snapshot of what MAVLink last said (positions converted to the
+mission's local frame once, here, with their ages), runs the same ``step`` as the
+offline simulator, turns each vehicle's summed yaw rate into an attitude setpoint
+and sends it. Time is the vehicles' own (``time_boot_ms``), so the loop keeps in
+step with a shim running faster than the wall clock. Whatever ends the run
+(mission over, Ctrl+C, SIGTERM, an error), every vehicle is commanded to the
+exit mode and each command's ACK is checked.
+"""
+from __future__ import annotations
+
+import math
+import signal
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..estimation import TargetEstimator
+from ..geo import LocalFrame
+from ..mav import mav
+from ..mav.links import Router, open_link
+from ..mav.vehicle import TargetFeed, Vehicle
+from ..mission import Mission
+from ..plan import Engagement, make_plan
+from ..report import Recorder
+from ..step import Snapshot, step
+from .setpoints import AttitudeLoops, attitude_setpoints
+
+NEIGHBOUR_TIMEOUT_S = 1.5   # a neighbour older than this drops out of formation terms
+HEARTBEAT_TIMEOUT_S = 3.0   # wall seconds without a heartbeat: the vehicle is lost
+
+
+class PreflightError(RuntimeError):
+    """The vehicles or the target are not ready; nothing was commanded."""
+
+
+@dataclass
+class RunOptions:
+    speedup: float = 1.0          # how fast the vehicles' clock runs (the shim's --speedup)
+    exit_mode: str = "LOITER"
+    preflight_timeout_s: float = 20.0
+    quiet: bool = False
+    key: bytes | None = None
+
+
+class Controller:
+    def __init__(self, mission: Mission, vehicle_links: dict[int, str], target_link: str,
+                 options: RunOptions | None = None, log=print):
+        self.m, self.opt, self.log = mission, options or RunOptions(), log
+        self.frame = LocalFrame(mission.home.lat_deg, mission.home.lon_deg, mission.home.alt_m)
+        specs = sorted(set(vehicle_links.values()) | {target_link})
+        self.links = {spec: open_link(spec, self.opt.key) for spec in specs}
+        self.router = Router(list(self.links.values()), self._dispatch)
+        self.vehicles = {vid: Vehicle(vid, self.router) for vid in mission.vehicle_ids}
+        self.target = TargetFeed(mission.target.sysid)
+        self.stop_requested = threading.Event()
+        self.missed_ticks = 0
+        self.tick_wall_s: list[float] = []
+
+    def _dispatch(self, link, msg) -> None:
+        sysid = msg.get_srcSystem()
+        if sysid == self.target.sysid:
+            self.target.on_message(msg)
+        elif sysid in self.vehicles:
+            self.vehicles[sysid].on_message(msg)
+
+    # ----- time ---------------------------------------------------------------
+    def now_s(self) -> float | None:
+        """The vehicles' clock: the newest position's boot time, run forward at ``speedup``."""
+        latest = [v.position for v in self.vehicles.values() if v.position is not None]
+        if not latest:
+            return None
+        p = max(latest, key=lambda q: q.boot_s)
+        return p.boot_s + (time.monotonic() - p.wall_s) * self.opt.speedup
+
+    # ----- phases -------------------------------------------------------------
+    def preflight(self) -> None:
+        """Every vehicle and the target heard, positions valid, airspeeds within limits."""
+        deadline = time.monotonic() + self.opt.preflight_timeout_s
+        rate_hz = min(1.0 / self.m.step_s, 50.0)
+        for vid, v in self.vehicles.items():
+            if not v.wait(lambda s: s.heartbeat_wall_s is not None and s.position is not None,
+                          max(0.1, deadline - time.monotonic())):
+                raise PreflightError(f"vehicle {vid}: no heartbeat and position within "
+                                     f"{self.opt.preflight_timeout_s:g} s")
+            for msg_id in (mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_ATTITUDE,
+                           mav.MAVLINK_MSG_ID_VFR_HUD):
+                if v.set_message_rate(msg_id, rate_hz) != mav.MAV_RESULT_ACCEPTED:
+                    raise PreflightError(f"vehicle {vid}: refused a telemetry rate of {rate_hz:g} Hz")
+            for name in ("ROLL_LIMIT_DEG", "AIRSPEED_MIN", "AIRSPEED_MAX", "TRIM_THROTTLE",
+                         "PTCH_LIM_MAX_DEG", "PTCH_LIM_MIN_DEG"):
+                if v.read_param(name) is None:
+                    raise PreflightError(f"vehicle {vid}: parameter {name} not readable")
+            spec = next(s for s in self.m.vehicles if s.id == vid)
+            lo, hi = v.params["AIRSPEED_MIN"], v.params["AIRSPEED_MAX"]
+            if not lo <= spec.airspeed_mps <= hi:
+                raise PreflightError(f"vehicle {vid}: mission airspeed {spec.airspeed_mps:g} m/s is outside "
+                                     f"its AIRSPEED_MIN..MAX {lo:g}..{hi:g}")
+        while self.target.reports == 0:
+            if time.monotonic() > deadline:
+                raise PreflightError(f"target sysid {self.target.sysid}: no GLOBAL_POSITION_INT within "
+                                     f"{self.opt.preflight_timeout_s:g} s")
+            time.sleep(0.05)
+        self.log(f"preflight: {len(self.vehicles)} vehicles and the target heard; airspeeds within limits")
+
+    def engage(self) -> None:
+        for vid, v in self.vehicles.items():
+            spec = next(s for s in self.m.vehicles if s.id == vid)
+            if v.command(mav.MAV_CMD_DO_CHANGE_SPEED, 0, spec.airspeed_mps, -1) != mav.MAV_RESULT_ACCEPTED:
+                raise RuntimeError(f"vehicle {vid}: airspeed {spec.airspeed_mps:g} m/s refused")
+            if v.set_mode("GUIDED") != mav.MAV_RESULT_ACCEPTED:
+                raise RuntimeError(f"vehicle {vid}: GUIDED refused")
+        self.log("engaged: every vehicle in GUIDED at its mission airspeed")
+
+    def disengage(self) -> dict[int, str]:
+        """Every vehicle to the exit mode; returns each one's outcome (retried, ACK checked)."""
+        outcome = {}
+        for vid, v in self.vehicles.items():
+            result = v.set_mode(self.opt.exit_mode, retries=5)
+            outcome[vid] = "ok" if result == mav.MAV_RESULT_ACCEPTED else (
+                "no answer" if result is None else f"refused ({result})")
+        self.log("disengaged to " + self.opt.exit_mode + ": " +
+                 ", ".join(f"vehicle {vid} {o}" for vid, o in outcome.items()))
+        return outcome
+
+    # ----- the loop -------------------------------------------------------------
+    def fly(self) -> dict:
+        m, ids = self.m, self.m.vehicle_ids
+        n = len(ids)
+        estimator = TargetEstimator(m.target.accel_noise_mps2, m.target.measurement.noise_m)
+        loops = AttitudeLoops.zeros(n)
+        vs = [self.vehicles[i] for i in ids]
+        roll_limit = np.radians([min(v.params["ROLL_LIMIT_DEG"], spec.roll_limit_deg)
+                                 for v, spec in zip(vs, m.vehicles)])
+        pitch_limits = (np.radians([v.params["PTCH_LIM_MIN_DEG"] for v in vs]),
+                        np.radians([v.params["PTCH_LIM_MAX_DEG"] for v in vs]))
+        trim = np.array([v.params["TRIM_THROTTLE"] / 100.0 for v in vs])
+        airspeed_target = np.array([s.airspeed_mps for s in m.vehicles])
+        alt_target = np.array([s.altitude_m for s in m.vehicles])
+        plan = recorder = active = None
+        engagement = Engagement(m)
+        t0 = self.now_s()
+        next_t = t0
+        end_t = t0 + m.duration_s
+        while not self.stop_requested.is_set():
+            now = self.now_s()
+            if now < next_t:
+                time.sleep(min((next_t - now) / self.opt.speedup, 0.05))
+                continue
+            if now >= end_t:
+                break
+            wall0 = time.perf_counter()
+            if now - next_t > m.step_s:  # fell behind: count the ticks skipped
+                self.missed_ticks += int((now - next_t) / m.step_s)
+                next_t = now
+            next_t += m.step_s
+            for p in self.target.drain():
+                x, y = self.frame.to_local(p.lat_deg, p.lon_deg)
+                estimator.report(p.boot_s, x, y)
+            lost = [v.sysid for v in vs if not v.heard_within(HEARTBEAT_TIMEOUT_S)]
+            if lost:
+                raise RuntimeError(f"vehicle(s) {lost}: no heartbeat for {HEARTBEAT_TIMEOUT_S:g} s")
+            x, y, psi, age, alt, airspeed, yaw_rate = self._snapshot(vs, now)
+            est = estimator.estimate(now)
+            if plan is None:
+                plan = make_plan(m, x, y, est.x_m, est.y_m)
+                recorder = Recorder(m, plan, record_every=max(1, int(round(0.05 / m.step_s))))
+                active = engagement.before(plan)
+                if engagement.engaged:
+                    recorder.set_plan(plan, 0.0)
+            if not engagement.engaged and engagement.ready(x, y, est, plan):
+                active = plan = make_plan(m, x, y, est.x_m, est.y_m)
+                engagement.engaged_at_s = now - t0
+                recorder.set_plan(plan, now - t0)
+                self.log(f"formation engaged at {now - t0:.1f} s")
+            fresh = age <= NEIGHBOUR_TIMEOUT_S
+            rates = step(active, Snapshot(x, y, psi, est, fresh))
+            bank, pitch, thrust, saturated = attitude_setpoints(
+                rates.total_rps, yaw_rate, airspeed, airspeed_target, alt, alt_target, roll_limit,
+                pitch_limits, trim, loops, m.step_s)
+            boot_ms = int(now * 1000)
+            for k, v in enumerate(vs):
+                v.send_attitude(float(bank[k]), float(pitch[k]), float(thrust[k]), boot_ms)
+            recorder.observe(now - t0, x, y, psi, est.x_m, est.y_m, rates, saturated)
+            self.tick_wall_s.append(time.perf_counter() - wall0)
+        if recorder is None:
+            raise RuntimeError("the run ended before its first tick")
+        ticks = np.array(self.tick_wall_s) if self.tick_wall_s else np.zeros(1)
+        return recorder.report("sitl", {
+            "missed_ticks": self.missed_ticks,
+            "tick_latency_ms": {"p50": round(float(np.percentile(ticks, 50)) * 1e3, 3),
+                                "p99": round(float(np.percentile(ticks, 99)) * 1e3, 3)},
+            "target_reports": self.target.reports,
+        })
+
+    def _snapshot(self, vs: list[Vehicle], now: float):
+        """Positions in the local frame, dead-reckoned over their age; course; ages."""
+        n = len(vs)
+        x, y, psi, age = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+        alt, airspeed, yaw_rate = np.zeros(n), np.zeros(n), np.full(n, np.nan)
+        for k, v in enumerate(vs):
+            p, a = v.position, v.attitude
+            age[k] = max(0.0, now - p.boot_s)
+            ex, ny = self.frame.to_local(p.lat_deg, p.lon_deg)
+            x[k], y[k] = ex + p.ve_mps * age[k], ny + p.vn_mps * age[k]
+            speed = math.hypot(p.ve_mps, p.vn_mps)
+            psi[k] = math.atan2(p.ve_mps, p.vn_mps) if speed > 1.0 else math.radians(p.heading_deg or 0.0)
+            alt[k] = p.rel_alt_m
+            airspeed[k] = v.airspeed_mps if v.airspeed_mps is not None else speed
+            if a is not None:
+                yaw_rate[k] = a.yawspeed_rps
+        return x, y, psi, age, alt, airspeed, yaw_rate
+
+    def run(self) -> dict:
+        """The whole mission; vehicles are handed back in the exit mode whatever happens."""
+        old = {}
+
+        def request_stop(*_):
+            self.stop_requested.set()
+        if threading.current_thread() is threading.main_thread():
+            old = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+        self.router.start()
+        engaged = False
+        try:
+            self.preflight()
+            engaged = True  # from here on, vehicles may have been commanded: always disengage
+            self.engage()
+            report = self.fly()
+            report["interrupted"] = self.stop_requested.is_set()
+            return report
+        finally:
+            try:
+                if engaged:
+                    self.disengage_outcome = self.disengage()
+            finally:
+                for s, h in old.items():
+                    signal.signal(s, h)
+                self.router.close()
+
+

@@ -1,0 +1,52 @@
+"""Summed yaw rate -> an autopilot's attitude setpoint, for every vehicle at once.
+
+The ``attitude`` profile (SET_ATTITUDE_TARGET on ArduPlane in GUIDED):
+- bank phi = atan(V r / g), clipped to the roll limit read from the vehicle;
+- an inner loop that integrates the gap between the commanded and the measured
+  yaw rate, since real autopilots do not turn at exactly the rate asked;
+- pitch and thrust that hold the mission altitude and airspeed, because ArduPlane
+  always obeys the quaternion's pitch and needs thrust to keep its speed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model import G_MPS2
+
+INNER_KI = 0.5            # 1/s: how fast the yaw-rate gap is integrated
+INNER_LIMIT_RPS = 0.3     # the most the inner loop may add
+ALT_KP = 0.01             # rad of pitch per metre of altitude error
+SPEED_KP, SPEED_KI = 0.08, 0.02   # throttle per m/s of airspeed error (and per m/s s)
+
+
+@dataclass
+class AttitudeLoops:
+    """Integrator state of the attitude profile, one entry per vehicle."""
+    yaw_rate_i: np.ndarray
+    speed_i: np.ndarray
+
+    @classmethod
+    def zeros(cls, n: int) -> "AttitudeLoops":
+        return cls(np.zeros(n), np.zeros(n))
+
+
+def attitude_setpoints(yaw_rate_rps, measured_yaw_rate_rps, airspeed_mps, airspeed_target_mps,
+                       alt_m, alt_target_m, roll_limit_rad, pitch_limits_rad, trim_throttle,
+                       loops: AttitudeLoops, dt_s: float):
+    """Bank, pitch, thrust and a saturation flag for every vehicle; updates ``loops``."""
+    gap = np.where(np.isfinite(measured_yaw_rate_rps), yaw_rate_rps - measured_yaw_rate_rps, 0.0)
+    loops.yaw_rate_i = np.clip(loops.yaw_rate_i + INNER_KI * gap * dt_s, -INNER_LIMIT_RPS, INNER_LIMIT_RPS)
+    r = yaw_rate_rps + loops.yaw_rate_i
+    bank = np.arctan(airspeed_mps * r / G_MPS2)
+    saturated = np.abs(bank) > roll_limit_rad
+    bank = np.clip(bank, -roll_limit_rad, roll_limit_rad)
+    if saturated.any():  # no wind-up while the roll limit holds the turn
+        loops.yaw_rate_i = np.where(saturated, loops.yaw_rate_i - INNER_KI * gap * dt_s, loops.yaw_rate_i)
+    pitch = np.clip(ALT_KP * (alt_target_m - alt_m), pitch_limits_rad[0], pitch_limits_rad[1])
+    speed_err = airspeed_target_mps - airspeed_mps
+    loops.speed_i = np.clip(loops.speed_i + SPEED_KI * speed_err * dt_s, -0.3, 0.3)
+    # a turn needs lift 1/cos(phi) times the weight: more drag, more thrust
+    thrust = np.clip(trim_throttle / np.cos(bank) + SPEED_KP * speed_err + loops.speed_i, 0.0, 1.0)
+    return bank, pitch, thrust, saturated

@@ -1,0 +1,45 @@
+"""Start the bundled SITL shim as a child process and read its connection strings."""
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+
+LINE = re.compile(r"^(vehicle|target) sysid (\d+): (\S+)$")
+
+
+@dataclass
+class ShimProcess:
+    proc: subprocess.Popen
+    vehicles: dict[int, str]
+    target: tuple[int, str]
+
+    def stop(self, timeout_s: float = 10.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+        try:
+            return self.proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            return self.proc.wait()
+
+
+def start_shim(mission_path: str | None, *args: str, timeout_s: float = 20.0) -> ShimProcess:
+    """``python -m sitl_shim MISSION --base-port 0 ARGS``; returns once it printed its systems."""
+    cmd = [sys.executable, "-m", "sitl_shim"] + ([mission_path] if mission_path else []) + ["--base-port", "0", *args]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    vehicles: dict[int, str] = {}
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            raise RuntimeError(f"the SITL shim exited: {proc.stderr.read().strip()}")
+        m = LINE.match(line.strip())
+        if m and m.group(1) == "vehicle":
+            vehicles[int(m.group(2))] = m.group(3)
+        elif m:
+            return ShimProcess(proc, vehicles, (int(m.group(2)), m.group(3)))
+    proc.kill()
+    raise RuntimeError("the SITL shim did not print its connections in time")

@@ -1,0 +1,66 @@
+"""``mavformation run --sitl``: the controller flies the shim over real UDP sockets."""
+import json
+import signal
+import subprocess
+import sys
+import time
+
+from conftest import MISSIONS
+from mavformation.mission import load_mission
+from mavformation.simulate import simulate
+
+CYCLIC = str(MISSIONS / "fixed-wing" / "cyclic-three.yaml")
+
+
+def run(*args, timeout=180):
+    return subprocess.run([sys.executable, "-m", "mavformation", "run", *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_run_sitl_reaches_the_simulated_formation_and_hands_back(tmp_path):
+    report = tmp_path / "r.json"
+    p = run(CYCLIC, "--sitl", "--speedup", "10", "--report", str(report))
+    assert p.returncode == 0, p.stderr
+    rep = json.loads(report.read_text())
+    assert rep["mode"] == "sitl" and rep["duration_s"] >= 239
+    assert rep["disengage"] == {"1": "ok", "2": "ok", "3": "ok"}  # all back in LOITER, ACKed
+    assert rep["missed_ticks"] < 0.01 * 240 / 0.05
+    (layer,) = rep["balanced_layers"]
+    assert all(abs(g - 120.0) < 5.0 for g in layer["gaps_deg"]), layer
+    sim = simulate(load_mission(CYCLIC)).report
+    for a, b in zip(sorted(layer["gaps_deg"]), sorted(sim["balanced_layers"][0]["gaps_deg"])):
+        assert abs(a - b) < 3.0  # the same formation as offline
+    assert max(e["max"] for e in rep["range_error_m"].values()) < 6.0
+    assert "formation reached" in p.stdout
+
+
+def test_sigterm_disengages_every_vehicle(tmp_path):
+    report = tmp_path / "r.json"
+    proc = subprocess.Popen([sys.executable, "-m", "mavformation", "run", CYCLIC, "--sitl", "--speedup", "5",
+                             "--report", str(report)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    lines = []
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        lines.append(line)
+        if "engaged: every vehicle in GUIDED" in line:
+            break
+    time.sleep(2)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    rep = json.loads(report.read_text())
+    assert rep["interrupted"] and rep["disengage"] == {"1": "ok", "2": "ok", "3": "ok"}
+    assert "disengaged to LOITER" in err
+
+
+def test_preflight_fails_cleanly_without_a_target(tmp_path):
+    from mavformation.runtime.sitl import start_shim
+    shim = start_shim(CYCLIC)
+    try:
+        p = run(CYCLIC, "--connect", *(f"{k}={v}" for k, v in shim.vehicles.items()),
+                "--target", "udpout:127.0.0.1:9", timeout=60)
+    finally:
+        shim.stop()
+    assert p.returncode == 3 and "error: preflight: target sysid 200" in p.stderr
+    assert "engaged" not in p.stderr  # nothing was commanded
