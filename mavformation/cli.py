@@ -127,7 +127,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                 return 2
             target_link = args.target
         log = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr))
-        ctl = Controller(m, vehicle_links, target_link, RunOptions(speedup=args.speedup, key=key), log)
+        ctl = Controller(m, vehicle_links, target_link,
+                         RunOptions(speedup=args.speedup, key=key, tlog_path=args.tlog), log)
         try:
             rep = ctl.run()
         except PreflightError as exc:
@@ -139,6 +140,9 @@ def cmd_run(args: argparse.Namespace) -> int:
             shim.stop()
     if args.report:
         write_report(rep, args.report)
+    if args.plot:
+        from .plot import plot_run
+        plot_run(ctl.recorder.history, ctl.recorder.plan, rep, args.plot)
     problems = formation_problems(rep, m)
     worst = max(v["max"] for v in rep["range_error_m"].values())
     print(f"{m.name} over MAVLink: {rep['duration_s']:g} s; range error max {worst:.2f} m; "
@@ -185,6 +189,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--target", help="connection on which the target's GLOBAL_POSITION_INT arrives")
     r.add_argument("--key", help="MAVLink 2 signing key file")
     r.add_argument("--report", help="write the report JSON here")
+    r.add_argument("--plot", help="write the figure panels (PNG) here")
+    r.add_argument("--tlog", help="write a MAVLink .tlog of everything sent and received here")
     r.add_argument("--quiet", action="store_true")
     r.set_defaults(func=cmd_run)
     t = sub.add_parser("sitl", help="run the SITL shim for a mission's vehicles (see python -m sitl_shim -h)")

@@ -18,9 +18,23 @@ def run(*args, timeout=180):
 
 
 def test_run_sitl_reaches_the_simulated_formation_and_hands_back(tmp_path):
-    report = tmp_path / "r.json"
-    p = run(CYCLIC, "--sitl", "--speedup", "10", "--report", str(report))
+    report, tlog, plot = tmp_path / "r.json", tmp_path / "run.tlog", tmp_path / "run.png"
+    p = run(CYCLIC, "--sitl", "--speedup", "10", "--report", str(report), "--tlog", str(tlog), "--plot", str(plot))
     assert p.returncode == 0, p.stderr
+    assert plot.read_bytes()[:4] == b"\x89PNG"
+    # the log is what pymavlink's own tools read: timestamps plus raw packets, both directions
+    from pymavlink import mavutil
+    log = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    seen = {}
+    while True:
+        msg = log.recv_match()
+        if msg is None:
+            break
+        key = (msg.get_type(), msg.get_srcSystem())
+        seen[key] = seen.get(key, 0) + 1
+    assert seen[("GLOBAL_POSITION_INT", 200)] > 500       # the target's reports, received
+    assert seen[("SET_ATTITUDE_TARGET", 255)] > 3 * 3000  # our setpoints, sent
+    assert seen[("HEARTBEAT", 1)] > 100
     rep = json.loads(report.read_text())
     assert rep["mode"] == "sitl" and rep["duration_s"] >= 239
     assert rep["disengage"] == {"1": "ok", "2": "ok", "3": "ok"}  # all back in LOITER, ACKed

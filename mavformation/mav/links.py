@@ -64,13 +64,14 @@ class UdpLink:
                     out.append(msg)
         return out
 
-    def send(self, msg) -> None:
+    def send(self, msg) -> bytes:
         buf = msg.pack(self.encoder)
         for addr in list(self.peers):
             try:
                 self.sock.sendto(buf, addr)
             except OSError:
                 pass
+        return buf
 
     def close(self) -> None:
         self.sock.close()
@@ -104,9 +105,11 @@ class StreamLink:
                 out.append(msg)
         return out
 
-    def send(self, msg) -> None:
+    def send(self, msg) -> bytes:
         with self._lock:
-            self.conn.write(msg.pack(self.encoder))
+            buf = msg.pack(self.encoder)
+            self.conn.write(buf)
+        return buf
 
     def close(self) -> None:
         self.conn.close()
@@ -137,9 +140,10 @@ class Router:
     which link each system was last heard on, so that replies go back there.
     """
 
-    def __init__(self, links: list, handler: Callable[[object, object], None]):
+    def __init__(self, links: list, handler: Callable[[object, object], None], tlog=None):
         self.links = links
         self.handler = handler
+        self.tlog = tlog
         self.link_of: dict[int, object] = {}
         self.heard: dict[int, int] = defaultdict(int)
         self._stop = threading.Event()
@@ -158,14 +162,15 @@ class Router:
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + 1.0
             for link in self.links:
-                link.send(link.encoder.heartbeat_encode(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0,
-                                                        mav.MAV_STATE_ACTIVE))
+                self._log(link.send(link.encoder.heartbeat_encode(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID,
+                                                                  0, 0, mav.MAV_STATE_ACTIVE)))
 
     def _loop(self) -> None:
         while not self._stop.is_set():
             for key, _ in self._sel.select(0.05):
                 link = key.data
                 for msg in link.read():
+                    self._log(msg.get_msgbuf())
                     sysid = msg.get_srcSystem()
                     self.link_of[sysid] = link
                     self.heard[sysid] += 1
@@ -177,8 +182,12 @@ class Router:
         link = self.link_of.get(sysid)
         if link is None:
             return False
-        link.send(build(link.encoder))
+        self._log(link.send(build(link.encoder)))
         return True
+
+    def _log(self, packet) -> None:
+        if self.tlog is not None:
+            self.tlog.write(packet)
 
     def close(self) -> None:
         self._stop.set()
@@ -187,3 +196,5 @@ class Router:
         self._sel.close()
         for link in self.links:
             link.close()
+        if self.tlog is not None:
+            self.tlog.close()

@@ -22,6 +22,7 @@ from ..estimation import TargetEstimator
 from ..geo import LocalFrame
 from ..mav import mav
 from ..mav.links import Router, open_link
+from ..mav.tlog import TLog
 from ..mav.vehicle import TargetFeed, Vehicle
 from ..mission import Mission
 from ..plan import Engagement, make_plan
@@ -44,6 +45,7 @@ class RunOptions:
     preflight_timeout_s: float = 20.0
     quiet: bool = False
     key: bytes | None = None
+    tlog_path: str | None = None   # a .tlog of everything sent and received
 
 
 class Controller:
@@ -53,7 +55,8 @@ class Controller:
         self.frame = LocalFrame(mission.home.lat_deg, mission.home.lon_deg, mission.home.alt_m)
         specs = sorted(set(vehicle_links.values()) | {target_link})
         self.links = {spec: open_link(spec, self.opt.key) for spec in specs}
-        self.router = Router(list(self.links.values()), self._dispatch)
+        tlog = TLog(self.opt.tlog_path) if self.opt.tlog_path else None
+        self.router = Router(list(self.links.values()), self._dispatch, tlog)
         self.vehicles = {vid: Vehicle(vid, self.router) for vid in mission.vehicle_ids}
         self.target = TargetFeed(mission.target.sysid)
         self.stop_requested = threading.Event()
@@ -142,6 +145,7 @@ class Controller:
         alt_target = np.array([s.altitude_m for s in m.vehicles])
         plan = recorder = active = None
         engagement = Engagement(m)
+        stale_before = None
         t0 = self.now_s()
         next_t = t0
         end_t = t0 + m.duration_s
@@ -177,6 +181,11 @@ class Controller:
                 recorder.set_plan(plan, now - t0)
                 self.log(f"formation engaged at {now - t0:.1f} s")
             fresh = age <= NEIGHBOUR_TIMEOUT_S
+            if stale_before is not None and (fresh != stale_before).any():
+                for k in np.nonzero(fresh != stale_before)[0]:
+                    self.log(f"vehicle {ids[k]}: position {'fresh again: rejoins' if fresh[k] else f'{age[k]:.1f} s old: drops out of'} "
+                             "its neighbours' formation terms")
+            stale_before = fresh
             rates = step(active, Snapshot(x, y, psi, est, fresh))
             bank, pitch, thrust, saturated = attitude_setpoints(
                 rates.total_rps, yaw_rate, airspeed, airspeed_target, alt, alt_target, roll_limit,
@@ -186,6 +195,7 @@ class Controller:
                 v.send_attitude(float(bank[k]), float(pitch[k]), float(thrust[k]), boot_ms)
             recorder.observe(now - t0, x, y, psi, est.x_m, est.y_m, rates, saturated)
             self.tick_wall_s.append(time.perf_counter() - wall0)
+        self.recorder = recorder
         if recorder is None:
             raise RuntimeError("the run ended before its first tick")
         ticks = np.array(self.tick_wall_s) if self.tick_wall_s else np.zeros(1)
