@@ -111,6 +111,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     key = load_key(args.key) if args.key else None
     shim = None
     try:
+        if args.sitl and args.companion is not None:
+            print("error: --companion flies one vehicle among others: start the shim with "
+                  "`mavformation sitl` and give --connect for every vehicle", file=sys.stderr)
+            return 2
         if args.sitl:
             shim_args = ["--speedup", str(args.speedup)] + (["--key", args.key] if args.key else [])
             shim = start_shim(m.source, *shim_args)
@@ -128,7 +132,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             target_link = args.target
         log = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr))
         ctl = Controller(m, vehicle_links, target_link,
-                         RunOptions(speedup=args.speedup, key=key, tlog_path=args.tlog), log)
+                         RunOptions(speedup=args.speedup, key=key, tlog_path=args.tlog, companion=args.companion),
+                         log)
         try:
             rep = ctl.run()
         except PreflightError as exc:
@@ -145,7 +150,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         plot_run(ctl.recorder.history, ctl.recorder.plan, rep, args.plot)
     problems = formation_problems(rep, m)
     worst = max(v["max"] for v in rep["range_error_m"].values())
-    print(f"{m.name} over MAVLink: {rep['duration_s']:g} s; range error max {worst:.2f} m; "
+    who = f" (companion of vehicle {args.companion})" if args.companion is not None else ""
+    print(f"{m.name} over MAVLink{who}: {rep['duration_s']:g} s; range error max {worst:.2f} m; "
           f"missed ticks {rep['missed_ticks']}; tick p99 {rep['tick_latency_ms']['p99']:.2f} ms")
     print("  formation reached" if not problems else "  formation NOT reached: " + "; ".join(problems))
     return 0 if not rep.get("interrupted") else 130
@@ -188,6 +194,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="per-vehicle pymavlink connection strings (udpout:, udpin:, tcp:, serial)")
     r.add_argument("--target", help="connection on which the target's GLOBAL_POSITION_INT arrives")
     r.add_argument("--key", help="MAVLink 2 signing key file")
+    r.add_argument("--companion", type=int, metavar="ID",
+                   help="companion mode: fly vehicle ID only, its neighbours known from their telemetry")
     r.add_argument("--report", help="write the report JSON here")
     r.add_argument("--plot", help="write the figure panels (PNG) here")
     r.add_argument("--tlog", help="write a MAVLink .tlog of everything sent and received here")

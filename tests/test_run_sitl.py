@@ -78,3 +78,33 @@ def test_preflight_fails_cleanly_without_a_target(tmp_path):
         shim.stop()
     assert p.returncode == 3 and "error: preflight: target sysid 200" in p.stderr
     assert "engaged" not in p.stderr  # nothing was commanded
+
+
+def test_companion_mode_one_controller_per_vehicle(tmp_path):
+    """Three processes, each flying one vehicle from its neighbours' telemetry, reach the
+    same formation as the ground-station mode and as simulate."""
+    from mavformation.runtime.sitl import start_shim
+    shim = start_shim(CYCLIC, "--speedup", "5")
+    connect = [f"{k}={v}" for k, v in shim.vehicles.items()]
+    procs = {}
+    try:
+        for vid in shim.vehicles:
+            procs[vid] = subprocess.Popen(
+                [sys.executable, "-m", "mavformation", "run", CYCLIC, "--companion", str(vid), "--speedup", "5",
+                 "--connect", *connect, "--target", shim.target[1], "--report", str(tmp_path / f"r{vid}.json")],
+                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        outs = {vid: p.communicate(timeout=240) for vid, p in procs.items()}
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+        shim.stop()
+    sim = sorted(simulate(load_mission(CYCLIC)).report["balanced_layers"][0]["gaps_deg"])
+    for vid, p in procs.items():
+        assert p.returncode == 0, outs[vid][1]
+        rep = json.loads((tmp_path / f"r{vid}.json").read_text())
+        assert rep["mode"] == "companion" and rep["controls"] == [vid]
+        assert rep["disengage"] == {str(vid): "ok"}
+        gaps = sorted(rep["balanced_layers"][0]["gaps_deg"])
+        assert all(abs(g - 120) < 5 for g in gaps) and all(abs(a - b) < 3 for a, b in zip(gaps, sim)), gaps
+        assert f"engaged: vehicle(s) [{vid}] in GUIDED" in outs[vid][1]

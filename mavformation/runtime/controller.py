@@ -46,6 +46,7 @@ class RunOptions:
     quiet: bool = False
     key: bytes | None = None
     tlog_path: str | None = None   # a .tlog of everything sent and received
+    companion: int | None = None   # fly this vehicle only; the others are neighbours, heard not commanded
 
 
 class Controller:
@@ -58,6 +59,10 @@ class Controller:
         tlog = TLog(self.opt.tlog_path) if self.opt.tlog_path else None
         self.router = Router(list(self.links.values()), self._dispatch, tlog)
         self.vehicles = {vid: Vehicle(vid, self.router) for vid in mission.vehicle_ids}
+        if self.opt.companion is not None and self.opt.companion not in self.vehicles:
+            raise ValueError(f"--companion {self.opt.companion} is not a vehicle of {mission.source}")
+        # the vehicles this process commands: all of them from a ground station, one on a companion
+        self.own = set(self.vehicles) if self.opt.companion is None else {self.opt.companion}
         self.target = TargetFeed(mission.target.sysid)
         self.stop_requested = threading.Event()
         self.missed_ticks = 0
@@ -89,6 +94,8 @@ class Controller:
                           max(0.1, deadline - time.monotonic())):
                 raise PreflightError(f"vehicle {vid}: no heartbeat and position within "
                                      f"{self.opt.preflight_timeout_s:g} s")
+            if vid not in self.own:
+                continue  # a neighbour: heard is enough; its own controller sets it up
             for msg_id in (mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_ATTITUDE,
                            mav.MAVLINK_MSG_ID_VFR_HUD):
                 if v.set_message_rate(msg_id, rate_hz) != mav.MAV_RESULT_ACCEPTED:
@@ -111,17 +118,21 @@ class Controller:
 
     def engage(self) -> None:
         for vid, v in self.vehicles.items():
+            if vid not in self.own:
+                continue
             spec = next(s for s in self.m.vehicles if s.id == vid)
             if v.command(mav.MAV_CMD_DO_CHANGE_SPEED, 0, spec.airspeed_mps, -1) != mav.MAV_RESULT_ACCEPTED:
                 raise RuntimeError(f"vehicle {vid}: airspeed {spec.airspeed_mps:g} m/s refused")
             if v.set_mode("GUIDED") != mav.MAV_RESULT_ACCEPTED:
                 raise RuntimeError(f"vehicle {vid}: GUIDED refused")
-        self.log("engaged: every vehicle in GUIDED at its mission airspeed")
+        self.log(f"engaged: vehicle(s) {sorted(self.own)} in GUIDED at the mission airspeed")
 
     def disengage(self) -> dict[int, str]:
         """Every vehicle to the exit mode; returns each one's outcome (retried, ACK checked)."""
         outcome = {}
         for vid, v in self.vehicles.items():
+            if vid not in self.own:
+                continue
             result = v.set_mode(self.opt.exit_mode, retries=5)
             outcome[vid] = "ok" if result == mav.MAV_RESULT_ACCEPTED else (
                 "no answer" if result is None else f"refused ({result})")
@@ -136,11 +147,14 @@ class Controller:
         estimator = TargetEstimator(m.target.accel_noise_mps2, m.target.measurement.noise_m)
         loops = AttitudeLoops.zeros(n)
         vs = [self.vehicles[i] for i in ids]
-        roll_limit = np.radians([min(v.params["ROLL_LIMIT_DEG"], spec.roll_limit_deg)
+        # a neighbour's parameters are not read on a companion: the mission's values stand in
+        roll_limit = np.radians([min(v.params.get("ROLL_LIMIT_DEG", spec.roll_limit_deg), spec.roll_limit_deg)
                                  for v, spec in zip(vs, m.vehicles)])
-        pitch_limits = (np.radians([v.params["PTCH_LIM_MIN_DEG"] for v in vs]),
-                        np.radians([v.params["PTCH_LIM_MAX_DEG"] for v in vs]))
-        trim = np.array([v.params["TRIM_THROTTLE"] / 100.0 for v in vs])
+        pitch_limits = (np.radians([v.params.get("PTCH_LIM_MIN_DEG", -25.0) for v in vs]),
+                        np.radians([v.params.get("PTCH_LIM_MAX_DEG", 20.0) for v in vs]))
+        trim = np.array([v.params.get("TRIM_THROTTLE", 45.0) / 100.0 for v in vs])
+        owned = [k for k, v in enumerate(vs) if v.sysid in self.own]
+        own_mask = np.array([v.sysid in self.own for v in vs])
         airspeed_target = np.array([s.airspeed_mps for s in m.vehicles])
         alt_target = np.array([s.altitude_m for s in m.vehicles])
         plan = recorder = active = None
@@ -191,15 +205,16 @@ class Controller:
                 rates.total_rps, yaw_rate, airspeed, airspeed_target, alt, alt_target, roll_limit,
                 pitch_limits, trim, loops, m.step_s)
             boot_ms = int(now * 1000)
-            for k, v in enumerate(vs):
-                v.send_attitude(float(bank[k]), float(pitch[k]), float(thrust[k]), boot_ms)
-            recorder.observe(now - t0, x, y, psi, est.x_m, est.y_m, rates, saturated)
+            for k in owned:
+                vs[k].send_attitude(float(bank[k]), float(pitch[k]), float(thrust[k]), boot_ms)
+            recorder.observe(now - t0, x, y, psi, est.x_m, est.y_m, rates, saturated & own_mask)
             self.tick_wall_s.append(time.perf_counter() - wall0)
         self.recorder = recorder
         if recorder is None:
             raise RuntimeError("the run ended before its first tick")
         ticks = np.array(self.tick_wall_s) if self.tick_wall_s else np.zeros(1)
-        return recorder.report("sitl", {
+        return recorder.report("sitl" if self.opt.companion is None else "companion", {
+            "controls": sorted(self.own),
             "missed_ticks": self.missed_ticks,
             "tick_latency_ms": {"p50": round(float(np.percentile(ticks, 50)) * 1e3, 3),
                                 "p99": round(float(np.percentile(ticks, 99)) * 1e3, 3)},
