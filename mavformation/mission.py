@@ -27,6 +27,7 @@ CHAIN_LAWS = ("chain_angle", "chain_distance")
 VARIANTS = ("paper", "phase")
 ORDERS = ("angular", "listed")
 VARIANTS_AVOIDANCE = ("paper", "orbit")
+PROFILES = ("attitude", "heading")
 
 
 class MissionError(ValueError):
@@ -53,6 +54,7 @@ class Vehicle:
     roll_limit_deg: float
     altitude_m: float
     start: Pose | None
+    profile: str = "attitude"  # how `run` steers it: SET_ATTITUDE_TARGET or GUIDED_CHANGE_HEADING
 
 
 @dataclass(frozen=True)
@@ -361,7 +363,8 @@ def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool) -> tuple[V
         elif not has_spawn:
             raise node.error("start", "missing; give a start {x_m, y_m, heading_deg} or a "
                              "top-level spawn section")
-        out.append(Vehicle(vid, orbit, airspeed, roll_limit, node.number("altitude_m", 100.0), start))
+        out.append(Vehicle(vid, orbit, airspeed, roll_limit, node.number("altitude_m", 100.0), start,
+                           node.choice("profile", PROFILES, "attitude")))
         node.done()
     rates = [v.airspeed_mps / v.orbit_m for v in out]
     for i, (v, rate) in enumerate(zip(out, rates)):

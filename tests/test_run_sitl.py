@@ -5,11 +5,14 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from conftest import MISSIONS
 from mavformation.mission import load_mission
 from mavformation.simulate import simulate
 
 CYCLIC = str(MISSIONS / "fixed-wing" / "cyclic-three.yaml")
+CYCLIC_HEADING = str(MISSIONS / "fixed-wing" / "cyclic-three-heading.yaml")
 
 
 def run(*args, timeout=180):
@@ -17,9 +20,10 @@ def run(*args, timeout=180):
                           text=True, timeout=timeout)
 
 
-def test_run_sitl_reaches_the_simulated_formation_and_hands_back(tmp_path):
+@pytest.mark.parametrize("mission", [CYCLIC, CYCLIC_HEADING], ids=["attitude", "heading"])
+def test_run_sitl_reaches_the_simulated_formation_and_hands_back(tmp_path, mission):
     report, tlog, plot = tmp_path / "r.json", tmp_path / "run.tlog", tmp_path / "run.png"
-    p = run(CYCLIC, "--sitl", "--speedup", "10", "--report", str(report), "--tlog", str(tlog), "--plot", str(plot))
+    p = run(mission, "--sitl", "--speedup", "10", "--report", str(report), "--tlog", str(tlog), "--plot", str(plot))
     assert p.returncode == 0, p.stderr
     assert plot.read_bytes()[:4] == b"\x89PNG"
     # the log is what pymavlink's own tools read: timestamps plus raw packets, both directions
@@ -33,7 +37,10 @@ def test_run_sitl_reaches_the_simulated_formation_and_hands_back(tmp_path):
         key = (msg.get_type(), msg.get_srcSystem())
         seen[key] = seen.get(key, 0) + 1
     assert seen[("GLOBAL_POSITION_INT", 200)] > 500       # the target's reports, received
-    assert seen[("SET_ATTITUDE_TARGET", 255)] > 3 * 3000  # our setpoints, sent
+    if mission == CYCLIC:
+        assert seen[("SET_ATTITUDE_TARGET", 255)] > 3 * 3000  # our setpoints, sent
+    else:
+        assert seen[("COMMAND_LONG", 255)] > 3 * 800  # GUIDED_CHANGE_HEADING at 4 Hz
     assert seen[("HEARTBEAT", 1)] > 100
     rep = json.loads(report.read_text())
     assert rep["mode"] == "sitl" and rep["duration_s"] >= 239
@@ -41,7 +48,7 @@ def test_run_sitl_reaches_the_simulated_formation_and_hands_back(tmp_path):
     assert rep["missed_ticks"] < 0.01 * 240 / 0.05
     (layer,) = rep["balanced_layers"]
     assert all(abs(g - 120.0) < 5.0 for g in layer["gaps_deg"]), layer
-    sim = simulate(load_mission(CYCLIC)).report
+    sim = simulate(load_mission(mission)).report
     for a, b in zip(sorted(layer["gaps_deg"]), sorted(sim["balanced_layers"][0]["gaps_deg"])):
         assert abs(a - b) < 3.0  # the same formation as offline
     assert max(e["max"] for e in rep["range_error_m"].values()) < 6.0

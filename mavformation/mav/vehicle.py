@@ -131,6 +131,11 @@ class Vehicle:
         self.router.send(self.sysid, lambda enc: enc.set_attitude_target_encode(
             boot_ms, self.sysid, 1, mask, q, 0.0, 0.0, 0.0, thrust))
 
+    def send_heading(self, heading_deg: float, lateral_accel_mps2: float) -> None:
+        """MAV_CMD_GUIDED_CHANGE_HEADING (course over ground), not waiting for its ACK: it is re-sent."""
+        self.router.send(self.sysid, lambda enc: enc.command_long_encode(
+            self.sysid, 1, mav.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 1, heading_deg, lateral_accel_mps2, 0, 0, 0, 0))
+
     def wait(self, predicate, timeout_s: float) -> bool:
         """Block until ``predicate(self)`` holds (re-checked on every message), or time out."""
         deadline = time.monotonic() + timeout_s

@@ -28,7 +28,9 @@ from ..mission import Mission
 from ..plan import Engagement, make_plan
 from ..report import Recorder
 from ..step import Snapshot, step
-from .setpoints import AttitudeLoops, attitude_setpoints
+from .setpoints import AttitudeLoops, attitude_setpoints, heading_setpoints
+
+HEADING_PERIOD_S = 0.25     # the heading profile re-sends its command at 4 Hz of vehicle time
 
 NEIGHBOUR_TIMEOUT_S = 1.5   # a neighbour older than this drops out of formation terms
 HEARTBEAT_TIMEOUT_S = 3.0   # wall seconds without a heartbeat: the vehicle is lost
@@ -125,6 +127,10 @@ class Controller:
                 raise RuntimeError(f"vehicle {vid}: airspeed {spec.airspeed_mps:g} m/s refused")
             if v.set_mode("GUIDED") != mav.MAV_RESULT_ACCEPTED:
                 raise RuntimeError(f"vehicle {vid}: GUIDED refused")
+            if spec.profile == "heading":  # the autopilot holds the altitude on this path
+                v.router.send(vid, lambda enc, vid=vid, alt=spec.altitude_m: enc.command_int_encode(
+                    vid, 1, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_CMD_GUIDED_CHANGE_ALTITUDE,
+                    0, 0, 0, 0, 0, 0, 0, 0, alt))
         self.log(f"engaged: vehicle(s) {sorted(self.own)} in GUIDED at the mission airspeed")
 
     def disengage(self) -> dict[int, str]:
@@ -155,6 +161,9 @@ class Controller:
         trim = np.array([v.params.get("TRIM_THROTTLE", 45.0) / 100.0 for v in vs])
         owned = [k for k, v in enumerate(vs) if v.sysid in self.own]
         own_mask = np.array([v.sysid in self.own for v in vs])
+        heading = np.array([s.profile == "heading" for s in m.vehicles])
+        heading_loops = AttitudeLoops.zeros(n)
+        next_heading_t = -1e9
         airspeed_target = np.array([s.airspeed_mps for s in m.vehicles])
         alt_target = np.array([s.altitude_m for s in m.vehicles])
         plan = recorder = active = None
@@ -205,8 +214,17 @@ class Controller:
                 rates.total_rps, yaw_rate, airspeed, airspeed_target, alt, alt_target, roll_limit,
                 pitch_limits, trim, loops, m.step_s)
             boot_ms = int(now * 1000)
+            send_heading = heading.any() and now >= next_heading_t
+            if send_heading:
+                next_heading_t = now + HEADING_PERIOD_S
+                hdg, accel = heading_setpoints(rates.total_rps, yaw_rate, airspeed, psi, heading_loops,
+                                               HEADING_PERIOD_S)
+                saturated = np.where(heading, False, saturated)
             for k in owned:
-                vs[k].send_attitude(float(bank[k]), float(pitch[k]), float(thrust[k]), boot_ms)
+                if not heading[k]:
+                    vs[k].send_attitude(float(bank[k]), float(pitch[k]), float(thrust[k]), boot_ms)
+                elif send_heading:
+                    vs[k].send_heading(float(hdg[k]), float(accel[k]))
             recorder.observe(now - t0, x, y, psi, est.x_m, est.y_m, rates, saturated & own_mask)
             self.tick_wall_s.append(time.perf_counter() - wall0)
         self.recorder = recorder

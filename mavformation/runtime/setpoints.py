@@ -16,7 +16,7 @@ import numpy as np
 from ..model import G_MPS2
 
 INNER_KI = 0.5            # 1/s: how fast the yaw-rate gap is integrated
-INNER_LIMIT_RPS = 0.3     # the most the inner loop may add
+INNER_LIMIT_RPS = 0.5     # the most the inner loop may add (ArduPlane turns ~0.7 of what it is asked)
 ALT_KP = 0.01             # rad of pitch per metre of altitude error
 SPEED_KP, SPEED_KI = 0.08, 0.02   # throttle per m/s of airspeed error (and per m/s s)
 
@@ -32,13 +32,33 @@ class AttitudeLoops:
         return cls(np.zeros(n), np.zeros(n))
 
 
+def inner_loop(yaw_rate_rps, measured_yaw_rate_rps, integral, dt_s: float):
+    """Commanded yaw rate plus the integrated gap to the measured one; the new integral."""
+    gap = np.where(np.isfinite(measured_yaw_rate_rps), yaw_rate_rps - measured_yaw_rate_rps, 0.0)
+    integral = np.clip(integral + INNER_KI * gap * dt_s, -INNER_LIMIT_RPS, INNER_LIMIT_RPS)
+    return yaw_rate_rps + integral, integral, gap
+
+
+def heading_setpoints(yaw_rate_rps, measured_yaw_rate_rps, airspeed_mps, course_rad, loops: "AttitudeLoops",
+                      dt_s: float, lead_rad: float = np.pi / 2):
+    """The ``heading`` profile (MAV_CMD_GUIDED_CHANGE_HEADING): target and lateral-acceleration limit.
+
+    The target heading is ``lead_rad`` ahead in the direction of the turn, so the
+    autopilot turns at its limit, and the limit V r sets the turn rate (the
+    autopilot holds altitude and airspeed itself). Returns (heading_deg in [0, 360),
+    lateral_accel_mps2).
+    """
+    r, loops.yaw_rate_i, _ = inner_loop(yaw_rate_rps, measured_yaw_rate_rps, loops.yaw_rate_i, dt_s)
+    target = np.degrees(course_rad + np.sign(r) * lead_rad) % 360.0
+    accel = np.maximum(airspeed_mps * np.abs(r), 0.05)  # the command needs a positive limit
+    return target, accel
+
+
 def attitude_setpoints(yaw_rate_rps, measured_yaw_rate_rps, airspeed_mps, airspeed_target_mps,
                        alt_m, alt_target_m, roll_limit_rad, pitch_limits_rad, trim_throttle,
                        loops: AttitudeLoops, dt_s: float):
     """Bank, pitch, thrust and a saturation flag for every vehicle; updates ``loops``."""
-    gap = np.where(np.isfinite(measured_yaw_rate_rps), yaw_rate_rps - measured_yaw_rate_rps, 0.0)
-    loops.yaw_rate_i = np.clip(loops.yaw_rate_i + INNER_KI * gap * dt_s, -INNER_LIMIT_RPS, INNER_LIMIT_RPS)
-    r = yaw_rate_rps + loops.yaw_rate_i
+    r, loops.yaw_rate_i, gap = inner_loop(yaw_rate_rps, measured_yaw_rate_rps, loops.yaw_rate_i, dt_s)
     bank = np.arctan(airspeed_mps * r / G_MPS2)
     saturated = np.abs(bank) > roll_limit_rad
     bank = np.clip(bank, -roll_limit_rad, roll_limit_rad)

@@ -1,0 +1,25 @@
+# The heading profile (MAV_CMD_GUIDED_CHANGE_HEADING): three aeroplanes in balanced cyclic pursuit (15) around a slow rover: 20 m/s on
+# 100 m orbits (0.2 rad/s, 22 deg of bank; roll limit 35 deg). The paper's gains
+# are scaled to the orbit rate, as CONVENTIONS.md records (0.2 rad/s: k1, k2,
+# kappa divided by ten). Starts: loitering 250 m from the target.
+name: cyclic-three-heading
+duration_s: 240
+step_s: 0.05
+window_s: 40
+orbit_rate_rps: 0.2
+gains: {k1: 0.1, k2: 0.5}
+vehicles:
+  - {id: 1, orbit_m: 100, roll_limit_deg: 35, profile: heading, altitude_m: 120, start: {x_m: 0, y_m: 250, heading_deg: 90}}
+  - {id: 2, orbit_m: 100, roll_limit_deg: 35, profile: heading, altitude_m: 130, start: {x_m: 220, y_m: -120, heading_deg: 210}}
+  - {id: 3, orbit_m: 100, roll_limit_deg: 35, profile: heading, altitude_m: 140, start: {x_m: -220, y_m: -120, heading_deg: 330}}
+target:
+  motion:
+    - {duration_s: 240, speed_mps: 1.5, heading_deg: 60}
+  measurement: {rate_hz: 5, noise_m: 1.0, dropout: 0.05}
+  accel_noise_mps2: 0.1
+formation:
+  engage_within_m: 10
+  layers:
+    - {name: ring, law: cyclic, members: [1, 2, 3], kappa: 0.1}
+# Over MAVLink (0.2 s bank lag, telemetry at 20 Hz) the range error peaks near 5.5 m.
+tolerances: {range_m: 6.0, angle_deg: 8.0, distance_m: 10.0}
