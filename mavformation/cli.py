@@ -130,10 +130,11 @@ def cmd_run(args: argparse.Namespace) -> int:
                       "error: --target CONNECTION is needed", file=sys.stderr)
                 return 2
             target_link = args.target
-        log = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr))
+        log = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+        view = "quiet" if args.quiet else ("json" if args.json_lines else "table")
         ctl = Controller(m, vehicle_links, target_link,
-                         RunOptions(speedup=args.speedup, key=key, tlog_path=args.tlog, companion=args.companion),
-                         log)
+                         RunOptions(speedup=args.speedup, key=key, tlog_path=args.tlog, companion=args.companion,
+                                    view=view), log)
         try:
             rep = ctl.run()
         except PreflightError as exc:
@@ -150,6 +151,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         plot_run(ctl.recorder.history, ctl.recorder.plan, rep, args.plot)
     problems = formation_problems(rep, m)
     worst = max(v["max"] for v in rep["range_error_m"].values())
+    if args.json_lines:
+        print(json.dumps({"result": "formation reached" if not problems else "formation not reached",
+                          "problems": problems, "report": args.report}))
+        return 0 if not rep.get("interrupted") else 130
     who = f" (companion of vehicle {args.companion})" if args.companion is not None else ""
     print(f"{m.name} over MAVLink{who}: {rep['duration_s']:g} s; range error max {worst:.2f} m; "
           f"missed ticks {rep['missed_ticks']}; tick p99 {rep['tick_latency_ms']['p99']:.2f} ms")
@@ -199,7 +204,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--report", help="write the report JSON here")
     r.add_argument("--plot", help="write the figure panels (PNG) here")
     r.add_argument("--tlog", help="write a MAVLink .tlog of everything sent and received here")
-    r.add_argument("--quiet", action="store_true")
+    r.add_argument("--quiet", action="store_true", help="no live view, no progress lines")
+    r.add_argument("--json-lines", action="store_true", help="the live view as one JSON object a line on stdout")
     r.set_defaults(func=cmd_run)
     t = sub.add_parser("sitl", help="run the SITL shim for a mission's vehicles (see python -m sitl_shim -h)")
     t.add_argument("mission")

@@ -58,7 +58,8 @@ def test_run_sitl_reaches_the_simulated_formation_and_hands_back(tmp_path, missi
 def test_sigterm_disengages_every_vehicle(tmp_path):
     report = tmp_path / "r.json"
     proc = subprocess.Popen([sys.executable, "-m", "mavformation", "run", CYCLIC, "--sitl", "--speedup", "5",
-                             "--report", str(report)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             "--report", str(report), "--json-lines"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
     lines = []
     while time.monotonic() < deadline:
@@ -66,10 +67,13 @@ def test_sigterm_disengages_every_vehicle(tmp_path):
         lines.append(line)
         if "engaged: every vehicle in GUIDED" in line:
             break
-    time.sleep(2)
+    time.sleep(3)
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
+    views = [json.loads(line) for line in out.splitlines()]  # the live view: one JSON object a line
+    assert any(v.get("vehicles") and {r["mode"] for r in v["vehicles"]} == {"GUIDED"} for v in views)
+    assert all({"id", "range_error_m", "bank_cmd_deg", "age_s"} <= set(r) for v in views for r in v.get("vehicles", []))
     rep = json.loads(report.read_text())
     assert rep["interrupted"] and rep["disengage"] == {"1": "ok", "2": "ok", "3": "ok"}
     assert "disengaged to LOITER" in err

@@ -29,6 +29,7 @@ from ..plan import Engagement, make_plan
 from ..report import Recorder
 from ..step import Snapshot, step
 from .setpoints import AttitudeLoops, attitude_setpoints, heading_setpoints
+from .view import MODE_NAMES, LiveView
 
 HEADING_PERIOD_S = 0.25     # the heading profile re-sends its command at 4 Hz of vehicle time
 
@@ -49,6 +50,7 @@ class RunOptions:
     key: bytes | None = None
     tlog_path: str | None = None   # a .tlog of everything sent and received
     companion: int | None = None   # fly this vehicle only; the others are neighbours, heard not commanded
+    view: str = "table"            # the live view: table, json (lines on stdout) or quiet
 
 
 class Controller:
@@ -67,6 +69,7 @@ class Controller:
         self.own = set(self.vehicles) if self.opt.companion is None else {self.opt.companion}
         self.target = TargetFeed(mission.target.sysid)
         self.stop_requested = threading.Event()
+        self.view = LiveView(self.opt.view)
         self.missed_ticks = 0
         self.tick_wall_s: list[float] = []
 
@@ -195,6 +198,7 @@ class Controller:
             if plan is None:
                 plan = make_plan(m, x, y, est.x_m, est.y_m)
                 recorder = Recorder(m, plan, record_every=max(1, int(round(0.05 / m.step_s))))
+                self._live_recorder = recorder
                 active = engagement.before(plan)
                 if engagement.engaged:
                     recorder.set_plan(plan, 0.0)
@@ -226,6 +230,8 @@ class Controller:
                 elif send_heading:
                     vs[k].send_heading(float(hdg[k]), float(accel[k]))
             recorder.observe(now - t0, x, y, psi, est.x_m, est.y_m, rates, saturated & own_mask)
+            if self.view.due():
+                self._show(now - t0, vs, plan, rates, est, np.degrees(bank), age, engagement)
             self.tick_wall_s.append(time.perf_counter() - wall0)
         self.recorder = recorder
         if recorder is None:
@@ -238,6 +244,33 @@ class Controller:
                                 "p99": round(float(np.percentile(ticks, 99)) * 1e3, 3)},
             "target_reports": self.target.reports,
         })
+
+    def _show(self, t_s, vs, plan, rates, est, bank_deg, age, engagement) -> None:
+        """One refresh of the live view: what each vehicle is doing and how far off it is."""
+        err = {}
+        for link in plan.links:
+            if link.check == "none":
+                continue
+            i, j = plan.ids.index(link.seeker_id), plan.ids.index(link.sought_id)
+            if link.check == "angle":
+                a = np.degrees(rates.bearing_rad[j] - rates.bearing_rad[i]) % 360.0
+                err[link.seeker_id] = ((a - link.intended_angle_deg + 180) % 360 - 180, "deg")
+        rows = []
+        for k, v in enumerate(vs):
+            e, unit = err.get(v.sysid, (None, ""))
+            rows.append({"id": v.sysid, "mode": MODE_NAMES.get(v.mode, str(v.mode)),
+                         "range_error_m": round(float(rates.range_m[k] - plan.orbit_m[k]), 2),
+                         "setpoint_error": None if e is None else round(float(e), 1), "setpoint_unit": unit,
+                         "bank_cmd_deg": round(float(bank_deg[k]), 1), "age_s": round(float(age[k]), 2)})
+        state = "engaged" if engagement.engaged else "tracking (formation not engaged yet)"
+        settle = self.recorder_settled()
+        if settle is not None:
+            state += f", settled since {settle:.1f} s"
+        self.view.show(t_s, rows, state)
+
+    def recorder_settled(self):
+        rec = getattr(self, "_live_recorder", None)
+        return rec.settle_time_s() if rec is not None else None
 
     def _snapshot(self, vs: list[Vehicle], now: float):
         """Positions in the local frame, dead-reckoned over their age; course; ages."""

@@ -1,0 +1,39 @@
+"""The live view: once a second, each vehicle's state as the controller sees it."""
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+MODE_NAMES = {0: "MANUAL", 1: "CIRCLE", 10: "AUTO", 11: "RTL", 12: "LOITER", 13: "TAKEOFF", 15: "GUIDED"}
+
+
+class LiveView:
+    """``table`` (a block on stderr), ``json`` (one object a line on stdout) or ``quiet``."""
+
+    def __init__(self, style: str = "table", period_s: float = 1.0, out=None):
+        self.style, self.period_s = style, period_s
+        self.out = out or (sys.stdout if style == "json" else sys.stderr)
+        self._next = 0.0
+
+    def due(self) -> bool:
+        if self.style == "quiet":
+            return False
+        now = time.monotonic()
+        if now < self._next:
+            return False
+        self._next = now + self.period_s
+        return True
+
+    def show(self, t_s: float, rows: list[dict], state: str) -> None:
+        if self.style == "json":
+            self.out.write(json.dumps({"t_s": round(t_s, 2), "formation": state, "vehicles": rows}) + "\n")
+        else:
+            lines = [f"t {t_s:7.1f} s   formation: {state}",
+                     f"  {'id':>4} {'mode':>7} {'range err m':>11} {'set-point err':>14} {'bank deg':>8} {'age s':>6}"]
+            for r in rows:
+                sp = "" if r["setpoint_error"] is None else f"{r['setpoint_error']:+.1f} {r['setpoint_unit']}"
+                lines.append(f"  {r['id']:>4} {r['mode']:>7} {r['range_error_m']:11.2f} {sp:>14} "
+                             f"{r['bank_cmd_deg']:8.1f} {r['age_s']:6.2f}")
+            self.out.write("\n".join(lines) + "\n")
+        self.out.flush()
