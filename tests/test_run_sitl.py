@@ -65,7 +65,7 @@ def test_sigterm_disengages_every_vehicle(tmp_path):
     while time.monotonic() < deadline:
         line = proc.stderr.readline()
         lines.append(line)
-        if "engaged: every vehicle in GUIDED" in line:
+        if "engaged: vehicle(s) [1, 2, 3] in GUIDED" in line:
             break
     time.sleep(3)
     proc.send_signal(signal.SIGTERM)
