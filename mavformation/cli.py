@@ -104,9 +104,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .runtime.sitl import start_shim
 
     m = _load(args.mission)
-    if not args.sitl and not args.connect:
-        print("error: give --sitl, or --connect SYSID=CONNECTION for every vehicle and --target CONNECTION",
-              file=sys.stderr)
+    if not args.sitl and not args.connect and not m.links:
+        print("error: give --sitl, or --connect SYSID=CONNECTION for every vehicle and --target CONNECTION "
+              "(or a links: section in the mission)", file=sys.stderr)
         return 2
     key = load_key(args.key) if args.key else None
     shim = None
@@ -120,16 +120,16 @@ def cmd_run(args: argparse.Namespace) -> int:
             shim = start_shim(m.source, *shim_args)
             vehicle_links, target_link = shim.vehicles, shim.target[1]
         else:
-            vehicle_links = {}
+            vehicle_links = {k: v for k, v in m.links.items() if k != m.target.sysid}
             for item in args.connect:
                 sysid, _, conn = item.partition("=")
                 vehicle_links[int(sysid)] = conn
             missing = set(m.vehicle_ids) - set(vehicle_links)
-            if missing or not args.target:
+            if missing or not (args.target or m.links.get(m.target.sysid)):
                 print(f"error: no --connect for vehicle(s) {sorted(missing)}" if missing else
                       "error: --target CONNECTION is needed", file=sys.stderr)
                 return 2
-            target_link = args.target
+            target_link = args.target or m.links.get(m.target.sysid)
         log = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
         view = "quiet" if args.quiet else ("json" if args.json_lines else "table")
         ctl = Controller(m, vehicle_links, target_link,

@@ -7,7 +7,7 @@ Every later layer works on :class:`Mission`, never on raw dicts. Every error is 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +47,13 @@ class Pose:
 
 
 @dataclass(frozen=True)
+class Airframe:
+    """How the SITL shim flies this vehicle (the controller reads the real values as parameters)."""
+    roll_tau_s: float = 0.2          # bank lag (SHIM_ROLL_TAU)
+    trim_throttle_pct: float = 45.0  # TRIM_THROTTLE: low for an airframe with thrust to spare in steep turns
+
+
+@dataclass(frozen=True)
 class Vehicle:
     id: int
     orbit_m: float
@@ -55,6 +62,7 @@ class Vehicle:
     altitude_m: float
     start: Pose | None
     profile: str = "attitude"  # how `run` steers it: SET_ATTITUDE_TARGET or GUIDED_CHANGE_HEADING
+    airframe: Airframe = Airframe()
 
 
 @dataclass(frozen=True)
@@ -156,6 +164,7 @@ class Mission:
     tolerances: Tolerances
     engage_within_m: float  # formation engages once every range error is this small
     home: Home
+    links: dict = field(default_factory=dict)  # sysid -> connection string, for `run` without --connect
 
     @property
     def vehicle_ids(self) -> tuple[int, ...]:
@@ -326,11 +335,25 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
     hn = root.child("home", {"lat_deg": -35.363262, "lon_deg": 149.165237, "alt_m": 584.0})
     home = Home(hn.number("lat_deg", lo=-89, hi=89), hn.number("lon_deg", lo=-180, hi=180), hn.number("alt_m", 0.0))
     hn.done()
+    links: dict[int, str] = {}
+    links_node = root.child("links", None)
+    if links_node is not None:
+        for key in list(links_node.data):
+            name = "target" if key == "target" else key
+            sysid = target.sysid if key == "target" else key
+            if key != "target" and (isinstance(key, bool) or not isinstance(key, int) or key not in {v.id for v in vehicles}):
+                raise links_node.error(str(key), "expected a vehicle id or 'target' as the key")
+            conn = links_node.string(name)
+            if not conn.startswith(("udpout:", "udpin:", "tcp:", "/dev/", "COM")):
+                raise links_node.error(str(key), f"expected a connection string (udpout:, udpin:, tcp:, or a serial "
+                                       f"device), got {conn!r}")
+            links[sysid] = conn
+        links_node.done()
     if target.sysid in {v.id for v in vehicles}:
         raise MissionError(source, "target.sysid", f"{target.sysid} is also a vehicle id; MAVLink systems need their own ids")
     root.done()
     return Mission(name, source, duration, step, window, vehicles, spawn, target, gains,
-                   layers, avoidance, tolerances, engage_within, home)
+                   layers, avoidance, tolerances, engage_within, home, links)
 
 
 def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool) -> tuple[Vehicle, ...]:
@@ -363,8 +386,12 @@ def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool) -> tuple[V
         elif not has_spawn:
             raise node.error("start", "missing; give a start {x_m, y_m, heading_deg} or a "
                              "top-level spawn section")
+        af = node.child("airframe", {})
+        airframe = Airframe(af.number("roll_tau_s", 0.2, lo=0.0, hi=5.0),
+                            af.number("trim_throttle_pct", 45.0, lo=1.0, hi=100.0))
+        af.done()
         out.append(Vehicle(vid, orbit, airspeed, roll_limit, node.number("altitude_m", 100.0), start,
-                           node.choice("profile", PROFILES, "attitude")))
+                           node.choice("profile", PROFILES, "attitude"), airframe))
         node.done()
     rates = [v.airspeed_mps / v.orbit_m for v in out]
     for i, (v, rate) in enumerate(zip(out, rates)):

@@ -1,7 +1,7 @@
 """Flight model of every simulated aeroplane, vectorised, on mavformation.model.
 
-Lateral: the bank follows its command as a first-order lag (ROLL_TAU) with a
-roll-rate limit; the yaw rate is the coordinated turn's g tan(phi) / V; the
+Lateral: the bank follows its command as a first-order lag (SHIM_ROLL_TAU, default
+0.2 s) with a roll-rate limit; the yaw rate is the coordinated turn's g tan(phi) / V; the
 horizontal step is the core's exact arc, plus a steady wind (ground speed then
 differs from airspeed).
 
@@ -52,12 +52,14 @@ class Fleet:
     cruise_mps: np.ndarray = field(default=None)
     trim_throttle: np.ndarray = field(default=None)
     airspeed_min_mps: np.ndarray = field(default=None)
+    roll_tau_s: np.ndarray = field(default=None)       # each plane's bank lag (SHIM_ROLL_TAU)
     yaw_rate_rps: np.ndarray = field(default=None)     # last step's, for telemetry
 
     def __post_init__(self):
         n = len(self.x_m)
         for name, value in (("bank_cmd_rad", 0.0), ("pitch_cmd_rad", 0.0), ("throttle", 0.45),
-                            ("trim_throttle", 0.45), ("airspeed_min_mps", 10.0), ("yaw_rate_rps", 0.0)):
+                            ("trim_throttle", 0.45), ("airspeed_min_mps", 10.0), ("yaw_rate_rps", 0.0),
+                            ("roll_tau_s", ROLL_TAU_S)):
             if getattr(self, name) is None:
                 setattr(self, name, np.full(n, value))
         if self.direct is None:
@@ -78,8 +80,10 @@ class Fleet:
     def step(self, dt_s: float, wind_east_mps: float = 0.0, wind_north_mps: float = 0.0) -> None:
         """Advance every aeroplane by ``dt_s`` under its current commands."""
         # bank: first-order lag, roll-rate limited
-        rate = np.clip((self.bank_cmd_rad - self.bank_rad) / ROLL_TAU_S, -ROLL_RATE_MAX_RPS, ROLL_RATE_MAX_RPS)
-        self.bank_rad = self.bank_rad + rate * dt_s
+        # exact first-order response over the step (a lag shorter than the step does not overshoot),
+        # then the roll-rate limit
+        wanted = (self.bank_cmd_rad - self.bank_rad) * (1.0 - np.exp(-dt_s / np.maximum(self.roll_tau_s, 1e-3)))
+        self.bank_rad = self.bank_rad + np.clip(wanted, -ROLL_RATE_MAX_RPS * dt_s, ROLL_RATE_MAX_RPS * dt_s)
         v = self.airspeed_mps
         yaw_rate = G_MPS2 * np.tan(self.bank_rad) / np.maximum(v, 1.0)
         self.yaw_rate_rps = yaw_rate

@@ -10,7 +10,7 @@ import numpy as np
 from mavformation.geo import LocalFrame
 from mavformation.laws.geometry import eta_rad, wrap_pi
 from mavformation.laws.tracking import tracking_yaw_rate_rps
-from mavformation.mission import Mission, Target
+from mavformation.mission import Airframe, Mission, Target
 from mavformation.model import G_MPS2
 from mavformation.target import target_truth
 
@@ -81,6 +81,7 @@ class World:
             f.alt_target_m[k] = plane.altitude_target_m
             f.trim_throttle[k] = plane.params["TRIM_THROTTLE"] / 100.0
             f.airspeed_min_mps[k] = plane.params["AIRSPEED_MIN"]
+            f.roll_tau_s[k] = plane.params["SHIM_ROLL_TAU"]
             if s.direct:
                 lim = plane.params
                 f.pitch_cmd_rad[k] = min(max(s.pitch_rad, math.radians(lim["PTCH_LIM_MIN_DEG"])),
@@ -294,8 +295,8 @@ def build_world(mission: Mission | None, vehicles: int = 0, home=None, base_port
         frame = LocalFrame(mission.home.lat_deg, mission.home.lon_deg, mission.home.alt_m)
         from mavformation.simulate import initial_poses
         x0, y0, psi0 = initial_poses(mission, mission.target.start_x_m, mission.target.start_y_m)
-        specs = [(v.id, x0[k], y0[k], psi0[k], v.altitude_m, v.airspeed_mps, v.roll_limit_deg, v.orbit_m)
-                 for k, v in enumerate(mission.vehicles)]
+        specs = [(v.id, x0[k], y0[k], psi0[k], v.altitude_m, v.airspeed_mps, v.roll_limit_deg, v.orbit_m,
+                  v.airframe) for k, v in enumerate(mission.vehicles)]
         target = mission.target
         for v in mission.vehicles:
             if not 1 <= v.id <= 250:
@@ -307,14 +308,17 @@ def build_world(mission: Mission | None, vehicles: int = 0, home=None, base_port
         specs = []
         for k in range(vehicles):
             a = 2 * math.pi * k / max(vehicles, 1)
-            specs.append((k + 1, 300 * math.sin(a), 300 * math.cos(a), a + math.pi / 2, 100.0, 20.0, 35.0, 100.0))
+            specs.append((k + 1, 300 * math.sin(a), 300 * math.cos(a), a + math.pi / 2, 100.0, 20.0, 35.0, 100.0,
+                          Airframe()))
         from mavformation.mission import Measurement
         target = Target(200, 0.0, 0.0, (), Measurement(5.0, 0.0, 0.0), 0.5)
     if target_only:
         specs = []
     planes, endpoints = [], []
-    for k, (vid, x, y, _psi, alt, v, roll, orbit) in enumerate(specs):
+    for k, (vid, x, y, _psi, alt, v, roll, orbit, airframe) in enumerate(specs):
         planes.append(Plane(vid, x, y, alt, v, roll, loiter_radius_m(v, roll, orbit)))
+        planes[-1].params["SHIM_ROLL_TAU"] = float(airframe.roll_tau_s)
+        planes[-1].params["TRIM_THROTTLE"] = float(airframe.trim_throttle_pct)
         endpoints.append(Endpoint(vid, 1, 0 if base_port == 0 else base_port + 1 + k, key))
     fleet = Fleet.at([s[1] for s in specs], [s[2] for s in specs], [s[4] for s in specs],
                      [s[3] for s in specs], [s[5] for s in specs])

@@ -95,3 +95,12 @@ def test_every_shipped_mission_is_valid():
     assert len(files) >= 11
     for f in files:
         load_mission(f)
+
+
+def test_links_section(tmp_mission):
+    m = load_mission(tmp_mission(BASE + "links: {1: 'udpout:127.0.0.1:14561', 2: 'tcp:127.0.0.1:5760', "
+                                        "3: '/dev/ttyUSB0,57600', target: 'udpin:0.0.0.0:14550'}\n"))
+    assert m.links == {1: "udpout:127.0.0.1:14561", 2: "tcp:127.0.0.1:5760", 3: "/dev/ttyUSB0,57600",
+                       200: "udpin:0.0.0.0:14550"}
+    assert "links.9: expected a vehicle id" in error_of(tmp_mission, BASE + "links: {9: 'udpout:127.0.0.1:1'}\n")
+    assert "links.1: expected a connection string" in error_of(tmp_mission, BASE + "links: {1: 'http://x'}\n")

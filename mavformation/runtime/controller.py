@@ -93,7 +93,7 @@ class Controller:
     def preflight(self) -> None:
         """Every vehicle and the target heard, positions valid, airspeeds within limits."""
         deadline = time.monotonic() + self.opt.preflight_timeout_s
-        rate_hz = min(1.0 / self.m.step_s, 50.0)
+        rate_hz = min(1.0 / self.m.step_s, 100.0)
         for vid, v in self.vehicles.items():
             if not v.wait(lambda s: s.heartbeat_wall_s is not None and s.position is not None,
                           max(0.1, deadline - time.monotonic())):
