@@ -13,6 +13,8 @@ import socket
 import time
 from dataclasses import dataclass
 
+from mavformation.mav.links import datagrams, is_signed
+
 from .mavlink import mav
 
 PEER_TIMEOUT_S = 10.0       # wall seconds: a peer not heard for this long gets no telemetry
@@ -73,13 +75,7 @@ class Endpoint:
     def receive(self) -> list:
         """Drain the socket (bounded); returns decoded messages for this system."""
         out = []
-        for _ in range(MAX_DATAGRAMS_PER_WAKE):
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:
-                break
+        for data, addr in datagrams(self.sock, MAX_DATAGRAMS_PER_WAKE):
             self.counters.datagrams += 1
             peer = self._parser(addr)
             peer.last_heard_s = time.monotonic()
@@ -87,8 +83,7 @@ class Endpoint:
                 msgs = peer.parser.parse_buffer(data) or []
             except mav.MAVError:
                 # with a key, pymavlink refuses the frame; tell unsigned from badly signed
-                signed = len(data) > 2 and data[0] == mav.PROTOCOL_MARKER_V2 and data[2] & mav.MAVLINK_IFLAG_SIGNED
-                if signed:
+                if is_signed(data):
                     self.counters.bad_signature += 1
                 else:
                     self.counters.unsigned += 1
@@ -104,8 +99,7 @@ class Endpoint:
                     # robust parsing hands refused frames back: tell signing refusals apart
                     if "signature" in str(getattr(msg, "reason", "")).lower():
                         self.counters.bad_data -= 1  # counted above as a receive error
-                        raw = bytes(getattr(msg, "data", b""))
-                        if len(raw) > 2 and raw[0] == mav.PROTOCOL_MARKER_V2 and raw[2] & mav.MAVLINK_IFLAG_SIGNED:
+                        if is_signed(bytes(getattr(msg, "data", b""))):
                             self.counters.bad_signature += 1
                         else:
                             self.counters.unsigned += 1

@@ -97,14 +97,19 @@ def attitude_q(roll, pitch):
     return [cr * cp, sr * cp, cr * sp, -sr * sp]
 
 
+def stream_attitude(c, sysid, roll, pitch, thrust, wall_s):
+    """SET_ATTITUDE_TARGET at 10 Hz of wall time (2.5 Hz simulated at speedup 4: inside GUID_TIMEOUT)."""
+    for _ in range(int(wall_s * 10)):
+        c.mav.set_attitude_target_send(0, sysid, 1, 0, attitude_q(roll, pitch), 0, 0, 0, thrust)
+        time.sleep(0.1)
+
+
 def test_guided_attitude_bank_turn_rate_and_timeout(shim):
     c = client(shim, 1)
     assert c.command(1, mav.MAV_CMD_DO_SET_MODE, 1, 15) == 0
     entry = c.latest("GLOBAL_POSITION_INT", 1)
     roll = math.radians(30)
-    for _ in range(40):  # 10 Hz of wall time = 2.5 Hz simulated at speedup 4: within 3 s
-        c.mav.set_attitude_target_send(0, 1, 1, 0, attitude_q(roll, math.radians(2)), 0, 0, 0.3, 0.5)
-        time.sleep(0.1)
+    stream_attitude(c, 1, roll, math.radians(2), 0.5, 4.0)
     att = c.latest("ATTITUDE", 1)
     hud = c.latest("VFR_HUD", 1)
     assert math.degrees(att.roll) == pytest.approx(30, abs=1)
@@ -125,14 +130,10 @@ def test_pitch_zero_and_no_thrust_loses_airspeed(shim):
     c = client(shim, 3)
     assert c.command(3, mav.MAV_CMD_DO_SET_MODE, 1, 15) == 0
     v0 = c.latest("VFR_HUD", 3).airspeed
-    for _ in range(25):
-        c.mav.set_attitude_target_send(0, 3, 1, 0, attitude_q(0.0, 0.0), 0, 0, 0, 0.0)
-        time.sleep(0.1)
+    stream_attitude(c, 3, 0.0, 0.0, 0.0, 2.5)
     v1 = c.latest("VFR_HUD", 3).airspeed
     assert v1 < v0 - 4
-    for _ in range(40):  # trim thrust and a little pitch up: gains it back and holds it
-        c.mav.set_attitude_target_send(0, 3, 1, 0, attitude_q(0.0, 0.0), 0, 0, 0, 0.6)
-        time.sleep(0.1)
+    stream_attitude(c, 3, 0.0, 0.0, 0.6, 4.0)  # level, thrust above trim: the speed comes back
     v2 = c.latest("VFR_HUD", 3).airspeed
     assert v2 > v1 + 3
     assert c.command(3, mav.MAV_CMD_DO_SET_MODE, 1, 12) == 0

@@ -21,6 +21,22 @@ from . import mav
 GCS_SYSID, GCS_COMPID = 255, 190
 
 
+def datagrams(sock: socket.socket, limit: int):
+    """What a non-blocking UDP socket holds now, at most ``limit`` datagrams, as (data, addr)."""
+    for _ in range(limit):
+        try:
+            yield sock.recvfrom(65535)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            return
+
+
+def is_signed(frame: bytes) -> bool:
+    """Whether a raw MAVLink 2 frame carries a signature (incompat flag bit 0)."""
+    return len(frame) > 2 and frame[0] == mav.PROTOCOL_MARKER_V2 and bool(frame[2] & mav.MAVLINK_IFLAG_SIGNED)
+
+
 class UdpLink:
     """``udpout:`` or ``udpin:`` over one socket, a parser per peer address."""
 
@@ -46,13 +62,7 @@ class UdpLink:
 
     def read(self) -> list:
         out = []
-        for _ in range(500):
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:
-                break
+        for data, addr in datagrams(self.sock, 500):
             self.peers.add(addr)
             parser = self._parsers.get(addr)
             if parser is None:
