@@ -5,6 +5,7 @@ import argparse
 import json
 import sys
 from dataclasses import replace
+from pathlib import Path
 
 from .mission import Mission, MissionError, load_mission
 
@@ -46,7 +47,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     result = simulate(m, seed=seed, progress=not args.quiet)
     rep = result.report
     if args.report:
+        from .plot import history_path, save_history
         write_report(rep, args.report)
+        save_history(history_path(args.report), result.history, result.plan)
     if args.plot:
         from .plot import plot_run
         plot_run(result.history, result.plan, rep, args.plot)
@@ -145,7 +148,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         if shim is not None:
             shim.stop()
     if args.report:
+        from .plot import history_path, save_history
         write_report(rep, args.report)
+        save_history(history_path(args.report), ctl.recorder.history, ctl.recorder.plan)
     if args.plot:
         from .plot import plot_run
         plot_run(ctl.recorder.history, ctl.recorder.plan, rep, args.plot)
@@ -160,6 +165,35 @@ def cmd_run(args: argparse.Namespace) -> int:
           f"missed ticks {rep['missed_ticks']}; tick p99 {rep['tick_latency_ms']['p99']:.2f} ms")
     print("  formation reached" if not problems else "  formation NOT reached: " + "; ".join(problems))
     return 0 if not rep.get("interrupted") else 130
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from .plot import history_path, load_history, plot_arrays, plot_run
+    path = Path(args.source)
+    out = args.output or str(path.with_suffix(".png"))
+    if path.suffix == ".tlog":
+        if not args.mission:
+            print("error: plotting a .tlog needs --mission MISSION.yaml (the log has no set-points)", file=sys.stderr)
+            return 2
+        from .replay import replay_tlog
+        m = _load(args.mission)
+        try:
+            rec, plan = replay_tlog(str(path), m)
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        plot_run(rec.history, plan, rec.report("replay"), out)
+    else:
+        import json
+        report = json.loads(path.read_text())
+        hist = history_path(path)
+        if not hist.exists():
+            print(f"error: {hist}: no history beside the report (simulate/run --report write it)", file=sys.stderr)
+            return 2
+        arrays, spec = load_history(hist)
+        plot_arrays(arrays, spec, report, out)
+    print(f"plot: {out}")
+    return 0
 
 
 def cmd_sitl(args: argparse.Namespace) -> int:
@@ -207,6 +241,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no live view, no progress lines")
     r.add_argument("--json-lines", action="store_true", help="the live view as one JSON object a line on stdout")
     r.set_defaults(func=cmd_run)
+    pl = sub.add_parser("plot", help="draw the panels again from a report (and its .history.npz) or a .tlog")
+    pl.add_argument("source", help="R.json written by simulate/run, or a .tlog")
+    pl.add_argument("--mission", help="with a .tlog: the mission that was flown")
+    pl.add_argument("-o", "--output", help="PNG to write (default: beside the source)")
+    pl.set_defaults(func=cmd_plot)
     t = sub.add_parser("sitl", help="run the SITL shim for a mission's vehicles (see python -m sitl_shim -h)")
     t.add_argument("mission")
     t.add_argument("shim_args", nargs=argparse.REMAINDER, help="--speedup K, --base-port P, --key F, ...")

@@ -1,21 +1,74 @@
-"""The paper's Figs. 6-7 panels from a run's history, as one PNG."""
+"""The paper's Figs. 6-7 panels from a run's history, as one PNG.
+
+A run's history can be saved beside its report (``R.history.npz``) and plotted
+again later; a .tlog can be plotted too, its positions judged against the mission.
+"""
 from __future__ import annotations
 
+import json
+from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
-from .plan import Plan
+from .plan import Link, Plan
 from .report import History
+
+
+@dataclass(frozen=True)
+class PlotSpec:
+    """What the panels need of a plan: ids, orbits, links with their set-points, d_min."""
+    ids: tuple
+    orbit_m: np.ndarray
+    links: tuple
+    avoidance: object
+
+    @classmethod
+    def from_plan(cls, plan: Plan) -> "PlotSpec":
+        return cls(plan.ids, plan.orbit_m, plan.links,
+                   SimpleNamespace(enabled=plan.avoidance.enabled, d_min_m=plan.avoidance.d_min_m))
+
+    def to_json(self) -> str:
+        return json.dumps({"ids": list(self.ids), "orbit_m": self.orbit_m.tolist(),
+                           "links": [l.__dict__ for l in self.links],
+                           "avoidance": {"enabled": self.avoidance.enabled, "d_min_m": self.avoidance.d_min_m}})
+
+    @classmethod
+    def from_json(cls, text: str) -> "PlotSpec":
+        d = json.loads(text)
+        return cls(tuple(d["ids"]), np.array(d["orbit_m"]), tuple(Link(**l) for l in d["links"]),
+                   SimpleNamespace(**d["avoidance"]))
+
+
+def history_path(report_path: str | Path) -> Path:
+    """Where a report's history is kept: R.json -> R.history.npz."""
+    p = Path(report_path)
+    return p.with_name(p.stem + ".history.npz")
+
+
+def save_history(path: str | Path, history: History, plan: Plan) -> None:
+    arrays = history.arrays()
+    np.savez_compressed(path, spec=np.array(PlotSpec.from_plan(plan).to_json()), **arrays)
+
+
+def load_history(path: str | Path) -> tuple[dict, PlotSpec]:
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files if k != "spec"}
+        return arrays, PlotSpec.from_json(str(data["spec"]))
 
 
 def plot_run(history: History, plan: Plan, report: dict, path: str | Path) -> None:
     """Trajectories, range, final formation, link distance and angle, u_c over time."""
+    plot_arrays(history.arrays(), PlotSpec.from_plan(plan), report, path)
+
+
+def plot_arrays(h: dict, plan: PlotSpec, report: dict, path: str | Path) -> None:
+    """The panels from history arrays (see :class:`History`)."""
     import matplotlib
     matplotlib.use("Agg")  # files only: no display on ground-station servers or CI
     import matplotlib.pyplot as plt
 
-    h = history.arrays()
     t = h["t_s"]
     ids = plan.ids
     names = [f"{l.seeker_id}->{l.sought_id}" for l in plan.links]
@@ -81,7 +134,8 @@ def plot_run(history: History, plan: Plan, report: dict, path: str | Path) -> No
         a.plot(t, h["formation_rps"][:, k], lw=0.6, label=str(vid))
     if plan.avoidance.enabled:
         a.plot(t, np.abs(h["avoidance_rps"]).max(axis=1), "r", lw=0.6, label="max |u_a|")
-    a.set(title="(f) formation control u_c", xlabel="t (s)", ylabel="rad/s")
+    a.set(title="(f) formation control u_c" + (" (not in a .tlog)" if report.get("mode") == "replay" else ""),
+          xlabel="t (s)", ylabel="rad/s")
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -26,6 +26,11 @@ def test_simulate_writes_report_and_plot(tmp_path):
     assert set(rep["links"][0]["angle_deg"]) == {"mean", "min", "max"}
     assert {"x_m", "y_m", "heading_deg", "range_m", "bearing_deg"} <= set(rep["final"]["vehicles"][0])
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and plot.stat().st_size > 20000
+    # the report's history is kept beside it, so the panels can be drawn again later
+    again = tmp_path / "again.png"
+    p = run("plot", str(report), "-o", str(again))
+    assert p.returncode == 0, p.stderr
+    assert again.read_bytes()[:4] == b"\x89PNG" and again.stat().st_size > 20000
 
 
 def test_bad_mission_is_one_clear_line_not_a_traceback(tmp_path):

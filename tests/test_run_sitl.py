@@ -42,6 +42,11 @@ def test_run_sitl_reaches_the_simulated_formation_and_hands_back(tmp_path, missi
     else:
         assert seen[("COMMAND_LONG", 255)] > 3 * 800  # GUIDED_CHANGE_HEADING at 4 Hz
     assert seen[("HEARTBEAT", 1)] > 100
+    replot = tmp_path / "replay.png"  # the log alone, judged against the mission, draws the panels again
+    q = subprocess.run([sys.executable, "-m", "mavformation", "plot", str(tlog), "--mission", mission,
+                        "-o", str(replot)], capture_output=True, text=True, timeout=120)
+    assert q.returncode == 0, q.stderr
+    assert replot.read_bytes()[:4] == b"\x89PNG"
     rep = json.loads(report.read_text())
     assert rep["mode"] == "sitl" and rep["duration_s"] >= 239
     assert rep["disengage"] == {"1": "ok", "2": "ok", "3": "ok"}  # all back in LOITER, ACKed
