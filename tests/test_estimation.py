@@ -31,7 +31,8 @@ def test_truth_of_segments():
     r = 2.0 / np.radians(9.0)
     assert (x[1], y[1]) == (pytest.approx(20 + r), pytest.approx(-r))
     assert (vx[3], vy[3]) == (pytest.approx(0.0, abs=1e-6), pytest.approx(-2.0))
-    assert (vx[2], vy[2], x[2]) == (0.0, 0.0, pytest.approx(20 + r))  # still after the last segment
+    # after the last segment it keeps that motion: 5 s more of the turn, 45 deg past south
+    assert (vx[2], vy[2]) == (pytest.approx(-2 * np.sin(np.radians(45))), pytest.approx(-2 * np.cos(np.radians(45))))
 
 
 def test_constant_velocity():

@@ -25,6 +25,7 @@ from ..mav.links import Router, open_link
 from ..mav.tlog import TLog
 from ..mav.vehicle import TargetFeed, Vehicle
 from ..mission import Mission
+from ..model import advance
 from ..plan import Engagement, make_plan
 from ..report import Recorder
 from ..step import Snapshot, step
@@ -273,21 +274,24 @@ class Controller:
         return rec.settle_time_s() if rec is not None else None
 
     def _snapshot(self, vs: list[Vehicle], now: float):
-        """Positions in the local frame, dead-reckoned over their age; course; ages."""
+        """Positions in the local frame and courses, carried along their arcs over their age."""
         n = len(vs)
         x, y, psi, age = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
-        alt, airspeed, yaw_rate = np.zeros(n), np.zeros(n), np.full(n, np.nan)
+        alt, airspeed, yaw_rate, speed = np.zeros(n), np.zeros(n), np.full(n, np.nan), np.zeros(n)
         for k, v in enumerate(vs):
             p, a = v.position, v.attitude
             age[k] = max(0.0, now - p.boot_s)
-            ex, ny = self.frame.to_local(p.lat_deg, p.lon_deg)
-            x[k], y[k] = ex + p.ve_mps * age[k], ny + p.vn_mps * age[k]
-            speed = math.hypot(p.ve_mps, p.vn_mps)
-            psi[k] = math.atan2(p.ve_mps, p.vn_mps) if speed > 1.0 else math.radians(p.heading_deg or 0.0)
+            x[k], y[k] = self.frame.to_local(p.lat_deg, p.lon_deg)
+            speed[k] = math.hypot(p.ve_mps, p.vn_mps)
+            psi[k] = math.atan2(p.ve_mps, p.vn_mps) if speed[k] > 1.0 else math.radians(p.heading_deg or 0.0)
             alt[k] = p.rel_alt_m
-            airspeed[k] = v.airspeed_mps if v.airspeed_mps is not None else speed
+            airspeed[k] = v.airspeed_mps if v.airspeed_mps is not None else speed[k]
             if a is not None:
                 yaw_rate[k] = a.yawspeed_rps
+        # a report 20 ms old on a 2 rad/s orbit is 2.3 deg of heading behind: move it on
+        # along the arc the vehicle is flying (the model's exact step), not a straight line
+        turn = np.where(np.isfinite(yaw_rate), yaw_rate, 0.0)
+        x, y, psi = advance(x, y, psi, speed, turn, age)
         return x, y, psi, age, alt, airspeed, yaw_rate
 
     def run(self) -> dict:
