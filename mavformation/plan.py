@@ -120,6 +120,14 @@ class Engagement:
         rng = np.hypot(x_m - target.x_m, y_m - target.y_m)
         return bool(np.all(np.abs(rng - plan.orbit_m) <= self.within_m))
 
+    def try_engage(self, mission: Mission, x_m: np.ndarray, y_m: np.ndarray, target, plan: Plan,
+                   t_s: float) -> Plan | None:
+        """The plan to fly from now on if the formation engages now (order read here), else None."""
+        if self.engaged or not self.ready(x_m, y_m, target, plan):
+            return None
+        self.engaged_at_s = t_s
+        return make_plan(mission, x_m, y_m, target.x_m, target.y_m)
+
 
 def resolve_order(layer: Layer, bearing_by_id: dict[int, float], head_is_leader: bool) -> tuple[int, ...]:
     """Members front to back, following their angular order when asked to.

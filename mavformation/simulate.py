@@ -89,9 +89,9 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
         if reported[k]:
             estimator.report(t, tx[k] + noise_x[k], ty[k] + noise_y[k])
         est = estimator.estimate(t)
-        if not engagement.engaged and engagement.ready(x, y, est, plan):
-            active = plan = make_plan(mission, x, y, est.x_m, est.y_m)
-            engagement.engaged_at_s = t
+        engaged = engagement.try_engage(mission, x, y, est, plan, t)
+        if engaged is not None:
+            active = plan = engaged
             recorder.set_plan(plan, t)
         est_pos_err.append(math.hypot(est.x_m - tx[k], est.y_m - ty[k]))
         est_vel_err.append(math.hypot(est.vx_mps - tvx[k], est.vy_mps - tvy[k]))

@@ -71,6 +71,7 @@ class Controller:
         self.target = TargetFeed(mission.target.sysid)
         self.stop_requested = threading.Event()
         self.view = LiveView(self.opt.view)
+        self.recorder: Recorder | None = None  # created at the first tick, kept for plots
         self.missed_ticks = 0
         self.tick_wall_s: list[float] = []
 
@@ -198,14 +199,13 @@ class Controller:
             est = estimator.estimate(now)
             if plan is None:
                 plan = make_plan(m, x, y, est.x_m, est.y_m)
-                recorder = Recorder(m, plan, record_every=max(1, int(round(0.05 / m.step_s))))
-                self._live_recorder = recorder
+                recorder = self.recorder = Recorder(m, plan, record_every=max(1, int(round(0.05 / m.step_s))))
                 active = engagement.before(plan)
                 if engagement.engaged:
                     recorder.set_plan(plan, 0.0)
-            if not engagement.engaged and engagement.ready(x, y, est, plan):
-                active = plan = make_plan(m, x, y, est.x_m, est.y_m)
-                engagement.engaged_at_s = now - t0
+            engaged = engagement.try_engage(m, x, y, est, plan, now - t0)
+            if engaged is not None:
+                active = plan = engaged
                 recorder.set_plan(plan, now - t0)
                 self.log(f"formation engaged at {now - t0:.1f} s")
             fresh = age <= NEIGHBOUR_TIMEOUT_S
@@ -234,7 +234,6 @@ class Controller:
             if self.view.due():
                 self._show(now - t0, vs, plan, rates, est, np.degrees(bank), age, engagement)
             self.tick_wall_s.append(time.perf_counter() - wall0)
-        self.recorder = recorder
         if recorder is None:
             raise RuntimeError("the run ended before its first tick")
         ticks = np.array(self.tick_wall_s) if self.tick_wall_s else np.zeros(1)
@@ -264,14 +263,10 @@ class Controller:
                          "setpoint_error": None if e is None else round(float(e), 1), "setpoint_unit": unit,
                          "bank_cmd_deg": round(float(bank_deg[k]), 1), "age_s": round(float(age[k]), 2)})
         state = "engaged" if engagement.engaged else "tracking (formation not engaged yet)"
-        settle = self.recorder_settled()
+        settle = self.recorder.settle_time_s()
         if settle is not None:
             state += f", settled since {settle:.1f} s"
         self.view.show(t_s, rows, state)
-
-    def recorder_settled(self):
-        rec = getattr(self, "_live_recorder", None)
-        return rec.settle_time_s() if rec is not None else None
 
     def _snapshot(self, vs: list[Vehicle], now: float):
         """Positions in the local frame and courses, carried along their arcs over their age."""

@@ -5,7 +5,9 @@ import json
 import sys
 import time
 
-MODE_NAMES = {0: "MANUAL", 1: "CIRCLE", 10: "AUTO", 11: "RTL", 12: "LOITER", 13: "TAKEOFF", 15: "GUIDED"}
+from ..mav.vehicle import ARDUPILOT_MODES
+
+MODE_NAMES = {number: name for name, number in ARDUPILOT_MODES.items()}
 
 
 class LiveView:
