@@ -23,7 +23,25 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--wind", default="0,0", help="steady wind EAST,NORTH in m/s")
     p.add_argument("--seed", type=int, default=0, help="the target's noise and dropouts")
     p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    p.add_argument("--link-loss", action="append", default=[], metavar="SYSID@FROM[-UNTIL]",
+                   help="vehicle SYSID's radio goes silent (both ways) from FROM until UNTIL simulated "
+                        "seconds, or for good; repeatable")
     return p
+
+
+def parse_link_loss(spec: str, sysids: set[int]) -> tuple[int, float, float]:
+    """``3@60`` or ``3@60-90``: (sysid, from, until) in simulated seconds."""
+    try:
+        sysid, _, span = spec.partition("@")
+        start, _, end = span.partition("-")
+        out = (int(sysid), float(start), float(end) if end else float("inf"))
+    except ValueError:
+        raise ValueError(f"--link-loss {spec!r}: expected SYSID@FROM or SYSID@FROM-UNTIL (seconds)") from None
+    if out[0] not in sysids:
+        raise ValueError(f"--link-loss {spec!r}: no vehicle with sysid {out[0]} (vehicles: {sorted(sysids)})")
+    if not out[1] < out[2]:
+        raise ValueError(f"--link-loss {spec!r}: FROM must come before UNTIL")
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -41,6 +59,8 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError("--wind takes EAST,NORTH and --speedup must be > 0")
         key = load_key(args.key) if args.key else None
         world = build_world(mission, args.vehicles, home, args.base_port, key, args.target_only, wind, args.seed)
+        sysids = {ep.sysid for ep in world.endpoints}
+        world.link_losses = [parse_link_loss(spec, sysids) for spec in args.link_loss]
     except MissionError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

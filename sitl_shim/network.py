@@ -57,6 +57,7 @@ class Endpoint:
             self.link.signing.timestamp = _signing_timestamp()
         self.peers: dict[tuple, Peer] = {}
         self.counters = Counters()
+        self.muted = False  # a simulated radio loss: nothing sent, nothing delivered
 
     @property
     def connection_string(self) -> str:
@@ -114,6 +115,8 @@ class Endpoint:
 
     def send(self, msg) -> None:
         """Pack once and send to every peer heard recently."""
+        if self.muted:
+            return
         buf = msg.pack(self.link)
         now = time.monotonic()
         for addr, peer in list(self.peers.items()):

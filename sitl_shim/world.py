@@ -66,6 +66,7 @@ class World:
         self._next_heartbeat = 0.0
         self._next_stats = STATS_PERIOD_S
         self._reported: dict[tuple[int, str], int] = {}
+        self.link_losses: list[tuple[int, float, float]] = []  # (sysid, from s, until s) of simulated time
 
     # ----- simulation -----------------------------------------------------
     def step(self) -> None:
@@ -122,6 +123,8 @@ class World:
 
     # ----- MAVLink ----------------------------------------------------------
     def handle(self, endpoint: Endpoint, msgs: list) -> None:
+        if endpoint.muted:
+            return  # the radio is out: what was sent never arrived
         if endpoint is self._rover_ep:
             for msg in msgs:
                 self._handle_rover(msg)
@@ -152,6 +155,9 @@ class World:
     def emit(self) -> None:
         """Send what is due at the current simulated time."""
         t = self.t_s
+        for sysid, start, end in self.link_losses:
+            ep = self.endpoints[self._index[sysid]]
+            ep.muted = start <= t < end
         if t >= self._next_heartbeat:
             self._next_heartbeat = t + 1.0
             for k, plane in enumerate(self.planes):

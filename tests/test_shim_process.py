@@ -107,3 +107,46 @@ def test_mavformation_sitl_runs_the_shim():
                         "--duration", "1", "--speedup", "5"], capture_output=True, text=True, timeout=30)
     assert p.returncode == 0, p.stderr
     assert p.stdout.count("vehicle sysid") == 3 and "target sysid 200" in p.stdout
+
+
+def test_link_loss_silences_a_vehicle_both_ways_for_its_span():
+    shim = Shim(MISSION, "--speedup", "5", "--link-loss", "2@2-6")
+    c = Client(shim.vehicles[2])
+    try:
+        heard, acks, modes = [], [], []
+
+        def read_until(done):
+            end = time.monotonic() + 5
+            while time.monotonic() < end:
+                c.heartbeat()
+                m = c.conn.recv_match(type=["GLOBAL_POSITION_INT", "COMMAND_ACK", "HEARTBEAT"],
+                                      blocking=True, timeout=0.2)
+                if m is None or m.get_srcSystem() != 2:
+                    continue
+                if m.get_type() == "COMMAND_ACK":
+                    acks.append(m.command)
+                elif m.get_type() == "HEARTBEAT":
+                    modes.append((heard[-1] if heard else 0.0, m.custom_mode))
+                else:
+                    heard.append(m.time_boot_ms / 1000.0)
+                    if done(heard[-1]):
+                        return
+        read_until(lambda t: t >= 1.5)
+        time.sleep(0.2)  # a simulated second into the silence: this command is never received
+        c.mav.command_long_send(2, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, 1, 0, 0, 0, 0, 0)  # CIRCLE
+        read_until(lambda t: t >= 7.5)
+        assert min(heard) < 2.0 and max(heard) >= 7.5
+        assert not [t for t in heard if 2.0 <= t < 6.0]  # silent from 2 s to 6 s of its clock
+        assert mav.MAV_CMD_DO_SET_MODE not in acks
+        assert modes and all(mode != 1 for t, mode in modes if t >= 6.0)
+    finally:
+        c.close()
+        shim.stop()
+
+
+@pytest.mark.parametrize("spec,expected", [("9@10", "no vehicle with sysid 9"), ("2@x", "expected SYSID@FROM"),
+                                           ("2@10-5", "FROM must come before UNTIL")])
+def test_link_loss_refuses_a_bad_span(spec, expected):
+    p = subprocess.run([sys.executable, "-m", "sitl_shim", MISSION, "--base-port", "0", "--link-loss", spec],
+                       capture_output=True, text=True, timeout=30)
+    assert p.returncode == 2 and expected in p.stderr, p.stderr
