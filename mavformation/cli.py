@@ -102,7 +102,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from .mav import load_key
-    from .report import formation_problems, write_report
+    from .report import formation_problems
     from .runtime.controller import Controller, PreflightError, RunOptions
     from .runtime.sitl import start_shim
 
@@ -114,12 +114,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     key = load_key(args.key) if args.key else None
     shim = None
     try:
+        if args.link_loss and not args.sitl:
+            print("error: --link-loss rehearses a radio loss on the SITL shim: it needs --sitl", file=sys.stderr)
+            return 2
         if args.sitl and args.companion is not None:
             print("error: --companion flies one vehicle among others: start the shim with "
                   "`mavformation sitl` and give --connect for every vehicle", file=sys.stderr)
             return 2
         if args.sitl:
             shim_args = ["--speedup", str(args.speedup)] + (["--key", args.key] if args.key else [])
+            shim_args += [f"--link-loss={spec}" for spec in args.link_loss]
             shim = start_shim(m.source, *shim_args)
             vehicle_links, target_link = shim.vehicles, shim.target[1]
         else:
@@ -143,10 +147,38 @@ def cmd_run(args: argparse.Namespace) -> int:
         except PreflightError as exc:
             print(f"error: preflight: {exc}", file=sys.stderr)
             return 3
+        except (RuntimeError, OSError) as exc:
+            print(f"error: run aborted: {exc}", file=sys.stderr)
+            rep = ctl.partial_report
+            if rep is not None:
+                rep["disengage"] = {str(k): v for k, v in getattr(ctl, "disengage_outcome", {}).items()}
+                _write_run_outputs(args, ctl, rep)
+                if args.report:
+                    print(f"  the report of what was flown: {args.report}", file=sys.stderr)
+            return 4
         rep["disengage"] = {str(k): v for k, v in getattr(ctl, "disengage_outcome", {}).items()}
     finally:
         if shim is not None:
             shim.stop()
+    _write_run_outputs(args, ctl, rep)
+    problems = formation_problems(rep, m)
+    worst = max((v["max"] for v in rep["range_error_m"].values() if v["max"] is not None), default=float("nan"))
+    if args.json_lines:
+        print(json.dumps({"result": "formation reached" if not problems else "formation not reached",
+                          "problems": problems, "lost": rep.get("lost", {}), "report": args.report}))
+        return 0 if not rep.get("interrupted") else 130
+    who = f" (companion of vehicle {args.companion})" if args.companion is not None else ""
+    print(f"{m.name} over MAVLink{who}: {rep['duration_s']:g} s; range error max {worst:.2f} m; "
+          f"missed ticks {rep['missed_ticks']}; tick p99 {rep['tick_latency_ms']['p99']:.2f} ms")
+    print("  formation reached" if not problems else "  formation NOT reached: " + "; ".join(problems))
+    if rep.get("lost"):
+        print("  lost during the run (the rest flew on): " + ", ".join(
+            f"vehicle {vid} at {t:g} s, then {rep['disengage'].get(vid, '?')}" for vid, t in rep["lost"].items()))
+    return 0 if not rep.get("interrupted") else 130
+
+
+def _write_run_outputs(args: argparse.Namespace, ctl, rep: dict) -> None:
+    from .report import write_report
     if args.report:
         from .plot import history_path, save_history
         write_report(rep, args.report)
@@ -154,17 +186,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.plot:
         from .plot import plot_run
         plot_run(ctl.recorder.history, ctl.recorder.plan, rep, args.plot)
-    problems = formation_problems(rep, m)
-    worst = max(v["max"] for v in rep["range_error_m"].values())
-    if args.json_lines:
-        print(json.dumps({"result": "formation reached" if not problems else "formation not reached",
-                          "problems": problems, "report": args.report}))
-        return 0 if not rep.get("interrupted") else 130
-    who = f" (companion of vehicle {args.companion})" if args.companion is not None else ""
-    print(f"{m.name} over MAVLink{who}: {rep['duration_s']:g} s; range error max {worst:.2f} m; "
-          f"missed ticks {rep['missed_ticks']}; tick p99 {rep['tick_latency_ms']['p99']:.2f} ms")
-    print("  formation reached" if not problems else "  formation NOT reached: " + "; ".join(problems))
-    return 0 if not rep.get("interrupted") else 130
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
@@ -229,6 +250,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("mission")
     r.add_argument("--sitl", action="store_true", help="start the SITL shim for the mission and fly it")
     r.add_argument("--speedup", type=float, default=1.0, help="with --sitl: the shim's speedup")
+    r.add_argument("--link-loss", action="append", default=[], metavar="SYSID@FROM[-UNTIL]",
+                   help="with --sitl: rehearse a radio loss of vehicle SYSID (simulated seconds); repeatable")
     r.add_argument("--connect", nargs="*", default=[], metavar="SYSID=CONN",
                    help="per-vehicle pymavlink connection strings (udpout:, udpin:, tcp:, serial)")
     r.add_argument("--target", help="connection on which the target's GLOBAL_POSITION_INT arrives")

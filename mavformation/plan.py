@@ -91,6 +91,7 @@ class Plan:
     balanced: tuple[BalancedCheck, ...]
     avoidance: Avoidance
     layer_orders: dict
+    active: np.ndarray  # per agent: flying in this plan (False: lost, left out of every link and check)
 
     @property
     def n(self) -> int:
@@ -118,7 +119,7 @@ class Engagement:
 
     def ready(self, x_m: np.ndarray, y_m: np.ndarray, target, plan: Plan) -> bool:
         rng = np.hypot(x_m - target.x_m, y_m - target.y_m)
-        return bool(np.all(np.abs(rng - plan.orbit_m) <= self.within_m))
+        return bool(np.all((np.abs(rng - plan.orbit_m) <= self.within_m) | ~plan.active))
 
     def try_engage(self, mission: Mission, x_m: np.ndarray, y_m: np.ndarray, target, plan: Plan,
                    t_s: float) -> Plan | None:
@@ -126,7 +127,8 @@ class Engagement:
         if self.engaged or not self.ready(x_m, y_m, target, plan):
             return None
         self.engaged_at_s = t_s
-        return make_plan(mission, x_m, y_m, target.x_m, target.y_m)
+        lost = frozenset(vid for vid, a in zip(plan.ids, plan.active) if not a)
+        return make_plan(mission, x_m, y_m, target.x_m, target.y_m, without=lost)
 
 
 def resolve_order(layer: Layer, bearing_by_id: dict[int, float], head_is_leader: bool) -> tuple[int, ...]:
@@ -185,10 +187,31 @@ def _chord_m(angle_rad: float, r1: float, r2: float) -> float:
     return float(np.sqrt(max(r1 * r1 + r2 * r2 - 2 * r1 * r2 * np.cos(angle_rad), 0.0)))
 
 
+def surviving_layers(layers: tuple[Layer, ...], without: frozenset[int]) -> tuple[Layer, ...]:
+    """The layers with the vehicles in ``without`` taken out; a layer left with one member goes.
+
+    A lost subgroup leader takes its subgroup's head with it: the next member
+    becomes the head of a chain of its own, no longer led from the leaders' layer.
+    """
+    if not without:
+        return layers
+    out = []
+    for layer in layers:
+        members = tuple(m for m in layer.members if m not in without)
+        if len(members) >= 2:
+            out.append(replace(layer, members=members))
+    return tuple(out)
+
+
 def make_plan(mission: Mission, x_m: np.ndarray, y_m: np.ndarray,
-              target_x_m: float, target_y_m: float) -> Plan:
-    """Compile the mission's layers for vehicles at (x_m, y_m) as the formation engages."""
+              target_x_m: float, target_y_m: float, without: frozenset[int] = frozenset()) -> Plan:
+    """Compile the mission's layers for vehicles at (x_m, y_m) as the formation engages.
+
+    Vehicles in ``without`` (lost) keep their place in the arrays but are in no
+    link, layer or check: the others re-form among themselves.
+    """
     ids = mission.vehicle_ids
+    layers = surviving_layers(mission.layers, frozenset(without))
     index = {vid: k for k, vid in enumerate(ids)}
     orbit = np.array([v.orbit_m for v in mission.vehicles])
     airspeed = np.array([v.airspeed_mps for v in mission.vehicles])
@@ -201,9 +224,9 @@ def make_plan(mission: Mission, x_m: np.ndarray, y_m: np.ndarray,
     balanced: list[BalancedCheck] = []
     groups: list[AllToAllGroup] = []
     orders: dict[str, tuple[int, ...]] = {}
-    for li, layer in enumerate(mission.layers):
+    for li, layer in enumerate(layers):
         head_is_leader = any(layer.members[0] in other.members
-                             for other in mission.layers[:li] + mission.layers[li + 1:])
+                             for other in layers[:li] + layers[li + 1:])
         members = resolve_order(layer, bearing_by_id, head_is_leader)
         orders[layer.name] = members
         n = len(members)
@@ -273,4 +296,5 @@ def make_plan(mission: Mission, x_m: np.ndarray, y_m: np.ndarray,
                 mission.gains.k1, mission.gains.k2, tuple(families), tuple(groups), tuple(links),
                 np.array([index[l.seeker_id] for l in links], dtype=np.intp),
                 np.array([index[l.sought_id] for l in links], dtype=np.intp),
-                tuple(balanced), mission.avoidance, orders)
+                tuple(balanced), mission.avoidance, orders,
+                np.array([vid not in without for vid in ids], dtype=bool))

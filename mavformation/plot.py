@@ -48,7 +48,7 @@ def history_path(report_path: str | Path) -> Path:
 
 
 def save_history(path: str | Path, history: History, plan: Plan) -> None:
-    arrays = history.arrays()
+    arrays = history.arrays(plan)
     np.savez_compressed(path, spec=np.array(PlotSpec.from_plan(plan).to_json()), **arrays)
 
 
@@ -60,7 +60,7 @@ def load_history(path: str | Path) -> tuple[dict, PlotSpec]:
 
 def plot_run(history: History, plan: Plan, report: dict, path: str | Path) -> None:
     """Trajectories, range, final formation, link distance and angle, u_c over time."""
-    plot_arrays(history.arrays(), PlotSpec.from_plan(plan), report, path)
+    plot_arrays(history.arrays(plan), PlotSpec.from_plan(plan), report, path)
 
 
 def plot_arrays(h: dict, plan: PlotSpec, report: dict, path: str | Path) -> None:

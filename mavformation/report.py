@@ -56,21 +56,31 @@ def _min_separation_rows(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
 
 @dataclass
 class History:
-    """Decimated time series for plots: arrays are (samples, vehicles) or (samples, links)."""
+    """Decimated time series for plots: arrays are (samples, vehicles) or (samples, links).
+
+    Link series are not stored: ``arrays(plan)`` derives them from the positions for
+    the links of the plan given (the final one), so that a plan changing mid-run (the
+    formation engaging, a vehicle lost) still gives one column per link.
+    """
     t_s: list = field(default_factory=list)
     x_m: list = field(default_factory=list)
     y_m: list = field(default_factory=list)
     target_x_m: list = field(default_factory=list)
     target_y_m: list = field(default_factory=list)
     range_m: list = field(default_factory=list)
-    link_angle_deg: list = field(default_factory=list)
-    link_distance_m: list = field(default_factory=list)
     formation_rps: list = field(default_factory=list)
     avoidance_rps: list = field(default_factory=list)
     min_separation_m: list = field(default_factory=list)
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        return {k: np.asarray(v) for k, v in self.__dict__.items()}
+    def arrays(self, plan: Plan) -> dict[str, np.ndarray]:
+        out = {k: np.asarray(v) for k, v in self.__dict__.items()}
+        x, y = out["x_m"].reshape(-1, plan.n), out["y_m"].reshape(-1, plan.n)
+        tx, ty = out["target_x_m"][:, None], out["target_y_m"][:, None]
+        bearing = np.arctan2(x - tx, y - ty)
+        i, j = plan.link_seeker, plan.link_sought
+        out["link_angle_deg"] = np.degrees(separation_angle_rad(bearing[:, i], bearing[:, j]))
+        out["link_distance_m"] = np.hypot(x[:, j] - x[:, i], y[:, j] - y[:, i])
+        return out
 
 
 class Recorder:
@@ -152,18 +162,20 @@ class Recorder:
         t, x, y = self._t[:m], self._x[:m], self._y[:m]
         dx, dy = x - self._tx[:m, None], y - self._ty[:m, None]
         rng = np.hypot(dx, dy)
-        range_err = np.abs(rng - plan.orbit_m)
+        act = plan.active
+        # a lost vehicle's last report is not where it is: it is judged by nothing
+        range_err = np.where(act, np.abs(rng - plan.orbit_m), np.nan)
         bearing = np.arctan2(dx, dy)
         i, j = plan.link_seeker, plan.link_sought
         angle = separation_angle_rad(bearing[:, i], bearing[:, j])
         dist = np.hypot(x[:, j] - x[:, i], y[:, j] - y[:, i])
-        sep = _min_separation_rows(x, y)
+        sep = _min_separation_rows(x, y) if act.all() else _min_separation_rows(x[:, act], y[:, act])
         k = int(np.argmin(sep))
         if sep[k] < self._min_sep:
             self._min_sep, self._min_sep_t = float(sep[k]), float(t[k])
         self._saturated += self._sat[:m].sum(axis=0)
 
-        ok = range_err.max(axis=1) <= self._tol_range
+        ok = np.where(act, range_err, 0.0).max(axis=1) <= self._tol_range
         if plan.links and self.engaged_at_s is None:
             ok[:] = False  # a formation not yet engaged is not settled
         if len(self._angle_idx):
@@ -197,8 +209,6 @@ class Recorder:
         h.target_x_m.extend(self._tx[rows].tolist())
         h.target_y_m.extend(self._ty[rows].tolist())
         h.range_m.extend(rng[rows])
-        h.link_angle_deg.extend(np.degrees(angle[rows]))
-        h.link_distance_m.extend(dist[rows])
         h.min_separation_m.extend(sep[rows].tolist())
         self._final = (float(t[-1]), x[-1].copy(), y[-1].copy(), self._psi[m - 1].copy(),
                        float(self._tx[m - 1]), float(self._ty[m - 1]), rng[-1].copy(), bearing[-1].copy())
@@ -248,8 +258,9 @@ class Recorder:
             "window_s": m.window_s,
             "vehicles": [{"id": v.id, "orbit_m": v.orbit_m, "airspeed_mps": v.airspeed_mps}
                          for v in m.vehicles],
-            "range_error_m": {str(vid): {"max": _round(win_range[:, k].max()),
-                                         "mean": _round(win_range[:, k].mean())}
+            # None for a vehicle lost before the final window
+            "range_error_m": {str(vid): {"max": _nan_stat(np.nanmax, win_range[:, k]),
+                                         "mean": _nan_stat(np.nanmean, win_range[:, k])}
                               for k, vid in enumerate(plan.ids)},
             "links": links,
             "balanced_layers": layers,
@@ -291,6 +302,11 @@ def _stats(values: np.ndarray) -> dict:
     return {"mean": _round(values.mean()), "min": _round(values.min()), "max": _round(values.max())}
 
 
+def _nan_stat(f, values: np.ndarray):
+    finite = values[np.isfinite(values)]
+    return _round(f(finite)) if len(finite) else None
+
+
 def _round(value, digits: int = 4):
     if value is None:
         return None
@@ -309,7 +325,7 @@ def formation_problems(report: dict, mission: Mission) -> list[str]:
     tol = mission.tolerances
     problems = []
     for vid, err in report["range_error_m"].items():
-        if err["max"] > tol.range_m:
+        if err["max"] is not None and err["max"] > tol.range_m:
             problems.append(f"vehicle {vid}: range error up to {err['max']:.2f} m > {tol.range_m:g} m")
     for link in report["links"]:
         name = f"link {link['from']}->{link['to']} ({link['layer']})"

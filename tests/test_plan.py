@@ -52,3 +52,27 @@ def test_intended_angle_for_beta0():
     assert math.degrees(intended_angle_for_beta0(math.asin(1 / 3), 15, 15)) == pytest.approx(38.9424, abs=0.01)
     # beta0 = pi/2 to a leader on a smaller orbit: the radial line (0 deg), not its mirror (180)
     assert intended_angle_for_beta0(math.pi / 2, 18, 15) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_lost_vehicle_leaves_every_link_and_the_rest_re_form():
+    x, y = positions([0, 72, 144, 216, 288])
+    plan = make_plan(mission("cyclic"), x, y, 0.0, 0.0, without=frozenset({3}))
+    assert list(plan.active) == [True, True, False, True, True]
+    assert all(3 not in (l.seeker_id, l.sought_id) for l in plan.links)
+    assert len(plan.links) == 4
+    # four left in the pursuit: every gap now 90 deg, not 72
+    assert all(l.intended_angle_deg == pytest.approx(90.0) for l in plan.links)
+    (check,) = plan.balanced
+    assert sorted(plan.ids[k] for k in check.members) == [1, 2, 4, 5]
+
+
+def test_a_lost_chain_member_is_bridged_by_the_one_behind():
+    x, y = positions([0, -20, -40, -60, -80])  # listed front to back: 1 leads
+    plan = make_plan(mission("chain_distance", order="listed"), x, y, 0.0, 0.0, without=frozenset({2}))
+    assert [(l.seeker_id, l.sought_id) for l in plan.links] == [(3, 1), (4, 3), (5, 4)]
+
+
+def test_a_layer_left_with_one_member_goes():
+    x, y = positions([0, 72, 144, 216, 288])
+    plan = make_plan(mission("ring"), x, y, 0.0, 0.0, without=frozenset({1, 2, 3, 4}))
+    assert plan.links == () and plan.families == () and plan.balanced == ()

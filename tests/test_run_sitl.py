@@ -13,6 +13,7 @@ from mavformation.simulate import simulate
 
 CYCLIC = str(MISSIONS / "fixed-wing" / "cyclic-three.yaml")
 CYCLIC_HEADING = str(MISSIONS / "fixed-wing" / "cyclic-three-heading.yaml")
+CYCLIC_FOUR = str(MISSIONS / "fixed-wing" / "cyclic-four.yaml")
 
 
 def run(*args, timeout=180):
@@ -82,6 +83,40 @@ def test_sigterm_disengages_every_vehicle(tmp_path):
     rep = json.loads(report.read_text())
     assert rep["interrupted"] and rep["disengage"] == {"1": "ok", "2": "ok", "3": "ok"}
     assert "disengaged to LOITER" in err
+
+
+def test_a_lost_vehicle_is_left_out_and_the_rest_re_form(tmp_path):
+    """Vehicle 4's radio goes silent at 80 s and comes back at 140 s: the other three fly on
+    and close up to 120 deg gaps; 4 is not taken back but handed to LOITER at the end."""
+    report = tmp_path / "r.json"
+    p = run(CYCLIC_FOUR, "--sitl", "--speedup", "10", "--link-loss", "4@80-140", "--report", str(report),
+            "--json-lines")
+    assert p.returncode == 0, p.stderr
+    rep = json.loads(report.read_text())
+    assert 80.0 < rep["lost"]["4"] < 95.0, rep["lost"]  # 3 s of vehicle time, at least 1 s of wall time
+    assert "WARNING vehicle 4: no heartbeat" in p.stderr and "vehicle 4: heard again in GUIDED" in p.stderr
+    (layer,) = rep["balanced_layers"]
+    assert sorted(layer["members"]) == [1, 2, 3]
+    assert all(abs(g - 120.0) < 8.0 for g in layer["gaps_deg"]), layer  # three left: 360/3
+    assert all(4 not in (l["from"], l["to"]) for l in rep["links"])
+    assert rep["range_error_m"]["4"] == {"max": None, "mean": None}
+    assert max(rep["range_error_m"][v]["max"] for v in "123") < 6.0
+    assert rep["disengage"] == {"1": "ok", "2": "ok", "3": "ok", "4": "ok"}  # back, still GUIDED: to LOITER
+    views = [json.loads(line) for line in p.stdout.splitlines()[:-1]]
+    lost_rows = [r for v in views for r in v.get("vehicles", []) if r["mode"].startswith("LOST")]
+    assert lost_rows and all(r["id"] == 4 and r["bank_cmd_deg"] is None for r in lost_rows)
+    assert json.loads(p.stdout.splitlines()[-1])["lost"] == rep["lost"]
+
+
+def test_losing_every_vehicle_aborts_and_keeps_the_report(tmp_path):
+    report = tmp_path / "r.json"
+    p = run(CYCLIC, "--sitl", "--speedup", "10", *(f"--link-loss={v}@40" for v in (1, 2, 3)),
+            "--report", str(report), "--quiet", timeout=120)
+    assert p.returncode == 4, p.stderr
+    assert "error: run aborted: vehicle(s) [1, 2, 3]: all lost" in p.stderr
+    rep = json.loads(report.read_text())  # what was flown up to the loss is not thrown away
+    assert rep["aborted"].startswith("vehicle(s) [1, 2, 3]: all lost") and 40.0 < rep["duration_s"] < 60.0
+    assert rep["disengage"] == {"1": "lost, not heard", "2": "lost, not heard", "3": "lost, not heard"}
 
 
 def test_preflight_fails_cleanly_without_a_target(tmp_path):

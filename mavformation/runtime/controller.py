@@ -23,7 +23,7 @@ from ..geo import LocalFrame
 from ..mav import mav
 from ..mav.links import Router, open_link
 from ..mav.tlog import TLog
-from ..mav.vehicle import TargetFeed, Vehicle
+from ..mav.vehicle import ARDUPILOT_MODES, TargetFeed, Vehicle
 from ..mission import Mission
 from ..model import advance
 from ..plan import Engagement, make_plan
@@ -35,7 +35,8 @@ from .view import MODE_NAMES, LiveView
 HEADING_PERIOD_S = 0.25     # the heading profile re-sends its command at 4 Hz of vehicle time
 
 NEIGHBOUR_TIMEOUT_S = 1.5   # a neighbour older than this drops out of formation terms
-HEARTBEAT_TIMEOUT_S = 3.0   # wall seconds without a heartbeat: the vehicle is lost
+HEARTBEAT_TIMEOUT_S = 3.0   # vehicle seconds without a heartbeat: the vehicle is lost
+HEARTBEAT_TIMEOUT_MIN_WALL_S = 1.0  # a faster shim clock never makes it shorter than this
 
 
 class PreflightError(RuntimeError):
@@ -72,8 +73,12 @@ class Controller:
         self.stop_requested = threading.Event()
         self.view = LiveView(self.opt.view)
         self.recorder: Recorder | None = None  # created at the first tick, kept for plots
+        self.partial_report: dict | None = None  # the report up to an error that ended the run
         self.missed_ticks = 0
         self.tick_wall_s: list[float] = []
+        self.lost_at_s: dict[int, float] = {}  # vehicle -> mission time its heartbeat was lost
+        self._heard_again: set[int] = set()
+        self.heartbeat_timeout_wall_s = max(HEARTBEAT_TIMEOUT_S / self.opt.speedup, HEARTBEAT_TIMEOUT_MIN_WALL_S)
 
     def _dispatch(self, link, msg) -> None:
         sysid = msg.get_srcSystem()
@@ -144,6 +149,14 @@ class Controller:
         for vid, v in self.vehicles.items():
             if vid not in self.own:
                 continue
+            if vid in self.lost_at_s:
+                # a lost vehicle is left to its own failsafe unless it is back and still waits in GUIDED
+                if not v.heard_within(self.heartbeat_timeout_wall_s):
+                    outcome[vid] = "lost, not heard"
+                    continue
+                if v.mode != ARDUPILOT_MODES["GUIDED"]:
+                    outcome[vid] = f"lost, left in {MODE_NAMES.get(v.mode, v.mode)}"
+                    continue
             result = v.set_mode(self.opt.exit_mode, retries=5)
             outcome[vid] = "ok" if result == mav.MAV_RESULT_ACCEPTED else (
                 "no answer" if result is None else f"refused ({result})")
@@ -192,9 +205,6 @@ class Controller:
             for p in self.target.drain():
                 x, y = self.frame.to_local(p.lat_deg, p.lon_deg)
                 estimator.report(p.boot_s, x, y)
-            lost = [v.sysid for v in vs if not v.heard_within(HEARTBEAT_TIMEOUT_S)]
-            if lost:
-                raise RuntimeError(f"vehicle(s) {lost}: no heartbeat for {HEARTBEAT_TIMEOUT_S:g} s")
             x, y, psi, age, alt, airspeed, yaw_rate = self._snapshot(vs, now)
             est = estimator.estimate(now)
             if plan is None:
@@ -203,6 +213,10 @@ class Controller:
                 active = engagement.before(plan)
                 if engagement.engaged:
                     recorder.set_plan(plan, 0.0)
+            if self._check_links(vs, now - t0):  # a vehicle was lost: the others re-form without it
+                plan = make_plan(m, x, y, est.x_m, est.y_m, without=frozenset(self.lost_at_s))
+                active = plan if engagement.engaged else engagement.before(plan)
+                recorder.set_plan(plan, engagement.engaged_at_s)
             engaged = engagement.try_engage(m, x, y, est, plan, now - t0)
             if engaged is not None:
                 active = plan = engaged
@@ -211,6 +225,8 @@ class Controller:
             fresh = age <= NEIGHBOUR_TIMEOUT_S
             if stale_before is not None and (fresh != stale_before).any():
                 for k in np.nonzero(fresh != stale_before)[0]:
+                    if ids[k] in self.lost_at_s:
+                        continue  # lost: out of the plan; _check_links says when it is heard again
                     self.log(f"vehicle {ids[k]}: position {'fresh again: rejoins' if fresh[k] else f'{age[k]:.1f} s old: drops out of'} "
                              "its neighbours' formation terms")
             stale_before = fresh
@@ -226,24 +242,52 @@ class Controller:
                                                HEADING_PERIOD_S)
                 saturated = np.where(heading, False, saturated)
             for k in owned:
+                if not plan.active[k]:
+                    continue  # lost: its own failsafe has it; a returning one is not taken back
                 if not heading[k]:
                     vs[k].send_attitude(float(bank[k]), float(pitch[k]), float(thrust[k]), boot_ms)
                 elif send_heading:
                     vs[k].send_heading(float(hdg[k]), float(accel[k]))
-            recorder.observe(now - t0, x, y, psi, est.x_m, est.y_m, rates, saturated & own_mask)
+            recorder.observe(now - t0, x, y, psi, est.x_m, est.y_m, rates, saturated & own_mask & plan.active)
             if self.view.due():
                 self._show(now - t0, vs, plan, rates, est, np.degrees(bank), age, engagement)
             self.tick_wall_s.append(time.perf_counter() - wall0)
         if recorder is None:
             raise RuntimeError("the run ended before its first tick")
+        return self._report()
+
+    def _report(self) -> dict:
         ticks = np.array(self.tick_wall_s) if self.tick_wall_s else np.zeros(1)
-        return recorder.report("sitl" if self.opt.companion is None else "companion", {
+        return self.recorder.report("sitl" if self.opt.companion is None else "companion", {
             "controls": sorted(self.own),
             "missed_ticks": self.missed_ticks,
             "tick_latency_ms": {"p50": round(float(np.percentile(ticks, 50)) * 1e3, 3),
                                 "p99": round(float(np.percentile(ticks, 99)) * 1e3, 3)},
             "target_reports": self.target.reports,
+            "lost": {str(vid): round(t, 2) for vid, t in self.lost_at_s.items()},
         })
+
+    def _check_links(self, vs: list[Vehicle], t_s: float) -> bool:
+        """Count vehicles lost after a heartbeat timeout; True if one was lost just now.
+
+        The mission flies on with the rest. Only when every vehicle this process
+        commands is lost does the run end.
+        """
+        newly = [v.sysid for v in vs if v.sysid not in self.lost_at_s and not v.heard_within(self.heartbeat_timeout_wall_s)]
+        for vid in newly:
+            self.lost_at_s[vid] = t_s
+            self.log(f"WARNING vehicle {vid}: no heartbeat for {self.heartbeat_timeout_wall_s:g} s: lost at {t_s:.1f} s; "
+                     "the formation re-forms without it, its own failsafe has it")
+        for vid in list(self.lost_at_s):
+            v = self.vehicles[vid]
+            if v.heard_within(self.heartbeat_timeout_wall_s) and vid not in self._heard_again:
+                self._heard_again.add(vid)
+                self.log(f"vehicle {vid}: heard again in {MODE_NAMES.get(v.mode, v.mode)}; not taken back "
+                         "into the formation (it is handed back to the exit mode at the end if still in GUIDED)")
+        if self.own <= set(self.lost_at_s):
+            raise RuntimeError(f"vehicle(s) {sorted(self.own)}: all lost "
+                               f"(no heartbeat for {self.heartbeat_timeout_wall_s:g} s)")
+        return bool(newly)
 
     def _show(self, t_s, vs, plan, rates, est, bank_deg, age, engagement) -> None:
         """One refresh of the live view: what each vehicle is doing and how far off it is."""
@@ -258,10 +302,12 @@ class Controller:
         rows = []
         for k, v in enumerate(vs):
             e, unit = err.get(v.sysid, (None, ""))
-            rows.append({"id": v.sysid, "mode": MODE_NAMES.get(v.mode, str(v.mode)),
+            mode = MODE_NAMES.get(v.mode, str(v.mode))
+            rows.append({"id": v.sysid, "mode": f"LOST ({mode})" if v.sysid in self.lost_at_s else mode,
                          "range_error_m": round(float(rates.range_m[k] - plan.orbit_m[k]), 2),
                          "setpoint_error": None if e is None else round(float(e), 1), "setpoint_unit": unit,
-                         "bank_cmd_deg": round(float(bank_deg[k]), 1), "age_s": round(float(age[k]), 2)})
+                         "bank_cmd_deg": round(float(bank_deg[k]), 1) if plan.active[k] else None,
+                         "age_s": round(float(age[k]), 2)})
         state = "engaged" if engagement.engaged else "tracking (formation not engaged yet)"
         settle = self.recorder.settle_time_s()
         if settle is not None:
@@ -303,7 +349,13 @@ class Controller:
             self.preflight()
             engaged = True  # from here on, vehicles may have been commanded: always disengage
             self.engage()
-            report = self.fly()
+            try:
+                report = self.fly()
+            except Exception as exc:
+                # what was flown up to the failure is kept: the CLI writes it as the report
+                if self.recorder is not None and self.recorder.ticks:
+                    self.partial_report = dict(self._report(), aborted=str(exc))
+                raise
             report["interrupted"] = self.stop_requested.is_set()
             return report
         finally:

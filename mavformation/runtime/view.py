@@ -35,7 +35,8 @@ class LiveView:
                      f"  {'id':>4} {'mode':>7} {'range err m':>11} {'set-point err':>14} {'bank deg':>8} {'age s':>6}"]
             for r in rows:
                 sp = "" if r["setpoint_error"] is None else f"{r['setpoint_error']:+.1f} {r['setpoint_unit']}"
+                bank = "" if r["bank_cmd_deg"] is None else f"{r['bank_cmd_deg']:.1f}"  # None: not commanded
                 lines.append(f"  {r['id']:>4} {r['mode']:>7} {r['range_error_m']:11.2f} {sp:>14} "
-                             f"{r['bank_cmd_deg']:8.1f} {r['age_s']:6.2f}")
+                             f"{bank:>8} {r['age_s']:6.2f}")
             self.out.write("\n".join(lines) + "\n")
         self.out.flush()

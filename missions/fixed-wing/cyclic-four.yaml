@@ -1,0 +1,25 @@
+# Four aeroplanes in balanced cyclic pursuit (15) around a slow rover, sized like
+# cyclic-three (20 m/s on 100 m orbits, 22 deg of bank, roll limit 35 deg). With
+# four the gaps are 90 deg; if one is lost the other three re-form at 120 deg
+# (rehearse it with `mavformation run ... --sitl --link-loss 4@80`).
+name: cyclic-four
+duration_s: 300
+step_s: 0.05
+window_s: 40
+orbit_rate_rps: 0.2
+gains: {k1: 0.1, k2: 0.5}
+vehicles:
+  - {id: 1, orbit_m: 100, roll_limit_deg: 35, altitude_m: 120, start: {x_m: 0, y_m: 250, heading_deg: 90}}
+  - {id: 2, orbit_m: 100, roll_limit_deg: 35, altitude_m: 130, start: {x_m: 250, y_m: 0, heading_deg: 180}}
+  - {id: 3, orbit_m: 100, roll_limit_deg: 35, altitude_m: 140, start: {x_m: 0, y_m: -250, heading_deg: 270}}
+  - {id: 4, orbit_m: 100, roll_limit_deg: 35, altitude_m: 150, start: {x_m: -250, y_m: 0, heading_deg: 0}}
+target:
+  motion:
+    - {duration_s: 300, speed_mps: 1.5, heading_deg: 60}
+  measurement: {rate_hz: 5, noise_m: 1.0, dropout: 0.05}
+  accel_noise_mps2: 0.1
+formation:
+  engage_within_m: 10
+  layers:
+    - {name: ring, law: cyclic, members: [1, 2, 3, 4], kappa: 0.1}
+tolerances: {range_m: 6.0, angle_deg: 8.0, distance_m: 10.0}
