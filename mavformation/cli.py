@@ -69,7 +69,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
               f"(intended {link['intended_distance_m']:.2f})")
     for layer in rep["balanced_layers"]:
         print(f"  layer {layer['name']}: gaps {', '.join(f'{g:.1f}' for g in layer['gaps_deg'])} deg")
-    print(f"  closest approach {rep['min_separation_m']:.2f} m at {rep['min_separation_t_s']:.1f} s; "
+    closest = ("no pair of vehicles" if rep["min_separation_m"] is None else
+               f"{rep['min_separation_m']:.2f} m at {rep['min_separation_t_s']:.1f} s")
+    print(f"  closest approach {closest}; "
           f"settled {'at %.1f s' % settle if settle is not None else 'never (inside tolerances at every tick from then on)'}")
     print("  formation reached" if not problems else "  formation NOT reached: " + "; ".join(problems))
     for what, path in (("report", args.report), ("plot", args.plot)):

@@ -117,7 +117,7 @@ def plot_arrays(h: dict, plan: PlotSpec, report: dict, path: str | Path) -> None
     if plan.avoidance.enabled:
         a.axhline(plan.avoidance.d_min_m, color="r", ls="--", lw=0.8, label="d_min")
     a.set(title="(d) separation distance", xlabel="t (s)", ylabel="m",
-          ylim=(0, max(3 * float(np.nanmax([l.intended_distance_m or 10 for l in plan.links])), 1)))
+          ylim=(0, max(3 * float(np.nanmax([l.intended_distance_m or 10 for l in plan.links] or [10.0])), 1)))
     a.legend(fontsize=7, ncol=2)
 
     a = ax[1, 1]

@@ -55,3 +55,25 @@ def test_sweep_prints_success_rate():
     p = run("sweep", str(MISSIONS / "paper" / "balanced-cyclic.yaml"), "--seeds", "3", "--quiet")
     assert p.returncode == 0, p.stderr
     assert "formation reached from random starts in 3/3 seeds" in p.stdout
+
+
+def test_one_vehicle_tracking_alone(tmp_path):
+    """No formation, no pairs: the summary says so instead of failing on a missing distance."""
+    mission = tmp_path / "one.yaml"
+    mission.write_text("""
+name: one
+duration_s: 20
+step_s: 0.01
+window_s: 5
+vehicles:
+  - {id: 1, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, start: {x_m: 0, y_m: 25, heading_deg: 90}}
+target:
+  motion: [{duration_s: 20, speed_mps: 0, heading_deg: 90}]
+  measurement: {rate_hz: 100, noise_m: 0.0, dropout: 0.0}
+""")
+    report = tmp_path / "r.json"
+    p = run("simulate", str(mission), "--report", str(report), "--plot", str(tmp_path / "p.png"), "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert "closest approach no pair of vehicles" in p.stdout and "formation reached" in p.stdout
+    rep = json.loads(report.read_text())
+    assert rep["min_separation_m"] is None and rep["range_error_m"]["1"]["max"] < 0.01
