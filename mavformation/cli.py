@@ -143,7 +143,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         view = "quiet" if args.quiet else ("json" if args.json_lines else "table")
         ctl = Controller(m, vehicle_links, target_link,
                          RunOptions(speedup=args.speedup, key=key, tlog_path=args.tlog, companion=args.companion,
-                                    view=view), log)
+                                    view=view, preflight_timeout_s=args.preflight_timeout), log)
         try:
             rep = ctl.run()
         except PreflightError as exc:
@@ -258,6 +258,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="per-vehicle pymavlink connection strings (udpout:, udpin:, tcp:, serial)")
     r.add_argument("--target", help="connection on which the target's GLOBAL_POSITION_INT arrives")
     r.add_argument("--key", help="MAVLink 2 signing key file")
+    r.add_argument("--preflight-timeout", type=float, default=20.0, metavar="S",
+                   help="wall seconds to wait for every vehicle and the target to be heard (default 20)")
     r.add_argument("--companion", type=int, metavar="ID",
                    help="companion mode: fly vehicle ID only, its neighbours known from their telemetry")
     r.add_argument("--report", help="write the report JSON here")

@@ -49,7 +49,9 @@ class Pose:
 @dataclass(frozen=True)
 class Airframe:
     """How the SITL shim flies this vehicle (the controller reads the real values as parameters)."""
-    roll_tau_s: float = 0.2          # bank lag (SHIM_ROLL_TAU)
+    roll_tau_s: float = 0.2          # bank lag (RLL2SRV_TCONST)
+    roll_rate_max_dps: float = 120.0  # fastest roll (SHIM_ROLL_RATE)
+    loop_rate_hz: float = 50.0       # the autopilot's main loop (SCHED_LOOP_RATE): the shim's step
     trim_throttle_pct: float = 45.0  # TRIM_THROTTLE: low for an airframe with thrust to spare in steep turns
 
 
@@ -388,6 +390,8 @@ def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool) -> tuple[V
                              "top-level spawn section")
         af = node.child("airframe", {})
         airframe = Airframe(af.number("roll_tau_s", 0.2, lo=0.0, hi=5.0),
+                            af.number("roll_rate_max_dps", 120.0, lo=1.0, hi=3600.0),
+                            af.number("loop_rate_hz", 50.0, lo=50.0, hi=400.0),
                             af.number("trim_throttle_pct", 45.0, lo=1.0, hi=100.0))
         af.done()
         out.append(Vehicle(vid, orbit, airspeed, roll_limit, node.number("altitude_m", 100.0), start,

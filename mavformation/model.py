@@ -9,6 +9,9 @@ from __future__ import annotations
 import numpy as np
 
 G_MPS2 = 9.80665
+# Past this load factor (78 deg of bank) a turn's drag stops growing as 1/cos(phi) in the
+# shim's energy model, and the controller's throttle feed-forward caps at the same value.
+MAX_LOAD_FACTOR = 5.0
 
 
 def max_yaw_rate_rps(airspeed_mps, roll_limit_rad) -> np.ndarray:

@@ -13,7 +13,7 @@ from .model import advance
 from .plan import Engagement, Plan, make_plan
 from .report import History, Recorder
 from .step import Snapshot, step
-from .target import target_truth
+from .target import report_noise, target_truth
 
 
 @dataclass
@@ -64,11 +64,7 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
     tx, ty, tvx, tvy = (a.tolist() for a in target_truth(mission.target, times))  # floats: cheaper per tick
     times = times.tolist()
     meas = mission.target.measurement
-    noise_rng = np.random.default_rng(seed)
-    every = max(1, int(round(1.0 / (meas.rate_hz * dt))))
-    noise = noise_rng.normal(0.0, meas.noise_m, size=(steps, 2)) if meas.noise_m > 0 else np.zeros((steps, 2))
-    reported = (np.arange(steps) % every == 0) & (noise_rng.random(steps) >= meas.dropout)
-    reported[0] = True  # the controller needs a first report before it can steer
+    noise, reported = report_noise(meas, seed, steps, dt)
     noise_x, noise_y, reported = noise[:, 0].tolist(), noise[:, 1].tolist(), reported.tolist()
 
     estimator = TargetEstimator(mission.target.accel_noise_mps2, meas.noise_m)

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .mission import Target
+from .mission import Measurement, Target
 from .model import advance
 
 
@@ -37,3 +37,18 @@ def target_truth(target: Target, t_s: np.ndarray):
         t0 += seg.duration_s
     return x, y, vx, vy
 
+
+
+def report_noise(measurement: Measurement, seed: int, steps: int, step_s: float):
+    """Per tick of ``step_s``: the report's noise (steps, 2) in metres and whether it is sent.
+
+    Reports fall every 1/rate_hz (rounded to ticks), each dropped with the mission's
+    dropout, the first never. ``simulate`` and the SITL shim's rover both draw from
+    this, so the same seed gives both the same reports.
+    """
+    rng = np.random.default_rng(seed)
+    every = max(1, int(round(1.0 / (measurement.rate_hz * step_s))))
+    noise = rng.normal(0.0, measurement.noise_m, size=(steps, 2)) if measurement.noise_m > 0 else np.zeros((steps, 2))
+    reported = (np.arange(steps) % every == 0) & (rng.random(steps) >= measurement.dropout)
+    reported[0] = True  # the controller needs a first report before it can steer
+    return noise, reported

@@ -79,7 +79,9 @@ class Plane:
             "RTL_RADIUS": 0.0,
             "GUID_TIMEOUT": 3.0,
             "TRIM_THROTTLE": 45.0,
-            "SHIM_ROLL_TAU": 0.2,
+            "RLL2SRV_TCONST": 0.2,
+            "SHIM_ROLL_RATE": 120.0,
+            "SCHED_LOOP_RATE": 50.0,
             "SHIM_HDG_EFF": 0.68,
         }
         self.armed = True
@@ -135,29 +137,27 @@ class Plane:
             self._set_mode(msg.custom_mode, x_m, y_m)
             return []
         if kind == "SET_ATTITUDE_TARGET":
+            self._setpoint_received(t_s)
             if self.mode == GUIDED and self.armed:  # used in GUIDED only; body rates and yaw ignored
                 roll, pitch = _roll_pitch(msg.q)
                 self.attitude = (roll, pitch, min(max(msg.thrust, 0.0), 1.0))
                 self.attitude_t_s = t_s
             return []
         if kind == "PARAM_REQUEST_LIST":
-            names = sorted(self.params)
+            names = self.param_names()
             return [self._param_value(n, i, len(names), link) for i, n in enumerate(names)]
         if kind == "PARAM_REQUEST_READ":
-            names = sorted(self.params)
+            names = self.param_names()
             name = msg.param_id if msg.param_index < 0 else (
                 names[msg.param_index] if msg.param_index < len(names) else None)
-            if name in self.params:
+            if name in names:
                 return [self._param_value(name, names.index(name), len(names), link)]
             return []
         if kind == "PARAM_SET":
-            name = msg.param_id
-            if name in self.params and math.isfinite(msg.param_value):
-                self.params[name] = float(msg.param_value)
-                if name == "SYSID_THISMAV":
-                    self.params[name] = float(self.sysid)  # changing identity needs a reboot
-            names = sorted(self.params)
-            if name in self.params:
+            name, names = msg.param_id, self.param_names()
+            if name in names and math.isfinite(msg.param_value):
+                self.set_param(name, float(msg.param_value))
+            if name in names:
                 return [self._param_value(name, names.index(name), len(names), link)]
             return []
         if kind == "REQUEST_DATA_STREAM":
@@ -249,8 +249,28 @@ class Plane:
         self.mode = custom_mode
         return ACCEPTED
 
+    # ----- parameters: the world reads ``params`` by ArduPlane's names; a vehicle publishes its own
+    ALIASES: dict[str, tuple[str, float]] = {}  # published name -> (name in params, scale)
+
+    def param_names(self) -> list[str]:
+        return sorted(self.params) if not self.ALIASES else sorted(
+            set(self.ALIASES) | {n for n in self.params if n.startswith("SHIM_")})
+
+    def get_param(self, name: str) -> float:
+        inner, scale = self.ALIASES.get(name, (name, 1.0))
+        return self.params[inner] * scale
+
+    def set_param(self, name: str, value: float) -> None:
+        inner, scale = self.ALIASES.get(name, (name, 1.0))
+        if inner == "SYSID_THISMAV":
+            return  # changing identity needs a reboot
+        self.params[inner] = value / scale
+
+    def _setpoint_received(self, t_s: float) -> None:
+        pass  # ArduPlane keeps no record of a setpoint stream outside GUIDED
+
     def _param_value(self, name: str, index: int, count: int, link):
-        return link.param_value_encode(name.encode(), self.params[name], mav.MAV_PARAM_TYPE_REAL32, count, index)
+        return link.param_value_encode(name.encode(), self.get_param(name), mav.MAV_PARAM_TYPE_REAL32, count, index)
 
     def _version(self, link):
         caps = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT

@@ -1,7 +1,7 @@
 """Flight model of every simulated aeroplane, vectorised, on mavformation.model.
 
-Lateral: the bank follows its command as a first-order lag (SHIM_ROLL_TAU, default
-0.2 s) with a roll-rate limit; the yaw rate is the coordinated turn's g tan(phi) / V; the
+Lateral: the bank follows its command as a first-order lag (RLL2SRV_TCONST, default
+0.2 s) with a roll-rate limit (SHIM_ROLL_RATE, default 120 deg/s); the yaw rate is the coordinated turn's g tan(phi) / V; the
 horizontal step is the core's exact arc, plus a steady wind (ground speed then
 differs from airspeed).
 
@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mavformation.model import G_MPS2, advance
+from mavformation.model import G_MPS2, MAX_LOAD_FACTOR, advance
 
 ROLL_TAU_S = 0.2
 ROLL_RATE_MAX_RPS = np.radians(120.0)
@@ -52,14 +52,15 @@ class Fleet:
     cruise_mps: np.ndarray = field(default=None)
     trim_throttle: np.ndarray = field(default=None)
     airspeed_min_mps: np.ndarray = field(default=None)
-    roll_tau_s: np.ndarray = field(default=None)       # each plane's bank lag (SHIM_ROLL_TAU)
+    roll_tau_s: np.ndarray = field(default=None)       # each plane's bank lag (RLL2SRV_TCONST)
     yaw_rate_rps: np.ndarray = field(default=None)     # last step's, for telemetry
+    roll_rate_max_rps: np.ndarray = field(default=None)
 
     def __post_init__(self):
         n = len(self.x_m)
         for name, value in (("bank_cmd_rad", 0.0), ("pitch_cmd_rad", 0.0), ("throttle", 0.45),
                             ("trim_throttle", 0.45), ("airspeed_min_mps", 10.0), ("yaw_rate_rps", 0.0),
-                            ("roll_tau_s", ROLL_TAU_S)):
+                            ("roll_tau_s", ROLL_TAU_S), ("roll_rate_max_rps", ROLL_RATE_MAX_RPS)):
             if getattr(self, name) is None:
                 setattr(self, name, np.full(n, value))
         if self.direct is None:
@@ -83,7 +84,7 @@ class Fleet:
         # exact first-order response over the step (a lag shorter than the step does not overshoot),
         # then the roll-rate limit
         wanted = (self.bank_cmd_rad - self.bank_rad) * (1.0 - np.exp(-dt_s / np.maximum(self.roll_tau_s, 1e-3)))
-        self.bank_rad = self.bank_rad + np.clip(wanted, -ROLL_RATE_MAX_RPS * dt_s, ROLL_RATE_MAX_RPS * dt_s)
+        self.bank_rad = self.bank_rad + np.clip(wanted, -self.roll_rate_max_rps * dt_s, self.roll_rate_max_rps * dt_s)
         v = self.airspeed_mps
         yaw_rate = G_MPS2 * np.tan(self.bank_rad) / np.maximum(v, 1.0)
         self.yaw_rate_rps = yaw_rate
@@ -94,7 +95,7 @@ class Fleet:
         climb_held = np.clip((self.alt_target_m - self.alt_m) / ALT_TAU_S, -CLIMB_MAX_MPS, CLIMB_MAX_MPS)
         drag_k = self.trim_throttle * THRUST_MAX_MPS2 / np.maximum(self.cruise_mps, 1.0) ** 2
         thrust = np.clip(self.throttle, 0.0, 1.0) * THRUST_MAX_MPS2
-        dv_direct = thrust - drag_k * v * v / np.maximum(np.cos(self.bank_rad), 0.2) \
+        dv_direct = thrust - drag_k * v * v * np.minimum(1.0 / np.maximum(np.cos(self.bank_rad), 1e-3), MAX_LOAD_FACTOR) \
             - G_MPS2 * np.sin(self.pitch_cmd_rad)
         climb_direct = v * np.sin(self.pitch_cmd_rad)
         dv = np.where(held, dv_held, dv_direct)

@@ -12,14 +12,14 @@ from mavformation.laws.geometry import eta_rad, wrap_pi
 from mavformation.laws.tracking import tracking_yaw_rate_rps
 from mavformation.mission import Airframe, Mission, Target
 from mavformation.model import G_MPS2
-from mavformation.target import target_truth
+from mavformation.target import report_noise, target_truth
 
 from .autopilot import TELEMETRY, Plane
 from .flight import Fleet
 from .mavlink import mav
 from .network import Clock, Endpoint, make_selector
 
-PHYSICS_DT_S = 0.02   # 50 Hz simulation step
+PHYSICS_DT_S = 0.02   # 50 Hz simulation step: ArduPlane's default main loop (SCHED_LOOP_RATE)
 GCS_COMPID = 1        # autopilots are component 1 (MAV_COMP_ID_AUTOPILOT1)
 UNIX_EPOCH_AT_BOOT_S = 1_767_225_600.0  # SYSTEM_TIME: 2026-01-01, plus simulated time
 STATS_PERIOD_S = 1.0
@@ -39,10 +39,18 @@ class Rover:
     controller the target's true velocity.
     """
 
-    def __init__(self, target: Target, endpoint: Endpoint, seed: int = 0):
+    def __init__(self, target: Target, endpoint: Endpoint, seed: int = 0, step_s: float | None = None,
+                 duration_s: float = 0.0):
         self.target, self.ep = target, endpoint
         self.rng = np.random.default_rng(seed)
         self.period_s = 1.0 / target.measurement.rate_hz
+        # within the mission's duration, the noise and dropouts simulate draws for the same seed
+        self.step_s = step_s
+        self.schedule = None
+        if step_s is not None and duration_s > 0:
+            every = max(1, int(round(1.0 / (target.measurement.rate_hz * step_s))))
+            self.period_s = every * step_s  # on simulate's ticks
+            self.schedule = report_noise(target.measurement, seed, int(round(duration_s / step_s)), step_s)
         self.next_s = 0.0
         self.reports = 0   # reports due
         self.sent = 0      # reports sent (the rest dropped)
@@ -60,9 +68,14 @@ class World:
         self.endpoints, self.rover = endpoints, rover
         self.wind = wind
         self.t_s = 0.0
+        # one step for the world: the fastest main loop any of its planes declares
+        rates = [p.params["SCHED_LOOP_RATE"] for p in planes]
+        self.dt_s = 1.0 / max(rates) if rates else PHYSICS_DT_S
         self.ticks = 0
         self.late_ticks = 0
-        self._next_due = [dict.fromkeys(TELEMETRY, 0.0) for _ in planes]
+        # when each message last went out: a rate raised by SET_MESSAGE_INTERVAL applies at once,
+        # not after the old, longer interval has run out
+        self._last_sent = [dict.fromkeys(TELEMETRY, -1e9) for _ in planes]
         self._next_heartbeat = 0.0
         self._next_stats = STATS_PERIOD_S
         self._reported: dict[tuple[int, str], int] = {}
@@ -82,7 +95,8 @@ class World:
             f.alt_target_m[k] = plane.altitude_target_m
             f.trim_throttle[k] = plane.params["TRIM_THROTTLE"] / 100.0
             f.airspeed_min_mps[k] = plane.params["AIRSPEED_MIN"]
-            f.roll_tau_s[k] = plane.params["SHIM_ROLL_TAU"]
+            f.roll_tau_s[k] = plane.params["RLL2SRV_TCONST"]
+            f.roll_rate_max_rps[k] = math.radians(plane.params["SHIM_ROLL_RATE"])
             if s.direct:
                 lim = plane.params
                 f.pitch_cmd_rad[k] = min(max(s.pitch_rad, math.radians(lim["PTCH_LIM_MIN_DEG"])),
@@ -117,8 +131,8 @@ class World:
             bank = np.arctan(f.airspeed_mps[idx] * r / G_MPS2)
             limits = np.radians([self.planes[k].params["ROLL_LIMIT_DEG"] for k in idx])
             f.bank_cmd_rad[idx] = np.clip(bank, -limits, limits)
-        f.step(PHYSICS_DT_S, *self.wind)
-        self.t_s += PHYSICS_DT_S
+        f.step(self.dt_s, *self.wind)
+        self.t_s += self.dt_s
         self.ticks += 1
 
     # ----- MAVLink ----------------------------------------------------------
@@ -169,14 +183,15 @@ class World:
                                                  mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0, mav.MAV_STATE_ACTIVE))
         for k, plane in enumerate(self.planes):
             ep = self.endpoints[k]
-            due = self._next_due[k]
+            last = self._last_sent[k]
             for msg_id, interval in plane.intervals_s.items():
-                if interval is not None and t >= due[msg_id]:
-                    due[msg_id] = max(due[msg_id] + interval, t)
+                if interval is not None and t - last[msg_id] >= interval - 1e-9:
+                    # keep the cadence (no drift), unless far behind it
+                    last[msg_id] = last[msg_id] + interval if t - last[msg_id] < 2 * interval else t
                     ep.send(self._telemetry(k, msg_id, ep.link))
             while plane.notes:
                 ep.send(ep.link.statustext_encode(mav.MAV_SEVERITY_INFO, plane.notes.pop(0).encode()[:50]))
-        if self.rover and t >= self.rover.next_s:
+        while self.rover and t >= self.rover.next_s - 1e-9:  # every report due, on its own time
             self._rover_report()
         if t >= self._next_stats:
             self._next_stats = t + STATS_PERIOD_S
@@ -184,19 +199,24 @@ class World:
 
     def _rover_report(self) -> None:
         rv = self.rover
-        rv.next_s += rv.period_s
+        t = rv.next_s  # the measurement's own time: physics ticks need not fall on it
+        rv.reports += 1
+        rv.next_s = rv.reports * rv.period_s
         meas = rv.target.measurement
-        if rv.reports and rv.rng.random() < meas.dropout:
-            rv.reports += 1
+        k = None if rv.schedule is None else int(round(t / rv.step_s))
+        if k is not None and k < len(rv.schedule[1]):
+            keep, (nx, ny) = bool(rv.schedule[1][k]), rv.schedule[0][k]
+        else:
+            keep = rv.reports == 1 or rv.rng.random() >= meas.dropout
+            nx, ny = (rv.rng.normal(0, meas.noise_m, 2) if meas.noise_m > 0 else (0.0, 0.0))
+        if not keep:
             return
-        x, y = rv.position(self.t_s)
-        if meas.noise_m > 0:
-            x, y = x + rv.rng.normal(0, meas.noise_m), y + rv.rng.normal(0, meas.noise_m)
+        x, y = rv.position(t)
+        x, y = x + nx, y + ny
         lat, lon = self.frame.to_global(x, y)
         alt_mm = int(self.frame.alt_m * 1000)
-        rv.ep.send(rv.ep.link.global_position_int_encode(int(self.t_s * 1000), int(round(lat * 1e7)),
+        rv.ep.send(rv.ep.link.global_position_int_encode(int(round(t * 1000)), int(round(lat * 1e7)),
                                                          int(round(lon * 1e7)), alt_mm, 0, 0, 0, 0, 65535))
-        rv.reports += 1
         rv.sent += 1
         rv.last_sent_xy = (x, y)
 
@@ -271,12 +291,12 @@ class World:
             while not stop["now"] and (duration_s is None or self.t_s < duration_s):
                 now = clock.now_s()
                 if now - self.t_s > 1.0:  # far behind the wall: skip ahead rather than spiral
-                    self.late_ticks += int((now - self.t_s) / PHYSICS_DT_S)
+                    self.late_ticks += int((now - self.t_s) / self.dt_s)
                     self.t_s = now
-                while self.t_s + PHYSICS_DT_S <= now:
+                while self.t_s + self.dt_s <= now:
                     self.step()
                     self.emit()
-                for key, _ in sel.select(clock.wall_until(self.t_s + PHYSICS_DT_S)):
+                for key, _ in sel.select(clock.wall_until(self.t_s + self.dt_s)):
                     ep = key.data
                     msgs = ep.receive()
                     if msgs:
@@ -323,12 +343,15 @@ def build_world(mission: Mission | None, vehicles: int = 0, home=None, base_port
     planes, endpoints = [], []
     for k, (vid, x, y, _psi, alt, v, roll, orbit, airframe) in enumerate(specs):
         planes.append(Plane(vid, x, y, alt, v, roll, loiter_radius_m(v, roll, orbit)))
-        planes[-1].params["SHIM_ROLL_TAU"] = float(airframe.roll_tau_s)
+        planes[-1].params["RLL2SRV_TCONST"] = float(airframe.roll_tau_s)
+        planes[-1].params["SHIM_ROLL_RATE"] = float(airframe.roll_rate_max_dps)
+        planes[-1].params["SCHED_LOOP_RATE"] = float(airframe.loop_rate_hz)
         planes[-1].params["TRIM_THROTTLE"] = float(airframe.trim_throttle_pct)
         endpoints.append(Endpoint(vid, 1, 0 if base_port == 0 else base_port + 1 + k, key))
     fleet = Fleet.at([s[1] for s in specs], [s[2] for s in specs], [s[4] for s in specs],
                      [s[3] for s in specs], [s[5] for s in specs])
-    rover = Rover(target, Endpoint(target.sysid, 1, base_port, key), seed)
+    rover = Rover(target, Endpoint(target.sysid, 1, base_port, key), seed,
+                  mission.step_s if mission else None, mission.duration_s if mission else 0.0)
     world = World(planes, fleet, frame, endpoints, rover, wind)
     world.bind()
     return world

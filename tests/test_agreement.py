@@ -1,12 +1,19 @@
 """Item 9 of issue 4: `run --sitl` reaches the formation `simulate` reaches, over real UDP.
 
 The bar: link angles within 2 deg, distances within 0.5 m, range errors within
-0.5 m of the simulated ones over the final window. Fig. 6 and Fig. 7 meet it.
-Fig. 8(a) and Fig. 9 do not yet: their measured bounds are asserted (README).
+0.5 m of the simulated ones over the final window. The shim's target draws the
+same noise and dropouts as ``simulate`` for the same seed (0 on both sides), so
+the two see the same reports; what differs is everything MAVLink brings:
+transport, telemetry age, the autopilot's bank and thrust, its 100 Hz loop.
+
+Links are compared per layer as sorted lists: when two gaps are nearly equal at
+engagement, the two runs may open a chain at different members, which names the
+links differently but gives the same shape.
 """
 import json
 import subprocess
 import sys
+from collections import defaultdict
 
 import pytest
 
@@ -14,13 +21,26 @@ from conftest import MISSIONS, paper
 from mavformation.simulate import simulate
 
 BAR = {"angle_deg": 2.0, "distance_m": 0.5, "range_m": 0.5}
-# measured at --speedup 3, with margin; short of the bar, see README
-MEASURED = {"fig8a-balanced-line": {"angle_deg": 2.0, "distance_m": 1.1, "range_m": 1.2},
-            "fig9-avoidance-on": {"angle_deg": 7.5, "distance_m": 1.6, "range_m": 0.5}}
+# Fig. 9's chain tail is still settling in the final window, and a busy machine's timing
+# jitter moves it: at 3x one run in four or so lands 2.0x deg off, at 2x none seen (README)
+SPEEDUP = {"fig9-avoidance-on": 2}
 
 
 def angdiff(a, b):
     return abs((a - b + 180.0) % 360.0 - 180.0)
+
+
+def shapes(report):
+    """Per layer: the links' mean angles (around their set-points) and distances, sorted."""
+    out = defaultdict(list)
+    for link in report["links"]:
+        if link["check"] == "none":  # all-to-all pairs: judged through the layer's gaps
+            continue
+        off = (link["angle_deg"]["mean"] - link["intended_angle_deg"] + 180.0) % 360.0 - 180.0
+        out[link["layer"]].append((round(link["intended_angle_deg"], 3), round(link["intended_distance_m"], 3),
+                                   link["intended_angle_deg"] + off, link["distance_m"]["mean"]))
+    # links with the same set-points are interchangeable; others pair by their set-points
+    return {layer: [v[2:] for v in sorted(links)] for layer, links in out.items()}
 
 
 @pytest.mark.parametrize("name", ["fig6-uniform-angle-two-orbits", "fig7-uniform-distance-two-orbits",
@@ -28,22 +48,22 @@ def angdiff(a, b):
 def test_run_sitl_agrees_with_simulate(tmp_path, name):
     report = tmp_path / "r.json"
     p = subprocess.run([sys.executable, "-m", "mavformation", "run", str(MISSIONS / "paper" / f"{name}.yaml"),
-                        "--sitl", "--speedup", "3", "--report", str(report), "--quiet"],
+                        "--sitl", "--speedup", str(SPEEDUP.get(name, 3)), "--report", str(report), "--quiet"],
                        capture_output=True, text=True, timeout=300)
     assert report.exists(), p.stderr
     run = json.loads(report.read_text())
-    sim = simulate(paper(name)).report
-    bar = MEASURED.get(name, BAR)
+    sim = simulate(paper(name), seed=0).report
     for vid, err in run["range_error_m"].items():
-        assert abs(err["max"] - sim["range_error_m"][vid]["max"]) <= bar["range_m"], (vid, err, sim["range_error_m"][vid])
-    sim_links = {(l["from"], l["to"], l["layer"]): l for l in sim["links"]}
-    for a in run["links"]:
-        if a["check"] == "none":  # all-to-all pairs: judged through the layer's gaps below
-            continue
-        b = sim_links[(a["from"], a["to"], a["layer"])]  # the same pursuit order was chosen
-        assert angdiff(a["angle_deg"]["mean"], b["angle_deg"]["mean"]) <= bar["angle_deg"], (a, b)
-        assert abs(a["distance_m"]["mean"] - b["distance_m"]["mean"]) <= bar["distance_m"], (a, b)
+        assert abs(err["max"] - sim["range_error_m"][vid]["max"]) <= BAR["range_m"], (vid, err, sim["range_error_m"][vid])
+    run_shapes, sim_shapes = shapes(run), shapes(sim)
+    assert run_shapes.keys() == sim_shapes.keys()
+    for layer, links in run_shapes.items():
+        for (a_deg, a_m), (b_deg, b_m) in zip(links, sim_shapes[layer]):
+            assert angdiff(a_deg, b_deg) <= BAR["angle_deg"], (layer, links, sim_shapes[layer])
+            assert abs(a_m - b_m) <= BAR["distance_m"], (layer, links, sim_shapes[layer])
     for a, b in zip(run["balanced_layers"], sim["balanced_layers"]):
         for ga, gb in zip(sorted(a["gaps_deg"]), sorted(b["gaps_deg"])):
-            assert abs(ga - gb) <= bar["angle_deg"] + 1.0
+            assert abs(ga - gb) <= BAR["angle_deg"]
+    if name == "fig9-avoidance-on":  # avoidance holds over MAVLink as it does offline
+        assert run["min_separation_m"] >= sim["min_separation_m"] - 0.5, (run["min_separation_m"], sim["min_separation_m"])
     assert run["disengage"] == {str(v): "ok" for v in paper(name).vehicle_ids}

@@ -24,7 +24,7 @@ def command(world, k, cmd, *p):
 
 
 def fly(world, seconds):
-    for _ in range(int(seconds / 0.02)):
+    for _ in range(int(round(seconds / world.dt_s))):
         world.step()
 
 

@@ -51,7 +51,9 @@ def test_mavproxy_sees_mode_armed_state_and_position(tmp_path):
         out.wait_for("Detected vehicle 1:1")
         out.wait_for("ARMED")
         out.wait_for("Mode LOITER")
-        out.wait_for("Received 13 parameters", timeout=60)  # after its FTP attempt times out
+        from sitl_shim.autopilot import Plane  # as many as an ArduPlane of the shim publishes
+        count = len(Plane(1, 0.0, 0.0, 100.0, 20.0, 35.0, 60.0).param_names())
+        out.wait_for(f"Received {count} parameters", timeout=60)  # after its FTP attempt times out
         proc.stdin.write("status GLOBAL_POSITION_INT\n")
         proc.stdin.flush()
         line = out.wait_for("GLOBAL_POSITION_INT {")

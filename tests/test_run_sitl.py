@@ -124,10 +124,10 @@ def test_preflight_fails_cleanly_without_a_target(tmp_path):
     shim = start_shim(CYCLIC)
     try:
         p = run(CYCLIC, "--connect", *(f"{k}={v}" for k, v in shim.vehicles.items()),
-                "--target", "udpout:127.0.0.1:9", timeout=60)
+                "--target", "udpout:127.0.0.1:9", "--preflight-timeout", "3", timeout=60)
     finally:
         shim.stop()
-    assert p.returncode == 3 and "error: preflight: target sysid 200" in p.stderr
+    assert p.returncode == 3 and "error: preflight: target sysid 200: no GLOBAL_POSITION_INT within 3 s" in p.stderr
     assert "engaged" not in p.stderr  # nothing was commanded
 
 
@@ -135,13 +135,13 @@ def test_companion_mode_one_controller_per_vehicle(tmp_path):
     """Three processes, each flying one vehicle from its neighbours' telemetry, reach the
     same formation as the ground-station mode and as simulate."""
     from mavformation.runtime.sitl import start_shim
-    shim = start_shim(CYCLIC, "--speedup", "5")
+    shim = start_shim(CYCLIC, "--speedup", "10")
     connect = [f"{k}={v}" for k, v in shim.vehicles.items()]
     procs = {}
     try:
         for vid in shim.vehicles:
             procs[vid] = subprocess.Popen(
-                [sys.executable, "-m", "mavformation", "run", CYCLIC, "--companion", str(vid), "--speedup", "5",
+                [sys.executable, "-m", "mavformation", "run", CYCLIC, "--companion", str(vid), "--speedup", "10",
                  "--connect", *connect, "--target", shim.target[1], "--report", str(tmp_path / f"r{vid}.json")],
                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         outs = {vid: p.communicate(timeout=240) for vid, p in procs.items()}

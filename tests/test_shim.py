@@ -72,6 +72,19 @@ def test_message_interval_in_simulated_time(shim):
     c.close()
 
 
+def test_a_raised_rate_applies_at_once(shim):
+    """After SET_MESSAGE_INTERVAL the next message comes at the new rate, not when the old
+    (2 Hz) interval runs out: a controller must not fly half a second on one report."""
+    c = client(shim, 2)
+    before = c.latest("GLOBAL_POSITION_INT", 2).time_boot_ms  # the default 2 Hz stream
+    assert c.command(2, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 20_000) == 0
+    stamps = [c.wait("GLOBAL_POSITION_INT", condition=from_sys(2)).time_boot_ms for _ in range(10)]
+    assert stamps[0] - before < 200, (before, stamps)  # the old schedule would have waited 500 ms
+    gaps = [b - a for a, b in zip(stamps, stamps[1:])]
+    assert sum(gaps) / len(gaps) == pytest.approx(20, abs=3)  # 50 Hz of simulated time
+    c.close()
+
+
 def test_params_version_timesync(shim):
     c = client(shim, 3)
     c.mav.param_request_list_send(3, 1)

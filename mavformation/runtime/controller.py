@@ -33,6 +33,7 @@ from .setpoints import AttitudeLoops, attitude_setpoints, heading_setpoints
 from .view import MODE_NAMES, LiveView
 
 HEADING_PERIOD_S = 0.25     # the heading profile re-sends its command at 4 Hz of vehicle time
+DEFAULT_ROLL_TCONST_S = 0.5  # ArduPlane's default RLL2SRV_TCONST, if a vehicle does not say
 
 NEIGHBOUR_TIMEOUT_S = 1.5   # a neighbour older than this drops out of formation terms
 HEARTBEAT_TIMEOUT_S = 3.0   # vehicle seconds without a heartbeat: the vehicle is lost
@@ -116,6 +117,8 @@ class Controller:
                          "PTCH_LIM_MAX_DEG", "PTCH_LIM_MIN_DEG"):
                 if v.read_param(name) is None:
                     raise PreflightError(f"vehicle {vid}: parameter {name} not readable")
+            if v.read_param("RLL2SRV_TCONST", retries=1) is None:  # tuning only: a default will do
+                self.log(f"vehicle {vid}: RLL2SRV_TCONST not readable; taking {DEFAULT_ROLL_TCONST_S:g} s")
             spec = next(s for s in self.m.vehicles if s.id == vid)
             lo, hi = v.params["AIRSPEED_MIN"], v.params["AIRSPEED_MAX"]
             if not lo <= spec.airspeed_mps <= hi:
@@ -169,8 +172,10 @@ class Controller:
         m, ids = self.m, self.m.vehicle_ids
         n = len(ids)
         estimator = TargetEstimator(m.target.accel_noise_mps2, m.target.measurement.noise_m)
-        loops = AttitudeLoops.zeros(n)
         vs = [self.vehicles[i] for i in ids]
+        # how fast each vehicle's turn follows a bank command: its roll time constant, plus a tick
+        roll_tau = np.array([v.params.get("RLL2SRV_TCONST", DEFAULT_ROLL_TCONST_S) for v in vs])
+        loops = AttitudeLoops.zeros(n, roll_tau + m.step_s)
         # a neighbour's parameters are not read on a companion: the mission's values stand in
         roll_limit = np.radians([min(v.params.get("ROLL_LIMIT_DEG", spec.roll_limit_deg), spec.roll_limit_deg)
                                  for v, spec in zip(vs, m.vehicles)])
@@ -180,7 +185,7 @@ class Controller:
         owned = [k for k, v in enumerate(vs) if v.sysid in self.own]
         own_mask = np.array([v.sysid in self.own for v in vs])
         heading = np.array([s.profile == "heading" for s in m.vehicles])
-        heading_loops = AttitudeLoops.zeros(n)
+        heading_loops = AttitudeLoops.zeros(n, roll_tau + HEADING_PERIOD_S)
         next_heading_t = -1e9
         airspeed_target = np.array([s.airspeed_mps for s in m.vehicles])
         alt_target = np.array([s.altitude_m for s in m.vehicles])

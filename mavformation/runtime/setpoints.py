@@ -2,8 +2,11 @@
 
 The ``attitude`` profile (SET_ATTITUDE_TARGET on ArduPlane in GUIDED):
 - bank phi = atan(V r / g), clipped to the roll limit read from the vehicle;
-- an inner loop that integrates the gap between the commanded and the measured
-  yaw rate, since real autopilots do not turn at exactly the rate asked;
+- an inner loop that integrates the gap between the yaw rate a vehicle should
+  show by now (the command through the vehicle's roll time constant) and the
+  measured one, since real autopilots do not turn at exactly the rate asked;
+  comparing against the lagged command keeps the lag itself out of the integral,
+  which would otherwise wind up on every quick reversal (avoidance manoeuvres);
 - pitch and thrust that hold the mission altitude and airspeed, because ArduPlane
   always obeys the quaternion's pitch and needs thrust to keep its speed.
 """
@@ -13,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model import G_MPS2
+from ..model import G_MPS2, MAX_LOAD_FACTOR
 
 INNER_KI = 0.5            # 1/s: how fast the yaw-rate gap is integrated
 INNER_LIMIT_RPS = 0.5     # the most the inner loop may add (ArduPlane turns ~0.7 of what it is asked)
@@ -23,20 +26,30 @@ SPEED_KP, SPEED_KI = 0.08, 0.02   # throttle per m/s of airspeed error (and per 
 
 @dataclass
 class AttitudeLoops:
-    """Integrator state of the attitude profile, one entry per vehicle."""
+    """State of the setpoint loops, one entry per vehicle.
+
+    ``response_tau_s`` is how fast a vehicle's yaw rate follows a command (ArduPlane's
+    RLL2SRV_TCONST plus telemetry latency on the attitude path; far longer on the
+    heading path); ``reference_rps`` is the command run through that lag.
+    """
     yaw_rate_i: np.ndarray
     speed_i: np.ndarray
+    reference_rps: np.ndarray
+    response_tau_s: np.ndarray
 
     @classmethod
-    def zeros(cls, n: int) -> "AttitudeLoops":
-        return cls(np.zeros(n), np.zeros(n))
+    def zeros(cls, n: int, response_tau_s=0.5) -> "AttitudeLoops":
+        return cls(np.zeros(n), np.zeros(n), np.zeros(n), np.broadcast_to(np.asarray(response_tau_s, float), (n,)).copy())
 
 
-def inner_loop(yaw_rate_rps, measured_yaw_rate_rps, integral, dt_s: float):
-    """Commanded yaw rate plus the integrated gap to the measured one; the new integral."""
-    gap = np.where(np.isfinite(measured_yaw_rate_rps), yaw_rate_rps - measured_yaw_rate_rps, 0.0)
-    integral = np.clip(integral + INNER_KI * gap * dt_s, -INNER_LIMIT_RPS, INNER_LIMIT_RPS)
-    return yaw_rate_rps + integral, integral, gap
+def inner_loop(yaw_rate_rps, measured_yaw_rate_rps, loops: AttitudeLoops, dt_s: float):
+    """The yaw rate to ask for: the wanted one plus the integrated gap between what the
+    vehicle should turn at by now and what it does. Updates ``loops``; returns (rate, gap)."""
+    lag = 1.0 - np.exp(-dt_s / np.maximum(loops.response_tau_s, 1e-3))
+    loops.reference_rps = loops.reference_rps + (yaw_rate_rps - loops.reference_rps) * lag
+    gap = np.where(np.isfinite(measured_yaw_rate_rps), loops.reference_rps - measured_yaw_rate_rps, 0.0)
+    loops.yaw_rate_i = np.clip(loops.yaw_rate_i + INNER_KI * gap * dt_s, -INNER_LIMIT_RPS, INNER_LIMIT_RPS)
+    return yaw_rate_rps + loops.yaw_rate_i, gap
 
 
 def heading_setpoints(yaw_rate_rps, measured_yaw_rate_rps, airspeed_mps, course_rad, loops: "AttitudeLoops",
@@ -48,7 +61,7 @@ def heading_setpoints(yaw_rate_rps, measured_yaw_rate_rps, airspeed_mps, course_
     autopilot holds altitude and airspeed itself). Returns (heading_deg in [0, 360),
     lateral_accel_mps2).
     """
-    r, loops.yaw_rate_i, _ = inner_loop(yaw_rate_rps, measured_yaw_rate_rps, loops.yaw_rate_i, dt_s)
+    r, _ = inner_loop(yaw_rate_rps, measured_yaw_rate_rps, loops, dt_s)
     target = np.degrees(course_rad + np.sign(r) * lead_rad) % 360.0
     accel = np.maximum(airspeed_mps * np.abs(r), 0.05)  # the command needs a positive limit
     return target, accel
@@ -58,7 +71,7 @@ def attitude_setpoints(yaw_rate_rps, measured_yaw_rate_rps, airspeed_mps, airspe
                        alt_m, alt_target_m, roll_limit_rad, pitch_limits_rad, trim_throttle,
                        loops: AttitudeLoops, dt_s: float):
     """Bank, pitch, thrust and a saturation flag for every vehicle; updates ``loops``."""
-    r, loops.yaw_rate_i, gap = inner_loop(yaw_rate_rps, measured_yaw_rate_rps, loops.yaw_rate_i, dt_s)
+    r, gap = inner_loop(yaw_rate_rps, measured_yaw_rate_rps, loops, dt_s)
     bank = np.arctan(airspeed_mps * r / G_MPS2)
     saturated = np.abs(bank) > roll_limit_rad
     bank = np.clip(bank, -roll_limit_rad, roll_limit_rad)
@@ -66,7 +79,13 @@ def attitude_setpoints(yaw_rate_rps, measured_yaw_rate_rps, airspeed_mps, airspe
         loops.yaw_rate_i = np.where(saturated, loops.yaw_rate_i - INNER_KI * gap * dt_s, loops.yaw_rate_i)
     pitch = np.clip(ALT_KP * (alt_target_m - alt_m), pitch_limits_rad[0], pitch_limits_rad[1])
     speed_err = airspeed_target_mps - airspeed_mps
-    loops.speed_i = np.clip(loops.speed_i + SPEED_KI * speed_err * dt_s, -0.3, 0.3)
-    # a turn needs lift 1/cos(phi) times the weight: more drag, more thrust
-    thrust = np.clip(trim_throttle / np.cos(bank) + SPEED_KP * speed_err + loops.speed_i, 0.0, 1.0)
+    # a turn needs lift 1/cos(phi) times the weight: more drag, more thrust (capped at
+    # MAX_LOAD_FACTOR). How much more depends on the airframe, so the integral may take
+    # back the whole throttle range; it stops only where the throttle itself is at a stop.
+    feedforward = trim_throttle * np.minimum(1.0 / np.maximum(np.cos(bank), 1e-3), MAX_LOAD_FACTOR)
+    speed_i = np.clip(loops.speed_i + SPEED_KI * speed_err * dt_s, -1.0, 1.0)
+    raw = feedforward + SPEED_KP * speed_err + speed_i
+    winding = ((raw > 1.0) & (speed_err > 0)) | ((raw < 0.0) & (speed_err < 0))
+    loops.speed_i = np.where(winding, loops.speed_i, speed_i)
+    thrust = np.clip(feedforward + SPEED_KP * speed_err + loops.speed_i, 0.0, 1.0)
     return bank, pitch, thrust, saturated

@@ -3,7 +3,8 @@
 # follows the vehicles' places around the target when the formation engages.
 # Chosen here: target 2.5 m/s towards 300 deg, 10 Hz reports with 0.3 m noise, 90 s.
 # Over MAVLink (`run --sitl`) these vehicles need an airframe that can hold 81 deg of bank:
-# a 0.02 s roll lag and thrust to spare (trim throttle 12 %), telemetry at 100 Hz.
+# a 0.02 s roll lag, rolls at up to 720 deg/s, a 100 Hz main loop (SCHED_LOOP_RATE), thrust
+# to spare (trim throttle 12 %), telemetry at 100 Hz.
 name: balanced-all-to-all
 duration_s: 90
 step_s: 0.01
@@ -11,11 +12,11 @@ window_s: 10
 gains: {k1: 1.0, k2: 5.0}
 spawn: {seed: 3, min_range_m: 20, max_range_m: 60}
 vehicles:
-  - {id: 1, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 12}}
-  - {id: 2, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 12}}
-  - {id: 3, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 12}}
-  - {id: 4, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 12}}
-  - {id: 5, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 12}}
+  - {id: 1, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 12}}
+  - {id: 2, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 12}}
+  - {id: 3, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 12}}
+  - {id: 4, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 12}}
+  - {id: 5, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 12}}
 target:
   start: {x_m: 0, y_m: 0}
   motion:

@@ -7,17 +7,18 @@
 # The paper's 2 rad/s orbits need about 81 deg of bank: these are kinematic vehicles
 # (roll limit 85 deg), not aeroplanes; missions/fixed-wing/ has flyable ones.
 # Over MAVLink (`run --sitl`) these vehicles need an airframe that can hold 81 deg of bank:
-# a 0.02 s roll lag and thrust to spare (trim throttle 12 %), telemetry at 100 Hz.
+# a 0.02 s roll lag, rolls at up to 720 deg/s, a 100 Hz main loop (SCHED_LOOP_RATE), thrust
+# to spare (trim throttle 12 %), telemetry at 100 Hz.
 name: fig7-uniform-distance-two-orbits
 duration_s: 90
 step_s: 0.01
 window_s: 10
 gains: {k1: 1.0, k2: 5.0}
 vehicles:
-  - {id: 1, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 12}, start: {x_m: -30, y_m: -20, heading_deg: 0}}
-  - {id: 2, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 12}, start: {x_m: -35, y_m: 5, heading_deg: 30}}
-  - {id: 3, orbit_m: 18, airspeed_mps: 36, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 12}, start: {x_m: -20, y_m: 30, heading_deg: 90}}
-  - {id: 4, orbit_m: 18, airspeed_mps: 36, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 12}, start: {x_m: 10, y_m: 40, heading_deg: 120}}
+  - {id: 1, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 12}, start: {x_m: -30, y_m: -20, heading_deg: 0}}
+  - {id: 2, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 12}, start: {x_m: -35, y_m: 5, heading_deg: 30}}
+  - {id: 3, orbit_m: 18, airspeed_mps: 36, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 12}, start: {x_m: -20, y_m: 30, heading_deg: 90}}
+  - {id: 4, orbit_m: 18, airspeed_mps: 36, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 12}, start: {x_m: 10, y_m: 40, heading_deg: 120}}
 target:
   start: {x_m: 0, y_m: 0}
   motion:

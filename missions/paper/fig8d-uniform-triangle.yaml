@@ -5,7 +5,8 @@
 # subgroup is a triangle with two 10 m sides (31.5 deg apart at the target).
 # Random starts (spawn seed 1). Chosen here: target 2 m/s towards 060 deg, 120 s.
 # Over MAVLink (`run --sitl`) these vehicles need an airframe that can hold 81 deg of bank:
-# a 0.02 s roll lag and thrust to spare (trim throttle 8 %: 84 deg on the 25 m orbit), telemetry at 100 Hz.
+# a 0.02 s roll lag, rolls at up to 720 deg/s, a 100 Hz main loop (SCHED_LOOP_RATE), thrust
+# to spare (trim throttle 8 %: 84 deg on the 25 m orbit), telemetry at 100 Hz.
 name: fig8d-uniform-triangle
 duration_s: 120
 step_s: 0.01
@@ -13,15 +14,15 @@ window_s: 10
 gains: {k1: 1.0, k2: 5.0}
 spawn: {seed: 1, min_range_m: 20, max_range_m: 60}
 vehicles:
-  - {id: 1, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 88, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 8}}
-  - {id: 2, orbit_m: 19, airspeed_mps: 38, roll_limit_deg: 88, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 8}}
-  - {id: 3, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 88, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 8}}
-  - {id: 4, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 88, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 8}}
-  - {id: 5, orbit_m: 19, airspeed_mps: 38, roll_limit_deg: 88, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 8}}
-  - {id: 6, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 88, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 8}}
-  - {id: 7, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 88, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 8}}
-  - {id: 8, orbit_m: 19, airspeed_mps: 38, roll_limit_deg: 88, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 8}}
-  - {id: 9, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 88, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 8}}
+  - {id: 1, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 88, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 8}}
+  - {id: 2, orbit_m: 19, airspeed_mps: 38, roll_limit_deg: 88, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 8}}
+  - {id: 3, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 88, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 8}}
+  - {id: 4, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 88, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 8}}
+  - {id: 5, orbit_m: 19, airspeed_mps: 38, roll_limit_deg: 88, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 8}}
+  - {id: 6, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 88, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 8}}
+  - {id: 7, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 88, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 8}}
+  - {id: 8, orbit_m: 19, airspeed_mps: 38, roll_limit_deg: 88, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 8}}
+  - {id: 9, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 88, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 8}}
 target:
   start: {x_m: 0, y_m: 0}
   motion:

@@ -8,18 +8,19 @@
 # plus an along-track part; `variant: paper` is (18) alone. Measured (README), closest
 # approach over noise seeds 0-7: none 1.0-6.7 m, paper 5.3-7.0 m, orbit 6.1-7.8 m.
 # Over MAVLink (`run --sitl`) these vehicles need an airframe that can hold 81 deg of bank:
-# a 0.02 s roll lag and thrust to spare (trim throttle 12 %), telemetry at 100 Hz.
+# a 0.02 s roll lag, rolls at up to 720 deg/s, a 100 Hz main loop (SCHED_LOOP_RATE), thrust
+# to spare (trim throttle 12 %), telemetry at 100 Hz.
 name: fig9-avoidance-on
 duration_s: 90
 step_s: 0.01
 window_s: 10
 gains: {k1: 1.0, k2: 5.0}
 vehicles:
-  - {id: 1, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 12}, start: {x_m: 13.9, y_m: 8.0, heading_deg: 150}}
-  - {id: 2, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 12}, start: {x_m: 5.5, y_m: 15.0, heading_deg: 110}}
-  - {id: 3, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 12}, start: {x_m: -5.5, y_m: 9.5, heading_deg: 60}}
-  - {id: 4, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 12}, start: {x_m: -13.8, y_m: 19.7, heading_deg: 55}}
-  - {id: 5, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, trim_throttle_pct: 12}, start: {x_m: -15.8, y_m: -2.8, heading_deg: 350}}
+  - {id: 1, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 12}, start: {x_m: 13.9, y_m: 8.0, heading_deg: 150}}
+  - {id: 2, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 12}, start: {x_m: 5.5, y_m: 15.0, heading_deg: 110}}
+  - {id: 3, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 12}, start: {x_m: -5.5, y_m: 9.5, heading_deg: 60}}
+  - {id: 4, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 12}, start: {x_m: -13.8, y_m: 19.7, heading_deg: 55}}
+  - {id: 5, orbit_m: 15, airspeed_mps: 30, roll_limit_deg: 85, airframe: {roll_tau_s: 0.02, roll_rate_max_dps: 720, loop_rate_hz: 100, trim_throttle_pct: 12}, start: {x_m: -15.8, y_m: -2.8, heading_deg: 350}}
 target:
   start: {x_m: 0, y_m: 0}
   motion:
