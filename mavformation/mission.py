@@ -28,6 +28,7 @@ VARIANTS = ("paper", "phase")
 ORDERS = ("angular", "listed")
 VARIANTS_AVOIDANCE = ("paper", "orbit")
 PROFILES = ("attitude", "heading")
+AUTOPILOTS = ("ardupilot", "px4")  # what the SITL shim emulates on a vehicle (airframe.autopilot)
 
 
 class MissionError(ValueError):
@@ -53,6 +54,7 @@ class Airframe:
     roll_rate_max_dps: float = 120.0  # fastest roll (SHIM_ROLL_RATE)
     loop_rate_hz: float = 50.0       # the autopilot's main loop (SCHED_LOOP_RATE): the shim's step
     trim_throttle_pct: float = 45.0  # TRIM_THROTTLE: low for an airframe with thrust to spare in steep turns
+    autopilot: str = "ardupilot"     # what the shim runs on it: ardupilot (GUIDED) or px4 (OFFBOARD)
 
 
 @dataclass(frozen=True)
@@ -392,7 +394,8 @@ def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool) -> tuple[V
         airframe = Airframe(af.number("roll_tau_s", 0.2, lo=0.0, hi=5.0),
                             af.number("roll_rate_max_dps", 120.0, lo=1.0, hi=3600.0),
                             af.number("loop_rate_hz", 50.0, lo=50.0, hi=400.0),
-                            af.number("trim_throttle_pct", 45.0, lo=1.0, hi=100.0))
+                            af.number("trim_throttle_pct", 45.0, lo=1.0, hi=100.0),
+                            af.choice("autopilot", AUTOPILOTS, "ardupilot"))
         af.done()
         out.append(Vehicle(vid, orbit, airspeed, roll_limit, node.number("altitude_m", 100.0), start,
                            node.choice("profile", PROFILES, "attitude"), airframe))

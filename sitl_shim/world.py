@@ -15,6 +15,7 @@ from mavformation.model import G_MPS2
 from mavformation.target import report_noise, target_truth
 
 from .autopilot import TELEMETRY, Plane
+from .px4 import Px4Plane
 from .flight import Fleet
 from .mavlink import mav
 from .network import Clock, Endpoint, make_selector
@@ -342,7 +343,8 @@ def build_world(mission: Mission | None, vehicles: int = 0, home=None, base_port
         specs = []
     planes, endpoints = [], []
     for k, (vid, x, y, _psi, alt, v, roll, orbit, airframe) in enumerate(specs):
-        planes.append(Plane(vid, x, y, alt, v, roll, loiter_radius_m(v, roll, orbit)))
+        kind = Px4Plane if airframe.autopilot == "px4" else Plane
+        planes.append(kind(vid, x, y, alt, v, roll, loiter_radius_m(v, roll, orbit)))
         planes[-1].params["RLL2SRV_TCONST"] = float(airframe.roll_tau_s)
         planes[-1].params["SHIM_ROLL_RATE"] = float(airframe.roll_rate_max_dps)
         planes[-1].params["SCHED_LOOP_RATE"] = float(airframe.loop_rate_hz)

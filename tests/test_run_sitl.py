@@ -14,6 +14,7 @@ from mavformation.simulate import simulate
 CYCLIC = str(MISSIONS / "fixed-wing" / "cyclic-three.yaml")
 CYCLIC_HEADING = str(MISSIONS / "fixed-wing" / "cyclic-three-heading.yaml")
 CYCLIC_FOUR = str(MISSIONS / "fixed-wing" / "cyclic-four.yaml")
+CYCLIC_PX4 = str(MISSIONS / "fixed-wing" / "cyclic-three-px4.yaml")
 
 
 def run(*args, timeout=180):
@@ -21,8 +22,9 @@ def run(*args, timeout=180):
                           text=True, timeout=timeout)
 
 
-@pytest.mark.parametrize("mission", [CYCLIC, CYCLIC_HEADING], ids=["attitude", "heading"])
+@pytest.mark.parametrize("mission", [CYCLIC_PX4, CYCLIC_HEADING], ids=["attitude-ardupilot-and-px4", "heading"])
 def test_run_sitl_reaches_the_simulated_formation_and_hands_back(tmp_path, mission):
+    """Attitude: vehicles 1 and 2 on ArduPlane in GUIDED, 3 on PX4 in OFFBOARD."""
     report, tlog, plot = tmp_path / "r.json", tmp_path / "run.tlog", tmp_path / "run.png"
     p = run(mission, "--sitl", "--speedup", "10", "--report", str(report), "--tlog", str(tlog), "--plot", str(plot))
     assert p.returncode == 0, p.stderr
@@ -38,8 +40,11 @@ def test_run_sitl_reaches_the_simulated_formation_and_hands_back(tmp_path, missi
         key = (msg.get_type(), msg.get_srcSystem())
         seen[key] = seen.get(key, 0) + 1
     assert seen[("GLOBAL_POSITION_INT", 200)] > 500       # the target's reports, received
-    if mission == CYCLIC:
+    if mission == CYCLIC_PX4:
         assert seen[("SET_ATTITUDE_TARGET", 255)] > 3 * 3000  # our setpoints, sent
+        # the live view names each autopilot's own mode
+        assert "OFFBOARD" in views_of(p.stderr, 3) and "GUIDED" in views_of(p.stderr, 1)
+        assert "engaged: vehicle(s) [1, 2, 3] in GUIDED/OFFBOARD" in p.stderr
     else:
         assert seen[("COMMAND_LONG", 255)] > 3 * 800  # GUIDED_CHANGE_HEADING at 4 Hz
     assert seen[("HEARTBEAT", 1)] > 100
@@ -59,6 +64,16 @@ def test_run_sitl_reaches_the_simulated_formation_and_hands_back(tmp_path, missi
         assert abs(a - b) < 3.0  # the same formation as offline
     assert max(e["max"] for e in rep["range_error_m"].values()) < 6.0
     assert "formation reached" in p.stdout
+
+
+def views_of(stderr: str, vid: int) -> set[str]:
+    """The modes the live-view table showed for one vehicle."""
+    modes = set()
+    for line in stderr.splitlines():
+        parts = line.split()
+        if len(parts) > 2 and parts[0] == str(vid) and parts[1].isupper():
+            modes.add(parts[1])
+    return modes
 
 
 def test_sigterm_disengages_every_vehicle(tmp_path):

@@ -13,9 +13,8 @@ from collections import deque
 from dataclasses import dataclass
 
 from . import mav
+from .autopilots import ARDUPILOT, LIMITS, Flavour, flavour_of
 from .links import Router
-
-ARDUPILOT_MODES = {"MANUAL": 0, "CIRCLE": 1, "AUTO": 10, "RTL": 11, "LOITER": 12, "TAKEOFF": 13, "GUIDED": 15}
 
 
 @dataclass(frozen=True)
@@ -45,6 +44,7 @@ class Vehicle:
         self.sysid, self.router = sysid, router
         self._lock = threading.Condition()
         self.heartbeat_wall_s: float | None = None
+        self.autopilot: int | None = None   # HEARTBEAT.autopilot: which flavour of modes and params
         self.mode: int | None = None
         self.armed = False
         self.position: Position | None = None
@@ -64,6 +64,7 @@ class Vehicle:
                 if msg.type == mav.MAV_TYPE_GCS:
                     return
                 self.heartbeat_wall_s = now
+                self.autopilot = msg.autopilot
                 self.mode = msg.custom_mode
                 self.armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
             elif kind == "GLOBAL_POSITION_INT":
@@ -84,6 +85,19 @@ class Vehicle:
             self._lock.notify_all()
 
     # ----- from the control side -------------------------------------------
+    @property
+    def flavour(self) -> Flavour | None:
+        """ArduPlane or PX4, from the heartbeat; None before one is heard or for another autopilot."""
+        return None if self.autopilot is None else flavour_of(self.autopilot)
+
+    @property
+    def mode_name(self) -> str:
+        return (self.flavour or ARDUPILOT).mode_name(self.mode)
+
+    def in_control_mode(self) -> bool:
+        """In the mode where it takes our setpoints (GUIDED, OFFBOARD)."""
+        return self.flavour is not None and self.flavour.in_control(self.mode)
+
     def heard_within(self, seconds: float) -> bool:
         return self.heartbeat_wall_s is not None and time.monotonic() - self.heartbeat_wall_s <= seconds
 
@@ -104,8 +118,24 @@ class Vehicle:
         return None
 
     def set_mode(self, name: str, retries: int = 3) -> int | None:
-        return self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                            ARDUPILOT_MODES[name], retries=retries)
+        """DO_SET_MODE by a neutral name ("CONTROL", "LOITER", "RTL") or the autopilot's own."""
+        return self.command(mav.MAV_CMD_DO_SET_MODE, *(self.flavour or ARDUPILOT).set_mode_params(name),
+                            retries=retries)
+
+    def read_limits(self) -> tuple[dict[str, float], list[str]]:
+        """The parameters of :data:`LIMITS` in SI units, by meaning; and the names not readable."""
+        flavour = self.flavour or ARDUPILOT
+        values, missing = {}, []
+        for meaning in LIMITS:
+            name, scale = flavour.params[meaning]
+            optional = meaning in flavour.optional
+            value = self.read_param(name, retries=1 if optional else 3)
+            if value is None:
+                if not optional:
+                    missing.append(name)
+            else:
+                values[meaning] = value * scale
+        return values, missing
 
     def set_message_rate(self, msg_id: int, hz: float) -> int | None:
         return self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)

@@ -23,17 +23,19 @@ from ..geo import LocalFrame
 from ..mav import mav
 from ..mav.links import Router, open_link
 from ..mav.tlog import TLog
-from ..mav.vehicle import ARDUPILOT_MODES, TargetFeed, Vehicle
+from ..mav.vehicle import TargetFeed, Vehicle
 from ..mission import Mission
 from ..model import advance
 from ..plan import Engagement, make_plan
 from ..report import Recorder
 from ..step import Snapshot, step
 from .setpoints import AttitudeLoops, attitude_setpoints, heading_setpoints
-from .view import MODE_NAMES, LiveView
+from .view import LiveView
 
 HEADING_PERIOD_S = 0.25     # the heading profile re-sends its command at 4 Hz of vehicle time
 DEFAULT_ROLL_TCONST_S = 0.5  # ArduPlane's default RLL2SRV_TCONST, if a vehicle does not say
+OFFBOARD_LEAD_S = 1.2       # PX4 enters OFFBOARD only after setpoints have flowed for a second
+HOLD_PERIOD_S = 0.05        # the hold stream's period (vehicle time): well above PX4's 2 Hz floor
 
 NEIGHBOUR_TIMEOUT_S = 1.5   # a neighbour older than this drops out of formation terms
 HEARTBEAT_TIMEOUT_S = 3.0   # vehicle seconds without a heartbeat: the vehicle is lost
@@ -42,6 +44,36 @@ HEARTBEAT_TIMEOUT_MIN_WALL_S = 1.0  # a faster shim clock never makes it shorter
 
 class PreflightError(RuntimeError):
     """The vehicles or the target are not ready; nothing was commanded."""
+
+
+class HoldStream:
+    """Wings-level setpoints at trim thrust, sent from a thread while the vehicles are engaged.
+
+    PX4 enters OFFBOARD only once setpoints have been flowing, and leaves it when they
+    stop, so they must flow before the mode change and until the control loop's own
+    take over; sent every ``HOLD_PERIOD_S`` of vehicle time.
+    """
+
+    def __init__(self, vehicles: list[Vehicle], trim_throttle: list[float], speedup: float, clock):
+        self.vehicles, self.trim, self.speedup, self.clock = vehicles, trim_throttle, speedup, clock
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="hold-stream", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=1.0)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            now = self.clock()
+            boot_ms = int((now or 0.0) * 1000)
+            for v, trim in zip(self.vehicles, self.trim):
+                v.send_attitude(0.0, 0.0, trim, boot_ms)
+            self._stop.wait(HOLD_PERIOD_S / self.speedup)
 
 
 @dataclass
@@ -77,6 +109,8 @@ class Controller:
         self.partial_report: dict | None = None  # the report up to an error that ended the run
         self.missed_ticks = 0
         self.tick_wall_s: list[float] = []
+        self.limits: dict[int, dict[str, float]] = {}  # read at preflight, by meaning (autopilots.LIMITS)
+        self.keepalive: HoldStream | None = None
         self.lost_at_s: dict[int, float] = {}  # vehicle -> mission time its heartbeat was lost
         self._heard_again: set[int] = set()
         self.heartbeat_timeout_wall_s = max(HEARTBEAT_TIMEOUT_S / self.opt.speedup, HEARTBEAT_TIMEOUT_MIN_WALL_S)
@@ -113,17 +147,26 @@ class Controller:
                            mav.MAVLINK_MSG_ID_VFR_HUD):
                 if v.set_message_rate(msg_id, rate_hz) != mav.MAV_RESULT_ACCEPTED:
                     raise PreflightError(f"vehicle {vid}: refused a telemetry rate of {rate_hz:g} Hz")
-            for name in ("ROLL_LIMIT_DEG", "AIRSPEED_MIN", "AIRSPEED_MAX", "TRIM_THROTTLE",
-                         "PTCH_LIM_MAX_DEG", "PTCH_LIM_MIN_DEG"):
-                if v.read_param(name) is None:
-                    raise PreflightError(f"vehicle {vid}: parameter {name} not readable")
-            if v.read_param("RLL2SRV_TCONST", retries=1) is None:  # tuning only: a default will do
-                self.log(f"vehicle {vid}: RLL2SRV_TCONST not readable; taking {DEFAULT_ROLL_TCONST_S:g} s")
+            flavour = v.flavour
             spec = next(s for s in self.m.vehicles if s.id == vid)
-            lo, hi = v.params["AIRSPEED_MIN"], v.params["AIRSPEED_MAX"]
+            if flavour is None:
+                raise PreflightError(f"vehicle {vid}: autopilot type {v.autopilot} in its heartbeat is "
+                                     "neither ArduPilot nor PX4")
+            if spec.profile == "heading" and flavour.name != "ardupilot":
+                raise PreflightError(f"vehicle {vid}: profile heading needs ArduPlane's GUIDED; "
+                                     f"fly {flavour.name} with profile attitude")
+            limits, missing = v.read_limits()
+            if missing:
+                raise PreflightError(f"vehicle {vid}: parameter(s) {', '.join(missing)} not readable")
+            if "roll_time_constant_s" not in limits:  # tuning only: a default will do
+                self.log(f"vehicle {vid}: {flavour.params['roll_time_constant_s'][0]} not readable; "
+                         f"taking {DEFAULT_ROLL_TCONST_S:g} s")
+            self.limits[vid] = limits
+            lo, hi = limits["airspeed_min_mps"], limits["airspeed_max_mps"]
             if not lo <= spec.airspeed_mps <= hi:
+                names = "..".join(flavour.params[k][0] for k in ("airspeed_min_mps", "airspeed_max_mps"))
                 raise PreflightError(f"vehicle {vid}: mission airspeed {spec.airspeed_mps:g} m/s is outside "
-                                     f"its AIRSPEED_MIN..MAX {lo:g}..{hi:g}")
+                                     f"its {names} {lo:g}..{hi:g}")
         while self.target.reports == 0:
             if time.monotonic() > deadline:
                 raise PreflightError(f"target sysid {self.target.sysid}: no GLOBAL_POSITION_INT within "
@@ -132,19 +175,29 @@ class Controller:
         self.log(f"preflight: {len(self.vehicles)} vehicles and the target heard; airspeeds within limits")
 
     def engage(self) -> None:
+        """Airspeed, then the control mode: GUIDED on ArduPlane; on PX4 OFFBOARD, entered only
+        after a second of setpoints (PX4 refuses it otherwise) that keep flowing until ``fly``."""
+        streamed = [vid for vid in sorted(self.own) if self.vehicles[vid].flavour.streams_before_control]
+        if streamed:
+            self.keepalive = HoldStream([self.vehicles[vid] for vid in streamed],
+                                        [self.limits[vid]["trim_throttle"] for vid in streamed],
+                                        self.opt.speedup, self.now_s)
+            self.keepalive.start()
+            time.sleep(OFFBOARD_LEAD_S / self.opt.speedup)
         for vid, v in self.vehicles.items():
             if vid not in self.own:
                 continue
             spec = next(s for s in self.m.vehicles if s.id == vid)
             if v.command(mav.MAV_CMD_DO_CHANGE_SPEED, 0, spec.airspeed_mps, -1) != mav.MAV_RESULT_ACCEPTED:
                 raise RuntimeError(f"vehicle {vid}: airspeed {spec.airspeed_mps:g} m/s refused")
-            if v.set_mode("GUIDED") != mav.MAV_RESULT_ACCEPTED:
-                raise RuntimeError(f"vehicle {vid}: GUIDED refused")
+            if v.set_mode("CONTROL") != mav.MAV_RESULT_ACCEPTED:
+                raise RuntimeError(f"vehicle {vid}: {v.flavour.control_mode} refused")
             if spec.profile == "heading":  # the autopilot holds the altitude on this path
                 v.router.send(vid, lambda enc, vid=vid, alt=spec.altitude_m: enc.command_int_encode(
                     vid, 1, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_CMD_GUIDED_CHANGE_ALTITUDE,
                     0, 0, 0, 0, 0, 0, 0, 0, alt))
-        self.log(f"engaged: vehicle(s) {sorted(self.own)} in GUIDED at the mission airspeed")
+        modes = sorted({self.vehicles[vid].flavour.control_mode for vid in self.own})
+        self.log(f"engaged: vehicle(s) {sorted(self.own)} in {'/'.join(modes)} at the mission airspeed")
 
     def disengage(self) -> dict[int, str]:
         """Every vehicle to the exit mode; returns each one's outcome (retried, ACK checked)."""
@@ -157,8 +210,8 @@ class Controller:
                 if not v.heard_within(self.heartbeat_timeout_wall_s):
                     outcome[vid] = "lost, not heard"
                     continue
-                if v.mode != ARDUPILOT_MODES["GUIDED"]:
-                    outcome[vid] = f"lost, left in {MODE_NAMES.get(v.mode, v.mode)}"
+                if not v.in_control_mode():
+                    outcome[vid] = f"lost, left in {v.mode_name}"
                     continue
             result = v.set_mode(self.opt.exit_mode, retries=5)
             outcome[vid] = "ok" if result == mav.MAV_RESULT_ACCEPTED else (
@@ -173,15 +226,16 @@ class Controller:
         n = len(ids)
         estimator = TargetEstimator(m.target.accel_noise_mps2, m.target.measurement.noise_m)
         vs = [self.vehicles[i] for i in ids]
+        # what preflight read of each vehicle; a neighbour's are not read on a companion: defaults
+        lim = [self.limits.get(v.sysid, {}) for v in vs]
         # how fast each vehicle's turn follows a bank command: its roll time constant, plus a tick
-        roll_tau = np.array([v.params.get("RLL2SRV_TCONST", DEFAULT_ROLL_TCONST_S) for v in vs])
+        roll_tau = np.array([d.get("roll_time_constant_s", DEFAULT_ROLL_TCONST_S) for d in lim])
         loops = AttitudeLoops.zeros(n, roll_tau + m.step_s)
-        # a neighbour's parameters are not read on a companion: the mission's values stand in
-        roll_limit = np.radians([min(v.params.get("ROLL_LIMIT_DEG", spec.roll_limit_deg), spec.roll_limit_deg)
-                                 for v, spec in zip(vs, m.vehicles)])
-        pitch_limits = (np.radians([v.params.get("PTCH_LIM_MIN_DEG", -25.0) for v in vs]),
-                        np.radians([v.params.get("PTCH_LIM_MAX_DEG", 20.0) for v in vs]))
-        trim = np.array([v.params.get("TRIM_THROTTLE", 45.0) / 100.0 for v in vs])
+        roll_limit = np.radians([min(d.get("roll_limit_deg", spec.roll_limit_deg), spec.roll_limit_deg)
+                                 for d, spec in zip(lim, m.vehicles)])
+        pitch_limits = (np.radians([d.get("pitch_min_deg", -25.0) for d in lim]),
+                        np.radians([d.get("pitch_max_deg", 20.0) for d in lim]))
+        trim = np.array([d.get("trim_throttle", 0.45) for d in lim])
         owned = [k for k, v in enumerate(vs) if v.sysid in self.own]
         own_mask = np.array([v.sysid in self.own for v in vs])
         heading = np.array([s.profile == "heading" for s in m.vehicles])
@@ -246,6 +300,9 @@ class Controller:
                 hdg, accel = heading_setpoints(rates.total_rps, yaw_rate, airspeed, psi, heading_loops,
                                                HEADING_PERIOD_S)
                 saturated = np.where(heading, False, saturated)
+            if self.keepalive is not None:  # the hold stream hands over to the real setpoints
+                self.keepalive.stop()
+                self.keepalive = None
             for k in owned:
                 if not plan.active[k]:
                     continue  # lost: its own failsafe has it; a returning one is not taken back
@@ -287,8 +344,10 @@ class Controller:
             v = self.vehicles[vid]
             if v.heard_within(self.heartbeat_timeout_wall_s) and vid not in self._heard_again:
                 self._heard_again.add(vid)
-                self.log(f"vehicle {vid}: heard again in {MODE_NAMES.get(v.mode, v.mode)}; not taken back "
-                         "into the formation (it is handed back to the exit mode at the end if still in GUIDED)")
+                self.log(f"vehicle {vid}: heard again in {v.mode_name}; not taken back into the formation "
+                         f"(it is handed back to {self.opt.exit_mode} at the end if still in {v.mode_name})"
+                         if v.in_control_mode() else
+                         f"vehicle {vid}: heard again in {v.mode_name}; not taken back into the formation")
         if self.own <= set(self.lost_at_s):
             raise RuntimeError(f"vehicle(s) {sorted(self.own)}: all lost "
                                f"(no heartbeat for {self.heartbeat_timeout_wall_s:g} s)")
@@ -307,7 +366,7 @@ class Controller:
         rows = []
         for k, v in enumerate(vs):
             e, unit = err.get(v.sysid, (None, ""))
-            mode = MODE_NAMES.get(v.mode, str(v.mode))
+            mode = v.mode_name
             rows.append({"id": v.sysid, "mode": f"LOST ({mode})" if v.sysid in self.lost_at_s else mode,
                          "range_error_m": round(float(rates.range_m[k] - plan.orbit_m[k]), 2),
                          "setpoint_error": None if e is None else round(float(e), 1), "setpoint_unit": unit,
@@ -364,6 +423,8 @@ class Controller:
             report["interrupted"] = self.stop_requested.is_set()
             return report
         finally:
+            if self.keepalive is not None:
+                self.keepalive.stop()
             try:
                 if engaged:
                     self.disengage_outcome = self.disengage()

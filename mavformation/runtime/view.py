@@ -5,10 +5,6 @@ import json
 import sys
 import time
 
-from ..mav.vehicle import ARDUPILOT_MODES
-
-MODE_NAMES = {number: name for name, number in ARDUPILOT_MODES.items()}
-
 
 class LiveView:
     """``table`` (a block on stderr), ``json`` (one object a line on stdout) or ``quiet``."""

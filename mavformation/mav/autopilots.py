@@ -1,0 +1,90 @@
+"""What differs between ArduPlane and PX4 on the wire: mode numbers and parameter names.
+
+A vehicle's flavour is read from its HEARTBEAT (``autopilot``). Everything above
+the link layer speaks in neutral terms: the mode that takes setpoints
+(``"CONTROL"``: GUIDED on ArduPlane, OFFBOARD on PX4), ``"LOITER"`` and ``"RTL"``,
+and parameters by what they mean (:data:`LIMITS`), in SI units.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from . import mav
+
+# ArduPlane's custom_mode numbers
+ARDUPILOT_MODES = {"MANUAL": 0, "CIRCLE": 1, "AUTO": 10, "RTL": 11, "LOITER": 12, "TAKEOFF": 13, "GUIDED": 15}
+
+# PX4: custom_mode = main_mode << 16 | sub_mode << 24 (px4_custom_mode.h)
+PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}
+PX4_AUTO_SUB = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6}
+
+# what the controller needs to know of a vehicle, by meaning
+LIMITS = ("roll_limit_deg", "airspeed_min_mps", "airspeed_max_mps", "trim_throttle",
+          "pitch_max_deg", "pitch_min_deg", "roll_time_constant_s")
+
+
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    return (main << 16) | (sub << 24)
+
+
+@dataclass(frozen=True)
+class Flavour:
+    name: str
+    control_mode: str                 # the mode in which the vehicle takes our setpoints
+    modes: dict[str, int]             # neutral or native name -> custom_mode
+    params: dict[str, tuple[str, float]]  # meaning -> (parameter name, scale to SI)
+    optional: frozenset[str]          # meanings a vehicle may lack (a default is taken)
+    streams_before_control: bool      # setpoints must flow before the mode is entered (PX4)
+
+    def custom_mode(self, name: str) -> int:
+        if name == "CONTROL":
+            name = self.control_mode
+        if name not in self.modes:
+            raise ValueError(f"{self.name} has no mode {name!r}; known: {', '.join(sorted(self.modes))}")
+        return self.modes[name]
+
+    def set_mode_params(self, name: str) -> tuple[float, float, float]:
+        """MAV_CMD_DO_SET_MODE param1..3 for a mode."""
+        mode = self.custom_mode(name)
+        if self.name == "px4":
+            return (mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, (mode >> 16) & 0xFF, (mode >> 24) & 0xFF)
+        return (mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode, 0)
+
+    def mode_name(self, custom_mode: int | None) -> str:
+        if custom_mode is None:
+            return "?"
+        names = [n for n, m in self.modes.items() if m == custom_mode]
+        return names[0] if names else str(custom_mode)
+
+    def in_control(self, custom_mode: int | None) -> bool:
+        return custom_mode == self.custom_mode("CONTROL")
+
+
+ARDUPILOT = Flavour(
+    "ardupilot", "GUIDED", dict(ARDUPILOT_MODES),
+    {"roll_limit_deg": ("ROLL_LIMIT_DEG", 1.0), "airspeed_min_mps": ("AIRSPEED_MIN", 1.0),
+     "airspeed_max_mps": ("AIRSPEED_MAX", 1.0), "trim_throttle": ("TRIM_THROTTLE", 0.01),
+     "pitch_max_deg": ("PTCH_LIM_MAX_DEG", 1.0), "pitch_min_deg": ("PTCH_LIM_MIN_DEG", 1.0),
+     "roll_time_constant_s": ("RLL2SRV_TCONST", 1.0)},
+    frozenset({"roll_time_constant_s"}), False)
+
+PX4 = Flavour(
+    "px4", "OFFBOARD",
+    {"MANUAL": px4_custom_mode(1), "ALTCTL": px4_custom_mode(2), "POSCTL": px4_custom_mode(3),
+     "OFFBOARD": px4_custom_mode(6), "STABILIZED": px4_custom_mode(7),
+     "HOLD": px4_custom_mode(4, 3), "LOITER": px4_custom_mode(4, 3), "RTL": px4_custom_mode(4, 5),
+     "MISSION": px4_custom_mode(4, 4), "TAKEOFF": px4_custom_mode(4, 2), "LAND": px4_custom_mode(4, 6)},
+    {"roll_limit_deg": ("FW_R_LIM", 1.0), "airspeed_min_mps": ("FW_AIRSPD_MIN", 1.0),
+     "airspeed_max_mps": ("FW_AIRSPD_MAX", 1.0), "trim_throttle": ("FW_THR_TRIM", 1.0),
+     "pitch_max_deg": ("FW_P_LIM_MAX", 1.0), "pitch_min_deg": ("FW_P_LIM_MIN", 1.0),
+     "roll_time_constant_s": ("FW_R_TC", 1.0)},
+    frozenset({"roll_time_constant_s"}), True)
+
+
+def flavour_of(autopilot: int) -> Flavour | None:
+    """The flavour for a HEARTBEAT's ``autopilot`` field; None for one we do not fly."""
+    if autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA:
+        return ARDUPILOT
+    if autopilot == mav.MAV_AUTOPILOT_PX4:
+        return PX4
+    return None

@@ -1,0 +1,25 @@
+# cyclic-three with vehicle 3 on PX4: one controller flies ArduPlane in GUIDED and PX4
+# in OFFBOARD side by side. Each vehicle's autopilot is read from its heartbeat; the
+# shim is told which to emulate by `airframe.autopilot`. 20 m/s on 100 m orbits
+# (0.2 rad/s, 22 deg of bank; roll limit 35 deg), gains scaled as in cyclic-three.
+name: cyclic-three-px4
+duration_s: 240
+step_s: 0.05
+window_s: 40
+orbit_rate_rps: 0.2
+gains: {k1: 0.1, k2: 0.5}
+vehicles:
+  - {id: 1, orbit_m: 100, roll_limit_deg: 35, altitude_m: 120, start: {x_m: 0, y_m: 250, heading_deg: 90}}
+  - {id: 2, orbit_m: 100, roll_limit_deg: 35, altitude_m: 130, start: {x_m: 220, y_m: -120, heading_deg: 210}}
+  - {id: 3, orbit_m: 100, roll_limit_deg: 35, altitude_m: 140, start: {x_m: -220, y_m: -120, heading_deg: 330},
+     airframe: {autopilot: px4}}
+target:
+  motion:
+    - {duration_s: 240, speed_mps: 1.5, heading_deg: 60}
+  measurement: {rate_hz: 5, noise_m: 1.0, dropout: 0.05}
+  accel_noise_mps2: 0.1
+formation:
+  engage_within_m: 10
+  layers:
+    - {name: ring, law: cyclic, members: [1, 2, 3], kappa: 0.1}
+tolerances: {range_m: 6.0, angle_deg: 8.0, distance_m: 10.0}

@@ -1,0 +1,98 @@
+"""PX4 in the shim and in the controller's link layer: OFFBOARD entry, loss, names."""
+import math
+
+import pytest
+
+from mavformation.mav.autopilots import ARDUPILOT, PX4, flavour_of
+from mavformation.mission import load_mission
+from sitl_shim.mavlink import mav
+from sitl_shim.world import build_world
+
+MISSION = "missions/fixed-wing/cyclic-three-px4.yaml"  # vehicle 3 (index 2) runs PX4
+
+
+@pytest.fixture
+def world():
+    w = build_world(load_mission(MISSION), base_port=0)
+    yield w
+    for ep in w.endpoints + [w.rover.ep]:
+        ep.close()
+
+
+def handle(world, k, msg):
+    return world.planes[k].handle(msg, world.t_s, world.fleet.x_m[k], world.fleet.y_m[k], world.endpoints[k].link)
+
+
+def command(world, k, cmd, *p):
+    link = world.endpoints[k].link
+    return handle(world, k, link.command_long_encode(world.planes[k].sysid, 1, cmd, 0,
+                                                     *(list(p) + [0] * (7 - len(p)))))[0].result
+
+
+def setpoint(world, k, roll_rad, thrust=0.5):
+    q = [math.cos(roll_rad / 2), math.sin(roll_rad / 2), 0.0, 0.0]
+    handle(world, k, world.endpoints[k].link.set_attitude_target_encode(
+        int(world.t_s * 1000), world.planes[k].sysid, 1, 0b111, q, 0, 0, 0, thrust))
+
+
+def fly(world, seconds, k=None, roll_rad=0.0):
+    """Step the world; with ``k``, stream a setpoint to plane k at 20 Hz meanwhile."""
+    steps = int(round(seconds / world.dt_s))
+    for i in range(steps):
+        if k is not None and i % max(1, int(round(0.05 / world.dt_s))) == 0:
+            setpoint(world, k, roll_rad)
+        world.step()
+
+
+def heartbeat(world, k):
+    return world.planes[k].heartbeat(world.endpoints[k].link)
+
+
+OFFBOARD = (mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
+HOLD = (mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3)
+
+
+def test_px4_heartbeat_and_names(world):
+    hb = heartbeat(world, 2)
+    assert hb.autopilot == mav.MAV_AUTOPILOT_PX4 and heartbeat(world, 0).autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA
+    assert hb.custom_mode == (4 << 16) | (3 << 24)  # airborne in HOLD (AUTO.LOITER)
+    assert flavour_of(hb.autopilot) is PX4 and PX4.mode_name(hb.custom_mode) in ("LOITER", "HOLD")
+    names = world.planes[2].param_names()
+    assert {"FW_R_LIM", "FW_AIRSPD_MIN", "FW_AIRSPD_MAX", "FW_THR_TRIM", "FW_P_LIM_MAX", "FW_R_TC",
+            "COM_OF_LOSS_T"} <= set(names)
+    assert "ROLL_LIMIT_DEG" not in names and "TRIM_THROTTLE" not in names
+    assert world.planes[2].get_param("FW_THR_TRIM") == pytest.approx(0.45)  # 0..1 on PX4, % on ArduPlane
+    assert world.planes[2].get_param("FW_R_LIM") == 35.0
+    assert command(world, 2, mav.MAV_CMD_GUIDED_CHANGE_HEADING, 1, 90, 5) == mav.MAV_RESULT_UNSUPPORTED
+
+
+def test_offboard_needs_a_second_of_setpoints_first(world):
+    assert command(world, 2, mav.MAV_CMD_DO_SET_MODE, *OFFBOARD) == mav.MAV_RESULT_TEMPORARILY_REJECTED
+    fly(world, 0.5, k=2)
+    assert command(world, 2, mav.MAV_CMD_DO_SET_MODE, *OFFBOARD) == mav.MAV_RESULT_TEMPORARILY_REJECTED
+    fly(world, 0.7, k=2)
+    assert command(world, 2, mav.MAV_CMD_DO_SET_MODE, *OFFBOARD) == mav.MAV_RESULT_ACCEPTED
+    assert heartbeat(world, 2).custom_mode == 6 << 16 and PX4.in_control(heartbeat(world, 2).custom_mode)
+    # ArduPlane's GUIDED number means nothing to PX4
+    assert command(world, 2, mav.MAV_CMD_DO_SET_MODE, 1, 15, 0) == mav.MAV_RESULT_DENIED
+
+
+def test_offboard_flies_the_bank_then_holds_when_the_stream_stops(world):
+    fly(world, 1.2, k=2)
+    assert command(world, 2, mav.MAV_CMD_DO_SET_MODE, *OFFBOARD) == mav.MAV_RESULT_ACCEPTED
+    fly(world, 3.0, k=2, roll_rad=math.radians(30))
+    assert math.degrees(world.fleet.bank_rad[2]) == pytest.approx(30, abs=1)
+    fly(world, 0.9)  # within COM_OF_LOSS_T (1 s): still OFFBOARD
+    assert heartbeat(world, 2).custom_mode == 6 << 16
+    fly(world, 0.3)
+    assert heartbeat(world, 2).custom_mode == (4 << 16) | (3 << 24)
+    assert "Offboard lost: HOLD" in world.planes[2].notes
+
+
+def test_flavours_encode_modes_as_each_autopilot_expects():
+    assert ARDUPILOT.set_mode_params("CONTROL") == (1, 15, 0) and ARDUPILOT.set_mode_params("LOITER") == (1, 12, 0)
+    assert PX4.set_mode_params("CONTROL") == (1, 6, 0) and PX4.set_mode_params("LOITER") == (1, 4, 3)
+    assert PX4.set_mode_params("RTL") == (1, 4, 5)
+    assert ARDUPILOT.mode_name(15) == "GUIDED" and PX4.mode_name(6 << 16) == "OFFBOARD"
+    with pytest.raises(ValueError, match="px4 has no mode 'CIRCLE'"):
+        PX4.custom_mode("CIRCLE")
