@@ -272,12 +272,15 @@ class Plane:
     def _param_value(self, name: str, index: int, count: int, link):
         return link.param_value_encode(name.encode(), self.get_param(name), mav.MAV_PARAM_TYPE_REAL32, count, index)
 
+    FIRMWARE = ((4, 6, 0), 0x1209, 0x5740)  # version, USB vendor and product ids
+
     def _version(self, link):
         caps = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET)
-        version = (4 << 24) | (6 << 16) | (0 << 8) | 255  # 4.6.0, official
+        (major, minor, patch), vendor, product = self.FIRMWARE
+        version = (major << 24) | (minor << 16) | (patch << 8) | 255  # 255: an official release
         return link.autopilot_version_encode(caps, version, 0, 0, 0, bytes(8), bytes(8), bytes(8),
-                                             0x1209, 0x5740, self.sysid, bytes(18))
+                                             vendor, product, self.sysid, bytes(18))
 
     def heartbeat(self, link):
         base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED

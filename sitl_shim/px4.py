@@ -47,6 +47,8 @@ class Px4Plane(Plane):
         "MAV_SYS_ID": ("SYSID_THISMAV", 1.0),
     }
 
+    FIRMWARE = ((1, 15, 0), 0x26AC, 0x0011)
+
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self.params["COM_OF_LOSS_T"] = 1.0
@@ -94,13 +96,6 @@ class Px4Plane(Plane):
                 return self._set_mode(GUIDED, x_m, y_m)
             return ACCEPTED
         return self._set_mode(internal, x_m, y_m)
-
-    def _version(self, link):
-        caps = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET)
-        version = (1 << 24) | (15 << 16) | (0 << 8) | 255  # 1.15.0, release
-        return link.autopilot_version_encode(caps, version, 0, 0, 0, bytes(8), bytes(8), bytes(8),
-                                             0x26AC, 0x0011, self.sysid, bytes(18))
 
     def heartbeat(self, link):
         base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
