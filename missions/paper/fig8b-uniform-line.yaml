@@ -8,12 +8,14 @@
 # The phase variant regulates the same set-point by kappa sin(phi - phi_s) on the angle
 # at the target. `variant: paper` gives the paper's law back.
 # Random starts (spawn seed 1; `mavformation sweep` tries others). Chosen here: target
-# 2 m/s towards 060 deg, 10 Hz reports with 0.3 m noise, 120 s.
+# 2 m/s towards 060 deg, 10 Hz reports with 0.3 m noise, 180 s: at 120 s the leaders were
+# still converging in the final window (offline too), and runs over MAVLink landed 2 deg
+# off simulate on them; by 180 s both agree within 0.7 deg.
 # Over MAVLink (`run --sitl`) these vehicles need an airframe that can hold 81 deg of bank:
 # a 0.02 s roll lag, rolls at up to 720 deg/s, a 100 Hz main loop (SCHED_LOOP_RATE), thrust
 # to spare (trim throttle 8 %: 84 deg on the 25 m orbit), telemetry at 100 Hz.
 name: fig8b-uniform-line
-duration_s: 120
+duration_s: 180
 step_s: 0.01
 window_s: 10
 gains: {k1: 1.0, k2: 5.0}
@@ -31,7 +33,7 @@ vehicles:
 target:
   start: {x_m: 0, y_m: 0}
   motion:
-    - {duration_s: 120, speed_mps: 2.0, heading_deg: 60}
+    - {duration_s: 180, speed_mps: 2.0, heading_deg: 60}
   measurement: {rate_hz: 10, noise_m: 0.3, dropout: 0.02}
   accel_noise_mps2: 0.1   # the target keeps a constant velocity: a smooth estimate
 formation:
