@@ -16,12 +16,14 @@ for HOLD) so that the world flies both the same way.
 """
 from __future__ import annotations
 
+from mavformation.mav.autopilots import PX4_AUTO_SUB, PX4_MAIN, px4_custom_mode, px4_main_sub
+
 from .autopilot import (ACCEPTED, DENIED, GUIDED, LOITER, MANUAL, RTL, TEMP_REJECTED, UNSUPPORTED, Plane,
                         Steering)
 from .mavlink import mav
 
-OFFBOARD_MAIN, AUTO_MAIN, MANUAL_MAIN = 6, 4, 1
-AUTO_LOITER, AUTO_RTL = 3, 5
+OFFBOARD_MAIN, AUTO_MAIN, MANUAL_MAIN = PX4_MAIN["OFFBOARD"], PX4_MAIN["AUTO"], PX4_MAIN["MANUAL"]
+AUTO_LOITER, AUTO_RTL = PX4_AUTO_SUB["LOITER"], PX4_AUTO_SUB["RTL"]
 STREAM_GAP_S = 0.5       # a longer gap breaks the setpoint stream (PX4 wants more than 2 Hz)
 STREAM_LEAD_S = 1.0      # how long it must have flowed before OFFBOARD is accepted
 
@@ -29,10 +31,6 @@ STREAM_LEAD_S = 1.0      # how long it must have flowed before OFFBOARD is accep
 _ENCODE = {GUIDED: (OFFBOARD_MAIN, 0), LOITER: (AUTO_MAIN, AUTO_LOITER), RTL: (AUTO_MAIN, AUTO_RTL),
            MANUAL: (MANUAL_MAIN, 0)}
 _DECODE = {v: k for k, v in _ENCODE.items()}
-
-
-def px4_custom_mode(main: int, sub: int) -> int:
-    return (main << 16) | (sub << 24)
 
 
 class Px4Plane(Plane):
@@ -69,8 +67,7 @@ class Px4Plane(Plane):
 
     def handle(self, msg, t_s: float, x_m: float, y_m: float, link) -> list:
         if msg.get_type() == "SET_MODE":
-            mode = msg.custom_mode
-            self._set_px4_mode((mode >> 16) & 0xFF, (mode >> 24) & 0xFF, t_s, x_m, y_m)
+            self._set_px4_mode(*px4_main_sub(msg.custom_mode), t_s, x_m, y_m)
             return []
         return super().handle(msg, t_s, x_m, y_m, link)
 

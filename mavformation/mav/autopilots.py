@@ -27,6 +27,11 @@ def px4_custom_mode(main: int, sub: int = 0) -> int:
     return (main << 16) | (sub << 24)
 
 
+def px4_main_sub(custom_mode: int) -> tuple[int, int]:
+    """PX4's (main mode, sub mode) of a custom_mode."""
+    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+
+
 @dataclass(frozen=True)
 class Flavour:
     name: str
@@ -47,7 +52,7 @@ class Flavour:
         """MAV_CMD_DO_SET_MODE param1..3 for a mode."""
         mode = self.custom_mode(name)
         if self.name == "px4":
-            return (mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, (mode >> 16) & 0xFF, (mode >> 24) & 0xFF)
+            return (mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, *px4_main_sub(mode))
         return (mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode, 0)
 
     def mode_name(self, custom_mode: int | None) -> str:
@@ -70,10 +75,10 @@ ARDUPILOT = Flavour(
 
 PX4 = Flavour(
     "px4", "OFFBOARD",
-    {"MANUAL": px4_custom_mode(1), "ALTCTL": px4_custom_mode(2), "POSCTL": px4_custom_mode(3),
-     "OFFBOARD": px4_custom_mode(6), "STABILIZED": px4_custom_mode(7),
-     "HOLD": px4_custom_mode(4, 3), "LOITER": px4_custom_mode(4, 3), "RTL": px4_custom_mode(4, 5),
-     "MISSION": px4_custom_mode(4, 4), "TAKEOFF": px4_custom_mode(4, 2), "LAND": px4_custom_mode(4, 6)},
+    {"HOLD": px4_custom_mode(PX4_MAIN["AUTO"], PX4_AUTO_SUB["LOITER"]),  # first: AUTO.LOITER is shown as HOLD
+     **{name: px4_custom_mode(PX4_MAIN[name]) for name in ("MANUAL", "ALTCTL", "POSCTL", "OFFBOARD", "STABILIZED")},
+     **{name: px4_custom_mode(PX4_MAIN["AUTO"], PX4_AUTO_SUB[name])
+        for name in ("LOITER", "RTL", "MISSION", "TAKEOFF", "LAND")}},
     {"roll_limit_deg": ("FW_R_LIM", 1.0), "airspeed_min_mps": ("FW_AIRSPD_MIN", 1.0),
      "airspeed_max_mps": ("FW_AIRSPD_MAX", 1.0), "trim_throttle": ("FW_THR_TRIM", 1.0),
      "pitch_max_deg": ("FW_P_LIM_MAX", 1.0), "pitch_min_deg": ("FW_P_LIM_MIN", 1.0),
