@@ -39,6 +39,11 @@ def target_truth(target: Target, t_s: np.ndarray):
 
 
 
+def report_every_ticks(measurement: Measurement, step_s: float) -> int:
+    """Ticks of ``step_s`` between two reports: 1/rate_hz, rounded to ticks."""
+    return max(1, int(round(1.0 / (measurement.rate_hz * step_s))))
+
+
 def report_noise(measurement: Measurement, seed: int, steps: int, step_s: float):
     """Per tick of ``step_s``: the report's noise (steps, 2) in metres and whether it is sent.
 
@@ -47,7 +52,7 @@ def report_noise(measurement: Measurement, seed: int, steps: int, step_s: float)
     this, so the same seed gives both the same reports.
     """
     rng = np.random.default_rng(seed)
-    every = max(1, int(round(1.0 / (measurement.rate_hz * step_s))))
+    every = report_every_ticks(measurement, step_s)
     noise = rng.normal(0.0, measurement.noise_m, size=(steps, 2)) if measurement.noise_m > 0 else np.zeros((steps, 2))
     reported = (np.arange(steps) % every == 0) & (rng.random(steps) >= measurement.dropout)
     reported[0] = True  # the controller needs a first report before it can steer

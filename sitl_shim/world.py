@@ -12,7 +12,7 @@ from mavformation.laws.geometry import eta_rad, wrap_pi
 from mavformation.laws.tracking import tracking_yaw_rate_rps
 from mavformation.mission import Airframe, Mission, Target
 from mavformation.model import G_MPS2
-from mavformation.target import report_noise, target_truth
+from mavformation.target import report_every_ticks, report_noise, target_truth
 
 from .autopilot import TELEMETRY, Plane
 from .px4 import Px4Plane
@@ -49,8 +49,7 @@ class Rover:
         self.step_s = step_s
         self.schedule = None
         if step_s is not None and duration_s > 0:
-            every = max(1, int(round(1.0 / (target.measurement.rate_hz * step_s))))
-            self.period_s = every * step_s  # on simulate's ticks
+            self.period_s = report_every_ticks(target.measurement, step_s) * step_s  # on simulate's ticks
             self.schedule = report_noise(target.measurement, seed, int(round(duration_s / step_s)), step_s)
         self.next_s = 0.0
         self.reports = 0   # reports due
