@@ -83,9 +83,10 @@ def attitude_setpoints(yaw_rate_rps, measured_yaw_rate_rps, airspeed_mps, airspe
     # MAX_LOAD_FACTOR). How much more depends on the airframe, so the integral may take
     # back the whole throttle range; it stops only where the throttle itself is at a stop.
     feedforward = trim_throttle * np.minimum(1.0 / np.maximum(np.cos(bank), 1e-3), MAX_LOAD_FACTOR)
+    fixed = feedforward + SPEED_KP * speed_err
     speed_i = np.clip(loops.speed_i + SPEED_KI * speed_err * dt_s, -1.0, 1.0)
-    raw = feedforward + SPEED_KP * speed_err + speed_i
+    raw = fixed + speed_i
     winding = ((raw > 1.0) & (speed_err > 0)) | ((raw < 0.0) & (speed_err < 0))
     loops.speed_i = np.where(winding, loops.speed_i, speed_i)
-    thrust = np.clip(feedforward + SPEED_KP * speed_err + loops.speed_i, 0.0, 1.0)
+    thrust = np.clip(fixed + loops.speed_i, 0.0, 1.0)
     return bank, pitch, thrust, saturated
