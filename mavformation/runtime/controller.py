@@ -98,6 +98,7 @@ class Controller:
         tlog = TLog(self.opt.tlog_path) if self.opt.tlog_path else None
         self.router = Router(list(self.links.values()), self._dispatch, tlog)
         self.vehicles = {vid: Vehicle(vid, self.router) for vid in mission.vehicle_ids}
+        self.specs = {spec.id: spec for spec in mission.vehicles}
         if self.opt.companion is not None and self.opt.companion not in self.vehicles:
             raise ValueError(f"--companion {self.opt.companion} is not a vehicle of {mission.source}")
         # the vehicles this process commands: all of them from a ground station, one on a companion
@@ -148,7 +149,7 @@ class Controller:
                 if v.set_message_rate(msg_id, rate_hz) != mav.MAV_RESULT_ACCEPTED:
                     raise PreflightError(f"vehicle {vid}: refused a telemetry rate of {rate_hz:g} Hz")
             flavour = v.flavour
-            spec = next(s for s in self.m.vehicles if s.id == vid)
+            spec = self.specs[vid]
             if flavour is None:
                 raise PreflightError(f"vehicle {vid}: autopilot type {v.autopilot} in its heartbeat is "
                                      "neither ArduPilot nor PX4")
@@ -187,7 +188,7 @@ class Controller:
         for vid, v in self.vehicles.items():
             if vid not in self.own:
                 continue
-            spec = next(s for s in self.m.vehicles if s.id == vid)
+            spec = self.specs[vid]
             if v.command(mav.MAV_CMD_DO_CHANGE_SPEED, 0, spec.airspeed_mps, -1) != mav.MAV_RESULT_ACCEPTED:
                 raise RuntimeError(f"vehicle {vid}: airspeed {spec.airspeed_mps:g} m/s refused")
             if v.set_mode("CONTROL") != mav.MAV_RESULT_ACCEPTED:
@@ -344,10 +345,9 @@ class Controller:
             v = self.vehicles[vid]
             if v.heard_within(self.heartbeat_timeout_wall_s) and vid not in self._heard_again:
                 self._heard_again.add(vid)
-                self.log(f"vehicle {vid}: heard again in {v.mode_name}; not taken back into the formation "
-                         f"(it is handed back to {self.opt.exit_mode} at the end if still in {v.mode_name})"
-                         if v.in_control_mode() else
-                         f"vehicle {vid}: heard again in {v.mode_name}; not taken back into the formation")
+                then = (f" (it is handed back to {self.opt.exit_mode} at the end if still in {v.mode_name})"
+                        if v.in_control_mode() else "")
+                self.log(f"vehicle {vid}: heard again in {v.mode_name}; not taken back into the formation{then}")
         if self.own <= set(self.lost_at_s):
             raise RuntimeError(f"vehicle(s) {sorted(self.own)}: all lost "
                                f"(no heartbeat for {self.heartbeat_timeout_wall_s:g} s)")
