@@ -25,8 +25,23 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
     p.add_argument("--link-loss", action="append", default=[], metavar="SYSID@FROM[-UNTIL]",
                    help="vehicle SYSID's radio goes silent (both ways) from FROM until UNTIL simulated "
-                        "seconds, or for good; repeatable")
+                        "seconds since the shim started, or for good; repeatable")
+    p.add_argument("--boot-age", action="append", default=[], metavar="SYSID=SECONDS",
+                   help="system SYSID booted SECONDS before the shim started: its time_boot_ms starts "
+                        "there (default: vehicle k, in mission order from 0, 30 + 7.3 k; the target 5); "
+                        "repeatable")
     return p
+
+
+def parse_boot_age(spec: str) -> tuple[int, float]:
+    """``3=120.5``: (sysid, seconds)."""
+    sysid, sep, seconds = spec.partition("=")
+    try:
+        if not sep:
+            raise ValueError
+        return int(sysid), float(seconds)
+    except ValueError:
+        raise ValueError(f"--boot-age {spec!r}: expected SYSID=SECONDS") from None
 
 
 def parse_link_loss(spec: str, sysids: set[int]) -> tuple[int, float, float]:
@@ -58,7 +73,9 @@ def main(argv: list[str] | None = None) -> int:
         if len(wind) != 2 or args.speedup <= 0:
             raise ValueError("--wind takes EAST,NORTH and --speedup must be > 0")
         key = load_key(args.key) if args.key else None
-        world = build_world(mission, args.vehicles, home, args.base_port, key, args.target_only, wind, args.seed)
+        boot_ages = dict(parse_boot_age(spec) for spec in args.boot_age)
+        world = build_world(mission, args.vehicles, home, args.base_port, key, args.target_only, wind, args.seed,
+                            boot_ages)
         sysids = {ep.sysid for ep in world.endpoints}
         world.link_losses = [parse_link_loss(spec, sysids) for spec in args.link_loss]
     except MissionError as exc:

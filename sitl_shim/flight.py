@@ -1,19 +1,25 @@
 """Flight model of every simulated aeroplane, vectorised, on mavformation.model.
 
 Lateral: the bank follows its command as a first-order lag (RLL2SRV_TCONST, default
-0.2 s) with a roll-rate limit (SHIM_ROLL_RATE, default 120 deg/s); the yaw rate is the coordinated turn's g tan(phi) / V; the
-horizontal step is the core's exact arc, plus a steady wind (ground speed then
-differs from airspeed).
+0.2 s) with a roll-rate limit (SHIM_ROLL_RATE, default 120 deg/s); the yaw rate is the
+coordinated turn's g tan(phi) / V; the horizontal step is the core's exact arc, plus a
+steady wind (ground speed then differs from airspeed). Each step keeps the Euler-angle
+rates it flew (bank, pitch, heading), from which :func:`body_rates` gives the gyro rates
+ATTITUDE reports.
 
-Longitudinal, two regimes, per vehicle:
-- held (LOITER, RTL, heading-path GUIDED, ...): as ArduPlane's TECS does, airspeed
-  and altitude go to their targets, first-order (SPEED_TAU, ALT_TAU) with a
-  climb-rate limit.
-- direct (SET_ATTITUDE_TARGET): a point-mass energy model. Thrust per unit mass
-  throttle * THRUST_MAX, drag DRAG_K V^2 / cos(phi) (a turn costs lift), flight-path
-  angle = commanded pitch: V' = T - D - g sin(pitch), h' = V sin(pitch).
-  DRAG_K is set so that trim throttle holds cruise airspeed in level flight;
-  with pitch 0 and no thrust the aeroplane slows, as ArduPlane does.
+Longitudinal, per vehicle and per channel, as ArduPlane's GUIDED mixes them
+(ModeGuided::update(): pitch and throttle each forced by SET_ATTITUDE_TARGET or left
+to TECS):
+- neither forced (LOITER, RTL, heading-path GUIDED, ...): as TECS does, airspeed and
+  altitude go to their targets, first-order (SPEED_TAU, ALT_TAU) with a climb-rate limit.
+- both forced: a point-mass energy model. Thrust per unit mass throttle * THRUST_MAX,
+  drag DRAG_K V^2 / cos(phi) (a turn costs lift), flight-path angle = commanded pitch:
+  V' = T - D - g sin(pitch), h' = V sin(pitch). DRAG_K is set so that trim throttle
+  holds cruise airspeed in level flight; with pitch 0 and no thrust the aeroplane
+  slows, as ArduPlane does.
+- pitch forced only: the climb follows the pitch, the airspeed is held (TECS throttle).
+- throttle forced only: the altitude is held (TECS pitch), the airspeed follows the
+  energy model at that flight-path angle.
 """
 from __future__ import annotations
 
@@ -44,7 +50,8 @@ class Fleet:
     pitch_rad: np.ndarray
     # commands, written by the autopilots every tick
     bank_cmd_rad: np.ndarray = field(default=None)
-    direct: np.ndarray = field(default=None)          # bool: energy model, else held
+    pitch_direct: np.ndarray = field(default=None)    # bool: pitch commanded, else TECS holds altitude
+    throttle_direct: np.ndarray = field(default=None)  # bool: throttle commanded, else TECS holds airspeed
     pitch_cmd_rad: np.ndarray = field(default=None)
     throttle: np.ndarray = field(default=None)
     airspeed_target_mps: np.ndarray = field(default=None)
@@ -53,18 +60,24 @@ class Fleet:
     trim_throttle: np.ndarray = field(default=None)
     airspeed_min_mps: np.ndarray = field(default=None)
     roll_tau_s: np.ndarray = field(default=None)       # each plane's bank lag (RLL2SRV_TCONST)
-    yaw_rate_rps: np.ndarray = field(default=None)     # last step's, for telemetry
     roll_rate_max_rps: np.ndarray = field(default=None)
+    climb_max_mps: np.ndarray = field(default=None)    # held climb-rate limit (a GUIDED_CHANGE_ALTITUDE rate)
+    # the Euler-angle rates of the last step, for telemetry
+    yaw_rate_rps: np.ndarray = field(default=None)
+    bank_rate_rps: np.ndarray = field(default=None)
+    pitch_rate_rps: np.ndarray = field(default=None)
 
     def __post_init__(self):
         n = len(self.x_m)
         for name, value in (("bank_cmd_rad", 0.0), ("pitch_cmd_rad", 0.0), ("throttle", 0.45),
                             ("trim_throttle", 0.45), ("airspeed_min_mps", 10.0), ("yaw_rate_rps", 0.0),
+                            ("bank_rate_rps", 0.0), ("pitch_rate_rps", 0.0), ("climb_max_mps", CLIMB_MAX_MPS),
                             ("roll_tau_s", ROLL_TAU_S), ("roll_rate_max_rps", ROLL_RATE_MAX_RPS)):
             if getattr(self, name) is None:
                 setattr(self, name, np.full(n, value))
-        if self.direct is None:
-            self.direct = np.zeros(n, dtype=bool)
+        for name in ("pitch_direct", "throttle_direct"):
+            if getattr(self, name) is None:
+                setattr(self, name, np.zeros(n, dtype=bool))
         if self.airspeed_target_mps is None:
             self.airspeed_target_mps = self.airspeed_mps.copy()
         if self.cruise_mps is None:
@@ -80,27 +93,26 @@ class Fleet:
 
     def step(self, dt_s: float, wind_east_mps: float = 0.0, wind_north_mps: float = 0.0) -> None:
         """Advance every aeroplane by ``dt_s`` under its current commands."""
-        # bank: first-order lag, roll-rate limited
-        # exact first-order response over the step (a lag shorter than the step does not overshoot),
-        # then the roll-rate limit
+        bank0, pitch0 = self.bank_rad, self.pitch_rad
+        # bank: exact first-order response over the step (a lag shorter than the step does not
+        # overshoot), then the roll-rate limit
         wanted = (self.bank_cmd_rad - self.bank_rad) * (1.0 - np.exp(-dt_s / np.maximum(self.roll_tau_s, 1e-3)))
         self.bank_rad = self.bank_rad + np.clip(wanted, -self.roll_rate_max_rps * dt_s, self.roll_rate_max_rps * dt_s)
         v = self.airspeed_mps
         yaw_rate = G_MPS2 * np.tan(self.bank_rad) / np.maximum(v, 1.0)
         self.yaw_rate_rps = yaw_rate
 
-        # longitudinal
-        held = ~self.direct
-        dv_held = (self.airspeed_target_mps - v) / SPEED_TAU_S
-        climb_held = np.clip((self.alt_target_m - self.alt_m) / ALT_TAU_S, -CLIMB_MAX_MPS, CLIMB_MAX_MPS)
+        # longitudinal: each channel commanded or held (see the module's docstring)
+        climb_held = np.clip((self.alt_target_m - self.alt_m) / ALT_TAU_S, -self.climb_max_mps, self.climb_max_mps)
+        climb = np.where(self.pitch_direct, v * np.sin(self.pitch_cmd_rad), climb_held)
+        pitch = np.where(self.pitch_direct, self.pitch_cmd_rad,
+                         np.arcsin(np.clip(climb / np.maximum(v, 1.0), -1, 1)))
         drag_k = self.trim_throttle * THRUST_MAX_MPS2 / np.maximum(self.cruise_mps, 1.0) ** 2
         thrust = np.clip(self.throttle, 0.0, 1.0) * THRUST_MAX_MPS2
-        dv_direct = thrust - drag_k * v * v * np.minimum(1.0 / np.maximum(np.cos(self.bank_rad), 1e-3), MAX_LOAD_FACTOR) \
-            - G_MPS2 * np.sin(self.pitch_cmd_rad)
-        climb_direct = v * np.sin(self.pitch_cmd_rad)
-        dv = np.where(held, dv_held, dv_direct)
-        climb = np.where(held, climb_held, climb_direct)
-        self.pitch_rad = np.where(held, np.arcsin(np.clip(climb / np.maximum(v, 1.0), -1, 1)), self.pitch_cmd_rad)
+        load = np.minimum(1.0 / np.maximum(np.cos(self.bank_rad), 1e-3), MAX_LOAD_FACTOR)
+        dv_energy = thrust - drag_k * v * v * load - G_MPS2 * np.sin(pitch)
+        dv = np.where(self.throttle_direct, dv_energy, (self.airspeed_target_mps - v) / SPEED_TAU_S)
+        self.pitch_rad = pitch
 
         # horizontal: the core's exact arc at the start-of-step airspeed, plus wind
         self.x_m, self.y_m, self.heading_rad = advance(self.x_m, self.y_m, self.heading_rad,
@@ -108,6 +120,8 @@ class Fleet:
                                                        wind_east_mps, wind_north_mps)
         self.alt_m = self.alt_m + climb * dt_s
         self.airspeed_mps = np.maximum(v + dv * dt_s, STALL_FRACTION * self.airspeed_min_mps)
+        self.bank_rate_rps = (self.bank_rad - bank0) / dt_s
+        self.pitch_rate_rps = (self.pitch_rad - pitch0) / dt_s
 
     def ground_velocity(self, wind_east_mps: float = 0.0, wind_north_mps: float = 0.0):
         """(east, north, up) ground velocity in m/s."""
@@ -115,3 +129,23 @@ class Fleet:
         return (horizontal * np.sin(self.heading_rad) + wind_east_mps,
                 horizontal * np.cos(self.heading_rad) + wind_north_mps,
                 self.airspeed_mps * np.sin(self.pitch_rad))
+
+
+def body_rates(roll_rad, pitch_rad, roll_rate_rps, pitch_rate_rps, yaw_rate_rps):
+    """Gyro rates (p, q, r) in the body frame from ZYX Euler angles and their rates.
+
+    ATTITUDE.rollspeed/pitchspeed/yawspeed are the body-frame gyro rates: ArduPilot sends
+    AP_AHRS::get_gyro() (GCS_Common.cpp, GCS_MAVLINK::send_attitude()), PX4
+    vehicle_angular_velocity (streams/ATTITUDE.hpp). In a steady banked turn r is
+    psi_dot cos(phi), less than the heading rate (measured on ArduPlane SITL: 0.18 rad/s
+    at 31 deg of bank turning at 0.2 rad/s).
+        p = phi_dot - psi_dot sin(theta)
+        q = theta_dot cos(phi) + psi_dot sin(phi) cos(theta)
+        r = -theta_dot sin(phi) + psi_dot cos(phi) cos(theta)
+    """
+    sphi, cphi = np.sin(roll_rad), np.cos(roll_rad)
+    sth, cth = np.sin(pitch_rad), np.cos(pitch_rad)
+    p = roll_rate_rps - yaw_rate_rps * sth
+    q = pitch_rate_rps * cphi + yaw_rate_rps * sphi * cth
+    r = -pitch_rate_rps * sphi + yaw_rate_rps * cphi * cth
+    return p, q, r

@@ -13,9 +13,7 @@ import socket
 import time
 from dataclasses import dataclass
 
-from mavformation.mav.links import datagrams, is_signed
-
-from .mavlink import mav
+from .mavlink import datagrams, is_signed, mav
 
 PEER_TIMEOUT_S = 10.0       # wall seconds: a peer not heard for this long gets no telemetry
 MAX_DATAGRAMS_PER_WAKE = 200  # a flood cannot starve the simulation clock

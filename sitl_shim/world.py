@@ -4,6 +4,7 @@ from __future__ import annotations
 import math
 import signal
 import sys
+import time as _time
 
 import numpy as np
 
@@ -14,17 +15,26 @@ from mavformation.mission import Airframe, Mission, Target
 from mavformation.model import G_MPS2
 from mavformation.target import report_every_ticks, report_noise, target_truth
 
-from .autopilot import TELEMETRY, Plane
+from .autopilot import STATS, TELEMETRY, Plane, as_int, timesync_tc1_ns
 from .px4 import Px4Plane
-from .flight import Fleet
+from .flight import CLIMB_MAX_MPS, Fleet, body_rates
 from .mavlink import mav
 from .network import Clock, Endpoint, make_selector
 
+MOTION_T_NAME = b"MOTION_T"  # NAMED_VALUE_FLOAT: the target's seconds into its motion (shim only)
 PHYSICS_DT_S = 0.02   # 50 Hz simulation step: ArduPlane's default main loop (SCHED_LOOP_RATE)
 GCS_COMPID = 1        # autopilots are component 1 (MAV_COMP_ID_AUTOPILOT1)
-UNIX_EPOCH_AT_BOOT_S = 1_767_225_600.0  # SYSTEM_TIME: 2026-01-01, plus simulated time
-STATS_PERIOD_S = 1.0
 LOITER_K1, LOITER_K2 = 0.5, 2.0  # the orbit guidance: the tracking law on a still point
+# Every system has its own boot: time_boot_ms, TIMESYNC and ArduPilot's GPS_RAW_INT.time_usec
+# count from it. By default vehicle k (mission order, from 0) booted 30 + 7.3 k s before the
+# shim started and the target 5 s before: younger than the aircraft, as in the field.
+VEHICLE_BOOT_AGE_S, VEHICLE_BOOT_STEP_S, TARGET_BOOT_AGE_S = 30.0, 7.3, 5.0
+MAX_BOOT_AGE_S = 4_000_000.0  # time_boot_ms is a uint32: about 49.7 days
+
+
+def default_boot_age_s(index: int) -> float:
+    """How long before the shim started vehicle ``index`` (mission order, from 0) booted."""
+    return VEHICLE_BOOT_AGE_S + VEHICLE_BOOT_STEP_S * index
 
 
 def loiter_radius_m(airspeed_mps: float, roll_limit_deg: float, orbit_m: float) -> float:
@@ -55,6 +65,11 @@ class Rover:
         self.reports = 0   # reports due
         self.sent = 0      # reports sent (the rest dropped)
         self.last_sent_xy: tuple[float, float] | None = None
+        self.boot_age_s = TARGET_BOOT_AGE_S
+        self.stats_interval_s: float | None = None  # the shim's counters: off until asked for
+
+    def boot_s(self, t_s: float) -> float:
+        return t_s + self.boot_age_s
 
     def position(self, t_s: float) -> tuple[float, float]:
         x, y, _, _ = target_truth(self.target, np.array([t_s]))
@@ -63,11 +78,14 @@ class Rover:
 
 class World:
     def __init__(self, planes: list[Plane], fleet: Fleet, frame: LocalFrame, endpoints: list[Endpoint],
-                 rover: Rover | None, wind=(0.0, 0.0)):
+                 rover: Rover | None, wind=(0.0, 0.0), utc_start_s: float | None = None):
         self.planes, self.fleet, self.frame = planes, fleet, frame
         self.endpoints, self.rover = endpoints, rover
         self.wind = wind
         self.t_s = 0.0
+        # one simulated UTC for every system (SYSTEM_TIME, PX4's GPS time): the wall clock when the
+        # shim started, then simulated time, as ArduPilot's SITL starts its GPS time
+        self.utc_start_s = _time.time() if utc_start_s is None else utc_start_s
         # one step for the world: the fastest main loop any of its planes declares
         rates = [p.params["SCHED_LOOP_RATE"] for p in planes]
         self.dt_s = 1.0 / max(rates) if rates else PHYSICS_DT_S
@@ -75,9 +93,9 @@ class World:
         self.late_ticks = 0
         # when each message last went out: a rate raised by SET_MESSAGE_INTERVAL applies at once,
         # not after the old, longer interval has run out
-        self._last_sent = [dict.fromkeys(TELEMETRY, -1e9) for _ in planes]
+        self._last_sent = [dict.fromkeys(p.intervals_s, -1e9) for p in planes]
         self._next_heartbeat = 0.0
-        self._next_stats = STATS_PERIOD_S
+        self._rover_stats_last_s = -1e9
         self._reported: dict[tuple[int, str], int] = {}
         self.link_losses: list[tuple[int, float, float]] = []  # (sysid, from s, until s) of simulated time
 
@@ -88,19 +106,23 @@ class World:
         orbit = np.zeros(n, dtype=bool)
         cx, cy, radius = np.zeros(n), np.zeros(n), np.ones(n)
         for k, plane in enumerate(self.planes):
+            plane.alt_m = float(f.alt_m[k])
             s = plane.steering(t, f.x_m[k], f.y_m[k])
-            roll_limit = math.radians(plane.params["ROLL_LIMIT_DEG"])
-            f.direct[k] = s.direct
-            f.airspeed_target_mps[k] = plane.airspeed_target_mps
+            lim = plane.params
+            roll_limit = math.radians(lim["ROLL_LIMIT_DEG"])
+            f.airspeed_target_mps[k] = plane.airspeed_target(t)
             f.alt_target_m[k] = plane.altitude_target_m
-            f.trim_throttle[k] = plane.params["TRIM_THROTTLE"] / 100.0
-            f.airspeed_min_mps[k] = plane.params["AIRSPEED_MIN"]
-            f.roll_tau_s[k] = plane.params["RLL2SRV_TCONST"]
-            f.roll_rate_max_rps[k] = math.radians(plane.params["SHIM_ROLL_RATE"])
-            if s.direct:
-                lim = plane.params
+            f.climb_max_mps[k] = min(CLIMB_MAX_MPS, plane.climb_rate_mps or CLIMB_MAX_MPS)
+            f.trim_throttle[k] = lim["TRIM_THROTTLE"] / 100.0
+            f.airspeed_min_mps[k] = lim["AIRSPEED_MIN"]
+            f.roll_tau_s[k] = lim["RLL2SRV_TCONST"]
+            f.roll_rate_max_rps[k] = math.radians(lim["SHIM_ROLL_RATE"])
+            f.pitch_direct[k] = s.pitch_rad is not None
+            f.throttle_direct[k] = s.throttle is not None
+            if s.pitch_rad is not None:  # ModeGuided::update(): within PTCH_LIM_MIN/MAX_DEG
                 f.pitch_cmd_rad[k] = min(max(s.pitch_rad, math.radians(lim["PTCH_LIM_MIN_DEG"])),
                                          math.radians(lim["PTCH_LIM_MAX_DEG"]))
+            if s.throttle is not None:
                 f.throttle[k] = s.throttle
             if s.kind == "orbit":
                 orbit[k] = True
@@ -108,13 +130,7 @@ class World:
             elif s.kind == "bank":
                 f.bank_cmd_rad[k] = min(max(s.bank_rad, -roll_limit), roll_limit)
             elif s.kind == "heading":
-                # turn towards the heading within the lateral-acceleration limit; the plane
-                # achieves SHIM_HDG_EFF of it, as ArduPlane's slower-than-asked turns do
-                err = float(wrap_pi(s.heading_rad - f.heading_rad[k]))
-                accel = f.airspeed_mps[k] * 0.5 * err
-                limit = s.lat_accel_mps2 * plane.params["SHIM_HDG_EFF"]
-                accel = min(max(accel, -limit), limit)
-                f.bank_cmd_rad[k] = min(max(math.atan(accel / G_MPS2), -roll_limit), roll_limit)
+                f.bank_cmd_rad[k] = self._heading_bank_rad(k, s, roll_limit)
             else:
                 f.bank_cmd_rad[k] = 0.0
         if orbit.any():  # all orbiting planes at once: the tracking law around the point
@@ -135,6 +151,22 @@ class World:
         self.t_s += self.dt_s
         self.ticks += 1
 
+    def _heading_bank_rad(self, k: int, s, roll_limit_rad: float) -> float:
+        """ModeGuided::update(), heading path: bank = GUIDED_P (centidegrees per radian) times the
+        heading error (of the yaw, or of the ground course), within atan(accel / g) and the roll
+        limit. The shim's plane achieves SHIM_HDG_EFF of that acceleration, as ArduPlane's turns
+        measured slower than asked."""
+        f, plane = self.fleet, self.planes[k]
+        if s.course:
+            ve, vn, _ = (float(v[k]) for v in f.ground_velocity(*self.wind))
+            now = math.atan2(ve, vn)
+        else:
+            now = float(f.heading_rad[k])
+        err = float(wrap_pi(s.heading_rad - now))
+        bank = math.radians(plane.params["GUIDED_P"] / 100.0 * err)
+        limit = min(math.atan(s.lat_accel_mps2 * plane.params["SHIM_HDG_EFF"] / G_MPS2), roll_limit_rad)
+        return min(max(bank, -limit), limit)
+
     # ----- MAVLink ----------------------------------------------------------
     def handle(self, endpoint: Endpoint, msgs: list) -> None:
         if endpoint.muted:
@@ -147,24 +179,35 @@ class World:
         plane = self.planes[k]
         for msg in msgs:
             for reply in plane.handle(msg, self.t_s, self.fleet.x_m[k], self.fleet.y_m[k], endpoint.link):
-                if isinstance(reply, int):  # REQUEST_MESSAGE for a telemetry message
-                    endpoint.send(self._telemetry(k, reply, endpoint.link))
-                elif reply == "HOME_POSITION":
-                    endpoint.send(self._home(plane, endpoint.link))
-                else:
+                if not isinstance(reply, int):
                     endpoint.send(reply)
+                elif reply == mav.MAVLINK_MSG_ID_HOME_POSITION:
+                    endpoint.send(self._home(plane, endpoint.link))
+                elif reply == STATS:
+                    self._stats(endpoint, plane.boot_s(self.t_s))
+                else:  # REQUEST_MESSAGE for a telemetry message
+                    endpoint.send(self._telemetry(k, reply, endpoint.link))
 
     def _handle_rover(self, msg) -> None:
-        ep = self._rover_ep
+        ep, rv = self._rover_ep, self.rover
         kind = msg.get_type()
         if kind == "PARAM_REQUEST_LIST" or kind == "PARAM_REQUEST_READ":
             # clients such as MAVProxy keep asking until a system has a parameter
             ep.send(ep.link.param_value_encode(b"SYSID_THISMAV", float(ep.sysid), mav.MAV_PARAM_TYPE_REAL32, 1, 0))
         elif kind in ("COMMAND_LONG", "COMMAND_INT"):
-            ok = msg.command in (mav.MAV_CMD_GET_HOME_POSITION, mav.MAV_CMD_REQUEST_MESSAGE)
-            ep.send(ep.link.command_ack_encode(msg.command, mav.MAV_RESULT_ACCEPTED if ok else mav.MAV_RESULT_UNSUPPORTED))
+            result, stats_now = mav.MAV_RESULT_UNSUPPORTED, False
+            if msg.command == mav.MAV_CMD_GET_HOME_POSITION:
+                result = mav.MAV_RESULT_ACCEPTED
+            elif msg.command == mav.MAV_CMD_REQUEST_MESSAGE:
+                result, stats_now = mav.MAV_RESULT_ACCEPTED, as_int(msg.param1) == STATS
+            elif msg.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL and as_int(msg.param1) == STATS:
+                rv.stats_interval_s = msg.param2 / 1e6 if msg.param2 > 0 else None
+                result = mav.MAV_RESULT_ACCEPTED
+            ep.send(ep.link.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+            if stats_now:
+                self._stats(ep, rv.boot_s(self.t_s))
         elif kind == "TIMESYNC" and msg.tc1 == 0:
-            ep.send(ep.link.timesync_encode(int(self.t_s * 1e9), msg.ts1))
+            ep.send(ep.link.timesync_encode(timesync_tc1_ns(rv.boot_s(self.t_s)), msg.ts1))
 
     def emit(self) -> None:
         """Send what is due at the current simulated time."""
@@ -172,30 +215,40 @@ class World:
         for sysid, start, end in self.link_losses:
             ep = self.endpoints[self._index[sysid]]
             ep.muted = start <= t < end
-        if t >= self._next_heartbeat:
+        beat = t >= self._next_heartbeat
+        if beat:
             self._next_heartbeat = t + 1.0
-            for k, plane in enumerate(self.planes):
-                ep = self.endpoints[k]
-                ep.send(plane.heartbeat(ep.link))
             if self.rover:
                 ep = self.rover.ep
                 ep.send(ep.link.heartbeat_encode(mav.MAV_TYPE_GROUND_ROVER, mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
                                                  mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0, mav.MAV_STATE_ACTIVE))
+                # the shim's own word (no real target says it): how far into the mission's motion
+                # the target is, so a flight can be simulated again from the same moment
+                ep.send(ep.link.named_value_float_encode(int(self.rover.boot_s(t) * 1000) & 0xFFFFFFFF,
+                                                         MOTION_T_NAME, float(t)))
         for k, plane in enumerate(self.planes):
             ep = self.endpoints[k]
+            if beat or plane.heartbeat_now:  # a mode change is announced at once
+                plane.heartbeat_now = False
+                ep.send(plane.heartbeat(ep.link))
             last = self._last_sent[k]
             for msg_id, interval in plane.intervals_s.items():
                 if interval is not None and t - last[msg_id] >= interval - 1e-9:
                     # keep the cadence (no drift), unless far behind it
                     last[msg_id] = last[msg_id] + interval if t - last[msg_id] < 2 * interval else t
-                    ep.send(self._telemetry(k, msg_id, ep.link))
+                    if msg_id == STATS:
+                        self._stats(ep, plane.boot_s(t))
+                    else:
+                        ep.send(self._telemetry(k, msg_id, ep.link))
             while plane.notes:
-                ep.send(ep.link.statustext_encode(mav.MAV_SEVERITY_INFO, plane.notes.pop(0).encode()[:50]))
+                severity, text = plane.notes.pop(0)
+                ep.send(ep.link.statustext_encode(severity, text.encode()[:50]))
         while self.rover and t >= self.rover.next_s - 1e-9:  # every report due, on its own time
             self._rover_report()
-        if t >= self._next_stats:
-            self._next_stats = t + STATS_PERIOD_S
-            self._stats()
+        rv = self.rover
+        if rv and rv.stats_interval_s is not None and t - self._rover_stats_last_s >= rv.stats_interval_s - 1e-9:
+            self._rover_stats_last_s = t
+            self._stats(rv.ep, rv.boot_s(t))
 
     def _rover_report(self) -> None:
         rv = self.rover
@@ -215,14 +268,15 @@ class World:
         x, y = x + nx, y + ny
         lat, lon = self.frame.to_global(x, y)
         alt_mm = int(self.frame.alt_m * 1000)
-        rv.ep.send(rv.ep.link.global_position_int_encode(int(round(t * 1000)), int(round(lat * 1e7)),
+        rv.ep.send(rv.ep.link.global_position_int_encode(int(round(rv.boot_s(t) * 1000)), int(round(lat * 1e7)),
                                                          int(round(lon * 1e7)), alt_mm, 0, 0, 0, 0, 65535))
         rv.sent += 1
         rv.last_sent_xy = (x, y)
 
     def _telemetry(self, k: int, msg_id: int, link):
         f, plane = self.fleet, self.planes[k]
-        boot_ms = int(self.t_s * 1000)
+        boot_s = plane.boot_s(self.t_s)
+        boot_ms = int(boot_s * 1000)
         lat, lon = self.frame.to_global(f.x_m[k], f.y_m[k])
         lat_e7, lon_e7 = int(round(lat * 1e7)), int(round(lon * 1e7))
         alt_amsl_mm = int((self.frame.alt_m + f.alt_m[k]) * 1000)
@@ -233,11 +287,14 @@ class World:
                                                    int(vn * 100), int(ve * 100), int(-vu * 100),
                                                    int(heading_deg * 100) % 36000)
         if msg_id == mav.MAVLINK_MSG_ID_ATTITUDE:
-            return link.attitude_encode(boot_ms, float(f.bank_rad[k]), float(f.pitch_rad[k]),
-                                        float(wrap_pi(f.heading_rad[k])), 0.0, 0.0, float(f.yaw_rate_rps[k]))
+            roll, pitch = float(f.bank_rad[k]), float(f.pitch_rad[k])
+            p, q, r = body_rates(roll, pitch, float(f.bank_rate_rps[k]), float(f.pitch_rate_rps[k]),
+                                 float(f.yaw_rate_rps[k]))
+            return link.attitude_encode(boot_ms, roll, pitch, float(wrap_pi(f.heading_rad[k])),
+                                        float(p), float(q), float(r))
         if msg_id == mav.MAVLINK_MSG_ID_VFR_HUD:
             ground = math.hypot(ve, vn)
-            throttle = int(100 * (f.throttle[k] if f.direct[k] else plane.params["TRIM_THROTTLE"] / 100))
+            throttle = int(100 * (f.throttle[k] if f.throttle_direct[k] else plane.params["TRIM_THROTTLE"] / 100))
             return link.vfr_hud_encode(float(f.airspeed_mps[k]), ground, int(heading_deg), throttle,
                                        float(self.frame.alt_m + f.alt_m[k]), vu)
         if msg_id == mav.MAVLINK_MSG_ID_SYS_STATUS:
@@ -245,31 +302,37 @@ class World:
             return link.sys_status_encode(sensors, sensors, sensors, 200, 12600, 500, 90, 0, 0, 0, 0, 0, 0)
         if msg_id == mav.MAVLINK_MSG_ID_GPS_RAW_INT:
             cog = int(math.degrees(math.atan2(ve, vn)) % 360 * 100)
-            return link.gps_raw_int_encode(int(self.t_s * 1e6), mav.GPS_FIX_TYPE_3D_FIX, lat_e7, lon_e7,
-                                           alt_amsl_mm, 80, 120, int(math.hypot(ve, vn) * 100), cog, 14)
+            return link.gps_raw_int_encode(plane.gps_time_usec(boot_s, self.utc_s()), mav.GPS_FIX_TYPE_3D_FIX,
+                                           lat_e7, lon_e7, alt_amsl_mm, 80, 120, int(math.hypot(ve, vn) * 100), cog, 14)
         if msg_id == mav.MAVLINK_MSG_ID_SYSTEM_TIME:
-            return link.system_time_encode(int((UNIX_EPOCH_AT_BOOT_S + self.t_s) * 1e6), boot_ms)
+            # GCS_MAVLINK::send_system_time(): UTC from the RTC, and millis() since boot
+            return link.system_time_encode(int(self.utc_s() * 1e6), boot_ms)
         raise ValueError(msg_id)
+
+    def utc_s(self) -> float:
+        """The simulated UTC every system shares, in seconds since 1970."""
+        return self.utc_start_s + self.t_s
 
     def _home(self, plane: Plane, link):
         lat, lon = self.frame.to_global(*plane.home)
+        # GCS_MAVLINK::send_home_position(): time_usec is micros64(), time since boot
         return link.home_position_encode(int(lat * 1e7), int(lon * 1e7), int(self.frame.alt_m * 1000),
-                                         0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
+                                         0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
+                                         int(plane.boot_s(self.t_s) * 1e6))
 
-    def _stats(self) -> None:
-        """Counters each system publishes as NAMED_VALUE_INT, and a STATUSTEXT when one grows."""
-        boot_ms = int(self.t_s * 1000)
-        for ep in self.endpoints + ([self.rover.ep] if self.rover else []):
-            c = ep.counters
-            for name, value in (("rx_bad", c.bad_data), ("rx_other", c.other_sysid),
-                                ("rx_unsign", c.unsigned), ("rx_badsig", c.bad_signature),
-                                ("rx_msgs", c.messages)):
-                ep.send(ep.link.named_value_int_encode(boot_ms, name.encode(), value))
-                key = (ep.sysid, name)
-                if name != "rx_msgs" and value > self._reported.get(key, 0):
-                    self._reported[key] = value
-                    ep.send(ep.link.statustext_encode(mav.MAV_SEVERITY_WARNING,
-                                                      f"shim: {name} {value}".encode()))
+    def _stats(self, ep: Endpoint, boot_s: float) -> None:
+        """The shim's receive counters as NAMED_VALUE_INT, and a STATUSTEXT for each that grew.
+        Sent only when a client asks (SET_MESSAGE_INTERVAL or REQUEST_MESSAGE of NAMED_VALUE_INT):
+        a real radio budget has no room for them."""
+        c = ep.counters
+        for name, value in (("rx_bad", c.bad_data), ("rx_other", c.other_sysid),
+                            ("rx_unsign", c.unsigned), ("rx_badsig", c.bad_signature),
+                            ("rx_msgs", c.messages)):
+            ep.send(ep.link.named_value_int_encode(int(boot_s * 1000), name.encode(), value))
+            key = (ep.sysid, name)
+            if name != "rx_msgs" and value > self._reported.get(key, 0):
+                self._reported[key] = value
+                ep.send(ep.link.statustext_encode(mav.MAV_SEVERITY_WARNING, f"shim: {name} {value}".encode()))
 
     # ----- loop ---------------------------------------------------------------
     def bind(self) -> None:
@@ -315,8 +378,12 @@ SENSORS_ALL = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_
 
 
 def build_world(mission: Mission | None, vehicles: int = 0, home=None, base_port: int = 14560,
-                key: bytes | None = None, target_only: bool = False, wind=(0.0, 0.0), seed: int = 0) -> World:
-    """Planes at the mission's starts (or ``vehicles`` around ``home``) plus the target rover."""
+                key: bytes | None = None, target_only: bool = False, wind=(0.0, 0.0), seed: int = 0,
+                boot_ages_s: dict[int, float] | None = None, utc_start_s: float | None = None) -> World:
+    """Planes at the mission's starts (or ``vehicles`` around ``home``) plus the target rover.
+
+    ``boot_ages_s``: sysid -> seconds that system booted before the shim started (the rest
+    take their defaults, :func:`default_boot_age_s` and TARGET_BOOT_AGE_S)."""
     if mission is not None:
         frame = LocalFrame(mission.home.lat_deg, mission.home.lon_deg, mission.home.alt_m)
         from mavformation.simulate import initial_poses
@@ -340,6 +407,13 @@ def build_world(mission: Mission | None, vehicles: int = 0, home=None, base_port
         target = Target(200, 0.0, 0.0, (), Measurement(5.0, 0.0, 0.0), 0.5)
     if target_only:
         specs = []
+    boot_ages_s = dict(boot_ages_s or {})
+    known = {spec[0] for spec in specs} | {target.sysid}
+    for sysid, age in boot_ages_s.items():
+        if sysid not in known:
+            raise ValueError(f"--boot-age {sysid}=...: no system with sysid {sysid} (systems: {sorted(known)})")
+        if not 0.0 <= age <= MAX_BOOT_AGE_S:
+            raise ValueError(f"--boot-age {sysid}={age:g}: expected 0 to {MAX_BOOT_AGE_S:g} seconds")
     planes, endpoints = [], []
     for k, (vid, x, y, _psi, alt, v, roll, orbit, airframe) in enumerate(specs):
         kind = Px4Plane if airframe.autopilot == "px4" else Plane
@@ -348,12 +422,17 @@ def build_world(mission: Mission | None, vehicles: int = 0, home=None, base_port
         planes[-1].params["SHIM_ROLL_RATE"] = float(airframe.roll_rate_max_dps)
         planes[-1].params["SCHED_LOOP_RATE"] = float(airframe.loop_rate_hz)
         planes[-1].params["TRIM_THROTTLE"] = float(airframe.trim_throttle_pct)
+        planes[-1].home_alt_amsl_m = frame.alt_m
+        planes[-1].boot_age_s = default_boot_age_s(k)
         endpoints.append(Endpoint(vid, 1, 0 if base_port == 0 else base_port + 1 + k, key))
     fleet = Fleet.at([s[1] for s in specs], [s[2] for s in specs], [s[4] for s in specs],
                      [s[3] for s in specs], [s[5] for s in specs])
     rover = Rover(target, Endpoint(target.sysid, 1, base_port, key), seed,
                   mission.step_s if mission else None, mission.duration_s if mission else 0.0)
-    world = World(planes, fleet, frame, endpoints, rover, wind)
+    for plane in planes:
+        plane.boot_age_s = boot_ages_s.get(plane.sysid, plane.boot_age_s)
+    rover.boot_age_s = boot_ages_s.get(target.sysid, rover.boot_age_s)
+    world = World(planes, fleet, frame, endpoints, rover, wind, utc_start_s)
     world.bind()
     return world
 

@@ -77,7 +77,9 @@ def test_offboard_needs_a_second_of_setpoints_first(world):
     assert command(world, 2, mav.MAV_CMD_DO_SET_MODE, 1, 15, 0) == mav.MAV_RESULT_DENIED
 
 
-def test_offboard_flies_the_bank_then_holds_when_the_stream_stops(world):
+def test_offboard_flies_the_bank_then_returns_when_the_stream_stops(world):
+    """PX4 SITL with no RC went to AUTO.RTL when the setpoints stopped (SITL-BUILD.md; failsafe.cpp:
+    the offboard-loss fallback, position mode, cannot run without RC and ends in RTL)."""
     fly(world, 1.2, k=2)
     assert command(world, 2, mav.MAV_CMD_DO_SET_MODE, *OFFBOARD) == mav.MAV_RESULT_ACCEPTED
     fly(world, 3.0, k=2, roll_rad=math.radians(30))
@@ -85,8 +87,8 @@ def test_offboard_flies_the_bank_then_holds_when_the_stream_stops(world):
     fly(world, 0.9)  # within COM_OF_LOSS_T (1 s): still OFFBOARD
     assert heartbeat(world, 2).custom_mode == 6 << 16
     fly(world, 0.3)
-    assert heartbeat(world, 2).custom_mode == (4 << 16) | (3 << 24)
-    assert "Offboard lost: HOLD" in world.planes[2].notes
+    assert heartbeat(world, 2).custom_mode == (4 << 16) | (5 << 24)  # AUTO.RTL
+    assert (mav.MAV_SEVERITY_INFO, "Offboard lost: RTL") in world.planes[2].notes
 
 
 def test_flavours_encode_modes_as_each_autopilot_expects():
@@ -96,3 +98,31 @@ def test_flavours_encode_modes_as_each_autopilot_expects():
     assert ARDUPILOT.mode_name(15) == "GUIDED" and PX4.mode_name(6 << 16) == "OFFBOARD"
     with pytest.raises(ValueError, match="px4 has no mode 'CIRCLE'"):
         PX4.custom_mode("CIRCLE")
+
+
+def test_a_setpoint_without_thrust_does_not_keep_the_offboard_stream(world):
+    """MavlinkReceiver::handle_message_set_attitude_target(): only an attitude (or rates) with a
+    thrust counts as offboard control."""
+    link = world.endpoints[2].link
+    q = [1.0, 0.0, 0.0, 0.0]
+    for _ in range(30):  # 1.5 s at 20 Hz, THROTTLE_IGNORE
+        handle(world, 2, link.set_attitude_target_encode(0, 3, 1, 0b111 | 64, q, 0, 0, 0, 0.5))
+        fly(world, 0.05)
+    assert command(world, 2, mav.MAV_CMD_DO_SET_MODE, *OFFBOARD) == mav.MAV_RESULT_TEMPORARILY_REJECTED
+
+
+def test_px4_command_results(world):
+    """Navigator: DO_CHANGE_SPEED accepted in any mode; Commander: no GUIDED_CHANGE_SPEED, disarm in
+    the air TEMPORARILY_REJECTED; MavlinkReceiver: an unknown message FAILED (interval) / DENIED
+    (request)."""
+    assert command(world, 2, mav.MAV_CMD_DO_CHANGE_SPEED, 0, 23, -1) == mav.MAV_RESULT_ACCEPTED  # in HOLD
+    fly(world, 0.1)
+    assert world.fleet.airspeed_target_mps[2] == 23
+    assert command(world, 2, mav.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 23) == mav.MAV_RESULT_UNSUPPORTED
+    assert command(world, 2, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0) == mav.MAV_RESULT_TEMPORARILY_REJECTED
+    assert command(world, 2, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 12345, 100_000) == mav.MAV_RESULT_FAILED
+    assert command(world, 2, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_ATTITUDE, 5_000) == mav.MAV_RESULT_ACCEPTED
+    assert command(world, 2, mav.MAV_CMD_REQUEST_MESSAGE, 12345) == mav.MAV_RESULT_DENIED
+    # ArduPlane, by contrast, refuses DO_CHANGE_SPEED outside GUIDED/AUTO and a 200 Hz rate at a 50 Hz loop
+    assert command(world, 0, mav.MAV_CMD_DO_CHANGE_SPEED, 0, 23, -1) == mav.MAV_RESULT_FAILED
+    assert command(world, 0, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_ATTITUDE, 5_000) == mav.MAV_RESULT_DENIED

@@ -41,12 +41,19 @@ def test_heartbeat_is_arduplane_airborne_in_loiter(shim):
 
 
 def test_modes_and_refusals(shim):
+    """GCS_MAVLINK::_set_mode_common(): a mode Plane::set_mode() refuses is FAILED; without
+    CUSTOM_MODE_ENABLED in param1, DENIED. AP_Arming_Plane::disarm(): no GCS disarm in flight
+    unless forced (FAILED). ModeGuided::_enter() has no arming check."""
     c = client(shim, 2)
-    assert c.command(2, mav.MAV_CMD_DO_SET_MODE, 1, 99) == mav.MAV_RESULT_DENIED      # unknown mode
-    assert c.command(2, mav.MAV_CMD_DO_SET_MODE, 1, 10) == mav.MAV_RESULT_DENIED      # AUTO: no mission
-    assert c.command(2, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0) == mav.MAV_RESULT_DENIED  # flying: no
+    assert c.command(2, mav.MAV_CMD_DO_SET_MODE, 1, 99) == mav.MAV_RESULT_FAILED      # no such mode
+    assert c.wait("STATUSTEXT", condition=lambda m: from_sys(2)(m) and "No such mode 99" in m.text)
+    assert c.command(2, mav.MAV_CMD_DO_SET_MODE, 0, 11) == mav.MAV_RESULT_DENIED      # not a custom mode
+    assert c.command(2, mav.MAV_CMD_DO_SET_MODE, 1, 10) == mav.MAV_RESULT_ACCEPTED    # AUTO, an empty mission:
+    assert c.wait("STATUSTEXT", condition=lambda m: from_sys(2)(m) and "Mission complete" in m.text)
+    assert c.wait("HEARTBEAT", condition=lambda m: from_sys(2)(m) and m.custom_mode == 11)  # ... RTL
+    assert c.command(2, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0) == mav.MAV_RESULT_FAILED  # flying: no
     assert c.command(2, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196) == mav.MAV_RESULT_ACCEPTED
-    assert c.command(2, mav.MAV_CMD_DO_SET_MODE, 1, 15) == mav.MAV_RESULT_TEMPORARILY_REJECTED  # disarmed
+    assert c.command(2, mav.MAV_CMD_DO_SET_MODE, 1, 15) == mav.MAV_RESULT_ACCEPTED    # GUIDED, disarmed
     assert c.command(2, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
     c.mav.set_mode_send(2, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 11)  # SET_MODE message: RTL
     hb = c.wait("HEARTBEAT", condition=lambda m: from_sys(2)(m) and m.custom_mode == 11)
@@ -74,14 +81,35 @@ def test_message_interval_in_simulated_time(shim):
 
 def test_a_raised_rate_applies_at_once(shim):
     """After SET_MESSAGE_INTERVAL the next message comes at the new rate, not when the old
-    (2 Hz) interval runs out: a controller must not fly half a second on one report."""
+    (1 Hz) interval runs out: a controller must not fly a second on one report."""
     c = client(shim, 2)
-    before = c.latest("GLOBAL_POSITION_INT", 2).time_boot_ms  # the default 2 Hz stream
-    assert c.command(2, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 20_000) == 0
-    stamps = [c.wait("GLOBAL_POSITION_INT", condition=from_sys(2)).time_boot_ms for _ in range(10)]
-    assert stamps[0] - before < 200, (before, stamps)  # the old schedule would have waited 500 ms
-    gaps = [b - a for a, b in zip(stamps, stamps[1:])]
-    assert sum(gaps) / len(gaps) == pytest.approx(20, abs=3)  # 50 Hz of simulated time
+    before = c.latest("GLOBAL_POSITION_INT", 2).time_boot_ms  # the default 1 Hz stream
+    assert c.command(2, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 25_000) == 0
+    stamps = [c.wait("GLOBAL_POSITION_INT", condition=from_sys(2)).time_boot_ms for _ in range(17)]
+    assert stamps[0] - before < 200, (before, stamps)  # the old schedule would have waited 1000 ms
+    gaps = [b - a for a, b in zip(stamps[1:], stamps[2:])]
+    assert sum(gaps) / len(gaps) == pytest.approx(25, abs=3)  # 40 Hz of simulated time
+    c.close()
+
+
+def test_message_interval_faster_than_the_main_loop_allows_is_denied(shim):
+    """GCS_MAVLINK::set_message_interval(): at SCHED_LOOP_RATE 50 (a 20 ms loop) an interval under
+    1.25 loops (25 ms) is DENIED with a STATUSTEXT, not capped; a non-zero param3, an interval
+    below -1 and a message ArduPilot has no ap_message for are DENIED too."""
+    c = client(shim, 3)
+    gpi = mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+    assert c.command(3, mav.MAV_CMD_SET_MESSAGE_INTERVAL, gpi, 24_000) == mav.MAV_RESULT_DENIED
+    assert c.wait("STATUSTEXT", condition=lambda m: from_sys(3)(m) and "too fast" in m.text)
+    assert c.command(3, mav.MAV_CMD_SET_MESSAGE_INTERVAL, gpi, 100_000, 1) == mav.MAV_RESULT_DENIED
+    assert c.command(3, mav.MAV_CMD_SET_MESSAGE_INTERVAL, gpi, -2) == mav.MAV_RESULT_DENIED
+    assert c.command(3, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 12345, 100_000) == mav.MAV_RESULT_DENIED
+    assert c.command(3, mav.MAV_CMD_REQUEST_MESSAGE, 12345) == mav.MAV_RESULT_FAILED
+    assert c.command(3, mav.MAV_CMD_SET_MESSAGE_INTERVAL, gpi, 25_000) == mav.MAV_RESULT_ACCEPTED
+    c.mav.command_long_send(3, 1, mav.MAV_CMD_GET_MESSAGE_INTERVAL, 0, gpi, 0, 0, 0, 0, 0, 0)
+    assert c.wait("MESSAGE_INTERVAL", condition=lambda m: m.message_id == gpi).interval_us == 25_000
+    assert c.command(3, mav.MAV_CMD_SET_MESSAGE_INTERVAL, gpi, 0) == mav.MAV_RESULT_ACCEPTED  # the default, 1 Hz
+    c.mav.command_long_send(3, 1, mav.MAV_CMD_GET_MESSAGE_INTERVAL, 0, gpi, 0, 0, 0, 0, 0, 0)
+    assert c.wait("MESSAGE_INTERVAL", condition=lambda m: m.message_id == gpi).interval_us == 1_000_000
     c.close()
 
 
@@ -93,9 +121,11 @@ def test_params_version_timesync(shim):
     names.add(first.param_id)
     while len(names) < first.param_count:
         names.add(c.wait("PARAM_VALUE", condition=from_sys(3)).param_id)
-    assert {"ROLL_LIMIT_DEG", "AIRSPEED_MIN", "AIRSPEED_MAX", "WP_LOITER_RAD", "GUID_TIMEOUT"} <= names
+    assert {"ROLL_LIMIT_DEG", "AIRSPEED_MIN", "AIRSPEED_MAX", "WP_LOITER_RAD", "SHIM_GUID_TMO"} <= names
+    assert "GUID_TIMEOUT" not in names  # ArduPlane has no such parameter: its 3 s are hard-coded
     c.mav.param_set_send(3, 1, b"WP_LOITER_RAD", 150.0, mav.MAV_PARAM_TYPE_REAL32)
-    assert c.wait("PARAM_VALUE", condition=lambda m: m.param_id == "WP_LOITER_RAD").param_value == 150.0
+    echo = c.wait("PARAM_VALUE", condition=lambda m: m.param_id == "WP_LOITER_RAD")
+    assert echo.param_value == 150.0 and echo.param_index == 65535  # GCS::send_parameter_value(): index -1
     assert c.command(3, mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == 0
     v = c.wait("AUTOPILOT_VERSION", condition=from_sys(3))
     assert v.capabilities & mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 and v.flight_sw_version >> 24 == 4
@@ -126,7 +156,8 @@ def test_guided_attitude_bank_turn_rate_and_timeout(shim):
     att = c.latest("ATTITUDE", 1)
     hud = c.latest("VFR_HUD", 1)
     assert math.degrees(att.roll) == pytest.approx(30, abs=1)
-    assert att.yawspeed == pytest.approx(G * math.tan(roll) / hud.airspeed, rel=0.05)  # coordinated turn
+    # coordinated turn, heading rate g tan(phi) / V; the gyro's body z rate is that times cos(phi)
+    assert att.yawspeed == pytest.approx(G * math.tan(att.roll) / hud.airspeed * math.cos(att.roll), rel=0.05)
     # stop sending: after GUID_TIMEOUT (3 s) it loiters around where GUIDED was entered
     time.sleep(3.5 / 4 + 12 / 4)
     pos = c.latest("GLOBAL_POSITION_INT", 1)
@@ -162,7 +193,7 @@ def test_heading_path_speed_and_altitude(shim):
     assert c.command(2, mav.MAV_CMD_GUIDED_CHANGE_HEADING, 1, target, accel) == 0
     banks = [abs(math.degrees(c.wait("ATTITUDE", condition=from_sys(2)).roll)) for _ in range(6)]
     assert max(banks) <= math.degrees(math.atan(accel / G)) + 0.5
-    assert c.command(2, mav.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 99) == mav.MAV_RESULT_DENIED  # over AIRSPEED_MAX
+    assert c.command(2, mav.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 99) == mav.MAV_RESULT_FAILED  # over AIRSPEED_MAX
     assert c.command(2, mav.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 24) == 0
     c.mav.command_int_send(2, 1, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_CMD_GUIDED_CHANGE_ALTITUDE,
                            0, 0, 0, 0, 0, 0, 0, 0, 140.0)
@@ -203,9 +234,11 @@ def test_garbage_other_sysids_and_a_flood(shim):
     c = client(shim, 3)
     for _ in range(3000):  # a command flood
         c.mav.command_long_send(3, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0, mav.MAVLINK_MSG_ID_ATTITUDE, 0, 0, 0, 0, 0, 0)
-    t0 = time.monotonic()
     hb = c.wait("HEARTBEAT", timeout=10, condition=from_sys(3))  # still alive
     assert hb.custom_mode == 12 and hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED  # not disarmed by sysid 77
+    # the shim's counters come only when asked for
+    assert c.command(3, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_NAMED_VALUE_INT, 1_000_000) == 0
+    t0 = time.monotonic()
     counters = {}
     while set(counters) != {"rx_bad", "rx_other"} and time.monotonic() - t0 < 10:
         m = c.wait("NAMED_VALUE_INT", condition=from_sys(3))
@@ -213,3 +246,71 @@ def test_garbage_other_sysids_and_a_flood(shim):
             counters[m.name] = m.value
     assert counters["rx_bad"] > 0 and counters["rx_other"] >= 100
     c.close()
+
+
+def test_do_change_speed_only_in_guided_or_auto(shim):
+    """GCS_MAVLINK_Plane::handle_command_DO_CHANGE_SPEED(): FAILED unless the plane is in GUIDED
+    or AUTO (as measured on ArduPlane SITL); MAV_CMD_GUIDED_CHANGE_SPEED is GUIDED only
+    (handle_command_int_guided_slew_commands()). Both as COMMAND_LONG and as COMMAND_INT."""
+    c = client(shim, 3)
+    assert c.command(3, mav.MAV_CMD_DO_SET_MODE, 1, 12) == 0  # LOITER
+    assert c.command(3, mav.MAV_CMD_DO_CHANGE_SPEED, 0, 22, -1) == mav.MAV_RESULT_FAILED
+    assert c.command(3, mav.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 22) == mav.MAV_RESULT_FAILED
+    c.mav.command_int_send(3, 1, 0, mav.MAV_CMD_DO_CHANGE_SPEED, 0, 0, 0, 22, -1, 0, 0, 0, 0)
+    assert c.wait("COMMAND_ACK", condition=lambda m: m.command == mav.MAV_CMD_DO_CHANGE_SPEED).result == mav.MAV_RESULT_FAILED
+    assert c.command(3, mav.MAV_CMD_DO_SET_MODE, 1, 15) == 0  # GUIDED
+    ack_wait = lambda: c.wait("COMMAND_ACK", condition=lambda m: m.command == mav.MAV_CMD_DO_CHANGE_SPEED)
+    c.mav.command_long_send(3, 1, mav.MAV_CMD_DO_CHANGE_SPEED, 0, 0, 22, -1, 0, 0, 0, 0)
+    ack = ack_wait()
+    assert ack.result == mav.MAV_RESULT_ACCEPTED and (ack.target_system, ack.target_component) == (255, 190)
+    assert c.wait("STATUSTEXT", condition=lambda m: from_sys(3)(m) and m.text == "Set airspeed 22 m/s")
+    time.sleep(12 / 4)
+    assert c.latest("VFR_HUD", 3).airspeed == pytest.approx(22, abs=0.3)
+    assert c.command(3, mav.MAV_CMD_DO_CHANGE_SPEED, 0, 99, -1) == mav.MAV_RESULT_FAILED  # over AIRSPEED_MAX
+    assert c.command(3, mav.MAV_CMD_DO_SET_MODE, 1, 12) == 0
+    time.sleep(12 / 4)  # a mode change forgets the commanded speed: LOITER flies AIRSPEED_CRUISE (20)
+    assert c.latest("VFR_HUD", 3).airspeed == pytest.approx(20, abs=0.3)
+    c.close()
+
+
+def test_the_shims_counters_are_sent_only_when_asked_for(shim):
+    """No NAMED_VALUE_INT (nor their STATUSTEXT) by default, even after garbage; REQUEST_MESSAGE
+    sends them once, SET_MESSAGE_INTERVAL streams them."""
+    port = int(shim.vehicles[1].rsplit(":", 1)[1])
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    for k in range(20):
+        raw.sendto(bytes((k * 13 + j) % 256 for j in range(30)), ("127.0.0.1", port))
+    c = client(shim, 1)
+    end = time.monotonic() + 2.0  # 8 s of simulated time
+    while time.monotonic() < end:
+        c.heartbeat()
+        m = c.conn.recv_match(type=["NAMED_VALUE_INT", "STATUSTEXT"], blocking=True, timeout=0.2)
+        assert m is None or m.get_type() == "STATUSTEXT" and not m.text.startswith("shim:"), m
+    assert c.command(1, mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_NAMED_VALUE_INT) == 0
+    got = {}
+    while set(got) != {"rx_bad", "rx_other", "rx_unsign", "rx_badsig", "rx_msgs"}:
+        m = c.wait("NAMED_VALUE_INT", condition=from_sys(1))
+        got[m.name] = m.value
+    assert got["rx_bad"] > 0
+    c.close()
+
+
+def test_a_ground_station_that_dies_mid_heading_leaves_the_plane_on_that_heading(shim):
+    """ModeGuided::update(): no timeout on GUIDED_CHANGE_HEADING's target. After one command and
+    silence (the client gone), another client finds the plane in GUIDED on that heading, wings
+    level, flying straight."""
+    c = client(shim, 1)
+    assert c.command(1, mav.MAV_CMD_DO_SET_MODE, 1, 15) == 0
+    target = (c.latest("VFR_HUD", 1).heading + 60) % 360
+    assert c.command(1, mav.MAV_CMD_GUIDED_CHANGE_HEADING, 1, target, 4.0) == 0
+    c.close()  # the ground station dies
+    time.sleep(40 / 4)  # 40 s of simulated time
+    late = client(shim, 1)
+    hb = late.latest("HEARTBEAT", 1)
+    att = late.latest("ATTITUDE", 1)
+    hud = late.latest("VFR_HUD", 1)
+    assert hb.custom_mode == 15
+    assert abs((hud.heading - target + 180) % 360 - 180) <= 1
+    assert abs(math.degrees(att.roll)) < 0.5 and abs(att.yawspeed) < 0.01
+    assert late.command(1, mav.MAV_CMD_DO_SET_MODE, 1, 12) == 0
+    late.close()

@@ -30,6 +30,8 @@ def test_signing_refuses_unsigned_and_wrong_commands_and_signs_telemetry(key_fil
         good = Client(shim.vehicles[1], key=KEY)
         hb = good.wait("HEARTBEAT", condition=from_sys(1))
         assert hb._signed  # telemetry is signed
+        # the shim's counters, asked for (they are off by default)
+        assert good.command(1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_NAMED_VALUE_INT, 500_000) == 0
         plain = Client(shim.vehicles[1])
         plain.mav.command_long_send(1, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, 11, 0, 0, 0, 0, 0)
         wrong = Client(shim.vehicles[1], key=bytes(32))
@@ -81,6 +83,7 @@ def test_loiter_orbit_radius_and_wind():
     try:
         c = Client(shim.vehicles[1])
         assert c.command(1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_VFR_HUD, 100_000) == 0
+        assert c.command(1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 500_000) == 0
         c.mav.param_request_read_send(1, 1, b"WP_LOITER_RAD", -1)
         radius = c.wait("PARAM_VALUE", condition=lambda m: m.param_id == "WP_LOITER_RAD").param_value
         time.sleep(6)  # a minute of simulated time: settled on the loiter
@@ -110,10 +113,12 @@ def test_mavformation_sitl_runs_the_shim():
 
 
 def test_link_loss_silences_a_vehicle_both_ways_for_its_span():
-    shim = Shim(MISSION, "--speedup", "5", "--link-loss", "2@2-6")
+    """The span is in seconds since the shim started; vehicle 2's own clock booted 100 s earlier."""
+    shim = Shim(MISSION, "--speedup", "5", "--link-loss", "2@4-8", "--boot-age", "2=100")
     c = Client(shim.vehicles[2])
     try:
         heard, acks, modes = [], [], []
+        assert c.command(2, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 100_000) == 0
 
         def read_until(done):
             end = time.monotonic() + 5
@@ -128,17 +133,17 @@ def test_link_loss_silences_a_vehicle_both_ways_for_its_span():
                 elif m.get_type() == "HEARTBEAT":
                     modes.append((heard[-1] if heard else 0.0, m.custom_mode))
                 else:
-                    heard.append(m.time_boot_ms / 1000.0)
+                    heard.append(m.time_boot_ms / 1000.0 - 100.0)  # shim time
                     if done(heard[-1]):
                         return
-        read_until(lambda t: t >= 1.5)
-        time.sleep(0.2)  # a simulated second into the silence: this command is never received
+        read_until(lambda t: t >= 3.5)
+        time.sleep(0.3)  # a simulated second into the silence: this command is never received
         c.mav.command_long_send(2, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, 1, 0, 0, 0, 0, 0)  # CIRCLE
-        read_until(lambda t: t >= 7.5)
-        assert min(heard) < 2.0 and max(heard) >= 7.5
-        assert not [t for t in heard if 2.0 <= t < 6.0]  # silent from 2 s to 6 s of its clock
+        read_until(lambda t: t >= 9.5)
+        assert min(heard) < 4.0 and max(heard) >= 9.5
+        assert not [t for t in heard if 4.0 <= t < 8.0]  # silent from 4 s to 8 s of shim time
         assert mav.MAV_CMD_DO_SET_MODE not in acks
-        assert modes and all(mode != 1 for t, mode in modes if t >= 6.0)
+        assert modes and all(mode != 1 for t, mode in modes if t >= 8.0)
     finally:
         c.close()
         shim.stop()
