@@ -3,13 +3,18 @@
 A :class:`Recorder` is fed one observation per tick (positions, the target
 position it is judged against, the yaw-rate components) and keeps only what the
 report and the plots need: whole-run extremes, the final window, and a
-decimated history.
+decimated history. It may also be fed the target's own reports (or, offline, its
+true track): the final window's ranges are then judged against those too, so a
+wrong estimate cannot hide behind ranges measured from itself.
 """
 from __future__ import annotations
 
 import json
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -18,7 +23,11 @@ from .mission import Mission
 from .plan import Plan
 from .step import DENSE_PAIRS_MAX, YawRates
 
-REPORT_VERSION = 1
+REPORT_VERSION = 2  # 2: initial, range_error_vs_reports_m, target_estimate_vs_reports_m, range_verdict
+
+VERDICT_ESTIMATE = "estimate"
+VERDICT_REPORTS = "reports (tolerance + 2 noise_m)"
+VERDICT_TRUTH = "truth"
 
 
 def min_separation_m(x_m: np.ndarray, y_m: np.ndarray) -> float:
@@ -111,6 +120,19 @@ class Recorder:
         self._win_angle: list[np.ndarray] = []
         self._win_dist: list[np.ndarray] = []
         self._win_rel: list[list[np.ndarray]] = []
+        # the final window's samples, judged against the target's reports at report time
+        # (a report after a sample may arrive after its block was flushed)
+        self._win_t: list[np.ndarray] = []
+        self._win_x: list[np.ndarray] = []
+        self._win_y: list[np.ndarray] = []
+        self._win_txy: list[np.ndarray] = []
+        self._win_orbit: list[np.ndarray] = []  # rho_d, NaN for a vehicle judged by nothing
+        self._reports_t: list[float] = []
+        self._reports_x: list[float] = []
+        self._reports_y: list[float] = []
+        self._reports_truth = False
+        self.report_period_s = 1.0 / mission.target.measurement.rate_hz
+        self.initial: dict | None = None
         self._min_sep = float("inf")
         self._min_sep_t = 0.0
         self._last_bad_t: float | None = None
@@ -135,6 +157,23 @@ class Recorder:
         self.engaged_at_s = engaged_at_s
         self._win_angle, self._win_dist = [], []
         self._configure(plan)
+
+    def observe_target_report(self, t_s: float, x_m: float, y_m: float) -> None:
+        """One position the target reported: ``t_s`` on this recorder's clock, x/y in the local frame."""
+        self._reports_t.append(float(t_s))
+        self._reports_x.append(float(x_m))
+        self._reports_y.append(float(y_m))
+
+    def observe_target_track(self, t_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray) -> None:
+        """The target's true positions (offline, noise-free): judged like reports, named "truth"."""
+        self._reports_truth = True
+        self._reports_t.extend(np.asarray(t_s, dtype=float).tolist())
+        self._reports_x.extend(np.asarray(x_m, dtype=float).tolist())
+        self._reports_y.extend(np.asarray(y_m, dtype=float).tolist())
+
+    def set_initial(self, initial: dict) -> None:
+        """The state at the first tick (see :func:`initial_state`), carried into the report."""
+        self.initial = initial
 
     def observe(self, t_s: float, x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray,
                 target_x_m: float, target_y_m: float, rates: YawRates,
@@ -197,6 +236,11 @@ class Recorder:
             self._win_range.append(range_err[win])
             self._win_angle.append(angle[win])
             self._win_dist.append(dist[win])
+            self._win_t.append(t[win].copy())
+            self._win_x.append(x[win].copy())
+            self._win_y.append(y[win].copy())
+            self._win_txy.append(np.column_stack((self._tx[:m][win], self._ty[:m][win])))
+            self._win_orbit.append(np.broadcast_to(np.where(act, plan.orbit_m, np.nan), x[win].shape).copy())
             for c, chk in enumerate(plan.balanced):
                 rel = (bearing[win][:, chk.members] - bearing[win][:, chk.members[:1]]) % TWO_PI
                 self._win_rel[c].append(rel)
@@ -222,12 +266,34 @@ class Recorder:
             return 0.0
         return self._last_bad_t + self.mission.step_s
 
+    def _vs_reports(self) -> tuple[dict | None, dict | None, str]:
+        """Over the final window: each range error |rho - rho_d| with rho measured from the target's
+        reports (interpolated at the sample's time), the estimate's distance from them, and the
+        series the verdict uses (the reports if they cover any sample, else the estimate)."""
+        if not self._win_t or not self._reports_t:
+            return None, None, VERDICT_ESTIMATE
+        t = np.concatenate(self._win_t)
+        rx, ry, covered = interpolate_track(t, np.array(self._reports_t), np.array(self._reports_x),
+                                            np.array(self._reports_y), self.report_period_s)
+        if not covered.any():
+            return None, None, VERDICT_ESTIMATE
+        rx, ry = rx[covered], ry[covered]
+        x, y = np.concatenate(self._win_x)[covered], np.concatenate(self._win_y)[covered]
+        err = np.abs(np.hypot(x - rx[:, None], y - ry[:, None]) - np.concatenate(self._win_orbit)[covered])
+        txy = np.concatenate(self._win_txy)[covered]
+        est = np.hypot(txy[:, 0] - rx, txy[:, 1] - ry)
+        ranges = {str(vid): {"max": _nan_stat(np.nanmax, err[:, k]), "mean": _nan_stat(np.nanmean, err[:, k])}
+                  for k, vid in enumerate(self.plan.ids)}
+        return ranges, {"max": _round(est.max()), "mean": _round(est.mean())}, (
+            VERDICT_TRUTH if self._reports_truth else VERDICT_REPORTS)
+
     def report(self, mode: str, extra: dict | None = None) -> dict:
         self._flush()
         m, plan = self.mission, self.plan
         if self.ticks == 0:
             raise RuntimeError("no tick was observed")
         t_s, x, y, psi, tx, ty, rng, bearing = self._final
+        vs_reports, estimate_vs_reports, verdict = self._vs_reports()
         win_range = np.concatenate(self._win_range) if self._win_range else np.zeros((1, plan.n))
         win_angle = np.concatenate(self._win_angle) if self._win_angle else np.zeros((1, len(plan.links)))
         win_dist = np.concatenate(self._win_dist) if self._win_dist else np.zeros((1, len(plan.links)))
@@ -262,6 +328,10 @@ class Recorder:
             "range_error_m": {str(vid): {"max": _nan_stat(np.nanmax, win_range[:, k]),
                                          "mean": _nan_stat(np.nanmean, win_range[:, k])}
                               for k, vid in enumerate(plan.ids)},
+            # the same, with rho measured from the target's own reports (simulate: its true track)
+            "range_error_vs_reports_m": vs_reports,
+            "target_estimate_vs_reports_m": estimate_vs_reports,
+            "range_verdict": verdict,  # which of the two formation_problems judges
             "links": links,
             "balanced_layers": layers,
             "engaged_at_s": _round(self.engaged_at_s),
@@ -271,6 +341,7 @@ class Recorder:
             "saturated_share": {str(vid): _round(self._saturated[k] / max(self.ticks, 1))
                                 for k, vid in enumerate(plan.ids)},
             "pursuit_order": {name: list(order) for name, order in plan.layer_orders.items()},
+            "initial": self.initial,
             "final": {
                 "target": {"x_m": _round(tx), "y_m": _round(ty)},
                 "vehicles": [{"id": vid, "x_m": _round(x[k]), "y_m": _round(y[k]),
@@ -283,6 +354,32 @@ class Recorder:
         if extra:
             report.update(extra)
         return report
+
+
+def interpolate_track(t_s: np.ndarray, track_t_s: np.ndarray, track_x_m: np.ndarray,
+                      track_y_m: np.ndarray, hold_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x_m, y_m, covered) of a time-stamped track, linear in time at ``t_s``.
+
+    Covered: from the track's first point to ``hold_s`` after its last, where it is
+    extrapolated along its last two points; x and y are NaN elsewhere. Points are
+    taken in time order; of two at the same time, the later received counts.
+    """
+    t_s = np.asarray(t_s, dtype=float)
+    nan = np.full(t_s.shape, np.nan)
+    if len(track_t_s) == 0:
+        return nan, nan.copy(), np.zeros(t_s.shape, dtype=bool)
+    order = np.argsort(track_t_s, kind="stable")
+    tt, xx, yy = (np.asarray(a, dtype=float)[order] for a in (track_t_s, track_x_m, track_y_m))
+    last = np.append(tt[1:] != tt[:-1], True)
+    tt, xx, yy = tt[last], xx[last], yy[last]
+    x, y = np.interp(t_s, tt, xx), np.interp(t_s, tt, yy)
+    after = t_s > tt[-1]
+    if len(tt) > 1 and after.any():
+        ahead = (t_s[after] - tt[-1]) / (tt[-1] - tt[-2])
+        x[after] = xx[-1] + (xx[-1] - xx[-2]) * ahead
+        y[after] = yy[-1] + (yy[-1] - yy[-2]) * ahead
+    covered = (t_s >= tt[0]) & (t_s <= tt[-1] + hold_s + 1e-9)
+    return np.where(covered, x, np.nan), np.where(covered, y, np.nan), covered
 
 
 def circular_stats_deg(angle_rad: np.ndarray) -> dict:
@@ -320,13 +417,15 @@ def formation_problems(report: dict, mission: Mission) -> list[str]:
     Empty when, over the final window, every range error, every link's mean angle
     or distance and every balanced layer's mean gaps are within the mission's
     tolerances. Means, because a moving target makes the geometry ripple around
-    its set-points with the orbit period (CONVENTIONS.md trap 5).
+    its set-points with the orbit period (CONVENTIONS.md trap 5). Ranges are
+    judged on the series ``range_verdict`` names (see :func:`judged_ranges`).
     """
     tol = mission.tolerances
     problems = []
-    for vid, err in report["range_error_m"].items():
-        if err["max"] is not None and err["max"] > tol.range_m:
-            problems.append(f"vehicle {vid}: range error up to {err['max']:.2f} m > {tol.range_m:g} m")
+    errors, allowed_m, against = judged_ranges(report, mission)
+    for vid, err in errors.items():
+        if err["max"] is not None and err["max"] > allowed_m:
+            problems.append(f"vehicle {vid}: range error up to {err['max']:.2f} m > {allowed_m:g} m{against}")
     for link in report["links"]:
         name = f"link {link['from']}->{link['to']} ({link['layer']})"
         if link["check"] == "angle":
@@ -344,6 +443,149 @@ def formation_problems(report: dict, mission: Mission) -> list[str]:
             problems.append(f"layer {layer['name']}: mean gaps {layer['gaps_deg']} deg, off "
                             f"360/{len(layer['members'])} by {layer['gap_error_deg']:.1f} deg")
     return problems
+
+
+def judged_ranges(report: dict, mission: Mission) -> tuple[dict, float, str]:
+    """(range errors, allowed error in m, a note naming the series) that a report's verdict uses.
+
+    Against the target's reports: the tolerance plus 2 x the reports' noise_m, as a
+    report's own noise moves the range measured from it. Against the truth: the
+    tolerance. Against the estimate (no reports series): the tolerance.
+    """
+    verdict = report.get("range_verdict", VERDICT_ESTIMATE)
+    series = report.get("range_error_vs_reports_m")
+    tol_m = mission.tolerances.range_m
+    if verdict == VERDICT_REPORTS and series:
+        return series, tol_m + 2.0 * mission.target.measurement.noise_m, " (vs the target's reports)"
+    if verdict == VERDICT_TRUTH and series:
+        return series, tol_m, " (vs the true target)"
+    return report["range_error_m"], tol_m, ""
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """One vehicle as it was at the first tick (x east, y north, compass heading)."""
+    id: int
+    x_m: float
+    y_m: float
+    heading_deg: float
+    airspeed_mps: float | None
+    alt_m: float | None
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """A report's ``initial`` block: the state when the controller (or simulate) took over."""
+    vehicles: tuple[VehicleState, ...]
+    target_x_m: float  # the target estimate at that tick
+    target_y_m: float
+    target_motion_t_s: float | None  # how far into the mission's target motion; None if unknown
+
+    def to_json(self) -> dict:
+        return {"t_s": 0.0, "vehicles": [dict(v.__dict__) for v in self.vehicles],
+                "target": {"x_m": self.target_x_m, "y_m": self.target_y_m},
+                "target_motion_t_s": self.target_motion_t_s}
+
+
+def initial_state(ids: Sequence[int], x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray,
+                  airspeed_mps: np.ndarray, alt_m: np.ndarray, target_x_m: float, target_y_m: float,
+                  target_motion_t_s: float | None = None) -> dict:
+    """The report's ``initial`` block from the first tick's arrays (indexed like ``ids``).
+
+    Unrounded, so that ``simulate --starts-from`` starts where the report says; only
+    headings are rounded, to 1e-9 deg, so that a start given in degrees reads back as given.
+    """
+    vehicles = tuple(VehicleState(int(vid), float(x_m[k]), float(y_m[k]),
+                                  round(float(np.degrees(heading_rad[k]) % 360.0), 9) % 360.0,
+                                  _finite_or_none(airspeed_mps[k]), _finite_or_none(alt_m[k]))
+                     for k, vid in enumerate(ids))
+    motion_t = None if target_motion_t_s is None else float(target_motion_t_s)
+    return InitialState(vehicles, float(target_x_m), float(target_y_m), motion_t).to_json()
+
+
+def _finite_or_none(value) -> float | None:
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+class ReportError(ValueError):
+    """A report file problem: ``file: field: what was expected``."""
+
+    def __init__(self, source: str, field_path: str, message: str):
+        where = f"{field_path}: " if field_path else ""
+        super().__init__(f"{source}: {where}{message}")
+
+
+def load_initial(path: str | Path, mission: Mission) -> InitialState:
+    """The ``initial`` block of the report at ``path``, checked against ``mission``'s vehicles.
+
+    Raises :class:`ReportError` naming the file, the field and what was expected.
+    """
+    source = str(path)
+    try:
+        data = json.loads(Path(path).read_text())
+    except OSError as exc:
+        raise ReportError(source, "", f"cannot read the file ({exc.strerror})") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ReportError(source, "", f"not valid JSON ({exc}); expected a report written by "
+                          "simulate or run --report") from None
+    if not isinstance(data, dict):
+        raise ReportError(source, "", f"expected a report (a JSON object), got {type(data).__name__}")
+    block = data.get("initial")
+    if not isinstance(block, dict):
+        raise ReportError(source, "initial", "missing; expected the state at the first tick "
+                          f"(reports of version {REPORT_VERSION} or later record it)" if block is None
+                          else f"expected an object, got {type(block).__name__}")
+    return _parse_initial(source, block, mission)
+
+
+def _parse_initial(source: str, block: dict, mission: Mission) -> InitialState:
+    rows = block.get("vehicles")
+    if not isinstance(rows, list) or not rows:
+        raise ReportError(source, "initial.vehicles", "expected a non-empty list of vehicles")
+    specs = {v.id: v for v in mission.vehicles}
+    vehicles = []
+    for i, row in enumerate(rows):
+        where = f"initial.vehicles[{i}]"
+        if not isinstance(row, dict):
+            raise ReportError(source, where, f"expected an object, got {type(row).__name__}")
+        vid = row.get("id")
+        if isinstance(vid, bool) or not isinstance(vid, int) or vid not in specs:
+            raise ReportError(source, f"{where}.id", f"{vid!r} is not a vehicle id of mission {mission.name} "
+                              f"(vehicles: {', '.join(map(str, specs))})")
+        if any(v.id == vid for v in vehicles):
+            raise ReportError(source, f"{where}.id", f"vehicle {vid} is listed twice")
+        spec = specs[vid]
+        vehicles.append(VehicleState(
+            vid, _number(source, row, where, "x_m"), _number(source, row, where, "y_m"),
+            _number(source, row, where, "heading_deg"),
+            _number(source, row, where, "airspeed_mps", spec.airspeed_mps),
+            _number(source, row, where, "alt_m", spec.altitude_m)))
+    missing = [vid for vid in specs if all(v.id != vid for v in vehicles)]
+    if missing:
+        raise ReportError(source, "initial.vehicles", f"no state for vehicle(s) {', '.join(map(str, missing))} "
+                          f"of mission {mission.name}; expected one entry per vehicle")
+    target = block.get("target")
+    if not isinstance(target, dict):
+        raise ReportError(source, "initial.target", "missing; expected {x_m, y_m}, the target estimate "
+                          "at the first tick")
+    motion_t = _number(source, block, "initial", "target_motion_t_s", None)
+    if motion_t is not None and motion_t < 0:
+        raise ReportError(source, "initial.target_motion_t_s", f"expected a number >= 0 or null, got {motion_t:g}")
+    order = {vid: k for k, vid in enumerate(specs)}  # the mission's order
+    return InitialState(tuple(sorted(vehicles, key=lambda v: order[v.id])),
+                        _number(source, target, "initial.target", "x_m"),
+                        _number(source, target, "initial.target", "y_m"), motion_t)
+
+
+def _number(source: str, row: dict, where: str, key: str, default: Any = ...) -> Any:
+    """``row[key]`` as a finite float; ``default`` when absent or null, if one is given."""
+    value = row.get(key)
+    if value is None and default is not ...:
+        return default
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ReportError(source, f"{where}.{key}", f"expected a number, got {value!r}")
+    return float(value)
 
 
 def write_report(report: dict, path: str | Path) -> None:

@@ -3,17 +3,17 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from .estimation import TargetEstimator
-from .mission import Mission
+from .mission import Mission, Pose
 from .model import advance
 from .plan import Engagement, Plan, make_plan
-from .report import History, Recorder
+from .report import History, InitialState, Recorder, initial_state
 from .step import Snapshot, step
-from .target import report_noise, target_truth
+from .target import report_noise, target_started_at, target_truth
 
 
 @dataclass
@@ -51,18 +51,35 @@ def initial_poses(mission: Mission, target_x_m: float, target_y_m: float):
     return x, y, psi
 
 
+def starting_from(mission: Mission, initial: InitialState) -> tuple[Mission, float]:
+    """(``mission`` with the vehicles and the target started as ``initial`` says, target motion offset s).
+
+    The target starts at the initial estimate, ``target_motion_t_s`` into its motion
+    (0 if unknown); airspeeds and altitudes stay the mission's (the model flies those).
+    """
+    starts = {v.id: Pose(v.x_m, v.y_m, v.heading_deg) for v in initial.vehicles}
+    vehicles = tuple(replace(v, start=starts[v.id]) for v in mission.vehicles)
+    offset_s = initial.target_motion_t_s or 0.0
+    target = target_started_at(mission.target, initial.target_x_m, initial.target_y_m, offset_s)
+    return replace(mission, vehicles=vehicles, target=target), offset_s
+
+
 def simulate(mission: Mission, seed: int = 0, progress: bool = False,
-             record_dt_s: float = 0.05) -> SimResult:
+             record_dt_s: float = 0.05, starts_from: InitialState | None = None) -> SimResult:
     """Fly ``mission`` offline; the same ``seed`` gives the same run, bit for bit.
 
     ``seed`` drives the target's measurement noise and dropouts; random starts
-    come from the mission's spawn seed (see :meth:`Mission.with_seed`).
+    come from the mission's spawn seed (see :meth:`Mission.with_seed`). With
+    ``starts_from`` (a report's ``initial`` block) the run starts from that state.
     """
+    motion_offset_s = 0.0
+    if starts_from is not None:
+        mission, motion_offset_s = starting_from(mission, starts_from)
     dt = mission.step_s
     steps = int(round(mission.duration_s / dt))
     times = np.arange(steps) * dt
-    tx, ty, tvx, tvy = (a.tolist() for a in target_truth(mission.target, times))  # floats: cheaper per tick
-    times = times.tolist()
+    truth = target_truth(mission.target, times, motion_offset_s)
+    tx, ty, tvx, tvy = (a.tolist() for a in truth)  # floats: cheaper per tick
     meas = mission.target.measurement
     noise, reported = report_noise(meas, seed, steps, dt)
     noise_x, noise_y, reported = noise[:, 0].tolist(), noise[:, 1].tolist(), reported.tolist()
@@ -71,6 +88,9 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
     x, y, psi = initial_poses(mission, tx[0], ty[0])
     plan = make_plan(mission, x, y, tx[0], ty[0])
     recorder = Recorder(mission, plan, record_every=int(round(record_dt_s / dt)))
+    recorder.observe_target_track(times, truth[0], truth[1])  # the truth is known: judge ranges on it too
+    times = times.tolist()
+    altitude_m = np.array([v.altitude_m for v in mission.vehicles])
     engagement = Engagement(mission)
     active = engagement.before(plan)
     if engagement.engaged:  # no formation layers: tracking alone, engaged from the start
@@ -85,6 +105,9 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
         if reported[k]:
             estimator.report(t, tx[k] + noise_x[k], ty[k] + noise_y[k])
         est = estimator.estimate(t)
+        if k == 0:
+            recorder.set_initial(initial_state(plan.ids, x, y, psi, airspeed, altitude_m,
+                                               est.x_m, est.y_m, motion_offset_s))
         engaged = engagement.try_engage(mission, x, y, est, plan, t)
         if engaged is not None:
             active = plan = engaged

@@ -5,20 +5,25 @@ The controller never reads this: it sees only reported positions, through
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from .mission import Measurement, Target
 from .model import advance
 
 
-def target_truth(target: Target, t_s: np.ndarray):
-    """True (x_m, y_m, vx_mps, vy_mps) at times ``t_s``.
+def target_truth(target: Target, t_s: np.ndarray, motion_offset_s: float = 0.0):
+    """True (x_m, y_m, vx_mps, vy_mps) at times ``t_s``, the motion ``motion_offset_s`` in.
 
     After the last segment the target keeps that segment's motion: a controller that
     starts late against the SITL shim (whose clock starts first) sees no stop that
-    the mission does not have. ``simulate`` ends at the mission's duration.
+    the mission does not have. ``simulate`` ends at the mission's duration. With an
+    offset, time 0 is ``motion_offset_s`` into the segments (``--starts-from``).
     """
     t_s = np.asarray(t_s, dtype=float)
+    if motion_offset_s:
+        t_s = t_s + motion_offset_s
     x = np.full(t_s.shape, target.start_x_m)
     y = np.full(t_s.shape, target.start_y_m)
     vx, vy = np.zeros(t_s.shape), np.zeros(t_s.shape)
@@ -37,6 +42,15 @@ def target_truth(target: Target, t_s: np.ndarray):
         t0 += seg.duration_s
     return x, y, vx, vy
 
+
+def target_started_at(target: Target, x_m: float, y_m: float, motion_t_s: float) -> Target:
+    """``target`` moved so that, ``motion_t_s`` into its motion, it is at (x_m, y_m).
+
+    The segments move the target the same way from any start, so only the start shifts.
+    """
+    x, y, _, _ = target_truth(target, np.array([motion_t_s]))
+    return replace(target, start_x_m=target.start_x_m + (x_m - float(x[0])),
+                   start_y_m=target.start_y_m + (y_m - float(y[0])))
 
 
 def report_every_ticks(measurement: Measurement, step_s: float) -> int:
