@@ -37,15 +37,22 @@ def _apply_variant(m: Mission, variant: str | None) -> Mission:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from .report import formation_problems, write_report
+    from .report import ReportError, formation_problems, load_initial, write_report
     from .simulate import simulate
 
     m = _apply_variant(_load(args.mission), args.variant)
     if args.spawn_seed is not None:
         m = m.with_seed(args.spawn_seed)
     seed = args.seed if args.seed is not None else (m.spawn.seed if m.spawn else 0)
-    result = simulate(m, seed=seed, progress=not args.quiet)
+    try:
+        starts = load_initial(args.starts_from, m) if args.starts_from else None
+    except ReportError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    result = simulate(m, seed=seed, progress=not args.quiet, starts_from=starts)
     rep = result.report
+    if starts is not None:
+        rep["starts_from"] = str(args.starts_from)
     if args.report:
         from .plot import history_path, save_history
         write_report(rep, args.report)
@@ -60,6 +67,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     worst = max(v["max"] for v in rep["range_error_m"].values())
     settle = rep["settle_time_s"]
     print(f"{m.name}: {rep['duration_s']:g} s simulated, seed {seed}")
+    if starts is not None:
+        print(f"  started from {args.starts_from}'s initial state (target motion "
+              f"{starts.target_motion_t_s or 0.0:g} s in)")
     print(f"  range error over the last {m.window_s:g} s: max {worst:.2f} m")
     for link in rep["links"]:
         if link["check"] == "none":
@@ -102,27 +112,45 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0 if ok == len(rows) or not args.strict else 1
 
 
+def _parse_connect(items: list[str], vehicle_ids: tuple[int, ...]) -> dict[int, str]:
+    """``--connect SYSID=CONN ...`` as {sysid: connection}; ValueError names the bad entry."""
+    out: dict[int, str] = {}
+    for item in items:
+        sysid, sep, conn = item.partition("=")
+        if not sep or not sysid.strip().isdigit() or not conn:
+            raise ValueError(f"--connect {item!r}: expected SYSID=CONNECTION, e.g. 1=tcp:127.0.0.1:5762")
+        if int(sysid) not in vehicle_ids:
+            raise ValueError(f"--connect {item!r}: {sysid} is not a vehicle of the mission "
+                             f"(vehicles: {', '.join(map(str, vehicle_ids))})")
+        out[int(sysid)] = conn
+    return out
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from .mav import load_key
-    from .report import formation_problems
+    from .mav.links import LinkError
     from .runtime.controller import Controller, PreflightError, RunOptions
     from .runtime.sitl import start_shim
+    from .verdict import ExitCode
 
     m = _load(args.mission)
     if not args.sitl and not args.connect and not m.links:
         print("error: give --sitl, or --connect SYSID=CONNECTION for every vehicle and --target CONNECTION "
               "(or a links: section in the mission)", file=sys.stderr)
-        return 2
-    key = load_key(args.key) if args.key else None
+        return ExitCode.BAD_INPUT
+    if args.speedup <= 0:
+        print(f"error: --speedup {args.speedup:g}: expected a number > 0", file=sys.stderr)
+        return ExitCode.BAD_INPUT
     shim = None
     try:
+        key = load_key(args.key) if args.key else None
         if args.link_loss and not args.sitl:
             print("error: --link-loss rehearses a radio loss on the SITL shim: it needs --sitl", file=sys.stderr)
-            return 2
+            return ExitCode.BAD_INPUT
         if args.sitl and args.companion is not None:
             print("error: --companion flies one vehicle among others: start the shim with "
                   "`mavformation sitl` and give --connect for every vehicle", file=sys.stderr)
-            return 2
+            return ExitCode.BAD_INPUT
         if args.sitl:
             shim_args = ["--speedup", str(args.speedup)] + (["--key", args.key] if args.key else [])
             shim_args += [f"--link-loss={spec}" for spec in args.link_loss]
@@ -130,53 +158,68 @@ def cmd_run(args: argparse.Namespace) -> int:
             vehicle_links, target_link = shim.vehicles, shim.target[1]
         else:
             vehicle_links = {k: v for k, v in m.links.items() if k != m.target.sysid}
-            for item in args.connect:
-                sysid, _, conn = item.partition("=")
-                vehicle_links[int(sysid)] = conn
+            vehicle_links.update(_parse_connect(args.connect, m.vehicle_ids))
             missing = set(m.vehicle_ids) - set(vehicle_links)
             if missing or not (args.target or m.links.get(m.target.sysid)):
                 print(f"error: no --connect for vehicle(s) {sorted(missing)}" if missing else
                       "error: --target CONNECTION is needed", file=sys.stderr)
-                return 2
+                return ExitCode.BAD_INPUT
             target_link = args.target or m.links.get(m.target.sysid)
         log = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
         view = "quiet" if args.quiet else ("json" if args.json_lines else "table")
         ctl = Controller(m, vehicle_links, target_link,
                          RunOptions(speedup=args.speedup, key=key, tlog_path=args.tlog, companion=args.companion,
-                                    view=view, preflight_timeout_s=args.preflight_timeout), log)
+                                    view=view, preflight_timeout_s=args.preflight_timeout,
+                                    peer_policy=args.peer, require_signing=args.require_signing), log)
         try:
             rep = ctl.run()
         except PreflightError as exc:
-            print(f"error: preflight: {exc}", file=sys.stderr)
-            return 3
+            print(f"error: preflight: {exc} (nothing was commanded)", file=sys.stderr)
+            return ExitCode.PREFLIGHT
         except (RuntimeError, OSError) as exc:
             print(f"error: run aborted: {exc}", file=sys.stderr)
             rep = ctl.partial_report
-            if rep is not None:
-                rep["disengage"] = {str(k): v for k, v in getattr(ctl, "disengage_outcome", {}).items()}
-                _write_run_outputs(args, ctl, rep)
-                if args.report:
-                    print(f"  the report of what was flown: {args.report}", file=sys.stderr)
-            return 4
-        rep["disengage"] = {str(k): v for k, v in getattr(ctl, "disengage_outcome", {}).items()}
+            if rep is None:
+                return ExitCode.ABORTED
+    except (LinkError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return ExitCode.BAD_INPUT
     finally:
         if shim is not None:
             shim.stop()
+    return _finish_run(args, m, ctl, rep)
+
+
+def _finish_run(args: argparse.Namespace, m: Mission, ctl, rep: dict) -> int:
+    """The verdict into the report, the outputs written, a summary printed; the exit code."""
+    from .verdict import exit_code, not_handed_back, verdict_problems
+
+    rep["disengage"] = {str(k): v for k, v in ctl.disengage_outcome.items()}
+    problems = verdict_problems(rep, m)
+    rep["formation_reached"] = not problems
+    rep["verdict_problems"] = problems
+    code = exit_code(rep)
+    rep["exit_code"] = int(code)
     _write_run_outputs(args, ctl, rep)
-    problems = formation_problems(rep, m)
-    worst = max((v["max"] for v in rep["range_error_m"].values() if v["max"] is not None), default=float("nan"))
+    unsafe = not_handed_back(rep)
     if args.json_lines:
         print(json.dumps({"result": "formation reached" if not problems else "formation not reached",
-                          "problems": problems, "lost": rep.get("lost", {}), "report": args.report}))
-        return 0 if not rep.get("interrupted") else 130
+                          "problems": problems, "lost": rep.get("lost", {}), "not_handed_back": unsafe,
+                          "exit_code": int(code), "report": args.report}))
+        return code
+    worst = max((v["max"] for v in rep["range_error_m"].values() if v["max"] is not None), default=float("nan"))
     who = f" (companion of vehicle {args.companion})" if args.companion is not None else ""
     print(f"{m.name} over MAVLink{who}: {rep['duration_s']:g} s; range error max {worst:.2f} m; "
           f"missed ticks {rep['missed_ticks']}; tick p99 {rep['tick_latency_ms']['p99']:.2f} ms")
     print("  formation reached" if not problems else "  formation NOT reached: " + "; ".join(problems))
     if rep.get("lost"):
-        print("  lost during the run (the rest flew on): " + ", ".join(
+        print("  lost during the run: " + ", ".join(
             f"vehicle {vid} at {t:g} s, then {rep['disengage'].get(vid, '?')}" for vid, t in rep["lost"].items()))
-    return 0 if not rep.get("interrupted") else 130
+    if unsafe:
+        print("  NOT confirmed in a safe mode: " + ", ".join(f"vehicle {vid} ({o})" for vid, o in unsafe.items()))
+    if args.report:
+        print(f"  report: {args.report}")
+    return code
 
 
 def _write_run_outputs(args: argparse.Namespace, ctl, rep: dict) -> None:
@@ -237,6 +280,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, help="noise seed (default: the spawn seed, else 0)")
     s.add_argument("--spawn-seed", type=int, help="random starts from this seed for every vehicle")
     s.add_argument("--variant", choices=("paper", "phase"), help="override chain_angle layers' variant")
+    s.add_argument("--starts-from", metavar="R.json",
+                   help="start from the initial state a run's (or simulate's) report recorded")
     s.add_argument("--json", action="store_true", help="print the report JSON instead of a summary")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_simulate)
@@ -258,6 +303,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="per-vehicle pymavlink connection strings (udpout:, udpin:, tcp:, serial)")
     r.add_argument("--target", help="connection on which the target's GLOBAL_POSITION_INT arrives")
     r.add_argument("--key", help="MAVLink 2 signing key file")
+    r.add_argument("--require-signing", action="store_true",
+                   help="refuse to fly (preflight) a vehicle whose frames are not signed with --key")
+    r.add_argument("--peer", choices=("first", "latest"), default="first",
+                   help="udpin links: answer each system at the first address it was heard from "
+                        "(default), or follow its latest address")
     r.add_argument("--preflight-timeout", type=float, default=20.0, metavar="S",
                    help="wall seconds to wait for every vehicle and the target to be heard (default 20)")
     r.add_argument("--companion", type=int, metavar="ID",

@@ -111,6 +111,7 @@ class Target:
     segments: tuple[Segment, ...]
     measurement: Measurement
     accel_noise_mps2: float  # estimator's process noise: how hard the target may manoeuvre
+    lost_after_s: float = 10.0  # `run`: how long the estimate is flown on without a report; then the safe action
 
 
 @dataclass(frozen=True)
@@ -169,6 +170,9 @@ class Mission:
     engage_within_m: float  # formation engages once every range error is this small
     home: Home
     links: dict = field(default_factory=dict)  # sysid -> connection string, for `run` without --connect
+    may_lose: frozenset[int] = frozenset()  # vehicles whose loss does not fail the verdict
+    engage_min_separation_m: float = 10.0   # `run` refuses to engage vehicles closer than this (3D)
+    telemetry_hz: float = 20.0   # `run`: GLOBAL_POSITION_INT, ATTITUDE and VFR_HUD asked at this rate
 
     @property
     def vehicle_ids(self) -> tuple[int, ...]:
@@ -301,6 +305,9 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
         raise root.error("step_s", f"expected at most duration_s ({duration:g}), got {step:g}")
     window = root.number("window_s", min(10.0, duration), lo=step, hi=duration)
     orbit_rate = root.number("orbit_rate_rps", None, lo=0, lo_open=True)
+    # apart from the control rate: a radio has a budget, and ArduPlane refuses a message
+    # interval under 1.25 main-loop periods (GCS_MAVLINK::set_message_interval)
+    telemetry_hz = root.number("telemetry_hz", min(1.0 / step, 50.0), lo=0.1, hi=200.0)
 
     spawn_node = root.child("spawn", None)
     spawn = None
@@ -328,6 +335,8 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
     # Engage on orbit: the pursuit order is read from the vehicles' places then, and
     # vehicles still converging from afar overtake each other (CONVENTIONS.md trap 3).
     engage_within = formation.number("engage_within_m", 2.0, lo=0, lo_open=True)
+    engage_separation = formation.number("engage_min_separation_m", 10.0, lo=0)
+    may_lose = _id_list(formation, "may_lose", ids)
     layers = _layers(formation, ids)
     avoidance = _avoidance(root.child("avoidance", {"enabled": False}))
     tol = root.child("tolerances", {})
@@ -348,8 +357,8 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
             if key != "target" and (isinstance(key, bool) or not isinstance(key, int) or key not in {v.id for v in vehicles}):
                 raise links_node.error(str(key), "expected a vehicle id or 'target' as the key")
             conn = links_node.string(name)
-            if not conn.startswith(("udpout:", "udpin:", "tcp:", "/dev/", "COM")):
-                raise links_node.error(str(key), f"expected a connection string (udpout:, udpin:, tcp:, or a serial "
+            if not conn.startswith(("udpout:", "udpin:", "udp:", "tcp:", "/dev/", "COM")):
+                raise links_node.error(str(key), f"expected a connection string (udpout:, udpin:, udp:, tcp:, or a serial "
                                        f"device), got {conn!r}")
             links[sysid] = conn
         links_node.done()
@@ -357,7 +366,16 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
         raise MissionError(source, "target.sysid", f"{target.sysid} is also a vehicle id; MAVLink systems need their own ids")
     root.done()
     return Mission(name, source, duration, step, window, vehicles, spawn, target, gains,
-                   layers, avoidance, tolerances, engage_within, home, links)
+                   layers, avoidance, tolerances, engage_within, home, links, may_lose, engage_separation,
+                   telemetry_hz)
+
+
+def _id_list(node: _Node, key: str, ids: dict[int, Vehicle]) -> frozenset[int]:
+    """An optional list of vehicle ids."""
+    raw = node.raw(key, [])
+    if not isinstance(raw, list) or any(isinstance(i, bool) or not isinstance(i, int) or i not in ids for i in raw):
+        raise node.error(key, f"expected a list of vehicle ids (of {sorted(ids)}), got {raw!r}")
+    return frozenset(raw)
 
 
 def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool) -> tuple[Vehicle, ...]:
@@ -433,8 +451,9 @@ def _target(node: _Node, duration: float) -> Target:
     meas.done()
     accel = node.number("accel_noise_mps2", 0.5, lo=0, lo_open=True)
     sysid = node.integer("sysid", 200, lo=1, hi=254)
+    lost_after = node.number("lost_after_s", 10.0, lo=0, lo_open=True)
     node.done()
-    return Target(sysid, x0, y0, tuple(segments), measurement, accel)
+    return Target(sysid, x0, y0, tuple(segments), measurement, accel, lost_after)
 
 
 def _layers(node: _Node, vehicles: dict[int, Vehicle]) -> tuple[Layer, ...]:

@@ -40,6 +40,11 @@ class Flavour:
     params: dict[str, tuple[str, float]]  # meaning -> (parameter name, scale to SI)
     optional: frozenset[str]          # meanings a vehicle may lack (a default is taken)
     streams_before_control: bool      # setpoints must flow before the mode is entered (PX4)
+    # SET_ATTITUDE_TARGET.type_mask for roll, pitch and thrust from us, and nothing else:
+    # ArduPlane takes an axis from the quaternion unless ATTITUDE_IGNORE *and* that axis's
+    # rate bit are set (GCS_MAVLINK_Plane::handle_set_attitude_target), and sends the yaw
+    # straight to the rudder; PX4 drops the whole quaternion on ATTITUDE_IGNORE.
+    attitude_type_mask: int = 0
 
     def custom_mode(self, name: str) -> int:
         if name == "CONTROL":
@@ -71,7 +76,8 @@ ARDUPILOT = Flavour(
      "airspeed_max_mps": ("AIRSPEED_MAX", 1.0), "trim_throttle": ("TRIM_THROTTLE", 0.01),
      "pitch_max_deg": ("PTCH_LIM_MAX_DEG", 1.0), "pitch_min_deg": ("PTCH_LIM_MIN_DEG", 1.0),
      "roll_time_constant_s": ("RLL2SRV_TCONST", 1.0)},
-    frozenset({"roll_time_constant_s"}), False)
+    frozenset({"roll_time_constant_s"}), False,
+    mav.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE | mav.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
 
 PX4 = Flavour(
     "px4", "OFFBOARD",
@@ -83,7 +89,9 @@ PX4 = Flavour(
      "airspeed_max_mps": ("FW_AIRSPD_MAX", 1.0), "trim_throttle": ("FW_THR_TRIM", 1.0),
      "pitch_max_deg": ("FW_P_LIM_MAX", 1.0), "pitch_min_deg": ("FW_P_LIM_MIN", 1.0),
      "roll_time_constant_s": ("FW_R_TC", 1.0)},
-    frozenset({"roll_time_constant_s"}), True)
+    frozenset({"roll_time_constant_s"}), True,
+    mav.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE | mav.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+    | mav.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
 
 
 def flavour_of(autopilot: int) -> Flavour | None:

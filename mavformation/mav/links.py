@@ -1,27 +1,47 @@
 """Connections to MAVLink systems, and routing of what they send by source ids.
 
-A link is one transport: ``udpout:HOST:PORT`` (we send first, as to ArduPilot SITL
-or the shim), ``udpin:HOST:PORT`` (we listen; several peers may share the port),
-``tcp:HOST:PORT`` (ArduPilot SITL instance i is tcp:127.0.0.1:5760+10i) or a serial
-device (``/dev/ttyUSB0[,baud]``). UDP keeps one parser per remote address, so two
-vehicles on one port never corrupt each other's frames; every message is routed
-by its source system id. The :class:`Router` reads every link in one I/O thread.
+A link is one transport, named by a pymavlink connection string:
+- ``udpout:HOST:PORT`` (``udp:`` is pymavlink's ``udpin``): we send first, as to
+  ArduPilot's SITL or the shim, and talk to that endpoint only;
+- ``udpin:HOST:PORT``: we listen; each system expected on the link is answered at
+  the first address it was heard from (``--peer latest`` follows it instead);
+- ``tcp:HOST:PORT`` (ArduPilot SITL instance i is tcp:127.0.0.1:5760+10i) or a
+  serial device (``/dev/ttyUSB0[,baud]``, ``COM3``): one peer by nature.
+
+Nobody else is ever answered: a datagram from an address that is not a peer is
+counted and dropped unread, so a flood from a thousand ports costs a counter, not
+a reply. Every link parses with :class:`Signing`'s parsers, which share one replay
+state per system across links and addresses. The :class:`Router` reads every link
+in one I/O thread, a bounded number of datagrams per link per wake, and delivers
+a system's messages only from the link that system was assigned to.
 """
 from __future__ import annotations
 
+import hashlib
 import selectors
 import socket
 import threading
 import time
-from collections import defaultdict
-from typing import Callable
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterator, Literal, Protocol
 
 from . import mav
 
 GCS_SYSID, GCS_COMPID = 255, 190
+READ_LIMIT = 64          # datagrams (or stream reads) per link per wake: a flood cannot starve the rest
+SIGNING_EPOCH_S = 1420070400  # MAVLink signing time counts 10 us units from 2015-01-01
+
+PeerPolicy = Literal["first", "latest"]
+MavMessage = Any   # pymavlink's generated message classes carry no useful static type
+Encoder = Any
 
 
-def datagrams(sock: socket.socket, limit: int):
+class LinkError(ValueError):
+    """A connection string that cannot be opened; the message names it."""
+
+
+def datagrams(sock: socket.socket, limit: int) -> Iterator[tuple[bytes, Any]]:
     """What a non-blocking UDP socket holds now, at most ``limit`` datagrams, as (data, addr)."""
     for _ in range(limit):
         try:
@@ -37,130 +57,308 @@ def is_signed(frame: bytes) -> bool:
     return len(frame) > 2 and frame[0] == mav.PROTOCOL_MARKER_V2 and bool(frame[2] & mav.MAVLINK_IFLAG_SIGNED)
 
 
-class UdpLink:
-    """``udpout:`` or ``udpin:`` over one socket, a parser per peer address."""
+def frame_sysid(frame: bytes) -> int | None:
+    """The source system id in a raw MAVLink 2 (byte 5) or 1 (byte 3) frame's header."""
+    if len(frame) > 5 and frame[0] == mav.PROTOCOL_MARKER_V2:
+        return frame[5]
+    if len(frame) > 3 and frame[0] == mav.PROTOCOL_MARKER_V1:
+        return frame[3]
+    return None
 
-    def __init__(self, spec: str, key: bytes | None = None, sysid: int = GCS_SYSID):
-        kind, host, port = spec.split(":")
-        self.spec = spec
+
+def signing_time_now() -> int:
+    return int((time.time() - SIGNING_EPOCH_S) * 1e5)
+
+
+class _GuardedMAVLink(mav.MAVLink):  # type: ignore[misc]
+    """pymavlink's parser with the signature checked before the replay timestamp is believed.
+
+    pymavlink records a frame's timestamp before it compares the signature, so one
+    forged frame with a timestamp far ahead would make every genuine frame after it
+    look like a replay. Here the hash comes first, and the timestamps live in one
+    dict shared by every parser of the controller: a frame captured on one address
+    and replayed from another is as old there as here.
+    """
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
+        key = self.signing.secret_key
+        digest = hashlib.sha256(key + bytes(msgbuf[:-6])).digest()[:6]
+        if digest != bytes(msgbuf[-6:]):
+            return False
+        tlow, thigh = self.mav_sign_unpacker.unpack(msgbuf[-12:-6])
+        timestamp = tlow + (thigh << 32)
+        stream = (msgbuf[-13], srcSystem, srcComponent)
+        seen = self.signing.stream_timestamps
+        if stream in seen:
+            if timestamp <= seen[stream]:
+                return False   # replayed, or reordered on the way: not new
+        elif timestamp + 6_000_000 < signing_time_now():
+            return False       # a new stream more than a minute old: a recording
+        seen[stream] = timestamp
+        self.signing.timestamp = max(self.signing.timestamp, timestamp)
+        return True
+
+
+@dataclass
+class Signing:
+    """The key (or none) and the replay state that every parser and encoder shares."""
+    key: bytes | None = None
+    stream_timestamps: dict = field(default_factory=dict)
+
+    def parser(self) -> mav.MAVLink:
+        m = _GuardedMAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
+        m.robust_parsing = True   # garbage becomes BAD_DATA, never an exception
+        if self.key:
+            m.signing.secret_key = self.key
+            m.signing.stream_timestamps = self.stream_timestamps
+            m.signing.timestamp = signing_time_now()
+        return m
+
+    def encoder(self, sysid: int = GCS_SYSID) -> mav.MAVLink:
+        m = mav.MAVLink(None, srcSystem=sysid, srcComponent=GCS_COMPID)
+        if self.key:
+            m.signing.secret_key = self.key
+            m.signing.sign_outgoing = True
+            m.signing.timestamp = signing_time_now()
+        return m
+
+
+@dataclass
+class LinkCounts:
+    """What a link refused, by reason; ``by_sysid`` counts refused frames per claimed source."""
+    foreign_datagrams: int = 0   # from an address that is not a peer: dropped unread
+    bad_frames: int = 0          # garbage, truncated, CRC
+    unsigned: int = 0            # refused: signing is on
+    bad_signature: int = 0       # refused: wrong key, replayed or reordered
+    unsigned_by_sysid: Counter = field(default_factory=Counter)
+    bytes_in: int = 0
+    bytes_out: int = 0
+
+
+class Link(Protocol):
+    spec: str
+    encoder: Encoder
+    counts: LinkCounts
+
+    def fileno(self) -> int: ...
+    def read(self) -> list[MavMessage]: ...
+    def send(self, msg: MavMessage, sysid: int | None = None) -> bytes: ...
+    def close(self) -> None: ...
+
+
+class _Parsing:
+    """Decoding shared by every transport: BAD_DATA counted by reason, good messages out."""
+
+    counts: LinkCounts
+
+    def _decode(self, parser: mav.MAVLink, data: bytes) -> list[MavMessage]:
+        out = []
+        self.counts.bytes_in += len(data)
+        for msg in parser.parse_buffer(data) or []:
+            if msg.get_type() != "BAD_DATA":
+                out.append(msg)
+                continue
+            frame = bytes(getattr(msg, "data", b""))
+            if "signature" in str(getattr(msg, "reason", "")).lower():
+                if is_signed(frame):
+                    self.counts.bad_signature += 1
+                else:
+                    self.counts.unsigned += 1
+                    self.counts.unsigned_by_sysid[frame_sysid(frame)] += 1
+            else:
+                self.counts.bad_frames += 1
+        return out
+
+
+def _split_host_port(spec: str) -> tuple[str, str, int]:
+    kind, _, rest = spec.partition(":")
+    host, sep, port = rest.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise LinkError(f"{spec}: expected {kind}:HOST:PORT with a port from 0 to 65535")
+    return kind, host, int(port)
+
+
+class UdpLink(_Parsing):
+    """``udpout:``/``udpin:``: one socket; peers by the policy described in the module doc."""
+
+    def __init__(self, spec: str, signing: Signing, expected: set[int] | None = None,
+                 policy: PeerPolicy = "first"):
+        kind, host, port = _split_host_port(spec)
+        self.spec, self.signing, self.policy = spec, signing, policy
+        self.expected = expected   # the systems this link carries; None: any
+        self.counts = LinkCounts()
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-        self.peers: set[tuple] = set()
-        if kind == "udpin":
-            self.sock.bind((host, int(port)))
-        else:
-            self.sock.bind(("0.0.0.0" if host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
-            self.peers.add((socket.gethostbyname(host), int(port)))
+        self.fixed_peer: tuple[str, int] | None = None
+        try:
+            if kind in ("udpin", "udp"):
+                self.sock.bind((host, port))
+            else:
+                self.fixed_peer = (socket.gethostbyname(host), port)
+                self.sock.bind(("127.0.0.1" if self.fixed_peer[0].startswith("127.") else "0.0.0.0", 0))
+        except OSError as exc:
+            self.sock.close()
+            raise LinkError(f"{spec}: {exc.strerror or exc}") from None
         self.sock.setblocking(False)
-        self.key = key
-        self.encoder = _mavlink(sysid, key, sign=True)
-        self._parsers: dict[tuple, object] = {}
-        self.bad_frames = 0
+        self.encoder = signing.encoder()
+        self.peer_of: dict[int, tuple[str, int]] = {}     # udpin: sysid -> the address it is answered at
+        self._parsers: dict[tuple[str, int], mav.MAVLink] = {}
+        self._lock = threading.Lock()   # the control loop and the hold stream both send
 
     def fileno(self) -> int:
         return self.sock.fileno()
 
-    def read(self) -> list:
-        out = []
-        for data, addr in datagrams(self.sock, 500):
-            self.peers.add(addr)
-            parser = self._parsers.get(addr)
-            if parser is None:
-                parser = self._parsers[addr] = _mavlink(GCS_SYSID, self.key, sign=False)
-            for msg in parser.parse_buffer(data) or []:
-                if msg.get_type() == "BAD_DATA":
-                    self.bad_frames += 1
-                else:
-                    out.append(msg)
+    def _is_peer(self, addr: tuple[str, int]) -> bool:
+        return addr == self.fixed_peer if self.fixed_peer else addr in self._parsers
+
+    def read(self) -> list[MavMessage]:
+        out: list[MavMessage] = []
+        for data, addr in datagrams(self.sock, READ_LIMIT):
+            if self._is_peer(addr):
+                parser = self._parsers.get(addr) or self._parsers.setdefault(addr, self.signing.parser())
+                out.extend(self._decode(parser, data))
+            elif self.fixed_peer:
+                self.counts.foreign_datagrams += 1
+            else:
+                out.extend(self._probe(data, addr))
         return out
 
-    def send(self, msg) -> bytes:
-        buf = msg.pack(self.encoder)
-        for addr in list(self.peers):
-            try:
-                self.sock.sendto(buf, addr)
-            except OSError:
-                pass
+    def _probe(self, data: bytes, addr: tuple[str, int]) -> list[MavMessage]:
+        """udpin: a datagram from a new address. It becomes a system's peer only if it holds
+        a valid (and, with a key, correctly signed) frame from a system this link expects."""
+        msgs = self._decode(self.signing.parser(), data)   # a throw-away parser: no state kept
+        claimed = [m for m in msgs if self.expected is None or m.get_srcSystem() in self.expected]
+        taken = []
+        for m in claimed:
+            sysid = m.get_srcSystem()
+            if sysid not in self.peer_of or self.policy == "latest":
+                self._adopt(sysid, addr)
+            if self.peer_of.get(sysid) == addr:
+                taken.append(m)
+        if not taken:
+            self.counts.foreign_datagrams += 1
+        return taken
+
+    def _adopt(self, sysid: int, addr: tuple[str, int]) -> None:
+        old = self.peer_of.get(sysid)
+        self.peer_of[sysid] = addr
+        self._parsers.setdefault(addr, self.signing.parser())
+        if old is not None and old != addr and old not in self.peer_of.values():
+            self._parsers.pop(old, None)   # "latest": the old address is no longer anyone's peer
+
+    def _addresses(self, sysid: int | None) -> list[tuple[str, int]]:
+        if self.fixed_peer:
+            return [self.fixed_peer]
+        if sysid is not None:
+            addr = self.peer_of.get(sysid)
+            return [addr] if addr else []
+        return sorted(set(self.peer_of.values()))
+
+    def send(self, msg: MavMessage, sysid: int | None = None) -> bytes:
+        """Pack once; send to ``sysid``'s peer (or, for a broadcast such as HEARTBEAT, to
+        each peer address once)."""
+        with self._lock:   # signing timestamps must rise strictly: one pack at a time
+            buf = msg.pack(self.encoder)
+            for addr in self._addresses(sysid):
+                try:
+                    self.sock.sendto(buf, addr)
+                    self.counts.bytes_out += len(buf)
+                except OSError:
+                    pass  # a peer that went away; the vehicle's heartbeat timeout says so
         return buf
 
     def close(self) -> None:
         self.sock.close()
 
 
-class StreamLink:
-    """``tcp:`` and serial devices through pymavlink's mavutil (one peer per stream)."""
+class StreamLink(_Parsing):
+    """``tcp:`` and serial devices: pymavlink's mavutil moves the bytes, our parser reads them."""
 
-    def __init__(self, spec: str, key: bytes | None = None, sysid: int = GCS_SYSID):
+    def __init__(self, spec: str, signing: Signing):
         from pymavlink import mavutil
-        self.spec = spec
+        self.spec, self.signing = spec, signing
+        self.counts = LinkCounts()
         device, _, baud = spec.partition(",")
-        self.conn = mavutil.mavlink_connection(device, baud=int(baud or 57600), source_system=sysid,
-                                               source_component=GCS_COMPID, dialect="ardupilotmega",
-                                               autoreconnect=True)
-        if key:
-            self.conn.setup_signing(key, sign_outgoing=True)
-        self.encoder = self.conn.mav
+        if spec.startswith("tcp:"):
+            _split_host_port(device)
+        if baud and not baud.isdigit():
+            raise LinkError(f"{spec}: the baud rate after ',' must be a whole number")
+        try:
+            self.conn = mavutil.mavlink_connection(device, baud=int(baud or 57600), source_system=GCS_SYSID,
+                                                   source_component=GCS_COMPID, autoreconnect=True, retries=1)
+        except (OSError, ValueError) as exc:
+            raise LinkError(f"{spec}: {getattr(exc, 'strerror', None) or exc}") from None
+        self.encoder = signing.encoder()
+        self.parser = signing.parser()
         self._lock = threading.Lock()
 
     def fileno(self) -> int:
-        return self.conn.fd
+        return int(self.conn.fd)
 
-    def read(self) -> list:
-        out = []
-        for _ in range(500):
-            msg = self.conn.recv_msg()
-            if msg is None:
+    def read(self) -> list[MavMessage]:
+        out: list[MavMessage] = []
+        for _ in range(READ_LIMIT):
+            try:
+                data = self.conn.recv(4096)
+            except OSError:
                 break
-            if msg.get_type() != "BAD_DATA":
-                out.append(msg)
+            if not data:
+                break
+            out.extend(self._decode(self.parser, bytes(data)))
         return out
 
-    def send(self, msg) -> bytes:
+    def send(self, msg: MavMessage, sysid: int | None = None) -> bytes:
         with self._lock:
             buf = msg.pack(self.encoder)
             self.conn.write(buf)
+            self.counts.bytes_out += len(buf)
         return buf
 
     def close(self) -> None:
         self.conn.close()
 
 
-def open_link(spec: str, key: bytes | None = None):
-    """A link from a pymavlink-style connection string."""
-    if spec.startswith(("udpout:", "udpin:")):
-        return UdpLink(spec, key)
-    return StreamLink(spec, key)
+UDP_KINDS = ("udpout:", "udpin:", "udp:")
 
 
-def _mavlink(sysid: int, key: bytes | None, sign: bool):
-    m = mav.MAVLink(None, srcSystem=sysid, srcComponent=GCS_COMPID)
-    m.robust_parsing = True
-    if key:
-        m.signing.secret_key = key
-        if sign:
-            m.signing.sign_outgoing = True
-            m.signing.timestamp = int((time.time() - 1420070400) * 1e5)
-    return m
+def open_link(spec: str, signing: Signing, expected: set[int] | None = None,
+              policy: PeerPolicy = "first") -> Link:
+    """A link from a pymavlink-style connection string; :class:`LinkError` names a bad one."""
+    if spec.startswith(UDP_KINDS):
+        return UdpLink(spec, signing, expected, policy)
+    if spec.startswith(("tcp:", "/dev/", "COM")):
+        return StreamLink(spec, signing)
+    raise LinkError(f"{spec}: expected udpout:HOST:PORT, udpin:HOST:PORT, udp:HOST:PORT, tcp:HOST:PORT "
+                    "or a serial device (/dev/..., COMn)[,BAUD]")
+
+
+@dataclass
+class RouteCounts:
+    """Messages the router refused: from a system on a link not its own, or from nobody expected."""
+    misrouted: Counter = field(default_factory=Counter)     # sysid -> count
+    unexpected: Counter = field(default_factory=Counter)    # sysid -> count
 
 
 class Router:
     """Reads every link in one thread; hands each message to the handler of its sysid.
 
-    Also sends the ground station's HEARTBEAT on every link at 1 Hz, and remembers
-    which link each system was last heard on, so that replies go back there.
+    ``assign`` names, for every system the controller knows (vehicles and target),
+    the one link it is flown on. A message is delivered only if it came from its
+    system's link; replies go back on that link only. Also sends the ground
+    station's HEARTBEAT on every link at 1 Hz.
     """
 
-    def __init__(self, links: list, handler: Callable[[object, object], None], tlog=None):
-        self.links = links
-        self.handler = handler
-        self.tlog = tlog
-        self.link_of: dict[int, object] = {}
-        self.heard: dict[int, int] = defaultdict(int)
+    def __init__(self, links: dict[str, Link], assign: dict[int, str],
+                 handler: Callable[[MavMessage, float], None], tlog: Any = None):
+        self.links, self.assign = links, assign
+        self.handler, self.tlog = handler, tlog
+        self.counts = RouteCounts()
+        self.heard_on: dict[str, Counter] = {spec: Counter() for spec in links}  # spec -> sysids heard
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="mavlink-io", daemon=True)
         self._sel = selectors.DefaultSelector()
-        for link in links:
-            self._sel.register(link, selectors.EVENT_READ, link)
+        for spec, link in links.items():
+            self._sel.register(link.fileno(), selectors.EVENT_READ, spec)
         self._next_heartbeat = 0.0
 
     def start(self) -> None:
@@ -171,31 +369,40 @@ class Router:
         now = time.monotonic()
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + 1.0
-            for link in self.links:
-                self._log(link.send(link.encoder.heartbeat_encode(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID,
-                                                                  0, 0, mav.MAV_STATE_ACTIVE)))
+            for link in self.links.values():
+                self._log(link.send(link.encoder.heartbeat_encode(
+                    mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)))
 
     def _loop(self) -> None:
         while not self._stop.is_set():
             for key, _ in self._sel.select(0.05):
-                link = key.data
-                for msg in link.read():
-                    self._log(msg.get_msgbuf())
-                    sysid = msg.get_srcSystem()
-                    self.link_of[sysid] = link
-                    self.heard[sysid] += 1
-                    self.handler(link, msg)
+                self._read(key.data)
             self._heartbeat()
 
-    def send(self, sysid: int, build: Callable[[object], object]) -> bool:
-        """Send ``build(encoder)`` on the link ``sysid`` was heard on; False if never heard."""
-        link = self.link_of.get(sysid)
-        if link is None:
+    def _read(self, spec: str) -> None:
+        received = time.monotonic()
+        for msg in self.links[spec].read():
+            sysid = msg.get_srcSystem()
+            self.heard_on[spec][sysid] += 1
+            own = self.assign.get(sysid)
+            if own is None:
+                self.counts.unexpected[sysid] += 1
+            elif own != spec:
+                self.counts.misrouted[sysid] += 1
+            else:
+                self._log(msg.get_msgbuf())
+                self.handler(msg, received)
+
+    def send(self, sysid: int, build: Callable[[Encoder], MavMessage]) -> bool:
+        """Send ``build(encoder)`` to ``sysid`` on its own link; False if it has none."""
+        spec = self.assign.get(sysid)
+        if spec is None:
             return False
-        self._log(link.send(build(link.encoder)))
+        link = self.links[spec]
+        self._log(link.send(build(link.encoder), sysid))
         return True
 
-    def _log(self, packet) -> None:
+    def _log(self, packet: bytes) -> None:
         if self.tlog is not None:
             self.tlog.write(packet)
 
@@ -204,7 +411,7 @@ class Router:
         if self._thread.is_alive():
             self._thread.join(2.0)
         self._sel.close()
-        for link in self.links:
+        for link in self.links.values():
             link.close()
         if self.tlog is not None:
             self.tlog.close()

@@ -1,8 +1,12 @@
 """One vehicle as a ground station knows it: telemetry with ages, params, commands.
 
 Written by the router's I/O thread, read by the control loop: every field is
-replaced whole under a lock, and readers take copies. Commands wait for their
-COMMAND_ACK and are retried; parameters are read with PARAM_REQUEST_READ.
+replaced whole under a lock, and readers take copies. Every timestamp a vehicle
+sends is mapped onto the controller's clock through that vehicle's own
+:class:`~mavformation.mav.clock.SystemClock`; a report that cannot be true, or is
+older than the newest of its kind, is refused there and never replaces a newer one.
+Commands wait for their COMMAND_ACK and are retried; "no answer" (None) is kept
+apart from a refusal (a MAV_RESULT).
 """
 from __future__ import annotations
 
@@ -11,23 +15,27 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass
+from typing import Callable
 
 from . import mav
 from .autopilots import ARDUPILOT, LIMITS, Flavour, flavour_of
-from .links import Router
+from .clock import SystemClock
+from .links import MavMessage, Router
+
+MOTION_T_NAME = "MOTION_T"   # the shim's rover: seconds into the mission's target motion
+AUTOPILOT_COMPID = 1   # MAV_COMP_ID_AUTOPILOT1: a camera or gimbal of the same system says nothing of its mode
 
 
 @dataclass(frozen=True)
 class Position:
-    """GLOBAL_POSITION_INT, decoded: degrees, metres, m/s (north, east), time of boot."""
+    """GLOBAL_POSITION_INT, decoded: degrees, metres, m/s (north, east); ``t_s`` on the controller's clock."""
     lat_deg: float
     lon_deg: float
     rel_alt_m: float
     vn_mps: float
     ve_mps: float
     heading_deg: float | None
-    boot_s: float        # the vehicle's clock (simulated time on the shim)
-    wall_s: float        # when we received it (time.monotonic)
+    t_s: float
 
 
 @dataclass(frozen=True)
@@ -35,13 +43,28 @@ class Attitude:
     roll_rad: float
     pitch_rad: float
     yaw_rad: float
-    yawspeed_rps: float
-    boot_s: float
+    heading_rate_rps: float   # Euler yaw rate, from the body rates ATTITUDE carries
+    t_s: float
+
+
+def heading_rate_rps(roll_rad: float, pitch_rad: float, q_rps: float, r_rps: float) -> float:
+    """psi_dot = (q sin(phi) + r cos(phi)) / cos(theta): ATTITUDE's rates are body rates.
+
+    In a banked turn the body yaw rate r is only psi_dot cos(phi): ArduPlane read
+    0.18 rad/s in a 31 deg bank turning at 0.2.
+    """
+    return (q_rps * math.sin(roll_rad) + r_rps * math.cos(roll_rad)) / max(math.cos(pitch_rad), 1e-3)
+
+
+def decode_position(msg: MavMessage, t_s: float) -> Position:
+    return Position(msg.lat / 1e7, msg.lon / 1e7, msg.relative_alt / 1000.0, msg.vx / 100.0, msg.vy / 100.0,
+                    None if msg.hdg == 65535 else msg.hdg / 100.0, t_s)
 
 
 class Vehicle:
     def __init__(self, sysid: int, router: Router):
         self.sysid, self.router = sysid, router
+        self.clock = SystemClock()
         self._lock = threading.Condition()
         self.heartbeat_wall_s: float | None = None
         self.autopilot: int | None = None   # HEARTBEAT.autopilot: which flavour of modes and params
@@ -56,21 +79,30 @@ class Vehicle:
         self.statustext: deque[str] = deque(maxlen=50)
 
     # ----- from the I/O thread ---------------------------------------------
-    def on_message(self, msg) -> None:
+    def on_message(self, msg: MavMessage, received_s: float, wall_s: float) -> None:
+        """``received_s``: arrival on the controller's clock; ``wall_s``: the same on time.monotonic."""
+        if msg.get_srcComponent() != AUTOPILOT_COMPID:
+            return
         kind = msg.get_type()
-        now = time.monotonic()
         with self._lock:
             if kind == "HEARTBEAT":
                 if msg.type == mav.MAV_TYPE_GCS:
                     return
-                self.heartbeat_wall_s = now
+                self.heartbeat_wall_s = wall_s
                 self.autopilot = msg.autopilot
                 self.mode = msg.custom_mode
                 self.armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
             elif kind == "GLOBAL_POSITION_INT":
-                self.position = decode_position(msg, now)
+                t = self.clock.accept(kind, msg.time_boot_ms / 1000.0, received_s)
+                if t is None:
+                    return
+                self.position = decode_position(msg, t)
             elif kind == "ATTITUDE":
-                self.attitude = Attitude(msg.roll, msg.pitch, msg.yaw, msg.yawspeed, msg.time_boot_ms / 1000.0)
+                t = self.clock.accept(kind, msg.time_boot_ms / 1000.0, received_s)
+                if t is None:
+                    return
+                self.attitude = Attitude(msg.roll, msg.pitch, msg.yaw,
+                                         heading_rate_rps(msg.roll, msg.pitch, msg.pitchspeed, msg.yawspeed), t)
             elif kind == "VFR_HUD":
                 self.airspeed_mps = msg.airspeed
             elif kind == "PARAM_VALUE":
@@ -102,17 +134,18 @@ class Vehicle:
         return self.heartbeat_wall_s is not None and time.monotonic() - self.heartbeat_wall_s <= seconds
 
     def command(self, command: int, *params: float, retries: int = 3, timeout_s: float = 1.0) -> int | None:
-        """COMMAND_LONG, resent until ACKed (``retries`` more times); the result, or None."""
+        """COMMAND_LONG, resent until ACKed (``retries`` more times); the result, or None: no answer."""
         p = list(params) + [0.0] * (7 - len(params))
         for attempt in range(retries + 1):
             with self._lock:
                 before = self._serial  # an ACK counted after this answers this send
-            self.router.send(self.sysid, lambda enc, n=attempt: enc.command_long_encode(self.sysid, 1, command, n, *p))
+            self.router.send(self.sysid, lambda enc, n=attempt: enc.command_long_encode(
+                self.sysid, AUTOPILOT_COMPID, command, n, *p))
             deadline = time.monotonic() + timeout_s
             with self._lock:
                 while time.monotonic() < deadline:
                     ack = self._acks.get(command)
-                    if ack is not None and ack[1] > before:
+                    if ack is not None and ack[1] > before and ack[0] != mav.MAV_RESULT_IN_PROGRESS:
                         return ack[0]
                     self._lock.wait(max(0.0, deadline - time.monotonic()))
         return None
@@ -122,14 +155,14 @@ class Vehicle:
         return self.command(mav.MAV_CMD_DO_SET_MODE, *(self.flavour or ARDUPILOT).set_mode_params(name),
                             retries=retries)
 
-    def read_limits(self) -> tuple[dict[str, float], list[str]]:
+    def read_limits(self, retries: int = 3) -> tuple[dict[str, float], list[str]]:
         """The parameters of :data:`LIMITS` in SI units, by meaning; and the names not readable."""
         flavour = self.flavour or ARDUPILOT
         values, missing = {}, []
         for meaning in LIMITS:
             name, scale = flavour.params[meaning]
             optional = meaning in flavour.optional
-            value = self.read_param(name, retries=1 if optional else 3)
+            value = self.read_param(name, retries=1 if optional else retries)
             if value is None:
                 if not optional:
                     missing.append(name)
@@ -137,12 +170,13 @@ class Vehicle:
                 values[meaning] = value * scale
         return values, missing
 
-    def set_message_rate(self, msg_id: int, hz: float) -> int | None:
-        return self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)
+    def set_message_rate(self, msg_id: int, hz: float, retries: int = 3) -> int | None:
+        return self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz, retries=retries)
 
     def read_param(self, name: str, timeout_s: float = 1.0, retries: int = 3) -> float | None:
         for _ in range(retries + 1):
-            self.router.send(self.sysid, lambda enc: enc.param_request_read_encode(self.sysid, 1, name.encode(), -1))
+            self.router.send(self.sysid, lambda enc: enc.param_request_read_encode(
+                self.sysid, AUTOPILOT_COMPID, name.encode(), -1))
             deadline = time.monotonic() + timeout_s
             with self._lock:
                 while time.monotonic() < deadline:
@@ -151,22 +185,31 @@ class Vehicle:
                     self._lock.wait(max(0.0, deadline - time.monotonic()))
         return None
 
-    def send_attitude(self, roll_rad: float, pitch_rad: float, thrust: float, boot_ms: int) -> None:
-        """SET_ATTITUDE_TARGET: roll and pitch in the quaternion (ArduPlane obeys both), thrust."""
+    def send_attitude(self, roll_rad: float, pitch_rad: float, thrust: float, time_ms: int) -> None:
+        """SET_ATTITUDE_TARGET: roll and pitch in the quaternion, and thrust; the yaw left to the
+        autopilot (on ArduPlane a yaw in the quaternion would hold the rudder for 3 s)."""
         cr, sr = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
         cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
         q = [cr * cp, sr * cp, cr * sp, -sr * sp]
-        mask = (mav.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE | mav.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
-                | mav.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
+        mask = (self.flavour or ARDUPILOT).attitude_type_mask
         self.router.send(self.sysid, lambda enc: enc.set_attitude_target_encode(
-            boot_ms, self.sysid, 1, mask, q, 0.0, 0.0, 0.0, thrust))
+            time_ms & 0xFFFFFFFF, self.sysid, AUTOPILOT_COMPID, mask, q, 0.0, 0.0, 0.0, thrust))
 
     def send_heading(self, heading_deg: float, lateral_accel_mps2: float) -> None:
-        """MAV_CMD_GUIDED_CHANGE_HEADING (course over ground), not waiting for its ACK: it is re-sent."""
+        """MAV_CMD_GUIDED_CHANGE_HEADING, p1 0: course over ground (HEADING_TYPE; 1 would be the
+        nose's heading, which wind makes differ); not waiting for its ACK: it is re-sent."""
         self.router.send(self.sysid, lambda enc: enc.command_long_encode(
-            self.sysid, 1, mav.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 1, heading_deg, lateral_accel_mps2, 0, 0, 0, 0))
+            self.sysid, AUTOPILOT_COMPID, mav.MAV_CMD_GUIDED_CHANGE_HEADING, 0, mav.HEADING_TYPE_COURSE_OVER_GROUND,
+            heading_deg,
+            lateral_accel_mps2, 0, 0, 0, 0))
 
-    def wait(self, predicate, timeout_s: float) -> bool:
+    def send_altitude(self, altitude_m: float) -> None:
+        """MAV_CMD_GUIDED_CHANGE_ALTITUDE (relative to home), as COMMAND_INT; not waited for."""
+        self.router.send(self.sysid, lambda enc: enc.command_int_encode(
+            self.sysid, AUTOPILOT_COMPID, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_CMD_GUIDED_CHANGE_ALTITUDE,
+            0, 0, 0, 0, 0, 0, 0, 0, altitude_m))
+
+    def wait(self, predicate: Callable[["Vehicle"], bool], timeout_s: float) -> bool:
         """Block until ``predicate(self)`` holds (re-checked on every message), or time out."""
         deadline = time.monotonic() + timeout_s
         with self._lock:
@@ -178,29 +221,50 @@ class Vehicle:
         return True
 
 
-def decode_position(msg, wall_s: float) -> Position:
-    return Position(msg.lat / 1e7, msg.lon / 1e7, msg.relative_alt / 1000.0, msg.vx / 100.0, msg.vy / 100.0,
-                    None if msg.hdg == 65535 else msg.hdg / 100.0, msg.time_boot_ms / 1000.0, wall_s)
-
-
 class TargetFeed:
-    """Reported target positions, queued for the control loop's estimator."""
+    """Reported target positions on the controller's clock, queued for the control loop's estimator.
+
+    Only reports newer than the newest one so far are queued: a reordered or replayed
+    report never moves the estimate back in time.
+    """
 
     def __init__(self, sysid: int):
         self.sysid = sysid
+        self.clock = SystemClock()
         self._queue: deque[Position] = deque(maxlen=1000)
         self._lock = threading.Lock()
         self.reports = 0
+        self.heard_wall_s: float | None = None
+        self.last_report_s: float | None = None   # controller time of the newest report
+        self._motion: tuple[float, float] | None = None  # (seconds into its motion, controller time)
 
-    def on_message(self, msg) -> None:
-        if msg.get_type() == "GLOBAL_POSITION_INT":
-            with self._lock:
-                self._queue.append(decode_position(msg, time.monotonic()))
-                self.reports += 1
+    def on_message(self, msg: MavMessage, received_s: float, wall_s: float) -> None:
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            self.heard_wall_s = wall_s
+        elif kind == "NAMED_VALUE_FLOAT" and msg.name == MOTION_T_NAME:
+            self._motion = (float(msg.value), received_s)
+        if kind != "GLOBAL_POSITION_INT":
+            return
+        t = self.clock.accept(kind, msg.time_boot_ms / 1000.0, received_s)
+        if t is None:
+            return
+        with self._lock:
+            self._queue.append(decode_position(msg, t))
+            self.reports += 1
+            self.last_report_s = t
+            self.heard_wall_s = wall_s
+
+    def motion_t_at(self, now_s: float) -> float | None:
+        """How far into the mission's target motion the target is now, if it says (the shim's
+        rover does, as NAMED_VALUE_FLOAT "MOTION_T"; a real target does not: None)."""
+        if self._motion is None:
+            return None
+        value, at_s = self._motion
+        return value + (now_s - at_s)
 
     def drain(self) -> list[Position]:
         with self._lock:
             out = list(self._queue)
             self._queue.clear()
         return out
-

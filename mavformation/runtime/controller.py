@@ -3,10 +3,12 @@
 Every tick takes a snapshot of what MAVLink last said (positions converted to the
 mission's local frame once, here, with their ages), runs the same ``step`` as the
 offline simulator, turns each vehicle's summed yaw rate into an attitude setpoint
-and sends it. Time is the vehicles' own (``time_boot_ms``), so the loop keeps in
-step with a shim running faster than the wall clock. Whatever ends the run
-(mission over, Ctrl+C, SIGTERM, an error), every vehicle is commanded to the
-exit mode and each command's ACK is checked.
+and sends it. Time is the controller's own (:class:`ControllerClock`); every
+system's stamps are mapped onto it by that system's own clock (``mav.clock``), so
+aircraft booted minutes apart, and a target booted later, are never mixed.
+Nothing is commanded until every link is known to carry the system it was given
+for. Whatever ends the run (mission over, Ctrl+C, SIGTERM, the target lost, an
+error), every vehicle is commanded to the exit mode and each command's ACK is checked.
 """
 from __future__ import annotations
 
@@ -21,13 +23,14 @@ import numpy as np
 from ..estimation import TargetEstimator
 from ..geo import LocalFrame
 from ..mav import mav
-from ..mav.links import Router, open_link
+from ..mav.clock import ControllerClock
+from ..mav.links import LinkError, PeerPolicy, Router, Signing, open_link
 from ..mav.tlog import TLog
 from ..mav.vehicle import TargetFeed, Vehicle
 from ..mission import Mission
 from ..model import advance
 from ..plan import Engagement, make_plan
-from ..report import Recorder
+from ..report import Recorder, initial_state
 from ..step import Snapshot, step
 from .setpoints import AttitudeLoops, attitude_setpoints, heading_setpoints
 from .view import LiveView
@@ -40,10 +43,16 @@ HOLD_PERIOD_S = 0.05        # the hold stream's period (vehicle time): well abov
 NEIGHBOUR_TIMEOUT_S = 1.5   # a neighbour older than this drops out of formation terms
 HEARTBEAT_TIMEOUT_S = 3.0   # vehicle seconds without a heartbeat: the vehicle is lost
 HEARTBEAT_TIMEOUT_MIN_WALL_S = 1.0  # a faster shim clock never makes it shorter than this
+TARGET_STALE_WARN_S = 2.0   # no target report for this long: say the estimate is being held
+PREFLIGHT_RETRIES = 9       # a command or parameter read is tried this often before "no answer"
 
 
 class PreflightError(RuntimeError):
     """The vehicles or the target are not ready; nothing was commanded."""
+
+
+class TargetLost(RuntimeError):
+    """No target report for the mission's ``target.lost_after_s``: the safe action ends the run."""
 
 
 class HoldStream:
@@ -54,8 +63,8 @@ class HoldStream:
     take over; sent every ``HOLD_PERIOD_S`` of vehicle time.
     """
 
-    def __init__(self, vehicles: list[Vehicle], trim_throttle: list[float], speedup: float, clock):
-        self.vehicles, self.trim, self.speedup, self.clock = vehicles, trim_throttle, speedup, clock
+    def __init__(self, vehicles: list[Vehicle], trim_throttle: list[float], clock: ControllerClock):
+        self.vehicles, self.trim, self.clock = vehicles, trim_throttle, clock
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="hold-stream", daemon=True)
 
@@ -69,11 +78,10 @@ class HoldStream:
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            now = self.clock()
-            boot_ms = int((now or 0.0) * 1000)
+            time_ms = int(self.clock.now_s() * 1000)
             for v, trim in zip(self.vehicles, self.trim):
-                v.send_attitude(0.0, 0.0, trim, boot_ms)
-            self._stop.wait(HOLD_PERIOD_S / self.speedup)
+                v.send_attitude(0.0, 0.0, trim, time_ms)
+            self._stop.wait(self.clock.wall_wait_s(HOLD_PERIOD_S))
 
 
 @dataclass
@@ -86,6 +94,8 @@ class RunOptions:
     tlog_path: str | None = None   # a .tlog of everything sent and received
     companion: int | None = None   # fly this vehicle only; the others are neighbours, heard not commanded
     view: str = "table"            # the live view: table, json (lines on stdout) or quiet
+    peer_policy: PeerPolicy = "first"  # udpin: answer a system at the first address heard, or its latest
+    require_signing: bool = False  # refuse to fly a vehicle whose frames are not signed with the key
 
 
 class Controller:
@@ -93,14 +103,29 @@ class Controller:
                  options: RunOptions | None = None, log=print):
         self.m, self.opt, self.log = mission, options or RunOptions(), log
         self.frame = LocalFrame(mission.home.lat_deg, mission.home.lon_deg, mission.home.alt_m)
-        specs = sorted(set(vehicle_links.values()) | {target_link})
-        self.links = {spec: open_link(spec, self.opt.key) for spec in specs}
+        if self.opt.companion is not None and self.opt.companion not in mission.vehicle_ids:
+            raise ValueError(f"--companion {self.opt.companion} is not a vehicle of {mission.source}")
+        if self.opt.require_signing and not self.opt.key:
+            raise ValueError("--require-signing needs --key FILE: there is no key to check signatures with")
+        self.clock = ControllerClock(self.opt.speedup)
+        # every system the controller knows, and the one link it is flown on
+        self.assign = {**{vid: vehicle_links[vid] for vid in mission.vehicle_ids}, mission.target.sysid: target_link}
+        expected: dict[str, set[int]] = {}
+        for sysid, spec in self.assign.items():
+            expected.setdefault(spec, set()).add(sysid)
+        self.signing = Signing(self.opt.key)
+        self.links = {}
+        try:
+            for spec in sorted(expected):
+                self.links[spec] = open_link(spec, self.signing, expected[spec], self.opt.peer_policy)
+        except LinkError:
+            for link in self.links.values():
+                link.close()
+            raise
         tlog = TLog(self.opt.tlog_path) if self.opt.tlog_path else None
-        self.router = Router(list(self.links.values()), self._dispatch, tlog)
+        self.router = Router(self.links, self.assign, self._dispatch, tlog)
         self.vehicles = {vid: Vehicle(vid, self.router) for vid in mission.vehicle_ids}
         self.specs = {spec.id: spec for spec in mission.vehicles}
-        if self.opt.companion is not None and self.opt.companion not in self.vehicles:
-            raise ValueError(f"--companion {self.opt.companion} is not a vehicle of {mission.source}")
         # the vehicles this process commands: all of them from a ground station, one on a companion
         self.own = set(self.vehicles) if self.opt.companion is None else {self.opt.companion}
         self.target = TargetFeed(mission.target.sysid)
@@ -108,95 +133,146 @@ class Controller:
         self.view = LiveView(self.opt.view)
         self.recorder: Recorder | None = None  # created at the first tick, kept for plots
         self.partial_report: dict | None = None  # the report up to an error that ended the run
+        self.disengage_outcome: dict[int, str] = {}
         self.missed_ticks = 0
         self.tick_wall_s: list[float] = []
         self.limits: dict[int, dict[str, float]] = {}  # read at preflight, by meaning (autopilots.LIMITS)
         self.keepalive: HoldStream | None = None
         self.lost_at_s: dict[int, float] = {}  # vehicle -> mission time its heartbeat was lost
+        self.target_lost_at_s: float | None = None
+        self.warnings: list[str] = []
         self._heard_again: set[int] = set()
+        self._target_stale_warned = False
         self.heartbeat_timeout_wall_s = max(HEARTBEAT_TIMEOUT_S / self.opt.speedup, HEARTBEAT_TIMEOUT_MIN_WALL_S)
 
-    def _dispatch(self, link, msg) -> None:
+    def _dispatch(self, msg, wall_s: float) -> None:
         sysid = msg.get_srcSystem()
+        received_s = self.clock.at_wall_s(wall_s)
         if sysid == self.target.sysid:
-            self.target.on_message(msg)
+            self.target.on_message(msg, received_s, wall_s)
         elif sysid in self.vehicles:
-            self.vehicles[sysid].on_message(msg)
+            self.vehicles[sysid].on_message(msg, received_s, wall_s)
+
+    def warn(self, text: str) -> None:
+        """A warning for the log and for the report."""
+        self.warnings.append(text)
+        self.log(f"WARNING {text}")
 
     # ----- time ---------------------------------------------------------------
-    def now_s(self) -> float | None:
-        """The vehicles' clock: the newest position's boot time, run forward at ``speedup``."""
-        latest = [v.position for v in self.vehicles.values() if v.position is not None]
-        if not latest:
-            return None
-        p = max(latest, key=lambda q: q.boot_s)
-        return p.boot_s + (time.monotonic() - p.wall_s) * self.opt.speedup
+    def now_s(self) -> float:
+        """The controller's clock (run at ``speedup``); every report is mapped onto it."""
+        return self.clock.now_s()
 
     # ----- phases -------------------------------------------------------------
     def preflight(self) -> None:
-        """Every vehicle and the target heard, positions valid, airspeeds within limits."""
+        """Every link carries the system it was given for; then (and only then) each vehicle
+        this process commands is asked for its telemetry and limits. Vehicles far enough apart."""
         deadline = time.monotonic() + self.opt.preflight_timeout_s
-        rate_hz = min(1.0 / self.m.step_s, 100.0)
+        self._identify(deadline)
+        for vid in sorted(self.own):
+            self._configure(vid)
+        self._check_separation()
+        self.log(f"preflight: {len(self.vehicles)} vehicles and the target heard on their own links; "
+                 "airspeeds within limits")
+
+    def _identify(self, deadline: float) -> None:
+        """Wait for every vehicle's heartbeat and position, and a target report, each on its own link."""
         for vid, v in self.vehicles.items():
             if not v.wait(lambda s: s.heartbeat_wall_s is not None and s.position is not None,
                           max(0.1, deadline - time.monotonic())):
-                raise PreflightError(f"vehicle {vid}: no heartbeat and position within "
-                                     f"{self.opt.preflight_timeout_s:g} s")
-            if vid not in self.own:
-                continue  # a neighbour: heard is enough; its own controller sets it up
-            for msg_id in (mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_ATTITUDE,
-                           mav.MAVLINK_MSG_ID_VFR_HUD):
-                if v.set_message_rate(msg_id, rate_hz) != mav.MAV_RESULT_ACCEPTED:
-                    raise PreflightError(f"vehicle {vid}: refused a telemetry rate of {rate_hz:g} Hz")
-            flavour = v.flavour
-            spec = self.specs[vid]
-            if flavour is None:
-                raise PreflightError(f"vehicle {vid}: autopilot type {v.autopilot} in its heartbeat is "
-                                     "neither ArduPilot nor PX4")
-            if spec.profile == "heading" and flavour.name != "ardupilot":
-                raise PreflightError(f"vehicle {vid}: profile heading needs ArduPlane's GUIDED; "
-                                     f"fly {flavour.name} with profile attitude")
-            limits, missing = v.read_limits()
-            if missing:
-                raise PreflightError(f"vehicle {vid}: parameter(s) {', '.join(missing)} not readable")
-            if "roll_time_constant_s" not in limits:  # tuning only: a default will do
-                self.log(f"vehicle {vid}: {flavour.params['roll_time_constant_s'][0]} not readable; "
-                         f"taking {DEFAULT_ROLL_TCONST_S:g} s")
-            self.limits[vid] = limits
-            lo, hi = limits["airspeed_min_mps"], limits["airspeed_max_mps"]
-            if not lo <= spec.airspeed_mps <= hi:
-                names = "..".join(flavour.params[k][0] for k in ("airspeed_min_mps", "airspeed_max_mps"))
-                raise PreflightError(f"vehicle {vid}: mission airspeed {spec.airspeed_mps:g} m/s is outside "
-                                     f"its {names} {lo:g}..{hi:g}")
+                raise PreflightError(self._unheard(vid, "no heartbeat and position"))
+            if self.opt.require_signing and self.links[self.assign[vid]].counts.unsigned_by_sysid[vid]:
+                raise PreflightError(f"vehicle {vid}: sends unsigned frames; --require-signing refuses it")
         while self.target.reports == 0:
             if time.monotonic() > deadline:
-                raise PreflightError(f"target sysid {self.target.sysid}: no GLOBAL_POSITION_INT within "
-                                     f"{self.opt.preflight_timeout_s:g} s")
+                raise PreflightError(self._unheard(self.target.sysid, "no GLOBAL_POSITION_INT", "target sysid"))
             time.sleep(0.05)
-        self.log(f"preflight: {len(self.vehicles)} vehicles and the target heard; airspeeds within limits")
+
+    def _unheard(self, sysid: int, what: str, noun: str = "vehicle") -> str:
+        """Why a system was not heard: silence, another system on its link, or unsigned frames."""
+        spec = self.assign[sysid]
+        heard = sorted(s for s in self.router.heard_on[spec] if s != sysid)
+        link = self.links[spec]
+        why = f"{noun} {sysid}: {what} within {self.opt.preflight_timeout_s:g} s on {spec}"
+        if link.counts.unsigned_by_sysid[sysid]:
+            return why + f" (its frames arrive unsigned: refused, the link has a key)"
+        if self.router.counts.misrouted[sysid]:
+            return why + f" (it is heard on {', '.join(s for s, c in self.router.heard_on.items() if c[sysid])})"
+        if heard:
+            return why + f" (that link carries system(s) {', '.join(map(str, heard))} instead)"
+        return why
+
+    def _configure(self, vid: int) -> None:
+        """Telemetry rates, autopilot, profile, limits and airspeed of one commanded vehicle."""
+        v, spec = self.vehicles[vid], self.specs[vid]
+        flavour = v.flavour
+        if flavour is None:
+            raise PreflightError(f"vehicle {vid}: autopilot type {v.autopilot} in its heartbeat is "
+                                 "neither ArduPilot nor PX4")
+        if spec.profile == "heading" and flavour.name != "ardupilot":
+            raise PreflightError(f"vehicle {vid}: profile heading needs ArduPlane's GUIDED; "
+                                 f"fly {flavour.name} with profile attitude")
+        rate_hz = self.m.telemetry_hz
+        for msg_id in (mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_ATTITUDE,
+                       mav.MAVLINK_MSG_ID_VFR_HUD):
+            result = v.set_message_rate(msg_id, rate_hz, retries=PREFLIGHT_RETRIES)
+            name = mav.mavlink_map[msg_id].msgname
+            if result is None:
+                raise PreflightError(f"vehicle {vid}: no answer to SET_MESSAGE_INTERVAL ({name} at {rate_hz:g} Hz) "
+                                     f"after {PREFLIGHT_RETRIES + 1} tries")
+            if result != mav.MAV_RESULT_ACCEPTED:
+                raise PreflightError(f"vehicle {vid}: refused {name} at {rate_hz:g} Hz ({_result_name(result)})")
+        limits, missing = v.read_limits(retries=PREFLIGHT_RETRIES)
+        if missing:
+            raise PreflightError(f"vehicle {vid}: no answer for parameter(s) {', '.join(missing)}")
+        if "roll_time_constant_s" not in limits:  # tuning only: a default will do
+            self.log(f"vehicle {vid}: {flavour.params['roll_time_constant_s'][0]} not readable; "
+                     f"taking {DEFAULT_ROLL_TCONST_S:g} s")
+        self.limits[vid] = limits
+        lo, hi = limits["airspeed_min_mps"], limits["airspeed_max_mps"]
+        if not lo <= spec.airspeed_mps <= hi:
+            names = "..".join(flavour.params[k][0] for k in ("airspeed_min_mps", "airspeed_max_mps"))
+            raise PreflightError(f"vehicle {vid}: mission airspeed {spec.airspeed_mps:g} m/s is outside "
+                                 f"its {names} {lo:g}..{hi:g}")
+
+    def _check_separation(self) -> None:
+        """Refuse to engage vehicles closer than the mission's safe distance, in 3D."""
+        ids = sorted(self.vehicles)
+        pos = {}
+        for vid in ids:
+            p = self.vehicles[vid].position
+            pos[vid] = (*self.frame.to_local(p.lat_deg, p.lon_deg), p.rel_alt_m)
+        close = [(a, b, math.dist(pos[a], pos[b])) for i, a in enumerate(ids) for b in ids[i + 1:]
+                 if math.dist(pos[a], pos[b]) < self.m.engage_min_separation_m]
+        if close:
+            pairs = ", ".join(f"{a} and {b} {d:.1f} m" for a, b, d in close)
+            raise PreflightError(f"vehicles too close to engage safely (3D, formation.engage_min_separation_m "
+                                 f"{self.m.engage_min_separation_m:g} m): {pairs}; separate them first "
+                                 "(altitude or position) and start again")
 
     def engage(self) -> None:
-        """Airspeed, then the control mode: GUIDED on ArduPlane; on PX4 OFFBOARD, entered only
-        after a second of setpoints (PX4 refuses it otherwise) that keep flowing until ``fly``."""
+        """The control mode first (ArduPlane refuses DO_CHANGE_SPEED outside GUIDED and AUTO),
+        then the airspeed. On PX4 OFFBOARD is entered only after a second of setpoints (PX4
+        refuses it otherwise) that keep flowing until ``fly`` takes over."""
         streamed = [vid for vid in sorted(self.own) if self.vehicles[vid].flavour.streams_before_control]
         if streamed:
             self.keepalive = HoldStream([self.vehicles[vid] for vid in streamed],
-                                        [self.limits[vid]["trim_throttle"] for vid in streamed],
-                                        self.opt.speedup, self.now_s)
+                                        [self.limits[vid]["trim_throttle"] for vid in streamed], self.clock)
             self.keepalive.start()
-            time.sleep(OFFBOARD_LEAD_S / self.opt.speedup)
-        for vid, v in self.vehicles.items():
-            if vid not in self.own:
-                continue
-            spec = self.specs[vid]
-            if v.command(mav.MAV_CMD_DO_CHANGE_SPEED, 0, spec.airspeed_mps, -1) != mav.MAV_RESULT_ACCEPTED:
-                raise RuntimeError(f"vehicle {vid}: airspeed {spec.airspeed_mps:g} m/s refused")
-            if v.set_mode("CONTROL") != mav.MAV_RESULT_ACCEPTED:
-                raise RuntimeError(f"vehicle {vid}: {v.flavour.control_mode} refused")
+            time.sleep(self.clock.wall_wait_s(OFFBOARD_LEAD_S))
+        for vid in sorted(self.own):
+            v, spec = self.vehicles[vid], self.specs[vid]
+            result = v.set_mode("CONTROL", retries=PREFLIGHT_RETRIES)
+            if result != mav.MAV_RESULT_ACCEPTED:
+                raise RuntimeError(f"vehicle {vid}: {v.flavour.control_mode} "
+                                   f"{'not answered' if result is None else 'refused (' + _result_name(result) + ')'}")
+            if v.flavour.name == "ardupilot":  # PX4 flies our thrust; ArduPlane holds this when it loiters
+                result = v.command(mav.MAV_CMD_DO_CHANGE_SPEED, 0, spec.airspeed_mps, -1, retries=PREFLIGHT_RETRIES)
+                if result != mav.MAV_RESULT_ACCEPTED:
+                    raise RuntimeError(f"vehicle {vid}: airspeed {spec.airspeed_mps:g} m/s in GUIDED "
+                                       f"{'not answered' if result is None else 'refused (' + _result_name(result) + ')'}")
             if spec.profile == "heading":  # the autopilot holds the altitude on this path
-                v.router.send(vid, lambda enc, vid=vid, alt=spec.altitude_m: enc.command_int_encode(
-                    vid, 1, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_CMD_GUIDED_CHANGE_ALTITUDE,
-                    0, 0, 0, 0, 0, 0, 0, 0, alt))
+                v.send_altitude(spec.altitude_m)
         modes = sorted({self.vehicles[vid].flavour.control_mode for vid in self.own})
         self.log(f"engaged: vehicle(s) {sorted(self.own)} in {'/'.join(modes)} at the mission airspeed")
 
@@ -214,9 +290,9 @@ class Controller:
                 if not v.in_control_mode():
                     outcome[vid] = f"lost, left in {v.mode_name}"
                     continue
-            result = v.set_mode(self.opt.exit_mode, retries=5)
+            result = v.set_mode(self.opt.exit_mode, retries=PREFLIGHT_RETRIES)
             outcome[vid] = "ok" if result == mav.MAV_RESULT_ACCEPTED else (
-                "no answer" if result is None else f"refused ({result})")
+                "no answer" if result is None else f"refused ({_result_name(result)})")
         self.log("disengaged to " + self.opt.exit_mode + ": " +
                  ", ".join(f"vehicle {vid} {o}" for vid, o in outcome.items()))
         return outcome
@@ -246,7 +322,7 @@ class Controller:
         alt_target = np.array([s.altitude_m for s in m.vehicles])
         plan = recorder = active = None
         engagement = Engagement(m)
-        stale_before = None
+        stale_before = np.ones(n, dtype=bool)  # stale from the first tick is said too
         t0 = self.now_s()
         next_t = t0
         end_t = t0 + m.duration_s
@@ -262,17 +338,24 @@ class Controller:
                 self.missed_ticks += int((now - next_t) / m.step_s)
                 next_t = now
             next_t += m.step_s
+            reports = []
             for p in self.target.drain():
-                x, y = self.frame.to_local(p.lat_deg, p.lon_deg)
-                estimator.report(p.boot_s, x, y)
+                tx, ty = self.frame.to_local(p.lat_deg, p.lon_deg)
+                estimator.report(p.t_s, tx, ty)
+                reports.append((p.t_s - t0, tx, ty))
+            self._check_target(now, t0)
             x, y, psi, age, alt, airspeed, yaw_rate = self._snapshot(vs, now)
             est = estimator.estimate(now)
             if plan is None:
                 plan = make_plan(m, x, y, est.x_m, est.y_m)
                 recorder = self.recorder = Recorder(m, plan, record_every=max(1, int(round(0.05 / m.step_s))))
+                recorder.set_initial(initial_state(ids, x, y, psi, airspeed, alt, est.x_m, est.y_m,
+                                                   self.target.motion_t_at(now)))
                 active = engagement.before(plan)
                 if engagement.engaged:
                     recorder.set_plan(plan, 0.0)
+            for r in reports:  # the target's own word, kept beside the estimate: the report judges both
+                recorder.observe_target_report(*r)
             if self._check_links(vs, now - t0):  # a vehicle was lost: the others re-form without it
                 plan = make_plan(m, x, y, est.x_m, est.y_m, without=frozenset(self.lost_at_s))
                 active = plan if engagement.engaged else engagement.before(plan)
@@ -283,12 +366,15 @@ class Controller:
                 recorder.set_plan(plan, now - t0)
                 self.log(f"formation engaged at {now - t0:.1f} s")
             fresh = age <= NEIGHBOUR_TIMEOUT_S
-            if stale_before is not None and (fresh != stale_before).any():
+            if (fresh != stale_before).any():
                 for k in np.nonzero(fresh != stale_before)[0]:
                     if ids[k] in self.lost_at_s:
                         continue  # lost: out of the plan; _check_links says when it is heard again
-                    self.log(f"vehicle {ids[k]}: position {'fresh again: rejoins' if fresh[k] else f'{age[k]:.1f} s old: drops out of'} "
-                             "its neighbours' formation terms")
+                    if fresh[k]:
+                        self.log(f"vehicle {ids[k]}: position fresh again: rejoins its neighbours' formation terms")
+                    else:
+                        self.warn(f"vehicle {ids[k]}: position {age[k]:.1f} s old at {now - t0:.1f} s: drops out "
+                                  "of its neighbours' formation terms")
             stale_before = fresh
             rates = step(active, Snapshot(x, y, psi, est, fresh))
             bank, pitch, thrust, saturated = attitude_setpoints(
@@ -327,8 +413,40 @@ class Controller:
             "tick_latency_ms": {"p50": round(float(np.percentile(ticks, 50)) * 1e3, 3),
                                 "p99": round(float(np.percentile(ticks, 99)) * 1e3, 3)},
             "target_reports": self.target.reports,
+            "target_lost_at_s": self.target_lost_at_s,
             "lost": {str(vid): round(t, 2) for vid, t in self.lost_at_s.items()},
+            "warnings": self.warnings,
+            "refused": self._refused_counts(),
         })
+
+    def _refused_counts(self) -> dict:
+        """What the link layer refused, per system and per link: forged, stale, foreign."""
+        clocks = {str(vid): vars(v.clock.counts) for vid, v in self.vehicles.items()}
+        clocks[f"target {self.target.sysid}"] = vars(self.target.clock.counts)
+        links = {spec: {k: v for k, v in vars(link.counts).items() if k != "unsigned_by_sysid"}
+                 for spec, link in self.links.items()}
+        route = {"misrouted": dict(self.router.counts.misrouted), "unexpected": dict(self.router.counts.unexpected)}
+        return {"clock": clocks, "links": links, "routing": route}
+
+    def _check_target(self, now: float, t0: float) -> None:
+        """Warn when target reports stop; past ``target.lost_after_s`` end the run (the safe action)."""
+        last = self.target.last_report_s
+        silent = now - last if last is not None else float("inf")
+        if silent < TARGET_STALE_WARN_S:
+            if self._target_stale_warned:
+                self.log(f"target sysid {self.target.sysid}: reporting again at {now - t0:.1f} s")
+            self._target_stale_warned = False
+            return
+        if not self._target_stale_warned:
+            self._target_stale_warned = True
+            self.warn(f"target sysid {self.target.sysid}: no report for {silent:.1f} s at {now - t0:.1f} s: "
+                      f"flying on its estimate (extrapolated); at {self.m.target.lost_after_s:g} s without one "
+                      f"every vehicle goes to {self.opt.exit_mode}")
+        if silent >= self.m.target.lost_after_s:
+            self.target_lost_at_s = round(now - t0, 2)
+            raise TargetLost(f"target sysid {self.target.sysid}: no report for {silent:.1f} s "
+                             f"(target.lost_after_s {self.m.target.lost_after_s:g}); every vehicle to "
+                             f"{self.opt.exit_mode}")
 
     def _check_links(self, vs: list[Vehicle], t_s: float) -> bool:
         """Count vehicles lost after a heartbeat timeout; True if one was lost just now.
@@ -339,7 +457,7 @@ class Controller:
         newly = [v.sysid for v in vs if v.sysid not in self.lost_at_s and not v.heard_within(self.heartbeat_timeout_wall_s)]
         for vid in newly:
             self.lost_at_s[vid] = t_s
-            self.log(f"WARNING vehicle {vid}: no heartbeat for {self.heartbeat_timeout_wall_s:g} s: lost at {t_s:.1f} s; "
+            self.warn(f"vehicle {vid}: no heartbeat for {self.heartbeat_timeout_wall_s:g} s: lost at {t_s:.1f} s; "
                      "the formation re-forms without it, its own failsafe has it")
         for vid in list(self.lost_at_s):
             v = self.vehicles[vid]
@@ -385,14 +503,14 @@ class Controller:
         alt, airspeed, yaw_rate, speed = np.zeros(n), np.zeros(n), np.full(n, np.nan), np.zeros(n)
         for k, v in enumerate(vs):
             p, a = v.position, v.attitude
-            age[k] = max(0.0, now - p.boot_s)
+            age[k] = max(0.0, now - p.t_s)
             x[k], y[k] = self.frame.to_local(p.lat_deg, p.lon_deg)
             speed[k] = math.hypot(p.ve_mps, p.vn_mps)
             psi[k] = math.atan2(p.ve_mps, p.vn_mps) if speed[k] > 1.0 else math.radians(p.heading_deg or 0.0)
             alt[k] = p.rel_alt_m
             airspeed[k] = v.airspeed_mps if v.airspeed_mps is not None else speed[k]
             if a is not None:
-                yaw_rate[k] = a.yawspeed_rps
+                yaw_rate[k] = a.heading_rate_rps
         # a report 20 ms old on a 2 rad/s orbit is 2.3 deg of heading behind: move it on
         # along the arc the vehicle is flying (the model's exact step), not a straight line
         turn = np.where(np.isfinite(yaw_rate), yaw_rate, 0.0)
@@ -434,3 +552,6 @@ class Controller:
                 self.router.close()
 
 
+def _result_name(result: int) -> str:
+    entry = mav.enums["MAV_RESULT"].get(result)
+    return entry.name if entry is not None else str(result)

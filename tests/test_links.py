@@ -1,0 +1,159 @@
+"""The link layer over real UDP sockets: who is answered, what is believed."""
+from __future__ import annotations
+
+import os
+import socket
+import time
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
+
+from mavformation.mav.links import Router, Signing, UdpLink, open_link, signing_time_now  # noqa: E402
+
+KEY = bytes(range(32))
+
+
+def udp(port: int = 0) -> socket.socket:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", port))
+    s.settimeout(0.05)
+    return s
+
+
+def frame(sysid: int, key: bytes | None = None, n: int = 1, link_id: int = 0) -> list[bytes]:
+    enc = mav.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    if key:
+        enc.signing.secret_key, enc.signing.sign_outgoing = key, True
+        enc.signing.link_id, enc.signing.timestamp = link_id, signing_time_now()
+    return [enc.heartbeat_encode(mav.MAV_TYPE_FIXED_WING, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 12, 4).pack(enc)
+            for _ in range(n)]
+
+
+def drain(link, seconds: float = 0.3) -> list:
+    out, deadline = [], time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        out += link.read()
+        time.sleep(0.01)
+    return out
+
+
+def received(sock: socket.socket) -> int:
+    n = 0
+    while True:
+        try:
+            sock.recvfrom(65535)
+            n += 1
+        except (socket.timeout, BlockingIOError):
+            return n
+
+
+def test_udpout_hears_and_answers_only_its_endpoint():
+    vehicle, stranger = udp(), udp()
+    link = UdpLink(f"udpout:127.0.0.1:{vehicle.getsockname()[1]}", Signing())
+    here = link.sock.getsockname()
+    stranger.sendto(frame(1)[0], here)
+    vehicle.sendto(frame(1)[0], here)
+    msgs = drain(link)
+    assert len(msgs) == 1 and link.counts.foreign_datagrams == 1
+    link.send(link.encoder.heartbeat_encode(6, 8, 0, 0, 4))
+    assert received(vehicle) == 1 and received(stranger) == 0
+
+
+def test_udpin_answers_each_system_at_the_first_address_only():
+    link = UdpLink("udpin:127.0.0.1:0", Signing(), expected={1, 2})
+    port = link.sock.getsockname()[1]
+    v1, v2, impostor = udp(), udp(), udp()
+    flooders = [udp() for _ in range(20)]
+    v1.sendto(frame(1)[0], ("127.0.0.1", port))
+    v2.sendto(frame(2)[0], ("127.0.0.1", port))
+    drain(link, 0.2)
+    for f in flooders:  # garbage, and a valid frame from a system the link does not carry
+        f.sendto(os.urandom(40), ("127.0.0.1", port))
+        f.sendto(frame(7)[0], ("127.0.0.1", port))
+    impostor.sendto(frame(1)[0], ("127.0.0.1", port))  # vehicle 1's id from another address
+    later = drain(link, 0.3)
+    assert later == [] and link.counts.foreign_datagrams == 41
+    link.send(link.encoder.heartbeat_encode(6, 8, 0, 0, 4))          # a broadcast: each peer once
+    link.send(link.encoder.command_long_encode(1, 1, 176, 0, 1, 12, 0, 0, 0, 0, 0), sysid=1)
+    assert received(v1) == 2 and received(v2) == 1
+    assert received(impostor) == 0 and sum(received(f) for f in flooders) == 0
+
+
+def test_udpin_latest_policy_follows_a_system_to_its_new_address():
+    link = UdpLink("udpin:127.0.0.1:0", Signing(), expected={1}, policy="latest")
+    port = link.sock.getsockname()[1]
+    old, new = udp(), udp()
+    old.sendto(frame(1)[0], ("127.0.0.1", port))
+    drain(link, 0.2)
+    new.sendto(frame(1)[0], ("127.0.0.1", port))
+    drain(link, 0.2)
+    link.send(link.encoder.command_long_encode(1, 1, 176, 0, 1, 12, 0, 0, 0, 0, 0), sysid=1)
+    assert received(new) == 1 and received(old) == 0
+
+
+def test_signed_frames_replayed_from_another_address_are_refused():
+    signing = Signing(KEY)
+    link = UdpLink("udpin:127.0.0.1:0", signing, expected={1})
+    port = link.sock.getsockname()[1]
+    vehicle, replayer = udp(), udp()
+    captured = frame(1, KEY, n=5)
+    for f in captured:
+        vehicle.sendto(f, ("127.0.0.1", port))
+    assert len(drain(link)) == 5
+    for f in captured:   # the same bytes from a new port: not a peer, and not new either
+        replayer.sendto(f, ("127.0.0.1", port))
+    assert drain(link) == []
+    # a second link sharing the signing state (another vehicle's port) refuses them too
+    other = UdpLink("udpout:127.0.0.1:1", signing)
+    other.fixed_peer = replayer.getsockname()
+    for f in captured:
+        replayer.sendto(f, other.sock.getsockname())
+    assert drain(other) == [] and other.counts.bad_signature == 5
+
+
+def test_a_forged_frame_cannot_poison_the_replay_state():
+    signing = Signing(KEY)
+    vehicle = udp()
+    link = UdpLink(f"udpout:127.0.0.1:{vehicle.getsockname()[1]}", signing)
+    here = link.sock.getsockname()
+    # a frame with a wrong key and a timestamp a day ahead: pymavlink alone would record that
+    # timestamp and then refuse every genuine frame as a replay
+    enc = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    enc.signing.secret_key, enc.signing.sign_outgoing = bytes(32), True
+    enc.signing.timestamp = signing_time_now() + 86400 * 100_000
+    vehicle.sendto(enc.heartbeat_encode(1, 3, 0, 0, 4).pack(enc), here)
+    for f in frame(1, KEY, n=3):
+        vehicle.sendto(f, here)
+    assert len(drain(link)) == 3 and link.counts.bad_signature == 1
+
+
+def test_unsigned_frames_are_counted_by_the_system_they_claim():
+    vehicle = udp()
+    link = UdpLink(f"udpout:127.0.0.1:{vehicle.getsockname()[1]}", Signing(KEY))
+    for f in frame(3, n=4):
+        vehicle.sendto(f, link.sock.getsockname())
+    assert drain(link) == [] and link.counts.unsigned == 4 and link.counts.unsigned_by_sysid[3] == 4
+
+
+def test_router_delivers_a_system_only_from_its_own_link():
+    a, b = udp(), udp()
+    links = {spec: open_link(spec, Signing()) for spec in
+             (f"udpout:127.0.0.1:{a.getsockname()[1]}", f"udpout:127.0.0.1:{b.getsockname()[1]}")}
+    spec_a, spec_b = sorted(links)
+    if links[spec_a].fixed_peer[1] != a.getsockname()[1]:
+        spec_a, spec_b = spec_b, spec_a
+    got = []
+    router = Router(links, {1: spec_a, 2: spec_b}, lambda msg, wall: got.append(msg.get_srcSystem()))
+    router.start()
+    try:
+        a.sendto(frame(1)[0], links[spec_a].sock.getsockname())
+        a.sendto(frame(2)[0], links[spec_a].sock.getsockname())   # vehicle 2 on vehicle 1's link
+        b.sendto(frame(2)[0], links[spec_b].sock.getsockname())
+        deadline = time.monotonic() + 2.0
+        while len(got) < 2 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        time.sleep(0.1)
+    finally:
+        router.close()
+    assert sorted(got) == [1, 2] and router.counts.misrouted[2] == 1
+    assert router.heard_on[spec_a][2] == 1
