@@ -172,7 +172,7 @@ class Mission:
     links: dict = field(default_factory=dict)  # sysid -> connection string, for `run` without --connect
     may_lose: frozenset[int] = frozenset()  # vehicles whose loss does not fail the verdict
     engage_min_separation_m: float = 10.0   # `run` refuses to engage vehicles closer than this (3D)
-    telemetry_hz: float = 20.0   # `run`: GLOBAL_POSITION_INT, ATTITUDE and VFR_HUD asked at this rate
+    telemetry_hz: float = 20.0   # `run`: GLOBAL_POSITION_INT, ATTITUDE and VFR_HUD asked at this rate (default: the control rate, at most 40 Hz, what a 50 Hz ArduPlane allows)
 
     @property
     def vehicle_ids(self) -> tuple[int, ...]:
@@ -307,7 +307,7 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
     orbit_rate = root.number("orbit_rate_rps", None, lo=0, lo_open=True)
     # apart from the control rate: a radio has a budget, and ArduPlane refuses a message
     # interval under 1.25 main-loop periods (GCS_MAVLINK::set_message_interval)
-    telemetry_hz = root.number("telemetry_hz", min(1.0 / step, 50.0), lo=0.1, hi=200.0)
+    telemetry_hz = root.number("telemetry_hz", min(1.0 / step, 40.0), lo=0.1, hi=200.0)
 
     spawn_node = root.child("spawn", None)
     spawn = None

@@ -53,7 +53,7 @@ def parse_link_loss(spec: str, sysids: set[int]) -> tuple[int, float, float]:
     except ValueError:
         raise ValueError(f"--link-loss {spec!r}: expected SYSID@FROM or SYSID@FROM-UNTIL (seconds)") from None
     if out[0] not in sysids:
-        raise ValueError(f"--link-loss {spec!r}: no vehicle with sysid {out[0]} (vehicles: {sorted(sysids)})")
+        raise ValueError(f"--link-loss {spec!r}: no system with sysid {out[0]} (vehicles and target: {sorted(sysids)})")
     if not out[1] < out[2]:
         raise ValueError(f"--link-loss {spec!r}: FROM must come before UNTIL")
     return out
@@ -76,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
         boot_ages = dict(parse_boot_age(spec) for spec in args.boot_age)
         world = build_world(mission, args.vehicles, home, args.base_port, key, args.target_only, wind, args.seed,
                             boot_ages)
-        sysids = {ep.sysid for ep in world.endpoints}
+        sysids = {ep.sysid for ep in world.endpoints} | ({world.rover.ep.sysid} if world.rover else set())
         world.link_losses = [parse_link_loss(spec, sysids) for spec in args.link_loss]
     except MissionError as exc:
         print(f"error: {exc}", file=sys.stderr)

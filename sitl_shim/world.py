@@ -213,7 +213,7 @@ class World:
         """Send what is due at the current simulated time."""
         t = self.t_s
         for sysid, start, end in self.link_losses:
-            ep = self.endpoints[self._index[sysid]]
+            ep = self._rover_ep if sysid not in self._index else self.endpoints[self._index[sysid]]
             ep.muted = start <= t < end
         beat = t >= self._next_heartbeat
         if beat:

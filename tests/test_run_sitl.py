@@ -1,6 +1,7 @@
 """``mavformation run --sitl``: the controller flies the shim over real UDP sockets."""
 import json
 import signal
+from pathlib import Path
 import subprocess
 import sys
 import time
@@ -104,12 +105,17 @@ def test_a_lost_vehicle_is_left_out_and_the_rest_re_form(tmp_path):
     """Vehicle 4's radio goes silent at 80 s and comes back at 140 s: the other three fly on
     and close up to 120 deg gaps; 4 is not taken back but handed to LOITER at the end."""
     report = tmp_path / "r.json"
-    p = run(CYCLIC_FOUR, "--sitl", "--speedup", "10", "--link-loss", "4@80-140", "--report", str(report),
+    # the mission says vehicle 4 may be lost: the verdict is then judged on the other three
+    mission = tmp_path / "cyclic-four.yaml"
+    mission.write_text(Path(CYCLIC_FOUR).read_text().replace("  engage_within_m: 10\n",
+                                                             "  engage_within_m: 10\n  may_lose: [4]\n"))
+    p = run(str(mission), "--sitl", "--speedup", "10", "--link-loss", "4@80-140", "--report", str(report),
             "--json-lines")
     assert p.returncode == 0, p.stderr
     rep = json.loads(report.read_text())
-    assert 80.0 < rep["lost"]["4"] < 95.0, rep["lost"]  # 3 s of vehicle time, at least 1 s of wall time
-    assert "WARNING vehicle 4: no heartbeat" in p.stderr and "vehicle 4: heard again in GUIDED" in p.stderr
+    assert rep["formation_reached"] is True
+    assert 80.0 < rep["lost"]["4"] < 95.0, rep["lost"]  # 3 s of vehicle time without a position or heartbeat
+    assert "WARNING vehicle 4: no " in p.stderr and "vehicle 4: heard again in GUIDED" in p.stderr
     (layer,) = rep["balanced_layers"]
     assert sorted(layer["members"]) == [1, 2, 3]
     assert all(abs(g - 120.0) < 8.0 for g in layer["gaps_deg"]), layer  # three left: 360/3

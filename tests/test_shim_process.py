@@ -149,7 +149,7 @@ def test_link_loss_silences_a_vehicle_both_ways_for_its_span():
         shim.stop()
 
 
-@pytest.mark.parametrize("spec,expected", [("9@10", "no vehicle with sysid 9"), ("2@x", "expected SYSID@FROM"),
+@pytest.mark.parametrize("spec,expected", [("9@10", "no system with sysid 9"), ("2@x", "expected SYSID@FROM"),
                                            ("2@10-5", "FROM must come before UNTIL")])
 def test_link_loss_refuses_a_bad_span(spec, expected):
     p = subprocess.run([sys.executable, "-m", "sitl_shim", MISSION, "--base-port", "0", "--link-loss", spec],

@@ -10,9 +10,11 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 
 import pytest
 
+import impair
 from shim_client import Shim
 from conftest import MISSIONS
 
@@ -73,3 +75,181 @@ def test_two_of_three_lost_is_no_success(tmp_path):
     assert set(rep["lost"]) == {"2", "3"}
     assert any("lost during the run" in problem for problem in rep["verdict_problems"])
     assert rep["disengage"]["1"] == "ok"               # the one still flown is handed back
+
+
+# ----- flights through impaired and hostile paths -------------------------------------------
+# The shim runs at 10x: an impairment of X wall seconds is 10 X seconds of vehicle time.
+
+SPEEDUP = 10.0
+KEY_TEXT = "mavformation untrusted-links test key"
+
+
+class Hook:
+    """A proxy rewrite hook that changes frames of one system once a condition holds."""
+
+    def __init__(self, sysid: int, change, start_wall_s: float = 0.0, count: int | None = None, kind="GLOBAL_POSITION_INT"):
+        self.sysid, self.change, self.kind = sysid, change, kind
+        self.start = time.monotonic() + start_wall_s
+        self.left = count
+        self.changed = 0
+
+    def __call__(self, data: bytes) -> bytes:
+        if time.monotonic() < self.start or self.left == 0:
+            return data
+        msgs = impair.parse_frames(data)
+        if not msgs or not any(m.get_type() == self.kind and m.get_srcSystem() == self.sysid for m in msgs):
+            return data
+        out = b"".join(self.change(m) if m.get_type() == self.kind and m.get_srcSystem() == self.sysid
+                       else bytes(m.get_msgbuf()) for m in msgs)
+        self.changed += 1
+        if self.left is not None:
+            self.left -= 1
+        return out
+
+
+class Appender:
+    """A proxy rewrite hook that appends one queued old datagram to each datagram passing."""
+
+    def __init__(self):
+        self.frames: list[bytes] = []
+
+    def __call__(self, data: bytes) -> bytes:
+        return data + self.frames.pop(0) if self.frames else data
+
+
+def restamped(offset_ms: int | None = None, absolute_ms: int | None = None):
+    """A change: the same position, its time_boot_ms moved (or set), re-packed unsigned."""
+    def change(m) -> bytes:
+        t = absolute_ms if absolute_ms is not None else m.time_boot_ms + offset_ms
+        return impair.forged_position(m.get_srcSystem(), m.lat / 1e7, m.lon / 1e7, m.alt / 1000.0,
+                                      relative_alt_m=m.relative_alt / 1000.0,
+                                      vel_ms=(m.vx / 100, m.vy / 100, m.vz / 100), time_boot_ms=t)
+    return change
+
+
+class Flight:
+    """The shim, a proxy per system, and the CLI flying through them."""
+
+    def __init__(self, tmp_path, *shim_args: str, paths: dict | None = None, key: bool = False):
+        self.tmp = tmp_path
+        self.key_args = []
+        if key:
+            (tmp_path / "key").write_text(KEY_TEXT)
+            self.key_args = ["--key", str(tmp_path / "key")]
+        self.shim = Shim(CYCLIC, "--speedup", str(SPEEDUP), *self.key_args, *shim_args)
+        ports = {**{vid: int(c.rsplit(":", 1)[1]) for vid, c in self.shim.vehicles.items()},
+                 200: int(self.shim.target[1].rsplit(":", 1)[1])}
+        opts = paths or {}
+        self.paths = {sysid: impair.ImpairedPath(("127.0.0.1", port), lifetime_s=120.0, max_datagrams=400_000,
+                                                 **opts.get(sysid, {}))
+                      for sysid, port in ports.items()}
+        self.report = tmp_path / "r.json"
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "mavformation", "run", CYCLIC, "--speedup", str(SPEEDUP), *self.key_args,
+             "--connect", *(f"{v}={self.paths[v].connection_string}" for v in (1, 2, 3)),
+             "--target", self.paths[200].connection_string, "--report", str(self.report), "--quiet"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    def controller_port(self, sysid: int, timeout_s: float = 20.0) -> int:
+        """The controller's own UDP port for a system's link (the proxy has heard it)."""
+        deadline = time.monotonic() + timeout_s
+        while self.paths[sysid].client is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        return self.paths[sysid].client[1]
+
+    def finish(self, timeout_s: float = 200.0):
+        try:
+            out, err = self.proc.communicate(timeout=timeout_s)
+        finally:
+            if self.proc.poll() is None:
+                self.proc.kill()
+            for p in self.paths.values():
+                p.close()
+            self.shim.stop()
+        rep = json.loads(self.report.read_text()) if self.report.exists() else None
+        return self.proc.returncode, out, err, rep
+
+
+def test_forged_times_a_flood_and_jitter_change_nothing(tmp_path):
+    """No key. A forged target frame stamped 0xFFFFFF00, 50 of vehicle 1's positions stamped
+    1000 s ahead, 200+-50 ms of jitter on vehicle 2's link, and 100 000 datagrams from 1000
+    source ports at vehicle 3's link: the mission runs its 240 s, reaches its formation, and
+    the flood gets nothing back."""
+    target_hook = Hook(200, restamped(absolute_ms=0xFFFFFF00), start_wall_s=6.0, count=1)
+    v1_hook = Hook(1, restamped(offset_ms=1_000_000), start_wall_s=8.0, count=50)
+    paths = {200: {"rewrite": target_hook}, 1: {"rewrite": v1_hook},
+             2: {"down": impair.Impairment(latency_s=0.2 / SPEEDUP, jitter_s=0.05 / SPEEDUP)}}
+    f = Flight(tmp_path, paths=paths)
+    port = f.controller_port(3)
+    time.sleep(8.0)
+    back = impair.flood(port, datagrams=50_000, source_ports=500, seed=1, max_s=30.0)
+    back += impair.flood(port, datagrams=50_000, source_ports=500, seed=2, max_s=30.0)
+    code, out, err, rep = f.finish()
+    assert code == 0, err
+    assert back == 0                                   # nothing sent to an address not given
+    assert rep["formation_reached"] and rep["duration_s"] >= 239.0
+    assert target_hook.changed == 1 and v1_hook.changed == 50
+    clocks, links = rep["refused"]["clock"], rep["refused"]["links"]
+    assert clocks["target 200"]["ahead"] == 1          # the forged stamp refused, the estimate kept
+    assert clocks["1"]["ahead"] == 50                  # none of the 1000 s jumps believed
+    assert clocks["2"]["stale"] > 50                   # jitter reorders: the older of each pair refused
+    flooded = next(c for spec, c in links.items() if spec == f.paths[3].connection_string)
+    assert flooded["foreign_datagrams"] >= 95_000      # the kernel may drop a few under the burst
+    assert rep["target_estimate_vs_reports_m"]["max"] < 10.0
+    assert rep["disengage"] == {"1": "ok", "2": "ok", "3": "ok"}
+
+
+def test_signed_links_refuse_relayed_and_replayed_frames(tmp_path):
+    """--key on both sides. Vehicle 1's positions relayed 300 m north (re-packed unsigned) from
+    10 s of wall time on; vehicle 3's frames captured, replayed in its path from 12 s, and
+    replayed again from a new port; a flood at vehicle 2's link. Nothing forged or replayed is
+    believed: vehicle 1 is lost for want of a position it can trust, and the verdict says so."""
+    relay = Hook(1, impair.PositionOffset(1, 300.0)._frame, start_wall_s=10.0)
+    in_path = Appender()
+    f_paths = {1: {"rewrite": relay}, 3: {"capture": True, "rewrite": in_path}}
+    f = Flight(tmp_path, paths=f_paths, key=True)
+    port2, port3 = f.controller_port(2), f.controller_port(3)
+    time.sleep(6.0)
+    captured = list(f.paths[3].captured[:1201])
+    in_path.frames = list(captured)   # a man in the middle: each genuine datagram, then an old one
+    outside = impair.replay(port3, captured, delay_s=0.0)
+    back = impair.flood(port2, datagrams=20_000, source_ports=200, seed=3, max_s=20.0)
+    code, out, err, rep = f.finish()
+    assert back == 0 and outside.bytes_back == 0
+    assert "1" in rep["lost"] and 95.0 < rep["lost"]["1"] < 130.0, rep["lost"]
+    assert rep["formation_reached"] is False and code == 5, (code, err)
+    assert any("vehicle(s) 1 lost" in p for p in rep["verdict_problems"])
+    links = rep["refused"]["links"]
+    v1 = links[f.paths[1].connection_string]
+    v3 = links[f.paths[3].connection_string]
+    assert v1["unsigned"] >= relay.changed > 100       # every relayed position refused
+    assert v3["foreign_datagrams"] >= len(captured) - 5  # the replay from a new port: not a peer
+    assert v3["bad_signature"] >= 1000                 # the replay in the path: not new
+    assert rep["disengage"] == {"1": "ok", "2": "ok", "3": "ok"}  # 1 still heard in GUIDED: handed back
+
+
+def test_thirty_percent_loss_and_duplicates_from_the_start(tmp_path):
+    """30 % of datagrams lost both ways on every link, 10 % duplicated: preflight retries what
+    is not answered, duplicates are refused as not new, and the formation is reached."""
+    lossy = impair.Impairment(loss=0.3, duplicate=0.1)
+    paths = {sysid: {"up": lossy, "down": lossy, "seed": sysid} for sysid in (1, 2, 3, 200)}
+    f = Flight(tmp_path, paths=paths)
+    code, out, err, rep = f.finish()
+    assert code == 0, err
+    assert rep["formation_reached"]
+    assert all(rep["refused"]["clock"][v]["stale"] > 100 for v in "123")  # duplicates
+    assert rep["disengage"] == {"1": "ok", "2": "ok", "3": "ok"}
+
+
+def test_a_target_that_stops_reporting_ends_the_run_safely(tmp_path):
+    """The target falls silent for good at 131 s (shim time): a warning, the estimate held for
+    target.lost_after_s (10 s), then every vehicle to LOITER and exit 4 with the report kept."""
+    report = tmp_path / "r.json"
+    p = run(CYCLIC, "--sitl", "--speedup", "10", "--link-loss", "200@131", "--report", str(report), "--quiet")
+    assert p.returncode == 4, (p.returncode, p.stderr)
+    assert "target sysid 200: no report for" in p.stderr
+    rep = json.loads(report.read_text())
+    assert rep["formation_reached"] is False and rep["exit_code"] == 4
+    assert 125.0 < rep["target_lost_at_s"] < 145.0        # run time: the shim started a few s earlier
+    assert any("flying on its estimate" in w for w in rep["warnings"])
+    assert rep["disengage"] == {"1": "ok", "2": "ok", "3": "ok"}

@@ -43,6 +43,7 @@ HOLD_PERIOD_S = 0.05        # the hold stream's period (vehicle time): well abov
 NEIGHBOUR_TIMEOUT_S = 1.5   # a neighbour older than this drops out of formation terms
 HEARTBEAT_TIMEOUT_S = 3.0   # vehicle seconds without a heartbeat: the vehicle is lost
 HEARTBEAT_TIMEOUT_MIN_WALL_S = 1.0  # a faster shim clock never makes it shorter than this
+POSITION_TIMEOUT_S = 3.0    # vehicle seconds without a believed position: the vehicle is lost too
 TARGET_STALE_WARN_S = 2.0   # no target report for this long: say the estimate is being held
 PREFLIGHT_RETRIES = 9       # a command or parameter read is tried this often before "no answer"
 
@@ -356,7 +357,7 @@ class Controller:
                     recorder.set_plan(plan, 0.0)
             for r in reports:  # the target's own word, kept beside the estimate: the report judges both
                 recorder.observe_target_report(*r)
-            if self._check_links(vs, now - t0):  # a vehicle was lost: the others re-form without it
+            if self._check_links(vs, now, now - t0):  # a vehicle was lost: the others re-form without it
                 plan = make_plan(m, x, y, est.x_m, est.y_m, without=frozenset(self.lost_at_s))
                 active = plan if engagement.engaged else engagement.before(plan)
                 recorder.set_plan(plan, engagement.engaged_at_s)
@@ -448,17 +449,32 @@ class Controller:
                              f"(target.lost_after_s {self.m.target.lost_after_s:g}); every vehicle to "
                              f"{self.opt.exit_mode}")
 
-    def _check_links(self, vs: list[Vehicle], t_s: float) -> bool:
+    def _lost_because(self, v: Vehicle, now: float) -> str | None:
+        """Why a vehicle can no longer be flown, or None: no heartbeat, or no position believed."""
+        if not v.heard_within(self.heartbeat_timeout_wall_s):
+            return f"no heartbeat for {self.heartbeat_timeout_wall_s:g} s"
+        if v.position is not None and now - v.position.t_s > POSITION_TIMEOUT_S:
+            # heard, but every position refused (forged, replayed) or none sent: flying it on an
+            # old position would steer it by a guess
+            return f"no position believed for {now - v.position.t_s:.1f} s"
+        return None
+
+    def _check_links(self, vs: list[Vehicle], now: float, t_s: float) -> bool:
         """Count vehicles lost after a heartbeat timeout; True if one was lost just now.
 
         The mission flies on with the rest. Only when every vehicle this process
         commands is lost does the run end.
         """
-        newly = [v.sysid for v in vs if v.sysid not in self.lost_at_s and not v.heard_within(self.heartbeat_timeout_wall_s)]
-        for vid in newly:
-            self.lost_at_s[vid] = t_s
-            self.warn(f"vehicle {vid}: no heartbeat for {self.heartbeat_timeout_wall_s:g} s: lost at {t_s:.1f} s; "
-                     "the formation re-forms without it, its own failsafe has it")
+        newly: list[int] = []
+        for v in vs:
+            if v.sysid in self.lost_at_s:
+                continue
+            why = self._lost_because(v, now)
+            if why:
+                newly.append(v.sysid)
+                self.lost_at_s[v.sysid] = t_s
+                self.warn(f"vehicle {v.sysid}: {why}: lost at {t_s:.1f} s; the formation re-forms without it, "
+                          "its own failsafe has it")
         for vid in list(self.lost_at_s):
             v = self.vehicles[vid]
             if v.heard_within(self.heartbeat_timeout_wall_s) and vid not in self._heard_again:

@@ -10,6 +10,7 @@
 # a 0.02 s roll lag, rolls at up to 720 deg/s, a 100 Hz main loop (SCHED_LOOP_RATE), thrust
 # to spare (trim throttle 12 %), telemetry at 100 Hz.
 name: fig6-uniform-angle-two-orbits
+telemetry_hz: 75       # 100 Hz main loop: ArduPlane refuses intervals under 1.25 loop periods
 duration_s: 90
 step_s: 0.01
 window_s: 10

@@ -8,6 +8,7 @@
 # a 0.02 s roll lag, rolls at up to 720 deg/s, a 100 Hz main loop (SCHED_LOOP_RATE), thrust
 # to spare (trim throttle 8 %: 84 deg on the 25 m orbit), telemetry at 100 Hz.
 name: fig8c-balanced-triangle
+telemetry_hz: 75       # 100 Hz main loop: ArduPlane refuses intervals under 1.25 loop periods
 duration_s: 120
 step_s: 0.01
 window_s: 10
