@@ -133,7 +133,7 @@ def test_losing_every_vehicle_aborts_and_keeps_the_report(tmp_path):
     report = tmp_path / "r.json"
     p = run(CYCLIC, "--sitl", "--speedup", "10", *(f"--link-loss={v}@40" for v in (1, 2, 3)),
             "--report", str(report), "--quiet", timeout=120)
-    assert p.returncode == 4, p.stderr
+    assert p.returncode == 6, p.stderr   # aborted, and no vehicle confirmed in a safe mode: 6 wins
     assert "error: run aborted: vehicle(s) [1, 2, 3]: all lost" in p.stderr
     rep = json.loads(report.read_text())  # what was flown up to the loss is not thrown away
     assert rep["aborted"].startswith("vehicle(s) [1, 2, 3]: all lost") and 40.0 < rep["duration_s"] < 60.0
