@@ -151,8 +151,13 @@ def cmd_run(args: argparse.Namespace) -> int:
             print("error: --companion flies one vehicle among others: start the shim with "
                   "`mavformation sitl` and give --connect for every vehicle", file=sys.stderr)
             return ExitCode.BAD_INPUT
+        if args.lockstep and not args.sitl:
+            print("error: --lockstep steps the SITL shim's time from the controller: it needs --sitl",
+                  file=sys.stderr)
+            return ExitCode.BAD_INPUT
         if args.sitl:
             shim_args = ["--speedup", str(args.speedup)] + (["--key", args.key] if args.key else [])
+            shim_args += ["--lockstep"] if args.lockstep else []
             shim_args += [f"--link-loss={spec}" for spec in args.link_loss]
             shim = start_shim(m.source, *shim_args)
             vehicle_links, target_link = shim.vehicles, shim.target[1]
@@ -170,7 +175,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         ctl = Controller(m, vehicle_links, target_link,
                          RunOptions(speedup=args.speedup, key=key, tlog_path=args.tlog, companion=args.companion,
                                     view=view, preflight_timeout_s=args.preflight_timeout,
-                                    peer_policy=args.peer, require_signing=args.require_signing), log)
+                                    peer_policy=args.peer, require_signing=args.require_signing,
+                                    lockstep=shim.lockstep if shim is not None else None), log)
         try:
             rep = ctl.run()
         except PreflightError as exc:
@@ -297,6 +303,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("mission")
     r.add_argument("--sitl", action="store_true", help="start the SITL shim for the mission and fly it")
     r.add_argument("--speedup", type=float, default=1.0, help="with --sitl: the shim's speedup")
+    r.add_argument("--lockstep", action="store_true",
+                   help="with --sitl: the shim's time moves only when the controller's tick is done: "
+                        "deterministic, and as fast as the CPU allows (--speedup is then ignored)")
     r.add_argument("--link-loss", action="append", default=[], metavar="SYSID@FROM[-UNTIL]",
                    help="with --sitl: rehearse a radio loss of vehicle SYSID (simulated seconds); repeatable")
     r.add_argument("--connect", nargs="*", default=[], metavar="SYSID=CONN",

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import socket
 import sys
 
 from mavformation.mission import MissionError, load_mission
@@ -23,6 +24,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--wind", default="0,0", help="steady wind EAST,NORTH in m/s")
     p.add_argument("--seed", type=int, default=0, help="the target's noise and dropouts")
     p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    p.add_argument("--lockstep", action="store_true",
+                   help="simulated time moves only on a controller's STEP requests (prints its port); "
+                        "--speedup is then ignored")
     p.add_argument("--link-loss", action="append", default=[], metavar="SYSID@FROM[-UNTIL]",
                    help="vehicle SYSID's radio goes silent (both ways) from FROM until UNTIL simulated "
                         "seconds since the shim started, or for good; repeatable")
@@ -42,6 +46,13 @@ def parse_boot_age(spec: str) -> tuple[int, float]:
         return int(sysid), float(seconds)
     except ValueError:
         raise ValueError(f"--boot-age {spec!r}: expected SYSID=SECONDS") from None
+
+
+def lockstep_socket() -> socket.socket:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.setblocking(False)
+    return sock
 
 
 def parse_link_loss(spec: str, sysids: set[int]) -> tuple[int, float, float]:
@@ -84,8 +95,15 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print_connections(world)
-    world.run(args.speedup, args.duration)
+    if args.lockstep:
+        control = lockstep_socket()
+        # printed first: a launcher reads lines until the target's, the last
+        print(f"lockstep: 127.0.0.1:{control.getsockname()[1]}", flush=True)
+        print_connections(world)
+        world.run_lockstep(control, args.duration)
+    else:
+        print_connections(world)
+        world.run(args.speedup, args.duration)
     print("sitl_shim: stopped", file=sys.stderr)
     return 0
 

@@ -56,6 +56,7 @@ class Endpoint:
         self.peers: dict[tuple, Peer] = {}
         self.counters = Counters()
         self.muted = False  # a simulated radio loss: nothing sent, nothing delivered
+        self.new_peer = False
 
     @property
     def connection_string(self) -> str:
@@ -69,6 +70,7 @@ class Endpoint:
             if self.key:
                 parser.signing.secret_key = self.key
             peer = self.peers[addr] = Peer(parser, time.monotonic())
+            self.new_peer = True   # lock-step: a frozen world greets it (see World.run_lockstep)
         return peer
 
     def receive(self) -> list:

@@ -2,9 +2,11 @@
 from __future__ import annotations
 
 import math
+import selectors
 import signal
+import socket
 import sys
-import time as _time
+import time
 
 import numpy as np
 
@@ -18,7 +20,7 @@ from mavformation.target import report_every_ticks, report_noise, target_truth
 from .autopilot import STATS, TELEMETRY, Plane, as_int, timesync_tc1_ns
 from .px4 import Px4Plane
 from .flight import CLIMB_MAX_MPS, Fleet, body_rates
-from .mavlink import mav
+from .mavlink import datagrams, mav
 from .network import Clock, Endpoint, make_selector
 
 MOTION_T_NAME = b"MOTION_T"  # NAMED_VALUE_FLOAT: the target's seconds into its motion (shim only)
@@ -65,6 +67,7 @@ class Rover:
         self.reports = 0   # reports due
         self.sent = 0      # reports sent (the rest dropped)
         self.last_sent_xy: tuple[float, float] | None = None
+        self.last_report = None   # the last GLOBAL_POSITION_INT sent (a frozen lock-step world repeats it)
         self.boot_age_s = TARGET_BOOT_AGE_S
         self.stats_interval_s: float | None = None  # the shim's counters: off until asked for
 
@@ -85,7 +88,7 @@ class World:
         self.t_s = 0.0
         # one simulated UTC for every system (SYSTEM_TIME, PX4's GPS time): the wall clock when the
         # shim started, then simulated time, as ArduPilot's SITL starts its GPS time
-        self.utc_start_s = _time.time() if utc_start_s is None else utc_start_s
+        self.utc_start_s = time.time() if utc_start_s is None else utc_start_s
         # one step for the world: the fastest main loop any of its planes declares
         rates = [p.params["SCHED_LOOP_RATE"] for p in planes]
         self.dt_s = 1.0 / max(rates) if rates else PHYSICS_DT_S
@@ -100,7 +103,9 @@ class World:
         self.link_losses: list[tuple[int, float, float]] = []  # (sysid, from s, until s) of simulated time
 
     # ----- simulation -----------------------------------------------------
-    def step(self) -> None:
+    def step(self, dt_s: float | None = None) -> None:
+        """One physics step of ``dt_s`` (default: the main loop's period)."""
+        dt_s = self.dt_s if dt_s is None else dt_s
         f, t = self.fleet, self.t_s
         n = len(self.planes)
         orbit = np.zeros(n, dtype=bool)
@@ -147,8 +152,8 @@ class World:
             bank = np.arctan(f.airspeed_mps[idx] * r / G_MPS2)
             limits = np.radians([self.planes[k].params["ROLL_LIMIT_DEG"] for k in idx])
             f.bank_cmd_rad[idx] = np.clip(bank, -limits, limits)
-        f.step(self.dt_s, *self.wind)
-        self.t_s += self.dt_s
+        f.step(dt_s, *self.wind)
+        self.t_s += dt_s
         self.ticks += 1
 
     def _heading_bank_rad(self, k: int, s, roll_limit_rad: float) -> float:
@@ -268,8 +273,9 @@ class World:
         x, y = x + nx, y + ny
         lat, lon = self.frame.to_global(x, y)
         alt_mm = int(self.frame.alt_m * 1000)
-        rv.ep.send(rv.ep.link.global_position_int_encode(int(round(rv.boot_s(t) * 1000)), int(round(lat * 1e7)),
-                                                         int(round(lon * 1e7)), alt_mm, 0, 0, 0, 0, 65535))
+        rv.last_report = rv.ep.link.global_position_int_encode(int(round(rv.boot_s(t) * 1000)), int(round(lat * 1e7)),
+                                                               int(round(lon * 1e7)), alt_mm, 0, 0, 0, 0, 65535)
+        rv.ep.send(rv.last_report)
         rv.sent += 1
         rv.last_sent_xy = (x, y)
 
@@ -370,6 +376,90 @@ class World:
             sel.close()
             for ep in all_eps:
                 ep.close()
+
+
+    # ----- lock-step ------------------------------------------------------------
+    def run_lockstep(self, control: "socket.socket", duration_s: float | None = None) -> None:
+        """Simulated time moves only when the controller says: ``STEP T`` (ASCII, seconds)
+        on ``control`` steps the world to T and answers ``AT T``. Until the first STEP the
+        world is frozen at 0 and greets each new peer with its system's heartbeat and
+        telemetry, so a controller's preflight runs without time passing. ArduPilot's SITL
+        lock-steps with its physics back end the same way; this makes a flight over real
+        UDP deterministic and as fast as the two processes allow."""
+        self.bind()
+        stop = {"now": False}
+
+        def request_stop(*_):
+            stop["now"] = True
+        old = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+        all_eps = self.endpoints + ([self.rover.ep] if self.rover else [])
+        sel = make_selector(all_eps)
+        sel.register(control, selectors.EVENT_READ, None)
+        stepping = False
+        next_greeting = 0.0
+        try:
+            while not stop["now"] and (duration_s is None or self.t_s < duration_s):
+                for key, _ in sel.select(0.2):
+                    if key.data is None:
+                        stepping = self._step_request(control, all_eps) or stepping
+                    else:
+                        self._receive(key.data)
+                if not stepping and (any(ep.new_peer for ep in all_eps) or time.monotonic() >= next_greeting):
+                    # frozen: greet new peers, and every peer again each wall second, so that a
+                    # lossy link still delivers one heartbeat and position (stamped alike: the
+                    # repeats are refused as not new)
+                    next_greeting = time.monotonic() + 1.0
+                    for ep in all_eps:
+                        ep.new_peer = False
+                        if ep.peers:
+                            self._greet(ep)
+        finally:
+            for s, handler in old.items():
+                signal.signal(s, handler)
+            sel.close()
+            for ep in all_eps:
+                ep.close()
+
+    def _receive(self, ep: Endpoint) -> None:
+        msgs = ep.receive()
+        if msgs:
+            self.handle(ep, msgs)
+
+    def _step_request(self, control: "socket.socket", all_eps: list[Endpoint]) -> bool:
+        """One ``STEP T``: what the controller sent before it is handled first, then the world
+        steps to T and answers. True if a step request was served."""
+        served = False
+        for data, addr in datagrams(control, 16):
+            words = data.split()
+            if len(words) != 2 or words[0] != b"STEP":
+                continue
+            try:
+                until = float(words[1])
+            except ValueError:
+                continue
+            for ep in all_eps:  # the setpoints of the tick that asked for this step
+                self._receive(ep)
+            while self.t_s < until - 1e-9:  # land on the time asked: a last, shorter step if need be
+                self.step(min(self.dt_s, until - self.t_s))
+                self.emit()
+            control.sendto(b"AT %.9f" % self.t_s, addr)
+            served = True
+        return served
+
+    def _greet(self, ep: Endpoint) -> None:
+        """A frozen world's first words to a new peer: heartbeat, and what it would stream."""
+        if ep is self._rover_ep:
+            if self.rover.reports == 0:
+                self._rover_report()
+            elif self.rover.last_report is not None:
+                ep.send(self.rover.last_report)
+            return
+        k = self._index[ep.sysid]
+        plane = self.planes[k]
+        ep.send(plane.heartbeat(ep.link))
+        for msg_id, interval in plane.intervals_s.items():
+            if interval is not None and msg_id in TELEMETRY:
+                ep.send(self._telemetry(k, msg_id, ep.link))
 
 
 SENSORS_ALL = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL

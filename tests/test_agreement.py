@@ -6,6 +6,10 @@ same noise and dropouts as ``simulate`` for the same seed (0 on both sides), so
 the two see the same reports; what differs is everything MAVLink brings:
 transport, telemetry age, the autopilot's bank and thrust, its 100 Hz loop.
 
+The flights run lock-step (``--lockstep``): the shim's time moves only when the
+controller's tick is done, so a busy machine changes how long a run takes, never
+what it flies, and the same run gives the same figures every time.
+
 Links are compared per layer as sorted lists: when two gaps are nearly equal at
 engagement, the two runs may open a chain at different members, which names the
 links differently but gives the same shape.
@@ -21,9 +25,6 @@ from conftest import MISSIONS, paper
 from mavformation.simulate import simulate
 
 BAR = {"angle_deg": 2.0, "distance_m": 0.5, "range_m": 0.5}
-# Fig. 9's chain tail is still settling in the final window, and a busy machine's timing
-# jitter moves it: at 3x one run in four or so lands 2.0x deg off, at 2x none seen (README)
-SPEEDUP = {"fig9-avoidance-on": 2}
 
 
 def angdiff(a, b):
@@ -48,7 +49,7 @@ def shapes(report):
 def test_run_sitl_agrees_with_simulate(tmp_path, name):
     report = tmp_path / "r.json"
     p = subprocess.run([sys.executable, "-m", "mavformation", "run", str(MISSIONS / "paper" / f"{name}.yaml"),
-                        "--sitl", "--speedup", str(SPEEDUP.get(name, 3)), "--report", str(report), "--quiet"],
+                        "--sitl", "--lockstep", "--report", str(report), "--quiet"],
                        capture_output=True, text=True, timeout=300)
     assert report.exists(), p.stderr
     run = json.loads(report.read_text())
@@ -67,3 +68,20 @@ def test_run_sitl_agrees_with_simulate(tmp_path, name):
     if name == "fig9-avoidance-on":  # avoidance holds over MAVLink as it does offline
         assert run["min_separation_m"] >= sim["min_separation_m"] - 0.5, (run["min_separation_m"], sim["min_separation_m"])
     assert run["disengage"] == {str(v): "ok" for v in paper(name).vehicle_ids}
+
+
+def test_lockstep_runs_are_the_same_run_after_run(tmp_path):
+    """Two lock-step flights of one mission: every figure they report is the same."""
+    name = "fig6-uniform-angle-two-orbits"
+    reports = []
+    for k in range(2):
+        path = tmp_path / f"r{k}.json"
+        p = subprocess.run([sys.executable, "-m", "mavformation", "run", str(MISSIONS / "paper" / f"{name}.yaml"),
+                            "--sitl", "--lockstep", "--report", str(path), "--quiet"],
+                           capture_output=True, text=True, timeout=300)
+        assert p.returncode == 0, p.stderr
+        reports.append(json.loads(path.read_text()))
+    wall = {"tick_latency_ms", "refused"}   # how long ticks took, and GCS heartbeats sent at wall cadence
+    a, b = ({k: v for k, v in r.items() if k not in wall} for r in reports)
+    assert a == b
+    assert reports[0]["refused"]["clock"] == reports[1]["refused"]["clock"]

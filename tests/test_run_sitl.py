@@ -27,7 +27,7 @@ def run(*args, timeout=180):
 def test_run_sitl_reaches_the_simulated_formation_and_hands_back(tmp_path, mission):
     """Attitude: vehicles 1 and 2 on ArduPlane in GUIDED, 3 on PX4 in OFFBOARD."""
     report, tlog, plot = tmp_path / "r.json", tmp_path / "run.tlog", tmp_path / "run.png"
-    p = run(mission, "--sitl", "--speedup", "10", "--report", str(report), "--tlog", str(tlog), "--plot", str(plot))
+    p = run(mission, "--sitl", "--lockstep", "--report", str(report), "--tlog", str(tlog), "--plot", str(plot))
     assert p.returncode == 0, p.stderr
     assert plot.read_bytes()[:4] == b"\x89PNG"
     # the log is what pymavlink's own tools read: timestamps plus raw packets, both directions
@@ -109,7 +109,7 @@ def test_a_lost_vehicle_is_left_out_and_the_rest_re_form(tmp_path):
     mission = tmp_path / "cyclic-four.yaml"
     mission.write_text(Path(CYCLIC_FOUR).read_text().replace("  engage_within_m: 10\n",
                                                              "  engage_within_m: 10\n  may_lose: [4]\n"))
-    p = run(str(mission), "--sitl", "--speedup", "10", "--link-loss", "4@80-140", "--report", str(report),
+    p = run(str(mission), "--sitl", "--lockstep", "--link-loss", "4@80-140", "--report", str(report),
             "--json-lines")
     assert p.returncode == 0, p.stderr
     rep = json.loads(report.read_text())
@@ -131,7 +131,7 @@ def test_a_lost_vehicle_is_left_out_and_the_rest_re_form(tmp_path):
 
 def test_losing_every_vehicle_aborts_and_keeps_the_report(tmp_path):
     report = tmp_path / "r.json"
-    p = run(CYCLIC, "--sitl", "--speedup", "10", *(f"--link-loss={v}@40" for v in (1, 2, 3)),
+    p = run(CYCLIC, "--sitl", "--lockstep", *(f"--link-loss={v}@40" for v in (1, 2, 3)),
             "--report", str(report), "--quiet", timeout=120)
     assert p.returncode == 4, p.stderr
     assert "error: run aborted: vehicle(s) [1, 2, 3]: all lost" in p.stderr

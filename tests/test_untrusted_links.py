@@ -65,7 +65,7 @@ def test_target_given_a_vehicle_port_fails_preflight_before_any_command(shim, tm
 
 def test_two_of_three_lost_is_no_success(tmp_path):
     report = tmp_path / "r.json"
-    p = run(CYCLIC, "--sitl", "--speedup", "10", "--link-loss", "2@60", "--link-loss", "3@60",
+    p = run(CYCLIC, "--sitl", "--lockstep", "--link-loss", "2@60", "--link-loss", "3@60",
             "--report", str(report), "--quiet")
     rep = json.loads(report.read_text())
     # not reached, and two vehicles whose mode at the end nobody could confirm: the safety code wins
@@ -245,7 +245,7 @@ def test_a_target_that_stops_reporting_ends_the_run_safely(tmp_path):
     """The target falls silent for good at 131 s (shim time): a warning, the estimate held for
     target.lost_after_s (10 s), then every vehicle to LOITER and exit 4 with the report kept."""
     report = tmp_path / "r.json"
-    p = run(CYCLIC, "--sitl", "--speedup", "10", "--link-loss", "200@131", "--report", str(report), "--quiet")
+    p = run(CYCLIC, "--sitl", "--lockstep", "--link-loss", "200@131", "--report", str(report), "--quiet")
     assert p.returncode == 4, (p.returncode, p.stderr)
     assert "target sysid 200: no report for" in p.stderr
     rep = json.loads(report.read_text())

@@ -22,6 +22,7 @@ What cannot be true is refused and counted, never believed:
 """
 from __future__ import annotations
 
+import socket
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -40,6 +41,8 @@ class ControllerClock:
     at ``--speedup 10``); 1 for real aircraft.
     """
 
+    lockstep = False
+
     def __init__(self, speedup: float = 1.0):
         self.speedup = speedup
         self._wall0_s = time.monotonic()
@@ -54,6 +57,50 @@ class ControllerClock:
     def wall_wait_s(self, seconds: float) -> float:
         """Wall seconds to wait for ``seconds`` of this clock to pass."""
         return max(0.0, seconds) / self.speedup
+
+
+class LockstepClock:
+    """The SITL shim's simulated time, moved only by this controller (``sitl_shim --lockstep``).
+
+    :meth:`advance_to` asks the shim to step its world to a time and waits for its
+    answer; nothing passes in between, however long a tick takes. Every message
+    handled after that is received at that time: the same flight, bit for bit, on a
+    quiet machine or a busy one.
+    """
+
+    lockstep = True
+    speedup = float("inf")
+
+    def __init__(self, address: tuple[str, int], timeout_s: float = 30.0):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.connect(address)
+        self.sock.settimeout(timeout_s)
+        self.t_s = 0.0
+
+    def now_s(self) -> float:
+        return self.t_s
+
+    def at_wall_s(self, wall_s: float) -> float:
+        return self.t_s
+
+    def wall_wait_s(self, seconds: float) -> float:
+        return 0.0
+
+    def advance_to(self, t_s: float) -> None:
+        """Step the shim's world to ``t_s`` (it answers ``AT t``)."""
+        self.t_s = t_s   # from here on whatever arrives was sent by t_s at the latest
+        self.sock.send(b"STEP %.9f" % t_s)
+        try:
+            while True:
+                words = self.sock.recv(64).split()
+                if len(words) == 2 and words[0] == b"AT" and float(words[1]) >= t_s - 1e-6:
+                    return
+        except (socket.timeout, OSError) as exc:
+            raise RuntimeError(f"lock-step: the SITL shim did not step to {t_s:.3f} s ({exc})") from None
+
+    def close(self) -> None:
+        self.sock.close()
 
 
 @dataclass

@@ -18,6 +18,9 @@ a system's messages only from the link that system was assigned to.
 from __future__ import annotations
 
 import hashlib
+import os
+import queue
+import select
 import selectors
 import socket
 import threading
@@ -359,6 +362,9 @@ class Router:
         self._sel = selectors.DefaultSelector()
         for spec, link in links.items():
             self._sel.register(link.fileno(), selectors.EVENT_READ, spec)
+        self._wake_r, self._wake_w = os.pipe()   # sync() wakes the I/O thread through this
+        self._sel.register(self._wake_r, selectors.EVENT_READ, None)
+        self._syncs: queue.SimpleQueue[threading.Event] = queue.SimpleQueue()
         self._next_heartbeat = 0.0
 
     def start(self) -> None:
@@ -376,8 +382,30 @@ class Router:
     def _loop(self) -> None:
         while not self._stop.is_set():
             for key, _ in self._sel.select(0.05):
-                self._read(key.data)
+                if key.data is None:
+                    self._serve_syncs()
+                else:
+                    self._read(key.data)
             self._heartbeat()
+
+    def sync(self, timeout_s: float = 10.0) -> None:
+        """Return once everything already queued on every link has been handled (lock-step:
+        the world has stepped, and the tick must see all it said)."""
+        done = threading.Event()
+        self._syncs.put(done)
+        os.write(self._wake_w, b"s")
+        if not done.wait(timeout_s):
+            raise RuntimeError("the MAVLink I/O thread did not catch up")
+
+    def _serve_syncs(self) -> None:
+        os.read(self._wake_r, 4096)
+        for spec, link in self.links.items():
+            for _ in range(10_000):  # bounded: a flood cannot hold a tick for ever
+                if not select.select([link.fileno()], [], [], 0)[0]:
+                    break
+                self._read(spec)
+        while not self._syncs.empty():
+            self._syncs.get().set()
 
     def _read(self, spec: str) -> None:
         received = time.monotonic()
@@ -411,6 +439,8 @@ class Router:
         if self._thread.is_alive():
             self._thread.join(2.0)
         self._sel.close()
+        os.close(self._wake_r)
+        os.close(self._wake_w)
         for link in self.links.values():
             link.close()
         if self.tlog is not None:

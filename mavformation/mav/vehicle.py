@@ -67,6 +67,7 @@ class Vehicle:
         self.clock = SystemClock()
         self._lock = threading.Condition()
         self.heartbeat_wall_s: float | None = None
+        self.heartbeat_s: float | None = None   # the same, on the controller's clock
         self.autopilot: int | None = None   # HEARTBEAT.autopilot: which flavour of modes and params
         self.mode: int | None = None
         self.armed = False
@@ -88,7 +89,7 @@ class Vehicle:
             if kind == "HEARTBEAT":
                 if msg.type == mav.MAV_TYPE_GCS:
                     return
-                self.heartbeat_wall_s = wall_s
+                self.heartbeat_wall_s, self.heartbeat_s = wall_s, received_s
                 self.autopilot = msg.autopilot
                 self.mode = msg.custom_mode
                 self.armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)

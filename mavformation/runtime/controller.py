@@ -23,7 +23,7 @@ import numpy as np
 from ..estimation import TargetEstimator
 from ..geo import LocalFrame
 from ..mav import mav
-from ..mav.clock import ControllerClock
+from ..mav.clock import ControllerClock, LockstepClock
 from ..mav.links import LinkError, PeerPolicy, Router, Signing, open_link
 from ..mav.tlog import TLog
 from ..mav.vehicle import TargetFeed, Vehicle
@@ -97,6 +97,7 @@ class RunOptions:
     view: str = "table"            # the live view: table, json (lines on stdout) or quiet
     peer_policy: PeerPolicy = "first"  # udpin: answer a system at the first address heard, or its latest
     require_signing: bool = False  # refuse to fly a vehicle whose frames are not signed with the key
+    lockstep: tuple[str, int] | None = None  # the shim's STEP port: time moves only when we say
 
 
 class Controller:
@@ -108,7 +109,8 @@ class Controller:
             raise ValueError(f"--companion {self.opt.companion} is not a vehicle of {mission.source}")
         if self.opt.require_signing and not self.opt.key:
             raise ValueError("--require-signing needs --key FILE: there is no key to check signatures with")
-        self.clock = ControllerClock(self.opt.speedup)
+        self.clock: ControllerClock | LockstepClock = (
+            LockstepClock(self.opt.lockstep) if self.opt.lockstep else ControllerClock(self.opt.speedup))
         # every system the controller knows, and the one link it is flown on
         self.assign = {**{vid: vehicle_links[vid] for vid in mission.vehicle_ids}, mission.target.sysid: target_link}
         expected: dict[str, set[int]] = {}
@@ -256,7 +258,9 @@ class Controller:
         then the airspeed. On PX4 OFFBOARD is entered only after a second of setpoints (PX4
         refuses it otherwise) that keep flowing until ``fly`` takes over."""
         streamed = [vid for vid in sorted(self.own) if self.vehicles[vid].flavour.streams_before_control]
-        if streamed:
+        if streamed and self.clock.lockstep:
+            self._lead_in([self.vehicles[vid] for vid in streamed])
+        elif streamed:
             self.keepalive = HoldStream([self.vehicles[vid] for vid in streamed],
                                         [self.limits[vid]["trim_throttle"] for vid in streamed], self.clock)
             self.keepalive.start()
@@ -277,6 +281,28 @@ class Controller:
         modes = sorted({self.vehicles[vid].flavour.control_mode for vid in self.own})
         self.log(f"engaged: vehicle(s) {sorted(self.own)} in {'/'.join(modes)} at the mission airspeed")
 
+    def _lead_in(self, vehicles: list[Vehicle]) -> None:
+        """Lock-step: the hold stream's setpoints sent tick by tick as the world steps."""
+        t = self.clock.now_s()
+        for k in range(int(round(OFFBOARD_LEAD_S / HOLD_PERIOD_S))):
+            for v in vehicles:
+                v.send_attitude(0.0, 0.0, self.limits[v.sysid]["trim_throttle"], int(self.clock.now_s() * 1000))
+            self._pass_until(t + (k + 1) * HOLD_PERIOD_S)
+
+    def _pass_until(self, t_s: float) -> None:
+        """Let the vehicles' time reach ``t_s``: wait for it, or (lock-step) step the world to it."""
+        if self.clock.lockstep:
+            self.clock.advance_to(t_s)
+            self.router.sync()
+        else:
+            time.sleep(min(self.clock.wall_wait_s(t_s - self.now_s()), 0.05))
+
+    def _heard(self, v: Vehicle) -> bool:
+        """A heartbeat lately: within 3 s of vehicle time (and 1 s of wall time, unless lock-step)."""
+        if self.clock.lockstep:
+            return v.heartbeat_s is not None and self.now_s() - v.heartbeat_s <= HEARTBEAT_TIMEOUT_S
+        return v.heard_within(self.heartbeat_timeout_wall_s)
+
     def disengage(self) -> dict[int, str]:
         """Every vehicle to the exit mode; returns each one's outcome (retried, ACK checked)."""
         outcome = {}
@@ -285,7 +311,7 @@ class Controller:
                 continue
             if vid in self.lost_at_s:
                 # a lost vehicle is left to its own failsafe unless it is back and still waits in GUIDED
-                if not v.heard_within(self.heartbeat_timeout_wall_s):
+                if not self._heard(v):
                     outcome[vid] = "lost, not heard"
                     continue
                 if not v.in_control_mode():
@@ -329,8 +355,8 @@ class Controller:
         end_t = t0 + m.duration_s
         while not self.stop_requested.is_set():
             now = self.now_s()
-            if now < next_t:
-                time.sleep(min((next_t - now) / self.opt.speedup, 0.05))
+            if now < next_t - 1e-9:
+                self._pass_until(next_t)
                 continue
             if now >= end_t:
                 break
@@ -451,8 +477,8 @@ class Controller:
 
     def _lost_because(self, v: Vehicle, now: float) -> str | None:
         """Why a vehicle can no longer be flown, or None: no heartbeat, or no position believed."""
-        if not v.heard_within(self.heartbeat_timeout_wall_s):
-            return f"no heartbeat for {self.heartbeat_timeout_wall_s:g} s"
+        if not self._heard(v):
+            return f"no heartbeat for {HEARTBEAT_TIMEOUT_S:g} s"
         if v.position is not None and now - v.position.t_s > POSITION_TIMEOUT_S:
             # heard, but every position refused (forged, replayed) or none sent: flying it on an
             # old position would steer it by a guess
@@ -477,14 +503,14 @@ class Controller:
                           "its own failsafe has it")
         for vid in list(self.lost_at_s):
             v = self.vehicles[vid]
-            if v.heard_within(self.heartbeat_timeout_wall_s) and vid not in self._heard_again:
+            if self._heard(v) and vid not in self._heard_again:
                 self._heard_again.add(vid)
                 then = (f" (it is handed back to {self.opt.exit_mode} at the end if still in {v.mode_name})"
                         if v.in_control_mode() else "")
                 self.log(f"vehicle {vid}: heard again in {v.mode_name}; not taken back into the formation{then}")
         if self.own <= set(self.lost_at_s):
             raise RuntimeError(f"vehicle(s) {sorted(self.own)}: all lost "
-                               f"(no heartbeat for {self.heartbeat_timeout_wall_s:g} s)")
+                               f"(no heartbeat, or no position believed, for {HEARTBEAT_TIMEOUT_S:g} s)")
         return bool(newly)
 
     def _show(self, t_s, vs, plan, rates, est, bank_deg, age, engagement) -> None:
@@ -566,6 +592,8 @@ class Controller:
                 for s, h in old.items():
                     signal.signal(s, h)
                 self.router.close()
+                if isinstance(self.clock, LockstepClock):
+                    self.clock.close()
 
 
 def _result_name(result: int) -> str:

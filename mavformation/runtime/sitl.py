@@ -8,6 +8,7 @@ import time
 from dataclasses import dataclass
 
 LINE = re.compile(r"^(vehicle|target) sysid (\d+): (\S+)$")
+LOCKSTEP = re.compile(r"^lockstep: ([\d.]+):(\d+)$")
 
 
 @dataclass
@@ -15,6 +16,7 @@ class ShimProcess:
     proc: subprocess.Popen
     vehicles: dict[int, str]
     target: tuple[int, str]
+    lockstep: tuple[str, int] | None = None   # the shim's STEP port, when it runs lock-step
 
     def stop(self, timeout_s: float = 10.0) -> int:
         if self.proc.poll() is None:
@@ -31,15 +33,19 @@ def start_shim(mission_path: str | None, *args: str, timeout_s: float = 20.0) ->
     cmd = [sys.executable, "-m", "sitl_shim"] + ([mission_path] if mission_path else []) + ["--base-port", "0", *args]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     vehicles: dict[int, str] = {}
+    lockstep = None
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         line = proc.stdout.readline()
         if not line:
             raise RuntimeError(f"the SITL shim exited: {proc.stderr.read().strip()}")
         m = LINE.match(line.strip())
-        if m and m.group(1) == "vehicle":
+        step = LOCKSTEP.match(line.strip())
+        if step:
+            lockstep = (step.group(1), int(step.group(2)))
+        elif m and m.group(1) == "vehicle":
             vehicles[int(m.group(2))] = m.group(3)
         elif m:
-            return ShimProcess(proc, vehicles, (int(m.group(2)), m.group(3)))
+            return ShimProcess(proc, vehicles, (int(m.group(2)), m.group(3)), lockstep)
     proc.kill()
     raise RuntimeError("the SITL shim did not print its connections in time")
