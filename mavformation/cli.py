@@ -126,6 +126,13 @@ def _parse_connect(items: list[str], vehicle_ids: tuple[int, ...]) -> dict[int, 
     return out
 
 
+def _lockstep_address(text: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    if not sep or not port.isdigit() or host not in ("127.0.0.1", "localhost"):
+        raise ValueError(f"--lockstep {text!r}: expected 127.0.0.1:PORT, the address a `sitl_shim --lockstep` printed")
+    return "127.0.0.1", int(port)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from .mav import load_key
     from .mav.links import LinkError
@@ -151,13 +158,14 @@ def cmd_run(args: argparse.Namespace) -> int:
             print("error: --companion flies one vehicle among others: start the shim with "
                   "`mavformation sitl` and give --connect for every vehicle", file=sys.stderr)
             return ExitCode.BAD_INPUT
-        if args.lockstep and not args.sitl:
-            print("error: --lockstep steps the SITL shim's time from the controller: it needs --sitl",
-                  file=sys.stderr)
+        external_step = _lockstep_address(args.lockstep) if isinstance(args.lockstep, str) else None
+        if args.lockstep is True and not args.sitl:
+            print("error: --lockstep steps the SITL shim's time from the controller: give --sitl, or the "
+                  "STEP address a `sitl_shim --lockstep` printed (--lockstep 127.0.0.1:PORT)", file=sys.stderr)
             return ExitCode.BAD_INPUT
         if args.sitl:
             shim_args = ["--speedup", str(args.speedup)] + (["--key", args.key] if args.key else [])
-            shim_args += ["--lockstep"] if args.lockstep else []
+            shim_args += ["--lockstep"] if args.lockstep is True else []
             shim_args += [f"--link-loss={spec}" for spec in args.link_loss]
             shim = start_shim(m.source, *shim_args)
             vehicle_links, target_link = shim.vehicles, shim.target[1]
@@ -176,7 +184,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                          RunOptions(speedup=args.speedup, key=key, tlog_path=args.tlog, companion=args.companion,
                                     view=view, preflight_timeout_s=args.preflight_timeout,
                                     peer_policy=args.peer, require_signing=args.require_signing,
-                                    lockstep=shim.lockstep if shim is not None else None), log)
+                                    lockstep=shim.lockstep if shim is not None else external_step), log)
         try:
             rep = ctl.run()
         except PreflightError as exc:
@@ -303,9 +311,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("mission")
     r.add_argument("--sitl", action="store_true", help="start the SITL shim for the mission and fly it")
     r.add_argument("--speedup", type=float, default=1.0, help="with --sitl: the shim's speedup")
-    r.add_argument("--lockstep", action="store_true",
+    r.add_argument("--lockstep", nargs="?", const=True, default=None, metavar="HOST:PORT",
                    help="with --sitl: the shim's time moves only when the controller's tick is done: "
-                        "deterministic, and as fast as the CPU allows (--speedup is then ignored)")
+                        "deterministic, and as fast as the CPU allows (--speedup is then ignored); "
+                        "with --connect: the STEP address of a shim started with --lockstep")
     r.add_argument("--link-loss", action="append", default=[], metavar="SYSID@FROM[-UNTIL]",
                    help="with --sitl: rehearse a radio loss of vehicle SYSID (simulated seconds); repeatable")
     r.add_argument("--connect", nargs="*", default=[], metavar="SYSID=CONN",

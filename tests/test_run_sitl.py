@@ -115,7 +115,7 @@ def test_a_lost_vehicle_is_left_out_and_the_rest_re_form(tmp_path):
     rep = json.loads(report.read_text())
     assert rep["formation_reached"] is True
     assert 80.0 < rep["lost"]["4"] < 95.0, rep["lost"]  # 3 s of vehicle time without a position or heartbeat
-    assert "WARNING vehicle 4: no " in p.stderr and "vehicle 4: heard again in GUIDED" in p.stderr
+    assert "WARNING vehicle 4: nothing heard for 3 s" in p.stderr and "vehicle 4: heard again in GUIDED" in p.stderr
     (layer,) = rep["balanced_layers"]
     assert sorted(layer["members"]) == [1, 2, 3]
     assert all(abs(g - 120.0) < 8.0 for g in layer["gaps_deg"]), layer  # three left: 360/3

@@ -130,13 +130,17 @@ def restamped(offset_ms: int | None = None, absolute_ms: int | None = None):
 class Flight:
     """The shim, a proxy per system, and the CLI flying through them."""
 
-    def __init__(self, tmp_path, *shim_args: str, paths: dict | None = None, key: bool = False):
+    def __init__(self, tmp_path, *shim_args: str, paths: dict | None = None, key: bool = False,
+                 lockstep: bool = False):
         self.tmp = tmp_path
         self.key_args = []
         if key:
             (tmp_path / "key").write_text(KEY_TEXT)
             self.key_args = ["--key", str(tmp_path / "key")]
-        self.shim = Shim(CYCLIC, "--speedup", str(SPEEDUP), *self.key_args, *shim_args)
+        timing = ["--lockstep"] if lockstep else ["--speedup", str(SPEEDUP)]
+        self.shim = Shim(CYCLIC, *timing, *self.key_args, *shim_args)
+        if lockstep:
+            timing = ["--lockstep", "%s:%d" % self.shim._shim.lockstep]
         ports = {**{vid: int(c.rsplit(":", 1)[1]) for vid, c in self.shim.vehicles.items()},
                  200: int(self.shim.target[1].rsplit(":", 1)[1])}
         opts = paths or {}
@@ -145,7 +149,7 @@ class Flight:
                       for sysid, port in ports.items()}
         self.report = tmp_path / "r.json"
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "mavformation", "run", CYCLIC, "--speedup", str(SPEEDUP), *self.key_args,
+            [sys.executable, "-m", "mavformation", "run", CYCLIC, *timing, *self.key_args,
              "--connect", *(f"{v}={self.paths[v].connection_string}" for v in (1, 2, 3)),
              "--target", self.paths[200].connection_string, "--report", str(self.report), "--quiet"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -231,10 +235,11 @@ def test_signed_links_refuse_relayed_and_replayed_frames(tmp_path):
 
 def test_thirty_percent_loss_and_duplicates_from_the_start(tmp_path):
     """30 % of datagrams lost both ways on every link, 10 % duplicated: preflight retries what
-    is not answered, duplicates are refused as not new, and the formation is reached."""
+    is not answered, duplicates are refused as not new, and the formation is reached.
+    Lock-step: losses need no wall clock, and a busy machine then changes nothing."""
     lossy = impair.Impairment(loss=0.3, duplicate=0.1)
     paths = {sysid: {"up": lossy, "down": lossy, "seed": sysid} for sysid in (1, 2, 3, 200)}
-    f = Flight(tmp_path, paths=paths)
+    f = Flight(tmp_path, paths=paths, lockstep=True)
     code, out, err, rep = f.finish()
     assert code == 0, err
     assert rep["formation_reached"]

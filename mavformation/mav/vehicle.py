@@ -66,7 +66,7 @@ class Vehicle:
         self.sysid, self.router = sysid, router
         self.clock = SystemClock()
         self._lock = threading.Condition()
-        self.heartbeat_wall_s: float | None = None
+        self.heartbeat_wall_s: float | None = None  # when its autopilot was last heard (any message)
         self.heartbeat_s: float | None = None   # the same, on the controller's clock
         self.autopilot: int | None = None   # HEARTBEAT.autopilot: which flavour of modes and params
         self.mode: int | None = None
@@ -86,10 +86,12 @@ class Vehicle:
             return
         kind = msg.get_type()
         with self._lock:
+            if kind == "HEARTBEAT" and msg.type == mav.MAV_TYPE_GCS:
+                return
+            # alive is any word from its autopilot: at 30 % loss three 1 Hz heartbeats in a
+            # row go missing now and then, twenty positions a second do not
+            self.heartbeat_wall_s, self.heartbeat_s = wall_s, received_s
             if kind == "HEARTBEAT":
-                if msg.type == mav.MAV_TYPE_GCS:
-                    return
-                self.heartbeat_wall_s, self.heartbeat_s = wall_s, received_s
                 self.autopilot = msg.autopilot
                 self.mode = msg.custom_mode
                 self.armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)

@@ -181,7 +181,7 @@ class Controller:
     def _identify(self, deadline: float) -> None:
         """Wait for every vehicle's heartbeat and position, and a target report, each on its own link."""
         for vid, v in self.vehicles.items():
-            if not v.wait(lambda s: s.heartbeat_wall_s is not None and s.position is not None,
+            if not v.wait(lambda s: s.autopilot is not None and s.position is not None,
                           max(0.1, deadline - time.monotonic())):
                 raise PreflightError(self._unheard(vid, "no heartbeat and position"))
             if self.opt.require_signing and self.links[self.assign[vid]].counts.unsigned_by_sysid[vid]:
@@ -478,7 +478,7 @@ class Controller:
     def _lost_because(self, v: Vehicle, now: float) -> str | None:
         """Why a vehicle can no longer be flown, or None: no heartbeat, or no position believed."""
         if not self._heard(v):
-            return f"no heartbeat for {HEARTBEAT_TIMEOUT_S:g} s"
+            return f"nothing heard for {HEARTBEAT_TIMEOUT_S:g} s"
         if v.position is not None and now - v.position.t_s > POSITION_TIMEOUT_S:
             # heard, but every position refused (forged, replayed) or none sent: flying it on an
             # old position would steer it by a guess
@@ -510,7 +510,7 @@ class Controller:
                 self.log(f"vehicle {vid}: heard again in {v.mode_name}; not taken back into the formation{then}")
         if self.own <= set(self.lost_at_s):
             raise RuntimeError(f"vehicle(s) {sorted(self.own)}: all lost "
-                               f"(no heartbeat, or no position believed, for {HEARTBEAT_TIMEOUT_S:g} s)")
+                               f"(nothing heard, or no position believed, for {HEARTBEAT_TIMEOUT_S:g} s)")
         return bool(newly)
 
     def _show(self, t_s, vs, plan, rates, est, bank_deg, age, engagement) -> None:
