@@ -55,6 +55,13 @@ class Airframe:
     loop_rate_hz: float = 50.0       # the autopilot's main loop (SCHED_LOOP_RATE): the shim's step
     trim_throttle_pct: float = 45.0  # TRIM_THROTTLE: low for an airframe with thrust to spare in steep turns
     autopilot: str = "ardupilot"     # what the shim runs on it: ardupilot (GUIDED) or px4 (OFFBOARD)
+    # the share of a coordinated turn's rate g tan(phi) / V the airframe achieves at a bank:
+    # ArduPilot's SITL `plane` model turns at 0.69 of it (measured: 0.2 rad/s at 20 m/s took
+    # 30.7 deg of bank, not 22). The controller banks 1/efficiency harder; the shim flies it.
+    turn_efficiency: float = 1.0
+    # for the shim only: true over indicated airspeed where it flies (ArduPilot's SITL plane
+    # holding 20 m/s indicated at 700 m made 21.4 m/s over still ground: 1.07)
+    eas2tas: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -395,10 +402,6 @@ def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool) -> tuple[V
             raise node.error("airspeed_mps", "missing; give it, or orbit_rate_rps at the top "
                              "level to derive every airspeed from eq. (10)")
         roll_limit = node.number("roll_limit_deg", 45.0, lo=1, hi=89.5)
-        needed = math.degrees(math.atan(airspeed**2 / (G_MPS2 * orbit)))
-        if needed >= roll_limit:
-            raise node.error("orbit_m", f"a {orbit:g} m orbit at {airspeed:g} m/s needs {needed:.1f} deg "
-                             f"of bank, more than roll_limit_deg {roll_limit:g}")
         start = None
         start_node = node.child("start", None)
         if start_node is not None:
@@ -413,8 +416,15 @@ def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool) -> tuple[V
                             af.number("roll_rate_max_dps", 120.0, lo=1.0, hi=3600.0),
                             af.number("loop_rate_hz", 50.0, lo=50.0, hi=400.0),
                             af.number("trim_throttle_pct", 45.0, lo=1.0, hi=100.0),
-                            af.choice("autopilot", AUTOPILOTS, "ardupilot"))
+                            af.choice("autopilot", AUTOPILOTS, "ardupilot"),
+                            af.number("turn_efficiency", 1.0, lo=0.2, hi=1.0),
+                            af.number("eas2tas", 1.0, lo=0.5, hi=2.0))
         af.done()
+        needed = math.degrees(math.atan(airspeed**2 / (G_MPS2 * orbit * airframe.turn_efficiency)))
+        if needed >= roll_limit:
+            raise node.error("orbit_m", f"a {orbit:g} m orbit at {airspeed:g} m/s needs {needed:.1f} deg "
+                             f"of bank (turn efficiency {airframe.turn_efficiency:g}), more than "
+                             f"roll_limit_deg {roll_limit:g}")
         out.append(Vehicle(vid, orbit, airspeed, roll_limit, node.number("altitude_m", 100.0), start,
                            node.choice("profile", PROFILES, "attitude"), airframe))
         node.done()

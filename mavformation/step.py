@@ -34,12 +34,17 @@ class Snapshot:
 
     ``fresh`` marks agents whose position may be used by others' formation terms
     (None: all); a stale neighbour drops out of its seekers' terms, tracking goes on.
+    ``speed_mps`` is each agent's speed over the ground, the V of the unicycle (1)
+    (None: the mission's airspeeds). An aircraft holding its airspeed flies faster over
+    the ground as the air thins: ArduPlane at 20 m/s indicated made 21.4 m/s at 700 m,
+    and a law told 20 held every orbit 5 m wide.
     """
     x_m: np.ndarray
     y_m: np.ndarray
     heading_rad: np.ndarray
     target: TargetEstimate
     fresh: np.ndarray | None = None
+    speed_mps: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -74,7 +79,8 @@ def step(plan: Plan, snap: Snapshot) -> YawRates:
     range_m = np.maximum(np.hypot(dx, dy), 1e-6)
     bearing = np.arctan2(dx, dy)  # compass bearing from the target
     vt, psi_t = target_speed_heading(tgt.vx_mps, tgt.vy_mps)
-    u_t = tracking_yaw_rate_rps(range_m, eta_rad(psi, bearing), psi, plan.airspeed_mps,
+    speed = plan.airspeed_mps if snap.speed_mps is None else snap.speed_mps
+    u_t = tracking_yaw_rate_rps(range_m, eta_rad(psi, bearing), psi, speed,
                                 plan.orbit_m, vt, psi_t, plan.k1, plan.k2)
 
     u_c = np.zeros(n)

@@ -124,7 +124,8 @@ class Plane:
             "RLL2SRV_TCONST": 0.2,
             "SCHED_LOOP_RATE": 50.0,
             "SHIM_ROLL_RATE": 120.0,
-            "SHIM_HDG_EFF": 0.68,
+            "SHIM_TURN_EFF": 1.0,
+            "SHIM_EAS2TAS": 1.0,
             "SHIM_GUID_TMO": GUIDED_OVERRIDE_S,  # ArduPlane hard-codes it; a knob for tests only
         }
         self.armed = True

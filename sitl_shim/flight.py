@@ -61,6 +61,8 @@ class Fleet:
     airspeed_min_mps: np.ndarray = field(default=None)
     roll_tau_s: np.ndarray = field(default=None)       # each plane's bank lag (RLL2SRV_TCONST)
     roll_rate_max_rps: np.ndarray = field(default=None)
+    turn_eff: np.ndarray = field(default=None)         # share of g tan(phi) / V achieved (SHIM_TURN_EFF)
+    eas2tas: np.ndarray = field(default=None)          # true over indicated airspeed (SHIM_EAS2TAS)
     climb_max_mps: np.ndarray = field(default=None)    # held climb-rate limit (a GUIDED_CHANGE_ALTITUDE rate)
     # the Euler-angle rates of the last step, for telemetry
     yaw_rate_rps: np.ndarray = field(default=None)
@@ -72,7 +74,8 @@ class Fleet:
         for name, value in (("bank_cmd_rad", 0.0), ("pitch_cmd_rad", 0.0), ("throttle", 0.45),
                             ("trim_throttle", 0.45), ("airspeed_min_mps", 10.0), ("yaw_rate_rps", 0.0),
                             ("bank_rate_rps", 0.0), ("pitch_rate_rps", 0.0), ("climb_max_mps", CLIMB_MAX_MPS),
-                            ("roll_tau_s", ROLL_TAU_S), ("roll_rate_max_rps", ROLL_RATE_MAX_RPS)):
+                            ("roll_tau_s", ROLL_TAU_S), ("roll_rate_max_rps", ROLL_RATE_MAX_RPS),
+                            ("turn_eff", 1.0), ("eas2tas", 1.0)):
             if getattr(self, name) is None:
                 setattr(self, name, np.full(n, value))
         for name in ("pitch_direct", "throttle_direct"):
@@ -98,15 +101,17 @@ class Fleet:
         # overshoot), then the roll-rate limit
         wanted = (self.bank_cmd_rad - self.bank_rad) * (1.0 - np.exp(-dt_s / np.maximum(self.roll_tau_s, 1e-3)))
         self.bank_rad = self.bank_rad + np.clip(wanted, -self.roll_rate_max_rps * dt_s, self.roll_rate_max_rps * dt_s)
-        v = self.airspeed_mps
-        yaw_rate = G_MPS2 * np.tan(self.bank_rad) / np.maximum(v, 1.0)
+        v = self.airspeed_mps          # indicated (EAS): what the autopilot holds and VFR_HUD says
+        tas = v * self.eas2tas         # true: what moves the plane through the air
+        # ArduPilot's SITL plane turns at ~0.69 of the coordinated rate (it slips): SHIM_TURN_EFF
+        yaw_rate = self.turn_eff * G_MPS2 * np.tan(self.bank_rad) / np.maximum(tas, 1.0)
         self.yaw_rate_rps = yaw_rate
 
         # longitudinal: each channel commanded or held (see the module's docstring)
         climb_held = np.clip((self.alt_target_m - self.alt_m) / ALT_TAU_S, -self.climb_max_mps, self.climb_max_mps)
-        climb = np.where(self.pitch_direct, v * np.sin(self.pitch_cmd_rad), climb_held)
+        climb = np.where(self.pitch_direct, tas * np.sin(self.pitch_cmd_rad), climb_held)
         pitch = np.where(self.pitch_direct, self.pitch_cmd_rad,
-                         np.arcsin(np.clip(climb / np.maximum(v, 1.0), -1, 1)))
+                         np.arcsin(np.clip(climb / np.maximum(tas, 1.0), -1, 1)))
         drag_k = self.trim_throttle * THRUST_MAX_MPS2 / np.maximum(self.cruise_mps, 1.0) ** 2
         thrust = np.clip(self.throttle, 0.0, 1.0) * THRUST_MAX_MPS2
         load = np.minimum(1.0 / np.maximum(np.cos(self.bank_rad), 1e-3), MAX_LOAD_FACTOR)
@@ -114,9 +119,9 @@ class Fleet:
         dv = np.where(self.throttle_direct, dv_energy, (self.airspeed_target_mps - v) / SPEED_TAU_S)
         self.pitch_rad = pitch
 
-        # horizontal: the core's exact arc at the start-of-step airspeed, plus wind
+        # horizontal: the core's exact arc at the start-of-step true airspeed, plus wind
         self.x_m, self.y_m, self.heading_rad = advance(self.x_m, self.y_m, self.heading_rad,
-                                                       v * np.cos(self.pitch_rad), yaw_rate, dt_s,
+                                                       tas * np.cos(self.pitch_rad), yaw_rate, dt_s,
                                                        wind_east_mps, wind_north_mps)
         self.alt_m = self.alt_m + climb * dt_s
         self.airspeed_mps = np.maximum(v + dv * dt_s, STALL_FRACTION * self.airspeed_min_mps)
@@ -125,10 +130,11 @@ class Fleet:
 
     def ground_velocity(self, wind_east_mps: float = 0.0, wind_north_mps: float = 0.0):
         """(east, north, up) ground velocity in m/s."""
-        horizontal = self.airspeed_mps * np.cos(self.pitch_rad)
+        tas = self.airspeed_mps * self.eas2tas
+        horizontal = tas * np.cos(self.pitch_rad)
         return (horizontal * np.sin(self.heading_rad) + wind_east_mps,
                 horizontal * np.cos(self.heading_rad) + wind_north_mps,
-                self.airspeed_mps * np.sin(self.pitch_rad))
+                tas * np.sin(self.pitch_rad))
 
 
 def body_rates(roll_rad, pitch_rad, roll_rate_rps, pitch_rate_rps, yaw_rate_rps):

@@ -122,6 +122,8 @@ class World:
             f.airspeed_min_mps[k] = lim["AIRSPEED_MIN"]
             f.roll_tau_s[k] = lim["RLL2SRV_TCONST"]
             f.roll_rate_max_rps[k] = math.radians(lim["SHIM_ROLL_RATE"])
+            f.turn_eff[k] = lim["SHIM_TURN_EFF"]
+            f.eas2tas[k] = lim["SHIM_EAS2TAS"]
             f.pitch_direct[k] = s.pitch_rad is not None
             f.throttle_direct[k] = s.throttle is not None
             if s.pitch_rad is not None:  # ModeGuided::update(): within PTCH_LIM_MIN/MAX_DEG
@@ -159,8 +161,8 @@ class World:
     def _heading_bank_rad(self, k: int, s, roll_limit_rad: float) -> float:
         """ModeGuided::update(), heading path: bank = GUIDED_P (centidegrees per radian) times the
         heading error (of the yaw, or of the ground course), within atan(accel / g) and the roll
-        limit. The shim's plane achieves SHIM_HDG_EFF of that acceleration, as ArduPlane's turns
-        measured slower than asked."""
+        limit (measured: 22.1 deg at 4 m/s^2). That the turn is then slower than asked (7.3 deg/s
+        where 11.4 was due) is the airframe's, SHIM_TURN_EFF, not the heading path's."""
         f, plane = self.fleet, self.planes[k]
         if s.course:
             ve, vn, _ = (float(v[k]) for v in f.ground_velocity(*self.wind))
@@ -169,7 +171,7 @@ class World:
             now = float(f.heading_rad[k])
         err = float(wrap_pi(s.heading_rad - now))
         bank = math.radians(plane.params["GUIDED_P"] / 100.0 * err)
-        limit = min(math.atan(s.lat_accel_mps2 * plane.params["SHIM_HDG_EFF"] / G_MPS2), roll_limit_rad)
+        limit = min(math.atan(s.lat_accel_mps2 / G_MPS2), roll_limit_rad)
         return min(max(bank, -limit), limit)
 
     # ----- MAVLink ----------------------------------------------------------
@@ -510,6 +512,8 @@ def build_world(mission: Mission | None, vehicles: int = 0, home=None, base_port
         planes.append(kind(vid, x, y, alt, v, roll, loiter_radius_m(v, roll, orbit)))
         planes[-1].params["RLL2SRV_TCONST"] = float(airframe.roll_tau_s)
         planes[-1].params["SHIM_ROLL_RATE"] = float(airframe.roll_rate_max_dps)
+        planes[-1].params["SHIM_TURN_EFF"] = float(airframe.turn_efficiency)
+        planes[-1].params["SHIM_EAS2TAS"] = float(airframe.eas2tas)
         planes[-1].params["SCHED_LOOP_RATE"] = float(airframe.loop_rate_hz)
         planes[-1].params["TRIM_THROTTLE"] = float(airframe.trim_throttle_pct)
         planes[-1].home_alt_amsl_m = frame.alt_m

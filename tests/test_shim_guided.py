@@ -154,8 +154,8 @@ def test_heading_path_holds_the_last_heading_for_good_when_commands_stop(world):
 
 
 def test_heading_bank_is_guided_p_times_the_error_within_the_acceleration_limit(world):
-    """ModeGuided::update(): bank = GUIDED_P (5000 cd/rad) x error, within atan(accel / g) (here
-    times SHIM_HDG_EFF, 0.68) and ROLL_LIMIT_DEG."""
+    """ModeGuided::update(): bank = GUIDED_P (5000 cd/rad) x error, within atan(accel / g) and
+    ROLL_LIMIT_DEG."""
     f = world.fleet
     assert command(world, 0, mav.MAV_CMD_DO_SET_MODE, 1, GUIDED) == ACCEPTED
     hdg = math.degrees(f.heading_rad[0])
@@ -164,10 +164,10 @@ def test_heading_bank_is_guided_p_times_the_error_within_the_acceleration_limit(
     assert math.degrees(f.bank_cmd_rad[0]) == pytest.approx(50 * math.radians(10), abs=0.1)  # 8.7 deg
     assert command(world, 0, mav.MAV_CMD_GUIDED_CHANGE_HEADING, 1, (hdg + 90) % 360, 5.0) == ACCEPTED
     world.step()
-    assert math.degrees(f.bank_cmd_rad[0]) == pytest.approx(math.degrees(math.atan(5.0 * 0.68 / G)), abs=0.05)
+    assert math.degrees(f.bank_cmd_rad[0]) == pytest.approx(math.degrees(math.atan(5.0 / G)), abs=0.05)  # measured: 22.1 deg at 4
     assert command(world, 0, mav.MAV_CMD_GUIDED_CHANGE_HEADING, 1, (hdg + 90) % 360, 0) == ACCEPTED  # 0.05 m/s^2
     world.step()
-    assert math.degrees(f.bank_cmd_rad[0]) == pytest.approx(math.degrees(math.atan(0.05 * 0.68 / G)), abs=0.01)
+    assert math.degrees(f.bank_cmd_rad[0]) == pytest.approx(math.degrees(math.atan(0.05 / G)), abs=0.01)
     assert command(world, 0, mav.MAV_CMD_GUIDED_CHANGE_HEADING, 1, 360, 5.0) == DENIED
     assert command(world, 0, mav.MAV_CMD_GUIDED_CHANGE_HEADING, 3, 10, 5.0) == DENIED
     assert command(world, 0, mav.MAV_CMD_DO_SET_MODE, 1, LOITER) == ACCEPTED

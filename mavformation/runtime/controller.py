@@ -340,6 +340,7 @@ class Controller:
         pitch_limits = (np.radians([d.get("pitch_min_deg", -25.0) for d in lim]),
                         np.radians([d.get("pitch_max_deg", 20.0) for d in lim]))
         trim = np.array([d.get("trim_throttle", 0.45) for d in lim])
+        turn_eff = np.array([s.airframe.turn_efficiency for s in m.vehicles])
         owned = [k for k, v in enumerate(vs) if v.sysid in self.own]
         own_mask = np.array([v.sysid in self.own for v in vs])
         heading = np.array([s.profile == "heading" for s in m.vehicles])
@@ -371,7 +372,7 @@ class Controller:
                 estimator.report(p.t_s, tx, ty)
                 reports.append((p.t_s - t0, tx, ty))
             self._check_target(now, t0)
-            x, y, psi, age, alt, airspeed, yaw_rate = self._snapshot(vs, now)
+            x, y, psi, age, alt, airspeed, yaw_rate, ground_speed = self._snapshot(vs, now)
             est = estimator.estimate(now)
             if plan is None:
                 plan = make_plan(m, x, y, est.x_m, est.y_m)
@@ -403,16 +404,19 @@ class Controller:
                         self.warn(f"vehicle {ids[k]}: position {age[k]:.1f} s old at {now - t0:.1f} s: drops out "
                                   "of its neighbours' formation terms")
             stale_before = fresh
-            rates = step(active, Snapshot(x, y, psi, est, fresh))
+            # the kinematic V is the speed over the ground; a wild GPS speed falls back to the airspeed
+            kin_speed = np.where(np.abs(ground_speed - airspeed_target) < 0.5 * airspeed_target,
+                                 ground_speed, airspeed_target)
+            rates = step(active, Snapshot(x, y, psi, est, fresh, kin_speed))
             bank, pitch, thrust, saturated = attitude_setpoints(
                 rates.total_rps, yaw_rate, airspeed, airspeed_target, alt, alt_target, roll_limit,
-                pitch_limits, trim, loops, m.step_s)
+                pitch_limits, trim, loops, m.step_s, turn_eff)
             boot_ms = int(now * 1000)
             send_heading = heading.any() and now >= next_heading_t
             if send_heading:
                 next_heading_t = now + HEADING_PERIOD_S
                 hdg, accel = heading_setpoints(rates.total_rps, yaw_rate, airspeed, psi, heading_loops,
-                                               HEADING_PERIOD_S)
+                                               HEADING_PERIOD_S, turn_efficiency=turn_eff)
                 saturated = np.where(heading, False, saturated)
             if self.keepalive is not None:  # the hold stream hands over to the real setpoints
                 self.keepalive.stop()
@@ -557,7 +561,7 @@ class Controller:
         # along the arc the vehicle is flying (the model's exact step), not a straight line
         turn = np.where(np.isfinite(yaw_rate), yaw_rate, 0.0)
         x, y, psi = advance(x, y, psi, speed, turn, age)
-        return x, y, psi, age, alt, airspeed, yaw_rate
+        return x, y, psi, age, alt, airspeed, yaw_rate, speed
 
     def run(self) -> dict:
         """The whole mission; vehicles are handed back in the exit mode whatever happens."""

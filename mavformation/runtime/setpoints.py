@@ -53,26 +53,30 @@ def inner_loop(yaw_rate_rps, measured_yaw_rate_rps, loops: AttitudeLoops, dt_s: 
 
 
 def heading_setpoints(yaw_rate_rps, measured_yaw_rate_rps, airspeed_mps, course_rad, loops: "AttitudeLoops",
-                      dt_s: float, lead_rad: float = np.pi / 2):
+                      dt_s: float, lead_rad: float = np.pi / 2, turn_efficiency=1.0):
     """The ``heading`` profile (MAV_CMD_GUIDED_CHANGE_HEADING): target and lateral-acceleration limit.
 
     The target heading is ``lead_rad`` ahead in the direction of the turn, so the
-    autopilot turns at its limit, and the limit V r sets the turn rate (the
-    autopilot holds altitude and airspeed itself). Returns (heading_deg in [0, 360),
-    lateral_accel_mps2).
+    autopilot turns at its limit, and the limit V r / efficiency sets the turn rate
+    (the autopilot banks to atan(limit / g); the airframe turns at ``turn_efficiency``
+    of the coordinated rate; it holds altitude and airspeed itself). Returns
+    (heading_deg in [0, 360), lateral_accel_mps2).
     """
     r, _ = inner_loop(yaw_rate_rps, measured_yaw_rate_rps, loops, dt_s)
     target = np.degrees(course_rad + np.sign(r) * lead_rad) % 360.0
-    accel = np.maximum(airspeed_mps * np.abs(r), 0.05)  # the command needs a positive limit
+    accel = np.maximum(airspeed_mps * np.abs(r) / turn_efficiency, 0.05)  # the command needs a positive limit
     return target, accel
 
 
 def attitude_setpoints(yaw_rate_rps, measured_yaw_rate_rps, airspeed_mps, airspeed_target_mps,
                        alt_m, alt_target_m, roll_limit_rad, pitch_limits_rad, trim_throttle,
-                       loops: AttitudeLoops, dt_s: float):
-    """Bank, pitch, thrust and a saturation flag for every vehicle; updates ``loops``."""
+                       loops: AttitudeLoops, dt_s: float, turn_efficiency=1.0):
+    """Bank, pitch, thrust and a saturation flag for every vehicle; updates ``loops``.
+
+    Bank phi = atan(V r / (g e)): an airframe that turns at e of the coordinated rate
+    (``turn_efficiency``) needs that much more bank for the same rate."""
     r, gap = inner_loop(yaw_rate_rps, measured_yaw_rate_rps, loops, dt_s)
-    bank = np.arctan(airspeed_mps * r / G_MPS2)
+    bank = np.arctan(airspeed_mps * r / (G_MPS2 * turn_efficiency))
     saturated = np.abs(bank) > roll_limit_rad
     bank = np.clip(bank, -roll_limit_rad, roll_limit_rad)
     if saturated.any():  # no wind-up while the roll limit holds the turn

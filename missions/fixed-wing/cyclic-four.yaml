@@ -9,10 +9,10 @@ window_s: 40
 orbit_rate_rps: 0.2
 gains: {k1: 0.1, k2: 0.5}
 vehicles:
-  - {id: 1, orbit_m: 100, roll_limit_deg: 35, altitude_m: 120, start: {x_m: 0, y_m: 250, heading_deg: 90}}
-  - {id: 2, orbit_m: 100, roll_limit_deg: 35, altitude_m: 130, start: {x_m: 250, y_m: 0, heading_deg: 180}}
-  - {id: 3, orbit_m: 100, roll_limit_deg: 35, altitude_m: 140, start: {x_m: 0, y_m: -250, heading_deg: 270}}
-  - {id: 4, orbit_m: 100, roll_limit_deg: 35, altitude_m: 150, start: {x_m: -250, y_m: 0, heading_deg: 0}}
+  - {id: 1, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07}, altitude_m: 120, start: {x_m: 0, y_m: 250, heading_deg: 90}}
+  - {id: 2, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07}, altitude_m: 130, start: {x_m: 250, y_m: 0, heading_deg: 180}}
+  - {id: 3, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07}, altitude_m: 140, start: {x_m: 0, y_m: -250, heading_deg: 270}}
+  - {id: 4, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07}, altitude_m: 150, start: {x_m: -250, y_m: 0, heading_deg: 0}}
 target:
   motion:
     - {duration_s: 300, speed_mps: 1.5, heading_deg: 60}

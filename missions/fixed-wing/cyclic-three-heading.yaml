@@ -9,9 +9,9 @@ window_s: 40
 orbit_rate_rps: 0.2
 gains: {k1: 0.1, k2: 0.5}
 vehicles:
-  - {id: 1, orbit_m: 100, roll_limit_deg: 35, profile: heading, altitude_m: 120, start: {x_m: 0, y_m: 250, heading_deg: 90}}
-  - {id: 2, orbit_m: 100, roll_limit_deg: 35, profile: heading, altitude_m: 130, start: {x_m: 220, y_m: -120, heading_deg: 210}}
-  - {id: 3, orbit_m: 100, roll_limit_deg: 35, profile: heading, altitude_m: 140, start: {x_m: -220, y_m: -120, heading_deg: 330}}
+  - {id: 1, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07}, profile: heading, altitude_m: 120, start: {x_m: 0, y_m: 250, heading_deg: 90}}
+  - {id: 2, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07}, profile: heading, altitude_m: 130, start: {x_m: 220, y_m: -120, heading_deg: 210}}
+  - {id: 3, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07}, profile: heading, altitude_m: 140, start: {x_m: -220, y_m: -120, heading_deg: 330}}
 target:
   motion:
     - {duration_s: 240, speed_mps: 1.5, heading_deg: 60}

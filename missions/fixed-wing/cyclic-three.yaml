@@ -1,7 +1,8 @@
 # Three aeroplanes in balanced cyclic pursuit (15) around a slow rover: 20 m/s on
-# 100 m orbits (0.2 rad/s, 22 deg of bank; roll limit 35 deg). The paper's gains
-# are scaled to the orbit rate, as CONVENTIONS.md records (0.2 rad/s: k1, k2,
-# kappa divided by ten). Starts: loitering 250 m from the target.
+# 100 m orbits (0.2 rad/s). The airframe is ArduPilot SITL's `plane` model as measured:
+# it turns at 0.69 of the coordinated rate, so the orbit takes about 31 deg of bank, not
+# 22 (roll limit 45). The paper's gains are scaled to the orbit rate, as CONVENTIONS.md
+# records (0.2 rad/s: k1, k2, kappa divided by ten). Starts: loitering 250 m from the target.
 name: cyclic-three
 duration_s: 240
 step_s: 0.05
@@ -9,9 +10,9 @@ window_s: 40
 orbit_rate_rps: 0.2
 gains: {k1: 0.1, k2: 0.5}
 vehicles:
-  - {id: 1, orbit_m: 100, roll_limit_deg: 35, altitude_m: 120, start: {x_m: 0, y_m: 250, heading_deg: 90}}
-  - {id: 2, orbit_m: 100, roll_limit_deg: 35, altitude_m: 130, start: {x_m: 220, y_m: -120, heading_deg: 210}}
-  - {id: 3, orbit_m: 100, roll_limit_deg: 35, altitude_m: 140, start: {x_m: -220, y_m: -120, heading_deg: 330}}
+  - {id: 1, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07}, altitude_m: 120, start: {x_m: 0, y_m: 250, heading_deg: 90}}
+  - {id: 2, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07}, altitude_m: 130, start: {x_m: 220, y_m: -120, heading_deg: 210}}
+  - {id: 3, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07}, altitude_m: 140, start: {x_m: -220, y_m: -120, heading_deg: 330}}
 target:
   motion:
     - {duration_s: 240, speed_mps: 1.5, heading_deg: 60}
