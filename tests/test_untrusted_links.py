@@ -259,3 +259,21 @@ def test_a_target_that_stops_reporting_ends_the_run_safely(tmp_path):
     assert 125.0 < rep["target_lost_at_s"] < 145.0        # run time: the shim started a few s earlier
     assert any("flying on its estimate" in w for w in rep["warnings"])
     assert rep["disengage"] == {"1": "ok", "2": "ok", "3": "ok"}
+
+
+def test_require_signing_without_a_key_is_bad_input(tmp_path):
+    p = run(CYCLIC, "--sitl", "--lockstep", "--require-signing", "--quiet", timeout=60)
+    assert p.returncode == 2 and "--require-signing needs --key" in p.stderr
+
+
+def test_a_vehicle_that_does_not_sign_fails_preflight_by_name(shim, tmp_path):
+    """The controller has a key, the shim none: every frame arrives unsigned and is refused;
+    preflight says so instead of 'no heartbeat', and commands nothing."""
+    (tmp_path / "key").write_text(KEY_TEXT)
+    tlog = tmp_path / "r.tlog"
+    p = run(CYCLIC, "--connect", *(f"{v}={shim.vehicles[v]}" for v in (1, 2, 3)), "--target", shim.target[1],
+            "--key", str(tmp_path / "key"), "--require-signing", "--preflight-timeout", "3", "--tlog", str(tlog),
+            "--quiet", timeout=60)
+    assert p.returncode == 3, p.stderr
+    assert "vehicle 1" in p.stderr and "unsigned" in p.stderr
+    assert not sent_by_us(tlog) & COMMANDS

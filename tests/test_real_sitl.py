@@ -1,0 +1,132 @@
+"""The real autopilots: ArduPlane's own SITL and PX4's SITL with its SIH airplane.
+
+These run only where the binaries are built (the project ships none; see docs/real-sitl.md):
+
+    MAVFORMATION_ARDUPLANE=/path/to/ardupilot/build/sitl/bin/arduplane
+    MAVFORMATION_PX4=/path/to/PX4-Autopilot/build/px4_sitl_sih/bin/px4
+
+Each test starts its own instances, takes them off to a loiter (the launchers in
+mavformation.realsitl), starts the target as `mavformation sitl M --target-only`, flies the
+mission with `mavformation run --connect`, then flies `simulate --starts-from` the report
+and holds the flight to the issue's bar: the formation reached within the mission's
+tolerances, gaps (or chain angles) within 5 deg of the simulated ones, the true range
+errors (against the target's own reports) within 1.5 x the simulated, and every vehicle
+handed back (LOITER).
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import MISSIONS
+
+ARDUPLANE = os.environ.get("MAVFORMATION_ARDUPLANE")
+PX4 = os.environ.get("MAVFORMATION_PX4")
+FIXED = MISSIONS / "fixed-wing"
+ARDUPLANE_SPEEDUP = 3.0    # three or four instances and the controller on 2 cores
+PX4_SPEED_FACTOR = 2.0
+GAP_BAR_DEG, RANGE_RATIO = 5.0, 1.5
+
+needs_arduplane = pytest.mark.skipif(
+    not ARDUPLANE or not Path(ARDUPLANE).is_file(),
+    reason="ArduPlane SITL not built here: set MAVFORMATION_ARDUPLANE to its build/sitl/bin/arduplane")
+needs_px4 = pytest.mark.skipif(
+    not PX4 or not Path(PX4).is_file(),
+    reason="PX4 SITL not built here: set MAVFORMATION_PX4 to its build/px4_sitl_sih/bin/px4")
+
+
+def cli(*args: str, timeout: float = 900) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "mavformation", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def fly(mission: Path, vehicles: dict[int, str], speedup: float, tmp: Path) -> tuple[subprocess.CompletedProcess,
+                                                                                    dict, dict]:
+    """The target from a --target-only shim, the mission over --connect; then simulate from its starts."""
+    from mavformation.runtime.sitl import start_shim
+    target = start_shim(str(mission), "--target-only", "--speedup", f"{speedup:g}")
+    try:
+        report = tmp / "run.json"
+        p = cli("run", str(mission), "--connect", *(f"{k}={v}" for k, v in vehicles.items()),
+                "--target", target.target[1], "--speedup", f"{speedup:g}", "--report", str(report),
+                "--tlog", str(tmp / "run.tlog"), "--quiet")
+    finally:
+        target.stop()
+    assert report.exists(), p.stderr
+    sim_path = tmp / "sim.json"
+    q = cli("simulate", str(mission), "--starts-from", str(report), "--report", str(sim_path), "--quiet")
+    assert q.returncode == 0, q.stderr
+    return p, json.loads(report.read_text()), json.loads(sim_path.read_text())
+
+
+def angdiff(a: float, b: float) -> float:
+    return abs((a - b + 180.0) % 360.0 - 180.0)
+
+
+def assert_like_simulate(p: subprocess.CompletedProcess, run: dict, sim: dict, mission_path: Path) -> None:
+    from mavformation.mission import load_mission
+    mission = load_mission(mission_path)
+    assert p.returncode == 0, (p.returncode, p.stdout, p.stderr)
+    assert run["formation_reached"] and run["range_verdict"].startswith("reports")
+    for a, b in zip(run["balanced_layers"], sim["balanced_layers"]):
+        for ga, gb in zip(sorted(a["gaps_deg"]), sorted(b["gaps_deg"])):
+            assert abs(ga - gb) <= GAP_BAR_DEG, (a["gaps_deg"], b["gaps_deg"])
+    sim_links = {(l["from"], l["to"]): l for l in sim["links"]}
+    for link in run["links"]:
+        if link["check"] == "angle" and (link["from"], link["to"]) in sim_links:
+            other = sim_links[(link["from"], link["to"])]
+            assert angdiff(link["angle_deg"]["mean"], other["angle_deg"]["mean"]) <= GAP_BAR_DEG, (link, other)
+    # the flight's ranges are measured against the target's noisy reports, the simulated ones
+    # against its true track: a report's noise moves a measured range by as much, so the
+    # flight's worst case is allowed 2 x noise_m for it (its mean is held without allowance)
+    noise_m = mission.target.measurement.noise_m
+    run_err, sim_err = run["range_error_vs_reports_m"], sim["range_error_m"]
+    worst_run = max(e["max"] for e in run_err.values()) - 2.0 * noise_m
+    worst_sim = max(e["max"] for e in sim_err.values())
+    assert worst_run <= RANGE_RATIO * worst_sim, (run_err, sim_err)
+    for vid, e in run_err.items():
+        assert e["mean"] <= RANGE_RATIO * sim_err[vid]["mean"] + 0.5, (vid, run_err, sim_err)
+    assert set(run["disengage"].values()) == {"ok"}
+
+
+@pytest.fixture
+def arduplane_fleet(request, tmp_path):
+    from mavformation.realsitl import arduplane
+    count = request.param
+    fleet = arduplane.start_fleet(Path(ARDUPLANE), count, arduplane.default_homes(count), tmp_path / "sitl",
+                                  ARDUPLANE_SPEEDUP)
+    try:
+        errors = arduplane.takeoff_all(fleet, 80.0, 240.0)
+        assert not errors, errors
+        yield fleet.vehicles()
+    finally:
+        fleet.stop()
+
+
+@needs_arduplane
+@pytest.mark.parametrize("arduplane_fleet,name", [(3, "cyclic-three"), (3, "cyclic-three-heading"),
+                                                  (4, "cyclic-four"), (4, "fig6-two-orbits-arduplane")],
+                         indirect=["arduplane_fleet"], ids=["cyclic-three", "heading", "cyclic-four", "fig6"])
+def test_arduplane_sitl_flies_the_fixed_wing_missions_as_simulate_does(arduplane_fleet, name, tmp_path):
+    p, run, sim = fly(FIXED / f"{name}.yaml", arduplane_fleet, ARDUPLANE_SPEEDUP, tmp_path)
+    assert_like_simulate(p, run, sim, FIXED / f"{name}.yaml")
+
+
+@needs_px4
+def test_px4_sih_flies_cyclic_three_in_offboard_as_simulate_does(tmp_path):
+    from mavformation.realsitl import px4
+    fleet = px4.start_fleet(Path(PX4), 3, tmp_path / "sitl", PX4_SPEED_FACTOR)
+    try:
+        errors = px4.takeoff_all(fleet, 300.0)
+        assert not errors, errors
+        # PX4's simulated time runs at 0.97 of its speed factor here (measured): the controller's
+        # clock is the nominal one, each vehicle's own clock is mapped onto it
+        p, run, sim = fly(FIXED / "px4-sih-cyclic-three.yaml", fleet.conn_strs(), PX4_SPEED_FACTOR, tmp_path)
+    finally:
+        fleet.stop()
+    assert_like_simulate(p, run, sim, FIXED / "px4-sih-cyclic-three.yaml")
