@@ -417,7 +417,8 @@ class Controller:
                 next_heading_t = now + HEADING_PERIOD_S
                 hdg, accel = heading_setpoints(rates.total_rps, yaw_rate, airspeed, psi, heading_loops,
                                                HEADING_PERIOD_S, turn_efficiency=turn_eff)
-                saturated = np.where(heading, False, saturated)
+            # the heading profile sends no bank: its vehicles are never on our roll limit
+            saturated = np.where(heading, False, saturated)
             if self.keepalive is not None:  # the hold stream hands over to the real setpoints
                 self.keepalive.stop()
                 self.keepalive = None
