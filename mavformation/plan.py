@@ -216,6 +216,8 @@ def make_plan(mission: Mission, x_m: np.ndarray, y_m: np.ndarray,
     orbit = np.array([v.orbit_m for v in mission.vehicles])
     airspeed = np.array([v.airspeed_mps for v in mission.vehicles])
     roll = np.radians([v.roll_limit_deg for v in mission.vehicles])
+    # an airframe that turns at e of the coordinated rate reaches only e of it at the roll limit
+    turn_eff = np.array([v.airframe.turn_efficiency for v in mission.vehicles])
     bearings = compass_bearing_rad(target_x_m, target_y_m, x_m, y_m)
     bearing_by_id = {vid: float(bearings[index[vid]]) for vid in ids}
 
@@ -292,7 +294,7 @@ def make_plan(mission: Mission, x_m: np.ndarray, y_m: np.ndarray,
             scale = np.where(virtual, orbit[seeker] / orbit[sought], 1.0) if virtual.any() else None
             families.append(LinkFamily(kind, seeker, sought, virtual, np.array(cols[3], float),
                                        np.array(cols[4], float), np.array(cols[5], float), scale))
-    return Plan(ids, orbit, airspeed, max_yaw_rate_rps(airspeed, roll),
+    return Plan(ids, orbit, airspeed, turn_eff * max_yaw_rate_rps(airspeed, roll),
                 mission.gains.k1, mission.gains.k2, tuple(families), tuple(groups), tuple(links),
                 np.array([index[l.seeker_id] for l in links], dtype=np.intp),
                 np.array([index[l.sought_id] for l in links], dtype=np.intp),

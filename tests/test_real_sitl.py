@@ -96,10 +96,11 @@ def assert_like_simulate(p: subprocess.CompletedProcess, run: dict, sim: dict, m
 
 @pytest.fixture
 def arduplane_fleet(request, tmp_path):
+    """Instances whose homes are the mission's starts: they take off and loiter there."""
     from mavformation.realsitl import arduplane
-    count = request.param
-    fleet = arduplane.start_fleet(Path(ARDUPLANE), count, arduplane.default_homes(count), tmp_path / "sitl",
-                                  ARDUPLANE_SPEEDUP)
+    count, name = request.param
+    homes = arduplane.mission_homes(FIXED / f"{name}.yaml", count)
+    fleet = arduplane.start_fleet(Path(ARDUPLANE), count, homes, tmp_path / "sitl", ARDUPLANE_SPEEDUP)
     try:
         errors = arduplane.takeoff_all(fleet, 80.0, 240.0)
         assert not errors, errors
@@ -109,10 +110,11 @@ def arduplane_fleet(request, tmp_path):
 
 
 @needs_arduplane
-@pytest.mark.parametrize("arduplane_fleet,name", [(3, "cyclic-three"), (3, "cyclic-three-heading"),
-                                                  (4, "cyclic-four"), (4, "fig6-two-orbits-arduplane")],
-                         indirect=["arduplane_fleet"], ids=["cyclic-three", "heading", "cyclic-four", "fig6"])
-def test_arduplane_sitl_flies_the_fixed_wing_missions_as_simulate_does(arduplane_fleet, name, tmp_path):
+@pytest.mark.parametrize("arduplane_fleet", [(3, "cyclic-three"), (3, "cyclic-three-heading"), (4, "cyclic-four"),
+                                             (4, "fig6-two-orbits-arduplane")],
+                         indirect=True, ids=["cyclic-three", "heading", "cyclic-four", "fig6"])
+def test_arduplane_sitl_flies_the_fixed_wing_missions_as_simulate_does(arduplane_fleet, request, tmp_path):
+    name = request.node.callspec.params["arduplane_fleet"][1]
     p, run, sim = fly(FIXED / f"{name}.yaml", arduplane_fleet, ARDUPLANE_SPEEDUP, tmp_path)
     assert_like_simulate(p, run, sim, FIXED / f"{name}.yaml")
 

@@ -101,6 +101,19 @@ def default_homes(count: int, origin: tuple[float, float, float] = CANBERRA_HOME
     return [(lat_deg, lon_deg + i * spacing_m / m_per_deg_lon, alt_m) for i in range(count)]
 
 
+def mission_homes(mission_path: Path, count: int) -> list[tuple[float, float, float]]:
+    """Homes at a mission's vehicle starts (its home plus each start's east/north offset), so
+    the aircraft loiter where the mission means them to begin: the first ``count`` vehicles."""
+    from ..geo import LocalFrame
+    from ..mission import load_mission
+    m = load_mission(mission_path)
+    frame = LocalFrame(m.home.lat_deg, m.home.lon_deg, m.home.alt_m)
+    starts = [v.start for v in m.vehicles[:count]]
+    if len(starts) < count or any(s is None for s in starts):
+        raise ValueError(f"{mission_path}: needs a start for each of {count} vehicles to place their homes")
+    return [(*frame.to_global(s.x_m, s.y_m), m.home.alt_m) for s in starts]
+
+
 def port_of(serial_port: int, instance: int) -> int:
     return serial_port + PORTS_PER_INSTANCE * instance
 
@@ -370,6 +383,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                    help="each next vehicle this much higher, m (default %(default)g)")
     p.add_argument("--spacing", type=float, default=HOME_SPACING_M,
                    help="homes this far apart, eastward, m (default %(default)g)")
+    p.add_argument("--mission", type=Path, default=None,
+                   help="put the homes at this mission's vehicle starts instead")
     p.add_argument("--timeout", type=float, default=180.0, help="take-off timeout per vehicle, wall s")
     return p.parse_args(argv)
 
@@ -380,8 +395,9 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, raise_interrupt)
     signal.signal(signal.SIGINT, raise_interrupt)
     start_s = time.monotonic()
-    fleet = start_fleet(args.binary, args.count, default_homes(args.count, spacing_m=args.spacing), args.workdir,
-                        args.speedup, args.defaults, args.sysid_base)
+    homes = (mission_homes(args.mission, args.count) if args.mission
+             else default_homes(args.count, spacing_m=args.spacing))
+    fleet = start_fleet(args.binary, args.count, homes, args.workdir, args.speedup, args.defaults, args.sysid_base)
     try:
         errors = takeoff_all(fleet, args.altitude, args.timeout, args.altitude_step)
         if errors:
