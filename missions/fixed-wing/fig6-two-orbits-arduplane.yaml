@@ -1,8 +1,9 @@
 # The paper's Fig. 6 (uniform spacing by angle, law (17), virtual agents (11)-(12) across
 # two orbits) scaled to ArduPilot SITL's `plane` model: orbits of 15 and 18 m become 100
 # and 120 m, speeds 30 and 36 m/s become 20 and 24 m/s, so every orbit rate is 0.2 rad/s
-# (eq. (10)) and the gains are the paper's divided by ten. phi_s = 2 asin(10/30) as in the
-# paper: 38.94 deg between neighbours. The airframe is the measured `plane` (turn
+# (eq. (10)) and k1, k2 are the paper's divided by ten. phi_s = 2 asin(10/30) as in the
+# paper: 38.94 deg between neighbours; kappa 0.15 (at 0.1 the chain was still closing at 300 s
+# from the SITL loiters, offline too). The airframe is the measured `plane` (turn
 # efficiency 0.69: 24 m/s at 0.2 rad/s takes 35 deg of bank; roll limit 50).
 name: fig6-two-orbits-arduplane
 duration_s: 300
@@ -28,6 +29,6 @@ formation:
       members: [4, 3, 2, 1]
       order: listed
       separation_deg: 38.9424
-      kappa: 0.1
+      kappa: 0.15
       virtual_agents: true
 tolerances: {range_m: 6.0, angle_deg: 8.0, distance_m: 15.0}
