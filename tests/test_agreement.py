@@ -81,7 +81,10 @@ def test_lockstep_runs_are_the_same_run_after_run(tmp_path):
                            capture_output=True, text=True, timeout=300)
         assert p.returncode == 0, p.stderr
         reports.append(json.loads(path.read_text()))
-    wall = {"tick_latency_ms", "refused"}   # how long ticks took, and GCS heartbeats sent at wall cadence
+    # set by the wall clock: how long ticks took, GCS heartbeats (bytes on the links), and how
+    # often the frozen shim greeted the controller during preflight (its repeats are refused)
+    wall = {"tick_latency_ms", "refused"}
     a, b = ({k: v for k, v in r.items() if k not in wall} for r in reports)
     assert a == b
-    assert reports[0]["refused"]["clock"] == reports[1]["refused"]["clock"]
+    accepted = [{s: c["accepted"] for s, c in r["refused"]["clock"].items()} for r in reports]
+    assert accepted[0] == accepted[1]
