@@ -1,6 +1,7 @@
 """The shim's world: every plane and the target, their telemetry, the run loop."""
 from __future__ import annotations
 
+import contextlib
 import math
 import selectors
 import signal
@@ -347,8 +348,10 @@ class World:
         self._index = {ep.sysid: k for k, ep in enumerate(self.endpoints)}
         self._rover_ep = self.rover.ep if self.rover else None
 
-    def run(self, speedup: float = 1.0, duration_s: float | None = None) -> None:
-        """Run until SIGINT/SIGTERM (or ``duration_s`` of simulated time)."""
+    @contextlib.contextmanager
+    def _serving(self):
+        """Until SIGINT/SIGTERM: yields (stop flag, a selector over every endpoint, the endpoints);
+        on the way out the signal handlers are restored and every socket closed."""
         self.bind()
         stop = {"now": False}
 
@@ -357,8 +360,19 @@ class World:
         old = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
         all_eps = self.endpoints + ([self.rover.ep] if self.rover else [])
         sel = make_selector(all_eps)
-        clock = Clock(speedup)
         try:
+            yield stop, sel, all_eps
+        finally:
+            for s, handler in old.items():
+                signal.signal(s, handler)
+            sel.close()
+            for ep in all_eps:
+                ep.close()
+
+    def run(self, speedup: float = 1.0, duration_s: float | None = None) -> None:
+        """Run until SIGINT/SIGTERM (or ``duration_s`` of simulated time)."""
+        clock = Clock(speedup)
+        with self._serving() as (stop, sel, _):
             while not stop["now"] and (duration_s is None or self.t_s < duration_s):
                 now = clock.now_s()
                 if now - self.t_s > 1.0:  # far behind the wall: skip ahead rather than spiral
@@ -368,17 +382,7 @@ class World:
                     self.step()
                     self.emit()
                 for key, _ in sel.select(clock.wall_until(self.t_s + self.dt_s)):
-                    ep = key.data
-                    msgs = ep.receive()
-                    if msgs:
-                        self.handle(ep, msgs)
-        finally:
-            for s, handler in old.items():
-                signal.signal(s, handler)
-            sel.close()
-            for ep in all_eps:
-                ep.close()
-
+                    self._receive(key.data)
 
     # ----- lock-step ------------------------------------------------------------
     def run_lockstep(self, control: "socket.socket", duration_s: float | None = None) -> None:
@@ -388,18 +392,10 @@ class World:
         telemetry, so a controller's preflight runs without time passing. ArduPilot's SITL
         lock-steps with its physics back end the same way; this makes a flight over real
         UDP deterministic and as fast as the two processes allow."""
-        self.bind()
-        stop = {"now": False}
-
-        def request_stop(*_):
-            stop["now"] = True
-        old = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
-        all_eps = self.endpoints + ([self.rover.ep] if self.rover else [])
-        sel = make_selector(all_eps)
-        sel.register(control, selectors.EVENT_READ, None)
         stepping = False
         next_greeting = 0.0
-        try:
+        with self._serving() as (stop, sel, all_eps):
+            sel.register(control, selectors.EVENT_READ, None)
             while not stop["now"] and (duration_s is None or self.t_s < duration_s):
                 for key, _ in sel.select(0.2):
                     if key.data is None:
@@ -415,12 +411,6 @@ class World:
                         ep.new_peer = False
                         if ep.peers:
                             self._greet(ep)
-        finally:
-            for s, handler in old.items():
-                signal.signal(s, handler)
-            sel.close()
-            for ep in all_eps:
-                ep.close()
 
     def _receive(self, ep: Endpoint) -> None:
         msgs = ep.receive()
