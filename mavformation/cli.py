@@ -91,16 +91,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .report import formation_problems
-    from .simulate import simulate
+    from .sweep import sweep
     from tqdm import tqdm
 
     m = _apply_variant(_load(args.mission), args.variant)
     seeds = range(args.first, args.first + args.seeds)
     rows = []
-    for s in tqdm(seeds, desc=m.name, unit="seed", file=sys.stderr, disable=args.quiet, leave=False):
-        ms = m.with_seed(s)
-        problems = formation_problems(simulate(ms, seed=s).report, ms)
+    for s, problems in tqdm(sweep(m, seeds, args.jobs), total=len(seeds), desc=m.name, unit="seed",
+                            file=sys.stderr, disable=args.quiet, leave=False):
         rows.append((s, problems))
         if problems and not args.quiet:
             tqdm.write(f"  seed {s}: {problems[0]}" + (f" (+{len(problems) - 1} more)" if len(problems) > 1 else ""),
@@ -305,6 +303,8 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--first", type=int, default=0, help="first seed")
     w.add_argument("--variant", choices=("paper", "phase"), help="override chain_angle layers' variant")
     w.add_argument("--strict", action="store_true", help="exit 1 unless every seed succeeds")
+    w.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="processes to fly the seeds in (default: every core); the results do not depend on it")
     w.add_argument("--quiet", action="store_true")
     w.set_defaults(func=cmd_sweep)
     r = sub.add_parser("run", help="fly a mission over MAVLink (the bundled shim with --sitl, or real vehicles)")

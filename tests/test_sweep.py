@@ -3,8 +3,7 @@ reaches its shape from random starts in 20 seeds (about 1 s of simulation each).
 import pytest
 
 from conftest import paper
-from mavformation.report import formation_problems
-from mavformation.simulate import simulate
+from mavformation.sweep import sweep
 
 PATTERNS = ["fig8a-balanced-line", "fig8b-uniform-line", "fig8c-balanced-triangle", "fig8d-uniform-triangle"]
 
@@ -12,11 +11,16 @@ PATTERNS = ["fig8a-balanced-line", "fig8b-uniform-line", "fig8c-balanced-triangl
 @pytest.mark.slow
 @pytest.mark.parametrize("name", PATTERNS)
 def test_fig8_pattern_from_20_random_starts(name):
-    base = paper(name)
-    failures = {}
-    for seed in range(20):
-        m = base.with_seed(seed)
-        problems = formation_problems(simulate(m, seed=seed).report, m)
-        if problems:
-            failures[seed] = problems[0]
+    failures = {seed: problems[0] for seed, problems in sweep(paper(name), range(20)) if problems}
     assert not failures, failures
+
+
+def test_a_sweep_finds_the_same_across_processes_as_in_one():
+    """The paper's own law (7) on Fig. 8(b)'s lines fails from random starts: the same seeds,
+    with the same first problem, whether one process flies them or two."""
+    from dataclasses import replace
+    base = paper("fig8b-uniform-line")
+    m = replace(base, layers=tuple(replace(l, variant="paper") if l.law == "chain_angle" else l for l in base.layers))
+    serial, parallel = list(sweep(m, range(4), jobs=1)), list(sweep(m, range(4), jobs=2))
+    assert serial == parallel and [s for s, _ in serial] == [0, 1, 2, 3]
+    assert any(problems for _, problems in serial)   # a comparison of failures, not of empty lists
