@@ -1,6 +1,6 @@
 # The heading profile (MAV_CMD_GUIDED_CHANGE_HEADING): three aeroplanes in balanced cyclic pursuit (15) around a slow rover: 20 m/s on
 # 100 m orbits (0.2 rad/s, 22 deg of bank; roll limit 35 deg). The paper's gains
-# are scaled to the orbit rate, as CONVENTIONS.md records (0.2 rad/s: k1, k2,
+# are scaled to the orbit rate, as docs/conventions.md records (0.2 rad/s: k1, k2,
 # kappa divided by ten). Starts: loitering 250 m from the target.
 name: cyclic-three-heading
 duration_s: 240

@@ -1,7 +1,7 @@
 # Three aeroplanes in balanced cyclic pursuit (15) around a slow rover: 20 m/s on
 # 100 m orbits (0.2 rad/s). The airframe is ArduPilot SITL's `plane` model as measured:
 # it turns at 0.69 of the coordinated rate, so the orbit takes about 31 deg of bank, not
-# 22 (roll limit 45). The paper's gains are scaled to the orbit rate, as CONVENTIONS.md
+# 22 (roll limit 45). The paper's gains are scaled to the orbit rate, as docs/conventions.md
 # records (0.2 rad/s: k1, k2, kappa divided by ten). Starts: loitering 250 m from the target.
 name: cyclic-three
 duration_s: 240

@@ -4,7 +4,7 @@
 # Chosen here (the paper gives none): starts near the orbit with 3 (inside) and 4
 # (outside) converging side by side, as in the paper's figure; K_r = 2, acting on
 # neighbours closer than detect_m = 8 m (between d_min and d_s).
-# variant: orbit is eq. (18) (sign flipped for compass headings, CONVENTIONS.md trap 1)
+# variant: orbit is eq. (18) (sign flipped for compass headings, docs/conventions.md)
 # plus an along-track part; `variant: paper` is (18) alone. Measured (README), closest
 # approach over noise seeds 0-7: none 1.0-6.7 m, paper 5.3-7.0 m, orbit 6.1-7.8 m.
 # Over MAVLink (`run --sitl`) these vehicles need an airframe that can hold 81 deg of bank:
