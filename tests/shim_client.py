@@ -64,3 +64,29 @@ class Client:
 
     def close(self) -> None:
         self.conn.close()
+
+
+# ----- the shim's world stepped in-process, without its sockets' traffic -----------------------
+
+def open_world(mission_path, **options):
+    """A shim world built from a mission on free ports; close it with :func:`close_world`."""
+    from mavformation.mission import load_mission
+    from sitl_shim.world import build_world
+    return build_world(load_mission(mission_path), base_port=0, **options)
+
+
+def close_world(world) -> None:
+    for ep in world.endpoints + [world.rover.ep]:
+        ep.close()
+
+
+def handle(world, k, msg):
+    """Plane k's answers to one message, at the world's time and place."""
+    return world.planes[k].handle(msg, world.t_s, world.fleet.x_m[k], world.fleet.y_m[k], world.endpoints[k].link)
+
+
+def command(world, k, cmd, *p):
+    """COMMAND_LONG to plane k; its COMMAND_ACK's result."""
+    link = world.endpoints[k].link
+    replies = handle(world, k, link.command_long_encode(world.planes[k].sysid, 1, cmd, 0, *(list(p) + [0] * (7 - len(p)))))
+    return next(r for r in replies if not isinstance(r, int) and r.get_type() == "COMMAND_ACK").result

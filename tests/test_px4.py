@@ -3,30 +3,19 @@ import math
 
 import pytest
 
+from shim_client import close_world, command, handle, open_world
+
 from mavformation.mav.autopilots import ARDUPILOT, PX4, flavour_of
-from mavformation.mission import load_mission
 from sitl_shim.mavlink import mav
-from sitl_shim.world import build_world
 
 MISSION = "missions/fixed-wing/cyclic-three-px4.yaml"  # vehicle 3 (index 2) runs PX4
 
 
 @pytest.fixture
 def world():
-    w = build_world(load_mission(MISSION), base_port=0)
+    w = open_world(MISSION)
     yield w
-    for ep in w.endpoints + [w.rover.ep]:
-        ep.close()
-
-
-def handle(world, k, msg):
-    return world.planes[k].handle(msg, world.t_s, world.fleet.x_m[k], world.fleet.y_m[k], world.endpoints[k].link)
-
-
-def command(world, k, cmd, *p):
-    link = world.endpoints[k].link
-    return handle(world, k, link.command_long_encode(world.planes[k].sysid, 1, cmd, 0,
-                                                     *(list(p) + [0] * (7 - len(p)))))[0].result
+    close_world(w)
 
 
 def setpoint(world, k, roll_rad, thrust=0.5):

@@ -7,6 +7,8 @@ import math
 
 import pytest
 
+from shim_client import close_world, command, handle, open_world
+
 from mavformation.mission import load_mission
 from sitl_shim.mavlink import mav
 from sitl_shim.world import build_world
@@ -22,20 +24,9 @@ ROLL_RATE_IGN, PITCH_RATE_IGN, YAW_RATE_IGN, THROTTLE_IGN, ATTITUDE_IGN = 1, 2, 
 
 @pytest.fixture
 def world():
-    w = build_world(load_mission(MISSION), base_port=0, utc_start_s=1_800_000_000.0)
+    w = open_world(MISSION, utc_start_s=1_800_000_000.0)
     yield w
-    for ep in w.endpoints + [w.rover.ep]:
-        ep.close()
-
-
-def handle(world, k, msg):
-    return world.planes[k].handle(msg, world.t_s, world.fleet.x_m[k], world.fleet.y_m[k], world.endpoints[k].link)
-
-
-def command(world, k, cmd, *p):
-    link = world.endpoints[k].link
-    replies = handle(world, k, link.command_long_encode(world.planes[k].sysid, 1, cmd, 0, *(list(p) + [0] * (7 - len(p)))))
-    return next(r for r in replies if not isinstance(r, int) and r.get_type() == "COMMAND_ACK").result
+    close_world(w)
 
 
 def command_int(world, k, cmd, frame, p1=0, p2=0, p3=0, p4=0, x=0, y=0, z=0.0):
