@@ -66,8 +66,8 @@ class Vehicle:
         self.sysid, self.router = sysid, router
         self.clock = SystemClock()
         self._lock = threading.Condition()
-        self.heartbeat_wall_s: float | None = None  # when its autopilot was last heard (any message)
-        self.heartbeat_s: float | None = None   # the same, on the controller's clock
+        self.heard_wall_s: float | None = None  # when its autopilot was last heard (any message)
+        self.heard_s: float | None = None   # the same, on the controller's clock
         self.autopilot: int | None = None   # HEARTBEAT.autopilot: which flavour of modes and params
         self.mode: int | None = None
         self.armed = False
@@ -90,7 +90,7 @@ class Vehicle:
                 return
             # alive is any word from its autopilot: at 30 % loss three 1 Hz heartbeats in a
             # row go missing now and then, twenty positions a second do not
-            self.heartbeat_wall_s, self.heartbeat_s = wall_s, received_s
+            self.heard_wall_s, self.heard_s = wall_s, received_s
             if kind == "HEARTBEAT":
                 self.autopilot = msg.autopilot
                 self.mode = msg.custom_mode
@@ -134,7 +134,7 @@ class Vehicle:
         return self.flavour is not None and self.flavour.in_control(self.mode)
 
     def heard_within(self, seconds: float) -> bool:
-        return self.heartbeat_wall_s is not None and time.monotonic() - self.heartbeat_wall_s <= seconds
+        return self.heard_wall_s is not None and time.monotonic() - self.heard_wall_s <= seconds
 
     def command(self, command: int, *params: float, retries: int = 3, timeout_s: float = 1.0) -> int | None:
         """COMMAND_LONG, resent until ACKed (``retries`` more times); the result, or None: no answer."""

@@ -269,13 +269,12 @@ class Controller:
             v, spec = self.vehicles[vid], self.specs[vid]
             result = v.set_mode("CONTROL", retries=PREFLIGHT_RETRIES)
             if result != mav.MAV_RESULT_ACCEPTED:
-                raise RuntimeError(f"vehicle {vid}: {v.flavour.control_mode} "
-                                   f"{'not answered' if result is None else 'refused (' + _result_name(result) + ')'}")
+                raise RuntimeError(f"vehicle {vid}: {v.flavour.control_mode} {_not_accepted(result)}")
             if v.flavour.name == "ardupilot":  # PX4 flies our thrust; ArduPlane holds this when it loiters
                 result = v.command(mav.MAV_CMD_DO_CHANGE_SPEED, 0, spec.airspeed_mps, -1, retries=PREFLIGHT_RETRIES)
                 if result != mav.MAV_RESULT_ACCEPTED:
                     raise RuntimeError(f"vehicle {vid}: airspeed {spec.airspeed_mps:g} m/s in GUIDED "
-                                       f"{'not answered' if result is None else 'refused (' + _result_name(result) + ')'}")
+                                       + _not_accepted(result))
             if spec.profile == "heading":  # the autopilot holds the altitude on this path
                 v.send_altitude(spec.altitude_m)
         modes = sorted({self.vehicles[vid].flavour.control_mode for vid in self.own})
@@ -300,7 +299,7 @@ class Controller:
     def _heard(self, v: Vehicle) -> bool:
         """A heartbeat lately: within 3 s of vehicle time (and 1 s of wall time, unless lock-step)."""
         if self.clock.lockstep:
-            return v.heartbeat_s is not None and self.now_s() - v.heartbeat_s <= HEARTBEAT_TIMEOUT_S
+            return v.heard_s is not None and self.now_s() - v.heard_s <= HEARTBEAT_TIMEOUT_S
         return v.heard_within(self.heartbeat_timeout_wall_s)
 
     def disengage(self) -> dict[int, str]:
@@ -599,6 +598,11 @@ class Controller:
                 self.router.close()
                 if isinstance(self.clock, LockstepClock):
                     self.clock.close()
+
+
+def _not_accepted(result: int | None) -> str:
+    """How a command that was not ACCEPTED ended: never answered, or refused with its MAV_RESULT."""
+    return "not answered" if result is None else f"refused ({_result_name(result)})"
 
 
 def _result_name(result: int) -> str:
