@@ -149,6 +149,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     shim = None
     try:
         key = load_key(args.key) if args.key else None
+        if args.impair and not args.sitl:
+            print("error: --impair emulates a radio in the SITL shim: it needs --sitl", file=sys.stderr)
+            return ExitCode.BAD_INPUT
         if args.link_loss and not args.sitl:
             print("error: --link-loss rehearses a radio loss on the SITL shim: it needs --sitl", file=sys.stderr)
             return ExitCode.BAD_INPUT
@@ -165,6 +168,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             shim_args = ["--speedup", str(args.speedup)] + (["--key", args.key] if args.key else [])
             shim_args += ["--lockstep"] if args.lockstep is True else []
             shim_args += [f"--link-loss={spec}" for spec in args.link_loss]
+            shim_args += [f"--impair={args.impair}"] if args.impair else []
             shim = start_shim(m.source, *shim_args)
             vehicle_links, target_link = shim.vehicles, shim.target[1]
         else:
@@ -317,6 +321,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "with --connect: the STEP address of a shim started with --lockstep")
     r.add_argument("--link-loss", action="append", default=[], metavar="SYSID@FROM[-UNTIL]",
                    help="with --sitl: rehearse a radio loss of vehicle SYSID (simulated seconds); repeatable")
+    r.add_argument("--impair", metavar="LOSS_PCT,LATENCY_MS",
+                   help="with --sitl, not --lockstep: every radio loses LOSS_PCT %% of messages each way and "
+                        "delays the rest LATENCY_MS (simulated time)")
     r.add_argument("--connect", nargs="*", default=[], metavar="SYSID=CONN",
                    help="per-vehicle pymavlink connection strings (udpout:, udpin:, tcp:, serial)")
     r.add_argument("--target", help="connection on which the target's GLOBAL_POSITION_INT arrives")

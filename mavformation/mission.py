@@ -65,6 +65,20 @@ class Airframe:
 
 
 @dataclass(frozen=True)
+class Telemetry:
+    """What `run` asks one vehicle to send and how often it sends it setpoints, in Hz.
+
+    Apart from the control step: a shared radio has a budget (a SiK pair carries about
+    6-7 kB/s both ways), and ArduPlane refuses a message interval under 1.25 main-loop
+    periods (GCS_MAVLINK::set_message_interval).
+    """
+    position_hz: float = 20.0   # GLOBAL_POSITION_INT: position, velocity, altitude
+    attitude_hz: float = 20.0   # ATTITUDE: the turn rate the bank loop feeds back
+    airspeed_hz: float = 20.0   # VFR_HUD: the airspeed the thrust loop holds
+    setpoint_hz: float = 20.0   # SET_ATTITUDE_TARGET (the heading profile sends at its own 4 Hz)
+
+
+@dataclass(frozen=True)
 class Vehicle:
     id: int
     orbit_m: float
@@ -74,6 +88,7 @@ class Vehicle:
     start: Pose | None
     profile: str = "attitude"  # how `run` steers it: SET_ATTITUDE_TARGET or GUIDED_CHANGE_HEADING
     airframe: Airframe = Airframe()
+    telemetry: Telemetry = Telemetry()
 
 
 @dataclass(frozen=True)
@@ -179,7 +194,6 @@ class Mission:
     links: dict = field(default_factory=dict)  # sysid -> connection string, for `run` without --connect
     may_lose: frozenset[int] = frozenset()  # vehicles whose loss does not fail the verdict
     engage_min_separation_m: float = 10.0   # `run` refuses to engage vehicles closer than this (3D)
-    telemetry_hz: float = 20.0   # `run`: GLOBAL_POSITION_INT, ATTITUDE and VFR_HUD asked at this rate (default: the control rate, at most 40 Hz, what a 50 Hz ArduPlane allows)
 
     @property
     def vehicle_ids(self) -> tuple[int, ...]:
@@ -312,9 +326,8 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
         raise root.error("step_s", f"expected at most duration_s ({duration:g}), got {step:g}")
     window = root.number("window_s", min(10.0, duration), lo=step, hi=duration)
     orbit_rate = root.number("orbit_rate_rps", None, lo=0, lo_open=True)
-    # apart from the control rate: a radio has a budget, and ArduPlane refuses a message
-    # interval under 1.25 main-loop periods (GCS_MAVLINK::set_message_interval)
-    telemetry_hz = root.number("telemetry_hz", min(1.0 / step, 40.0), lo=0.1, hi=200.0)
+    telemetry = _telemetry(root.child("telemetry", {}), Telemetry(*(
+        [root.number("telemetry_hz", min(1.0 / step, 40.0), lo=0.1, hi=200.0)] * 3 + [1.0 / step])))
 
     spawn_node = root.child("spawn", None)
     spawn = None
@@ -325,7 +338,7 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
         spawn = Spawn(spawn_node.integer("seed", 0, lo=0, hi=2**32 - 1), lo_r, hi_r, spacing)
         spawn_node.done()
 
-    vehicles = _vehicles(root, orbit_rate, spawn is not None)
+    vehicles = _vehicles(root, orbit_rate, spawn is not None, telemetry)
     target = _target(root.child("target"), duration)
     slowest = min(vehicles, key=lambda v: v.airspeed_mps)
     for i, seg in enumerate(target.segments):
@@ -373,8 +386,7 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
         raise MissionError(source, "target.sysid", f"{target.sysid} is also a vehicle id; MAVLink systems need their own ids")
     root.done()
     return Mission(name, source, duration, step, window, vehicles, spawn, target, gains,
-                   layers, avoidance, tolerances, engage_within, home, links, may_lose, engage_separation,
-                   telemetry_hz)
+                   layers, avoidance, tolerances, engage_within, home, links, may_lose, engage_separation)
 
 
 def _id_list(node: _Node, key: str, ids: dict[int, Vehicle]) -> frozenset[int]:
@@ -385,7 +397,16 @@ def _id_list(node: _Node, key: str, ids: dict[int, Vehicle]) -> frozenset[int]:
     return frozenset(raw)
 
 
-def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool) -> tuple[Vehicle, ...]:
+def _telemetry(node: _Node, default: Telemetry) -> Telemetry:
+    """A telemetry block: each rate in Hz, defaulting to ``default``'s."""
+    rates = Telemetry(*(node.number(name, getattr(default, name), lo=0.1, hi=200.0)
+                        for name in ("position_hz", "attitude_hz", "airspeed_hz", "setpoint_hz")))
+    node.done()
+    return rates
+
+
+def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool,
+              telemetry: Telemetry) -> tuple[Vehicle, ...]:
     out: list[Vehicle] = []
     for path, item in root.items("vehicles"):
         node = _Node(root.source, path, item)
@@ -426,7 +447,8 @@ def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool) -> tuple[V
                              f"of bank (turn efficiency {airframe.turn_efficiency:g}), more than "
                              f"roll_limit_deg {roll_limit:g}")
         out.append(Vehicle(vid, orbit, airspeed, roll_limit, node.number("altitude_m", 100.0), start,
-                           node.choice("profile", PROFILES, "attitude"), airframe))
+                           node.choice("profile", PROFILES, "attitude"), airframe,
+                           _telemetry(node.child("telemetry", {}), telemetry)))
         node.done()
     rates = [v.airspeed_mps / v.orbit_m for v in out]
     for i, (v, rate) in enumerate(zip(out, rates)):

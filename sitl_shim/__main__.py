@@ -2,12 +2,14 @@
 from __future__ import annotations
 
 import argparse
+import random
 import socket
 import sys
 
 from mavformation.mission import MissionError, load_mission
 
 from .mavlink import load_key
+from .network import Impairment
 from .world import build_world, print_connections
 
 
@@ -30,6 +32,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--link-loss", action="append", default=[], metavar="SYSID@FROM[-UNTIL]",
                    help="vehicle SYSID's radio goes silent (both ways) from FROM until UNTIL simulated "
                         "seconds since the shim started, or for good; repeatable")
+    p.add_argument("--impair", metavar="LOSS_PCT,LATENCY_MS",
+                   help="every system's radio, both ways: each message lost with LOSS_PCT %% probability, "
+                        "the rest LATENCY_MS late, in simulated time (seeded by --seed); real time only: "
+                        "a lock-step world is frozen between steps, so a late reply would never come")
     p.add_argument("--boot-age", action="append", default=[], metavar="SYSID=SECONDS",
                    help="system SYSID booted SECONDS before the shim started: its time_boot_ms starts "
                         "there (default: vehicle k, in mission order from 0, 30 + 7.3 k; the target 5); "
@@ -70,6 +76,17 @@ def parse_link_loss(spec: str, sysids: set[int]) -> tuple[int, float, float]:
     return out
 
 
+def parse_impair(spec: str, seed: int) -> Impairment:
+    """``10,200``: 10 % loss and 200 ms latency."""
+    try:
+        loss_pct, latency_ms = (float(v) for v in spec.split(","))
+    except ValueError:
+        raise ValueError(f"--impair {spec!r}: expected LOSS_PCT,LATENCY_MS (e.g. 10,200)") from None
+    if not (0 <= loss_pct < 100 and 0 <= latency_ms <= 60_000):
+        raise ValueError(f"--impair {spec!r}: expected loss 0..<100 % and latency 0..60000 ms")
+    return Impairment(loss_pct / 100, latency_ms / 1000, random.Random(seed))
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
@@ -89,6 +106,12 @@ def main(argv: list[str] | None = None) -> int:
                             boot_ages)
         sysids = {ep.sysid for ep in world.endpoints} | ({world.rover.ep.sysid} if world.rover else set())
         world.link_losses = [parse_link_loss(spec, sysids) for spec in args.link_loss]
+        if args.impair and args.lockstep:
+            raise ValueError("--impair needs real time: a lock-step world is frozen between steps, "
+                             "so a delayed reply would never come")
+        if args.impair:
+            for ep in world.endpoints + ([world.rover.ep] if world.rover else []):
+                ep.impair = parse_impair(args.impair, args.seed * 1000 + ep.sysid)  # its own draws
     except MissionError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -8,10 +8,13 @@ fixed-step simulation clock that runs ``speedup`` times faster than the wall.
 """
 from __future__ import annotations
 
+import heapq
+import itertools
+import random
 import selectors
 import socket
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from .mavlink import datagrams, is_signed, mav
 
@@ -28,6 +31,19 @@ class Counters:
     unsigned: int = 0        # refused: signing is on
     bad_signature: int = 0   # refused: wrong key or replayed
     sent: int = 0
+
+
+@dataclass
+class Impairment:
+    """A radio emulated in simulated time: each message, either way, is lost with
+    probability ``loss`` or arrives ``latency_s`` of simulated time late. In simulated
+    time, not wall time, so a lock-step run through it stays deterministic."""
+    loss: float
+    latency_s: float
+    rng: random.Random = field(default_factory=random.Random)
+
+    def lost(self) -> bool:
+        return self.loss > 0 and self.rng.random() < self.loss
 
 
 @dataclass
@@ -57,6 +73,11 @@ class Endpoint:
         self.counters = Counters()
         self.muted = False  # a simulated radio loss: nothing sent, nothing delivered
         self.new_peer = False
+        self.impair: Impairment | None = None
+        self.sim_t_s = 0.0    # the world's time, for the impairment's delays
+        self._outbox: list = []   # (due s, n, packet) held by the impairment's latency
+        self._inbox: list = []    # (due s, n, message) likewise, towards the autopilot
+        self._order = itertools.count()
 
     @property
     def connection_string(self) -> str:
@@ -113,11 +134,41 @@ class Endpoint:
                 out.append(msg)
         return out
 
+    def admit(self, msgs: list) -> list:
+        """What arrives of ``msgs`` now, through the impairment; the delayed are held for :meth:`due`."""
+        if self.impair is None:
+            return msgs
+        kept = [m for m in msgs if not self.impair.lost()]
+        if self.impair.latency_s <= 0:
+            return kept
+        for m in kept:
+            heapq.heappush(self._inbox, (self.sim_t_s + self.impair.latency_s, next(self._order), m))
+        return []
+
+    def due(self, t_s: float) -> list:
+        """At simulated time ``t_s``: send the held packets that are due; return the held messages due."""
+        self.sim_t_s = t_s
+        while self._outbox and self._outbox[0][0] <= t_s + 1e-9:
+            self._transmit(heapq.heappop(self._outbox)[2])
+        out = []
+        while self._inbox and self._inbox[0][0] <= t_s + 1e-9:
+            out.append(heapq.heappop(self._inbox)[2])
+        return out
+
     def send(self, msg) -> None:
-        """Pack once and send to every peer heard recently."""
+        """Pack once and send to every peer heard recently (through the impairment, if any)."""
         if self.muted:
             return
         buf = msg.pack(self.link)
+        if self.impair is not None:
+            if self.impair.lost():
+                return
+            if self.impair.latency_s > 0:
+                heapq.heappush(self._outbox, (self.sim_t_s + self.impair.latency_s, next(self._order), buf))
+                return
+        self._transmit(buf)
+
+    def _transmit(self, buf: bytes) -> None:
         now = time.monotonic()
         for addr, peer in list(self.peers.items()):
             if now - peer.last_heard_s > PEER_TIMEOUT_S:

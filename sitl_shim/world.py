@@ -179,6 +179,9 @@ class World:
     def handle(self, endpoint: Endpoint, msgs: list) -> None:
         if endpoint.muted:
             return  # the radio is out: what was sent never arrived
+        self._handle_now(endpoint, endpoint.admit(msgs))
+
+    def _handle_now(self, endpoint: Endpoint, msgs: list) -> None:
         if endpoint is self._rover_ep:
             for msg in msgs:
                 self._handle_rover(msg)
@@ -220,6 +223,10 @@ class World:
     def emit(self) -> None:
         """Send what is due at the current simulated time."""
         t = self.t_s
+        for ep in self._all_eps:  # the impairment's held messages, both ways
+            held = ep.due(t)
+            if held:
+                self._handle_now(ep, held)
         for sysid, start, end in self.link_losses:
             ep = self._rover_ep if sysid not in self._index else self.endpoints[self._index[sysid]]
             ep.muted = start <= t < end
@@ -347,6 +354,7 @@ class World:
     def bind(self) -> None:
         self._index = {ep.sysid: k for k, ep in enumerate(self.endpoints)}
         self._rover_ep = self.rover.ep if self.rover else None
+        self._all_eps = self.endpoints + ([self.rover.ep] if self.rover else [])
 
     @contextlib.contextmanager
     def _serving(self):

@@ -1,4 +1,6 @@
 """Time per system: each system's boot clock mapped onto the controller's, lies refused."""
+import pytest
+
 from mavformation.mav.clock import MAX_AHEAD_S, RESYNC_REPORTS, SystemClock
 
 KIND = "GLOBAL_POSITION_INT"
@@ -85,3 +87,30 @@ def test_a_slow_remote_clock_is_followed():
     # the windowed minimum follows within window x drift (2 s x 5 % = 0.1 s)
     assert all(m is not None for m in mapped)
     assert abs(mapped[-1] - 399 * 0.05) <= 0.1 + 1e-9
+
+
+def test_link_delay_is_half_the_smallest_recent_round_trip():
+    from mavformation.mav.clock import LinkDelay
+    d = LinkDelay(window_s=10.0)
+    assert d.one_way_s == 0.0
+    d.on_reply(0.0, 1.2)
+    d.on_reply(1.0, 2.0)
+    d.on_reply(2.0, 3.4)
+    assert d.one_way_s == pytest.approx(0.5)
+    d.on_reply(3.0, 2.0)    # an echo "from the future": not ours
+    d.on_reply(0.0, 30.0)   # a 30 s round trip: not ours either
+    assert d.one_way_s == pytest.approx(0.5)
+    d.on_reply(20.0, 20.8)  # the 1.0 s trip has left the window
+    assert d.one_way_s == pytest.approx(0.4)
+
+
+def test_a_measured_latency_makes_a_steady_delay_visible_in_the_mapped_time():
+    """500 ms on the way, always: receipts alone map each report to its receipt; with the
+    delay known it maps to when it was true."""
+    clock = SystemClock()
+    for k in range(20):
+        t = clock.accept("GLOBAL_POSITION_INT", 100.0 + 0.1 * k, 0.5 + 0.1 * k)
+    assert t == pytest.approx(0.5 + 1.9)
+    clock.latency_s = 0.5
+    t = clock.accept("GLOBAL_POSITION_INT", 102.0, 2.5)
+    assert t == pytest.approx(2.0)

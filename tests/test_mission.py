@@ -104,3 +104,26 @@ def test_links_section(tmp_mission):
                        200: "udpin:0.0.0.0:14550"}
     assert "links.9: expected a vehicle id" in error_of(tmp_mission, BASE + "links: {9: 'udpout:127.0.0.1:1'}\n")
     assert "links.1: expected a connection string" in error_of(tmp_mission, BASE + "links: {1: 'http://x'}\n")
+
+
+def test_telemetry_rates_default_to_the_control_rate_and_are_set_per_mission_and_vehicle(tmp_mission):
+    m = load_mission(tmp_mission(BASE.replace("name: t\n", "name: t\nstep_s: 0.05\n")))
+    assert {(t.position_hz, t.attitude_hz, t.airspeed_hz, t.setpoint_hz) for t in (v.telemetry for v in m.vehicles)} \
+        == {(20.0, 20.0, 20.0, 20.0)}
+    text = BASE.replace("name: t\n", "name: t\ntelemetry: {position_hz: 4, airspeed_hz: 1}\n")
+    text = text.replace("{id: 2, orbit_m: 100,", "{id: 2, telemetry: {setpoint_hz: 2, attitude_hz: 8}, orbit_m: 100,")
+    m = load_mission(tmp_mission(text))
+    one, two = m.vehicles[0].telemetry, m.vehicles[1].telemetry
+    # step 0.01: setpoints at the control rate, telemetry at most 40 Hz (ArduPlane at 50 Hz refuses more)
+    assert (one.position_hz, one.attitude_hz, one.airspeed_hz, one.setpoint_hz) == (4, 40, 1, 100)
+    assert (two.position_hz, two.attitude_hz, two.airspeed_hz, two.setpoint_hz) == (4, 8, 1, 2)
+
+
+@pytest.mark.parametrize("block, field", [
+    ("telemetry: {position_hz: 0}", "telemetry.position_hz"),
+    ("telemetry: {positon_hz: 4}", "telemetry.positon_hz"),
+    ("telemetry: 4", "telemetry"),
+])
+def test_bad_telemetry_is_one_line_naming_the_field(tmp_mission, block, field):
+    msg = error_of(tmp_mission, BASE.replace("name: t\n", "name: t\n" + block + "\n"))
+    assert field in msg and "\n" not in msg

@@ -32,6 +32,8 @@ MAX_AHEAD_S = 0.5        # a stamp mapping further into the future than this is 
 RESYNC_REPORTS = 10      # consecutive refused reports that agree on one new offset ...
 RESYNC_SPAN_S = 1.0      # ... spread over at least this long: the system rebooted
 RESYNC_AGREE_S = 0.5     # how close their offsets must be to count as one
+DELAY_WINDOW_S = 60.0    # how far back the smallest TIMESYNC round trip is looked for
+MAX_ROUND_TRIP_S = 10.0  # a longer "round trip" is not one of ours: ignored
 
 
 class ControllerClock:
@@ -103,6 +105,35 @@ class LockstepClock:
         self.sock.close()
 
 
+class LinkDelay:
+    """The one-way delay to and from one system: half its smallest TIMESYNC round trip lately.
+
+    Receipt times alone cannot tell a steady latency from a clock offset (both move
+    ``received - stamped`` alike), so a report 500 ms old would look fresh. A round
+    trip measures it, assuming the two directions are alike; until one is measured,
+    or in lock-step (no time passes in flight), it is 0.
+    """
+
+    def __init__(self, window_s: float = DELAY_WINDOW_S):
+        self.window_s = window_s
+        self._trips: deque[tuple[float, float]] = deque()  # (received_s, round trip s), rising: a min-queue
+
+    @property
+    def one_way_s(self) -> float:
+        return self._trips[0][1] / 2 if self._trips else 0.0
+
+    def on_reply(self, sent_s: float, received_s: float) -> None:
+        """A TIMESYNC answer echoing ``sent_s`` (our clock), received at ``received_s``."""
+        trip = received_s - sent_s
+        if not 0.0 <= trip <= MAX_ROUND_TRIP_S:
+            return
+        while self._trips and self._trips[-1][1] >= trip:
+            self._trips.pop()
+        self._trips.append((received_s, trip))
+        while self._trips[0][0] < received_s - self.window_s and len(self._trips) > 1:
+            self._trips.popleft()
+
+
 @dataclass
 class ClockCounts:
     accepted: int = 0
@@ -117,6 +148,7 @@ class SystemClock:
 
     window_s: float = OFFSET_WINDOW_S
     counts: ClockCounts = field(default_factory=ClockCounts)
+    latency_s: float = 0.0   # the smallest one-way delay (:class:`LinkDelay`): the offset includes it
     _samples: deque = field(default_factory=deque)     # (received_s, offset_s), offsets rising: a min-queue
     _newest: dict = field(default_factory=dict)        # kind -> newest stamp accepted (remote seconds)
     _refused: dict = field(default_factory=dict)   # since the last accepted report: since_s, n, lo, hi
@@ -145,7 +177,7 @@ class SystemClock:
         self._push(received_s, sample)
         self._newest[kind] = stamped_s
         self.counts.accepted += 1
-        return stamped_s + self.offset_s  # type: ignore[operator]  # just pushed: not None
+        return stamped_s + self.offset_s - self.latency_s  # type: ignore[operator]  # just pushed: not None
 
     def _push(self, received_s: float, sample: float) -> None:
         while self._samples and self._samples[-1][1] >= sample:

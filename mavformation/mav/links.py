@@ -348,15 +348,20 @@ class Router:
     ``assign`` names, for every system the controller knows (vehicles and target),
     the one link it is flown on. A message is delivered only if it came from its
     system's link; replies go back on that link only. Also sends the ground
-    station's HEARTBEAT on every link at 1 Hz.
+    station's HEARTBEAT on every link at 1 Hz of the vehicles' time.
     """
 
     def __init__(self, links: dict[str, Link], assign: dict[int, str],
-                 handler: Callable[[MavMessage, float], None], tlog: Any = None):
+                 handler: Callable[[MavMessage, float], None], tlog: Any = None,
+                 clock: Callable[[], float] = time.monotonic):
         self.links, self.assign = links, assign
+        self.clock = clock  # the vehicles' seconds: the heartbeat is 1 Hz of their time (their GCS failsafe's)
         self.handler, self.tlog = handler, tlog
         self.counts = RouteCounts()
         self.heard_on: dict[str, Counter] = {spec: Counter() for spec in links}  # spec -> sysids heard
+        # bytes that crossed each system's link, by (direction, message): the radio budget
+        self.traffic: dict[int, Counter] = {sysid: Counter() for sysid in assign}
+        self._sharing = {spec: [s for s, own in assign.items() if own == spec] for spec in links}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="mavlink-io", daemon=True)
         self._sel = selectors.DefaultSelector()
@@ -365,19 +370,22 @@ class Router:
         self._wake_r, self._wake_w = os.pipe()   # sync() wakes the I/O thread through this
         self._sel.register(self._wake_r, selectors.EVENT_READ, None)
         self._syncs: queue.SimpleQueue[threading.Event] = queue.SimpleQueue()
-        self._next_heartbeat = 0.0
+        self._next_heartbeat = -float("inf")
 
     def start(self) -> None:
         self._heartbeat()
         self._thread.start()
 
     def _heartbeat(self) -> None:
-        now = time.monotonic()
+        now = self.clock()
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + 1.0
-            for link in self.links.values():
-                self._log(link.send(link.encoder.heartbeat_encode(
-                    mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)))
+            for spec, link in self.links.items():
+                packet = link.send(link.encoder.heartbeat_encode(
+                    mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE))
+                self._log(packet)
+                for sysid in self._sharing[spec]:  # one heartbeat a link: each system's share of it
+                    self.traffic[sysid][("up", "HEARTBEAT")] += len(packet) / len(self._sharing[spec])
 
     def _loop(self) -> None:
         while not self._stop.is_set():
@@ -418,7 +426,9 @@ class Router:
             elif own != spec:
                 self.counts.misrouted[sysid] += 1
             else:
-                self._log(msg.get_msgbuf())
+                packet = msg.get_msgbuf()
+                self._log(packet)
+                self.traffic[sysid][("down", msg.get_type())] += len(packet)
                 self.handler(msg, received)
 
     def send(self, sysid: int, build: Callable[[Encoder], MavMessage]) -> bool:
@@ -427,8 +437,15 @@ class Router:
         if spec is None:
             return False
         link = self.links[spec]
-        self._log(link.send(build(link.encoder), sysid))
+        msg = build(link.encoder)
+        packet = link.send(msg, sysid)
+        self._log(packet)
+        self.traffic[sysid][("up", msg.get_type())] += len(packet)
         return True
+
+    def traffic_now(self) -> dict[int, Counter]:
+        """A copy of :attr:`traffic`, to difference against a later one."""
+        return {sysid: Counter(c) for sysid, c in self.traffic.items()}
 
     def _log(self, packet: bytes) -> None:
         if self.tlog is not None:

@@ -13,13 +13,13 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections import deque
+from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Callable
 
 from . import mav
 from .autopilots import ARDUPILOT, LIMITS, Flavour, flavour_of
-from .clock import SystemClock
+from .clock import LinkDelay, SystemClock
 from .links import MavMessage, Router
 
 MOTION_T_NAME = "MOTION_T"   # the shim's rover: seconds into the mission's target motion
@@ -65,9 +65,11 @@ class Vehicle:
     def __init__(self, sysid: int, router: Router):
         self.sysid, self.router = sysid, router
         self.clock = SystemClock()
+        self.delay = LinkDelay()
         self._lock = threading.Condition()
         self.heard_wall_s: float | None = None  # when its autopilot was last heard (any message)
         self.heard_s: float | None = None   # the same, on the controller's clock
+        self.first_heard_s: float | None = None  # its first word, on the controller's clock
         self.autopilot: int | None = None   # HEARTBEAT.autopilot: which flavour of modes and params
         self.mode: int | None = None
         self.armed = False
@@ -78,6 +80,7 @@ class Vehicle:
         self._acks: dict[int, tuple[int, int]] = {}  # command -> (result, serial)
         self._serial = 0
         self.statustext: deque[str] = deque(maxlen=50)
+        self.kinds_heard: Counter[str] = Counter()  # messages from its autopilot, by type
 
     # ----- from the I/O thread ---------------------------------------------
     def on_message(self, msg: MavMessage, received_s: float, wall_s: float) -> None:
@@ -91,6 +94,9 @@ class Vehicle:
             # alive is any word from its autopilot: at 30 % loss three 1 Hz heartbeats in a
             # row go missing now and then, twenty positions a second do not
             self.heard_wall_s, self.heard_s = wall_s, received_s
+            if self.first_heard_s is None:
+                self.first_heard_s = received_s
+            self.kinds_heard[kind] += 1
             if kind == "HEARTBEAT":
                 self.autopilot = msg.autopilot
                 self.mode = msg.custom_mode
@@ -108,6 +114,8 @@ class Vehicle:
                                          heading_rate_rps(msg.roll, msg.pitch, msg.pitchspeed, msg.yawspeed), t)
             elif kind == "VFR_HUD":
                 self.airspeed_mps = msg.airspeed
+            elif kind == "TIMESYNC":
+                on_timesync(msg, received_s, self.delay, self.clock)
             elif kind == "PARAM_VALUE":
                 self.params[msg.param_id] = msg.param_value
             elif kind == "COMMAND_ACK":
@@ -174,7 +182,14 @@ class Vehicle:
         return values, missing
 
     def set_message_rate(self, msg_id: int, hz: float, retries: int = 3) -> int | None:
-        return self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz, retries=retries)
+        """SET_MESSAGE_INTERVAL at ``hz``; 0 Hz stops the message (interval -1)."""
+        return self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz if hz > 0 else -1,
+                            retries=retries)
+
+    def stop_streams(self) -> None:
+        """REQUEST_DATA_STREAM, every stream stopped: ArduPilot's SRn_* groups (no ACK is sent)."""
+        self.router.send(self.sysid, lambda enc: enc.request_data_stream_encode(
+            self.sysid, AUTOPILOT_COMPID, mav.MAV_DATA_STREAM_ALL, 0, 0))
 
     def read_param(self, name: str, timeout_s: float = 1.0, retries: int = 3) -> float | None:
         for _ in range(retries + 1):
@@ -187,6 +202,10 @@ class Vehicle:
                         return self.params[name]
                     self._lock.wait(max(0.0, deadline - time.monotonic()))
         return None
+
+    def send_timesync(self, now_s: float) -> None:
+        """A TIMESYNC request stamped with our clock: its echo measures the round trip."""
+        send_timesync(self.router, self.sysid, now_s)
 
     def send_attitude(self, roll_rad: float, pitch_rad: float, thrust: float, time_ms: int) -> None:
         """SET_ATTITUDE_TARGET: roll and pitch in the quaternion, and thrust; the yaw left to the
@@ -224,6 +243,17 @@ class Vehicle:
         return True
 
 
+def send_timesync(router: Router, sysid: int, now_s: float) -> None:
+    router.send(sysid, lambda enc: enc.timesync_encode(0, int(now_s * 1e9)))
+
+
+def on_timesync(msg: MavMessage, received_s: float, delay: LinkDelay, clock: SystemClock) -> None:
+    """An answer to our TIMESYNC (tc1 set; PX4 also asks us, with tc1 0: not an answer)."""
+    if msg.tc1 != 0:
+        delay.on_reply(msg.ts1 / 1e9, received_s)
+        clock.latency_s = delay.one_way_s
+
+
 class TargetFeed:
     """Reported target positions on the controller's clock, queued for the control loop's estimator.
 
@@ -234,6 +264,7 @@ class TargetFeed:
     def __init__(self, sysid: int):
         self.sysid = sysid
         self.clock = SystemClock()
+        self.delay = LinkDelay()
         self._queue: deque[Position] = deque(maxlen=1000)
         self._lock = threading.Lock()
         self.reports = 0
@@ -247,6 +278,8 @@ class TargetFeed:
             self.heard_wall_s = wall_s
         elif kind == "NAMED_VALUE_FLOAT" and msg.name == MOTION_T_NAME:
             self._motion = (float(msg.value), received_s)
+        elif kind == "TIMESYNC":
+            on_timesync(msg, received_s, self.delay, self.clock)
         if kind != "GLOBAL_POSITION_INT":
             return
         t = self.clock.accept(kind, msg.time_boot_ms / 1000.0, received_s)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import signal
+from collections import Counter
 import threading
 import time
 from dataclasses import dataclass
@@ -26,7 +27,7 @@ from ..mav import mav
 from ..mav.clock import ControllerClock, LockstepClock
 from ..mav.links import LinkError, PeerPolicy, Router, Signing, open_link
 from ..mav.tlog import TLog
-from ..mav.vehicle import TargetFeed, Vehicle
+from ..mav.vehicle import TargetFeed, Vehicle, send_timesync
 from ..mission import Mission
 from ..model import advance
 from ..plan import Engagement, make_plan
@@ -46,6 +47,12 @@ HEARTBEAT_TIMEOUT_MIN_WALL_S = 1.0  # a faster shim clock never makes it shorter
 POSITION_TIMEOUT_S = 3.0    # vehicle seconds without a believed position: the vehicle is lost too
 TARGET_STALE_WARN_S = 2.0   # no target report for this long: say the estimate is being held
 PREFLIGHT_RETRIES = 9       # a command or parameter read is tried this often before "no answer"
+TIMESYNC_PERIOD_S = 5.0     # vehicle seconds between round-trip measurements (30 B each way)
+QUIET_LISTEN_S = 2.5        # vehicle seconds heard before unread streams are stopped (ArduPlane's slowest: 1 Hz)
+# what the controller reads or an autopilot sends only when asked or when something happens
+NEVER_STOPPED = frozenset({"HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD", "COMMAND_ACK",
+                           "PARAM_VALUE", "STATUSTEXT", "MESSAGE_INTERVAL", "AUTOPILOT_VERSION",
+                           "TIMESYNC", "HOME_POSITION", "COMMAND_LONG", "COMMAND_INT"})
 
 
 class PreflightError(RuntimeError):
@@ -126,7 +133,7 @@ class Controller:
                 link.close()
             raise
         tlog = TLog(self.opt.tlog_path) if self.opt.tlog_path else None
-        self.router = Router(self.links, self.assign, self._dispatch, tlog)
+        self.router = Router(self.links, self.assign, self._dispatch, tlog, self.clock.now_s)
         self.vehicles = {vid: Vehicle(vid, self.router) for vid in mission.vehicle_ids}
         self.specs = {spec.id: spec for spec in mission.vehicles}
         # the vehicles this process commands: all of them from a ground station, one on a companion
@@ -138,7 +145,10 @@ class Controller:
         self.partial_report: dict | None = None  # the report up to an error that ended the run
         self.disengage_outcome: dict[int, str] = {}
         self.missed_ticks = 0
+        self.stopped: dict[int, list[int]] = {}  # vehicle -> streams stopped at preflight
         self.tick_wall_s: list[float] = []
+        self._traffic_from: tuple[float, dict] = (0.0, {})  # (controller time, Router.traffic) at the first tick
+        self._view_traffic: tuple[float, dict] = (0.0, {})  # the same at the last live-view refresh
         self.limits: dict[int, dict[str, float]] = {}  # read at preflight, by meaning (autopilots.LIMITS)
         self.keepalive: HoldStream | None = None
         self.lost_at_s: dict[int, float] = {}  # vehicle -> mission time its heartbeat was lost
@@ -174,6 +184,7 @@ class Controller:
         self._identify(deadline)
         for vid in sorted(self.own):
             self._configure(vid)
+        self._quiet_links()
         self._check_separation()
         self.log(f"preflight: {len(self.vehicles)} vehicles and the target heard on their own links; "
                  "airspeeds within limits")
@@ -215,16 +226,14 @@ class Controller:
         if spec.profile == "heading" and flavour.name != "ardupilot":
             raise PreflightError(f"vehicle {vid}: profile heading needs ArduPlane's GUIDED; "
                                  f"fly {flavour.name} with profile attitude")
-        rate_hz = self.m.telemetry_hz
-        for msg_id in (mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_ATTITUDE,
-                       mav.MAVLINK_MSG_ID_VFR_HUD):
-            result = v.set_message_rate(msg_id, rate_hz, retries=PREFLIGHT_RETRIES)
+        for msg_id, hz in telemetry_rates(spec.telemetry).items():
+            result = v.set_message_rate(msg_id, hz, retries=PREFLIGHT_RETRIES)
             name = mav.mavlink_map[msg_id].msgname
             if result is None:
-                raise PreflightError(f"vehicle {vid}: no answer to SET_MESSAGE_INTERVAL ({name} at {rate_hz:g} Hz) "
+                raise PreflightError(f"vehicle {vid}: no answer to SET_MESSAGE_INTERVAL ({name} at {hz:g} Hz) "
                                      f"after {PREFLIGHT_RETRIES + 1} tries")
             if result != mav.MAV_RESULT_ACCEPTED:
-                raise PreflightError(f"vehicle {vid}: refused {name} at {rate_hz:g} Hz ({_result_name(result)})")
+                raise PreflightError(f"vehicle {vid}: refused {name} at {hz:g} Hz ({_result_name(result)})")
         limits, missing = v.read_limits(retries=PREFLIGHT_RETRIES)
         if missing:
             raise PreflightError(f"vehicle {vid}: no answer for parameter(s) {', '.join(missing)}")
@@ -237,6 +246,48 @@ class Controller:
             names = "..".join(flavour.params[k][0] for k in ("airspeed_min_mps", "airspeed_max_mps"))
             raise PreflightError(f"vehicle {vid}: mission airspeed {spec.airspeed_mps:g} m/s is outside "
                                  f"its {names} {lo:g}..{hi:g}")
+
+    def _quiet_links(self) -> None:
+        """Stop every stream a commanded vehicle sends that the controller does not read.
+
+        Each message is stopped by SET_MESSAGE_INTERVAL -1, on this link only and until
+        the autopilot reboots; ArduPlane's REQUEST_DATA_STREAM would do it in one message
+        but saves the SRn_* rates to its EEPROM (persist_streamrates()). Disengage puts
+        them back to their defaults. What arrives is what was heard since the link came
+        up, and at least ``QUIET_LISTEN_S`` of vehicle time: the slowest default stream.
+        """
+        first = min(self.vehicles[vid].first_heard_s or self.now_s() for vid in self.own)
+        for k in range(3):  # meanwhile the first round trips, for the link delay
+            self._timesync()
+            self._pass_until(first + QUIET_LISTEN_S * (k + 1) / 3)
+        for vid in sorted(self.own):
+            v = self.vehicles[vid]
+            for name in sorted(set(v.kinds_heard) - NEVER_STOPPED):
+                msg_id = getattr(mav, f"MAVLINK_MSG_ID_{name}", None)
+                if msg_id is None:
+                    continue
+                result = v.set_message_rate(msg_id, 0.0, retries=2)
+                if result == mav.MAV_RESULT_ACCEPTED:
+                    self.stopped.setdefault(vid, []).append(msg_id)
+                else:
+                    self.log(f"vehicle {vid}: {name} not stopped ({_not_accepted(result)}): it costs radio time")
+        if self.stopped:
+            self.log("telemetry: stopped what the controller does not read: " + "; ".join(
+                f"vehicle {vid} {', '.join(mav.mavlink_map[i].msgname for i in ids)}"
+                for vid, ids in sorted(self.stopped.items())))
+
+    def _timesync(self) -> None:
+        """A TIMESYNC request to each commanded vehicle and the target (see LinkDelay)."""
+        now = self.now_s()
+        for vid in sorted(self.own):
+            self.vehicles[vid].send_timesync(now)
+        send_timesync(self.router, self.target.sysid, now)
+
+    def _restore_streams(self, vid: int) -> None:
+        """The streams stopped at preflight, and the ones asked, back to the autopilot's defaults."""
+        v = self.vehicles[vid]
+        for msg_id in self.stopped.get(vid, []) + list(telemetry_rates(self.specs[vid].telemetry)):
+            v.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 0, retries=1, timeout_s=0.5)
 
     def _check_separation(self) -> None:
         """Refuse to engage vehicles closer than the mission's safe distance, in 3D."""
@@ -319,6 +370,7 @@ class Controller:
             result = v.set_mode(self.opt.exit_mode, retries=PREFLIGHT_RETRIES)
             outcome[vid] = "ok" if result == mav.MAV_RESULT_ACCEPTED else (
                 "no answer" if result is None else f"refused ({_result_name(result)})")
+            self._restore_streams(vid)
         self.log("disengaged to " + self.opt.exit_mode + ": " +
                  ", ".join(f"vehicle {vid} {o}" for vid, o in outcome.items()))
         return outcome
@@ -350,7 +402,11 @@ class Controller:
         plan = recorder = active = None
         engagement = Engagement(m)
         stale_before = np.ones(n, dtype=bool)  # stale from the first tick is said too
+        setpoint_period = np.array([1.0 / s.telemetry.setpoint_hz for s in m.vehicles])
+        next_setpoint_t = np.full(n, -np.inf)
         t0 = self.now_s()
+        next_timesync_t = t0 + TIMESYNC_PERIOD_S
+        self._traffic_from = self._view_traffic = (t0, self.router.traffic_now())
         next_t = t0
         end_t = t0 + m.duration_s
         while not self.stop_requested.is_set():
@@ -365,6 +421,9 @@ class Controller:
                 self.missed_ticks += int((now - next_t) / m.step_s)
                 next_t = now
             next_t += m.step_s
+            if now >= next_timesync_t:
+                next_timesync_t = now + TIMESYNC_PERIOD_S
+                self._timesync()
             reports = []
             for p in self.target.drain():
                 tx, ty = self.frame.to_local(p.lat_deg, p.lon_deg)
@@ -406,7 +465,12 @@ class Controller:
             # the kinematic V is the speed over the ground; a wild GPS speed falls back to the airspeed
             kin_speed = np.where(np.abs(ground_speed - airspeed_target) < 0.5 * airspeed_target,
                                  ground_speed, airspeed_target)
-            rates = step(active, Snapshot(x, y, psi, est, fresh, kin_speed))
+            # a setpoint lands one link delay from now: steer for the state it will meet there
+            lead = np.array([v.delay.one_way_s if v.sysid in self.own else 0.0 for v in vs])
+            turn = np.where(np.isfinite(yaw_rate), yaw_rate, 0.0)
+            xl, yl, psil = advance(x, y, psi, ground_speed, turn, lead)
+            est_lead = estimator.estimate(now + float(lead[owned].mean())) if owned else est
+            rates = step(active, Snapshot(xl, yl, psil, est_lead, fresh, kin_speed))
             bank, pitch, thrust, saturated = attitude_setpoints(
                 rates.total_rps, yaw_rate, airspeed, airspeed_target, alt, alt_target, roll_limit,
                 pitch_limits, trim, loops, m.step_s, turn_eff)
@@ -424,7 +488,10 @@ class Controller:
             for k in owned:
                 if not plan.active[k]:
                     continue  # lost: its own failsafe has it; a returning one is not taken back
-                if not heading[k]:
+                if not heading[k] and now >= next_setpoint_t[k] - 1e-6:
+                    # on the setpoint rate's own grid; a late tick sends at once and starts it again
+                    later = next_setpoint_t[k] + setpoint_period[k]
+                    next_setpoint_t[k] = later if later > now + 1e-6 else now + setpoint_period[k]
                     vs[k].send_attitude(float(bank[k]), float(pitch[k]), float(thrust[k]), boot_ms)
                 elif send_heading:
                     vs[k].send_heading(float(hdg[k]), float(accel[k]))
@@ -448,7 +515,26 @@ class Controller:
             "lost": {str(vid): round(t, 2) for vid, t in self.lost_at_s.items()},
             "warnings": self.warnings,
             "refused": self._refused_counts(),
+            "link_bytes_per_s": self._link_rates(*self._traffic_from, by_message=True),
         })
+
+    def _link_rates(self, t_from: float, before: dict, by_message: bool = False) -> dict:
+        """Bytes per second of vehicle time that crossed each vehicle's link since ``t_from``,
+        down (from it) and up (to it); by message type too if asked."""
+        elapsed = max(self.now_s() - t_from, 1e-9)
+        out: dict[str, dict] = {}
+        for vid, counts in self.router.traffic_now().items():
+            if vid not in self.vehicles:
+                continue
+            spent = counts - before.get(vid, Counter())
+            row: dict = {way: round(sum(b for (d, _), b in spent.items() if d == way) / elapsed, 1)
+                         for way in ("down", "up")}
+            if by_message:
+                for way in ("down", "up"):
+                    row[f"{way}_by_message"] = {name: round(b / elapsed, 1) for (d, name), b
+                                                in sorted(spent.items()) if d == way}
+            out[str(vid)] = row
+        return out
 
     def _refused_counts(self) -> dict:
         """What the link layer refused, per system and per link: forged, stale, foreign."""
@@ -527,6 +613,8 @@ class Controller:
             if link.check == "angle":
                 a = np.degrees(rates.bearing_rad[j] - rates.bearing_rad[i]) % 360.0
                 err[link.seeker_id] = ((a - link.intended_angle_deg + 180) % 360 - 180, "deg")
+        rates_now = self._link_rates(*self._view_traffic)
+        self._view_traffic = (self.now_s(), self.router.traffic_now())
         rows = []
         for k, v in enumerate(vs):
             e, unit = err.get(v.sysid, (None, ""))
@@ -535,7 +623,8 @@ class Controller:
                          "range_error_m": round(float(rates.range_m[k] - plan.orbit_m[k]), 2),
                          "setpoint_error": None if e is None else round(float(e), 1), "setpoint_unit": unit,
                          "bank_cmd_deg": round(float(bank_deg[k]), 1) if plan.active[k] else None,
-                         "age_s": round(float(age[k]), 2)})
+                         "age_s": round(float(age[k]), 2),
+                         "down_Bps": rates_now[str(v.sysid)]["down"], "up_Bps": rates_now[str(v.sysid)]["up"]})
         state = "engaged" if engagement.engaged else "tracking (formation not engaged yet)"
         settle = self.recorder.settle_time_s()
         if settle is not None:
@@ -608,3 +697,10 @@ def _not_accepted(result: int | None) -> str:
 def _result_name(result: int) -> str:
     entry = mav.enums["MAV_RESULT"].get(result)
     return entry.name if entry is not None else str(result)
+
+
+def telemetry_rates(rates) -> dict[int, float]:
+    """The messages the controller reads, by MAVLink id, at the rates the mission asks (Hz)."""
+    return {mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: rates.position_hz,
+            mav.MAVLINK_MSG_ID_ATTITUDE: rates.attitude_hz,
+            mav.MAVLINK_MSG_ID_VFR_HUD: rates.airspeed_hz}

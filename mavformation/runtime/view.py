@@ -33,6 +33,6 @@ class LiveView:
                 sp = "" if r["setpoint_error"] is None else f"{r['setpoint_error']:+.1f} {r['setpoint_unit']}"
                 bank = "" if r["bank_cmd_deg"] is None else f"{r['bank_cmd_deg']:.1f}"  # None: not commanded
                 lines.append(f"  {r['id']:>4} {r['mode']:>7} {r['range_error_m']:11.2f} {sp:>14} "
-                             f"{bank:>8} {r['age_s']:6.2f}")
+                             f"{bank:>8} {r['age_s']:6.2f} {r['down_Bps']:8.0f} {r['up_Bps']:7.0f}")
             self.out.write("\n".join(lines) + "\n")
         self.out.flush()

@@ -9,6 +9,9 @@ step_s: 0.05
 window_s: 40
 orbit_rate_rps: 0.2
 gains: {k1: 0.1, k2: 0.5}
+# one SiK radio for the team: about 400 B/s down and 250 B/s up per vehicle, unsigned
+# (docs/radio.md); the controller dead-reckons between reports and across the link delay
+telemetry: {position_hz: 4, attitude_hz: 4, airspeed_hz: 1, setpoint_hz: 4}
 vehicles:
   - {id: 1, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07}, altitude_m: 120, start: {x_m: 0, y_m: 250, heading_deg: 90}}
   - {id: 2, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07}, altitude_m: 130, start: {x_m: 220, y_m: -120, heading_deg: 210}}
@@ -22,5 +25,5 @@ formation:
   engage_within_m: 10
   layers:
     - {name: ring, law: cyclic, members: [1, 2, 3], kappa: 0.1}
-# Over MAVLink (0.2 s bank lag, telemetry at 20 Hz) the range error peaks near 5.5 m.
+# Over MAVLink (0.25 s bank lag, telemetry at 4 Hz) the range error peaks near 5 m.
 tolerances: {range_m: 6.0, angle_deg: 8.0, distance_m: 10.0}

@@ -1,0 +1,99 @@
+"""The degradation table: cyclic-three flown against the shim over an emulated radio.
+
+Each cell is one `mavformation run --sitl` of missions/fixed-wing/cyclic-three.yaml with
+its telemetry (positions, attitude and setpoints) at R Hz, the airspeed at 1 Hz, and
+the shim's ``--impair LOSS,LATENCY`` on every system's radio, both ways, in simulated
+time. Real time at ``--speedup`` (lock-step cannot delay a reply: its world is frozen
+between steps). Prints a Markdown table: exit code and verdict, the worst gap of the
+ring off 120 deg, the worst range error against the target's reports (1 m noise),
+and the bytes each vehicle's link carried.
+
+Run: python benchmarks/degradation.py [--jobs 2] [--speedup 10] [--rates 20,10,5,2]
+     [--loss 0,10,30] [--latency 0,200,500] [--out FILE.json]
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import subprocess
+import sys
+import tempfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import yaml
+
+MISSION = Path(__file__).resolve().parent.parent / "missions" / "fixed-wing" / "cyclic-three.yaml"
+
+
+def cell(rate_hz: float, loss_pct: float, latency_ms: float, speedup: float, workdir: Path) -> dict:
+    """One run; its figures from the report the run wrote."""
+    doc = yaml.safe_load(MISSION.read_text())
+    doc["telemetry"] = {"position_hz": rate_hz, "attitude_hz": rate_hz, "airspeed_hz": 1.0,
+                        "setpoint_hz": rate_hz}
+    name = f"r{rate_hz:g}-l{loss_pct:g}-d{latency_ms:g}"
+    mission, report = workdir / f"{name}.yaml", workdir / f"{name}.json"
+    mission.write_text(yaml.safe_dump(doc))
+    proc = subprocess.run([sys.executable, "-m", "mavformation", "run", str(mission), "--sitl",
+                           "--speedup", str(speedup), "--impair", f"{loss_pct:g},{latency_ms:g}",
+                           "--report", str(report), "--quiet"], capture_output=True, text=True, timeout=900)
+    out = {"rate_hz": rate_hz, "loss_pct": loss_pct, "latency_ms": latency_ms, "exit_code": proc.returncode}
+    if not report.exists():
+        out["error"] = proc.stderr.strip().splitlines()[-1:] or ["no report"]
+        return out
+    r = json.loads(report.read_text())
+    ranges = r.get("range_error_vs_reports_m") or r["range_error_m"]
+    gaps = [g for layer in r["balanced_layers"] for g in layer["gaps_deg"]]
+    links = r.get("link_bytes_per_s", {})
+    out.update({
+        "range_max_m": max(v["max"] for v in ranges.values() if v["max"] is not None),
+        "range_mean_m": max(v["mean"] for v in ranges.values() if v["mean"] is not None),
+        "gap_error_deg": max(abs(g - 360 / len(gaps)) for g in gaps) if gaps else None,
+        "down_Bps": max(v["down"] for v in links.values()) if links else None,
+        "up_Bps": max(v["up"] for v in links.values()) if links else None,
+        "missed_ticks": r.get("missed_ticks"),
+        "lost": r.get("lost"),
+    })
+    return out
+
+
+def markdown(rows: list[dict]) -> str:
+    verdict = {0: "reached", 5: "not reached", 4: "aborted", 6: "not handed back"}
+    lines = ["| telemetry Hz | loss % | latency ms | result | worst gap off 120 deg | range error max / mean m | B/s down / up |",
+             "|---:|---:|---:|---|---:|---:|---:|"]
+    for r in rows:
+        if "error" in r:
+            lines.append(f"| {r['rate_hz']:g} | {r['loss_pct']:g} | {r['latency_ms']:g} | exit {r['exit_code']}: "
+                         f"{r['error'][0]} | | | |")
+            continue
+        lines.append(f"| {r['rate_hz']:g} | {r['loss_pct']:g} | {r['latency_ms']:g} | "
+                     f"{verdict.get(r['exit_code'], 'exit %d' % r['exit_code'])} | {r['gap_error_deg']:.1f} | "
+                     f"{r['range_max_m']:.1f} / {r['range_mean_m']:.1f} | {r['down_Bps']:.0f} / {r['up_Bps']:.0f} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--rates", default="20,10,5,2")
+    p.add_argument("--loss", default="0,10,30")
+    p.add_argument("--latency", default="0,200,500")
+    p.add_argument("--speedup", type=float, default=10.0)
+    p.add_argument("--jobs", type=int, default=1)
+    p.add_argument("--out", help="also write the rows as JSON here")
+    args = p.parse_args(argv)
+    grid = list(itertools.product(*(map(float, s.split(",")) for s in (args.rates, args.loss, args.latency))))
+    with tempfile.TemporaryDirectory() as tmp, ThreadPoolExecutor(args.jobs) as pool:
+        futures = [pool.submit(cell, r, l, d, args.speedup, Path(tmp)) for r, l, d in grid]
+        rows = []
+        for k, f in enumerate(futures):
+            rows.append(f.result())
+            print(f"{k + 1}/{len(grid)} {rows[-1]}", file=sys.stderr, flush=True)
+    if args.out:
+        Path(args.out).write_text(json.dumps(rows, indent=1))
+    print(markdown(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,93 @@
+"""The radio budget: what cyclic-three costs a telemetry radio, counted from its .tlog.
+
+The figures are counted here from the bytes in the .tlog (each packet as it crossed
+the link) over each vehicle's own time (its time_boot_ms), not taken from the
+controller's report; the report's own figures must then agree with them.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from collections import Counter, defaultdict
+
+from pymavlink import mavutil
+
+from conftest import MISSIONS
+
+CYCLIC = str(MISSIONS / "fixed-wing" / "cyclic-three.yaml")
+BUDGET_BPS = 500.0   # per vehicle and direction: three vehicles and the rover share a SiK pair
+GCS = 255
+UNREAD = {"SYS_STATUS", "GPS_RAW_INT", "SYSTEM_TIME"}  # the shim's default streams the controller never reads
+
+
+def tlog_rates(path) -> tuple[dict[int, float], dict[int, float], dict[int, Counter]]:
+    """(down B/s, up B/s, kinds heard after the first setpoint) per vehicle."""
+    log = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+    down, up = Counter(), Counter()
+    beats, links = 0, set()
+    span: dict[int, list[float]] = defaultdict(list)
+    flying, after = False, defaultdict(Counter)
+    while (msg := log.recv_match()) is not None:
+        size, src = len(msg.get_msgbuf()), msg.get_srcSystem()
+        if src == GCS:
+            target = getattr(msg, "target_system", None)
+            if msg.get_type() == "HEARTBEAT":
+                beats += size
+            elif target:
+                up[target] += size
+            flying = flying or msg.get_type() == "SET_ATTITUDE_TARGET"
+            continue
+        down[src] += size
+        links.add(src)
+        if hasattr(msg, "time_boot_ms") and msg.get_type() == "GLOBAL_POSITION_INT":
+            span[src].append(msg.time_boot_ms / 1000.0)
+        if flying:
+            after[src][msg.get_type()] += 1
+    vehicles = [s for s in span if s in up]
+    seconds = {s: max(span[s]) - min(span[s]) for s in vehicles}
+    share = beats / len(links)  # one GCS heartbeat a link: each link's share
+    return ({s: down[s] / seconds[s] for s in vehicles}, {s: (up[s] + share) / seconds[s] for s in vehicles},
+            {s: after[s] for s in vehicles})
+
+
+def test_cyclic_three_reaches_its_formation_within_a_radio_budget(tmp_path):
+    report, tlog = tmp_path / "r.json", tmp_path / "r.tlog"
+    proc = subprocess.run([sys.executable, "-m", "mavformation", "run", CYCLIC, "--sitl", "--lockstep",
+                           "--report", str(report), "--tlog", str(tlog), "--quiet"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    down, up, kinds = tlog_rates(tlog)
+    assert sorted(down) == [1, 2, 3]
+    for vid in down:
+        assert down[vid] <= BUDGET_BPS and up[vid] <= BUDGET_BPS, (vid, down[vid], up[vid])
+        assert not UNREAD & set(kinds[vid]), f"vehicle {vid} still streams {UNREAD & set(kinds[vid])}"
+        # at 4 Hz the position alone is 160 B/s: a count far below it is not a flight
+        assert down[vid] > 300 and up[vid] > 150
+    rates = json.loads(report.read_text())["link_bytes_per_s"]
+    for vid in down:  # the report counts the flight only (no preflight): within 10 %
+        assert abs(rates[str(vid)]["down"] - down[vid]) < 0.1 * down[vid], (vid, rates[str(vid)], down[vid])
+        assert abs(rates[str(vid)]["up"] - up[vid]) < 0.1 * up[vid], (vid, rates[str(vid)], up[vid])
+        assert rates[str(vid)]["down_by_message"]["GLOBAL_POSITION_INT"] == 160.0  # 4 Hz x 40 B
+
+
+def test_streams_are_put_back_to_their_defaults_when_handed_back(tmp_path):
+    """Disengage asks SET_MESSAGE_INTERVAL 0 (the default) for every stream it stopped or set."""
+    tlog = tmp_path / "r.tlog"
+    mission = tmp_path / "short.yaml"
+    mission.write_text(open(CYCLIC).read().replace("duration_s: 240", "duration_s: 20").replace("window_s: 40", "window_s: 10"))
+    proc = subprocess.run([sys.executable, "-m", "mavformation", "run", str(mission), "--sitl", "--lockstep",
+                           "--tlog", str(tlog), "--quiet"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode in (0, 5), proc.stderr
+    log = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    stopped, restored = defaultdict(set), defaultdict(set)
+    while (msg := log.recv_match(type="COMMAND_LONG")) is not None:
+        if msg.command == mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            if msg.param2 == -1:
+                stopped[msg.target_system].add(int(msg.param1))
+            elif msg.param2 == 0:
+                restored[msg.target_system].add(int(msg.param1))
+    unread = {getattr(mavutil.mavlink, f"MAVLINK_MSG_ID_{n}") for n in UNREAD}
+    for vid in (1, 2, 3):
+        assert unread <= stopped[vid], (vid, stopped[vid])
+        assert stopped[vid] <= restored[vid], (vid, stopped[vid] - restored[vid])
