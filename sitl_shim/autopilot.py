@@ -36,9 +36,26 @@ TELEMETRY = {
     mav.MAVLINK_MSG_ID_GPS_RAW_INT: "GPS_RAW_INT",
     mav.MAVLINK_MSG_ID_SYSTEM_TIME: "SYSTEM_TIME",
 }
+# What else ArduPlane 4.7.0-dev's SITL streams on SERIAL1 at its SRn_* defaults (measured:
+# 34 messages, 1.17 kB/s in all, each at 1 Hz), by stream (GCS_MAVLink_Parameters.cpp,
+# STREAM_*_msgs[]). Nothing reads their content; their size on a radio is what a test of
+# the budget needs, so the shim fills every field with ones (a zero tail would be cut).
+BACKGROUND_BY_STREAM = {
+    mav.MAV_DATA_STREAM_RAW_SENSORS: ("RAW_IMU", "SCALED_IMU2", "SCALED_IMU3", "SCALED_PRESSURE",
+                                      "SCALED_PRESSURE2", "AIRSPEED"),
+    mav.MAV_DATA_STREAM_EXTENDED_STATUS: ("POWER_STATUS", "MEMINFO", "MISSION_CURRENT", "NAV_CONTROLLER_OUTPUT",
+                                          "POSITION_TARGET_GLOBAL_INT"),
+    mav.MAV_DATA_STREAM_POSITION: ("LOCAL_POSITION_NED",),
+    mav.MAV_DATA_STREAM_RC_CHANNELS: ("SERVO_OUTPUT_RAW", "RC_CHANNELS"),
+    mav.MAV_DATA_STREAM_EXTRA1: ("SIMSTATE", "AHRS2", "AOA_SSA", "ESC_TELEMETRY_1_TO_4"),
+    mav.MAV_DATA_STREAM_EXTRA3: ("AHRS", "WIND", "TERRAIN_REPORT", "TERRAIN_REQUEST", "BATTERY_STATUS",
+                                 "EKF_STATUS_REPORT", "VIBRATION"),
+}
+BACKGROUND = {getattr(mav, f"MAVLINK_MSG_ID_{name}"): name
+              for names in BACKGROUND_BY_STREAM.values() for name in names}
 # the shim's own receive counters (NAMED_VALUE_INT): not ArduPilot's, off until a client asks
 STATS = mav.MAVLINK_MSG_ID_NAMED_VALUE_INT
-SCHEDULABLE = set(TELEMETRY) | {STATS}
+SCHEDULABLE = set(TELEMETRY) | set(BACKGROUND) | {STATS}
 REQUESTABLE = SCHEDULABLE | {mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION, mav.MAVLINK_MSG_ID_HOME_POSITION}
 # GCS_MAVLink_Parameters.cpp, STREAM_*_msgs[]
 STREAMS = {
@@ -48,10 +65,25 @@ STREAMS = {
     mav.MAV_DATA_STREAM_EXTRA2: (mav.MAVLINK_MSG_ID_VFR_HUD,),
     mav.MAV_DATA_STREAM_EXTRA3: (mav.MAVLINK_MSG_ID_SYSTEM_TIME,),
 }
+for _stream, _names in BACKGROUND_BY_STREAM.items():
+    STREAMS[_stream] = STREAMS.get(_stream, ()) + tuple(getattr(mav, f"MAVLINK_MSG_ID_{n}") for n in _names)
 STREAMS[mav.MAV_DATA_STREAM_ALL] = tuple(m for ids in STREAMS.values() for m in ids)
 # ArduPlane's SRn_* defaults are 1 Hz for every stream (GCS_MAVLink_Parameters.cpp,
 # AP_MAV_DEFAULT_STREAM_RATE_* under APM_BUILD_ArduPlane)
-DEFAULT_INTERVALS_S: dict[int, float | None] = {**dict.fromkeys(TELEMETRY, 1.0), STATS: None}
+DEFAULT_INTERVALS_S: dict[int, float | None] = {**dict.fromkeys(TELEMETRY, 1.0), **dict.fromkeys(BACKGROUND, 1.0),
+                                                 STATS: None}
+
+
+def background_message(msg_id: int):
+    """One of :data:`BACKGROUND`, every field (and array element) set to one."""
+    cls = mav.mavlink_map[msg_id]
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
+    args = []
+    for name, kind in zip(cls.fieldnames, cls.fieldtypes):
+        n = lengths.get(name, 0)
+        one = b"a" if kind == "char" else (1.0 if kind in ("float", "double") else 1)
+        args.append(one * max(n, 1) if kind == "char" else ([one] * n if n else one))
+    return cls(*args)
 
 GUIDED_OVERRIDE_S = 3.0  # ModeGuided::update(): a forced roll, pitch or throttle lasts 3000 ms
 SPEED_ACCEL_MAX_MPS2 = 1000.0  # ModeGuided::handle_change_airspeed(): "0: as fast as possible"

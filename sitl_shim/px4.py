@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 
-from .autopilot import (ACCEPTED, DENIED, FAILED, GUIDED, INFO, LOITER, MANUAL, RTL, TEMP_REJECTED, UNSUPPORTED,
+from .autopilot import (ACCEPTED, BACKGROUND, DENIED, FAILED, GUIDED, INFO, LOITER, MANUAL, RTL, TEMP_REJECTED, UNSUPPORTED,
                         Forced, Plane, Steering, _euler, as_int)
 from .mavlink import mav
 
@@ -64,7 +64,8 @@ class Px4Plane(Plane):
         "NAV_LOITER_RAD": ("WP_LOITER_RAD", 1.0), "COM_OF_LOSS_T": ("COM_OF_LOSS_T", 1.0),
         "MAV_SYS_ID": ("SYSID_THISMAV", 1.0),
     }
-    DEFAULT_INTERVALS_S = {**Plane.DEFAULT_INTERVALS_S, **dict.fromkeys(
+    DEFAULT_INTERVALS_S = {**{k: v for k, v in Plane.DEFAULT_INTERVALS_S.items() if k not in BACKGROUND},
+                           **dict.fromkeys(
         (mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_VFR_HUD,
          mav.MAVLINK_MSG_ID_SYS_STATUS, mav.MAVLINK_MSG_ID_GPS_RAW_INT), 0.5)}  # the shim's choice
     PARAM_INDEX_BY_NAME = True

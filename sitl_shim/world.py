@@ -18,7 +18,7 @@ from mavformation.mission import Airframe, Mission, Target
 from mavformation.model import G_MPS2
 from mavformation.target import report_every_ticks, report_noise, target_truth
 
-from .autopilot import STATS, TELEMETRY, Plane, as_int, timesync_tc1_ns
+from .autopilot import BACKGROUND, STATS, TELEMETRY, Plane, as_int, background_message, timesync_tc1_ns
 from .px4 import Px4Plane
 from .flight import CLIMB_MAX_MPS, Fleet, body_rates
 from .mavlink import datagrams, mav
@@ -290,6 +290,8 @@ class World:
         rv.last_sent_xy = (x, y)
 
     def _telemetry(self, k: int, msg_id: int, link):
+        if msg_id in BACKGROUND:
+            return background_message(msg_id)
         f, plane = self.fleet, self.planes[k]
         boot_s = plane.boot_s(self.t_s)
         boot_ms = int(boot_s * 1000)

@@ -9,46 +9,15 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from collections import Counter, defaultdict
+from collections import defaultdict
 
 from pymavlink import mavutil
 
 from conftest import MISSIONS
+from tlog_stats import BUDGET_BPS, tlog_rates
 
 CYCLIC = str(MISSIONS / "fixed-wing" / "cyclic-three.yaml")
-BUDGET_BPS = 500.0   # per vehicle and direction: three vehicles and the rover share a SiK pair
-GCS = 255
 UNREAD = {"SYS_STATUS", "GPS_RAW_INT", "SYSTEM_TIME"}  # the shim's default streams the controller never reads
-
-
-def tlog_rates(path) -> tuple[dict[int, float], dict[int, float], dict[int, Counter]]:
-    """(down B/s, up B/s, kinds heard after the first setpoint) per vehicle."""
-    log = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
-    down, up = Counter(), Counter()
-    beats, links = 0, set()
-    span: dict[int, list[float]] = defaultdict(list)
-    flying, after = False, defaultdict(Counter)
-    while (msg := log.recv_match()) is not None:
-        size, src = len(msg.get_msgbuf()), msg.get_srcSystem()
-        if src == GCS:
-            target = getattr(msg, "target_system", None)
-            if msg.get_type() == "HEARTBEAT":
-                beats += size
-            elif target:
-                up[target] += size
-            flying = flying or msg.get_type() == "SET_ATTITUDE_TARGET"
-            continue
-        down[src] += size
-        links.add(src)
-        if hasattr(msg, "time_boot_ms") and msg.get_type() == "GLOBAL_POSITION_INT":
-            span[src].append(msg.time_boot_ms / 1000.0)
-        if flying:
-            after[src][msg.get_type()] += 1
-    vehicles = [s for s in span if s in up]
-    seconds = {s: max(span[s]) - min(span[s]) for s in vehicles}
-    share = beats / len(links)  # one GCS heartbeat a link: each link's share
-    return ({s: down[s] / seconds[s] for s in vehicles}, {s: (up[s] + share) / seconds[s] for s in vehicles},
-            {s: after[s] for s in vehicles})
 
 
 def test_cyclic_three_reaches_its_formation_within_a_radio_budget(tmp_path):
@@ -57,11 +26,11 @@ def test_cyclic_three_reaches_its_formation_within_a_radio_budget(tmp_path):
                            "--report", str(report), "--tlog", str(tlog), "--quiet"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    down, up, kinds = tlog_rates(tlog)
+    down, up, flying = tlog_rates(tlog)
     assert sorted(down) == [1, 2, 3]
     for vid in down:
         assert down[vid] <= BUDGET_BPS and up[vid] <= BUDGET_BPS, (vid, down[vid], up[vid])
-        assert not UNREAD & set(kinds[vid]), f"vehicle {vid} still streams {UNREAD & set(kinds[vid])}"
+        assert not UNREAD & set(flying[vid]), f"vehicle {vid} still streams {UNREAD & set(flying[vid])}"
         # at 4 Hz the position alone is 160 B/s: a count far below it is not a flight
         assert down[vid] > 300 and up[vid] > 150
     rates = json.loads(report.read_text())["link_bytes_per_s"]

@@ -24,6 +24,7 @@ from pathlib import Path
 import pytest
 
 from conftest import MISSIONS
+from tlog_stats import BUDGET_BPS, tlog_rates
 
 ARDUPLANE = os.environ.get("MAVFORMATION_ARDUPLANE")
 PX4 = os.environ.get("MAVFORMATION_PX4")
@@ -117,6 +118,19 @@ def test_arduplane_sitl_flies_the_fixed_wing_missions_as_simulate_does(arduplane
     name = request.node.callspec.params["arduplane_fleet"][1]
     p, run, sim = fly(FIXED / f"{name}.yaml", arduplane_fleet, ARDUPLANE_SPEEDUP, tmp_path)
     assert_like_simulate(p, run, sim, FIXED / f"{name}.yaml")
+    if name == "cyclic-three":  # the radio budget, from the .tlog: ArduPlane streams 1.17 kB/s by default
+        assert_within_radio_budget(tmp_path / "run.tlog", {1, 2, 3})
+
+
+def assert_within_radio_budget(tlog: Path, vehicles: set[int]) -> None:
+    """At most BUDGET_BPS each way per vehicle, and only what the controller reads while it flies."""
+    down, up, flying = tlog_rates(tlog)
+    assert set(down) == vehicles
+    read = {"HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD", "TIMESYNC", "COMMAND_ACK", "STATUSTEXT",
+            "PARAM_VALUE", "MISSION_ITEM_REACHED", "HOME_POSITION", "GPS_GLOBAL_ORIGIN"}  # events, not streams
+    for vid in vehicles:
+        assert down[vid] <= BUDGET_BPS and up[vid] <= BUDGET_BPS, (vid, down[vid], up[vid])
+        assert set(flying[vid]) <= read, (vid, set(flying[vid]) - read)
 
 
 @needs_px4

@@ -90,3 +90,33 @@ def test_the_shim_imports_none_of_the_clients_link_layer():
             "print([m for m in sys.modules if m.startswith(('mavformation.mav', 'mavformation.runtime'))])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
     assert out.stdout.strip() == "[]"
+
+
+# Measured on ArduPlane 4.7.0-dev's SITL (plane model), SERIAL1 (tcp 5762) at its SRn_* defaults,
+# a client that asked for nothing: 34 message types, 1169 B/s over 23 s of its time.
+ARDUPLANE_DEFAULT_DOWNLINK_BPS = 1169.0
+
+
+def test_the_default_streams_cost_what_arduplane_sitls_do():
+    """A plane that nobody asked anything sends what ArduPlane's SITL sent: within 10 %."""
+    plane_ids = set(autopilot.DEFAULT_INTERVALS_S) - {autopilot.STATS}
+    link = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    from sitl_shim.world import build_world
+    world = build_world(None, vehicles=1, base_port=0)
+    try:
+        world.bind()
+        per_second = sum(len(world._telemetry(0, msg_id, link).pack(link)) / autopilot.DEFAULT_INTERVALS_S[msg_id]
+                         for msg_id in plane_ids)
+        heartbeat = len(world.planes[0].heartbeat(link).pack(link))
+    finally:
+        for ep in world.endpoints + ([world.rover.ep] if world.rover else []):
+            ep.close()
+    assert abs(per_second + heartbeat - ARDUPLANE_DEFAULT_DOWNLINK_BPS) < 0.1 * ARDUPLANE_DEFAULT_DOWNLINK_BPS
+
+
+def test_request_data_stream_all_stop_silences_every_stream():
+    """GCS_MAVLINK::handle_request_data_stream(): MAV_DATA_STREAM_ALL sets every stream's rate."""
+    plane = autopilot.Plane(1, 0, 0, 100, 20, 45, 60)
+    link = mav.MAVLink(None, srcSystem=255, srcComponent=190)
+    plane.handle(link.request_data_stream_encode(1, 1, mav.MAV_DATA_STREAM_ALL, 0, 0), 0.0, 0.0, 0.0, link)
+    assert all(v is None for k, v in plane.intervals_s.items() if k != autopilot.STATS)
