@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import json
 import sys
 from dataclasses import replace
@@ -36,6 +37,21 @@ def _apply_variant(m: Mission, variant: str | None) -> Mission:
     return replace(m, layers=layers)
 
 
+def _parse_outage(spec: str, ids: tuple[int, ...]) -> tuple[int, float, float]:
+    """``2@150-160``: vehicle 2 silent from 150 s until 160 s of the mission."""
+    try:
+        sysid, _, span = spec.partition("@")
+        start, _, end = span.partition("-")
+        out = (int(sysid), float(start), float(end))
+    except ValueError:
+        raise ValueError(f"--outage {spec!r}: expected SYSID@FROM-UNTIL (seconds)") from None
+    if out[0] not in ids:
+        raise ValueError(f"--outage {spec!r}: no vehicle {out[0]} (vehicles: {list(ids)})")
+    if not (math.isfinite(out[1]) and math.isfinite(out[2]) and out[1] < out[2]):
+        raise ValueError(f"--outage {spec!r}: expected FROM < UNTIL, both finite")
+    return out
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     from .report import ReportError, formation_problems, load_initial, write_report
     from .simulate import simulate
@@ -49,7 +65,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     except ReportError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    result = simulate(m, seed=seed, progress=not args.quiet, starts_from=starts)
+    try:
+        outages = [_parse_outage(spec, m.vehicle_ids) for spec in args.outage]
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    result = simulate(m, seed=seed, progress=not args.quiet, starts_from=starts, outages=outages)
     rep = result.report
     if starts is not None:
         rep["starts_from"] = str(args.starts_from)
@@ -298,6 +319,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--variant", choices=("paper", "phase"), help="override chain_angle layers' variant")
     s.add_argument("--starts-from", metavar="R.json",
                    help="start from the initial state a run's (or simulate's) report recorded")
+    s.add_argument("--outage", action="append", default=[], metavar="SYSID@FROM-UNTIL",
+                   help="vehicle SYSID's radio out (it hears nobody, nobody hears it) over that span of "
+                        "mission seconds; each side flies on its prediction (formation.predict_neighbours_s)")
     s.add_argument("--json", action="store_true", help="print the report JSON instead of a summary")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_simulate)

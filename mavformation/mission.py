@@ -194,6 +194,9 @@ class Mission:
     links: dict = field(default_factory=dict)  # sysid -> connection string, for `run` without --connect
     may_lose: frozenset[int] = frozenset()  # vehicles whose loss does not fail the verdict
     engage_min_separation_m: float = 10.0   # `run` refuses to engage vehicles closer than this (3D)
+    # a neighbour whose reports stopped is carried along its orbit this long, then dropped
+    # from its seekers' terms (0: dropped after 1.5 s, carried along its arc till then)
+    predict_neighbours_s: float = 10.0
 
     @property
     def vehicle_ids(self) -> tuple[int, ...]:
@@ -356,6 +359,7 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
     # vehicles still converging from afar overtake each other (CONVENTIONS.md trap 3).
     engage_within = formation.number("engage_within_m", 2.0, lo=0, lo_open=True)
     engage_separation = formation.number("engage_min_separation_m", 10.0, lo=0)
+    predict_neighbours = formation.number("predict_neighbours_s", 10.0, lo=0, hi=60.0)
     may_lose = _id_list(formation, "may_lose", ids)
     layers = _layers(formation, ids)
     avoidance = _avoidance(root.child("avoidance", {"enabled": False}))
@@ -386,7 +390,8 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
         raise MissionError(source, "target.sysid", f"{target.sysid} is also a vehicle id; MAVLink systems need their own ids")
     root.done()
     return Mission(name, source, duration, step, window, vehicles, spawn, target, gains,
-                   layers, avoidance, tolerances, engage_within, home, links, may_lose, engage_separation)
+                   layers, avoidance, tolerances, engage_within, home, links, may_lose, engage_separation,
+                   predict_neighbours)
 
 
 def _id_list(node: _Node, key: str, ids: dict[int, Vehicle]) -> frozenset[int]:

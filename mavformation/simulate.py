@@ -10,6 +10,7 @@ import numpy as np
 from .estimation import TargetEstimator
 from .mission import Mission, Pose
 from .model import advance
+from .prediction import seen
 from .plan import Engagement, Plan, make_plan
 from .report import History, InitialState, Recorder, initial_state
 from .step import Snapshot, step
@@ -64,13 +65,63 @@ def starting_from(mission: Mission, initial: InitialState) -> tuple[Mission, flo
     return replace(mission, vehicles=vehicles, target=target), offset_s
 
 
+class Gaps:
+    """Radio outages (sysid, from s, until s): a silent vehicle is heard by nobody and hears
+    nobody; each side flies on what it last heard, as ``mission.predict_neighbours_s`` says
+    (the companion case: every vehicle knows its own state)."""
+
+    def __init__(self, mission: Mission, ids: tuple[int, ...], outages):
+        index = {vid: k for k, vid in enumerate(ids)}
+        for vid, _, _ in outages:
+            if vid not in index:
+                raise ValueError(f"outage of vehicle {vid}: not a vehicle of {mission.source}")
+        self.outages = [(index[vid], t0, t1) for vid, t0, t1 in outages]
+        self.predict_s = mission.predict_neighbours_s
+        n = len(ids)
+        self.heard = [np.zeros(n) for _ in range(4)] + [np.zeros(n)]  # x, y, psi, rate, t
+        self.frozen: dict[int, list[np.ndarray]] = {}  # silent vehicle -> all it heard last
+
+    def silent(self, t: float) -> list[int]:
+        return [k for k, t0, t1 in self.outages if t0 <= t < t1]
+
+    def rates(self, plan, x, y, psi, rate, speed, est, t: float):
+        """The yaw rates through the gaps at ``t``: None if nobody is silent."""
+        quiet = self.silent(t)
+        hx, hy, hpsi, hr, ht = self.heard
+        loud = np.ones(len(x), dtype=bool)
+        loud[quiet] = False
+        for arr, now in zip(self.heard, (x, y, psi, rate, np.full(len(x), t))):
+            arr[loud] = now[loud]
+        for k in list(self.frozen):
+            if k not in quiet:
+                del self.frozen[k]
+        for k in quiet:
+            self.frozen.setdefault(k, [a.copy() for a in (x, y, psi, rate)] + [np.full(len(x), t)])
+        if not quiet:
+            return None
+        out = self._one_view(plan, hx, hy, hpsi, hr, t - ht, speed, est)
+        for k in quiet:  # what a silent vehicle believes of the others; itself, as it is
+            fx, fy, fpsi, fr, ft = (a.copy() for a in self.frozen[k])
+            fx[k], fy[k], fpsi[k], fr[k], ft[k] = x[k], y[k], psi[k], rate[k], t
+            own = self._one_view(plan, fx, fy, fpsi, fr, t - ft, speed, est)
+            for field in ("tracking_rps", "formation_rps", "avoidance_rps", "total_rps"):
+                getattr(out, field)[k] = getattr(own, field)[k]
+        return out
+
+    def _one_view(self, plan, x, y, psi, rate, age, speed, est):
+        bx, by, bpsi, fresh = seen(plan, x, y, psi, speed, rate, age, est, self.predict_s)
+        return step(plan, Snapshot(bx, by, bpsi, est, fresh))
+
+
 def simulate(mission: Mission, seed: int = 0, progress: bool = False,
-             record_dt_s: float = 0.05, starts_from: InitialState | None = None) -> SimResult:
+             record_dt_s: float = 0.05, starts_from: InitialState | None = None,
+             outages=()) -> SimResult:
     """Fly ``mission`` offline; the same ``seed`` gives the same run, bit for bit.
 
     ``seed`` drives the target's measurement noise and dropouts; random starts
     come from the mission's spawn seed (see :meth:`Mission.with_seed`). With
     ``starts_from`` (a report's ``initial`` block) the run starts from that state.
+    ``outages``: (sysid, from s, until s) radio gaps (see :class:`Gaps`).
     """
     motion_offset_s = 0.0
     if starts_from is not None:
@@ -98,6 +149,8 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
     max_rate = plan.max_yaw_rate_rps
     airspeed = plan.airspeed_mps
     est_pos_err, est_vel_err = [], []
+    gaps = Gaps(mission, plan.ids, outages) if outages else None
+    command = np.zeros(len(x))
 
     bar = _progress(steps, mission.name) if progress else None
     for k in range(steps):
@@ -114,7 +167,9 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
             recorder.set_plan(plan, t)
         est_pos_err.append(math.hypot(est.x_m - tx[k], est.y_m - ty[k]))
         est_vel_err.append(math.hypot(est.vx_mps - tvx[k], est.vy_mps - tvy[k]))
-        rates = step(active, Snapshot(x, y, psi, est))
+        rates = gaps.rates(active, x, y, psi, command, airspeed, est, t) if gaps else None
+        if rates is None:
+            rates = step(active, Snapshot(x, y, psi, est))
         command = np.minimum(np.maximum(rates.total_rps, -max_rate), max_rate)
         recorder.observe(t, x, y, psi, tx[k], ty[k], rates, command != rates.total_rps)
         x, y, psi = advance(x, y, psi, airspeed, command, dt)

@@ -31,6 +31,7 @@ from ..mav.vehicle import TargetFeed, Vehicle, send_timesync
 from ..mission import Mission
 from ..model import advance
 from ..plan import Engagement, make_plan
+from ..prediction import ARC_HORIZON_S, seen
 from ..report import Recorder, initial_state
 from ..step import Snapshot, step
 from .setpoints import AttitudeLoops, attitude_setpoints, heading_setpoints
@@ -41,7 +42,6 @@ DEFAULT_ROLL_TCONST_S = 0.5  # ArduPlane's default RLL2SRV_TCONST, if a vehicle 
 OFFBOARD_LEAD_S = 1.2       # PX4 enters OFFBOARD only after setpoints have flowed for a second
 HOLD_PERIOD_S = 0.05        # the hold stream's period (vehicle time): well above PX4's 2 Hz floor
 
-NEIGHBOUR_TIMEOUT_S = 1.5   # a neighbour older than this drops out of formation terms
 HEARTBEAT_TIMEOUT_S = 3.0   # vehicle seconds without a heartbeat: the vehicle is lost
 HEARTBEAT_TIMEOUT_MIN_WALL_S = 1.0  # a faster shim clock never makes it shorter than this
 POSITION_TIMEOUT_S = 3.0    # vehicle seconds without a believed position: the vehicle is lost too
@@ -156,7 +156,6 @@ class Controller:
         self.warnings: list[str] = []
         self._heard_again: set[int] = set()
         self._target_stale_warned = False
-        self.heartbeat_timeout_wall_s = max(HEARTBEAT_TIMEOUT_S / self.opt.speedup, HEARTBEAT_TIMEOUT_MIN_WALL_S)
 
     def _dispatch(self, msg, wall_s: float) -> None:
         sysid = msg.get_srcSystem()
@@ -347,11 +346,13 @@ class Controller:
         else:
             time.sleep(min(self.clock.wall_wait_s(t_s - self.now_s()), 0.05))
 
-    def _heard(self, v: Vehicle) -> bool:
-        """A heartbeat lately: within 3 s of vehicle time (and 1 s of wall time, unless lock-step)."""
+    def _heard(self, v: Vehicle, timeout_s: float = HEARTBEAT_TIMEOUT_S) -> bool:
+        """Heard lately: within ``timeout_s`` of vehicle time (and, for the 3 s default, at least
+        1 s of wall time, unless lock-step)."""
         if self.clock.lockstep:
-            return v.heard_s is not None and self.now_s() - v.heard_s <= HEARTBEAT_TIMEOUT_S
-        return v.heard_within(self.heartbeat_timeout_wall_s)
+            return v.heard_s is not None and self.now_s() - v.heard_s <= timeout_s
+        wall_s = max(timeout_s / self.opt.speedup, HEARTBEAT_TIMEOUT_MIN_WALL_S)
+        return v.heard_within(wall_s)
 
     def disengage(self) -> dict[int, str]:
         """Every vehicle to the exit mode; returns each one's outcome (retried, ACK checked)."""
@@ -401,7 +402,7 @@ class Controller:
         alt_target = np.array([s.altitude_m for s in m.vehicles])
         plan = recorder = active = None
         engagement = Engagement(m)
-        stale_before = np.ones(n, dtype=bool)  # stale from the first tick is said too
+        seen_before = np.full(n, 2)  # dropped, as far as anybody knows: a stale first tick is said too
         setpoint_period = np.array([1.0 / s.telemetry.setpoint_hz for s in m.vehicles])
         next_setpoint_t = np.full(n, -np.inf)
         t0 = self.now_s()
@@ -430,9 +431,11 @@ class Controller:
                 estimator.report(p.t_s, tx, ty)
                 reports.append((p.t_s - t0, tx, ty))
             self._check_target(now, t0)
-            x, y, psi, age, alt, airspeed, yaw_rate, ground_speed = self._snapshot(vs, now)
+            x0, y0, psi0, age, alt, airspeed, yaw_rate, ground_speed = self._reports(vs, now)
             est = estimator.estimate(now)
+            turn = np.where(np.isfinite(yaw_rate), yaw_rate, 0.0)
             if plan is None:
+                x, y, psi = advance(x0, y0, psi0, ground_speed, turn, age)
                 plan = make_plan(m, x, y, est.x_m, est.y_m)
                 recorder = self.recorder = Recorder(m, plan, record_every=max(1, int(round(0.05 / m.step_s))))
                 recorder.set_initial(initial_state(ids, x, y, psi, airspeed, alt, est.x_m, est.y_m,
@@ -440,6 +443,8 @@ class Controller:
                 active = engagement.before(plan)
                 if engagement.engaged:
                     recorder.set_plan(plan, 0.0)
+            # each report brought to now: along its arc, or (stale) flown on by (5) for a while
+            x, y, psi, fresh = seen(plan, x0, y0, psi0, ground_speed, turn, age, est, m.predict_neighbours_s)
             for r in reports:  # the target's own word, kept beside the estimate: the report judges both
                 recorder.observe_target_report(*r)
             if self._check_links(vs, now, now - t0):  # a vehicle was lost: the others re-form without it
@@ -451,23 +456,16 @@ class Controller:
                 active = plan = engaged
                 recorder.set_plan(plan, now - t0)
                 self.log(f"formation engaged at {now - t0:.1f} s")
-            fresh = age <= NEIGHBOUR_TIMEOUT_S
-            if (fresh != stale_before).any():
-                for k in np.nonzero(fresh != stale_before)[0]:
-                    if ids[k] in self.lost_at_s:
-                        continue  # lost: out of the plan; _check_links says when it is heard again
-                    if fresh[k]:
-                        self.log(f"vehicle {ids[k]}: position fresh again: rejoins its neighbours' formation terms")
-                    else:
-                        self.warn(f"vehicle {ids[k]}: position {age[k]:.1f} s old at {now - t0:.1f} s: drops out "
-                                  "of its neighbours' formation terms")
-            stale_before = fresh
+            seen_as = np.where(age <= ARC_HORIZON_S, 0, np.where(fresh, 1, 2))  # reported, predicted, dropped
+            for k in np.nonzero(seen_as != seen_before)[0]:
+                if ids[k] not in self.lost_at_s:  # lost: out of the plan; _check_links says when it is back
+                    self._say_seen(ids[k], int(seen_as[k]), float(age[k]), now - t0)
+            seen_before = seen_as
             # the kinematic V is the speed over the ground; a wild GPS speed falls back to the airspeed
             kin_speed = np.where(np.abs(ground_speed - airspeed_target) < 0.5 * airspeed_target,
                                  ground_speed, airspeed_target)
             # a setpoint lands one link delay from now: steer for the state it will meet there
             lead = np.array([v.delay.one_way_s if v.sysid in self.own else 0.0 for v in vs])
-            turn = np.where(np.isfinite(yaw_rate), yaw_rate, 0.0)
             xl, yl, psil = advance(x, y, psi, ground_speed, turn, lead)
             est_lead = estimator.estimate(now + float(lead[owned].mean())) if owned else est
             rates = step(active, Snapshot(xl, yl, psil, est_lead, fresh, kin_speed))
@@ -566,10 +564,16 @@ class Controller:
                              f"{self.opt.exit_mode}")
 
     def _lost_because(self, v: Vehicle, now: float) -> str | None:
-        """Why a vehicle can no longer be flown, or None: no heartbeat, or no position believed."""
-        if not self._heard(v):
-            return f"nothing heard for {HEARTBEAT_TIMEOUT_S:g} s"
-        if v.position is not None and now - v.position.t_s > POSITION_TIMEOUT_S:
+        """Why a vehicle can no longer be flown, or None: no heartbeat, or no position believed.
+
+        A vehicle this process commands is lost after 3 s: it cannot be steered on a guess. A
+        neighbour flown by its own companion is predicted for ``predict_neighbours_s`` first.
+        """
+        timeout_s = HEARTBEAT_TIMEOUT_S if v.sysid in self.own else max(
+            HEARTBEAT_TIMEOUT_S, self.m.predict_neighbours_s)
+        if not self._heard(v, timeout_s):
+            return f"nothing heard for {timeout_s:g} s"
+        if v.position is not None and now - v.position.t_s > max(POSITION_TIMEOUT_S, timeout_s):
             # heard, but every position refused (forged, replayed) or none sent: flying it on an
             # old position would steer it by a guess
             return f"no position believed for {now - v.position.t_s:.1f} s"
@@ -631,8 +635,19 @@ class Controller:
             state += f", settled since {settle:.1f} s"
         self.view.show(t_s, rows, state)
 
-    def _snapshot(self, vs: list[Vehicle], now: float):
-        """Positions in the local frame and courses, carried along their arcs over their age."""
+    def _say_seen(self, vid: int, state: int, age_s: float, t_s: float) -> None:
+        """A vehicle's reports resumed (0), stopped and it is predicted (1), or it dropped out (2)."""
+        if state == 0:
+            self.log(f"vehicle {vid}: position reported again at {t_s:.1f} s")
+        elif state == 1:
+            self.warn(f"vehicle {vid}: no position for {age_s:.1f} s at {t_s:.1f} s: its neighbours fly on "
+                      f"a prediction of it (flown on by (5)) for up to {self.m.predict_neighbours_s:g} s")
+        else:
+            self.warn(f"vehicle {vid}: position {age_s:.1f} s old at {t_s:.1f} s: drops out of its "
+                      "neighbours' formation terms")
+
+    def _reports(self, vs: list[Vehicle], now: float):
+        """Each vehicle's last report in the local frame, its course, and its age (not moved on)."""
         n = len(vs)
         x, y, psi, age = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
         alt, airspeed, yaw_rate, speed = np.zeros(n), np.zeros(n), np.full(n, np.nan), np.zeros(n)
@@ -646,10 +661,6 @@ class Controller:
             airspeed[k] = v.airspeed_mps if v.airspeed_mps is not None else speed[k]
             if a is not None:
                 yaw_rate[k] = a.heading_rate_rps
-        # a report 20 ms old on a 2 rad/s orbit is 2.3 deg of heading behind: move it on
-        # along the arc the vehicle is flying (the model's exact step), not a straight line
-        turn = np.where(np.isfinite(yaw_rate), yaw_rate, 0.0)
-        x, y, psi = advance(x, y, psi, speed, turn, age)
         return x, y, psi, age, alt, airspeed, yaw_rate, speed
 
     def run(self) -> dict:

@@ -1,0 +1,105 @@
+"""Neighbours through gaps: the predictors against closed forms, and outages in simulate."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from conftest import MISSIONS
+from mavformation.mission import load_mission
+from mavformation.plan import make_plan
+from mavformation.prediction import ARC_HORIZON_S, by_tracking_law, seen
+from mavformation.simulate import simulate
+from mavformation.step import TargetEstimate
+
+CYCLIC = MISSIONS / "fixed-wing" / "cyclic-three.yaml"
+
+
+def on_circle(bearing_rad: float, rho_m: float, cx: float = 0.0, cy: float = 0.0):
+    return cx + rho_m * np.sin(bearing_rad), cy + rho_m * np.cos(bearing_rad)
+
+
+def test_flown_on_by_the_tracking_law_an_orbiting_vehicle_stays_on_its_circle():
+    """On its 100 m orbit at 20 m/s about a still target, heading east at the north point:
+    10 s later it is 2 rad further round (clockwise seen from above: compass sense)."""
+    x, y = on_circle(0.0, 100.0)
+    est = TargetEstimate(0.0, 0.0, 0.0, 0.0)
+    px, py, psi = by_tracking_law(np.array([x]), np.array([y]), np.array([np.pi / 2]), np.array([20.0]),
+                                  np.array([10.0]), est, np.array([100.0]), 0.1, 0.5, np.array([0.5]))
+    ex, ey = on_circle(2.0, 100.0)
+    assert np.hypot(px[0] - ex, py[0] - ey) < 1.0
+    assert abs((psi[0] - (2.0 + np.pi / 2) + np.pi) % (2 * np.pi) - np.pi) < 0.02
+
+
+def test_the_tracking_law_follows_a_moving_target_and_brings_a_wide_vehicle_in():
+    """130 m out on a target going north at 2 m/s: after 60 s of (5) it is back near 100 m of
+    where the target is now (its estimate now, its velocity taken back over the age)."""
+    x, y = on_circle(np.pi / 2, 130.0)
+    est = TargetEstimate(0.0, 120.0, 0.0, 2.0)   # the target now, 60 s after the report
+    px, py, _ = by_tracking_law(np.array([x]), np.array([y]), np.array([np.pi]), np.array([20.0]),
+                                np.array([60.0]), est, np.array([100.0]), 0.1, 0.5, np.array([0.5]))
+    # (5) itself rings a few metres about rho_d on a moving target (simulate: 3.5 m)
+    assert abs(np.hypot(px[0] - 0.0, py[0] - 120.0) - 100.0) < 5.0
+
+
+def test_seen_carries_young_reports_along_the_arc_and_drops_or_predicts_old_ones():
+    m = load_mission(CYCLIC)
+    x = np.array([0.0, 100.0, -100.0])
+    y = np.array([100.0, 0.0, 0.0])
+    psi = np.array([np.pi / 2, np.pi, 0.0])
+    plan = make_plan(m, x, y, 0.0, 0.0)
+    speed, rate = np.full(3, 20.0), np.full(3, 0.2)
+    age = np.array([0.5, ARC_HORIZON_S + 1.0, 12.0])
+    est = TargetEstimate(0.0, 0.0, 0.0, 0.0)
+    bx, by, _, fresh = seen(plan, x, y, psi, speed, rate, age, est, 10.0)
+    ex, ey = on_circle(0.2 * 0.5, 100.0)   # a 0.5 s arc at 0.2 rad/s is a piece of the same circle
+    assert np.hypot(bx[0] - ex, by[0] - ey) < 0.05
+    assert list(fresh) == [True, True, False]
+    _, _, _, dropped = seen(plan, x, y, psi, speed, rate, age, est, 0.0)
+    assert list(dropped) == [True, False, False]
+
+
+@pytest.fixture(scope="module")
+def flights():
+    m = load_mission(CYCLIC)
+    base = simulate(m)
+    out = {}
+    for predict in (0.0, 10.0):
+        out[predict] = simulate(replace(m, predict_neighbours_s=predict), outages=[(2, 150.0, 160.0)])
+    return base, out
+
+
+def largest_move_m(a, b) -> float:
+    ha, hb = a.history.arrays(a.plan), b.history.arrays(b.plan)
+    return float(np.hypot(ha["x_m"] - hb["x_m"], ha["y_m"] - hb["y_m"]).max())
+
+
+def test_a_ten_second_outage_predicted_barely_moves_the_formation_dropped_it_does(flights):
+    """Measured (benchmarks/neighbour_gaps.py): 0.45 m predicted, 5.15 m dropped."""
+    base, runs = flights
+    assert largest_move_m(base, runs[10.0]) < 1.5
+    assert largest_move_m(base, runs[0.0]) > 3.0
+
+
+def test_no_outage_is_the_flight_without_gaps():
+    m = load_mission(CYCLIC)
+    a, b = simulate(m), simulate(m, outages=[(2, 500.0, 510.0)])  # after the mission: never silent
+    assert a.report == b.report
+
+
+def test_over_mavlink_a_short_gap_is_flown_on_the_prediction(tmp_path):
+    """The shim's radio of vehicle 2 out for 2.5 s (under the 3 s that loses a commanded
+    vehicle): its neighbours fly on the prediction, nobody drops out, the formation holds."""
+    import json
+    import subprocess
+    import sys
+    report = tmp_path / "r.json"
+    proc = subprocess.run([sys.executable, "-m", "mavformation", "run", str(CYCLIC), "--sitl", "--lockstep",
+                           "--link-loss", "2@150-152.5", "--report", str(report), "--quiet"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    r = json.loads(report.read_text())
+    assert r["lost"] == {}
+    assert [w for w in r["warnings"] if "prediction of it" in w and w.startswith("vehicle 2")]
+    assert not [w for w in r["warnings"] if "drops out" in w]
