@@ -3,12 +3,17 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+import traceback
 import json
 import sys
 from dataclasses import replace
 from pathlib import Path
 
 from .mission import Mission, MissionError, load_mission
+
+
+INTERNAL_ERROR = 70  # EX_SOFTWARE: a fault of ours, not of the input
 
 
 def _load(path: str) -> Mission:
@@ -27,7 +32,7 @@ def cmd_check(args: argparse.Namespace) -> int:
         laws = ", ".join(f"{l.name}: {l.law}{'' if l.variant == 'paper' else f' ({l.variant})'}"
                          for l in m.layers) or "tracking only"
         print(f"ok: {path}: {len(m.vehicles)} vehicles, {m.duration_s:g} s at {1 / m.step_s:g} Hz; {laws}")
-    return 1 if failed else 0
+    return 2 if failed else 0   # bad input, as everywhere
 
 
 def _apply_variant(m: Mission, variant: str | None) -> Mission:
@@ -280,23 +285,43 @@ def cmd_plot(args: argparse.Namespace) -> int:
             return 2
         from .replay import replay_tlog
         m = _load(args.mission)
-        try:
-            rec, plan = replay_tlog(str(path), m)
-        except ValueError as exc:
-            print(f"error: {exc}", file=sys.stderr)
+        read = _read_input(path, "a .tlog of this mission", lambda: replay_tlog(str(path), m))
+        if read is None:
             return 2
+        rec, plan = read
         plot_run(rec.history, plan, rec.report("replay"), out)
     else:
         import json
-        report = json.loads(path.read_text())
         hist = history_path(path)
+        report = _read_input(path, "a report JSON", lambda: json.loads(path.read_text(encoding="utf-8")))
+        if report is None:
+            return 2
+        if not isinstance(report, dict):
+            print(f"error: {path}: not a report JSON (expected an object)", file=sys.stderr)
+            return 2
         if not hist.exists():
             print(f"error: {hist}: no history beside the report (simulate/run --report write it)", file=sys.stderr)
             return 2
-        arrays, spec = load_history(hist)
-        plot_arrays(arrays, spec, report, out)
+        loaded = _read_input(hist, "a history (.history.npz)", lambda: load_history(hist))
+        if loaded is None:
+            return 2
+        plot_arrays(*loaded, report, out)
     print(f"plot: {out}")
     return 0
+
+
+def _read_input(path: Path, what: str, read):
+    """``read()``, or None after one line saying ``path`` is not ``what`` (whatever the bytes were)."""
+    try:
+        return read()
+    except MissionError:
+        raise
+    except OSError as exc:
+        print(f"error: {path}: cannot read it ({exc.strerror or exc})", file=sys.stderr)
+    except Exception as exc:  # noqa: BLE001  -- a corrupt file can fail any parser in any way
+        detail = str(exc).splitlines()[0][:80] if str(exc) else type(exc).__name__
+        print(f"error: {path}: not {what} ({detail})", file=sys.stderr)
+    return None
 
 
 def cmd_sitl(args: argparse.Namespace) -> int:
@@ -392,6 +417,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # noqa: BLE001  -- a fault of ours: one line, the trace on request
+        if os.environ.get("MAVFORMATION_DEBUG"):
+            raise
+        where = traceback.extract_tb(exc.__traceback__)[-1]
+        print(f"error: internal error: {type(exc).__name__}: {str(exc)[:120]} (at {Path(where.filename).name}:"
+              f"{where.lineno}; MAVFORMATION_DEBUG=1 shows the trace; please report it)", file=sys.stderr)
+        return INTERNAL_ERROR
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ Every later layer works on :class:`Mission`, never on raw dicts. Every error is 
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -29,6 +30,13 @@ ORDERS = ("angular", "listed")
 VARIANTS_AVOIDANCE = ("paper", "orbit")
 PROFILES = ("attitude", "heading")
 AUTOPILOTS = ("ardupilot", "px4")  # what the SITL shim emulates on a vehicle (airframe.autopilot)
+
+# Limits that keep every later step finite and within memory (issue: bad input never ends
+# in a traceback, a hang or an out-of-memory)
+MAX_FILE_BYTES = 1 << 20        # a mission is a few kB; a 10 MB file is not one
+MAX_MAGNITUDE = 1e9             # no quantity here is larger (m, s, Hz, gains): squares stay finite
+MAX_TICKS = 2_000_000           # duration_s / step_s: about 200 MB of simulation arrays
+MAX_VEHICLES = 10_000           # simulate; `run` allows 250 (MAVLink system ids)
 
 
 class MissionError(ValueError):
@@ -246,38 +254,42 @@ class _Node:
         value = self.raw(key, default)
         if value is None:
             return None  # type: ignore[return-value]
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise self.error(key, f"expected a number, got {value!r}")
+        if isinstance(value, str) and _EXPONENT.match(value):
+            value = float(value)  # YAML 1.1 reads 3e6 as text; YAML 1.2 and people read a number
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not _finite(value):
+            raise self.error(key, f"expected a number, got {_short(value)}")
+        if abs(value) > MAX_MAGNITUDE:
+            raise self.error(key, f"expected a number of at most {MAX_MAGNITUDE:g} in size, got {_short(value)}")
         if lo is not None and (value < lo or (lo_open and value == lo)):
-            raise self.error(key, f"expected a number {'>' if lo_open else '>='} {lo:g}, got {value!r}")
+            raise self.error(key, f"expected a number {'>' if lo_open else '>='} {lo:g}, got {_short(value)}")
         if hi is not None and value > hi:
-            raise self.error(key, f"expected a number <= {hi:g}, got {value!r}")
+            raise self.error(key, f"expected a number <= {hi:g}, got {_short(value)}")
         return float(value)
 
     def integer(self, key: str, default: Any = ..., *, lo: int | None = None, hi: int | None = None) -> int:
         value = self.raw(key, default)
         if isinstance(value, bool) or not isinstance(value, int):
-            raise self.error(key, f"expected a whole number, got {value!r}")
+            raise self.error(key, f"expected a whole number, got {_short(value)}")
         if (lo is not None and value < lo) or (hi is not None and value > hi):
             raise self.error(key, f"expected a whole number from {lo} to {hi}, got {value}")
         return value
 
     def choice(self, key: str, choices: tuple[str, ...], default: Any = ...) -> str:
         value = self.raw(key, default)
-        if value not in choices:
-            raise self.error(key, f"expected one of {', '.join(choices)}, got {value!r}")
+        if not isinstance(value, str) or value not in choices:
+            raise self.error(key, f"expected one of {', '.join(choices)}, got {_short(value)}")
         return value
 
     def boolean(self, key: str, default: Any = ...) -> bool:
         value = self.raw(key, default)
         if not isinstance(value, bool):
-            raise self.error(key, f"expected true or false, got {value!r}")
+            raise self.error(key, f"expected true or false, got {_short(value)}")
         return value
 
     def string(self, key: str, default: Any = ...) -> str:
         value = self.raw(key, default)
-        if not isinstance(value, str) or not value:
-            raise self.error(key, f"expected a non-empty string, got {value!r}")
+        if not isinstance(value, str) or not value or len(value) > 200 or "\n" in value:
+            raise self.error(key, f"expected a non-empty string on one line, got {_short(value)}")
         return value
 
     def child(self, key: str, default: Any = ...) -> "_Node | None":
@@ -300,22 +312,76 @@ class _Node:
 
 def _kind(value: Any) -> str:
     return {dict: "a mapping", list: "a list", str: "a string", type(None): "nothing"}.get(
-        type(value), f"{value!r}")
+        type(value), _short(value))
+
+
+def _short(value: Any, limit: int = 40) -> str:
+    """``repr`` on one line, cut short: a 400-digit number or a 1 MB string fits an error line."""
+    text = repr(value)
+    text = text if len(text) <= limit else text[:limit] + f"... ({len(text)} characters)"
+    return text.replace("\n", "\\n")
+
+
+_EXPONENT = re.compile(r"^[-+]?[0-9]+[eE][-+]?[0-9]+$")
+
+
+def _finite(value: float) -> bool:
+    """Finite as a float: a 400-digit integer is not (float() overflows)."""
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:
+        return False
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """safe_load, but a key given twice in one mapping is an error, not the last one winning."""
+
+
+def _mapping_without_duplicates(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False):
+    loader.flatten_mapping(node)
+    seen: set = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        try:
+            duplicate = key in seen
+        except TypeError:  # a list or mapping as a key
+            raise yaml.constructor.ConstructorError(None, None, f"unhashable key {_short(key)}",
+                                                    key_node.start_mark) from None
+        if duplicate:
+            raise yaml.constructor.ConstructorError(None, None, f"key {_short(key)} given twice",
+                                                    key_node.start_mark)
+        seen.add(key)
+    return loader.construct_mapping(node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping_without_duplicates)
 
 
 def load_mission(path: str | Path) -> Mission:
     """Read and validate a mission file. Raises :class:`MissionError`."""
     source = str(path)
     try:
-        text = Path(path).read_text()
+        with open(path, "rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
     except OSError as exc:
-        raise MissionError(source, "", f"cannot read the file ({exc.strerror})") from None
+        raise MissionError(source, "", f"cannot read the file ({exc.strerror or exc})") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise MissionError(source, "", f"larger than {MAX_FILE_BYTES // 1024} kB: not a mission file")
     try:
-        data = yaml.safe_load(text)
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[:exc.start].count(b"\n") + 1
+        raise MissionError(source, "", f"line {line}: not UTF-8 text (byte 0x{raw[exc.start]:02x}); "
+                           "save the file as UTF-8") from None
+    try:
+        data = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
-        raise MissionError(source, "", f"{where}not valid YAML ({getattr(exc, 'problem', exc)})") from None
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise MissionError(source, "", f"{where}not valid YAML ({problem})") from None
+    except RecursionError:
+        raise MissionError(source, "", "nested too deeply to be a mission") from None
     return parse_mission(data, source)
 
 
@@ -327,6 +393,9 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
     step = root.number("step_s", 0.01, lo=0, lo_open=True, hi=1.0)
     if step > duration:
         raise root.error("step_s", f"expected at most duration_s ({duration:g}), got {step:g}")
+    if duration / step > MAX_TICKS:
+        raise root.error("duration_s", f"{duration:g} s at step_s {step:g} is {duration / step:.3g} ticks; "
+                         f"at most {MAX_TICKS:,} fit in memory (a longer step or a shorter mission)")
     window = root.number("window_s", min(10.0, duration), lo=step, hi=duration)
     orbit_rate = root.number("orbit_rate_rps", None, lo=0, lo_open=True)
     telemetry = _telemetry(root.child("telemetry", {}), Telemetry(*(
@@ -413,11 +482,16 @@ def _telemetry(node: _Node, default: Telemetry) -> Telemetry:
 def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool,
               telemetry: Telemetry) -> tuple[Vehicle, ...]:
     out: list[Vehicle] = []
-    for path, item in root.items("vehicles"):
+    ids: set[int] = set()
+    listed = root.items("vehicles")
+    if len(listed) > MAX_VEHICLES:
+        raise root.error("vehicles", f"{len(listed)} vehicles; at most {MAX_VEHICLES:,}")
+    for path, item in listed:
         node = _Node(root.source, path, item)
         vid = node.integer("id", lo=1, hi=1_000_000)  # MAVLink flights need 1..250 (checked there)
-        if any(v.id == vid for v in out):
+        if vid in ids:
             raise node.error("id", f"{vid} is used by another vehicle; ids must be unique")
+        ids.add(vid)
         orbit = node.number("orbit_m", lo=0, lo_open=True)
         if node.has("airspeed_mps"):
             airspeed = node.number("airspeed_mps", lo=0, lo_open=True)
@@ -482,11 +556,11 @@ def _target(node: _Node, duration: float) -> Target:
                                 seg.number("turn_rate_dps", 0.0, lo=-90, hi=90)))
         seg.done()
     meas = node.child("measurement", {})
-    measurement = Measurement(meas.number("rate_hz", 10.0, lo=0, lo_open=True, hi=1000),
+    measurement = Measurement(meas.number("rate_hz", 10.0, lo=0.01, hi=1000),
                               meas.number("noise_m", 0.0, lo=0),
                               meas.number("dropout", 0.0, lo=0, hi=0.9))
     meas.done()
-    accel = node.number("accel_noise_mps2", 0.5, lo=0, lo_open=True)
+    accel = node.number("accel_noise_mps2", 0.5, lo=0, lo_open=True, hi=100.0)
     sysid = node.integer("sysid", 200, lo=1, hi=254)
     lost_after = node.number("lost_after_s", 10.0, lo=0, lo_open=True)
     node.done()
@@ -506,13 +580,15 @@ def _layers(node: _Node, vehicles: dict[int, Vehicle]) -> tuple[Layer, ...]:
         law = ln.choice("law", tuple(LAWS))
         members_raw = ln.raw("members")
         if not isinstance(members_raw, list) or len(members_raw) < 2:
-            raise ln.error("members", f"expected a list of at least two vehicle ids, got {members_raw!r}")
+            raise ln.error("members", f"expected a list of at least two vehicle ids, got {_short(members_raw)}")
+        listed: set[int] = set()
         for k, m in enumerate(members_raw):
-            if isinstance(m, bool) or m not in vehicles:
-                raise ln.error(f"members[{k}]", f"{m!r} is not a vehicle id "
+            if isinstance(m, bool) or not isinstance(m, int) or m not in vehicles:
+                raise ln.error(f"members[{k}]", f"{_short(m)} is not a vehicle id "
                                f"(vehicles: {', '.join(map(str, vehicles))})")
-            if members_raw.index(m) != k:
+            if m in listed:
                 raise ln.error(f"members[{k}]", f"vehicle {m} is listed twice")
+            listed.add(m)
         members = tuple(members_raw)
         seekers = members if law in BALANCED_LAWS else members[1:]
         for m in seekers:
@@ -548,11 +624,15 @@ def _layers(node: _Node, vehicles: dict[int, Vehicle]) -> tuple[Layer, ...]:
                     if setpoints["separation_m"] > 2 * vehicles[m].orbit_m:
                         raise ln.error("separation_m", f"{setpoints['separation_m']:g} m is more than the "
                                        f"diameter of vehicle {m}'s {vehicles[m].orbit_m:g} m orbit (eq. (8))")
-        if setpoints["separation_deg"] is not None and not 0 <= setpoints["separation_deg"] < 360:
-            raise ln.error("separation_deg", f"expected an angle in [0, 360), got {setpoints['separation_deg']:g}")
+        if setpoints["separation_deg"] is not None and not 0 < setpoints["separation_deg"] < 360:
+            raise ln.error("separation_deg", f"expected an angle in (0, 360), got {setpoints['separation_deg']:g}: "
+                           "0 would put the seeker on its leader")
         if setpoints["beta0_deg"] is not None and not 0 <= setpoints["beta0_deg"] <= 180:
             raise ln.error("beta0_deg", f"expected an angle in [0, 180], got {setpoints['beta0_deg']:g}")
-        layers.append(Layer(lname, law, members, order, ln.boolean("virtual_agents", True), variant,
+        virtual = ln.boolean("virtual_agents", True)
+        if law == "chain_angle" and setpoints["beta0_deg"] is not None and not virtual:
+            _check_beta0_reachable(ln, setpoints["beta0_deg"], sorted({vehicles[m].orbit_m for m in members}))
+        layers.append(Layer(lname, law, members, order, virtual, variant,
                             ln.number("kappa", 1.0, lo=0, lo_open=True),
                             ln.number("kv", 1.0, lo=0, lo_open=True),
                             ln.number("cv", 2.0, lo=1, lo_open=True),
@@ -562,6 +642,22 @@ def _layers(node: _Node, vehicles: dict[int, Vehicle]) -> tuple[Layer, ...]:
         raise node.error("layers", "layer names must be unique")
     node.done()
     return tuple(layers)
+
+
+def _check_beta0_reachable(ln: _Node, beta0_deg: float, orbits: list[float]) -> None:
+    """Without virtual agents a seeker on another orbit sees its leader at beta0 only for some
+    beta0: every pair of orbits the chain may link must have a separation angle for it."""
+    from .plan import intended_angle_for_beta0  # plan builds on this module
+    for a in orbits:
+        for b in orbits:
+            if a == b:
+                continue
+            try:
+                intended_angle_for_beta0(math.radians(beta0_deg), a, b)
+            except ValueError:
+                raise ln.error("beta0_deg", f"{beta0_deg:g} deg cannot be held between the {a:g} m and {b:g} m "
+                               "orbits without virtual agents; set virtual_agents: true or another "
+                               "beta0_deg") from None
 
 
 def _avoidance(node: _Node) -> Avoidance:

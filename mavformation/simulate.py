@@ -8,7 +8,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .estimation import TargetEstimator
-from .mission import Mission, Pose
+from .mission import Mission, MissionError, Pose
 from .model import advance
 from .prediction import seen
 from .plan import Engagement, Plan, make_plan
@@ -45,8 +45,9 @@ def initial_poses(mission: Mission, target_x_m: float, target_y_m: float):
             if not placed or np.hypot(x[placed] - x[k], y[placed] - y[k]).min() >= sp.min_spacing_m:
                 break
         else:
-            raise ValueError(f"{mission.source}: spawn: cannot place {len(mission.vehicles)} vehicles "
-                             f"{sp.min_spacing_m:g} m apart within {sp.max_range_m:g} m; widen the annulus")
+            raise MissionError(mission.source, "spawn", f"cannot place {len(mission.vehicles)} vehicles "
+                               f"{sp.min_spacing_m:g} m apart between {sp.min_range_m:g} and "
+                               f"{sp.max_range_m:g} m; widen the annulus or lower min_spacing_m")
         psi[k] = rng.uniform(-np.pi, np.pi)
         placed.append(k)
     return x, y, psi
