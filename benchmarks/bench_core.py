@@ -27,7 +27,7 @@ def team(n: int, law: str, orbit_m: float, duration_s: float = 10.0, step_s: flo
     airspeed = 40.0
     bearings = np.sort(rng.uniform(0, 2 * np.pi, n))
     radius = orbit_m * rng.uniform(0.98, 1.02, n)
-    vehicles = [{"id": k + 1, "orbit_m": orbit_m, "airspeed_mps": airspeed,
+    vehicles = [{"id": k + 256, "orbit_m": orbit_m, "airspeed_mps": airspeed,
                  "start": {"x_m": float(r * math.sin(b)), "y_m": float(r * math.cos(b)),
                            "heading_deg": float(math.degrees(b) + 90) % 360}}
                 for k, (b, r) in enumerate(zip(bearings, radius))]
@@ -67,21 +67,23 @@ def sim_rate(mission) -> tuple[float, float]:
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="skip the 10000-agent all-to-all step")
+    ap.add_argument("--smoke", action="store_true", help="seconds, not minutes: small teams, one mission (CI)")
     args = ap.parse_args()
     print("law step (tracking + formation, one snapshot), time per step:")
     print(f"  {'agents':>7} {'chain':>12} {'all-to-all':>12}")
-    for n in (10, 100, 1000, 10000):
+    for n in ((10, 300) if args.smoke else (10, 100, 1000, 10000)):
         chain = time_law_step(n, "chain_angle")
         a2a = "skipped" if (args.quick and n == 10000) else f"{time_law_step(n, 'all_to_all') * 1e3:9.3f} ms"
         print(f"  {n:>7} {chain * 1e3:9.3f} ms {a2a:>12}")
     print("simulation speed (simulated s per wall s, at the mission's step):")
-    for f in sorted(MISSIONS.glob("*.yaml")):
+    for f in sorted(MISSIONS.glob("*.yaml"))[:1 if args.smoke else None]:
         m = load_mission(f)
         rate, wall = sim_rate(m)
         print(f"  {m.name:34s} {m.duration_s:5.0f} s at {1 / m.step_s:.0f} Hz in {wall:5.2f} s: {rate:6.1f}x real time")
-    m = parse_mission(team(1000, "chain_angle", orbit_m=3000.0, duration_s=20.0), "<chain-1000>")
+    n = 300 if args.smoke else 1000
+    m = parse_mission(team(n, "chain_angle", orbit_m=3000.0, duration_s=2.0 if args.smoke else 20.0), f"<chain-{n}>")
     rate, wall = sim_rate(m)
-    print(f"  {'1000 agents, chain, 100 Hz':34s} {m.duration_s:5.0f} s in {wall:5.2f} s: {rate:6.1f}x real time")
+    print(f"  {f'{n} agents, chain, 100 Hz':34s} {m.duration_s:5.0f} s in {wall:5.2f} s: {rate:6.1f}x real time")
     return 0
 
 

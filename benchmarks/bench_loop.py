@@ -29,7 +29,7 @@ def mission_file(n: int, rate_hz: float, seconds: float, folder: Path) -> Path:
                                    "heading_deg": round(math.degrees(a) + 90, 1) % 360}})
     doc = {"name": f"loop-{n}-{rate_hz:g}hz", "duration_s": seconds, "step_s": 1.0 / rate_hz, "window_s": seconds / 2,
            "orbit_rate_rps": 20 / 600, "gains": {"k1": 0.02, "k2": 0.1}, "vehicles": vehicles,
-           "target": {"motion": [{"duration_s": seconds, "speed_mps": 1, "heading_deg": 0}],
+           "target": {"sysid": 254, "motion": [{"duration_s": seconds, "speed_mps": 1, "heading_deg": 0}],
                       "measurement": {"rate_hz": 5, "noise_m": 1.0}},
            "formation": {"engage_within_m": 1e6,
                          "layers": [{"name": "ring", "law": "cyclic", "members": list(range(1, n + 1)),

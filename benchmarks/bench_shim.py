@@ -1,6 +1,6 @@
 """Cost of the SITL shim: how many vehicles one process flies at 1x, and the speedup for 10.
 
-Run: python benchmarks/bench_shim.py
+Run: python benchmarks/bench_shim.py [--smoke]
 Every vehicle sends GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD, SYS_STATUS, GPS_RAW_INT
 and SYSTEM_TIME at 10 Hz (plus heartbeats and counters) to one UDP peer; the loop
 is timed without the wall clock, so the figure is the work for one simulated second.
@@ -43,10 +43,11 @@ def wall_per_sim_second(n: int, sim_s: float = 2.0) -> float:
 
 
 def main() -> int:
+    smoke = "--smoke" in sys.argv[1:]  # CI: seconds, not minutes
     print("vehicles  wall per simulated s  messages/s  max speedup")
     best_1x = 0
-    for n in (10, 50, 100, 200, 250):  # 250: MAVLink's system ids
-        wall, rate = wall_per_sim_second(n)
+    for n in ((3, 10) if smoke else (10, 50, 100, 200, 250)):  # 250: MAVLink's system ids
+        wall, rate = wall_per_sim_second(n, 0.5 if smoke else 2.0)
         print(f"{n:8d}  {wall * 1e3:17.1f} ms  {rate:10.0f}  {1 / wall:9.1f}x")
         if wall < 1.0:
             best_1x = n

@@ -4,12 +4,12 @@ Each cell is one `mavformation run --sitl` of missions/fixed-wing/cyclic-three.y
 its telemetry (positions, attitude and setpoints) at R Hz, the airspeed at 1 Hz, and
 the shim's ``--impair LOSS,LATENCY`` on every system's radio, both ways, in simulated
 time. Real time at ``--speedup`` (lock-step cannot delay a reply: its world is frozen
-between steps). Prints a Markdown table: exit code and verdict, the worst gap of the
-ring off 120 deg, the worst range error against the target's reports (1 m noise),
-and the bytes each vehicle's link carried.
+between steps). Prints a Markdown table: the verdict, the worst range error against the
+target's reports (1 m noise) over the last 40 s, the worst mean gap of the ring off
+120 deg, who was lost, and the bytes each vehicle's link carried.
 
 Run: python benchmarks/degradation.py [--jobs 2] [--speedup 10] [--rates 20,10,5,2]
-     [--loss 0,10,30] [--latency 0,200,500] [--out FILE.json]
+     [--loss 0,10,30] [--latency 0,200,500] [--out FILE.json] [--table-from FILE.json]
 """
 from __future__ import annotations
 
@@ -58,18 +58,30 @@ def cell(rate_hz: float, loss_pct: float, latency_ms: float, speedup: float, wor
     return out
 
 
+def _cell(r: dict) -> str:
+    """The worst range error and gap, who was lost; "**no**" where the formation was not reached."""
+    if "error" in r:
+        return f"exit {r['exit_code']}"
+    gap = "" if r["gap_error_deg"] is None else f" {r['gap_error_deg']:.1f}°"
+    lost = f" lost {','.join(sorted(r['lost']))}" if r.get("lost") else ""
+    text = f"{r['range_max_m']:.1f} m{gap}{lost}"
+    return text if r["exit_code"] == 0 else (f"**no**: {text}" if r["exit_code"] == 5 else f"exit {r['exit_code']}: {text}")
+
+
 def markdown(rows: list[dict]) -> str:
-    verdict = {0: "reached", 5: "not reached", 4: "aborted", 6: "not handed back"}
-    lines = ["| telemetry Hz | loss % | latency ms | result | worst gap off 120 deg | range error max / mean m | B/s down / up |",
-             "|---:|---:|---:|---|---:|---:|---:|"]
-    for r in rows:
-        if "error" in r:
-            lines.append(f"| {r['rate_hz']:g} | {r['loss_pct']:g} | {r['latency_ms']:g} | exit {r['exit_code']}: "
-                         f"{r['error'][0]} | | | |")
-            continue
-        lines.append(f"| {r['rate_hz']:g} | {r['loss_pct']:g} | {r['latency_ms']:g} | "
-                     f"{verdict.get(r['exit_code'], 'exit %d' % r['exit_code'])} | {r['gap_error_deg']:.1f} | "
-                     f"{r['range_max_m']:.1f} / {r['range_mean_m']:.1f} | {r['down_Bps']:.0f} / {r['up_Bps']:.0f} |")
+    """One row per rate and loss, one column per latency; the bytes per vehicle of each rate."""
+    latencies = sorted({r["latency_ms"] for r in rows})
+    lines = ["| rate | loss | " + " | ".join(f"{d:g} ms" for d in latencies) + " | B/s down/up |",
+             "|---:|---:|" + "---|" * len(latencies) + "---:|"]
+    for rate in sorted({r["rate_hz"] for r in rows}, reverse=True):
+        for loss in sorted({r["loss_pct"] for r in rows}):
+            cells = {r["latency_ms"]: r for r in rows if r["rate_hz"] == rate and r["loss_pct"] == loss}
+            if not cells:
+                continue
+            base = cells[min(cells)]
+            traffic = "" if base.get("down_Bps") is None else f"{base['down_Bps']:.0f}/{base['up_Bps']:.0f}"
+            lines.append(f"| {rate:g} Hz | {loss:g} % | " + " | ".join(_cell(cells[d]) if d in cells else ""
+                                                                 for d in latencies) + f" | {traffic} |")
     return "\n".join(lines)
 
 
@@ -81,7 +93,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--speedup", type=float, default=10.0)
     p.add_argument("--jobs", type=int, default=1)
     p.add_argument("--out", help="also write the rows as JSON here")
+    p.add_argument("--table-from", metavar="ROWS.json", help="print the table of rows written by --out; fly nothing")
     args = p.parse_args(argv)
+    if args.table_from:
+        print(markdown(json.loads(Path(args.table_from).read_text())))
+        return 0
     grid = list(itertools.product(*(map(float, s.split(",")) for s in (args.rates, args.loss, args.latency))))
     with tempfile.TemporaryDirectory() as tmp, ThreadPoolExecutor(args.jobs) as pool:
         futures = [pool.submit(cell, r, l, d, args.speedup, Path(tmp)) for r, l, d in grid]

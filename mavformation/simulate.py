@@ -11,7 +11,8 @@ from .estimation import TargetEstimator
 from .mission import Mission, MissionError, Pose
 from .model import advance
 from .prediction import seen
-from .plan import Engagement, Plan, make_plan
+from .lifecycle import FormationLife
+from .plan import Plan
 from .report import History, InitialState, Recorder, initial_state
 from .step import Snapshot, step
 from .target import report_noise, target_started_at, target_truth
@@ -138,15 +139,11 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
 
     estimator = TargetEstimator(mission.target.accel_noise_mps2, meas.noise_m)
     x, y, psi = initial_poses(mission, tx[0], ty[0])
-    plan = make_plan(mission, x, y, tx[0], ty[0])
-    recorder = Recorder(mission, plan, record_every=int(round(record_dt_s / dt)))
+    life = FormationLife(mission, x, y, tx[0], ty[0], record_every=int(round(record_dt_s / dt)))
+    plan, recorder = life.plan, life.recorder
     recorder.observe_target_track(times, truth[0], truth[1])  # the truth is known: judge ranges on it too
     times = times.tolist()
     altitude_m = np.array([v.altitude_m for v in mission.vehicles])
-    engagement = Engagement(mission)
-    active = engagement.before(plan)
-    if engagement.engaged:  # no formation layers: tracking alone, engaged from the start
-        recorder.set_plan(plan, 0.0)
     max_rate = plan.max_yaw_rate_rps
     airspeed = plan.airspeed_mps
     est_pos_err, est_vel_err = [], []
@@ -162,10 +159,8 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
         if k == 0:
             recorder.set_initial(initial_state(plan.ids, x, y, psi, airspeed, altitude_m,
                                                est.x_m, est.y_m, motion_offset_s))
-        engaged = engagement.try_engage(mission, x, y, est, plan, t)
-        if engaged is not None:
-            active = plan = engaged
-            recorder.set_plan(plan, t)
+        life.try_engage(x, y, est, t)
+        active = life.active
         est_pos_err.append(math.hypot(est.x_m - tx[k], est.y_m - ty[k]))
         est_vel_err.append(math.hypot(est.vx_mps - tvx[k], est.vy_mps - tvy[k]))
         rates = gaps.rates(active, x, y, psi, command, airspeed, est, t) if gaps else None
@@ -185,7 +180,7 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
         "position_m": {"mean": round(float(pos_err.mean()), 4), "max": round(float(pos_err.max()), 4)},
         "velocity_mps": {"mean": round(float(vel_err.mean()), 4), "max": round(float(vel_err.max()), 4)},
         "reports": estimator.reports}}
-    return SimResult(recorder.report("simulate", extra), recorder.history, plan)
+    return SimResult(recorder.report("simulate", extra), recorder.history, life.plan)
 
 
 def _progress(total: int, name: str):

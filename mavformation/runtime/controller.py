@@ -30,15 +30,17 @@ from ..mav.tlog import TLog
 from ..mav.vehicle import TargetFeed, Vehicle, send_timesync
 from ..mission import Mission
 from ..model import advance
-from ..plan import Engagement, make_plan
+from ..lifecycle import FormationLife
 from ..prediction import ARC_HORIZON_S, seen
 from ..report import Recorder, initial_state
-from ..step import Snapshot, step
+from ..step import Snapshot, TargetEstimate, YawRates, step
 from .setpoints import AttitudeLoops, attitude_setpoints, heading_setpoints
 from .view import LiveView
 
 HEADING_PERIOD_S = 0.25     # the heading profile re-sends its command at 4 Hz of vehicle time
 DEFAULT_ROLL_TCONST_S = 0.5  # ArduPlane's default RLL2SRV_TCONST, if a vehicle does not say
+DEFAULT_PITCH_MIN_DEG, DEFAULT_PITCH_MAX_DEG = -25.0, 20.0  # ArduPlane's PTCH_LIM_MIN/MAX_DEG defaults
+DEFAULT_TRIM_THROTTLE = 0.45  # ArduPlane's TRIM_THROTTLE default (45 %)
 OFFBOARD_LEAD_S = 1.2       # PX4 enters OFFBOARD only after setpoints have flowed for a second
 HOLD_PERIOD_S = 0.05        # the hold stream's period (vehicle time): well above PX4's 2 Hz floor
 
@@ -378,38 +380,10 @@ class Controller:
 
     # ----- the loop -------------------------------------------------------------
     def fly(self) -> dict:
-        m, ids = self.m, self.m.vehicle_ids
-        n = len(ids)
-        estimator = TargetEstimator(m.target.accel_noise_mps2, m.target.measurement.noise_m)
-        vs = [self.vehicles[i] for i in ids]
-        # what preflight read of each vehicle; a neighbour's are not read on a companion: defaults
-        lim = [self.limits.get(v.sysid, {}) for v in vs]
-        # how fast each vehicle's turn follows a bank command: its roll time constant, plus a tick
-        roll_tau = np.array([d.get("roll_time_constant_s", DEFAULT_ROLL_TCONST_S) for d in lim])
-        loops = AttitudeLoops.zeros(n, roll_tau + m.step_s)
-        roll_limit = np.radians([min(d.get("roll_limit_deg", spec.roll_limit_deg), spec.roll_limit_deg)
-                                 for d, spec in zip(lim, m.vehicles)])
-        pitch_limits = (np.radians([d.get("pitch_min_deg", -25.0) for d in lim]),
-                        np.radians([d.get("pitch_max_deg", 20.0) for d in lim]))
-        trim = np.array([d.get("trim_throttle", 0.45) for d in lim])
-        turn_eff = np.array([s.airframe.turn_efficiency for s in m.vehicles])
-        owned = [k for k, v in enumerate(vs) if v.sysid in self.own]
-        own_mask = np.array([v.sysid in self.own for v in vs])
-        heading = np.array([s.profile == "heading" for s in m.vehicles])
-        heading_loops = AttitudeLoops.zeros(n, roll_tau + HEADING_PERIOD_S)
-        next_heading_t = -1e9
-        airspeed_target = np.array([s.airspeed_mps for s in m.vehicles])
-        alt_target = np.array([s.altitude_m for s in m.vehicles])
-        plan = recorder = active = None
-        engagement = Engagement(m)
-        seen_before = np.full(n, 2)  # dropped, as far as anybody knows: a stale first tick is said too
-        setpoint_period = np.array([1.0 / s.telemetry.setpoint_hz for s in m.vehicles])
-        next_setpoint_t = np.full(n, -np.inf)
-        t0 = self.now_s()
-        next_timesync_t = t0 + TIMESYNC_PERIOD_S
-        self._traffic_from = self._view_traffic = (t0, self.router.traffic_now())
-        next_t = t0
-        end_t = t0 + m.duration_s
+        """The tick loop: read the links, snapshot, step, setpoints, send, record, show."""
+        f = Flight(self.m, [self.vehicles[i] for i in self.m.vehicle_ids], self.own, self.limits, self.now_s())
+        self._traffic_from = self._view_traffic = (f.t0, self.router.traffic_now())
+        next_t, end_t = f.t0, f.t0 + self.m.duration_s
         while not self.stop_requested.is_set():
             now = self.now_s()
             if now < next_t - 1e-9:
@@ -418,88 +392,111 @@ class Controller:
             if now >= end_t:
                 break
             wall0 = time.perf_counter()
-            if now - next_t > m.step_s:  # fell behind: count the ticks skipped
-                self.missed_ticks += int((now - next_t) / m.step_s)
+            if now - next_t > self.m.step_s:  # fell behind: count the ticks skipped
+                self.missed_ticks += int((now - next_t) / self.m.step_s)
                 next_t = now
-            next_t += m.step_s
-            if now >= next_timesync_t:
-                next_timesync_t = now + TIMESYNC_PERIOD_S
-                self._timesync()
-            reports = []
-            for p in self.target.drain():
-                tx, ty = self.frame.to_local(p.lat_deg, p.lon_deg)
-                estimator.report(p.t_s, tx, ty)
-                reports.append((p.t_s - t0, tx, ty))
-            self._check_target(now, t0)
-            x0, y0, psi0, age, alt, airspeed, yaw_rate, ground_speed = self._reports(vs, now)
-            est = estimator.estimate(now)
-            turn = np.where(np.isfinite(yaw_rate), yaw_rate, 0.0)
-            if plan is None:
-                x, y, psi = advance(x0, y0, psi0, ground_speed, turn, age)
-                plan = make_plan(m, x, y, est.x_m, est.y_m)
-                recorder = self.recorder = Recorder(m, plan, record_every=max(1, int(round(0.05 / m.step_s))))
-                recorder.set_initial(initial_state(ids, x, y, psi, airspeed, alt, est.x_m, est.y_m,
-                                                   self.target.motion_t_at(now)))
-                active = engagement.before(plan)
-                if engagement.engaged:
-                    recorder.set_plan(plan, 0.0)
-            # each report brought to now: along its arc, or (stale) flown on by (5) for a while
-            x, y, psi, fresh = seen(plan, x0, y0, psi0, ground_speed, turn, age, est, m.predict_neighbours_s)
-            for r in reports:  # the target's own word, kept beside the estimate: the report judges both
-                recorder.observe_target_report(*r)
-            if self._check_links(vs, now, now - t0):  # a vehicle was lost: the others re-form without it
-                plan = make_plan(m, x, y, est.x_m, est.y_m, without=frozenset(self.lost_at_s))
-                active = plan if engagement.engaged else engagement.before(plan)
-                recorder.set_plan(plan, engagement.engaged_at_s)
-            engaged = engagement.try_engage(m, x, y, est, plan, now - t0)
-            if engaged is not None:
-                active = plan = engaged
-                recorder.set_plan(plan, now - t0)
-                self.log(f"formation engaged at {now - t0:.1f} s")
-            seen_as = np.where(age <= ARC_HORIZON_S, 0, np.where(fresh, 1, 2))  # reported, predicted, dropped
-            for k in np.nonzero(seen_as != seen_before)[0]:
-                if ids[k] not in self.lost_at_s:  # lost: out of the plan; _check_links says when it is back
-                    self._say_seen(ids[k], int(seen_as[k]), float(age[k]), now - t0)
-            seen_before = seen_as
-            # the kinematic V is the speed over the ground; a wild GPS speed falls back to the airspeed
-            kin_speed = np.where(np.abs(ground_speed - airspeed_target) < 0.5 * airspeed_target,
-                                 ground_speed, airspeed_target)
-            # a setpoint lands one link delay from now: steer for the state it will meet there
-            lead = np.array([v.delay.one_way_s if v.sysid in self.own else 0.0 for v in vs])
-            xl, yl, psil = advance(x, y, psi, ground_speed, turn, lead)
-            est_lead = estimator.estimate(now + float(lead[owned].mean())) if owned else est
-            rates = step(active, Snapshot(xl, yl, psil, est_lead, fresh, kin_speed))
-            bank, pitch, thrust, saturated = attitude_setpoints(
-                rates.total_rps, yaw_rate, airspeed, airspeed_target, alt, alt_target, roll_limit,
-                pitch_limits, trim, loops, m.step_s, turn_eff)
-            boot_ms = int(now * 1000)
-            send_heading = heading.any() and now >= next_heading_t
-            if send_heading:
-                next_heading_t = now + HEADING_PERIOD_S
-                hdg, accel = heading_setpoints(rates.total_rps, yaw_rate, airspeed, psi, heading_loops,
-                                               HEADING_PERIOD_S, turn_efficiency=turn_eff)
-            # the heading profile sends no bank: its vehicles are never on our roll limit
-            saturated = np.where(heading, False, saturated)
-            if self.keepalive is not None:  # the hold stream hands over to the real setpoints
-                self.keepalive.stop()
-                self.keepalive = None
-            for k in owned:
-                if not plan.active[k]:
-                    continue  # lost: its own failsafe has it; a returning one is not taken back
-                if not heading[k] and now >= next_setpoint_t[k] - 1e-6:
-                    # on the setpoint rate's own grid; a late tick sends at once and starts it again
-                    later = next_setpoint_t[k] + setpoint_period[k]
-                    next_setpoint_t[k] = later if later > now + 1e-6 else now + setpoint_period[k]
-                    vs[k].send_attitude(float(bank[k]), float(pitch[k]), float(thrust[k]), boot_ms)
-                elif send_heading:
-                    vs[k].send_heading(float(hdg[k]), float(accel[k]))
-            recorder.observe(now - t0, x, y, psi, est.x_m, est.y_m, rates, saturated & own_mask & plan.active)
-            if self.view.due():
-                self._show(now - t0, vs, plan, rates, est, np.degrees(bank), age, engagement)
+            next_t += self.m.step_s
+            self._tick(f, now)
             self.tick_wall_s.append(time.perf_counter() - wall0)
-        if recorder is None:
+        if self.recorder is None:
             raise RuntimeError("the run ended before its first tick")
         return self._report()
+
+    def _tick(self, f: "Flight", now: float) -> None:
+        if now >= f.next_timesync_t:
+            f.next_timesync_t = now + TIMESYNC_PERIOD_S
+            self._timesync()
+        reports = self._target_reports(f)
+        self._check_target(now, f.t0)
+        snap = self._sense(f, now)
+        life = self._live(f, snap, now)
+        for r in reports:  # the target's own word, kept beside the estimate: the report judges both
+            life.recorder.observe_target_report(*r)
+        rates = self._steer(f, snap, now)
+        bank, saturated = self._command(f, snap, rates, now)
+        life.recorder.observe(now - f.t0, snap.x, snap.y, snap.psi, snap.est.x_m, snap.est.y_m, rates,
+                              saturated & f.own_mask & life.plan.active)
+        if self.view.due():
+            self._show(now - f.t0, f.vs, life.plan, rates, snap.est, np.degrees(bank), snap.age, life.engagement)
+
+    def _target_reports(self, f: "Flight") -> list[tuple[float, float, float]]:
+        """New target reports into the estimator; (mission time, x, y) of each, for the recorder."""
+        out = []
+        for p in self.target.drain():
+            tx, ty = self.frame.to_local(p.lat_deg, p.lon_deg)
+            f.estimator.report(p.t_s, tx, ty)
+            out.append((p.t_s - f.t0, tx, ty))
+        return out
+
+    def _sense(self, f: "Flight", now: float) -> "Sensed":
+        """Every vehicle's last report brought to now (predicted if stale), and the target estimate."""
+        x0, y0, psi0, age, alt, airspeed, yaw_rate, ground_speed = self._reports(f.vs, now)
+        est = f.estimator.estimate(now)
+        turn = np.where(np.isfinite(yaw_rate), yaw_rate, 0.0)
+        if f.life is None:  # the first tick: the plan comes from these positions
+            x, y, psi = advance(x0, y0, psi0, ground_speed, turn, age)
+            f.life = FormationLife(self.m, x, y, est.x_m, est.y_m, record_every=max(1, int(round(0.05 / self.m.step_s))))
+            self.recorder = f.life.recorder
+            f.life.recorder.set_initial(initial_state(self.m.vehicle_ids, x, y, psi, airspeed, alt, est.x_m,
+                                                      est.y_m, self.target.motion_t_at(now)))
+        x, y, psi, fresh = seen(f.life.plan, x0, y0, psi0, ground_speed, turn, age, est, self.m.predict_neighbours_s)
+        return Sensed(x, y, psi, fresh, age, alt, airspeed, yaw_rate, turn, ground_speed, est)
+
+    def _live(self, f: "Flight", snap: "Sensed", now: float) -> FormationLife:
+        """The formation's life this tick: re-planned without a lost vehicle, engaged once on orbit,
+        and every change in what is known of a vehicle said."""
+        life = f.life
+        assert life is not None  # made by the first _sense
+        t_s = now - f.t0
+        if self._check_links(f.vs, now, t_s):  # a vehicle was lost: the others re-form without it
+            life.without(frozenset(self.lost_at_s), snap.x, snap.y, snap.est)
+        if life.try_engage(snap.x, snap.y, snap.est, t_s):
+            self.log(f"formation engaged at {t_s:.1f} s")
+        seen_as = np.where(snap.age <= ARC_HORIZON_S, 0, np.where(snap.fresh, 1, 2))  # reported, predicted, dropped
+        for k in np.nonzero(seen_as != f.seen_before)[0]:
+            vid = self.m.vehicle_ids[k]
+            if vid not in self.lost_at_s:  # lost: out of the plan; _check_links says when it is back
+                self._say_seen(vid, int(seen_as[k]), float(snap.age[k]), t_s)
+        f.seen_before = seen_as
+        return life
+
+    def _steer(self, f: "Flight", snap: "Sensed", now: float) -> YawRates:
+        """step() on the state each setpoint will meet when it lands, one link delay from now."""
+        lead = np.array([v.delay.one_way_s if v.sysid in self.own else 0.0 for v in f.vs])
+        xl, yl, psil = advance(snap.x, snap.y, snap.psi, snap.ground_speed, snap.turn, lead)
+        est = f.estimator.estimate(now + float(lead[f.owned].mean())) if f.owned else snap.est
+        # the kinematic V is the speed over the ground; a wild GPS speed falls back to the airspeed
+        kin_speed = np.where(np.abs(snap.ground_speed - f.airspeed_target) < 0.5 * f.airspeed_target,
+                             snap.ground_speed, f.airspeed_target)
+        assert f.life is not None
+        return step(f.life.active, Snapshot(xl, yl, psil, est, snap.fresh, kin_speed))
+
+    def _command(self, f: "Flight", snap: "Sensed", rates: YawRates, now: float) -> tuple[np.ndarray, np.ndarray]:
+        """Setpoints from the yaw rates, sent to each commanded vehicle at its own rate;
+        (bank commanded, on the roll limit) per vehicle."""
+        lim = f.limits
+        bank, pitch, thrust, saturated = attitude_setpoints(
+            rates.total_rps, snap.yaw_rate, snap.airspeed, f.airspeed_target, snap.alt, f.alt_target,
+            lim.roll_limit_rad, (lim.pitch_min_rad, lim.pitch_max_rad), lim.trim_throttle, f.loops,
+            self.m.step_s, f.turn_eff)
+        send_heading = bool(f.heading.any()) and now >= f.next_heading_t
+        if send_heading:
+            f.next_heading_t = now + HEADING_PERIOD_S
+            hdg, accel = heading_setpoints(rates.total_rps, snap.yaw_rate, snap.airspeed, snap.psi, f.heading_loops,
+                                           HEADING_PERIOD_S, turn_efficiency=f.turn_eff)
+        if self.keepalive is not None:  # the hold stream hands over to the real setpoints
+            self.keepalive.stop()
+            self.keepalive = None
+        assert f.life is not None
+        for k in f.owned:
+            if not f.life.plan.active[k]:
+                continue  # lost: its own failsafe has it; a returning one is not taken back
+            if not f.heading[k] and f.setpoint_due(k, now):
+                f.vs[k].send_attitude(float(bank[k]), float(pitch[k]), float(thrust[k]), int(now * 1000))
+            elif f.heading[k] and send_heading:
+                f.vs[k].send_heading(float(hdg[k]), float(accel[k]))
+        # the heading profile sends no bank: its vehicles are never on our roll limit
+        return bank, np.where(f.heading, False, saturated)
 
     def _report(self) -> dict:
         ticks = np.array(self.tick_wall_s) if self.tick_wall_s else np.zeros(1)
@@ -698,6 +695,76 @@ class Controller:
                 self.router.close()
                 if isinstance(self.clock, LockstepClock):
                     self.clock.close()
+
+
+@dataclass(frozen=True)
+class FlightLimits:
+    """What preflight read of each vehicle, in SI units, or the defaults where it read nothing
+    (a neighbour flown by its own companion is not read)."""
+    roll_tau_s: np.ndarray        # how fast its turn follows a bank command (RLL2SRV_TCONST, FW_R_TC)
+    roll_limit_rad: np.ndarray    # the smaller of its own limit and the mission's
+    pitch_min_rad: np.ndarray
+    pitch_max_rad: np.ndarray
+    trim_throttle: np.ndarray     # 0..1
+
+    @classmethod
+    def read(cls, mission: Mission, limits: dict[int, dict[str, float]]) -> "FlightLimits":
+        rows = [limits.get(v.id, {}) for v in mission.vehicles]
+        return cls(np.array([d.get("roll_time_constant_s", DEFAULT_ROLL_TCONST_S) for d in rows]),
+                   np.radians([min(d.get("roll_limit_deg", v.roll_limit_deg), v.roll_limit_deg)
+                               for d, v in zip(rows, mission.vehicles)]),
+                   np.radians([d.get("pitch_min_deg", DEFAULT_PITCH_MIN_DEG) for d in rows]),
+                   np.radians([d.get("pitch_max_deg", DEFAULT_PITCH_MAX_DEG) for d in rows]),
+                   np.array([d.get("trim_throttle", DEFAULT_TRIM_THROTTLE) for d in rows]))
+
+
+class Flight:
+    """One flight's state between ticks: who is commanded, the loops' memory, what is due when."""
+
+    def __init__(self, mission: Mission, vehicles: list[Vehicle], own: set[int],
+                 limits: dict[int, dict[str, float]], t0: float):
+        n = len(vehicles)
+        self.vs, self.t0 = vehicles, t0
+        self.limits = FlightLimits.read(mission, limits)
+        self.estimator = TargetEstimator(mission.target.accel_noise_mps2, mission.target.measurement.noise_m)
+        self.life: FormationLife | None = None   # from the first tick's positions
+        self.owned = [k for k, v in enumerate(vehicles) if v.sysid in own]
+        self.own_mask = np.array([v.sysid in own for v in vehicles])
+        self.heading = np.array([s.profile == "heading" for s in mission.vehicles])
+        self.turn_eff = np.array([s.airframe.turn_efficiency for s in mission.vehicles])
+        self.airspeed_target = np.array([s.airspeed_mps for s in mission.vehicles])
+        self.alt_target = np.array([s.altitude_m for s in mission.vehicles])
+        self.loops = AttitudeLoops.zeros(n, self.limits.roll_tau_s + mission.step_s)  # plus a tick
+        self.heading_loops = AttitudeLoops.zeros(n, self.limits.roll_tau_s + HEADING_PERIOD_S)
+        self.setpoint_period = np.array([1.0 / s.telemetry.setpoint_hz for s in mission.vehicles])
+        self.next_setpoint_t = np.full(n, -np.inf)
+        self.next_heading_t = -np.inf
+        self.next_timesync_t = t0 + TIMESYNC_PERIOD_S
+        self.seen_before = np.full(n, 2)  # dropped, as far as anybody knows: a stale first tick is said too
+
+    def setpoint_due(self, k: int, now: float) -> bool:
+        """Vehicle k's setpoint is due: on its rate's own grid; a late tick sends at once and restarts it."""
+        if now < self.next_setpoint_t[k] - 1e-6:
+            return False
+        later = self.next_setpoint_t[k] + self.setpoint_period[k]
+        self.next_setpoint_t[k] = later if later > now + 1e-6 else now + self.setpoint_period[k]
+        return True
+
+
+@dataclass(frozen=True)
+class Sensed:
+    """One tick's snapshot: each vehicle as believed now (local frame), and the target estimate."""
+    x: np.ndarray
+    y: np.ndarray
+    psi: np.ndarray
+    fresh: np.ndarray        # usable in its seekers' formation terms (reported, or predicted)
+    age: np.ndarray          # of its last position report, s
+    alt: np.ndarray
+    airspeed: np.ndarray
+    yaw_rate: np.ndarray     # NaN where no ATTITUDE has come
+    turn: np.ndarray         # the same, 0 where unknown
+    ground_speed: np.ndarray
+    est: TargetEstimate
 
 
 def _not_accepted(result: int | None) -> str:
