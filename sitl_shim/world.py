@@ -449,7 +449,7 @@ class World:
         return served
 
     def _greet(self, ep: Endpoint) -> None:
-        """A frozen world's first words to a new peer: heartbeat, and what it would stream."""
+        """A frozen world's first words to a new peer: heartbeat, and one of everything it streams."""
         if ep is self._rover_ep:
             if self.rover.reports == 0:
                 self._rover_report()
@@ -460,7 +460,7 @@ class World:
         plane = self.planes[k]
         ep.send(plane.heartbeat(ep.link))
         for msg_id, interval in plane.intervals_s.items():
-            if interval is not None and msg_id in TELEMETRY:
+            if interval is not None and (msg_id in TELEMETRY or msg_id in BACKGROUND):
                 ep.send(self._telemetry(k, msg_id, ep.link))
 
 

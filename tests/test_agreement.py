@@ -83,7 +83,8 @@ def test_lockstep_runs_are_the_same_run_after_run(tmp_path):
         reports.append(json.loads(path.read_text()))
     # set by the wall clock: how long ticks took, GCS heartbeats (bytes on the links), and how
     # often the frozen shim greeted the controller during preflight (its repeats are refused)
-    wall = {"tick_latency_ms", "refused"}
+    # the I/O thread sends the 1 Hz heartbeat when it wakes: link_bytes_per_s moves by a beat or so
+    wall = {"tick_latency_ms", "refused", "link_bytes_per_s"}
     a, b = ({k: v for k, v in r.items() if k not in wall} for r in reports)
     assert a == b
     accepted = [{s: c["accepted"] for s, c in r["refused"]["clock"].items()} for r in reports]

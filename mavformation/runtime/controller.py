@@ -183,10 +183,10 @@ class Controller:
         this process commands is asked for its telemetry and limits. Vehicles far enough apart."""
         deadline = time.monotonic() + self.opt.preflight_timeout_s
         self._identify(deadline)
+        self._check_separation()  # where they are when first heard: before any time passes (lock-step)
         for vid in sorted(self.own):
             self._configure(vid)
         self._quiet_links()
-        self._check_separation()
         self.log(f"preflight: {len(self.vehicles)} vehicles and the target heard on their own links; "
                  "airspeeds within limits")
 
@@ -257,10 +257,14 @@ class Controller:
         them back to their defaults. What arrives is what was heard since the link came
         up, and at least ``QUIET_LISTEN_S`` of vehicle time: the slowest default stream.
         """
-        first = min(self.vehicles[vid].first_heard_s or self.now_s() for vid in self.own)
-        for k in range(3):  # meanwhile the first round trips, for the link delay
+        if self.clock.lockstep:  # a frozen world greets with one of everything it streams: no time passes
             self._timesync()
-            self._pass_until(first + QUIET_LISTEN_S * (k + 1) / 3)
+            self.router.sync()
+        else:
+            first = min(self.vehicles[vid].first_heard_s or self.now_s() for vid in self.own)
+            for k in range(3):  # meanwhile the first round trips, for the link delay
+                self._timesync()
+                self._pass_until(first + QUIET_LISTEN_S * (k + 1) / 3)
         for vid in sorted(self.own):
             v = self.vehicles[vid]
             for name in sorted(set(v.kinds_heard) - NEVER_STOPPED):
@@ -278,7 +282,10 @@ class Controller:
                 for vid, ids in sorted(self.stopped.items())))
 
     def _timesync(self) -> None:
-        """A TIMESYNC request to each commanded vehicle and the target (see LinkDelay)."""
+        """A TIMESYNC request to each commanded vehicle and the target (see LinkDelay). Not in
+        lock-step: nothing passes in flight there, and an answer read a step late would look slow."""
+        if self.clock.lockstep:
+            return
         now = self.now_s()
         for vid in sorted(self.own):
             self.vehicles[vid].send_timesync(now)
