@@ -14,7 +14,7 @@ from collections import defaultdict
 from pymavlink import mavutil
 
 from conftest import MISSIONS
-from tlog_stats import BUDGET_BPS, tlog_rates
+from tlog_stats import BUDGET_BPS, tlog_traffic
 
 CYCLIC = str(MISSIONS / "fixed-wing" / "cyclic-three.yaml")
 UNREAD = {"SYS_STATUS", "GPS_RAW_INT", "SYSTEM_TIME"}  # the shim's default streams the controller never reads
@@ -26,18 +26,19 @@ def test_cyclic_three_reaches_its_formation_within_a_radio_budget(tmp_path):
                            "--report", str(report), "--tlog", str(tlog), "--quiet"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    down, up, flying = tlog_rates(tlog)
-    assert sorted(down) == [1, 2, 3]
-    for vid in down:
-        assert down[vid] <= BUDGET_BPS and up[vid] <= BUDGET_BPS, (vid, down[vid], up[vid])
-        assert not UNREAD & set(flying[vid]), f"vehicle {vid} still streams {UNREAD & set(flying[vid])}"
-        # at 4 Hz the position alone is 160 B/s: a count far below it is not a flight
-        assert down[vid] > 300 and up[vid] > 150
+    traffic = tlog_traffic(tlog)
+    assert sorted(traffic) == [1, 2, 3]
     rates = json.loads(report.read_text())["link_bytes_per_s"]
-    for vid in down:  # the report counts the flight only (no preflight): within 10 %
-        assert abs(rates[str(vid)]["down"] - down[vid]) < 0.1 * down[vid], (vid, rates[str(vid)], down[vid])
-        assert abs(rates[str(vid)]["up"] - up[vid]) < 0.1 * up[vid], (vid, rates[str(vid)], up[vid])
-        assert rates[str(vid)]["down_by_message"]["GLOBAL_POSITION_INT"] == 160.0  # 4 Hz x 40 B
+    for vid, t in traffic.items():
+        assert t.down_Bps <= BUDGET_BPS and t.up_Bps <= BUDGET_BPS, (vid, t)
+        assert not UNREAD & set(t.flying), f"vehicle {vid} still streams {UNREAD & set(t.flying)}"
+        # at 4 Hz the position alone is 160 B/s: a count far below it is not a flight
+        assert t.flight_down_Bps > 300 and t.flight_up_Bps > 150, (vid, t)
+        # the report counts the flight too: within 5 % of the tlog's count over the same span
+        mine = rates[str(vid)]
+        assert abs(mine["down"] - t.flight_down_Bps) < 0.05 * t.flight_down_Bps, (vid, mine, t)
+        assert abs(mine["up"] - t.flight_up_Bps) < 0.05 * t.flight_up_Bps, (vid, mine, t)
+        assert mine["down_by_message"]["GLOBAL_POSITION_INT"] == 160.0  # 4 Hz x 40 B
 
 
 def test_streams_are_put_back_to_their_defaults_when_handed_back(tmp_path):

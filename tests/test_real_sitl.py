@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 
 from conftest import MISSIONS
-from tlog_stats import BUDGET_BPS, tlog_rates
+from tlog_stats import BUDGET_BPS, tlog_traffic
 
 ARDUPLANE = os.environ.get("MAVFORMATION_ARDUPLANE")
 PX4 = os.environ.get("MAVFORMATION_PX4")
@@ -124,13 +124,13 @@ def test_arduplane_sitl_flies_the_fixed_wing_missions_as_simulate_does(arduplane
 
 def assert_within_radio_budget(tlog: Path, vehicles: set[int]) -> None:
     """At most BUDGET_BPS each way per vehicle, and only what the controller reads while it flies."""
-    down, up, flying = tlog_rates(tlog)
-    assert set(down) == vehicles
+    traffic = tlog_traffic(tlog)
+    assert set(traffic) == vehicles
     read = {"HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD", "TIMESYNC", "COMMAND_ACK", "STATUSTEXT",
             "PARAM_VALUE", "MISSION_ITEM_REACHED", "HOME_POSITION", "GPS_GLOBAL_ORIGIN"}  # events, not streams
-    for vid in vehicles:
-        assert down[vid] <= BUDGET_BPS and up[vid] <= BUDGET_BPS, (vid, down[vid], up[vid])
-        assert set(flying[vid]) <= read, (vid, set(flying[vid]) - read)
+    for vid, t in traffic.items():
+        assert t.down_Bps <= BUDGET_BPS and t.up_Bps <= BUDGET_BPS, (vid, t)
+        assert set(t.flying) <= read, (vid, set(t.flying) - read)
 
 
 @needs_px4

@@ -127,6 +127,18 @@ def restamped(offset_ms: int | None = None, absolute_ms: int | None = None):
     return change
 
 
+def fast_telemetry(tmp_path):
+    """cyclic-three with its telemetry and setpoints at 20 Hz: the rows were measured there, where
+    reordering, forged runs and replays have frames to work on (at 4 Hz, 50 forged positions
+    would be 12.5 s without one believed, and the vehicle lost)."""
+    text = open(CYCLIC).read()
+    radio = "telemetry: {position_hz: 4, attitude_hz: 4, airspeed_hz: 1, setpoint_hz: 4}"
+    assert radio in text
+    path = tmp_path / "cyclic-three-20hz.yaml"
+    path.write_text(text.replace(radio, "telemetry_hz: 20"))
+    return path
+
+
 class Flight:
     """The shim, a proxy per system, and the CLI flying through them."""
 
@@ -138,7 +150,8 @@ class Flight:
             (tmp_path / "key").write_text(KEY_TEXT)
             self.key_args = ["--key", str(tmp_path / "key")]
         timing = ["--lockstep"] if lockstep else ["--speedup", str(SPEEDUP)]
-        self.shim = Shim(CYCLIC, *timing, *self.key_args, *shim_args)
+        mission = str(fast_telemetry(tmp_path))
+        self.shim = Shim(mission, *timing, *self.key_args, *shim_args)
         if lockstep:
             timing = ["--lockstep", "%s:%d" % self.shim._shim.lockstep]
         ports = {**{vid: int(c.rsplit(":", 1)[1]) for vid, c in self.shim.vehicles.items()},
@@ -149,7 +162,7 @@ class Flight:
                       for sysid, port in ports.items()}
         self.report = tmp_path / "r.json"
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "mavformation", "run", CYCLIC, *timing, *self.key_args,
+            [sys.executable, "-m", "mavformation", "run", mission, *timing, *self.key_args,
              "--connect", *(f"{v}={self.paths[v].connection_string}" for v in (1, 2, 3)),
              "--target", self.paths[200].connection_string, "--report", str(self.report), "--quiet"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -175,12 +188,12 @@ class Flight:
 
 
 def test_forged_times_a_flood_and_jitter_change_nothing(tmp_path):
-    """No key. A forged target frame stamped 0xFFFFFF00, 50 of vehicle 1's positions stamped
+    """No key. A forged target frame stamped 0xFFFFFF00, 50 of vehicle 1's positions (2.5 s) stamped
     1000 s ahead, 200+-50 ms of jitter on vehicle 2's link, and 100 000 datagrams from 1000
     source ports at vehicle 3's link: the mission runs its 240 s, reaches its formation, and
     the flood gets nothing back."""
     target_hook = Hook(200, restamped(absolute_ms=0xFFFFFF00), start_wall_s=6.0, count=1)
-    v1_hook = Hook(1, restamped(offset_ms=1_000_000), start_wall_s=8.0, count=50)
+    v1_hook = Hook(1, restamped(offset_ms=1_000_000), start_wall_s=8.0, count=50)  # 2.5 s at 20 Hz
     paths = {200: {"rewrite": target_hook}, 1: {"rewrite": v1_hook},
              2: {"down": impair.Impairment(latency_s=0.2 / SPEEDUP, jitter_s=0.05 / SPEEDUP)}}
     f = Flight(tmp_path, paths=paths)

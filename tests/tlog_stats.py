@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from collections import Counter, defaultdict
+from dataclasses import dataclass
 
 from pymavlink import mavutil
 
@@ -9,38 +10,48 @@ BUDGET_BPS = 500.0   # per vehicle and direction: three vehicles and the rover s
 GCS = 255
 
 
-def tlog_rates(path) -> tuple[dict[int, float], dict[int, float], dict[int, Counter]]:
-    """(down B/s, up B/s, kinds heard while setpoints flowed) per commanded vehicle.
+@dataclass
+class Traffic:
+    down_Bps: float          # the whole log (preflight and hand-back too), over the vehicle's own time
+    up_Bps: float
+    flight_down_Bps: float   # from its first setpoint to its last
+    flight_up_Bps: float
+    flying: Counter          # message types heard from it while setpoints flowed
 
-    Rates are over the vehicle's own time (the span of its GLOBAL_POSITION_INT stamps),
-    the whole log (preflight too); the ground station's heartbeat, one a link, is
-    shared among the links. "While setpoints flowed": from a vehicle's first
-    SET_ATTITUDE_TARGET to its last.
-    """
+
+def tlog_traffic(path) -> dict[int, Traffic]:
+    """Per commanded vehicle (one that was sent SET_ATTITUDE_TARGET). Time is the vehicle's own
+    (its GLOBAL_POSITION_INT stamps); the ground station's heartbeat, one a link, is shared
+    among the links; anything else from the ground station counts to its target_system."""
     log = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
-    down, up = Counter(), Counter()
-    beats, links = 0, set()
-    span: dict[int, list[float]] = defaultdict(list)
-    kinds: dict[int, list[tuple[int, str]]] = defaultdict(list)   # (packet index, type) from each vehicle
-    setpoints: dict[int, list[int]] = defaultdict(list)           # packet indices of setpoints to each
+    rows = []   # (index, sysid it concerns, "down"/"up"/"beat", size, type, vehicle seconds or None)
     for n, msg in enumerate(iter(log.recv_match, None)):
-        size, src = len(msg.get_msgbuf()), msg.get_srcSystem()
+        size, src, kind = len(msg.get_msgbuf()), msg.get_srcSystem(), msg.get_type()
         if src == GCS:
-            target = getattr(msg, "target_system", None)
-            if msg.get_type() == "HEARTBEAT":
-                beats += size
-            elif target:
-                up[target] += size
-                if msg.get_type() == "SET_ATTITUDE_TARGET":
-                    setpoints[target].append(n)
-            continue
-        down[src] += size
-        links.add(src)
-        if msg.get_type() == "GLOBAL_POSITION_INT":
-            span[src].append(msg.time_boot_ms / 1000.0)
-        kinds[src].append((n, msg.get_type()))
-    vehicles = [s for s in span if s in setpoints]
-    seconds = {s: max(span[s]) - min(span[s]) for s in vehicles}
-    share = beats / len(links)
-    flying = {s: Counter(k for n, k in kinds[s] if setpoints[s][0] <= n <= setpoints[s][-1]) for s in vehicles}
-    return ({s: down[s] / seconds[s] for s in vehicles}, {s: (up[s] + share) / seconds[s] for s in vehicles}, flying)
+            way, sysid = ("beat", None) if kind == "HEARTBEAT" else ("up", getattr(msg, "target_system", None))
+        else:
+            way, sysid = "down", src
+        stamp = msg.time_boot_ms / 1000.0 if kind == "GLOBAL_POSITION_INT" else None
+        rows.append((n, sysid, way, size, kind, stamp))
+    links = {r[1] for r in rows if r[2] == "down"}
+    beats = sum(r[3] for r in rows if r[2] == "beat") / max(len(links), 1)
+    setpoints = defaultdict(list)
+    for n, sysid, way, _, kind, _ in rows:
+        if way == "up" and kind == "SET_ATTITUDE_TARGET":
+            setpoints[sysid].append(n)
+    out = {}
+    for vid, marks in setpoints.items():
+        first, last = marks[0], marks[-1]
+        mine = [r for r in rows if r[1] == vid]
+        stamps = [r[5] for r in mine if r[5] is not None]
+        in_flight = [r for r in mine if first <= r[0] <= last]
+        flight_stamps = [r[5] for r in in_flight if r[5] is not None]
+        span, flight_span = max(stamps) - min(stamps), max(flight_stamps) - min(flight_stamps)
+        flight_beats = beats * sum(1 for r in rows if r[2] == "beat" and first <= r[0] <= last) / max(
+            sum(1 for r in rows if r[2] == "beat"), 1)
+        out[vid] = Traffic(sum(r[3] for r in mine if r[2] == "down") / span,
+                           (sum(r[3] for r in mine if r[2] == "up") + beats) / span,
+                           sum(r[3] for r in in_flight if r[2] == "down") / flight_span,
+                           (sum(r[3] for r in in_flight if r[2] == "up") + flight_beats) / flight_span,
+                           Counter(r[4] for r in in_flight if r[2] == "down"))
+    return out

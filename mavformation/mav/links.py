@@ -348,14 +348,12 @@ class Router:
     ``assign`` names, for every system the controller knows (vehicles and target),
     the one link it is flown on. A message is delivered only if it came from its
     system's link; replies go back on that link only. Also sends the ground
-    station's HEARTBEAT on every link at 1 Hz of the vehicles' time.
+    station's HEARTBEAT on every link at 1 Hz (of wall time).
     """
 
     def __init__(self, links: dict[str, Link], assign: dict[int, str],
-                 handler: Callable[[MavMessage, float], None], tlog: Any = None,
-                 clock: Callable[[], float] = time.monotonic):
+                 handler: Callable[[MavMessage, float], None], tlog: Any = None):
         self.links, self.assign = links, assign
-        self.clock = clock  # the vehicles' seconds: the heartbeat is 1 Hz of their time (their GCS failsafe's)
         self.handler, self.tlog = handler, tlog
         self.counts = RouteCounts()
         self.heard_on: dict[str, Counter] = {spec: Counter() for spec in links}  # spec -> sysids heard
@@ -377,7 +375,7 @@ class Router:
         self._thread.start()
 
     def _heartbeat(self) -> None:
-        now = self.clock()
+        now = time.monotonic()
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + 1.0
             for spec, link in self.links.items():

@@ -186,10 +186,12 @@ class Vehicle:
         return self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz if hz > 0 else -1,
                             retries=retries)
 
-    def stop_streams(self) -> None:
-        """REQUEST_DATA_STREAM, every stream stopped: ArduPilot's SRn_* groups (no ACK is sent)."""
-        self.router.send(self.sysid, lambda enc: enc.request_data_stream_encode(
-            self.sysid, AUTOPILOT_COMPID, mav.MAV_DATA_STREAM_ALL, 0, 0))
+    def send_intervals(self, intervals_us: dict[int, float]) -> None:
+        """SET_MESSAGE_INTERVAL for each message id (-1 stops it, 0 its default), not waiting for
+        the ACKs: they cannot say which message they answer."""
+        for msg_id, interval in intervals_us.items():
+            self.router.send(self.sysid, lambda enc, i=msg_id, us=interval: enc.command_long_encode(
+                self.sysid, AUTOPILOT_COMPID, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, i, us, 0, 0, 0, 0, 0))
 
     def read_param(self, name: str, timeout_s: float = 1.0, retries: int = 3) -> float | None:
         for _ in range(retries + 1):

@@ -50,6 +50,7 @@ POSITION_TIMEOUT_S = 3.0    # vehicle seconds without a believed position: the v
 TARGET_STALE_WARN_S = 2.0   # no target report for this long: say the estimate is being held
 PREFLIGHT_RETRIES = 9       # a command or parameter read is tried this often before "no answer"
 TIMESYNC_PERIOD_S = 5.0     # vehicle seconds between round-trip measurements (30 B each way)
+STOP_BURSTS, STOP_BURST_GAP_S = 2, 0.2  # streams stopped twice over, 0.2 s of vehicle time apart
 QUIET_LISTEN_S = 2.5        # vehicle seconds heard before unread streams are stopped (ArduPlane's slowest: 1 Hz)
 # what the controller reads or an autopilot sends only when asked or when something happens
 NEVER_STOPPED = frozenset({"HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD", "COMMAND_ACK",
@@ -135,7 +136,7 @@ class Controller:
                 link.close()
             raise
         tlog = TLog(self.opt.tlog_path) if self.opt.tlog_path else None
-        self.router = Router(self.links, self.assign, self._dispatch, tlog, self.clock.now_s)
+        self.router = Router(self.links, self.assign, self._dispatch, tlog)
         self.vehicles = {vid: Vehicle(vid, self.router) for vid in mission.vehicle_ids}
         self.specs = {spec.id: spec for spec in mission.vehicles}
         # the vehicles this process commands: all of them from a ground station, one on a companion
@@ -266,16 +267,19 @@ class Controller:
                 self._timesync()
                 self._pass_until(first + QUIET_LISTEN_S * (k + 1) / 3)
         for vid in sorted(self.own):
-            v = self.vehicles[vid]
-            for name in sorted(set(v.kinds_heard) - NEVER_STOPPED):
-                msg_id = getattr(mav, f"MAVLINK_MSG_ID_{name}", None)
-                if msg_id is None:
-                    continue
-                result = v.set_message_rate(msg_id, 0.0, retries=2)
-                if result == mav.MAV_RESULT_ACCEPTED:
-                    self.stopped.setdefault(vid, []).append(msg_id)
-                else:
-                    self.log(f"vehicle {vid}: {name} not stopped ({_not_accepted(result)}): it costs radio time")
+            names = sorted(set(self.vehicles[vid].kinds_heard) - NEVER_STOPPED)
+            ids = [i for i in (getattr(mav, f"MAVLINK_MSG_ID_{n}", None) for n in names) if i is not None]
+            if ids:
+                self.stopped[vid] = ids
+        # in bursts, not one ACK at a time: thirty commands waiting out a lossy radio's timeouts
+        # one by one took minutes; what still streams afterwards shows in link_bytes_per_s
+        for _ in range(STOP_BURSTS):
+            for vid, ids in sorted(self.stopped.items()):
+                self.vehicles[vid].send_intervals({i: -1 for i in ids})
+            if self.clock.lockstep:
+                self.router.sync()   # frozen: the shim answers without time passing
+            else:
+                self._pass_until(self.now_s() + STOP_BURST_GAP_S)
         if self.stopped:
             self.log("telemetry: stopped what the controller does not read: " + "; ".join(
                 f"vehicle {vid} {', '.join(mav.mavlink_map[i].msgname for i in ids)}"
@@ -292,10 +296,11 @@ class Controller:
         send_timesync(self.router, self.target.sysid, now)
 
     def _restore_streams(self, vid: int) -> None:
-        """The streams stopped at preflight, and the ones asked, back to the autopilot's defaults."""
-        v = self.vehicles[vid]
-        for msg_id in self.stopped.get(vid, []) + list(telemetry_rates(self.specs[vid].telemetry)):
-            v.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 0, retries=1, timeout_s=0.5)
+        """The streams stopped at preflight, and the ones asked, back to the autopilot's defaults
+        (interval 0), in bursts as they were stopped."""
+        ids = self.stopped.get(vid, []) + list(telemetry_rates(self.specs[vid].telemetry))
+        for _ in range(STOP_BURSTS):
+            self.vehicles[vid].send_intervals(dict.fromkeys(ids, 0))
 
     def _check_separation(self) -> None:
         """Refuse to engage vehicles closer than the mission's safe distance, in 3D."""
