@@ -28,11 +28,13 @@ def seen(plan, x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, speed_
     """(x, y, heading, fresh) as a seeker believes them from reports ``age_s`` old.
 
     Along the arc up to ``ARC_HORIZON_S``; then, if ``predict_s`` > 0, flown on by (5)
-    and fresh up to ``predict_s``; with 0 the arc goes on and the neighbour drops out.
+    and fresh up to ``predict_s``; past it (or with 0) along the arc, and dropped.
     ``target``: the estimate now (x_m, y_m, vx_mps, vy_mps); ``plan`` gives rho_d, k1, k2.
     """
     x, y, psi = advance(x_m, y_m, heading_rad, speed_mps, yaw_rate_rps, age_s)
-    old = age_s > ARC_HORIZON_S
+    # flown on only while it counts: past predict_s it is dropped, and flying (5) for a vehicle
+    # lost minutes ago would cost a step per quarter second of its age, every tick
+    old = (age_s > ARC_HORIZON_S) & (age_s <= predict_s)
     if predict_s <= 0 or not old.any():
         return x, y, psi, age_s <= max(predict_s, ARC_HORIZON_S)
     ox, oy, opsi = by_tracking_law(x_m[old], y_m[old], heading_rad[old], np.broadcast_to(speed_mps, x_m.shape)[old],

@@ -152,17 +152,23 @@ def test_preflight_fails_cleanly_without_a_target(tmp_path):
     assert "engaged" not in p.stderr  # nothing was commanded
 
 
+COMPANION_SPEEDUP = 4
+
+
 def test_companion_mode_one_controller_per_vehicle(tmp_path):
     """Three processes, each flying one vehicle from its neighbours' telemetry, reach the
     same formation as the ground-station mode and as simulate."""
     from mavformation.runtime.sitl import start_shim
-    shim = start_shim(CYCLIC, "--speedup", "10")
+    # real time (three controllers cannot share one lock-step clock) at 4x, not 10x: three
+    # controllers, the shim and a busy machine's two other loads on two cores keep up at 4x
+    shim = start_shim(CYCLIC, "--speedup", str(COMPANION_SPEEDUP))
     connect = [f"{k}={v}" for k, v in shim.vehicles.items()]
     procs = {}
     try:
         for vid in shim.vehicles:
             procs[vid] = subprocess.Popen(
-                [sys.executable, "-m", "mavformation", "run", CYCLIC, "--companion", str(vid), "--speedup", "10",
+                [sys.executable, "-m", "mavformation", "run", CYCLIC, "--companion", str(vid),
+                 "--speedup", str(COMPANION_SPEEDUP),
                  "--connect", *connect, "--target", shim.target[1], "--report", str(tmp_path / f"r{vid}.json")],
                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         outs = {vid: p.communicate(timeout=240) for vid, p in procs.items()}
