@@ -80,7 +80,7 @@ class Gaps:
         self.outages = [(index[vid], t0, t1) for vid, t0, t1 in outages]
         self.predict_s = mission.predict_neighbours_s
         n = len(ids)
-        self.heard = [np.zeros(n) for _ in range(4)] + [np.zeros(n)]  # x, y, psi, rate, t
+        self.heard = [np.zeros(n) for _ in range(5)]  # x, y, psi, rate, t: as last heard by the others
         self.frozen: dict[int, list[np.ndarray]] = {}  # silent vehicle -> all it heard last
 
     def silent(self, t: float) -> list[int]:

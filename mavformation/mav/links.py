@@ -368,7 +368,7 @@ class Router:
         self._wake_r, self._wake_w = os.pipe()   # sync() wakes the I/O thread through this
         self._sel.register(self._wake_r, selectors.EVENT_READ, None)
         self._syncs: queue.SimpleQueue[threading.Event] = queue.SimpleQueue()
-        self._next_heartbeat = -float("inf")
+        self._next_heartbeat = 0.0
 
     def start(self) -> None:
         self._heartbeat()

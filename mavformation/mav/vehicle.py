@@ -182,9 +182,7 @@ class Vehicle:
         return values, missing
 
     def set_message_rate(self, msg_id: int, hz: float, retries: int = 3) -> int | None:
-        """SET_MESSAGE_INTERVAL at ``hz``; 0 Hz stops the message (interval -1)."""
-        return self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz if hz > 0 else -1,
-                            retries=retries)
+        return self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz, retries=retries)
 
     def send_intervals(self, intervals_us: dict[int, float]) -> None:
         """SET_MESSAGE_INTERVAL for each message id (-1 stops it, 0 its default), not waiting for
@@ -204,10 +202,6 @@ class Vehicle:
                         return self.params[name]
                     self._lock.wait(max(0.0, deadline - time.monotonic()))
         return None
-
-    def send_timesync(self, now_s: float) -> None:
-        """A TIMESYNC request stamped with our clock: its echo measures the round trip."""
-        send_timesync(self.router, self.sysid, now_s)
 
     def send_attitude(self, roll_rad: float, pitch_rad: float, thrust: float, time_ms: int) -> None:
         """SET_ATTITUDE_TARGET: roll and pitch in the quaternion, and thrust; the yaw left to the
@@ -246,6 +240,7 @@ class Vehicle:
 
 
 def send_timesync(router: Router, sysid: int, now_s: float) -> None:
+    """A TIMESYNC request stamped with our clock: its echo measures the round trip."""
     router.send(sysid, lambda enc: enc.timesync_encode(0, int(now_s * 1e9)))
 
 

@@ -259,7 +259,6 @@ class Controller:
         up, and at least ``QUIET_LISTEN_S`` of vehicle time: the slowest default stream.
         """
         if self.clock.lockstep:  # a frozen world greets with one of everything it streams: no time passes
-            self._timesync()
             self.router.sync()
         else:
             first = min(self.vehicles[vid].first_heard_s or self.now_s() for vid in self.own)
@@ -291,9 +290,8 @@ class Controller:
         if self.clock.lockstep:
             return
         now = self.now_s()
-        for vid in sorted(self.own):
-            self.vehicles[vid].send_timesync(now)
-        send_timesync(self.router, self.target.sysid, now)
+        for sysid in [*sorted(self.own), self.target.sysid]:
+            send_timesync(self.router, sysid, now)
 
     def _restore_streams(self, vid: int) -> None:
         """The streams stopped at preflight, and the ones asked, back to the autopilot's defaults
@@ -361,8 +359,8 @@ class Controller:
             time.sleep(min(self.clock.wall_wait_s(t_s - self.now_s()), 0.05))
 
     def _heard(self, v: Vehicle, timeout_s: float = HEARTBEAT_TIMEOUT_S) -> bool:
-        """Heard lately: within ``timeout_s`` of vehicle time (and, for the 3 s default, at least
-        1 s of wall time, unless lock-step)."""
+        """Heard lately: within ``timeout_s`` of vehicle time (and never less than 1 s of wall
+        time, unless lock-step)."""
         if self.clock.lockstep:
             return v.heard_s is not None and self.now_s() - v.heard_s <= timeout_s
         wall_s = max(timeout_s / self.opt.speedup, HEARTBEAT_TIMEOUT_MIN_WALL_S)
@@ -476,7 +474,8 @@ class Controller:
         """step() on the state each setpoint will meet when it lands, one link delay from now."""
         lead = np.array([v.delay.one_way_s if v.sysid in self.own else 0.0 for v in f.vs])
         xl, yl, psil = advance(snap.x, snap.y, snap.psi, snap.ground_speed, snap.turn, lead)
-        est = f.estimator.estimate(now + float(lead[f.owned].mean())) if f.owned else snap.est
+        ahead_s = float(lead[f.owned].mean()) if f.owned else 0.0
+        est = f.estimator.estimate(now + ahead_s) if ahead_s > 0 else snap.est  # none measured: the same
         # the kinematic V is the speed over the ground; a wild GPS speed falls back to the airspeed
         kin_speed = np.where(np.abs(snap.ground_speed - f.airspeed_target) < 0.5 * f.airspeed_target,
                              snap.ground_speed, f.airspeed_target)
