@@ -751,7 +751,7 @@ class Flight:
         self.next_setpoint_t = np.full(n, -np.inf)
         self.next_heading_t = -np.inf
         self.next_timesync_t = t0 + TIMESYNC_PERIOD_S
-        self.seen_before = np.full(n, 2)  # dropped, as far as anybody knows: a stale first tick is said too
+        self.seen_before = np.zeros(n, dtype=int)  # reported: only a vehicle stale at the first tick is said
 
     def setpoint_due(self, k: int, now: float) -> bool:
         """Vehicle k's setpoint is due: on its rate's own grid; a late tick sends at once and restarts it."""
