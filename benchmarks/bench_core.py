@@ -16,7 +16,8 @@ import numpy as np
 from mavformation.mission import load_mission, parse_mission
 from mavformation.plan import make_plan
 from mavformation.simulate import simulate
-from mavformation.step import Snapshot, TargetEstimate, step
+from mavformation.estimation import TargetEstimate
+from mavformation.step import Snapshot, step
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions" / "paper"
 

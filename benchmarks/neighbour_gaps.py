@@ -24,7 +24,7 @@ from mavformation.mission import load_mission
 from mavformation.model import advance
 from mavformation.prediction import by_tracking_law
 from mavformation.simulate import simulate
-from mavformation.step import TargetEstimate
+from mavformation.estimation import TargetEstimate
 
 DEFAULT = Path(__file__).resolve().parent.parent / "missions" / "fixed-wing" / "cyclic-three.yaml"
 OUTAGE_AT_S, AFTER_S = 150.0, 60.0

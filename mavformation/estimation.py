@@ -9,7 +9,16 @@ rate and with gaps; between reports the estimate is predicted forward.
 """
 from __future__ import annotations
 
-from .step import TargetEstimate
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class TargetEstimate:
+    """The target as the controller believes it: position (m) and velocity (m/s), x east, y north."""
+    x_m: float
+    y_m: float
+    vx_mps: float
+    vy_mps: float
 
 
 class _Axis:

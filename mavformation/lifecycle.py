@@ -7,12 +7,47 @@ offline loop and the controller's tick both drive one :class:`FormationLife`.
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
+from .estimation import TargetEstimate
 from .mission import Mission
-from .plan import Engagement, Plan, make_plan
+from .plan import Plan, make_plan
 from .report import Recorder
-from .step import TargetEstimate
+
+
+class Engagement:
+    """When the formation laws switch on: once every vehicle is on its orbit.
+
+    Before that only tracking (and avoidance) fly, so that the pursuit order is
+    read from the vehicles' places on their orbits, not from where they started.
+    """
+
+    def __init__(self, mission: Mission):
+        self.within_m = mission.engage_within_m
+        self.engaged_at_s: float | None = None if mission.layers else 0.0
+
+    @property
+    def engaged(self) -> bool:
+        return self.engaged_at_s is not None
+
+    def before(self, plan: Plan) -> Plan:
+        """The plan to fly until engagement: no formation links."""
+        return replace(plan, families=(), all_to_all=()) if not self.engaged else plan
+
+    def ready(self, x_m: np.ndarray, y_m: np.ndarray, target: TargetEstimate, plan: Plan) -> bool:
+        rng = np.hypot(x_m - target.x_m, y_m - target.y_m)
+        return bool(np.all((np.abs(rng - plan.orbit_m) <= self.within_m) | ~plan.active))
+
+    def try_engage(self, mission: Mission, x_m: np.ndarray, y_m: np.ndarray, target: TargetEstimate,
+                   plan: Plan, t_s: float) -> Plan | None:
+        """The plan to fly from now on if the formation engages now (order read here), else None."""
+        if self.engaged or not self.ready(x_m, y_m, target, plan):
+            return None
+        self.engaged_at_s = t_s
+        lost = frozenset(vid for vid, a in zip(plan.ids, plan.active) if not a)
+        return make_plan(mission, x_m, y_m, target.x_m, target.y_m, without=lost)
 
 
 class FormationLife:

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .estimation import TargetEstimate
 from .laws.avoidance import avoidance_yaw_rate_rps, orbit_avoidance_yaw_rate_rps
 from .laws.formation import (all_to_all_rps, cosine_coupling_rps, distance_coupling_rps,
                              phase_coupling_rps, sum_per_agent)
@@ -18,14 +19,6 @@ from .laws.tracking import tracking_yaw_rate_rps
 from .plan import COSINE, DISTANCE, Plan
 
 DENSE_PAIRS_MAX = 400  # above this many agents, close pairs come from a k-d tree
-
-
-@dataclass(frozen=True)
-class TargetEstimate:
-    x_m: float
-    y_m: float
-    vx_mps: float
-    vy_mps: float
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ from mavformation.laws.geometry import eta_rad, wrap_pi
 from mavformation.laws.tracking import tracking_yaw_rate_rps
 from mavformation.mission import Airframe, Mission, Target
 from mavformation.model import G_MPS2
+from mavformation.spawn import initial_poses
 from mavformation.target import report_every_ticks, report_noise, target_truth
 
 from .autopilot import BACKGROUND, STATS, TELEMETRY, Plane, as_int, background_message, timesync_tc1_ns
@@ -478,7 +479,6 @@ def build_world(mission: Mission | None, vehicles: int = 0, home=None, base_port
     take their defaults, :func:`default_boot_age_s` and TARGET_BOOT_AGE_S)."""
     if mission is not None:
         frame = LocalFrame(mission.home.lat_deg, mission.home.lon_deg, mission.home.alt_m)
-        from mavformation.simulate import initial_poses
         x0, y0, psi0 = initial_poses(mission, mission.target.start_x_m, mission.target.start_y_m)
         specs = [(v.id, x0[k], y0[k], psi0[k], v.altitude_m, v.airspeed_mps, v.roll_limit_deg, v.orbit_m,
                   v.airframe) for k, v in enumerate(mission.vehicles)]

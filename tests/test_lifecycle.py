@@ -8,7 +8,7 @@ from conftest import MISSIONS
 from mavformation.lifecycle import FormationLife
 from mavformation.mission import load_mission
 from mavformation.runtime.controller import Flight
-from mavformation.step import TargetEstimate
+from mavformation.estimation import TargetEstimate
 
 CYCLIC = MISSIONS / "fixed-wing" / "cyclic-three.yaml"
 STILL = TargetEstimate(0.0, 0.0, 0.0, 0.0)

@@ -11,7 +11,7 @@ from mavformation.mission import load_mission
 from mavformation.plan import make_plan
 from mavformation.prediction import ARC_HORIZON_S, by_tracking_law, seen
 from mavformation.simulate import simulate
-from mavformation.step import TargetEstimate
+from mavformation.estimation import TargetEstimate
 
 CYCLIC = MISSIONS / "fixed-wing" / "cyclic-three.yaml"
 
