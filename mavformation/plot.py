@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 
@@ -17,17 +17,24 @@ from .report import History
 
 
 @dataclass(frozen=True)
+class PlotAvoidance:
+    """Of a plan's avoidance, what panel (d) draws: whether it flew, and its d_min."""
+    enabled: bool
+    d_min_m: float
+
+
+@dataclass(frozen=True)
 class PlotSpec:
     """What the panels need of a plan: ids, orbits, links with their set-points, d_min."""
-    ids: tuple
+    ids: tuple[int, ...]
     orbit_m: np.ndarray
-    links: tuple
-    avoidance: object
+    links: tuple[Link, ...]
+    avoidance: PlotAvoidance
 
     @classmethod
     def from_plan(cls, plan: Plan) -> "PlotSpec":
         return cls(plan.ids, plan.orbit_m, plan.links,
-                   SimpleNamespace(enabled=plan.avoidance.enabled, d_min_m=plan.avoidance.d_min_m))
+                   PlotAvoidance(enabled=plan.avoidance.enabled, d_min_m=plan.avoidance.d_min_m))
 
     def to_json(self) -> str:
         return json.dumps({"ids": list(self.ids), "orbit_m": self.orbit_m.tolist(),
@@ -38,7 +45,7 @@ class PlotSpec:
     def from_json(cls, text: str) -> "PlotSpec":
         d = json.loads(text)
         return cls(tuple(d["ids"]), np.array(d["orbit_m"]), tuple(Link(**l) for l in d["links"]),
-                   SimpleNamespace(**d["avoidance"]))
+                   PlotAvoidance(**d["avoidance"]))
 
 
 def history_path(report_path: str | Path) -> Path:
@@ -48,11 +55,11 @@ def history_path(report_path: str | Path) -> Path:
 
 
 def save_history(path: str | Path, history: History, plan: Plan) -> None:
-    arrays = history.arrays(plan)
+    arrays: dict[str, Any] = history.arrays(plan)  # Any: numpy's stub would take one for allow_pickle
     np.savez_compressed(path, spec=np.array(PlotSpec.from_plan(plan).to_json()), **arrays)
 
 
-def load_history(path: str | Path) -> tuple[dict, PlotSpec]:
+def load_history(path: str | Path) -> tuple[dict[str, np.ndarray], PlotSpec]:
     with np.load(path) as data:
         arrays = {k: data[k] for k in data.files if k != "spec"}
         return arrays, PlotSpec.from_json(str(data["spec"]))
@@ -63,7 +70,7 @@ def plot_run(history: History, plan: Plan, report: dict, path: str | Path) -> No
     plot_arrays(history.arrays(plan), PlotSpec.from_plan(plan), report, path)
 
 
-def plot_arrays(h: dict, plan: PlotSpec, report: dict, path: str | Path) -> None:
+def plot_arrays(h: dict[str, np.ndarray], plan: PlotSpec, report: dict, path: str | Path) -> None:
     """The panels from history arrays (see :class:`History`)."""
     import matplotlib
     matplotlib.use("Agg")  # files only: no display on ground-station servers or CI

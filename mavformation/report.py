@@ -544,7 +544,7 @@ def _parse_initial(source: str, block: dict, mission: Mission) -> InitialState:
     if not isinstance(rows, list) or not rows:
         raise ReportError(source, "initial.vehicles", "expected a non-empty list of vehicles")
     specs = {v.id: v for v in mission.vehicles}
-    vehicles = []
+    vehicles: list[VehicleState] = []
     for i, row in enumerate(rows):
         where = f"initial.vehicles[{i}]"
         if not isinstance(row, dict):

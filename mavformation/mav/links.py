@@ -383,7 +383,9 @@ class Router:
                     mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE))
                 self._log(packet)
                 for sysid in self._sharing[spec]:  # one heartbeat a link: each system's share of it
-                    self.traffic[sysid][("up", "HEARTBEAT")] += len(packet) / len(self._sharing[spec])
+                    # a fraction of a byte: a Counter adds floats as well (typeshed says int only)
+                    share = len(packet) / len(self._sharing[spec])
+                    self.traffic[sysid][("up", "HEARTBEAT")] += share  # type: ignore[assignment]
 
     def _loop(self) -> None:
         while not self._stop.is_set():

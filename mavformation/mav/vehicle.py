@@ -146,12 +146,10 @@ class Vehicle:
 
     def command(self, command: int, *params: float, retries: int = 3, timeout_s: float = 1.0) -> int | None:
         """COMMAND_LONG, resent until ACKed (``retries`` more times); the result, or None: no answer."""
-        p = list(params) + [0.0] * (7 - len(params))
         for attempt in range(retries + 1):
             with self._lock:
                 before = self._serial  # an ACK counted after this answers this send
-            self.router.send(self.sysid, lambda enc, n=attempt: enc.command_long_encode(
-                self.sysid, AUTOPILOT_COMPID, command, n, *p))
+            self.send_command_long(command, attempt, *params)  # confirmation: which try this is
             deadline = time.monotonic() + timeout_s
             with self._lock:
                 while time.monotonic() < deadline:
@@ -188,8 +186,7 @@ class Vehicle:
         """SET_MESSAGE_INTERVAL for each message id (-1 stops it, 0 its default), not waiting for
         the ACKs: they cannot say which message they answer."""
         for msg_id, interval in intervals_us.items():
-            self.router.send(self.sysid, lambda enc, i=msg_id, us=interval: enc.command_long_encode(
-                self.sysid, AUTOPILOT_COMPID, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, i, us, 0, 0, 0, 0, 0))
+            self.send_command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, interval)
 
     def read_param(self, name: str, timeout_s: float = 1.0, retries: int = 3) -> float | None:
         for _ in range(retries + 1):
@@ -216,16 +213,26 @@ class Vehicle:
     def send_heading(self, heading_deg: float, lateral_accel_mps2: float) -> None:
         """MAV_CMD_GUIDED_CHANGE_HEADING, p1 0: course over ground (HEADING_TYPE; 1 would be the
         nose's heading, which wind makes differ); not waiting for its ACK: it is re-sent."""
-        self.router.send(self.sysid, lambda enc: enc.command_long_encode(
-            self.sysid, AUTOPILOT_COMPID, mav.MAV_CMD_GUIDED_CHANGE_HEADING, 0, mav.HEADING_TYPE_COURSE_OVER_GROUND,
-            heading_deg,
-            lateral_accel_mps2, 0, 0, 0, 0))
+        self.send_command_long(mav.MAV_CMD_GUIDED_CHANGE_HEADING, 0, mav.HEADING_TYPE_COURSE_OVER_GROUND,
+                               heading_deg, lateral_accel_mps2)
 
     def send_altitude(self, altitude_m: float) -> None:
         """MAV_CMD_GUIDED_CHANGE_ALTITUDE (relative to home), as COMMAND_INT; not waited for."""
+        self.send_command_int(mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_CMD_GUIDED_CHANGE_ALTITUDE, z=altitude_m)
+
+    def send_command_long(self, command: int, confirmation: int, *params: float) -> None:
+        """COMMAND_LONG to its autopilot, params 1..7 (the rest 0); not waiting for an ACK."""
+        p = list(params) + [0.0] * (7 - len(params))
+        self.router.send(self.sysid, lambda enc: enc.command_long_encode(
+            self.sysid, AUTOPILOT_COMPID, command, confirmation, *p))
+
+    def send_command_int(self, frame: int, command: int, *params: float, x: int = 0, y: int = 0,
+                         z: float = 0.0) -> None:
+        """COMMAND_INT to its autopilot (current and autocontinue 0, params 1..4, the rest 0);
+        not waiting for an ACK."""
+        p = list(params) + [0.0] * (4 - len(params))
         self.router.send(self.sysid, lambda enc: enc.command_int_encode(
-            self.sysid, AUTOPILOT_COMPID, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_CMD_GUIDED_CHANGE_ALTITUDE,
-            0, 0, 0, 0, 0, 0, 0, 0, altitude_m))
+            self.sysid, AUTOPILOT_COMPID, frame, command, 0, 0, *p, x, y, z))
 
     def wait(self, predicate: Callable[["Vehicle"], bool], timeout_s: float) -> bool:
         """Block until ``predicate(self)`` holds (re-checked on every message), or time out."""

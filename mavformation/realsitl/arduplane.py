@@ -108,8 +108,8 @@ def mission_homes(mission_path: Path, count: int) -> list[tuple[float, float, fl
     from ..mission import load_mission
     m = load_mission(mission_path)
     frame = LocalFrame(m.home.lat_deg, m.home.lon_deg, m.home.alt_m)
-    starts = [v.start for v in m.vehicles[:count]]
-    if len(starts) < count or any(s is None for s in starts):
+    starts = [v.start for v in m.vehicles[:count] if v.start is not None]
+    if len(starts) < count:
         raise ValueError(f"{mission_path}: needs a start for each of {count} vehicles to place their homes")
     return [(*frame.to_global(s.x_m, s.y_m), m.home.alt_m) for s in starts]
 

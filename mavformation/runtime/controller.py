@@ -21,9 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..estimation import TargetEstimator
+from ..estimation import TargetEstimate, TargetEstimator
 from ..geo import LocalFrame
 from ..mav import mav
+from ..mav.autopilots import Flavour
 from ..mav.clock import ControllerClock, LockstepClock
 from ..mav.links import LinkError, PeerPolicy, Router, Signing, open_link
 from ..mav.tlog import TLog
@@ -33,9 +34,9 @@ from ..model import advance
 from ..lifecycle import FormationLife
 from ..prediction import ARC_HORIZON_S, seen
 from ..report import Recorder, initial_state
-from ..step import Snapshot, TargetEstimate, YawRates, step
+from ..step import Snapshot, YawRates, step
 from .setpoints import AttitudeLoops, attitude_setpoints, heading_setpoints
-from .view import LiveView
+from .view import LiveView, ViewStyle
 
 HEADING_PERIOD_S = 0.25     # the heading profile re-sends its command at 4 Hz of vehicle time
 DEFAULT_ROLL_TCONST_S = 0.5  # ArduPlane's default RLL2SRV_TCONST, if a vehicle does not say
@@ -74,7 +75,7 @@ class HoldStream:
     take over; sent every ``HOLD_PERIOD_S`` of vehicle time.
     """
 
-    def __init__(self, vehicles: list[Vehicle], trim_throttle: list[float], clock: ControllerClock):
+    def __init__(self, vehicles: list[Vehicle], trim_throttle: list[float], clock: ControllerClock | LockstepClock):
         self.vehicles, self.trim, self.clock = vehicles, trim_throttle, clock
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="hold-stream", daemon=True)
@@ -104,7 +105,7 @@ class RunOptions:
     key: bytes | None = None
     tlog_path: str | None = None   # a .tlog of everything sent and received
     companion: int | None = None   # fly this vehicle only; the others are neighbours, heard not commanded
-    view: str = "table"            # the live view: table, json (lines on stdout) or quiet
+    view: ViewStyle = "table"      # the live view: table, json (lines on stdout) or quiet
     peer_policy: PeerPolicy = "first"  # udpin: answer a system at the first address heard, or its latest
     require_signing: bool = False  # refuse to fly a vehicle whose frames are not signed with the key
     lockstep: tuple[str, int] | None = None  # the shim's STEP port: time moves only when we say
@@ -306,6 +307,7 @@ class Controller:
         pos = {}
         for vid in ids:
             p = self.vehicles[vid].position
+            assert p is not None  # _identify waited for every vehicle's position
             pos[vid] = (*self.frame.to_local(p.lat_deg, p.lon_deg), p.rel_alt_m)
         close = [(a, b, math.dist(pos[a], pos[b])) for i, a in enumerate(ids) for b in ids[i + 1:]
                  if math.dist(pos[a], pos[b]) < self.m.engage_min_separation_m]
@@ -319,7 +321,7 @@ class Controller:
         """The control mode first (ArduPlane refuses DO_CHANGE_SPEED outside GUIDED and AUTO),
         then the airspeed. On PX4 OFFBOARD is entered only after a second of setpoints (PX4
         refuses it otherwise) that keep flowing until ``fly`` takes over."""
-        streamed = [vid for vid in sorted(self.own) if self.vehicles[vid].flavour.streams_before_control]
+        streamed = [vid for vid in sorted(self.own) if self._flavour(vid).streams_before_control]
         if streamed and self.clock.lockstep:
             self._lead_in([self.vehicles[vid] for vid in streamed])
         elif streamed:
@@ -331,16 +333,22 @@ class Controller:
             v, spec = self.vehicles[vid], self.specs[vid]
             result = v.set_mode("CONTROL", retries=PREFLIGHT_RETRIES)
             if result != mav.MAV_RESULT_ACCEPTED:
-                raise RuntimeError(f"vehicle {vid}: {v.flavour.control_mode} {_not_accepted(result)}")
-            if v.flavour.name == "ardupilot":  # PX4 flies our thrust; ArduPlane holds this when it loiters
+                raise RuntimeError(f"vehicle {vid}: {self._flavour(vid).control_mode} {_not_accepted(result)}")
+            if self._flavour(vid).name == "ardupilot":  # PX4 flies our thrust; ArduPlane holds this when it loiters
                 result = v.command(mav.MAV_CMD_DO_CHANGE_SPEED, 0, spec.airspeed_mps, -1, retries=PREFLIGHT_RETRIES)
                 if result != mav.MAV_RESULT_ACCEPTED:
                     raise RuntimeError(f"vehicle {vid}: airspeed {spec.airspeed_mps:g} m/s in GUIDED "
                                        + _not_accepted(result))
             if spec.profile == "heading":  # the autopilot holds the altitude on this path
                 v.send_altitude(spec.altitude_m)
-        modes = sorted({self.vehicles[vid].flavour.control_mode for vid in self.own})
+        modes = sorted({self._flavour(vid).control_mode for vid in self.own})
         self.log(f"engaged: vehicle(s) {sorted(self.own)} in {'/'.join(modes)} at the mission airspeed")
+
+    def _flavour(self, vid: int) -> Flavour:
+        """A commanded vehicle's flavour: preflight (_configure) refused one without."""
+        flavour = self.vehicles[vid].flavour
+        assert flavour is not None
+        return flavour
 
     def _lead_in(self, vehicles: list[Vehicle]) -> None:
         """Lock-step: the hold stream's setpoints sent tick by tick as the world steps."""
@@ -352,7 +360,7 @@ class Controller:
 
     def _pass_until(self, t_s: float) -> None:
         """Let the vehicles' time reach ``t_s``: wait for it, or (lock-step) step the world to it."""
-        if self.clock.lockstep:
+        if isinstance(self.clock, LockstepClock):
             self.clock.advance_to(t_s)
             self.router.sync()
         else:
@@ -511,6 +519,7 @@ class Controller:
 
     def _report(self) -> dict:
         ticks = np.array(self.tick_wall_s) if self.tick_wall_s else np.zeros(1)
+        assert self.recorder is not None  # callers check that a tick was flown
         return self.recorder.report("sitl" if self.opt.companion is None else "companion", {
             "controls": sorted(self.own),
             "missed_ticks": self.missed_ticks,
@@ -638,6 +647,7 @@ class Controller:
                          "age_s": round(float(age[k]), 2),
                          "down_Bps": rates_now[str(v.sysid)]["down"], "up_Bps": rates_now[str(v.sysid)]["up"]})
         state = "engaged" if engagement.engaged else "tracking (formation not engaged yet)"
+        assert self.recorder is not None  # made at the first tick, before any view
         settle = self.recorder.settle_time_s()
         if settle is not None:
             state += f", settled since {settle:.1f} s"
@@ -661,6 +671,7 @@ class Controller:
         alt, airspeed, yaw_rate, speed = np.zeros(n), np.zeros(n), np.full(n, np.nan), np.zeros(n)
         for k, v in enumerate(vs):
             p, a = v.position, v.attitude
+            assert p is not None  # preflight waited for every vehicle's position; it is never unset
             age[k] = max(0.0, now - p.t_s)
             x[k], y[k] = self.frame.to_local(p.lat_deg, p.lon_deg)
             speed[k] = math.hypot(p.ve_mps, p.vn_mps)

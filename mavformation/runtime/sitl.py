@@ -32,6 +32,7 @@ def start_shim(mission_path: str | None, *args: str, timeout_s: float = 20.0) ->
     """``python -m sitl_shim MISSION --base-port 0 ARGS``; returns once it printed its systems."""
     cmd = [sys.executable, "-m", "sitl_shim"] + ([mission_path] if mission_path else []) + ["--base-port", "0", *args]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout is not None and proc.stderr is not None  # both asked for as pipes
     vehicles: dict[int, str] = {}
     lockstep = None
     deadline = time.monotonic() + timeout_s
