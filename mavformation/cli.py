@@ -9,8 +9,16 @@ import json
 import sys
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING, Callable, TypeVar
 
 from .mission import Mission, MissionError, load_mission
+
+if TYPE_CHECKING:  # the run's modules load only when a run is asked for
+    from .runtime.controller import Controller, RunOptions
+    from .runtime.sitl import ShimProcess
+    from .runtime.view import ViewStyle
+
+T = TypeVar("T")
 
 
 INTERNAL_ERROR = 70  # EX_SOFTWARE: a fault of ours, not of the input
@@ -160,79 +168,122 @@ def _lockstep_address(text: str) -> tuple[str, int]:
 def cmd_run(args: argparse.Namespace) -> int:
     from .mav import load_key
     from .mav.links import LinkError
-    from .runtime.controller import Controller, PreflightError, RunOptions
-    from .runtime.sitl import start_shim
+    from .runtime.controller import Controller
     from .verdict import ExitCode
 
     m = _load(args.mission)
-    if not args.sitl and not args.connect and not m.links:
-        print("error: give --sitl, or --connect SYSID=CONNECTION for every vehicle and --target CONNECTION "
-              "(or a links: section in the mission)", file=sys.stderr)
-        return ExitCode.BAD_INPUT
-    if args.speedup <= 0:
-        print(f"error: --speedup {args.speedup:g}: expected a number > 0", file=sys.stderr)
+    problem = _run_sources_problem(args, m)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
         return ExitCode.BAD_INPUT
     shim = None
     try:
         key = load_key(args.key) if args.key else None
-        if args.impair and not args.sitl:
-            print("error: --impair emulates a radio in the SITL shim: it needs --sitl", file=sys.stderr)
-            return ExitCode.BAD_INPUT
-        if args.link_loss and not args.sitl:
-            print("error: --link-loss rehearses a radio loss on the SITL shim: it needs --sitl", file=sys.stderr)
-            return ExitCode.BAD_INPUT
-        if args.sitl and args.companion is not None:
-            print("error: --companion flies one vehicle among others: start the shim with "
-                  "`mavformation sitl` and give --connect for every vehicle", file=sys.stderr)
+        problem = _run_sitl_problem(args)
+        if problem:
+            print(f"error: {problem}", file=sys.stderr)
             return ExitCode.BAD_INPUT
         external_step = _lockstep_address(args.lockstep) if isinstance(args.lockstep, str) else None
-        if args.lockstep is True and not args.sitl:
-            print("error: --lockstep steps the SITL shim's time from the controller: give --sitl, or the "
-                  "STEP address a `sitl_shim --lockstep` printed (--lockstep 127.0.0.1:PORT)", file=sys.stderr)
-            return ExitCode.BAD_INPUT
         if args.sitl:
-            shim_args = ["--speedup", str(args.speedup)] + (["--key", args.key] if args.key else [])
-            shim_args += ["--lockstep"] if args.lockstep is True else []
-            shim_args += [f"--link-loss={spec}" for spec in args.link_loss]
-            shim_args += [f"--impair={args.impair}"] if args.impair else []
-            shim = start_shim(m.source, *shim_args)
+            shim = _start_run_shim(args, m)
             vehicle_links, target_link = shim.vehicles, shim.target[1]
         else:
-            vehicle_links = {k: v for k, v in m.links.items() if k != m.target.sysid}
-            vehicle_links.update(_parse_connect(args.connect, m.vehicle_ids))
-            missing = set(m.vehicle_ids) - set(vehicle_links)
-            if missing or not (args.target or m.links.get(m.target.sysid)):
-                print(f"error: no --connect for vehicle(s) {sorted(missing)}" if missing else
-                      "error: --target CONNECTION is needed", file=sys.stderr)
-                return ExitCode.BAD_INPUT
-            target_link = args.target or m.links.get(m.target.sysid)
-        log = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
-        view = "quiet" if args.quiet else ("json" if args.json_lines else "table")
+            vehicle_links, target_link = _connected_links(args, m)
         ctl = Controller(m, vehicle_links, target_link,
-                         RunOptions(speedup=args.speedup, key=key, tlog_path=args.tlog, companion=args.companion,
-                                    view=view, preflight_timeout_s=args.preflight_timeout,
-                                    peer_policy=args.peer, require_signing=args.require_signing,
-                                    lockstep=shim.lockstep if shim is not None else external_step), log)
-        try:
-            rep = ctl.run()
-        except PreflightError as exc:
-            print(f"error: preflight: {exc} (nothing was commanded)", file=sys.stderr)
-            return ExitCode.PREFLIGHT
-        except (RuntimeError, OSError) as exc:
-            print(f"error: run aborted: {exc}", file=sys.stderr)
-            rep = ctl.partial_report
-            if rep is None:
-                return ExitCode.ABORTED
+                         _run_options(args, key, shim.lockstep if shim is not None else external_step),
+                         _run_log(args))
+        flown = _fly(ctl)
+        if not isinstance(flown, dict):
+            return flown
     except (LinkError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return ExitCode.BAD_INPUT
     finally:
         if shim is not None:
             shim.stop()
-    return _finish_run(args, m, ctl, rep)
+    return _finish_run(args, m, ctl, flown)
 
 
-def _finish_run(args: argparse.Namespace, m: Mission, ctl, rep: dict) -> int:
+def _run_sources_problem(args: argparse.Namespace, m: Mission) -> str | None:
+    """What is wrong with where the vehicles are to be found, or None (checked before the key is read)."""
+    if not args.sitl and not args.connect and not m.links:
+        return ("give --sitl, or --connect SYSID=CONNECTION for every vehicle and --target CONNECTION "
+                "(or a links: section in the mission)")
+    if args.speedup <= 0:
+        return f"--speedup {args.speedup:g}: expected a number > 0"
+    return None
+
+
+def _run_sitl_problem(args: argparse.Namespace) -> str | None:
+    """An option that needs the SITL shim (or must not have it) given the other way, or None."""
+    if args.impair and not args.sitl:
+        return "--impair emulates a radio in the SITL shim: it needs --sitl"
+    if args.link_loss and not args.sitl:
+        return "--link-loss rehearses a radio loss on the SITL shim: it needs --sitl"
+    if args.sitl and args.companion is not None:
+        return ("--companion flies one vehicle among others: start the shim with "
+                "`mavformation sitl` and give --connect for every vehicle")
+    if args.lockstep is True and not args.sitl:
+        return ("--lockstep steps the SITL shim's time from the controller: give --sitl, or the "
+                "STEP address a `sitl_shim --lockstep` printed (--lockstep 127.0.0.1:PORT)")
+    return None
+
+
+def _start_run_shim(args: argparse.Namespace, m: Mission) -> ShimProcess:
+    """The bundled SITL shim for the mission, started with the run's speedup, key and radio rehearsals."""
+    from .runtime.sitl import start_shim
+    shim_args = ["--speedup", str(args.speedup)] + (["--key", args.key] if args.key else [])
+    shim_args += ["--lockstep"] if args.lockstep is True else []
+    shim_args += [f"--link-loss={spec}" for spec in args.link_loss]
+    shim_args += [f"--impair={args.impair}"] if args.impair else []
+    return start_shim(m.source, *shim_args)
+
+
+def _connected_links(args: argparse.Namespace, m: Mission) -> tuple[dict[int, str], str]:
+    """(vehicle links, target link) from the mission's links: section and --connect/--target over it;
+    ValueError if a vehicle or the target has none."""
+    vehicle_links = {k: v for k, v in m.links.items() if k != m.target.sysid}
+    vehicle_links.update(_parse_connect(args.connect, m.vehicle_ids))
+    missing = set(m.vehicle_ids) - set(vehicle_links)
+    if missing:
+        raise ValueError(f"no --connect for vehicle(s) {sorted(missing)}")
+    target_link = args.target or m.links.get(m.target.sysid)
+    if not target_link:
+        raise ValueError("--target CONNECTION is needed")
+    return vehicle_links, target_link
+
+
+def _run_options(args: argparse.Namespace, key: bytes | None, lockstep: tuple[str, int] | None) -> RunOptions:
+    from .runtime.controller import RunOptions
+    view: ViewStyle = "quiet" if args.quiet else ("json" if args.json_lines else "table")
+    return RunOptions(speedup=args.speedup, key=key, tlog_path=args.tlog, companion=args.companion,
+                      view=view, preflight_timeout_s=args.preflight_timeout,
+                      peer_policy=args.peer, require_signing=args.require_signing, lockstep=lockstep)
+
+
+def _run_log(args: argparse.Namespace) -> Callable[[str], None]:
+    """Progress lines to stderr as they happen; nothing with --quiet."""
+    if args.quiet:
+        return lambda msg: None
+    return lambda msg: print(msg, file=sys.stderr, flush=True)
+
+
+def _fly(ctl: Controller) -> dict | int:
+    """The run's report (a partial one if it was aborted after the first tick), or the exit code
+    when there is none: preflight refused, or aborted before a tick."""
+    from .runtime.controller import PreflightError
+    from .verdict import ExitCode
+    try:
+        return ctl.run()
+    except PreflightError as exc:
+        print(f"error: preflight: {exc} (nothing was commanded)", file=sys.stderr)
+        return ExitCode.PREFLIGHT
+    except (RuntimeError, OSError) as exc:
+        print(f"error: run aborted: {exc}", file=sys.stderr)
+        return ctl.partial_report if ctl.partial_report is not None else ExitCode.ABORTED
+
+
+def _finish_run(args: argparse.Namespace, m: Mission, ctl: Controller, rep: dict) -> int:
     """The verdict into the report, the outputs written, a summary printed; the exit code."""
     from .verdict import exit_code, not_handed_back, verdict_problems
 
@@ -264,15 +315,17 @@ def _finish_run(args: argparse.Namespace, m: Mission, ctl, rep: dict) -> int:
     return code
 
 
-def _write_run_outputs(args: argparse.Namespace, ctl, rep: dict) -> None:
+def _write_run_outputs(args: argparse.Namespace, ctl: Controller, rep: dict) -> None:
     from .report import write_report
+    recorder = ctl.recorder
+    assert recorder is not None  # a report comes from the recorder made at the first tick
     if args.report:
         from .plot import history_path, save_history
         write_report(rep, args.report)
-        save_history(history_path(args.report), ctl.recorder.history, ctl.recorder.plan)
+        save_history(history_path(args.report), recorder.history, recorder.plan)
     if args.plot:
         from .plot import plot_run
-        plot_run(ctl.recorder.history, ctl.recorder.plan, rep, args.plot)
+        plot_run(recorder.history, recorder.plan, rep, args.plot)
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
@@ -305,12 +358,13 @@ def cmd_plot(args: argparse.Namespace) -> int:
         loaded = _read_input(hist, "a history (.history.npz)", lambda: load_history(hist))
         if loaded is None:
             return 2
-        plot_arrays(*loaded, report, out)
+        arrays, spec = loaded
+        plot_arrays(arrays, spec, report, out)
     print(f"plot: {out}")
     return 0
 
 
-def _read_input(path: Path, what: str, read):
+def _read_input(path: Path, what: str, read: Callable[[], T]) -> T | None:
     """``read()``, or None after one line saying ``path`` is not ``what`` (whatever the bytes were)."""
     try:
         return read()
