@@ -10,26 +10,36 @@ import math
 import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, TypeVar, get_args
 
 import yaml
 
 from .model import G_MPS2
 
-LAWS = {
+# Closed sets of names read from mission files. Literal, not Enum: the values live in frozen
+# dataclasses and are compared as plain strings throughout; mypy checks every comparison.
+LawName = Literal["all_to_all", "ring", "cyclic", "chain_angle", "chain_distance"]
+Variant = Literal["paper", "phase"]             # a chain_angle layer's formation term
+Order = Literal["angular", "listed"]            # how a layer's members are put front to back
+AvoidanceVariant = Literal["paper", "orbit"]
+Profile = Literal["attitude", "heading"]        # how `run` steers a vehicle
+Autopilot = Literal["ardupilot", "px4"]         # what the SITL shim emulates on a vehicle (airframe.autopilot)
+
+LAWS: dict[LawName, str] = {
     "all_to_all": "(13) balanced circular, all-to-all",
     "ring": "(14) balanced circular, ring",
     "cyclic": "(15) balanced circular, cyclic pursuit",
     "chain_angle": "(7)/(17) uniform spacing by separation angle, chain",
     "chain_distance": "(6)/(16) uniform spacing by separation distance, chain",
 }
-BALANCED_LAWS = ("all_to_all", "ring", "cyclic")
-CHAIN_LAWS = ("chain_angle", "chain_distance")
-VARIANTS = ("paper", "phase")
-ORDERS = ("angular", "listed")
-VARIANTS_AVOIDANCE = ("paper", "orbit")
-PROFILES = ("attitude", "heading")
-AUTOPILOTS = ("ardupilot", "px4")  # what the SITL shim emulates on a vehicle (airframe.autopilot)
+LAW_NAMES: tuple[LawName, ...] = get_args(LawName)
+BALANCED_LAWS: tuple[LawName, ...] = ("all_to_all", "ring", "cyclic")
+CHAIN_LAWS: tuple[LawName, ...] = ("chain_angle", "chain_distance")
+VARIANTS: tuple[Variant, ...] = get_args(Variant)
+ORDERS: tuple[Order, ...] = get_args(Order)
+VARIANTS_AVOIDANCE: tuple[AvoidanceVariant, ...] = get_args(AvoidanceVariant)
+PROFILES: tuple[Profile, ...] = get_args(Profile)
+AUTOPILOTS: tuple[Autopilot, ...] = get_args(Autopilot)
 
 # Limits that keep every later step finite and within memory (issue: bad input never ends
 # in a traceback, a hang or an out-of-memory)
@@ -62,7 +72,7 @@ class Airframe:
     roll_rate_max_dps: float = 120.0  # fastest roll (SHIM_ROLL_RATE)
     loop_rate_hz: float = 50.0       # the autopilot's main loop (SCHED_LOOP_RATE): the shim's step
     trim_throttle_pct: float = 45.0  # TRIM_THROTTLE: low for an airframe with thrust to spare in steep turns
-    autopilot: str = "ardupilot"     # what the shim runs on it: ardupilot (GUIDED) or px4 (OFFBOARD)
+    autopilot: Autopilot = "ardupilot"  # what the shim runs on it: ardupilot (GUIDED) or px4 (OFFBOARD)
     # the share of a coordinated turn's rate g tan(phi) / V the airframe achieves at a bank:
     # ArduPilot's SITL `plane` model turns at 0.69 of it (measured: 0.2 rad/s at 20 m/s took
     # 30.7 deg of bank, not 22). The controller banks 1/efficiency harder; the shim flies it.
@@ -94,7 +104,7 @@ class Vehicle:
     roll_limit_deg: float
     altitude_m: float
     start: Pose | None
-    profile: str = "attitude"  # how `run` steers it: SET_ATTITUDE_TARGET or GUIDED_CHANGE_HEADING
+    profile: Profile = "attitude"  # how `run` steers it: SET_ATTITUDE_TARGET or GUIDED_CHANGE_HEADING
     airframe: Airframe = Airframe()
     telemetry: Telemetry = Telemetry()
 
@@ -153,11 +163,11 @@ class Gains:
 @dataclass(frozen=True)
 class Layer:
     name: str
-    law: str
+    law: LawName
     members: tuple[int, ...]
-    order: str
+    order: Order
     virtual_agents: bool
-    variant: str
+    variant: Variant
     kappa: float
     kv: float
     cv: float
@@ -169,7 +179,7 @@ class Layer:
 @dataclass(frozen=True)
 class Avoidance:
     enabled: bool
-    variant: str  # "paper": eq. (18); "orbit": (18) plus an along-track part
+    variant: AvoidanceVariant  # "paper": eq. (18); "orbit": (18) plus an along-track part
     d_min_m: float
     detect_m: float
     gain: float
@@ -220,6 +230,9 @@ class Mission:
         spawn = self.spawn or Spawn(seed, 20.0, 60.0, 15.0)
         vehicles = tuple(replace(v, start=None) for v in self.vehicles)
         return replace(self, spawn=replace(spawn, seed=seed), vehicles=vehicles)
+
+
+_Name = TypeVar("_Name", bound=str)
 
 
 class _Node:
@@ -274,11 +287,13 @@ class _Node:
             raise self.error(key, f"expected a whole number from {lo} to {hi}, got {value}")
         return value
 
-    def choice(self, key: str, choices: tuple[str, ...], default: Any = ...) -> str:
+    def choice(self, key: str, choices: tuple[_Name, ...], default: Any = ...) -> _Name:
+        """One of ``choices``, returned as the choice itself (typed as the Literal it comes from)."""
         value = self.raw(key, default)
-        if not isinstance(value, str) or value not in choices:
-            raise self.error(key, f"expected one of {', '.join(choices)}, got {_short(value)}")
-        return value
+        for name in choices:
+            if isinstance(value, str) and value == name:
+                return name
+        raise self.error(key, f"expected one of {', '.join(choices)}, got {_short(value)}")
 
     def boolean(self, key: str, default: Any = ...) -> bool:
         value = self.raw(key, default)
@@ -577,7 +592,7 @@ def _layers(node: _Node, vehicles: dict[int, Vehicle]) -> tuple[Layer, ...]:
         path = f"{node.path}.layers[{i}]" if node.path else f"layers[{i}]"
         ln = _Node(node.source, path, item)
         lname = ln.string("name", f"layer{i + 1}")
-        law = ln.choice("law", tuple(LAWS))
+        law = ln.choice("law", LAW_NAMES)
         members_raw = ln.raw("members")
         if not isinstance(members_raw, list) or len(members_raw) < 2:
             raise ln.error("members", f"expected a list of at least two vehicle ids, got {_short(members_raw)}")
@@ -599,7 +614,7 @@ def _layers(node: _Node, vehicles: dict[int, Vehicle]) -> tuple[Layer, ...]:
             seeks_in[m] = lname
         if law == "ring" and len(members) < 3:
             raise ln.error("members", "a ring needs at least three members")
-        default_order = "angular"
+        default_order: Order = "angular"
         if law in CHAIN_LAWS and any(members[0] in l.members for l in layers):
             default_order = "listed"  # a subgroup keeps its leader at its head
         order = ln.choice("order", ORDERS, default_order)

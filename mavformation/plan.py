@@ -16,16 +16,27 @@ vehicles, not the file.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from enum import Enum
 from functools import lru_cache
+from typing import Literal
 
 import numpy as np
 
 from .laws.formation import (beta0_from_distance_rad, cyclic_cos_beta0)
 from .laws.geometry import TWO_PI, compass_bearing_rad
-from .mission import BALANCED_LAWS, Avoidance, Layer, Mission
+from .mission import BALANCED_LAWS, Avoidance, LawName, Layer, Mission
 from .model import max_yaw_rate_rps
 
-COSINE, DISTANCE, PHASE = "cosine", "distance", "phase"
+
+class FamilyKind(str, Enum):
+    """The per-link formulas; a plan's own (never read from a file), so an Enum."""
+    COSINE = "cosine"      # (7), (13)-(15), (17)
+    DISTANCE = "distance"  # (6), (16)
+    PHASE = "phase"        # not in the paper: on the angle at the target
+
+
+# how a link is judged: by its angle at the target, its distance, or not at all (all-to-all pairs)
+LinkCheck = Literal["angle", "distance", "none"]
 
 
 @dataclass(frozen=True)
@@ -35,7 +46,7 @@ class LinkFamily:
     ``setpoint`` is cos(beta0) for COSINE, d_s in metres for DISTANCE and the
     separation angle phi_s in radians for PHASE; ``gain`` is kappa or k_v.
     """
-    kind: str
+    kind: FamilyKind
     seeker: np.ndarray
     sought: np.ndarray
     virtual: np.ndarray
@@ -60,10 +71,10 @@ REPORTED_ALL_TO_ALL_MAX = 16  # larger all-to-all layers report their shape, not
 class Link:
     """One formation link for reports and checks (ids, not indices)."""
     layer: str
-    law: str
+    law: LawName
     seeker_id: int
     sought_id: int
-    check: str                     # "angle", "distance" or "none" (all-to-all pairs)
+    check: LinkCheck
     intended_angle_deg: float | None
     intended_distance_m: float | None
 
@@ -188,7 +199,7 @@ def make_plan(mission: Mission, x_m: np.ndarray, y_m: np.ndarray,
     bearings = compass_bearing_rad(target_x_m, target_y_m, x_m, y_m)
     bearing_by_id = {vid: float(bearings[index[vid]]) for vid in ids}
 
-    rows: dict[str, list[tuple]] = {COSINE: [], DISTANCE: [], PHASE: []}
+    rows: dict[FamilyKind, list[tuple]] = {FamilyKind.COSINE: [], FamilyKind.DISTANCE: [], FamilyKind.PHASE: []}
     links: list[Link] = []
     balanced: list[BalancedCheck] = []
     groups: list[AllToAllGroup] = []
@@ -224,12 +235,13 @@ def make_plan(mission: Mission, x_m: np.ndarray, y_m: np.ndarray,
             virtual = bool(layer.virtual_agents and ri != rj)
             r_seen = ri if virtual else rj  # the orbit of what the seeker steers on
             gain = layer.kappa
-            check, angle, dist = "angle", None, None
+            check: LinkCheck = "angle"
+            angle, dist = None, None
             if layer.law in ("ring", "cyclic"):
                 ahead = members.index(sought) == (members.index(seeker) - 1) % n
                 angle = TWO_PI / n if ahead else TWO_PI - TWO_PI / n
             elif layer.law == "chain_distance":
-                kind, setpoint, gain, check = DISTANCE, layer.separation_m, layer.kv, "distance"
+                kind, setpoint, gain, check = FamilyKind.DISTANCE, layer.separation_m, layer.kv, "distance"
                 dist = layer.separation_m
                 cos_a = (ri**2 + rj**2 - dist**2) / (2 * ri * rj)
                 angle = float(np.arccos(np.clip(cos_a, -1, 1)))
@@ -246,9 +258,9 @@ def make_plan(mission: Mission, x_m: np.ndarray, y_m: np.ndarray,
                 dist = _chord_m(angle, ri, rj)
             if layer.law != "chain_distance":
                 if layer.variant == "phase":
-                    kind, setpoint = PHASE, angle
+                    kind, setpoint = FamilyKind.PHASE, angle
                 else:
-                    kind, setpoint = COSINE, cos_beta0
+                    kind, setpoint = FamilyKind.COSINE, cos_beta0
             rows[kind].append((index[seeker], index[sought], virtual, gain, setpoint, layer.cv))
             links.append(Link(layer.name, layer.law, seeker, sought, check,
                               None if angle is None else float(np.degrees(angle)), dist))

@@ -16,7 +16,7 @@ from .laws.formation import (all_to_all_rps, cosine_coupling_rps, distance_coupl
                              phase_coupling_rps, sum_per_agent)
 from .laws.geometry import eta_rad, relative_bearing_rad, separation_angle_rad, target_speed_heading
 from .laws.tracking import tracking_yaw_rate_rps
-from .plan import COSINE, DISTANCE, Plan
+from .plan import FamilyKind, Plan
 
 DENSE_PAIRS_MAX = 400  # above this many agents, close pairs come from a k-d tree
 
@@ -79,13 +79,13 @@ def step(plan: Plan, snap: Snapshot) -> YawRates:
     u_c = np.zeros(n)
     for fam in plan.families:
         i, j = fam.seeker, fam.sought
-        if fam.kind == COSINE or fam.kind == DISTANCE:
+        if fam.kind == FamilyKind.COSINE or fam.kind == FamilyKind.DISTANCE:
             xj, yj = x[j], y[j]
             if fam.virtual_scale is not None:  # eq. (11): j projected onto i's orbit
                 xj = tgt.x_m + fam.virtual_scale * (xj - tgt.x_m)
                 yj = tgt.y_m + fam.virtual_scale * (yj - tgt.y_m)
             beta = relative_bearing_rad(x[i], y[i], psi[i], xj, yj)
-            if fam.kind == COSINE:
+            if fam.kind == FamilyKind.COSINE:
                 terms = cosine_coupling_rps(beta, fam.setpoint, fam.gain)
             else:  # (16) regulates the actual distance, bearing to the virtual agent
                 terms = distance_coupling_rps(beta, np.hypot(x[j] - x[i], y[j] - y[i]),

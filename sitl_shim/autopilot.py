@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 from .mavlink import mav
 
@@ -90,10 +91,13 @@ SPEED_ACCEL_MAX_MPS2 = 1000.0  # ModeGuided::handle_change_airspeed(): "0: as fa
 ALT_RATE_MAX_MPS = 1000.0      # GCS_MAVLINK_Plane::handle_command_int_guided_slew_commands(), likewise
 
 
+SteeringKind = Literal["orbit", "bank", "heading", "level"]
+
+
 @dataclass
 class Steering:
     """What the plane's guidance wants this tick (read by the world)."""
-    kind: str                  # "orbit", "bank", "heading", "level"
+    kind: SteeringKind
     centre_x_m: float = 0.0
     centre_y_m: float = 0.0
     radius_m: float = 60.0
