@@ -9,7 +9,8 @@ target's reports (1 m noise) over the last 40 s, the worst mean gap of the ring 
 120 deg, who was lost, and the bytes each vehicle's link carried.
 
 Run: python benchmarks/degradation.py [--jobs 2] [--speedup 10] [--rates 20,10,5,2]
-     [--loss 0,10,30] [--latency 0,200,500] [--out FILE.json] [--table-from FILE.json]
+     [--loss 0,10,30] [--latency 0,200,500] [--duration S] [--out FILE.json]
+     [--table-from FILE.json]
 """
 from __future__ import annotations
 
@@ -27,9 +28,12 @@ import yaml
 MISSION = Path(__file__).resolve().parent.parent / "missions" / "fixed-wing" / "cyclic-three.yaml"
 
 
-def cell(rate_hz: float, loss_pct: float, latency_ms: float, speedup: float, workdir: Path) -> dict:
+def cell(rate_hz: float, loss_pct: float, latency_ms: float, speedup: float, workdir: Path,
+         duration_s: float | None = None) -> dict:
     """One run; its figures from the report the run wrote."""
     doc = yaml.safe_load(MISSION.read_text())
+    if duration_s is not None:  # a shorter flight (the smoke run): too short to judge, enough to run
+        doc["duration_s"] = duration_s
     doc["telemetry"] = {"position_hz": rate_hz, "attitude_hz": rate_hz, "airspeed_hz": 1.0,
                         "setpoint_hz": rate_hz}
     name = f"r{rate_hz:g}-l{loss_pct:g}-d{latency_ms:g}"
@@ -92,6 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--latency", default="0,200,500")
     p.add_argument("--speedup", type=float, default=10.0)
     p.add_argument("--jobs", type=int, default=1)
+    p.add_argument("--duration", type=float, help="fly this many seconds instead of the mission's (smoke runs)")
     p.add_argument("--out", help="also write the rows as JSON here")
     p.add_argument("--table-from", metavar="ROWS.json", help="print the table of rows written by --out; fly nothing")
     args = p.parse_args(argv)
@@ -100,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     grid = list(itertools.product(*(map(float, s.split(",")) for s in (args.rates, args.loss, args.latency))))
     with tempfile.TemporaryDirectory() as tmp, ThreadPoolExecutor(args.jobs) as pool:
-        futures = [pool.submit(cell, r, l, d, args.speedup, Path(tmp)) for r, l, d in grid]
+        futures = [pool.submit(cell, r, l, d, args.speedup, Path(tmp), args.duration) for r, l, d in grid]
         rows = []
         for k, f in enumerate(futures):
             rows.append(f.result())
