@@ -8,8 +8,11 @@ and parameters by what they mean (:data:`LIMITS`), in SI units.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 from . import mav
+
+AutopilotName = Literal["ardupilot", "px4"]   # the flavours flown (Flavour.name)
 
 # ArduPlane's custom_mode numbers
 ARDUPILOT_MODES = {"MANUAL": 0, "CIRCLE": 1, "AUTO": 10, "RTL": 11, "LOITER": 12, "TAKEOFF": 13, "GUIDED": 15}
@@ -34,7 +37,7 @@ def px4_main_sub(custom_mode: int) -> tuple[int, int]:
 
 @dataclass(frozen=True)
 class Flavour:
-    name: str
+    name: AutopilotName
     control_mode: str                 # the mode in which the vehicle takes our setpoints
     modes: dict[str, int]             # neutral or native name -> custom_mode
     params: dict[str, tuple[str, float]]  # meaning -> (parameter name, scale to SI)

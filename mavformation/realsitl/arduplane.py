@@ -29,6 +29,8 @@ from typing import Any
 os.environ["MAVLINK20"] = "1"  # before pymavlink is imported, or it speaks MAVLink 1
 from pymavlink import mavutil  # type: ignore[import-untyped]  # noqa: E402
 
+from ..mav.autopilots import ARDUPILOT_MODES  # noqa: E402
+
 mavlink = mavutil.mavlink
 
 CANBERRA_HOME = (-35.363261, 149.165230, 584.0)   # ArduPilot SITL's usual field
@@ -39,7 +41,7 @@ SERIAL0_PORT, SERIAL1_PORT, PORTS_PER_INSTANCE = 5760, 5762, 10
 HOST = "127.0.0.1"
 GCS_SYSID, GCS_COMPID = 255, 190   # ArduPilot's default MAV_GCS_SYSID (SYSID_MYGCS before 4.7): the GCS it heeds
 AUTOPILOT_COMPID = 1
-MODE_LOITER, MODE_TAKEOFF = 12, 13
+MODE_LOITER, MODE_TAKEOFF = ARDUPILOT_MODES["LOITER"], ARDUPILOT_MODES["TAKEOFF"]
 ALT_MARGIN_M = 3.0        # TAKEOFF levels off 2 m short of TKOFF_ALT: "climbed" is within this of it
 ARM_RETRY_S = 3.0         # arming is refused until the EKF has GPS (about 24 s after start)
 COMMAND_RETRY_S = 2.0     # a mode or parameter not confirmed by then is sent again

@@ -37,6 +37,8 @@ from typing import Any, NoReturn
 os.environ["MAVLINK20"] = "1"  # before pymavlink is imported, or it speaks MAVLink 1
 from pymavlink import mavutil  # type: ignore[import-untyped]  # noqa: E402
 
+from ..mav.autopilots import PX4_AUTO_SUB, PX4_MAIN, px4_main_sub  # noqa: E402
+
 AIRFRAME_SIH_PLANE = 10041
 API_PORT_BASE = 14540          # instance i's API link sends to 14540 + i ...
 MAX_INSTANCES = 10             # ... up to instance 9; from 10 on all of them send to 14549
@@ -48,7 +50,7 @@ THRUST_MAX_N = 6.0             # what airframe 10041 meant with SIH_T_MAX
 
 GCS_SYSID, GCS_COMPID = 255, 190
 AUTOPILOT_COMPID = 1
-PX4_MAIN_AUTO, PX4_SUB_TAKEOFF, PX4_SUB_LOITER = 4, 2, 3
+PX4_MAIN_AUTO, PX4_SUB_TAKEOFF, PX4_SUB_LOITER = PX4_MAIN["AUTO"], PX4_AUTO_SUB["TAKEOFF"], PX4_AUTO_SUB["LOITER"]
 TAKEOFF_ALT_M = 50.0           # MIS_TAKEOFF_ALT of the first; the plane levels off about 4 m below
 ALTITUDE_STEP_M = 15.0         # each next vehicle this much higher: never two on one level
 AT_ALTITUDE_FRACTION = 0.8     # of MIS_TAKEOFF_ALT: "at altitude" once loitering
@@ -252,7 +254,7 @@ class _Link:
 
 def px4_mode(heartbeat: Any) -> tuple[int, int]:
     """(main mode, sub mode) of a PX4 HEARTBEAT: main in bits 16-23, sub in bits 24-31."""
-    return (heartbeat.custom_mode >> 16) & 0xFF, (heartbeat.custom_mode >> 24) & 0xFF
+    return px4_main_sub(heartbeat.custom_mode)
 
 
 def is_armed(heartbeat: Any) -> bool:
