@@ -32,6 +32,7 @@ from typing import Any, Callable, Iterator, Literal, Protocol
 from . import mav
 
 GCS_SYSID, GCS_COMPID = 255, 190
+GCS_HEARTBEAT_PERIOD_S = 1.0   # wall time: a signed run lost every vehicle when it was sent by vehicle time
 READ_LIMIT = 64          # datagrams (or stream reads) per link per wake: a flood cannot starve the rest
 SIGNING_EPOCH_S = 1420070400  # MAVLink signing time counts 10 us units from 2015-01-01
 
@@ -377,7 +378,7 @@ class Router:
     def _heartbeat(self) -> None:
         now = time.monotonic()
         if now >= self._next_heartbeat:
-            self._next_heartbeat = now + 1.0
+            self._next_heartbeat = now + GCS_HEARTBEAT_PERIOD_S
             for spec, link in self.links.items():
                 packet = link.send(link.encoder.heartbeat_encode(
                     mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE))

@@ -24,6 +24,7 @@ from .links import MavMessage, Router
 
 MOTION_T_NAME = "MOTION_T"   # the shim's rover: seconds into the mission's target motion
 AUTOPILOT_COMPID = 1   # MAV_COMP_ID_AUTOPILOT1: a camera or gimbal of the same system says nothing of its mode
+HDG_UNKNOWN = 65535    # GLOBAL_POSITION_INT.hdg (UINT16_MAX) from a vehicle that does not know its heading
 
 
 @dataclass(frozen=True)
@@ -58,7 +59,7 @@ def heading_rate_rps(roll_rad: float, pitch_rad: float, q_rps: float, r_rps: flo
 
 def decode_position(msg: MavMessage, t_s: float) -> Position:
     return Position(msg.lat / 1e7, msg.lon / 1e7, msg.relative_alt / 1000.0, msg.vx / 100.0, msg.vy / 100.0,
-                    None if msg.hdg == 65535 else msg.hdg / 100.0, t_s)
+                    None if msg.hdg == HDG_UNKNOWN else msg.hdg / 100.0, t_s)
 
 
 class Vehicle:
