@@ -14,7 +14,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Final, Literal
 
 import numpy as np
 
@@ -25,22 +25,17 @@ from .step import DENSE_PAIRS_MAX, YawRates
 
 REPORT_VERSION = 2  # 2: initial, range_error_vs_reports_m, target_estimate_vs_reports_m, range_verdict
 
-VERDICT_ESTIMATE = "estimate"
-VERDICT_REPORTS = "reports (tolerance + 2 noise_m)"
-VERDICT_TRUTH = "truth"
+# which series a report's range verdict judges (its "range_verdict")
+VERDICT_ESTIMATE: Final = "estimate"
+VERDICT_REPORTS: Final = "reports (tolerance + 2 noise_m)"
+VERDICT_TRUTH: Final = "truth"
+RangeVerdict = Literal["estimate", "reports (tolerance + 2 noise_m)", "truth"]
+ReportMode = Literal["simulate", "sitl", "companion", "replay"]  # who flew it: a report's "mode"
 
 
 def min_separation_m(x_m: np.ndarray, y_m: np.ndarray) -> float:
     """Closest distance between any two vehicles now."""
-    n = len(x_m)
-    if n < 2:
-        return float("inf")
-    if n <= DENSE_PAIRS_MAX:
-        i, j = _pairs(n)
-        return float(np.sqrt(((x_m[i] - x_m[j]) ** 2 + (y_m[i] - y_m[j]) ** 2).min()))
-    from scipy.spatial import cKDTree
-    dist, _ = cKDTree(np.column_stack((x_m, y_m))).query(np.column_stack((x_m, y_m)), k=2)
-    return float(dist[:, 1].min())
+    return float(_min_separation_rows(np.asarray(x_m)[None, :], np.asarray(y_m)[None, :])[0])
 
 
 _PAIRS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
@@ -60,7 +55,15 @@ def _min_separation_rows(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
     if n <= DENSE_PAIRS_MAX:
         i, j = _pairs(n)
         return np.sqrt(((x_m[:, i] - x_m[:, j]) ** 2 + (y_m[:, i] - y_m[:, j]) ** 2).min(axis=1))
-    return np.array([min_separation_m(x_m[r], y_m[r]) for r in range(ticks)])
+    return np.array([_nearest_pair_m(x_m[r], y_m[r]) for r in range(ticks)])
+
+
+def _nearest_pair_m(x_m: np.ndarray, y_m: np.ndarray) -> float:
+    """The closest pair's distance from a k-d tree: O(n log n) where all pairs are O(n^2)."""
+    from scipy.spatial import cKDTree
+    xy = np.column_stack((x_m, y_m))
+    dist, _ = cKDTree(xy).query(xy, k=2)
+    return float(dist[:, 1].min())
 
 
 @dataclass
@@ -197,6 +200,20 @@ class Recorder:
         m = self._fill
         if m == 0:
             return
+        b = self._measure(m)
+        k = int(np.argmin(b.sep))
+        if b.sep[k] < self._min_sep:
+            self._min_sep, self._min_sep_t = float(b.sep[k]), float(b.t[k])
+        self._saturated += self._sat[:m].sum(axis=0)
+        self._judge(b)
+        self._keep_window(b, m)
+        self._keep_history(b, m)
+        self._final = (float(b.t[-1]), b.x[-1].copy(), b.y[-1].copy(), self._psi[m - 1].copy(),
+                       float(self._tx[m - 1]), float(self._ty[m - 1]), b.rng[-1].copy(), b.bearing[-1].copy())
+        self._fill = 0
+
+    def _measure(self, m: int) -> "_Block":
+        """The geometry of the first ``m`` buffered ticks, as the current plan orders the links."""
         plan = self.plan
         t, x, y = self._t[:m], self._x[:m], self._y[:m]
         dx, dy = x - self._tx[:m, None], y - self._ty[:m, None]
@@ -209,54 +226,58 @@ class Recorder:
         angle = separation_angle_rad(bearing[:, i], bearing[:, j])
         dist = np.hypot(x[:, j] - x[:, i], y[:, j] - y[:, i])
         sep = _min_separation_rows(x, y) if act.all() else _min_separation_rows(x[:, act], y[:, act])
-        k = int(np.argmin(sep))
-        if sep[k] < self._min_sep:
-            self._min_sep, self._min_sep_t = float(sep[k]), float(t[k])
-        self._saturated += self._sat[:m].sum(axis=0)
+        return _Block(t, x, y, rng, range_err, bearing, angle, dist, sep)
 
-        ok = np.where(act, range_err, 0.0).max(axis=1) <= self._tol_range
+    def _judge(self, b: "_Block") -> None:
+        """Which ticks are inside every tolerance: what the settle time is read from."""
+        plan = self.plan
+        ok = np.where(plan.active, b.range_err, 0.0).max(axis=1) <= self._tol_range
         if plan.links and self.engaged_at_s is None:
             ok[:] = False  # a formation not yet engaged is not settled
         if len(self._angle_idx):
-            ok &= np.abs(wrap_pi(angle[:, self._angle_idx] - self._intended_angle)).max(axis=1) <= self._tol_angle
+            ok &= np.abs(wrap_pi(b.angle[:, self._angle_idx] - self._intended_angle)).max(axis=1) <= self._tol_angle
         if len(self._dist_idx):
-            ok &= np.abs(dist[:, self._dist_idx] - self._intended_dist).max(axis=1) <= self._tol_dist
+            ok &= np.abs(b.dist[:, self._dist_idx] - self._intended_dist).max(axis=1) <= self._tol_dist
         for chk in plan.balanced:
-            b = np.sort(bearing[:, chk.members] % TWO_PI, axis=1)
-            gaps = np.diff(np.concatenate((b, b[:, :1] + TWO_PI), axis=1), axis=1)
+            bb = np.sort(b.bearing[:, chk.members] % TWO_PI, axis=1)
+            gaps = np.diff(np.concatenate((bb, bb[:, :1] + TWO_PI), axis=1), axis=1)
             ok &= np.abs(gaps - TWO_PI / len(chk.members)).max(axis=1) <= self._tol_angle
         bad = np.nonzero(~ok)[0]
         if len(bad):
-            self._last_bad_t = float(t[bad[-1]])
+            self._last_bad_t = float(b.t[bad[-1]])
         self._ever_ok |= bool(ok.any())
         self._last_ok = bool(ok[-1])
 
-        win = t >= self.window_start_s - 1e-9
-        if win.any():
-            self._win_range.append(range_err[win])
-            self._win_angle.append(angle[win])
-            self._win_dist.append(dist[win])
-            self._win_t.append(t[win].copy())
-            self._win_x.append(x[win].copy())
-            self._win_y.append(y[win].copy())
-            self._win_txy.append(np.column_stack((self._tx[:m][win], self._ty[:m][win])))
-            self._win_orbit.append(np.broadcast_to(np.where(act, plan.orbit_m, np.nan), x[win].shape).copy())
-            for c, chk in enumerate(plan.balanced):
-                rel = (bearing[win][:, chk.members] - bearing[win][:, chk.members[:1]]) % TWO_PI
-                self._win_rel[c].append(rel)
+    def _keep_window(self, b: "_Block", m: int) -> None:
+        """The block's ticks inside the final window, kept for the report's statistics."""
+        win = b.t >= self.window_start_s - 1e-9
+        if not win.any():
+            return
+        self._win_range.append(b.range_err[win])
+        self._win_angle.append(b.angle[win])
+        self._win_dist.append(b.dist[win])
+        self._win_t.append(b.t[win].copy())
+        self._win_x.append(b.x[win].copy())
+        self._win_y.append(b.y[win].copy())
+        self._win_txy.append(np.column_stack((self._tx[:m][win], self._ty[:m][win])))
+        self._win_orbit.append(np.broadcast_to(np.where(self.plan.active, self.plan.orbit_m, np.nan),
+                                               b.x[win].shape).copy())
+        for c, chk in enumerate(self.plan.balanced):
+            rel = (b.bearing[win][:, chk.members] - b.bearing[win][:, chk.members[:1]]) % TWO_PI
+            self._win_rel[c].append(rel)
+
+    def _keep_history(self, b: "_Block", m: int) -> None:
+        """Every ``record_every``-th tick of the block into the history, counted over the whole run."""
         first = self.ticks - m  # tick number of the block's first row
         rows = np.nonzero((np.arange(first, first + m) % self.record_every) == 0)[0]
         h = self.history
-        h.t_s.extend(t[rows].tolist())
-        h.x_m.extend(x[rows].copy())
-        h.y_m.extend(y[rows].copy())
+        h.t_s.extend(b.t[rows].tolist())
+        h.x_m.extend(b.x[rows].copy())
+        h.y_m.extend(b.y[rows].copy())
         h.target_x_m.extend(self._tx[rows].tolist())
         h.target_y_m.extend(self._ty[rows].tolist())
-        h.range_m.extend(rng[rows])
-        h.min_separation_m.extend(sep[rows].tolist())
-        self._final = (float(t[-1]), x[-1].copy(), y[-1].copy(), self._psi[m - 1].copy(),
-                       float(self._tx[m - 1]), float(self._ty[m - 1]), rng[-1].copy(), bearing[-1].copy())
-        self._fill = 0
+        h.range_m.extend(b.rng[rows])
+        h.min_separation_m.extend(b.sep[rows].tolist())
 
     def settle_time_s(self) -> float | None:
         self._flush()
@@ -266,7 +287,7 @@ class Recorder:
             return 0.0
         return self._last_bad_t + self.mission.step_s
 
-    def _vs_reports(self) -> tuple[dict | None, dict | None, str]:
+    def _vs_reports(self) -> tuple[dict | None, dict | None, RangeVerdict]:
         """Over the final window: each range error |rho - rho_d| with rho measured from the target's
         reports (interpolated at the sample's time), the estimate's distance from them, and the
         series the verdict uses (the reports if they cover any sample, else the estimate)."""
@@ -287,40 +308,19 @@ class Recorder:
         return ranges, {"max": _round(est.max()), "mean": _round(est.mean())}, (
             VERDICT_TRUTH if self._reports_truth else VERDICT_REPORTS)
 
-    def report(self, mode: str, extra: dict | None = None) -> dict:
+    def report(self, mode: ReportMode, extra: dict | None = None) -> dict:
         self._flush()
         m, plan = self.mission, self.plan
         if self.ticks == 0:
             raise RuntimeError("no tick was observed")
-        t_s, x, y, psi, tx, ty, rng, bearing = self._final
         vs_reports, estimate_vs_reports, verdict = self._vs_reports()
         win_range = np.concatenate(self._win_range) if self._win_range else np.zeros((1, plan.n))
-        win_angle = np.concatenate(self._win_angle) if self._win_angle else np.zeros((1, len(plan.links)))
-        win_dist = np.concatenate(self._win_dist) if self._win_dist else np.zeros((1, len(plan.links)))
-        links = []
-        for k, link in enumerate(plan.links):
-            links.append({
-                "from": link.seeker_id, "to": link.sought_id, "layer": link.layer, "law": link.law,
-                "angle_deg": circular_stats_deg(win_angle[:, k]),
-                "distance_m": _stats(win_dist[:, k]),
-                "intended_angle_deg": _round(link.intended_angle_deg),
-                "intended_distance_m": _round(link.intended_distance_m),
-                "check": link.check,
-            })
-        layers = []
-        for k, chk in enumerate(plan.balanced):
-            rel = np.concatenate(self._win_rel[k]) if self._win_rel[k] else np.zeros((1, len(chk.members)))
-            mean_rel = np.angle(np.mean(np.exp(1j * rel), axis=0)) % TWO_PI  # the mean shape
-            order = np.argsort(mean_rel)
-            gaps = np.diff(np.append(mean_rel[order], TWO_PI))
-            layers.append({"name": chk.layer, "members": [plan.ids[m] for m in chk.members[order]],
-                           "gaps_deg": [_round(np.degrees(g)) for g in gaps],
-                           "gap_error_deg": _round(np.degrees(np.abs(gaps - TWO_PI / len(gaps)).max()))})
+        links, layers = self._link_rows(), self._layer_rows()
         report = {
             "version": REPORT_VERSION,
             "mission": m.name,
             "mode": mode,
-            "duration_s": round(t_s + m.step_s, 6),
+            "duration_s": round(self._final[0] + m.step_s, 6),
             "window_s": m.window_s,
             "vehicles": [{"id": v.id, "orbit_m": v.orbit_m, "airspeed_mps": v.airspeed_mps}
                          for v in m.vehicles],
@@ -342,18 +342,64 @@ class Recorder:
                                 for k, vid in enumerate(plan.ids)},
             "pursuit_order": {name: list(order) for name, order in plan.layer_orders.items()},
             "initial": self.initial,
-            "final": {
-                "target": {"x_m": _round(tx), "y_m": _round(ty)},
-                "vehicles": [{"id": vid, "x_m": _round(x[k]), "y_m": _round(y[k]),
-                              "heading_deg": _round(np.degrees(psi[k]) % 360.0),
-                              "range_m": _round(rng[k]),
-                              "bearing_deg": _round(np.degrees(bearing[k]) % 360.0)}
-                             for k, vid in enumerate(plan.ids)],
-            },
+            "final": self._final_block(),
         }
         if extra:
             report.update(extra)
         return report
+
+    def _link_rows(self) -> list[dict]:
+        """Each link's angle and distance over the final window, beside its set-points."""
+        plan = self.plan
+        win_angle = np.concatenate(self._win_angle) if self._win_angle else np.zeros((1, len(plan.links)))
+        win_dist = np.concatenate(self._win_dist) if self._win_dist else np.zeros((1, len(plan.links)))
+        return [{"from": link.seeker_id, "to": link.sought_id, "layer": link.layer, "law": link.law,
+                 "angle_deg": circular_stats_deg(win_angle[:, k]),
+                 "distance_m": _stats(win_dist[:, k]),
+                 "intended_angle_deg": _round(link.intended_angle_deg),
+                 "intended_distance_m": _round(link.intended_distance_m),
+                 "check": link.check}
+                for k, link in enumerate(plan.links)]
+
+    def _layer_rows(self) -> list[dict]:
+        """Each balanced layer's mean shape over the final window: members in bearing order, gaps."""
+        plan = self.plan
+        layers = []
+        for k, chk in enumerate(plan.balanced):
+            rel = np.concatenate(self._win_rel[k]) if self._win_rel[k] else np.zeros((1, len(chk.members)))
+            mean_rel = np.angle(np.mean(np.exp(1j * rel), axis=0)) % TWO_PI  # the mean shape
+            order = np.argsort(mean_rel)
+            gaps = np.diff(np.append(mean_rel[order], TWO_PI))
+            layers.append({"name": chk.layer, "members": [plan.ids[m] for m in chk.members[order]],
+                           "gaps_deg": [_round(np.degrees(g)) for g in gaps],
+                           "gap_error_deg": _round(np.degrees(np.abs(gaps - TWO_PI / len(gaps)).max()))})
+        return layers
+
+    def _final_block(self) -> dict:
+        """Where the target and every vehicle were at the last tick."""
+        _, x, y, psi, tx, ty, rng, bearing = self._final
+        return {
+            "target": {"x_m": _round(tx), "y_m": _round(ty)},
+            "vehicles": [{"id": vid, "x_m": _round(x[k]), "y_m": _round(y[k]),
+                          "heading_deg": _round(np.degrees(psi[k]) % 360.0),
+                          "range_m": _round(rng[k]),
+                          "bearing_deg": _round(np.degrees(bearing[k]) % 360.0)}
+                         for k, vid in enumerate(self.plan.ids)],
+        }
+
+
+@dataclass(frozen=True)
+class _Block:
+    """A block of buffered ticks measured: (ticks,) or (ticks, vehicles) or (ticks, links) arrays."""
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    rng: np.ndarray          # range to the target
+    range_err: np.ndarray    # |range - orbit|, NaN for a lost vehicle
+    bearing: np.ndarray      # from the target
+    angle: np.ndarray        # each link's separation angle at the target
+    dist: np.ndarray         # each link's distance
+    sep: np.ndarray          # closest pair of active vehicles
 
 
 def interpolate_track(t_s: np.ndarray, track_t_s: np.ndarray, track_x_m: np.ndarray,
