@@ -76,31 +76,54 @@ def plot_arrays(h: dict[str, np.ndarray], plan: PlotSpec, report: dict, path: st
     matplotlib.use("Agg")  # files only: no display on ground-station servers or CI
     import matplotlib.pyplot as plt
 
-    t = h["t_s"]
-    ids = plan.ids
-    names = [f"{l.seeker_id}->{l.sought_id}" for l in plan.links]
     fig, ax = plt.subplots(2, 3, figsize=(15, 9))
     title = f"{report['mission']} ({report['mode']})"
     if report.get("settle_time_s") is not None:
         title += f", settled at {report['settle_time_s']:.1f} s"
     fig.suptitle(title)
+    # the links judged; all of them if none is (all-to-all pairs)
+    shown = [k for k, l in enumerate(plan.links) if l.check != "none"] or list(range(len(plan.links)))
+    _trajectories(ax[0, 0], h, plan)
+    _ranges(ax[0, 1], h, plan)
+    _final_formation(ax[0, 2], h, plan)
+    _separations(ax[1, 0], h, plan, shown)
+    _angles(ax[1, 1], h, plan, shown)
+    _formation_control(ax[1, 2], h, plan, report)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    tmp.replace(path)
 
-    a = ax[0, 0]
-    for k, vid in enumerate(ids):
+
+def _link_name(link: Link) -> str:
+    return f"{link.seeker_id}->{link.sought_id}"
+
+
+def _trajectories(a: Any, h: dict[str, np.ndarray], plan: PlotSpec) -> None:
+    """(a): every vehicle's track and the target's."""
+    for k, vid in enumerate(plan.ids):
         a.plot(h["x_m"][:, k], h["y_m"][:, k], lw=0.6, label=str(vid))
     a.plot(h["target_x_m"], h["target_y_m"], "k--", lw=1.2, label="target")
     a.set(title="(a) 2D trajectories", xlabel="east (m)", ylabel="north (m)", aspect="equal")
     a.legend(fontsize=7, ncol=2)
 
-    a = ax[0, 1]
-    for k, vid in enumerate(ids):
-        a.plot(t, h["range_m"][:, k], lw=0.8, label=str(vid))
+
+def _ranges(a: Any, h: dict[str, np.ndarray], plan: PlotSpec) -> None:
+    """(b): each vehicle's range to the target against its orbit."""
+    for k, vid in enumerate(plan.ids):
+        a.plot(h["t_s"], h["range_m"][:, k], lw=0.8, label=str(vid))
     for r in sorted(set(plan.orbit_m)):
         a.axhline(r, color="grey", ls=":", lw=0.8)
     a.set(title="(b) 2D range to target", xlabel="t (s)", ylabel="range (m)",
           ylim=(0, 2.5 * float(plan.orbit_m.max())))
 
-    a = ax[0, 2]
+
+def _final_formation(a: Any, h: dict[str, np.ndarray], plan: PlotSpec) -> None:
+    """(c): the vehicles at the end on their orbits, an arrow from each seeker to whom it seeks."""
+    ids = plan.ids
     tx, ty = h["target_x_m"][-1], h["target_y_m"][-1]
     for r in sorted(set(plan.orbit_m)):
         c = np.linspace(0, 2 * np.pi, 200)
@@ -116,10 +139,12 @@ def plot_arrays(h: dict[str, np.ndarray], plan: PlotSpec, report: dict, path: st
                    arrowprops=dict(arrowstyle="->", color="tab:grey", lw=0.6))
     a.set(title="(c) formation at the end (arrows: seeks)", aspect="equal")
 
-    shown = [k for k, l in enumerate(plan.links) if l.check != "none"] or list(range(len(plan.links)))
-    a = ax[1, 0]
+
+def _separations(a: Any, h: dict[str, np.ndarray], plan: PlotSpec, shown: list[int]) -> None:
+    """(d): each shown link's distance, the closest pair, and d_min when avoidance flew."""
+    t = h["t_s"]
     for k in shown:
-        a.plot(t, h["link_distance_m"][:, k], lw=0.8, label=names[k])
+        a.plot(t, h["link_distance_m"][:, k], lw=0.8, label=_link_name(plan.links[k]))
     a.plot(t, h["min_separation_m"], "k:", lw=0.8, label="min sep.")
     if plan.avoidance.enabled:
         a.axhline(plan.avoidance.d_min_m, color="r", ls="--", lw=0.8, label="d_min")
@@ -127,26 +152,24 @@ def plot_arrays(h: dict[str, np.ndarray], plan: PlotSpec, report: dict, path: st
           ylim=(0, max(3 * float(np.nanmax([l.intended_distance_m or 10 for l in plan.links] or [10.0])), 1)))
     a.legend(fontsize=7, ncol=2)
 
-    a = ax[1, 1]
+
+def _angles(a: Any, h: dict[str, np.ndarray], plan: PlotSpec, shown: list[int]) -> None:
+    """(e): each shown link's separation angle at the target."""
     for k in shown:
         ref = plan.links[k].intended_angle_deg
         values = h["link_angle_deg"][:, k]
         if ref is not None:  # around its set-point, so a 0 deg line does not flip to 360
             values = ref + (values - ref + 180.0) % 360.0 - 180.0
-        a.plot(t, values, lw=0.8, label=names[k])
+        a.plot(h["t_s"], values, lw=0.8, label=_link_name(plan.links[k]))
     a.set(title="(e) separation angle at the target", xlabel="t (s)", ylabel="deg")
 
-    a = ax[1, 2]
-    for k, vid in enumerate(ids):
+
+def _formation_control(a: Any, h: dict[str, np.ndarray], plan: PlotSpec, report: dict) -> None:
+    """(f): each vehicle's formation yaw rate u_c, and the largest avoidance one when it flew."""
+    t = h["t_s"]
+    for k, vid in enumerate(plan.ids):
         a.plot(t, h["formation_rps"][:, k], lw=0.6, label=str(vid))
     if plan.avoidance.enabled:
         a.plot(t, np.abs(h["avoidance_rps"]).max(axis=1), "r", lw=0.6, label="max |u_a|")
     a.set(title="(f) formation control u_c" + (" (not in a .tlog)" if report.get("mode") == "replay" else ""),
           xlabel="t (s)", ylabel="rad/s")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=90)
-    plt.close(fig)
-    tmp.replace(path)
