@@ -9,16 +9,19 @@ import json
 import sys
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, TypeVar
+from typing import TYPE_CHECKING, Callable, TypeAlias, TypeVar
 
-from .mission import Mission, MissionError, load_mission
+from .mission import VARIANTS, Mission, MissionError, Variant, load_mission
 
 if TYPE_CHECKING:  # the run's modules load only when a run is asked for
+    from .report import InitialState
     from .runtime.controller import Controller, RunOptions
     from .runtime.sitl import ShimProcess
     from .runtime.view import ViewStyle
 
 T = TypeVar("T")
+Subparsers: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"
+Outage = tuple[int, float, float]   # (vehicle, from, until): seconds of the mission
 
 
 INTERNAL_ERROR = 70  # EX_SOFTWARE: a fault of ours, not of the input
@@ -43,14 +46,14 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 2 if failed else 0   # bad input, as everywhere
 
 
-def _apply_variant(m: Mission, variant: str | None) -> Mission:
+def _apply_variant(m: Mission, variant: Variant | None) -> Mission:
     if variant is None:
         return m
     layers = tuple(replace(l, variant=variant) if l.law == "chain_angle" else l for l in m.layers)
     return replace(m, layers=layers)
 
 
-def _parse_outage(spec: str, ids: tuple[int, ...]) -> tuple[int, float, float]:
+def _parse_outage(spec: str, ids: tuple[int, ...]) -> Outage:
     """``2@150-160``: vehicle 2 silent from 150 s until 160 s of the mission."""
     try:
         sysid, _, span = spec.partition("@")
@@ -66,23 +69,17 @@ def _parse_outage(spec: str, ids: tuple[int, ...]) -> tuple[int, float, float]:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from .report import ReportError, formation_problems, load_initial, write_report
+    from .report import write_report
     from .simulate import simulate
 
     m = _apply_variant(_load(args.mission), args.variant)
     if args.spawn_seed is not None:
         m = m.with_seed(args.spawn_seed)
     seed = args.seed if args.seed is not None else (m.spawn.seed if m.spawn else 0)
-    try:
-        starts = load_initial(args.starts_from, m) if args.starts_from else None
-    except ReportError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    inputs = _simulate_inputs(args, m)
+    if inputs is None:
         return 2
-    try:
-        outages = [_parse_outage(spec, m.vehicle_ids) for spec in args.outage]
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    starts, outages = inputs
     result = simulate(m, seed=seed, progress=not args.quiet, starts_from=starts, outages=outages)
     rep = result.report
     if starts is not None:
@@ -96,7 +93,32 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         plot_run(result.history, result.plan, rep, args.plot)
     if args.json:
         print(json.dumps(rep, indent=2))
-        return 0
+    else:
+        _print_simulation(args, m, rep, seed, starts)
+    return 0
+
+
+def _simulate_inputs(args: argparse.Namespace, m: Mission) -> tuple[InitialState | None, list[Outage]] | None:
+    """The state to start from (--starts-from) and the radio outages (--outage); None after an
+    error line naming the bad one."""
+    from .report import ReportError, load_initial
+    try:
+        starts = load_initial(args.starts_from, m) if args.starts_from else None
+    except ReportError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return None
+    try:
+        outages = [_parse_outage(spec, m.vehicle_ids) for spec in args.outage]
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return None
+    return starts, outages
+
+
+def _print_simulation(args: argparse.Namespace, m: Mission, rep: dict, seed: int,
+                      starts: InitialState | None) -> None:
+    """The summary of a simulation: errors over the final window, each link and layer, the verdict."""
+    from .report import formation_problems
     problems = formation_problems(rep, m)
     worst = max(v["max"] for v in rep["range_error_m"].values())
     settle = rep["settle_time_s"]
@@ -121,7 +143,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     for what, path in (("report", args.report), ("plot", args.plot)):
         if path:
             print(f"  {what}: {path}")
-    return 0
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -389,13 +410,29 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("check", help="validate mission files")
     c.add_argument("missions", nargs="+")
     c.set_defaults(func=cmd_check)
+    _add_simulate(sub)
+    _add_sweep(sub)
+    _add_run(sub)
+    pl = sub.add_parser("plot", help="draw the panels again from a report (and its .history.npz) or a .tlog")
+    pl.add_argument("source", help="R.json written by simulate/run, or a .tlog")
+    pl.add_argument("--mission", help="with a .tlog: the mission that was flown")
+    pl.add_argument("-o", "--output", help="PNG to write (default: beside the source)")
+    pl.set_defaults(func=cmd_plot)
+    t = sub.add_parser("sitl", help="run the SITL shim for a mission's vehicles (see python -m sitl_shim -h)")
+    t.add_argument("mission")
+    t.add_argument("shim_args", nargs=argparse.REMAINDER, help="--speedup K, --base-port P, --key F, ...")
+    t.set_defaults(func=cmd_sitl)
+    return p
+
+
+def _add_simulate(sub: Subparsers) -> None:
     s = sub.add_parser("simulate", help="fly a mission offline")
     s.add_argument("mission")
     s.add_argument("--report", help="write the report JSON here")
     s.add_argument("--plot", help="write the figure panels (PNG) here")
     s.add_argument("--seed", type=int, help="noise seed (default: the spawn seed, else 0)")
     s.add_argument("--spawn-seed", type=int, help="random starts from this seed for every vehicle")
-    s.add_argument("--variant", choices=("paper", "phase"), help="override chain_angle layers' variant")
+    s.add_argument("--variant", choices=VARIANTS, help="override chain_angle layers' variant")
     s.add_argument("--starts-from", metavar="R.json",
                    help="start from the initial state a run's (or simulate's) report recorded")
     s.add_argument("--outage", action="append", default=[], metavar="SYSID@FROM-UNTIL",
@@ -404,16 +441,22 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print the report JSON instead of a summary")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_simulate)
+
+
+def _add_sweep(sub: Subparsers) -> None:
     w = sub.add_parser("sweep", help="success rate of a mission's formation from random starts")
     w.add_argument("mission")
     w.add_argument("--seeds", type=int, default=20)
     w.add_argument("--first", type=int, default=0, help="first seed")
-    w.add_argument("--variant", choices=("paper", "phase"), help="override chain_angle layers' variant")
+    w.add_argument("--variant", choices=VARIANTS, help="override chain_angle layers' variant")
     w.add_argument("--strict", action="store_true", help="exit 1 unless every seed succeeds")
     w.add_argument("--jobs", type=int, default=None, metavar="N",
                    help="processes to fly the seeds in (default: every core); the results do not depend on it")
     w.add_argument("--quiet", action="store_true")
     w.set_defaults(func=cmd_sweep)
+
+
+def _add_run(sub: Subparsers) -> None:
     r = sub.add_parser("run", help="fly a mission over MAVLink (the bundled shim with --sitl, or real vehicles)")
     r.add_argument("mission")
     r.add_argument("--sitl", action="store_true", help="start the SITL shim for the mission and fly it")
@@ -427,6 +470,19 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--impair", metavar="LOSS_PCT,LATENCY_MS",
                    help="with --sitl, not --lockstep: every radio loses LOSS_PCT %% of messages each way and "
                         "delays the rest LATENCY_MS (simulated time)")
+    _add_run_links(r)
+    r.add_argument("--companion", type=int, metavar="ID",
+                   help="companion mode: fly vehicle ID only, its neighbours known from their telemetry")
+    r.add_argument("--report", help="write the report JSON here")
+    r.add_argument("--plot", help="write the figure panels (PNG) here")
+    r.add_argument("--tlog", help="write a MAVLink .tlog of everything sent and received here")
+    r.add_argument("--quiet", action="store_true", help="no live view, no progress lines")
+    r.add_argument("--json-lines", action="store_true", help="the live view as one JSON object a line on stdout")
+    r.set_defaults(func=cmd_run)
+
+
+def _add_run_links(r: argparse.ArgumentParser) -> None:
+    """run's options for real links: where each system is, the key, whom to trust, how long to wait."""
     r.add_argument("--connect", nargs="*", default=[], metavar="SYSID=CONN",
                    help="per-vehicle pymavlink connection strings (udpout:, udpin:, tcp:, serial)")
     r.add_argument("--target", help="connection on which the target's GLOBAL_POSITION_INT arrives")
@@ -438,24 +494,6 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default), or follow its latest address")
     r.add_argument("--preflight-timeout", type=float, default=20.0, metavar="S",
                    help="wall seconds to wait for every vehicle and the target to be heard (default 20)")
-    r.add_argument("--companion", type=int, metavar="ID",
-                   help="companion mode: fly vehicle ID only, its neighbours known from their telemetry")
-    r.add_argument("--report", help="write the report JSON here")
-    r.add_argument("--plot", help="write the figure panels (PNG) here")
-    r.add_argument("--tlog", help="write a MAVLink .tlog of everything sent and received here")
-    r.add_argument("--quiet", action="store_true", help="no live view, no progress lines")
-    r.add_argument("--json-lines", action="store_true", help="the live view as one JSON object a line on stdout")
-    r.set_defaults(func=cmd_run)
-    pl = sub.add_parser("plot", help="draw the panels again from a report (and its .history.npz) or a .tlog")
-    pl.add_argument("source", help="R.json written by simulate/run, or a .tlog")
-    pl.add_argument("--mission", help="with a .tlog: the mission that was flown")
-    pl.add_argument("-o", "--output", help="PNG to write (default: beside the source)")
-    pl.set_defaults(func=cmd_plot)
-    t = sub.add_parser("sitl", help="run the SITL shim for a mission's vehicles (see python -m sitl_shim -h)")
-    t.add_argument("mission")
-    t.add_argument("shim_args", nargs=argparse.REMAINDER, help="--speedup K, --base-port P, --key F, ...")
-    t.set_defaults(func=cmd_sitl)
-    return p
 
 
 def main(argv: list[str] | None = None) -> int:
