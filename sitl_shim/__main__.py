@@ -29,6 +29,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--lockstep", action="store_true",
                    help="simulated time moves only on a controller's STEP requests (prints its port); "
                         "--speedup is then ignored")
+    p.add_argument("--lockstep-clients", type=int, default=1, metavar="N",
+                   help="with --lockstep: N controllers step the world (one companion per vehicle); it moves "
+                        "only as far as all N have asked")
     p.add_argument("--link-loss", action="append", default=[], metavar="SYSID@FROM[-UNTIL]",
                    help="vehicle SYSID's radio goes silent (both ways) from FROM until UNTIL simulated "
                         "seconds since the shim started, or for good; repeatable")
@@ -106,6 +109,8 @@ def main(argv: list[str] | None = None) -> int:
                             boot_ages)
         sysids = {ep.sysid for ep in world.endpoints} | ({world.rover.ep.sysid} if world.rover else set())
         world.link_losses = [parse_link_loss(spec, sysids) for spec in args.link_loss]
+        if args.lockstep_clients < 1 or (args.lockstep_clients > 1 and not args.lockstep):
+            raise ValueError("--lockstep-clients N: N >= 1, and only with --lockstep")
         if args.impair and args.lockstep:
             raise ValueError("--impair needs real time: a lock-step world is frozen between steps, "
                              "so a delayed reply would never come")
@@ -123,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
         # printed first: a launcher reads lines until the target's, the last
         print(f"lockstep: 127.0.0.1:{control.getsockname()[1]}", flush=True)
         print_connections(world)
-        world.run_lockstep(control, args.duration)
+        world.run_lockstep(control, args.duration, args.lockstep_clients)
     else:
         print_connections(world)
         world.run(args.speedup, args.duration)

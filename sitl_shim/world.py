@@ -23,6 +23,7 @@ from .autopilot import BACKGROUND, STATS, TELEMETRY, Plane, as_int, background_m
 from .px4 import Px4Plane
 from .flight import CLIMB_MAX_MPS, Fleet, body_rates
 from .mavlink import datagrams, mav
+from .lockstep import StepBarrier, parse_step
 from .network import Clock, Endpoint, make_selector
 
 MOTION_T_NAME = b"MOTION_T"  # NAMED_VALUE_FLOAT: the target's seconds into its motion (shim only)
@@ -396,13 +397,15 @@ class World:
                     self._receive(key.data)
 
     # ----- lock-step ------------------------------------------------------------
-    def run_lockstep(self, control: "socket.socket", duration_s: float | None = None) -> None:
+    def run_lockstep(self, control: "socket.socket", duration_s: float | None = None, clients: int = 1) -> None:
         """Simulated time moves only when the controller says: ``STEP T`` (ASCII, seconds)
         on ``control`` steps the world to T and answers ``AT T``. Until the first STEP the
         world is frozen at 0 and greets each new peer with its system's heartbeat and
         telemetry, so a controller's preflight runs without time passing. ArduPilot's SITL
         lock-steps with its physics back end the same way; this makes a flight over real
-        UDP deterministic and as fast as the two processes allow."""
+        UDP deterministic and as fast as the two processes allow. With ``clients`` > 1 (a
+        companion per vehicle) it moves only as far as all of them have asked."""
+        self.barrier = StepBarrier(clients)
         stepping = False
         next_greeting = 0.0
         with self._serving() as (stop, sel, all_eps):
@@ -429,24 +432,23 @@ class World:
             self.handle(ep, msgs)
 
     def _step_request(self, control: "socket.socket", all_eps: list[Endpoint]) -> bool:
-        """One ``STEP T``: what the controller sent before it is handled first, then the world
-        steps to T and answers. True if a step request was served."""
+        """``STEP T`` asks: what the controllers sent before them is handled first, then the
+        world steps as far as every client has asked (see StepBarrier) and answers those it
+        reached. True if a step request was served."""
         served = False
         for data, addr in datagrams(control, 16):
-            words = data.split()
-            if len(words) != 2 or words[0] != b"STEP":
-                continue
-            try:
-                until = float(words[1])
-            except ValueError:
-                continue
-            for ep in all_eps:  # the setpoints of the tick that asked for this step
+            until = parse_step(data)
+            if until is not None:
+                self.barrier.ask(addr, until)
+        while (until := self.barrier.step_to(self.t_s)) is not None:
+            for ep in all_eps:  # the setpoints of the ticks that asked for this step
                 self._receive(ep)
             while self.t_s < until - 1e-9:  # land on the time asked: a last, shorter step if need be
                 self.step(min(self.dt_s, until - self.t_s))
                 self.emit()
-            control.sendto(b"AT %.9f" % self.t_s, addr)
-            served = True
+            for addr in self.barrier.answered(self.t_s):
+                control.sendto(b"AT %.9f" % self.t_s, addr)
+                served = True
         return served
 
     def _greet(self, ep: Endpoint) -> None:

@@ -152,23 +152,21 @@ def test_preflight_fails_cleanly_without_a_target(tmp_path):
     assert "engaged" not in p.stderr  # nothing was commanded
 
 
-COMPANION_SPEEDUP = 4
-
-
 def test_companion_mode_one_controller_per_vehicle(tmp_path):
     """Three processes, each flying one vehicle from its neighbours' telemetry, reach the
     same formation as the ground-station mode and as simulate."""
     from mavformation.runtime.sitl import start_shim
-    # real time (three controllers cannot share one lock-step clock) at 4x, not 10x: three
-    # controllers, the shim and a busy machine's two other loads on two cores keep up at 4x
-    shim = start_shim(CYCLIC, "--speedup", str(COMPANION_SPEEDUP))
+    # lock-step shared by the three (the world moves as far as all have asked): the same
+    # flight on a quiet machine or a busy one
+    shim = start_shim(CYCLIC, "--lockstep", "--lockstep-clients", "3")
+    assert shim.lockstep is not None
     connect = [f"{k}={v}" for k, v in shim.vehicles.items()]
+    step = f"{shim.lockstep[0]}:{shim.lockstep[1]}"
     procs = {}
     try:
         for vid in shim.vehicles:
             procs[vid] = subprocess.Popen(
-                [sys.executable, "-m", "mavformation", "run", CYCLIC, "--companion", str(vid),
-                 "--speedup", str(COMPANION_SPEEDUP),
+                [sys.executable, "-m", "mavformation", "run", CYCLIC, "--companion", str(vid), "--lockstep", step,
                  "--connect", *connect, "--target", shim.target[1], "--report", str(tmp_path / f"r{vid}.json")],
                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         outs = {vid: p.communicate(timeout=240) for vid, p in procs.items()}
@@ -178,11 +176,15 @@ def test_companion_mode_one_controller_per_vehicle(tmp_path):
                 p.kill()
         shim.stop()
     sim = sorted(simulate(load_mission(CYCLIC)).report["balanced_layers"][0]["gaps_deg"])
+    seen: list[list[float]] = []
     for vid, p in procs.items():
         assert p.returncode == 0, outs[vid][1]
         rep = json.loads((tmp_path / f"r{vid}.json").read_text())
         assert rep["mode"] == "companion" and rep["controls"] == [vid]
         assert rep["disengage"] == {str(vid): "ok"}
         gaps = sorted(rep["balanced_layers"][0]["gaps_deg"])
+        seen.append(gaps)
         assert all(abs(g - 120) < 5 for g in gaps) and all(abs(a - b) < 3 for a, b in zip(gaps, sim)), gaps
         assert f"engaged: vehicle(s) [{vid}] in GUIDED" in outs[vid][1]
+    # one world stepped by all three: each measured the same ring from the others' telemetry
+    assert all(g == seen[0] for g in seen), seen

@@ -155,3 +155,20 @@ def test_link_loss_refuses_a_bad_span(spec, expected):
     p = subprocess.run([sys.executable, "-m", "sitl_shim", MISSION, "--base-port", "0", "--link-loss", spec],
                        capture_output=True, text=True, timeout=30)
     assert p.returncode == 2 and expected in p.stderr, p.stderr
+
+
+def test_a_lockstep_world_moves_only_as_far_as_every_client_has_asked():
+    """Two controllers step one world: the one ahead waits for the other; an ask already met is answered at once."""
+    from sitl_shim.lockstep import StepBarrier, parse_step
+    b = StepBarrier(2)
+    a, c = ("127.0.0.1", 1), ("127.0.0.1", 2)
+    b.ask(a, 0.10)
+    assert b.step_to(0.0) is None                   # the other has not asked: the world waits
+    b.ask(c, 0.05)
+    assert b.step_to(0.0) == 0.05                    # as far as the slower one
+    assert list(b.answered(0.05)) == [c] and b.step_to(0.05) is None
+    b.ask(c, 0.10)
+    assert b.step_to(0.05) == 0.10 and sorted(b.answered(0.10)) == [a, c]
+    b.ask(a, 0.10)                                   # a repeated ask: the world is there already
+    assert b.step_to(0.10) == 0.10 and list(b.answered(0.10)) == [a]
+    assert parse_step(b"STEP 1.5") == 1.5 and parse_step(b"STEP x") is None and parse_step(b"GO 1") is None
