@@ -18,6 +18,8 @@ from collections import Counter
 import threading
 import time
 from dataclasses import dataclass
+from enum import IntEnum
+from typing import Any, Callable
 
 import numpy as np
 
@@ -26,12 +28,13 @@ from ..geo import LocalFrame
 from ..mav import mav
 from ..mav.autopilots import Flavour
 from ..mav.clock import ControllerClock, LockstepClock
-from ..mav.links import LinkError, PeerPolicy, Router, Signing, open_link
+from ..mav.links import Link, LinkError, MavMessage, PeerPolicy, Router, Signing, open_link
 from ..mav.tlog import TLog
 from ..mav.vehicle import TargetFeed, Vehicle, send_timesync
-from ..mission import Mission
+from ..mission import Mission, Telemetry
 from ..model import advance
-from ..lifecycle import FormationLife
+from ..lifecycle import Engagement, FormationLife
+from ..plan import Plan
 from ..prediction import ARC_HORIZON_S, seen
 from ..report import Recorder, initial_state
 from ..step import Snapshot, YawRates, step
@@ -57,6 +60,13 @@ QUIET_LISTEN_S = 2.5        # vehicle seconds heard before unread streams are st
 NEVER_STOPPED = frozenset({"HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD", "COMMAND_ACK",
                            "PARAM_VALUE", "STATUSTEXT", "MESSAGE_INTERVAL", "AUTOPILOT_VERSION",
                            "TIMESYNC", "HOME_POSITION", "COMMAND_LONG", "COMMAND_INT"})
+
+
+class Seen(IntEnum):
+    """What is known of a vehicle's position this tick; said to the log when it changes."""
+    REPORTED = 0    # a report younger than ARC_HORIZON_S
+    PREDICTED = 1   # older, its neighbours fly on a prediction of it
+    DROPPED = 2     # too old even for that: out of its neighbours' formation terms
 
 
 class PreflightError(RuntimeError):
@@ -113,7 +123,7 @@ class RunOptions:
 
 class Controller:
     def __init__(self, mission: Mission, vehicle_links: dict[int, str], target_link: str,
-                 options: RunOptions | None = None, log=print):
+                 options: RunOptions | None = None, log: Callable[[str], None] = print):
         self.m, self.opt, self.log = mission, options or RunOptions(), log
         self.frame = LocalFrame(mission.home.lat_deg, mission.home.lon_deg, mission.home.alt_m)
         if self.opt.companion is not None and self.opt.companion not in mission.vehicle_ids:
@@ -124,18 +134,8 @@ class Controller:
             LockstepClock(self.opt.lockstep) if self.opt.lockstep else ControllerClock(self.opt.speedup))
         # every system the controller knows, and the one link it is flown on
         self.assign = {**{vid: vehicle_links[vid] for vid in mission.vehicle_ids}, mission.target.sysid: target_link}
-        expected: dict[str, set[int]] = {}
-        for sysid, spec in self.assign.items():
-            expected.setdefault(spec, set()).add(sysid)
         self.signing = Signing(self.opt.key)
-        self.links = {}
-        try:
-            for spec in sorted(expected):
-                self.links[spec] = open_link(spec, self.signing, expected[spec], self.opt.peer_policy)
-        except LinkError:
-            for link in self.links.values():
-                link.close()
-            raise
+        self.links = self._open_links()
         tlog = TLog(self.opt.tlog_path) if self.opt.tlog_path else None
         self.router = Router(self.links, self.assign, self._dispatch, tlog)
         self.vehicles = {vid: Vehicle(vid, self.router) for vid in mission.vehicle_ids}
@@ -161,7 +161,23 @@ class Controller:
         self._heard_again: set[int] = set()
         self._target_stale_warned = False
 
-    def _dispatch(self, msg, wall_s: float) -> None:
+    def _open_links(self) -> dict[str, Link]:
+        """One link per connection string, expecting the systems assigned to it; on a bad one
+        (LinkError) those already open are closed again."""
+        expected: dict[str, set[int]] = {}
+        for sysid, spec in self.assign.items():
+            expected.setdefault(spec, set()).add(sysid)
+        links: dict[str, Link] = {}
+        try:
+            for spec in sorted(expected):
+                links[spec] = open_link(spec, self.signing, expected[spec], self.opt.peer_policy)
+        except LinkError:
+            for link in links.values():
+                link.close()
+            raise
+        return links
+
+    def _dispatch(self, msg: MavMessage, wall_s: float) -> None:
         sysid = msg.get_srcSystem()
         received_s = self.clock.at_wall_s(wall_s)
         if sysid == self.target.sysid:
@@ -470,11 +486,12 @@ class Controller:
             life.without(frozenset(self.lost_at_s), snap.x, snap.y, snap.est)
         if life.try_engage(snap.x, snap.y, snap.est, t_s):
             self.log(f"formation engaged at {t_s:.1f} s")
-        seen_as = np.where(snap.age <= ARC_HORIZON_S, 0, np.where(snap.fresh, 1, 2))  # reported, predicted, dropped
+        seen_as = np.where(snap.age <= ARC_HORIZON_S, Seen.REPORTED,
+                           np.where(snap.fresh, Seen.PREDICTED, Seen.DROPPED))
         for k in np.nonzero(seen_as != f.seen_before)[0]:
             vid = self.m.vehicle_ids[k]
             if vid not in self.lost_at_s:  # lost: out of the plan; _check_links says when it is back
-                self._say_seen(vid, int(seen_as[k]), float(snap.age[k]), t_s)
+                self._say_seen(vid, Seen(int(seen_as[k])), float(snap.age[k]), t_s)
         f.seen_before = seen_as
         return life
 
@@ -624,7 +641,8 @@ class Controller:
                                f"(nothing heard, or no position believed, for {HEARTBEAT_TIMEOUT_S:g} s)")
         return bool(newly)
 
-    def _show(self, t_s, vs, plan, rates, est, bank_deg, age, engagement) -> None:
+    def _show(self, t_s: float, vs: list[Vehicle], plan: Plan, rates: YawRates, est: TargetEstimate,
+              bank_deg: np.ndarray, age: np.ndarray, engagement: Engagement) -> None:
         """One refresh of the live view: what each vehicle is doing and how far off it is."""
         err = {}
         for link in plan.links:
@@ -653,18 +671,18 @@ class Controller:
             state += f", settled since {settle:.1f} s"
         self.view.show(t_s, rows, state)
 
-    def _say_seen(self, vid: int, state: int, age_s: float, t_s: float) -> None:
-        """A vehicle's reports resumed (0), stopped and it is predicted (1), or it dropped out (2)."""
-        if state == 0:
+    def _say_seen(self, vid: int, state: Seen, age_s: float, t_s: float) -> None:
+        """A vehicle's reports resumed, stopped and it is predicted, or it dropped out."""
+        if state == Seen.REPORTED:
             self.log(f"vehicle {vid}: position reported again at {t_s:.1f} s")
-        elif state == 1:
+        elif state == Seen.PREDICTED:
             self.warn(f"vehicle {vid}: no position for {age_s:.1f} s at {t_s:.1f} s: its neighbours fly on "
                       f"a prediction of it (flown on by (5)) for up to {self.m.predict_neighbours_s:g} s")
         else:
             self.warn(f"vehicle {vid}: position {age_s:.1f} s old at {t_s:.1f} s: drops out of its "
                       "neighbours' formation terms")
 
-    def _reports(self, vs: list[Vehicle], now: float):
+    def _reports(self, vs: list[Vehicle], now: float) -> tuple[np.ndarray, ...]:
         """Each vehicle's last report in the local frame, its course, and its age (not moved on)."""
         n = len(vs)
         x, y, psi, age = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
@@ -684,9 +702,9 @@ class Controller:
 
     def run(self) -> dict:
         """The whole mission; vehicles are handed back in the exit mode whatever happens."""
-        old = {}
+        old: dict[signal.Signals, Any] = {}
 
-        def request_stop(*_):
+        def request_stop(*_: object) -> None:
             self.stop_requested.set()
         if threading.current_thread() is threading.main_thread():
             old = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -762,7 +780,7 @@ class Flight:
         self.next_setpoint_t = np.full(n, -np.inf)
         self.next_heading_t = -np.inf
         self.next_timesync_t = t0 + TIMESYNC_PERIOD_S
-        self.seen_before = np.zeros(n, dtype=int)  # reported: only a vehicle stale at the first tick is said
+        self.seen_before = np.full(n, Seen.REPORTED, dtype=int)  # only a vehicle stale at the first tick is said
 
     def setpoint_due(self, k: int, now: float) -> bool:
         """Vehicle k's setpoint is due: on its rate's own grid; a late tick sends at once and restarts it."""
@@ -799,7 +817,7 @@ def _result_name(result: int) -> str:
     return entry.name if entry is not None else str(result)
 
 
-def telemetry_rates(rates) -> dict[int, float]:
+def telemetry_rates(rates: Telemetry) -> dict[int, float]:
     """The messages the controller reads, by MAVLink id, at the rates the mission asks (Hz)."""
     return {mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: rates.position_hz,
             mav.MAVLINK_MSG_ID_ATTITUDE: rates.attitude_hz,
