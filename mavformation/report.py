@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Final, Literal
+from typing import Any, Final, Literal, SupportsFloat
 
 import numpy as np
 
@@ -445,12 +445,12 @@ def _stats(values: np.ndarray) -> dict:
     return {"mean": _round(values.mean()), "min": _round(values.min()), "max": _round(values.max())}
 
 
-def _nan_stat(f, values: np.ndarray):
+def _nan_stat(f: Callable[[np.ndarray], Any], values: np.ndarray) -> float | None:
     finite = values[np.isfinite(values)]
     return _round(f(finite)) if len(finite) else None
 
 
-def _round(value, digits: int = 4):
+def _round(value: SupportsFloat | None, digits: int = 4) -> float | None:
     if value is None:
         return None
     value = float(value)
@@ -549,7 +549,7 @@ def initial_state(ids: Sequence[int], x_m: np.ndarray, y_m: np.ndarray, heading_
     return InitialState(vehicles, float(target_x_m), float(target_y_m), motion_t).to_json()
 
 
-def _finite_or_none(value) -> float | None:
+def _finite_or_none(value: SupportsFloat) -> float | None:
     value = float(value)
     return value if math.isfinite(value) else None
 

@@ -38,11 +38,12 @@ class AttitudeLoops:
     response_tau_s: np.ndarray
 
     @classmethod
-    def zeros(cls, n: int, response_tau_s=0.5) -> "AttitudeLoops":
+    def zeros(cls, n: int, response_tau_s: float | np.ndarray = 0.5) -> "AttitudeLoops":
         return cls(np.zeros(n), np.zeros(n), np.zeros(n), np.broadcast_to(np.asarray(response_tau_s, float), (n,)).copy())
 
 
-def inner_loop(yaw_rate_rps, measured_yaw_rate_rps, loops: AttitudeLoops, dt_s: float):
+def inner_loop(yaw_rate_rps: np.ndarray, measured_yaw_rate_rps: np.ndarray, loops: AttitudeLoops,
+               dt_s: float) -> tuple[np.ndarray, np.ndarray]:
     """The yaw rate to ask for: the wanted one plus the integrated gap between what the
     vehicle should turn at by now and what it does. Updates ``loops``; returns (rate, gap)."""
     lag = 1.0 - np.exp(-dt_s / np.maximum(loops.response_tau_s, 1e-3))
@@ -52,8 +53,9 @@ def inner_loop(yaw_rate_rps, measured_yaw_rate_rps, loops: AttitudeLoops, dt_s: 
     return yaw_rate_rps + loops.yaw_rate_i, gap
 
 
-def heading_setpoints(yaw_rate_rps, measured_yaw_rate_rps, airspeed_mps, course_rad, loops: "AttitudeLoops",
-                      dt_s: float, lead_rad: float = np.pi / 2, turn_efficiency=1.0):
+def heading_setpoints(yaw_rate_rps: np.ndarray, measured_yaw_rate_rps: np.ndarray, airspeed_mps: np.ndarray,
+                      course_rad: np.ndarray, loops: "AttitudeLoops", dt_s: float, lead_rad: float = np.pi / 2,
+                      turn_efficiency: float | np.ndarray = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """The ``heading`` profile (MAV_CMD_GUIDED_CHANGE_HEADING): target and lateral-acceleration limit.
 
     The target heading is ``lead_rad`` ahead in the direction of the turn, so the
@@ -68,9 +70,12 @@ def heading_setpoints(yaw_rate_rps, measured_yaw_rate_rps, airspeed_mps, course_
     return target, accel
 
 
-def attitude_setpoints(yaw_rate_rps, measured_yaw_rate_rps, airspeed_mps, airspeed_target_mps,
-                       alt_m, alt_target_m, roll_limit_rad, pitch_limits_rad, trim_throttle,
-                       loops: AttitudeLoops, dt_s: float, turn_efficiency=1.0):
+def attitude_setpoints(yaw_rate_rps: np.ndarray, measured_yaw_rate_rps: np.ndarray, airspeed_mps: np.ndarray,
+                       airspeed_target_mps: np.ndarray, alt_m: np.ndarray, alt_target_m: np.ndarray,
+                       roll_limit_rad: np.ndarray, pitch_limits_rad: tuple[np.ndarray, np.ndarray],
+                       trim_throttle: np.ndarray, loops: AttitudeLoops, dt_s: float,
+                       turn_efficiency: float | np.ndarray = 1.0
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Bank, pitch, thrust and a saturation flag for every vehicle; updates ``loops``.
 
     Bank phi = atan(V r / (g e)): an airframe that turns at e of the coordinated rate

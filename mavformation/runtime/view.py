@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 import sys
 import time
-from typing import Literal
+from typing import Literal, TextIO
 
 ViewStyle = Literal["table", "json", "quiet"]
 
@@ -12,7 +12,7 @@ ViewStyle = Literal["table", "json", "quiet"]
 class LiveView:
     """``table`` (a block on stderr), ``json`` (one object a line on stdout) or ``quiet``."""
 
-    def __init__(self, style: ViewStyle = "table", period_s: float = 1.0, out=None):
+    def __init__(self, style: ViewStyle = "table", period_s: float = 1.0, out: TextIO | None = None):
         self.style, self.period_s = style, period_s
         self.out = out or (sys.stdout if style == "json" else sys.stderr)
         self._next = 0.0
