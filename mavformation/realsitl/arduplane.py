@@ -30,6 +30,9 @@ os.environ["MAVLINK20"] = "1"  # before pymavlink is imported, or it speaks MAVL
 from pymavlink import mavutil  # type: ignore[import-untyped]  # noqa: E402
 
 from ..mav.autopilots import ARDUPILOT_MODES  # noqa: E402
+# the controller's own ids: 255 is ArduPilot's default MAV_GCS_SYSID (SYSID_MYGCS before 4.7), the GCS it heeds
+from ..mav.links import GCS_COMPID, GCS_SYSID  # noqa: E402
+from ..mav.vehicle import AUTOPILOT_COMPID  # noqa: E402
 
 mavlink = mavutil.mavlink
 
@@ -39,8 +42,6 @@ ALTITUDE_STEP_M = 20.0         # vehicle i loiters i x this above the first: nev
 EARTH_M_PER_DEG = 111_320.0    # metres per degree of latitude (and of longitude at the equator)
 SERIAL0_PORT, SERIAL1_PORT, PORTS_PER_INSTANCE = 5760, 5762, 10
 HOST = "127.0.0.1"
-GCS_SYSID, GCS_COMPID = 255, 190   # ArduPilot's default MAV_GCS_SYSID (SYSID_MYGCS before 4.7): the GCS it heeds
-AUTOPILOT_COMPID = 1
 MODE_LOITER, MODE_TAKEOFF = ARDUPILOT_MODES["LOITER"], ARDUPILOT_MODES["TAKEOFF"]
 ALT_MARGIN_M = 3.0        # TAKEOFF levels off 2 m short of TKOFF_ALT: "climbed" is within this of it
 ARM_RETRY_S = 3.0         # arming is refused until the EKF has GPS (about 24 s after start)

@@ -38,6 +38,9 @@ os.environ["MAVLINK20"] = "1"  # before pymavlink is imported, or it speaks MAVL
 from pymavlink import mavutil  # type: ignore[import-untyped]  # noqa: E402
 
 from ..mav.autopilots import PX4_AUTO_SUB, PX4_MAIN, px4_main_sub  # noqa: E402
+# the controller's own ids: the take-off speaks as the ground station that then flies the vehicle
+from ..mav.links import GCS_COMPID, GCS_SYSID  # noqa: E402
+from ..mav.vehicle import AUTOPILOT_COMPID  # noqa: E402
 
 AIRFRAME_SIH_PLANE = 10041
 API_PORT_BASE = 14540          # instance i's API link sends to 14540 + i ...
@@ -48,8 +51,6 @@ HOME_SPACING_M = 300.0         # homes east of each other: 80 m loiters that nev
 EARTH_RADIUS_M = 6_371_000.0
 THRUST_MAX_N = 6.0             # what airframe 10041 meant with SIH_T_MAX
 
-GCS_SYSID, GCS_COMPID = 255, 190
-AUTOPILOT_COMPID = 1
 PX4_MAIN_AUTO, PX4_SUB_TAKEOFF, PX4_SUB_LOITER = PX4_MAIN["AUTO"], PX4_AUTO_SUB["TAKEOFF"], PX4_AUTO_SUB["LOITER"]
 TAKEOFF_ALT_M = 50.0           # MIS_TAKEOFF_ALT of the first; the plane levels off about 4 m below
 ALTITUDE_STEP_M = 15.0         # each next vehicle this much higher: never two on one level
