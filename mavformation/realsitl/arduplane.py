@@ -43,6 +43,7 @@ EARTH_M_PER_DEG = 111_320.0    # metres per degree of latitude (and of longitude
 SERIAL0_PORT, SERIAL1_PORT, PORTS_PER_INSTANCE = 5760, 5762, 10
 HOST = "127.0.0.1"
 MODE_LOITER, MODE_TAKEOFF = ARDUPILOT_MODES["LOITER"], ARDUPILOT_MODES["TAKEOFF"]
+ARM = 1                   # MAV_CMD_COMPONENT_ARM_DISARM param1: 1 arms, 0 disarms
 ALT_MARGIN_M = 3.0        # TAKEOFF levels off 2 m short of TKOFF_ALT: "climbed" is within this of it
 ARM_RETRY_S = 3.0         # arming is refused until the EKF has GPS (about 24 s after start)
 COMMAND_RETRY_S = 2.0     # a mode or parameter not confirmed by then is sent again
@@ -292,7 +293,7 @@ class TakeoffLink:
             if self.expired():
                 raise self.fail("arming not accepted")
             if time.monotonic() - sent_s > ARM_RETRY_S:
-                self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+                self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, ARM)
                 sent_s = time.monotonic()
             msg = self.poll()
             if (msg is not None and msg.get_type() == "COMMAND_ACK"

@@ -52,6 +52,7 @@ EARTH_RADIUS_M = 6_371_000.0
 THRUST_MAX_N = 6.0             # what airframe 10041 meant with SIH_T_MAX
 
 PX4_MAIN_AUTO, PX4_SUB_TAKEOFF, PX4_SUB_LOITER = PX4_MAIN["AUTO"], PX4_AUTO_SUB["TAKEOFF"], PX4_AUTO_SUB["LOITER"]
+ARM = 1                        # MAV_CMD_COMPONENT_ARM_DISARM param1: 1 arms, 0 disarms
 TAKEOFF_ALT_M = 50.0           # MIS_TAKEOFF_ALT of the first; the plane levels off about 4 m below
 ALTITUDE_STEP_M = 15.0         # each next vehicle this much higher: never two on one level
 AT_ALTITUDE_FRACTION = 0.8     # of MIS_TAKEOFF_ALT: "at altitude" once loitering
@@ -287,7 +288,7 @@ def command_takeoff(link: _Link, altitude_m: float) -> None:
     link.set_param("MIS_TAKEOFF_ALT", altitude_m)
     link.command(mavutil.mavlink.MAV_CMD_DO_SET_MODE, mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                  PX4_MAIN_AUTO, PX4_SUB_TAKEOFF, what="AUTO.TAKEOFF")
-    link.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, what="arming")
+    link.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, ARM, what="arming")
 
 
 def takeoff_and_loiter(conn_str: str, sysid: int, timeout_s: float = 300, altitude_m: float = TAKEOFF_ALT_M) -> None:
