@@ -44,15 +44,32 @@ def shapes(report):
     return {layer: [v[2:] for v in sorted(links)] for layer, links in out.items()}
 
 
-@pytest.mark.parametrize("name", ["fig6-uniform-angle-two-orbits", "fig7-uniform-distance-two-orbits",
-                                  "fig8a-balanced-line", "fig9-avoidance-on"])
-def test_run_sitl_agrees_with_simulate(tmp_path, name):
-    report = tmp_path / "r.json"
+def fly_lockstep(name: str, report) -> dict:
+    """``run --sitl --lockstep`` of a paper mission; its report."""
     p = subprocess.run([sys.executable, "-m", "mavformation", "run", str(MISSIONS / "paper" / f"{name}.yaml"),
                         "--sitl", "--lockstep", "--report", str(report), "--quiet"],
                        capture_output=True, text=True, timeout=300)
-    assert report.exists(), p.stderr
-    run = json.loads(report.read_text())
+    assert p.returncode == 0 and report.exists(), p.stderr
+    return json.loads(report.read_text())
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory):
+    """Each mission's first lock-step flight, flown once for the module: the determinism test
+    compares its second flight with the one the agreement test judged."""
+    reports: dict[str, dict] = {}
+
+    def get(name: str) -> dict:
+        if name not in reports:
+            reports[name] = fly_lockstep(name, tmp_path_factory.mktemp("flown") / f"{name}.json")
+        return reports[name]
+    return get
+
+
+@pytest.mark.parametrize("name", ["fig6-uniform-angle-two-orbits", "fig7-uniform-distance-two-orbits",
+                                  "fig8a-balanced-line", "fig9-avoidance-on"])
+def test_run_sitl_agrees_with_simulate(flown, name):
+    run = flown(name)
     sim = simulate(paper(name), seed=0).report
     for vid, err in run["range_error_m"].items():
         assert abs(err["max"] - sim["range_error_m"][vid]["max"]) <= BAR["range_m"], (vid, err, sim["range_error_m"][vid])
@@ -70,17 +87,10 @@ def test_run_sitl_agrees_with_simulate(tmp_path, name):
     assert run["disengage"] == {str(v): "ok" for v in paper(name).vehicle_ids}
 
 
-def test_lockstep_runs_are_the_same_run_after_run(tmp_path):
+def test_lockstep_runs_are_the_same_run_after_run(flown, tmp_path):
     """Two lock-step flights of one mission: every figure they report is the same."""
     name = "fig6-uniform-angle-two-orbits"
-    reports = []
-    for k in range(2):
-        path = tmp_path / f"r{k}.json"
-        p = subprocess.run([sys.executable, "-m", "mavformation", "run", str(MISSIONS / "paper" / f"{name}.yaml"),
-                            "--sitl", "--lockstep", "--report", str(path), "--quiet"],
-                           capture_output=True, text=True, timeout=300)
-        assert p.returncode == 0, p.stderr
-        reports.append(json.loads(path.read_text()))
+    reports = [flown(name), fly_lockstep(name, tmp_path / "again.json")]
     # set by the wall clock: how long ticks took, GCS heartbeats (bytes on the links), and how
     # often the frozen shim greeted the controller during preflight (its repeats are refused)
     # the I/O thread sends the 1 Hz heartbeat when it wakes: link_bytes_per_s moves by a beat or so
