@@ -7,6 +7,9 @@ leaves a 0.6 m range error on the paper's 15 m orbits that is the integrator's.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+from .laws.geometry import Values
 
 G_MPS2 = 9.80665
 # Past this load factor (78 deg of bank) a turn's drag stops growing as 1/cos(phi) in the
@@ -14,22 +17,25 @@ G_MPS2 = 9.80665
 MAX_LOAD_FACTOR = 5.0
 
 
-def max_yaw_rate_rps(airspeed_mps, roll_limit_rad) -> np.ndarray:
+def max_yaw_rate_rps(airspeed_mps: ArrayLike, roll_limit_rad: ArrayLike) -> np.ndarray:
     """Yaw rate of a coordinated turn at the roll limit: g tan(phi_max) / V."""
-    return G_MPS2 * np.tan(roll_limit_rad) / np.asarray(airspeed_mps)
+    rate: np.ndarray = G_MPS2 * np.tan(roll_limit_rad) / np.asarray(airspeed_mps)
+    return rate
 
 
-def bank_for_yaw_rate_rad(airspeed_mps, yaw_rate_rps) -> np.ndarray:
+def bank_for_yaw_rate_rad(airspeed_mps: ArrayLike, yaw_rate_rps: Values) -> np.ndarray:
     """Coordinated-turn bank: phi = atan(V r / g)."""
-    return np.arctan(np.asarray(airspeed_mps) * yaw_rate_rps / G_MPS2)
+    bank: np.ndarray = np.arctan(np.asarray(airspeed_mps) * yaw_rate_rps / G_MPS2)
+    return bank
 
 
-def yaw_rate_for_bank_rps(airspeed_mps, bank_rad) -> np.ndarray:
+def yaw_rate_for_bank_rps(airspeed_mps: ArrayLike, bank_rad: ArrayLike) -> np.ndarray:
     """Coordinated-turn yaw rate: r = g tan(phi) / V."""
-    return G_MPS2 * np.tan(bank_rad) / np.asarray(airspeed_mps)
+    rate: np.ndarray = G_MPS2 * np.tan(bank_rad) / np.asarray(airspeed_mps)
+    return rate
 
 
-def _sinc(h):
+def _sinc(h: ArrayLike) -> np.ndarray:
     """sin(h) / h, 1 at h = 0 (np.sinc is normalised and slower)."""
     h = np.asarray(h, dtype=float)
     small = np.abs(h) < 1e-4
@@ -37,8 +43,9 @@ def _sinc(h):
     return np.where(small, 1.0 - h * h / 6.0, np.sin(safe) / safe)
 
 
-def advance(x_m, y_m, heading_rad, airspeed_mps, yaw_rate_rps, dt_s,
-            wind_east_mps: float = 0.0, wind_north_mps: float = 0.0):
+def advance(x_m: Values, y_m: Values, heading_rad: Values, airspeed_mps: Values, yaw_rate_rps: ArrayLike,
+            dt_s: Values, wind_east_mps: float = 0.0, wind_north_mps: float = 0.0
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Move every vehicle along its arc for ``dt_s`` at constant yaw rate.
 
     x' = V sin(psi) + w_e, y' = V cos(psi) + w_n, psi' = r. Exact for constant r:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 
-def avoidance_yaw_rate_rps(seeker_idx, beta_rad, distance_m, d_min_m: float,
+def avoidance_yaw_rate_rps(seeker_idx: np.ndarray, beta_rad: np.ndarray, distance_m: np.ndarray, d_min_m: float,
                            gain: float, max_rps: float, n_agents: int) -> np.ndarray:
     """Eq. (18): u_a = +K_r sum (d_min / d_ij) sin(beta_ij), saturated to |u_a| <= max.
 
@@ -17,7 +17,7 @@ def avoidance_yaw_rate_rps(seeker_idx, beta_rad, distance_m, d_min_m: float,
     return _saturated_sum(seeker_idx, terms, max_rps, n_agents)
 
 
-def orbit_avoidance_yaw_rate_rps(seeker_idx, beta_rad, distance_m, d_min_m: float,
+def orbit_avoidance_yaw_rate_rps(seeker_idx: np.ndarray, beta_rad: np.ndarray, distance_m: np.ndarray, d_min_m: float,
                                  gain: float, max_rps: float, n_agents: int) -> np.ndarray:
     """Not in the paper: eq. (18) plus an along-track part, -K_r (d_min/d) cos(beta).
 
@@ -32,7 +32,8 @@ def orbit_avoidance_yaw_rate_rps(seeker_idx, beta_rad, distance_m, d_min_m: floa
     return _saturated_sum(seeker_idx, terms, max_rps, n_agents)
 
 
-def _saturated_sum(seeker_idx, terms, max_rps: float, n_agents: int) -> np.ndarray:
+def _saturated_sum(seeker_idx: np.ndarray, terms: np.ndarray, max_rps: float, n_agents: int) -> np.ndarray:
     """Sum each agent's pair terms, then saturate: |u_a| <= max_rps."""
     total = np.bincount(seeker_idx, weights=terms, minlength=n_agents)
-    return np.clip(total, -max_rps, max_rps)
+    saturated: np.ndarray = np.clip(total, -max_rps, max_rps)
+    return saturated

@@ -9,25 +9,29 @@ ahead. The bearings passed in are to the actual agent or to its virtual agent
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from .geometry import wrap_pi
+from .geometry import Values, wrap_pi
 
 
-def cosine_coupling_rps(beta_rad, cos_beta0, kappa) -> np.ndarray:
+def cosine_coupling_rps(beta_rad: ArrayLike, cos_beta0: Values, kappa: ArrayLike) -> np.ndarray:
     """Eqs. (7), (13)-(15), (17): per-link term -kappa (cos beta - cos beta0).
 
     (13) and (14) are the case cos beta0 = 0, (15) is cos beta0 = cos(pi/n).
     """
-    return -np.asarray(kappa) * (np.cos(beta_rad) - cos_beta0)
+    terms: np.ndarray = -np.asarray(kappa) * (np.cos(beta_rad) - cos_beta0)
+    return terms
 
 
-def distance_coupling_rps(beta_rad, distance_m, separation_m, kv, cv) -> np.ndarray:
+def distance_coupling_rps(beta_rad: ArrayLike, distance_m: Values, separation_m: Values, kv: ArrayLike,
+                          cv: ArrayLike) -> np.ndarray:
     """Eqs. (6), (16): -kv beta ln(((cv - 1) d + d_s) / (cv d_s))."""
     ratio = ((np.asarray(cv) - 1.0) * distance_m + separation_m) / (np.asarray(cv) * separation_m)
-    return -np.asarray(kv) * np.asarray(beta_rad) * np.log(ratio)
+    terms: np.ndarray = -np.asarray(kv) * np.asarray(beta_rad) * np.log(ratio)
+    return terms
 
 
-def phase_coupling_rps(separation_rad, setpoint_rad, kappa) -> np.ndarray:
+def phase_coupling_rps(separation_rad: ArrayLike, setpoint_rad: Values, kappa: ArrayLike) -> np.ndarray:
     """Not in the paper: kappa sin(wrap(phi - phi_s)) on the angle at the target.
 
     The side-aware alternative to (7) for set-points where cos beta cannot tell
@@ -35,7 +39,8 @@ def phase_coupling_rps(separation_rad, setpoint_rad, kappa) -> np.ndarray:
     Too large a gap (the agent behind) gives a positive, inward turn that speeds
     the agent up on its orbit, as (7) does near its own equilibrium.
     """
-    return np.asarray(kappa) * np.sin(wrap_pi(np.asarray(separation_rad) - setpoint_rad))
+    terms: np.ndarray = np.asarray(kappa) * np.sin(wrap_pi(np.asarray(separation_rad) - setpoint_rad))
+    return terms
 
 
 def cyclic_cos_beta0(n_members: int) -> float:
@@ -43,14 +48,16 @@ def cyclic_cos_beta0(n_members: int) -> float:
     return float(np.cos(np.pi / n_members))
 
 
-def beta0_from_distance_rad(separation_m, orbit_m) -> np.ndarray:
+def beta0_from_distance_rad(separation_m: ArrayLike, orbit_m: ArrayLike) -> np.ndarray:
     """Eq. (8): beta0 = pi/2 - acos(d_s / (2 rho_d))."""
-    return np.pi / 2 - np.arccos(np.asarray(separation_m) / (2.0 * np.asarray(orbit_m)))
+    beta0: np.ndarray = np.pi / 2 - np.arccos(np.asarray(separation_m) / (2.0 * np.asarray(orbit_m)))
+    return beta0
 
 
-def separation_angle_from_distance_rad(separation_m, orbit_m) -> np.ndarray:
+def separation_angle_from_distance_rad(separation_m: ArrayLike, orbit_m: ArrayLike) -> np.ndarray:
     """Eq. (9), first branch: phi_s = 2 asin(d_s / (2 rho_d))."""
-    return 2.0 * np.arcsin(np.asarray(separation_m) / (2.0 * np.asarray(orbit_m)))
+    phi: np.ndarray = 2.0 * np.arcsin(np.asarray(separation_m) / (2.0 * np.asarray(orbit_m)))
+    return phi
 
 
 def sum_per_agent(seeker_idx: np.ndarray, link_terms: np.ndarray, n_agents: int) -> np.ndarray:
@@ -58,8 +65,9 @@ def sum_per_agent(seeker_idx: np.ndarray, link_terms: np.ndarray, n_agents: int)
     return np.bincount(seeker_idx, weights=link_terms, minlength=n_agents)
 
 
-def all_to_all_rps(x_m, y_m, heading_rad, orbit_m, target_x_m: float, target_y_m: float,
-                   kappa: float, virtual: bool, weight=None, chunk: int = 512) -> np.ndarray:
+def all_to_all_rps(x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, orbit_m: np.ndarray,
+                   target_x_m: float, target_y_m: float, kappa: float, virtual: bool,
+                   weight: np.ndarray | None = None, chunk: int = 512) -> np.ndarray:
     """Eq. (13): -kappa sum_{j != i} cos(beta~_ij) for every member, summed densely.
 
     cos(beta_ij) = cos(gamma_ij) cos(theta_i) + sin(gamma_ij) sin(theta_i), with

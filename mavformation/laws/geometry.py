@@ -2,23 +2,32 @@
 from __future__ import annotations
 
 import math
+from typing import Union, overload
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 TWO_PI = 2.0 * np.pi
+# per-agent values, or one value for every agent (numpy broadcasts either)
+Values = Union[np.ndarray, float]
 
 
-def wrap_pi(angle_rad: np.ndarray | float) -> np.ndarray:
+@overload
+def wrap_pi(angle_rad: float) -> float: ...
+@overload
+def wrap_pi(angle_rad: np.ndarray) -> np.ndarray: ...
+def wrap_pi(angle_rad: Values) -> Values:
     """Wrap angles to [-pi, pi)."""
     return (angle_rad + np.pi) % TWO_PI - np.pi
 
 
-def compass_bearing_rad(from_x_m, from_y_m, to_x_m, to_y_m) -> np.ndarray:
+def compass_bearing_rad(from_x_m: Values, from_y_m: Values, to_x_m: ArrayLike, to_y_m: ArrayLike) -> np.ndarray:
     """Compass bearing (clockwise from north) of ``to`` seen from ``from``."""
-    return np.arctan2(np.asarray(to_x_m) - from_x_m, np.asarray(to_y_m) - from_y_m)
+    bearing: np.ndarray = np.arctan2(np.asarray(to_x_m) - from_x_m, np.asarray(to_y_m) - from_y_m)
+    return bearing
 
 
-def eta_rad(heading_rad, bearing_from_target_rad) -> np.ndarray:
+def eta_rad(heading_rad: ArrayLike, bearing_from_target_rad: Values) -> np.ndarray:
     """Eq. (1): angle between the velocity and the normal to the line of sight.
 
     With the compass bearing alpha from the target to the UAV,
@@ -32,14 +41,16 @@ def target_speed_heading(vx_mps: float, vy_mps: float) -> tuple[float, float]:
     return math.hypot(vx_mps, vy_mps), math.atan2(vx_mps, vy_mps)
 
 
-def virtual_agent_xy(x_j_m, y_j_m, target_x_m, target_y_m, orbit_i_m, orbit_j_m):
+def virtual_agent_xy(x_j_m: ArrayLike, y_j_m: ArrayLike, target_x_m: float, target_y_m: float,
+                     orbit_i_m: ArrayLike, orbit_j_m: Values) -> tuple[np.ndarray, np.ndarray]:
     """Eq. (11): agent j projected through the target onto agent i's orbit."""
     scale = np.asarray(orbit_i_m) / orbit_j_m
     return (target_x_m + scale * (np.asarray(x_j_m) - target_x_m),
             target_y_m + scale * (np.asarray(y_j_m) - target_y_m))
 
 
-def relative_bearing_rad(x_i_m, y_i_m, heading_i_rad, x_j_m, y_j_m) -> np.ndarray:
+def relative_bearing_rad(x_i_m: Values, y_i_m: Values, heading_i_rad: ArrayLike,
+                         x_j_m: ArrayLike, y_j_m: ArrayLike) -> np.ndarray:
     """Eq. (12): bearing of j from i, counter-clockwise from i's velocity.
 
     theta_i = pi/2 - psi_i is the math angle of the velocity; result in [-pi, pi).
@@ -48,9 +59,10 @@ def relative_bearing_rad(x_i_m, y_i_m, heading_i_rad, x_j_m, y_j_m) -> np.ndarra
     return wrap_pi(line_of_sight - (np.pi / 2 - np.asarray(heading_i_rad)))
 
 
-def separation_angle_rad(bearing_from_rad, bearing_to_rad) -> np.ndarray:
+def separation_angle_rad(bearing_from_rad: Values, bearing_to_rad: np.ndarray) -> np.ndarray:
     """Angle at the target from one agent to another in the direction of travel.
 
     Agents orbit clockwise, so the angle is the compass-bearing increase, in [0, 2 pi).
     """
-    return (bearing_to_rad - bearing_from_rad) % TWO_PI
+    angle: np.ndarray = (bearing_to_rad - bearing_from_rad) % TWO_PI
+    return angle

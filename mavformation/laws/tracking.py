@@ -2,11 +2,13 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from .geometry import wrap_pi
+from .geometry import Values, wrap_pi
 
 
-def zeta(airspeed_mps, target_speed_mps, target_heading_rad, heading_rad):
+def zeta(airspeed_mps: Values, target_speed_mps: float, target_heading_rad: float,
+         heading_rad: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Eq. (2): zeta1, zeta2 such that range rate = zeta1 sin(eta + zeta2).
 
     zeta2 uses plain atan (not atan2), as printed. Needs V > Vt (the paper's
@@ -18,8 +20,9 @@ def zeta(airspeed_mps, target_speed_mps, target_heading_rad, heading_rad):
     return np.sign(rho_s) * np.hypot(rho_s, rho_c), np.arctan(rho_c / rho_s)
 
 
-def tracking_yaw_rate_rps(range_m, eta, heading_rad, airspeed_mps, orbit_m,
-                          target_speed_mps, target_heading_rad,
+def tracking_yaw_rate_rps(range_m: np.ndarray, eta: np.ndarray, heading_rad: np.ndarray,
+                          airspeed_mps: Values, orbit_m: Values,
+                          target_speed_mps: float, target_heading_rad: float,
                           k1: float, k2: float) -> np.ndarray:
     """Eq. (5): yaw rate that drives the 2D range to ``orbit_m`` (rho_d).
 
@@ -32,4 +35,5 @@ def tracking_yaw_rate_rps(range_m, eta, heading_rad, airspeed_mps, orbit_m,
     eta_d = np.arcsin(arg) - zeta2
     rel = (target_heading_rad - heading_rad) + eta
     feedforward = (airspeed_mps * np.cos(eta) - target_speed_mps * np.cos(rel)) / range_m
-    return feedforward - k2 * wrap_pi(eta - eta_d)
+    rate: np.ndarray = feedforward - k2 * wrap_pi(eta - eta_d)
+    return rate
