@@ -18,7 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from enum import Enum
 from functools import lru_cache
-from typing import Literal
+from typing import Callable, Literal
 
 import numpy as np
 
@@ -101,7 +101,7 @@ class Plan:
     link_sought: np.ndarray
     balanced: tuple[BalancedCheck, ...]
     avoidance: Avoidance
-    layer_orders: dict
+    layer_orders: dict[str, tuple[int, ...]]
     active: np.ndarray  # per agent: flying in this plan (False: lost, left out of every link and check)
 
     @property
@@ -199,83 +199,148 @@ def make_plan(mission: Mission, x_m: np.ndarray, y_m: np.ndarray,
     bearings = compass_bearing_rad(target_x_m, target_y_m, x_m, y_m)
     bearing_by_id = {vid: float(bearings[index[vid]]) for vid in ids}
 
-    rows: dict[FamilyKind, list[tuple]] = {FamilyKind.COSINE: [], FamilyKind.DISTANCE: [], FamilyKind.PHASE: []}
-    links: list[Link] = []
-    balanced: list[BalancedCheck] = []
-    groups: list[AllToAllGroup] = []
-    orders: dict[str, tuple[int, ...]] = {}
+    c = _Compiler(index, orbit)
     for li, layer in enumerate(layers):
         head_is_leader = any(layer.members[0] in other.members
                              for other in layers[:li] + layers[li + 1:])
         members = resolve_order(layer, bearing_by_id, head_is_leader)
-        orders[layer.name] = members
-        n = len(members)
+        c.orders[layer.name] = members
         if layer.law in BALANCED_LAWS:
-            balanced.append(BalancedCheck(layer.name, np.array([index[m] for m in members])))
-        pairs: list[tuple[int, int, float | None]] = []  # (seeker, sought, cos_beta0)
-        if layer.law == "all_to_all":
-            idx = np.array([index[m] for m in members])
-            groups.append(AllToAllGroup(idx, layer.kappa,
-                                        bool(layer.virtual_agents and np.ptp(orbit[idx]) > 0)))
-            if n <= REPORTED_ALL_TO_ALL_MAX:  # pairs for the report only
-                for a in members:
-                    for b in members:
-                        if a != b:
-                            links.append(Link(layer.name, layer.law, a, b, "none", None, None))
-            continue
-        elif layer.law == "ring":
-            for k, m in enumerate(members):
-                pairs += [(m, members[k - 1], 0.0), (m, members[(k + 1) % n], 0.0)]
-        elif layer.law == "cyclic":
-            pairs = [(m, members[k - 1], cyclic_cos_beta0(n)) for k, m in enumerate(members)]
-        else:
-            pairs = [(members[k], members[k - 1], None) for k in range(1, n)]
-        for seeker, sought, cos_beta0 in pairs:
-            ri, rj = orbit[index[seeker]], orbit[index[sought]]
-            virtual = bool(layer.virtual_agents and ri != rj)
-            r_seen = ri if virtual else rj  # the orbit of what the seeker steers on
-            gain = layer.kappa
-            check: LinkCheck = "angle"
-            angle, dist = None, None
-            if layer.law in ("ring", "cyclic"):
-                ahead = members.index(sought) == (members.index(seeker) - 1) % n
-                angle = TWO_PI / n if ahead else TWO_PI - TWO_PI / n
-            elif layer.law == "chain_distance":
-                kind, setpoint, gain, check = FamilyKind.DISTANCE, layer.separation_m, layer.kv, "distance"
-                dist = layer.separation_m
-                cos_a = (ri**2 + rj**2 - dist**2) / (2 * ri * rj)
-                angle = float(np.arccos(np.clip(cos_a, -1, 1)))
-            else:
-                if layer.separation_deg is not None:
-                    beta0 = np.radians(layer.separation_deg) / 2  # (17): beta0 = phi_s / 2
-                elif layer.separation_m is not None:
-                    beta0 = float(beta0_from_distance_rad(layer.separation_m, ri))  # (8)
-                else:
-                    beta0 = np.radians(layer.beta0_deg)
-                angle = intended_angle_for_beta0(beta0, ri, r_seen)
-                cos_beta0 = float(np.cos(beta0))
-            if angle is not None and dist is None:
-                dist = _chord_m(angle, ri, rj)
-            if layer.law != "chain_distance":
-                if layer.variant == "phase":
-                    kind, setpoint = FamilyKind.PHASE, angle
-                else:
-                    kind, setpoint = FamilyKind.COSINE, cos_beta0
-            rows[kind].append((index[seeker], index[sought], virtual, gain, setpoint, layer.cv))
-            links.append(Link(layer.name, layer.law, seeker, sought, check,
-                              None if angle is None else float(np.degrees(angle)), dist))
-    families = []
-    for kind, r in rows.items():
-        if r:
-            cols = list(zip(*r))
-            seeker, sought = np.array(cols[0], dtype=np.intp), np.array(cols[1], dtype=np.intp)
-            virtual = np.array(cols[2], dtype=bool)
-            scale = np.where(virtual, orbit[seeker] / orbit[sought], 1.0) if virtual.any() else None
-            families.append(LinkFamily(kind, seeker, sought, virtual, np.array(cols[3], float),
-                                       np.array(cols[4], float), np.array(cols[5], float), scale))
+            c.balanced.append(BalancedCheck(layer.name, np.array([index[m] for m in members])))
+        _LAYER_COMPILERS[layer.law](c, layer, members)
+    links = tuple(c.links)
     return Plan(ids, orbit, airspeed, turn_eff * max_yaw_rate_rps(airspeed, roll),
-                mission.gains.k1, mission.gains.k2, tuple(families), tuple(groups), tuple(links),
+                mission.gains.k1, mission.gains.k2, c.families(), tuple(c.groups), links,
                 np.array([index[l.seeker_id] for l in links], dtype=np.intp),
                 np.array([index[l.sought_id] for l in links], dtype=np.intp),
-                tuple(balanced), mission.avoidance, orders,
+                tuple(c.balanced), mission.avoidance, c.orders,
                 np.array([vid not in without for vid in ids], dtype=bool))
+
+
+# one link's row of its family: seeker, sought (indices), virtual, gain, set-point, cv
+_Row = tuple[int, int, bool, float, float, float]
+
+
+class _Compiler:
+    """What :func:`make_plan` gathers layer by layer: link rows by family, report links, checks."""
+
+    def __init__(self, index: dict[int, int], orbit: np.ndarray):
+        self.index, self.orbit = index, orbit
+        # one list per family, in the Enum's order: the order step() sums them in
+        self.rows: dict[FamilyKind, list[_Row]] = {kind: [] for kind in FamilyKind}
+        self.links: list[Link] = []
+        self.balanced: list[BalancedCheck] = []
+        self.groups: list[AllToAllGroup] = []
+        self.orders: dict[str, tuple[int, ...]] = {}
+
+    def orbits(self, seeker: int, sought: int) -> tuple[float, float]:
+        return self.orbit[self.index[seeker]], self.orbit[self.index[sought]]
+
+    def virtual(self, layer: Layer, seeker: int, sought: int) -> bool:
+        """Eq. (11): the seeker steers on the sought agent projected onto its own orbit."""
+        ri, rj = self.orbits(seeker, sought)
+        return bool(layer.virtual_agents and ri != rj)
+
+    def add(self, layer: Layer, seeker: int, sought: int, kind: FamilyKind, gain: float, setpoint: float,
+            check: LinkCheck, angle_rad: float, distance_m: float) -> None:
+        """One link: its row for the control step and its entry for the report."""
+        self.rows[kind].append((self.index[seeker], self.index[sought], self.virtual(layer, seeker, sought),
+                                gain, setpoint, layer.cv))
+        self.links.append(Link(layer.name, layer.law, seeker, sought, check,
+                               float(np.degrees(angle_rad)), distance_m))
+
+    def add_angle_link(self, layer: Layer, seeker: int, sought: int, cos_beta0: float, angle_rad: float) -> None:
+        """A link held at a separation angle: by (7) on cos(beta0), or by its phase variant."""
+        ri, rj = self.orbits(seeker, sought)
+        if layer.variant == "phase":
+            kind, setpoint = FamilyKind.PHASE, angle_rad
+        else:
+            kind, setpoint = FamilyKind.COSINE, cos_beta0
+        self.add(layer, seeker, sought, kind, layer.kappa, setpoint, "angle", angle_rad, _chord_m(angle_rad, ri, rj))
+
+    def families(self) -> tuple[LinkFamily, ...]:
+        return tuple(_family(kind, rows, self.orbit) for kind, rows in self.rows.items() if rows)
+
+
+def _family(kind: FamilyKind, rows: list[_Row], orbit: np.ndarray) -> LinkFamily:
+    """One family's rows as the index and parameter arrays step() evaluates at once."""
+    seeker = np.array([r[0] for r in rows], dtype=np.intp)
+    sought = np.array([r[1] for r in rows], dtype=np.intp)
+    virtual = np.array([r[2] for r in rows], dtype=bool)
+    scale = np.where(virtual, orbit[seeker] / orbit[sought], 1.0) if virtual.any() else None
+    return LinkFamily(kind, seeker, sought, virtual, np.array([r[3] for r in rows], float),
+                      np.array([r[4] for r in rows], float), np.array([r[5] for r in rows], float), scale)
+
+
+def _all_to_all_layer(c: _Compiler, layer: Layer, members: tuple[int, ...]) -> None:
+    """(13): one dense group; its pairs listed for the report only, and only for small layers."""
+    idx = np.array([c.index[m] for m in members])
+    c.groups.append(AllToAllGroup(idx, layer.kappa, bool(layer.virtual_agents and np.ptp(c.orbit[idx]) > 0)))
+    if len(members) <= REPORTED_ALL_TO_ALL_MAX:
+        c.links.extend(Link(layer.name, layer.law, a, b, "none", None, None)
+                       for a in members for b in members if a != b)
+
+
+def _ring_layer(c: _Compiler, layer: Layer, members: tuple[int, ...]) -> None:
+    """(14): each member seeks both ring neighbours, cos(beta0) = 0."""
+    n = len(members)
+    for k, m in enumerate(members):
+        _balanced_link(c, layer, members, m, members[k - 1], 0.0)
+        _balanced_link(c, layer, members, m, members[(k + 1) % n], 0.0)
+
+
+def _cyclic_layer(c: _Compiler, layer: Layer, members: tuple[int, ...]) -> None:
+    """(15): each member seeks the one ahead, the first closing the loop on the last."""
+    for k, m in enumerate(members):
+        _balanced_link(c, layer, members, m, members[k - 1], cyclic_cos_beta0(len(members)))
+
+
+def _balanced_link(c: _Compiler, layer: Layer, members: tuple[int, ...], seeker: int, sought: int,
+                   cos_beta0: float) -> None:
+    """A balanced layer's link: intended 360/n to the member ahead, 360 - 360/n to the one behind."""
+    n = len(members)
+    ahead = members.index(sought) == (members.index(seeker) - 1) % n
+    c.add_angle_link(layer, seeker, sought, cos_beta0, TWO_PI / n if ahead else TWO_PI - TWO_PI / n)
+
+
+def _chain_angle_layer(c: _Compiler, layer: Layer, members: tuple[int, ...]) -> None:
+    """(7)/(17): each member behind the head holds beta0 on the one ahead of it."""
+    for k in range(1, len(members)):
+        seeker, sought = members[k], members[k - 1]
+        ri, rj = c.orbits(seeker, sought)
+        r_seen = ri if c.virtual(layer, seeker, sought) else rj  # the orbit of what the seeker steers on
+        beta0 = _chain_beta0_rad(layer, ri)
+        c.add_angle_link(layer, seeker, sought, float(np.cos(beta0)), intended_angle_for_beta0(beta0, ri, r_seen))
+
+
+def _chain_beta0_rad(layer: Layer, seeker_orbit_m: float) -> float:
+    """A chain_angle layer's beta0 from whichever set-point it gives."""
+    if layer.separation_deg is not None:
+        return float(np.radians(layer.separation_deg) / 2)  # (17): beta0 = phi_s / 2
+    if layer.separation_m is not None:
+        return float(beta0_from_distance_rad(layer.separation_m, seeker_orbit_m))  # (8)
+    if layer.beta0_deg is not None:
+        return float(np.radians(layer.beta0_deg))
+    raise ValueError(f"layer {layer.name}: chain_angle needs separation_deg, separation_m or beta0_deg")
+
+
+def _chain_distance_layer(c: _Compiler, layer: Layer, members: tuple[int, ...]) -> None:
+    """(6)/(16): each member behind the head holds the distance d_s to the one ahead of it."""
+    dist = layer.separation_m
+    if dist is None:
+        raise ValueError(f"layer {layer.name}: chain_distance needs separation_m")
+    for k in range(1, len(members)):
+        seeker, sought = members[k], members[k - 1]
+        ri, rj = c.orbits(seeker, sought)
+        cos_a = (ri**2 + rj**2 - dist**2) / (2 * ri * rj)  # the angle at the target the chord d_s spans
+        angle = float(np.arccos(np.clip(cos_a, -1, 1)))
+        c.add(layer, seeker, sought, FamilyKind.DISTANCE, layer.kv, dist, "distance", angle, dist)
+
+
+_LAYER_COMPILERS: dict[LawName, Callable[[_Compiler, Layer, tuple[int, ...]], None]] = {
+    "all_to_all": _all_to_all_layer,
+    "ring": _ring_layer,
+    "cyclic": _cyclic_layer,
+    "chain_angle": _chain_angle_layer,
+    "chain_distance": _chain_distance_layer,
+}
