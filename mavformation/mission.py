@@ -209,7 +209,7 @@ class Mission:
     tolerances: Tolerances
     engage_within_m: float  # formation engages once every range error is this small
     home: Home
-    links: dict = field(default_factory=dict)  # sysid -> connection string, for `run` without --connect
+    links: dict[int, str] = field(default_factory=dict)  # sysid -> connection string, for `run` without --connect
     may_lose: frozenset[int] = frozenset()  # vehicles whose loss does not fail the verdict
     engage_min_separation_m: float = 10.0   # `run` refuses to engage vehicles closer than this (3D)
     # a neighbour whose reports stopped is carried along its orbit this long, then dropped
@@ -265,8 +265,6 @@ class _Node:
     def number(self, key: str, default: Any = ..., *, lo: float | None = None,
                hi: float | None = None, lo_open: bool = False) -> float:
         value = self.raw(key, default)
-        if value is None:
-            return None  # type: ignore[return-value]
         if isinstance(value, str) and _EXPONENT.match(value):
             value = float(value)  # YAML 1.1 reads 3e6 as text; YAML 1.2 and people read a number
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not _finite(value):
@@ -278,6 +276,14 @@ class _Node:
         if hi is not None and value > hi:
             raise self.error(key, f"expected a number <= {hi:g}, got {_short(value)}")
         return float(value)
+
+    def optional_number(self, key: str, *, lo: float | None = None, hi: float | None = None,
+                        lo_open: bool = False) -> float | None:
+        """A number that may be left out (None), checked like :meth:`number` when given."""
+        if not self.has(key):
+            self.used.add(key)
+            return None
+        return self.number(key, lo=lo, hi=hi, lo_open=lo_open)
 
     def integer(self, key: str, default: Any = ..., *, lo: int | None = None, hi: int | None = None) -> int:
         value = self.raw(key, default)
@@ -307,11 +313,14 @@ class _Node:
             raise self.error(key, f"expected a non-empty string on one line, got {_short(value)}")
         return value
 
-    def child(self, key: str, default: Any = ...) -> "_Node | None":
-        value = self.raw(key, default)
-        if value is None:
-            return None
-        return _Node(self.source, self._field(key), value)
+    def child(self, key: str, default: Any = ...) -> "_Node":
+        """A section: required, or ``default`` (a mapping) when left out."""
+        return _Node(self.source, self._field(key), self.raw(key, default))
+
+    def optional_child(self, key: str) -> "_Node | None":
+        """A section that may be left out (None)."""
+        value = self.raw(key, None)
+        return None if value is None else _Node(self.source, self._field(key), value)
 
     def items(self, key: str, default: Any = ...) -> list[tuple[str, Any]]:
         value = self.raw(key, default)
@@ -352,9 +361,10 @@ class _UniqueKeyLoader(yaml.SafeLoader):
     """safe_load, but a key given twice in one mapping is an error, not the last one winning."""
 
 
-def _mapping_without_duplicates(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False):
+def _mapping_without_duplicates(loader: yaml.SafeLoader, node: yaml.MappingNode,
+                                deep: bool = False) -> dict[Any, Any]:
     loader.flatten_mapping(node)
-    seen: set = set()
+    seen: set[Any] = set()
     for key_node, _ in node.value:
         key = loader.construct_object(key_node, deep=deep)
         try:
@@ -401,42 +411,21 @@ def load_mission(path: str | Path) -> Mission:
 
 
 def parse_mission(data: Any, source: str = "<mission>") -> Mission:
-    """Validate an already-loaded YAML document (see :func:`load_mission`)."""
+    """Validate an already-loaded YAML document (see :func:`load_mission`).
+
+    Sections are read in a fixed order: of several problems, the first one met is reported.
+    """
     root = _Node(source, "", data)
     name = root.string("name", Path(source).stem)
-    duration = root.number("duration_s", lo=0, lo_open=True)
-    step = root.number("step_s", 0.01, lo=0, lo_open=True, hi=1.0)
-    if step > duration:
-        raise root.error("step_s", f"expected at most duration_s ({duration:g}), got {step:g}")
-    if duration / step > MAX_TICKS:
-        raise root.error("duration_s", f"{duration:g} s at step_s {step:g} is {duration / step:.3g} ticks; "
-                         f"at most {MAX_TICKS:,} fit in memory (a longer step or a shorter mission)")
-    window = root.number("window_s", min(10.0, duration), lo=step, hi=duration)
-    orbit_rate = root.number("orbit_rate_rps", None, lo=0, lo_open=True)
+    duration, step, window = _clock(root)
+    orbit_rate = root.optional_number("orbit_rate_rps", lo=0, lo_open=True)
     telemetry = _telemetry(root.child("telemetry", {}), Telemetry(*(
         [root.number("telemetry_hz", min(1.0 / step, 40.0), lo=0.1, hi=200.0)] * 3 + [1.0 / step])))
-
-    spawn_node = root.child("spawn", None)
-    spawn = None
-    if spawn_node is not None:
-        lo_r = spawn_node.number("min_range_m", 20.0, lo=0)
-        hi_r = spawn_node.number("max_range_m", 60.0, lo=lo_r, lo_open=True)
-        spacing = spawn_node.number("min_spacing_m", 15.0, lo=0)
-        spawn = Spawn(spawn_node.integer("seed", 0, lo=0, hi=2**32 - 1), lo_r, hi_r, spacing)
-        spawn_node.done()
-
+    spawn = _spawn(root.optional_child("spawn"))
     vehicles = _vehicles(root, orbit_rate, spawn is not None, telemetry)
     target = _target(root.child("target"), duration)
-    slowest = min(vehicles, key=lambda v: v.airspeed_mps)
-    for i, seg in enumerate(target.segments):
-        if seg.speed_mps >= slowest.airspeed_mps:
-            raise MissionError(source, f"target.motion[{i}].speed_mps",
-                               f"{seg.speed_mps:g} m/s: the target must be slower than every vehicle "
-                               f"(vehicle {slowest.id} flies {slowest.airspeed_mps:g} m/s; the laws assume V >> Vt)")
-    gains_node = root.child("gains", {})
-    gains = Gains(gains_node.number("k1", 1.0, lo=0, lo_open=True),
-                  gains_node.number("k2", 5.0, lo=0, lo_open=True))
-    gains_node.done()
+    _check_target_slower(source, target, vehicles)
+    gains = _gains(root.child("gains", {}))
     ids = {v.id: v for v in vehicles}
     formation = root.child("formation", {"layers": []})
     # Engage on orbit: the pursuit order is read from the vehicles' places then, and
@@ -447,35 +436,90 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
     may_lose = _id_list(formation, "may_lose", ids)
     layers = _layers(formation, ids)
     avoidance = _avoidance(root.child("avoidance", {"enabled": False}))
-    tol = root.child("tolerances", {})
-    tolerances = Tolerances(tol.number("range_m", 1.0, lo=0, lo_open=True),
-                            tol.number("angle_deg", 5.0, lo=0, lo_open=True),
-                            tol.number("distance_m", 1.0, lo=0, lo_open=True))
-    tol.done()
+    tolerances = _tolerances(root.child("tolerances", {}))
     # default home: ArduPilot SITL's (CMAC, Canberra)
-    hn = root.child("home", {"lat_deg": -35.363262, "lon_deg": 149.165237, "alt_m": 584.0})
-    home = Home(hn.number("lat_deg", lo=-89, hi=89), hn.number("lon_deg", lo=-180, hi=180), hn.number("alt_m", 0.0))
-    hn.done()
-    links: dict[int, str] = {}
-    links_node = root.child("links", None)
-    if links_node is not None:
-        for key in list(links_node.data):
-            name = "target" if key == "target" else key
-            sysid = target.sysid if key == "target" else key
-            if key != "target" and (isinstance(key, bool) or not isinstance(key, int) or key not in {v.id for v in vehicles}):
-                raise links_node.error(str(key), "expected a vehicle id or 'target' as the key")
-            conn = links_node.string(name)
-            if not conn.startswith(("udpout:", "udpin:", "udp:", "tcp:", "/dev/", "COM")):
-                raise links_node.error(str(key), f"expected a connection string (udpout:, udpin:, udp:, tcp:, or a serial "
-                                       f"device), got {conn!r}")
-            links[sysid] = conn
-        links_node.done()
-    if target.sysid in {v.id for v in vehicles}:
+    home = _home(root.child("home", {"lat_deg": -35.363262, "lon_deg": 149.165237, "alt_m": 584.0}))
+    links = _links(root.optional_child("links"), target, vehicles)
+    if target.sysid in ids:
         raise MissionError(source, "target.sysid", f"{target.sysid} is also a vehicle id; MAVLink systems need their own ids")
     root.done()
     return Mission(name, source, duration, step, window, vehicles, spawn, target, gains,
                    layers, avoidance, tolerances, engage_within, home, links, may_lose, engage_separation,
                    predict_neighbours)
+
+
+def _clock(root: _Node) -> tuple[float, float, float]:
+    """(duration_s, step_s, window_s), the step small enough and the ticks few enough to fit."""
+    duration = root.number("duration_s", lo=0, lo_open=True)
+    step = root.number("step_s", 0.01, lo=0, lo_open=True, hi=1.0)
+    if step > duration:
+        raise root.error("step_s", f"expected at most duration_s ({duration:g}), got {step:g}")
+    if duration / step > MAX_TICKS:
+        raise root.error("duration_s", f"{duration:g} s at step_s {step:g} is {duration / step:.3g} ticks; "
+                         f"at most {MAX_TICKS:,} fit in memory (a longer step or a shorter mission)")
+    window = root.number("window_s", min(10.0, duration), lo=step, hi=duration)
+    return duration, step, window
+
+
+def _spawn(node: _Node | None) -> Spawn | None:
+    if node is None:
+        return None
+    lo_r = node.number("min_range_m", 20.0, lo=0)
+    hi_r = node.number("max_range_m", 60.0, lo=lo_r, lo_open=True)
+    spacing = node.number("min_spacing_m", 15.0, lo=0)
+    spawn = Spawn(node.integer("seed", 0, lo=0, hi=2**32 - 1), lo_r, hi_r, spacing)
+    node.done()
+    return spawn
+
+
+def _check_target_slower(source: str, target: Target, vehicles: tuple[Vehicle, ...]) -> None:
+    """The laws assume V >> Vt: every segment slower than the slowest vehicle."""
+    slowest = min(vehicles, key=lambda v: v.airspeed_mps)
+    for i, seg in enumerate(target.segments):
+        if seg.speed_mps >= slowest.airspeed_mps:
+            raise MissionError(source, f"target.motion[{i}].speed_mps",
+                               f"{seg.speed_mps:g} m/s: the target must be slower than every vehicle "
+                               f"(vehicle {slowest.id} flies {slowest.airspeed_mps:g} m/s; the laws assume V >> Vt)")
+
+
+def _gains(node: _Node) -> Gains:
+    gains = Gains(node.number("k1", 1.0, lo=0, lo_open=True), node.number("k2", 5.0, lo=0, lo_open=True))
+    node.done()
+    return gains
+
+
+def _tolerances(node: _Node) -> Tolerances:
+    tolerances = Tolerances(node.number("range_m", 1.0, lo=0, lo_open=True),
+                            node.number("angle_deg", 5.0, lo=0, lo_open=True),
+                            node.number("distance_m", 1.0, lo=0, lo_open=True))
+    node.done()
+    return tolerances
+
+
+def _home(node: _Node) -> Home:
+    home = Home(node.number("lat_deg", lo=-89, hi=89), node.number("lon_deg", lo=-180, hi=180),
+                node.number("alt_m", 0.0))
+    node.done()
+    return home
+
+
+def _links(node: _Node | None, target: Target, vehicles: tuple[Vehicle, ...]) -> dict[int, str]:
+    """sysid -> connection string, keyed in the file by vehicle id or 'target'."""
+    links: dict[int, str] = {}
+    if node is None:
+        return links
+    for key in list(node.data):
+        name = "target" if key == "target" else key
+        sysid = target.sysid if key == "target" else key
+        if key != "target" and (isinstance(key, bool) or not isinstance(key, int) or key not in {v.id for v in vehicles}):
+            raise node.error(str(key), "expected a vehicle id or 'target' as the key")
+        conn = node.string(name)
+        if not conn.startswith(("udpout:", "udpin:", "udp:", "tcp:", "/dev/", "COM")):
+            raise node.error(str(key), f"expected a connection string (udpout:, udpin:, udp:, tcp:, or a serial "
+                             f"device), got {conn!r}")
+        links[sysid] = conn
+    node.done()
+    return links
 
 
 def _id_list(node: _Node, key: str, ids: dict[int, Vehicle]) -> frozenset[int]:
@@ -507,53 +551,77 @@ def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool,
         if vid in ids:
             raise node.error("id", f"{vid} is used by another vehicle; ids must be unique")
         ids.add(vid)
-        orbit = node.number("orbit_m", lo=0, lo_open=True)
-        if node.has("airspeed_mps"):
-            airspeed = node.number("airspeed_mps", lo=0, lo_open=True)
-        elif orbit_rate is not None:
-            airspeed = orbit_rate * orbit  # eq. (10): V = (V/rho) rho
-            node.used.add("airspeed_mps")
-        else:
-            raise node.error("airspeed_mps", "missing; give it, or orbit_rate_rps at the top "
-                             "level to derive every airspeed from eq. (10)")
-        roll_limit = node.number("roll_limit_deg", 45.0, lo=1, hi=89.5)
-        start = None
-        start_node = node.child("start", None)
-        if start_node is not None:
-            start = Pose(start_node.number("x_m"), start_node.number("y_m"),
-                         start_node.number("heading_deg", lo=-360, hi=360))
-            start_node.done()
-        elif not has_spawn:
+        out.append(_vehicle(node, vid, orbit_rate, has_spawn, telemetry))
+        node.done()
+    _check_orbit_rates(root, out, orbit_rate)
+    return tuple(out)
+
+
+def _vehicle(node: _Node, vid: int, orbit_rate: float | None, has_spawn: bool, telemetry: Telemetry) -> Vehicle:
+    """One vehicle's fields after its id; its orbit must be flyable inside its roll limit."""
+    orbit = node.number("orbit_m", lo=0, lo_open=True)
+    airspeed = _airspeed(node, orbit, orbit_rate)
+    roll_limit = node.number("roll_limit_deg", 45.0, lo=1, hi=89.5)
+    start = _start(node, has_spawn)
+    airframe = _airframe(node.child("airframe", {}))
+    needed = math.degrees(math.atan(airspeed**2 / (G_MPS2 * orbit * airframe.turn_efficiency)))
+    if needed >= roll_limit:
+        raise node.error("orbit_m", f"a {orbit:g} m orbit at {airspeed:g} m/s needs {needed:.1f} deg "
+                         f"of bank (turn efficiency {airframe.turn_efficiency:g}), more than "
+                         f"roll_limit_deg {roll_limit:g}")
+    return Vehicle(vid, orbit, airspeed, roll_limit, node.number("altitude_m", 100.0), start,
+                   node.choice("profile", PROFILES, "attitude"), airframe,
+                   _telemetry(node.child("telemetry", {}), telemetry))
+
+
+def _airspeed(node: _Node, orbit: float, orbit_rate: float | None) -> float:
+    """As given, or from the mission's orbit rate by eq. (10): V = (V/rho) rho."""
+    if node.has("airspeed_mps"):
+        return node.number("airspeed_mps", lo=0, lo_open=True)
+    if orbit_rate is not None:
+        node.used.add("airspeed_mps")
+        return orbit_rate * orbit
+    raise node.error("airspeed_mps", "missing; give it, or orbit_rate_rps at the top "
+                     "level to derive every airspeed from eq. (10)")
+
+
+def _start(node: _Node, has_spawn: bool) -> Pose | None:
+    """The given start pose; None (drawn from the spawn section) only if there is one."""
+    start_node = node.optional_child("start")
+    if start_node is None:
+        if not has_spawn:
             raise node.error("start", "missing; give a start {x_m, y_m, heading_deg} or a "
                              "top-level spawn section")
-        af = node.child("airframe", {})
-        airframe = Airframe(af.number("roll_tau_s", 0.2, lo=0.0, hi=5.0),
-                            af.number("roll_rate_max_dps", 120.0, lo=1.0, hi=3600.0),
-                            af.number("loop_rate_hz", 50.0, lo=50.0, hi=400.0),
-                            af.number("trim_throttle_pct", 45.0, lo=1.0, hi=100.0),
-                            af.choice("autopilot", AUTOPILOTS, "ardupilot"),
-                            af.number("turn_efficiency", 1.0, lo=0.2, hi=1.0),
-                            af.number("eas2tas", 1.0, lo=0.5, hi=2.0))
-        af.done()
-        needed = math.degrees(math.atan(airspeed**2 / (G_MPS2 * orbit * airframe.turn_efficiency)))
-        if needed >= roll_limit:
-            raise node.error("orbit_m", f"a {orbit:g} m orbit at {airspeed:g} m/s needs {needed:.1f} deg "
-                             f"of bank (turn efficiency {airframe.turn_efficiency:g}), more than "
-                             f"roll_limit_deg {roll_limit:g}")
-        out.append(Vehicle(vid, orbit, airspeed, roll_limit, node.number("altitude_m", 100.0), start,
-                           node.choice("profile", PROFILES, "attitude"), airframe,
-                           _telemetry(node.child("telemetry", {}), telemetry)))
-        node.done()
-    rates = [v.airspeed_mps / v.orbit_m for v in out]
-    for i, (v, rate) in enumerate(zip(out, rates)):
+        return None
+    start = Pose(start_node.number("x_m"), start_node.number("y_m"),
+                 start_node.number("heading_deg", lo=-360, hi=360))
+    start_node.done()
+    return start
+
+
+def _airframe(af: _Node) -> Airframe:
+    airframe = Airframe(af.number("roll_tau_s", 0.2, lo=0.0, hi=5.0),
+                        af.number("roll_rate_max_dps", 120.0, lo=1.0, hi=3600.0),
+                        af.number("loop_rate_hz", 50.0, lo=50.0, hi=400.0),
+                        af.number("trim_throttle_pct", 45.0, lo=1.0, hi=100.0),
+                        af.choice("autopilot", AUTOPILOTS, "ardupilot"),
+                        af.number("turn_efficiency", 1.0, lo=0.2, hi=1.0),
+                        af.number("eas2tas", 1.0, lo=0.5, hi=2.0))
+    af.done()
+    return airframe
+
+
+def _check_orbit_rates(root: _Node, vehicles: list[Vehicle], orbit_rate: float | None) -> None:
+    """Eq. (10): every vehicle at the same V/rho (and at orbit_rate_rps, if given)."""
+    rates = [v.airspeed_mps / v.orbit_m for v in vehicles]
+    for i, (v, rate) in enumerate(zip(vehicles, rates)):
         if abs(rate - rates[0]) > 1e-6 * rates[0]:
             raise MissionError(root.source, f"vehicles[{i}].airspeed_mps",
                                f"breaks eq. (10) V_i/rho_i = V_j/rho_j: {v.airspeed_mps:g}/{v.orbit_m:g} = "
-                               f"{rate:.4f} rad/s but vehicle {out[0].id} has {rates[0]:.4f} rad/s "
+                               f"{rate:.4f} rad/s but vehicle {vehicles[0].id} has {rates[0]:.4f} rad/s "
                                f"(use {rates[0] * v.orbit_m:.4g} m/s, or omit airspeeds and set orbit_rate_rps)")
     if orbit_rate is not None and abs(rates[0] - orbit_rate) > 1e-6 * orbit_rate:
         raise root.error("orbit_rate_rps", f"is {orbit_rate:g} but the vehicles' V/rho is {rates[0]:.4f}")
-    return tuple(out)
 
 
 def _target(node: _Node, duration: float) -> Target:
@@ -563,7 +631,7 @@ def _target(node: _Node, duration: float) -> Target:
     segments = []
     for i, (path, item) in enumerate(node.items("motion")):
         seg = _Node(node.source, path, item)
-        heading = seg.number("heading_deg", None, lo=-360, hi=360)
+        heading = seg.optional_number("heading_deg", lo=-360, hi=360)
         if i == 0 and heading is None:
             raise seg.error("heading_deg", "missing; the first segment needs a heading")
         segments.append(Segment(seg.number("duration_s", lo=0, lo_open=True),
@@ -584,79 +652,98 @@ def _target(node: _Node, duration: float) -> Target:
 
 def _layers(node: _Node, vehicles: dict[int, Vehicle]) -> tuple[Layer, ...]:
     layers: list[Layer] = []
-    seeks_in: dict[int, str] = {}
+    seeks_in: dict[int, str] = {}  # vehicle id -> the one layer it seeks others in
     raw = node.raw("layers", [])
     if not isinstance(raw, list):
         raise node.error("layers", f"expected a list, got {_kind(raw)}")
     for i, item in enumerate(raw):
         path = f"{node.path}.layers[{i}]" if node.path else f"layers[{i}]"
         ln = _Node(node.source, path, item)
-        lname = ln.string("name", f"layer{i + 1}")
-        law = ln.choice("law", LAW_NAMES)
-        members_raw = ln.raw("members")
-        if not isinstance(members_raw, list) or len(members_raw) < 2:
-            raise ln.error("members", f"expected a list of at least two vehicle ids, got {_short(members_raw)}")
-        listed: set[int] = set()
-        for k, m in enumerate(members_raw):
-            if isinstance(m, bool) or not isinstance(m, int) or m not in vehicles:
-                raise ln.error(f"members[{k}]", f"{_short(m)} is not a vehicle id "
-                               f"(vehicles: {', '.join(map(str, vehicles))})")
-            if m in listed:
-                raise ln.error(f"members[{k}]", f"vehicle {m} is listed twice")
-            listed.add(m)
-        members = tuple(members_raw)
-        seekers = members if law in BALANCED_LAWS else members[1:]
-        for m in seekers:
-            if m in seeks_in:
-                raise ln.error(f"members[{members.index(m)}]",
-                               f"vehicle {m} already follows layer '{seeks_in[m]}'; a vehicle seeks "
-                               "others in one layer only (it may lead a chain in another)")
-            seeks_in[m] = lname
-        if law == "ring" and len(members) < 3:
-            raise ln.error("members", "a ring needs at least three members")
-        default_order: Order = "angular"
-        if law in CHAIN_LAWS and any(members[0] in l.members for l in layers):
-            default_order = "listed"  # a subgroup keeps its leader at its head
-        order = ln.choice("order", ORDERS, default_order)
-        variant = ln.choice("variant", VARIANTS, "paper")
-        setpoints = {k: ln.number(k, None) for k in ("separation_m", "separation_deg", "beta0_deg")}
-        given = [k for k, v in setpoints.items() if v is not None]
-        if law in BALANCED_LAWS and given:
-            raise ln.error(given[0], f"law {law} spreads members evenly and takes no set-point")
-        if law == "chain_distance" and given != ["separation_m"]:
-            raise ln.error("separation_m" if not given else given[0],
-                           "law chain_distance takes exactly one set-point, separation_m")
-        if law == "chain_angle" and len(given) != 1:
-            raise ln.error("separation_deg", "law chain_angle takes exactly one of separation_deg, "
-                           f"separation_m, beta0_deg (got {', '.join(given) or 'none'})")
-        if variant == "phase" and law != "chain_angle":
-            raise ln.error("variant", "variant phase exists for law chain_angle only")
-        if setpoints["separation_m"] is not None:
-            if setpoints["separation_m"] <= 0:
-                raise ln.error("separation_m", f"expected a distance > 0, got {setpoints['separation_m']:g}")
-            if law == "chain_angle":
-                for m in seekers:
-                    if setpoints["separation_m"] > 2 * vehicles[m].orbit_m:
-                        raise ln.error("separation_m", f"{setpoints['separation_m']:g} m is more than the "
-                                       f"diameter of vehicle {m}'s {vehicles[m].orbit_m:g} m orbit (eq. (8))")
-        if setpoints["separation_deg"] is not None and not 0 < setpoints["separation_deg"] < 360:
-            raise ln.error("separation_deg", f"expected an angle in (0, 360), got {setpoints['separation_deg']:g}: "
-                           "0 would put the seeker on its leader")
-        if setpoints["beta0_deg"] is not None and not 0 <= setpoints["beta0_deg"] <= 180:
-            raise ln.error("beta0_deg", f"expected an angle in [0, 180], got {setpoints['beta0_deg']:g}")
-        virtual = ln.boolean("virtual_agents", True)
-        if law == "chain_angle" and setpoints["beta0_deg"] is not None and not virtual:
-            _check_beta0_reachable(ln, setpoints["beta0_deg"], sorted({vehicles[m].orbit_m for m in members}))
-        layers.append(Layer(lname, law, members, order, virtual, variant,
-                            ln.number("kappa", 1.0, lo=0, lo_open=True),
-                            ln.number("kv", 1.0, lo=0, lo_open=True),
-                            ln.number("cv", 2.0, lo=1, lo_open=True),
-                            setpoints["separation_m"], setpoints["separation_deg"], setpoints["beta0_deg"]))
+        layers.append(_layer(ln, f"layer{i + 1}", layers, seeks_in, vehicles))
         ln.done()
     if len({l.name for l in layers}) != len(layers):
         raise node.error("layers", "layer names must be unique")
     node.done()
     return tuple(layers)
+
+
+def _layer(ln: _Node, default_name: str, earlier: list[Layer], seeks_in: dict[int, str],
+           vehicles: dict[int, Vehicle]) -> Layer:
+    """One layer, checked against the layers before it (a vehicle seeks in one layer only)."""
+    lname = ln.string("name", default_name)
+    law = ln.choice("law", LAW_NAMES)
+    members = _members(ln, vehicles)
+    seekers = members if law in BALANCED_LAWS else members[1:]
+    for m in seekers:
+        if m in seeks_in:
+            raise ln.error(f"members[{members.index(m)}]",
+                           f"vehicle {m} already follows layer '{seeks_in[m]}'; a vehicle seeks "
+                           "others in one layer only (it may lead a chain in another)")
+        seeks_in[m] = lname
+    if law == "ring" and len(members) < 3:
+        raise ln.error("members", "a ring needs at least three members")
+    default_order: Order = "angular"
+    if law in CHAIN_LAWS and any(members[0] in l.members for l in earlier):
+        default_order = "listed"  # a subgroup keeps its leader at its head
+    order = ln.choice("order", ORDERS, default_order)
+    variant = ln.choice("variant", VARIANTS, "paper")
+    sep_m, sep_deg, beta0_deg = _setpoints(ln, law, variant, seekers, vehicles)
+    virtual = ln.boolean("virtual_agents", True)
+    if law == "chain_angle" and beta0_deg is not None and not virtual:
+        _check_beta0_reachable(ln, beta0_deg, sorted({vehicles[m].orbit_m for m in members}))
+    return Layer(lname, law, members, order, virtual, variant,
+                 ln.number("kappa", 1.0, lo=0, lo_open=True),
+                 ln.number("kv", 1.0, lo=0, lo_open=True),
+                 ln.number("cv", 2.0, lo=1, lo_open=True),
+                 sep_m, sep_deg, beta0_deg)
+
+
+def _members(ln: _Node, vehicles: dict[int, Vehicle]) -> tuple[int, ...]:
+    """At least two distinct vehicle ids, front to back."""
+    members_raw = ln.raw("members")
+    if not isinstance(members_raw, list) or len(members_raw) < 2:
+        raise ln.error("members", f"expected a list of at least two vehicle ids, got {_short(members_raw)}")
+    listed: set[int] = set()
+    for k, m in enumerate(members_raw):
+        if isinstance(m, bool) or not isinstance(m, int) or m not in vehicles:
+            raise ln.error(f"members[{k}]", f"{_short(m)} is not a vehicle id "
+                           f"(vehicles: {', '.join(map(str, vehicles))})")
+        if m in listed:
+            raise ln.error(f"members[{k}]", f"vehicle {m} is listed twice")
+        listed.add(m)
+    return tuple(members_raw)
+
+
+def _setpoints(ln: _Node, law: LawName, variant: Variant, seekers: tuple[int, ...],
+               vehicles: dict[int, Vehicle]) -> tuple[float | None, float | None, float | None]:
+    """(separation_m, separation_deg, beta0_deg): the ones this law takes, each in its range."""
+    sep_m, sep_deg, beta0_deg = (ln.optional_number(k) for k in ("separation_m", "separation_deg", "beta0_deg"))
+    given = [k for k, v in (("separation_m", sep_m), ("separation_deg", sep_deg), ("beta0_deg", beta0_deg))
+             if v is not None]
+    if law in BALANCED_LAWS and given:
+        raise ln.error(given[0], f"law {law} spreads members evenly and takes no set-point")
+    if law == "chain_distance" and given != ["separation_m"]:
+        raise ln.error("separation_m" if not given else given[0],
+                       "law chain_distance takes exactly one set-point, separation_m")
+    if law == "chain_angle" and len(given) != 1:
+        raise ln.error("separation_deg", "law chain_angle takes exactly one of separation_deg, "
+                       f"separation_m, beta0_deg (got {', '.join(given) or 'none'})")
+    if variant == "phase" and law != "chain_angle":
+        raise ln.error("variant", "variant phase exists for law chain_angle only")
+    if sep_m is not None:
+        if sep_m <= 0:
+            raise ln.error("separation_m", f"expected a distance > 0, got {sep_m:g}")
+        if law == "chain_angle":
+            for m in seekers:
+                if sep_m > 2 * vehicles[m].orbit_m:
+                    raise ln.error("separation_m", f"{sep_m:g} m is more than the "
+                                   f"diameter of vehicle {m}'s {vehicles[m].orbit_m:g} m orbit (eq. (8))")
+    if sep_deg is not None and not 0 < sep_deg < 360:
+        raise ln.error("separation_deg", f"expected an angle in (0, 360), got {sep_deg:g}: "
+                       "0 would put the seeker on its leader")
+    if beta0_deg is not None and not 0 <= beta0_deg <= 180:
+        raise ln.error("beta0_deg", f"expected an angle in [0, 180], got {beta0_deg:g}")
+    return sep_m, sep_deg, beta0_deg
 
 
 def _check_beta0_reachable(ln: _Node, beta0_deg: float, orbits: list[float]) -> None:
