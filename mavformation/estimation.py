@@ -57,8 +57,7 @@ class TargetEstimator:
         self._r = max(noise_m, 0.05) ** 2  # a perfect sensor still leaves rounding
         self._speed_var = initial_speed_sd_mps ** 2
         self._t: float | None = None
-        self._x: _Axis | None = None
-        self._y: _Axis | None = None
+        self._axes: tuple[_Axis, _Axis] | None = None  # east, north: from the first report on
         self.reports = 0
 
     @property
@@ -68,24 +67,24 @@ class TargetEstimator:
     def report(self, t_s: float, x_m: float, y_m: float) -> None:
         """Take one reported position at time ``t_s`` (seconds, non-decreasing)."""
         self.reports += 1
-        if self._t is None:
-            self._x = _Axis(x_m, self._r, self._speed_var)
-            self._y = _Axis(y_m, self._r, self._speed_var)
+        if self._t is None or self._axes is None:
+            self._axes = (_Axis(x_m, self._r, self._speed_var), _Axis(y_m, self._r, self._speed_var))
             self._t = t_s
             return
         dt = t_s - self._t
         if dt < 0:
             return  # a late, out-of-order report carries nothing new
-        self._x.predict(dt, self._q)
-        self._y.predict(dt, self._q)
-        self._x.correct(x_m, self._r)
-        self._y.correct(y_m, self._r)
+        ax, ay = self._axes
+        ax.predict(dt, self._q)
+        ay.predict(dt, self._q)
+        ax.correct(x_m, self._r)
+        ay.correct(y_m, self._r)
         self._t = t_s
 
     def estimate(self, t_s: float) -> TargetEstimate:
         """Position predicted to ``t_s`` and velocity; state is not changed."""
-        if self._t is None:
+        if self._t is None or self._axes is None:
             raise RuntimeError("no target report received yet")
         dt = max(t_s - self._t, 0.0)
-        return TargetEstimate(self._x.p + self._x.v * dt, self._y.p + self._y.v * dt,
-                              self._x.v, self._y.v)
+        ax, ay = self._axes
+        return TargetEstimate(ax.p + ax.v * dt, ay.p + ay.v * dt, ax.v, ay.v)

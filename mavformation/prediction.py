@@ -14,16 +14,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from .estimation import TargetEstimate
 from .laws.geometry import eta_rad, target_speed_heading
 from .laws.tracking import tracking_yaw_rate_rps
 from .model import advance
+from .plan import Plan
 
 ARC_HORIZON_S = 1.5   # younger than this: along the arc it was flying (the model's exact step)
 PREDICT_DT_S = 0.25   # the step a stale neighbour is flown on by (5) with
 
 
-def seen(plan, x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, speed_mps: np.ndarray,
-         yaw_rate_rps: np.ndarray, age_s: np.ndarray, target, predict_s: float
+def seen(plan: Plan, x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, speed_mps: np.ndarray,
+         yaw_rate_rps: np.ndarray, age_s: np.ndarray, target: TargetEstimate, predict_s: float
          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(x, y, heading, fresh) as a seeker believes them from reports ``age_s`` old.
 
@@ -46,7 +48,7 @@ def seen(plan, x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, speed_
 
 
 def by_tracking_law(x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, speed_mps: np.ndarray,
-                    age_s: np.ndarray, target, orbit_m: np.ndarray, k1: float, k2: float,
+                    age_s: np.ndarray, target: TargetEstimate, orbit_m: np.ndarray, k1: float, k2: float,
                     max_rate_rps: np.ndarray, dt_s: float = PREDICT_DT_S
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each agent's last report flown on by the tracking law (5) for ``age_s``, about the target

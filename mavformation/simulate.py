@@ -3,11 +3,13 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
-from .estimation import TargetEstimator
+from .estimation import TargetEstimate, TargetEstimator
 from .mission import Mission, Pose
 from .model import advance
 from .prediction import seen
@@ -15,13 +17,16 @@ from .lifecycle import FormationLife
 from .plan import Plan
 from .report import History, InitialState, Recorder, initial_state
 from .spawn import initial_poses
-from .step import Snapshot, step
+from .step import Snapshot, YawRates, step
 from .target import report_noise, target_started_at, target_truth
+
+
+Outage = tuple[int, float, float]  # (sysid, from s, until s)
 
 
 @dataclass
 class SimResult:
-    report: dict
+    report: dict[str, Any]
     history: History
     plan: Plan
 
@@ -44,7 +49,7 @@ class Gaps:
     nobody; each side flies on what it last heard, as ``mission.predict_neighbours_s`` says
     (the companion case: every vehicle knows its own state)."""
 
-    def __init__(self, mission: Mission, ids: tuple[int, ...], outages):
+    def __init__(self, mission: Mission, ids: tuple[int, ...], outages: Sequence[Outage]):
         index = {vid: k for k, vid in enumerate(ids)}
         for vid, _, _ in outages:
             if vid not in index:
@@ -58,7 +63,8 @@ class Gaps:
     def silent(self, t: float) -> list[int]:
         return [k for k, t0, t1 in self.outages if t0 <= t < t1]
 
-    def rates(self, plan, x, y, psi, rate, speed, est, t: float):
+    def rates(self, plan: Plan, x: np.ndarray, y: np.ndarray, psi: np.ndarray, rate: np.ndarray,
+              speed: np.ndarray, est: TargetEstimate, t: float) -> YawRates | None:
         """The yaw rates through the gaps at ``t``: None if nobody is silent."""
         quiet = self.silent(t)
         hx, hy, hpsi, hr, ht = self.heard
@@ -82,14 +88,15 @@ class Gaps:
                 getattr(out, field)[k] = getattr(own, field)[k]
         return out
 
-    def _one_view(self, plan, x, y, psi, rate, age, speed, est):
+    def _one_view(self, plan: Plan, x: np.ndarray, y: np.ndarray, psi: np.ndarray, rate: np.ndarray,
+                  age: np.ndarray, speed: np.ndarray, est: TargetEstimate) -> YawRates:
         bx, by, bpsi, fresh = seen(plan, x, y, psi, speed, rate, age, est, self.predict_s)
         return step(plan, Snapshot(bx, by, bpsi, est, fresh))
 
 
 def simulate(mission: Mission, seed: int = 0, progress: bool = False,
              record_dt_s: float = 0.05, starts_from: InitialState | None = None,
-             outages=()) -> SimResult:
+             outages: Sequence[Outage] = ()) -> SimResult:
     """Fly ``mission`` offline; the same ``seed`` gives the same run, bit for bit.
 
     ``seed`` drives the target's measurement noise and dropouts; random starts
@@ -97,64 +104,88 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
     ``starts_from`` (a report's ``initial`` block) the run starts from that state.
     ``outages``: (sysid, from s, until s) radio gaps (see :class:`Gaps`).
     """
-    motion_offset_s = 0.0
-    if starts_from is not None:
-        mission, motion_offset_s = starting_from(mission, starts_from)
+    mission, motion_offset_s = (mission, 0.0) if starts_from is None else starting_from(mission, starts_from)
     dt = mission.step_s
-    steps = int(round(mission.duration_s / dt))
-    times = np.arange(steps) * dt
-    truth = target_truth(mission.target, times, motion_offset_s)
-    tx, ty, tvx, tvy = (a.tolist() for a in truth)  # floats: cheaper per tick
-    meas = mission.target.measurement
-    noise, reported = report_noise(meas, seed, steps, dt)
-    noise_x, noise_y, reported = noise[:, 0].tolist(), noise[:, 1].tolist(), reported.tolist()
-
-    estimator = TargetEstimator(mission.target.accel_noise_mps2, meas.noise_m)
-    x, y, psi = initial_poses(mission, tx[0], ty[0])
-    life = FormationLife(mission, x, y, tx[0], ty[0], record_every=int(round(record_dt_s / dt)))
+    track = _TargetTrack.of(mission, seed, motion_offset_s)
+    estimator = TargetEstimator(mission.target.accel_noise_mps2, mission.target.measurement.noise_m)
+    x, y, psi = initial_poses(mission, track.x[0], track.y[0])
+    life = FormationLife(mission, x, y, track.x[0], track.y[0], record_every=int(round(record_dt_s / dt)))
     plan, recorder = life.plan, life.recorder
-    recorder.observe_target_track(times, truth[0], truth[1])  # the truth is known: judge ranges on it too
-    times = times.tolist()
+    recorder.observe_target_track(track.times_s, track.truth_x_m, track.truth_y_m)  # judge ranges on the truth too
     altitude_m = np.array([v.altitude_m for v in mission.vehicles])
-    max_rate = plan.max_yaw_rate_rps
-    airspeed = plan.airspeed_mps
-    est_pos_err, est_vel_err = [], []
+    max_rate, airspeed = plan.max_yaw_rate_rps, plan.airspeed_mps
+    est_pos_err: list[float] = []
+    est_vel_err: list[float] = []
     gaps = Gaps(mission, plan.ids, outages) if outages else None
     command = np.zeros(len(x))
 
-    bar = _progress(steps, mission.name) if progress else None
-    for k in range(steps):
-        t = times[k]
-        if reported[k]:
-            estimator.report(t, tx[k] + noise_x[k], ty[k] + noise_y[k])
+    bar = _progress(track.steps, mission.name) if progress else None
+    for k, t in enumerate(track.t):
+        if track.reported[k]:
+            estimator.report(t, track.x[k] + track.noise_x[k], track.y[k] + track.noise_y[k])
         est = estimator.estimate(t)
         if k == 0:
             recorder.set_initial(initial_state(plan.ids, x, y, psi, airspeed, altitude_m,
                                                est.x_m, est.y_m, motion_offset_s))
         life.try_engage(x, y, est, t)
-        active = life.active
-        est_pos_err.append(math.hypot(est.x_m - tx[k], est.y_m - ty[k]))
-        est_vel_err.append(math.hypot(est.vx_mps - tvx[k], est.vy_mps - tvy[k]))
-        rates = gaps.rates(active, x, y, psi, command, airspeed, est, t) if gaps else None
+        est_pos_err.append(math.hypot(est.x_m - track.x[k], est.y_m - track.y[k]))
+        est_vel_err.append(math.hypot(est.vx_mps - track.vx[k], est.vy_mps - track.vy[k]))
+        rates = gaps.rates(life.active, x, y, psi, command, airspeed, est, t) if gaps else None
         if rates is None:
-            rates = step(active, Snapshot(x, y, psi, est))
+            rates = step(life.active, Snapshot(x, y, psi, est))
         command = np.minimum(np.maximum(rates.total_rps, -max_rate), max_rate)
-        recorder.observe(t, x, y, psi, tx[k], ty[k], rates, command != rates.total_rps)
+        recorder.observe(t, x, y, psi, track.x[k], track.y[k], rates, command != rates.total_rps)
         x, y, psi = advance(x, y, psi, airspeed, command, dt)
         if bar is not None and k % 500 == 0:
-            bar.update(min(500, steps - k))
+            bar.update(min(500, track.steps - k))
     if bar is not None:
         bar.close()
-
-    settle_from = min(steps - 1, int(round(2.0 / dt)))  # after the filter's first 2 s
-    pos_err, vel_err = np.array(est_pos_err[settle_from:]), np.array(est_vel_err[settle_from:])
-    extra = {"seed": seed, "target_estimate_error": {
-        "position_m": {"mean": round(float(pos_err.mean()), 4), "max": round(float(pos_err.max()), 4)},
-        "velocity_mps": {"mean": round(float(vel_err.mean()), 4), "max": round(float(vel_err.max()), 4)},
-        "reports": estimator.reports}}
+    extra = _estimate_summary(seed, est_pos_err, est_vel_err, min(track.steps - 1, int(round(2.0 / dt))),
+                              estimator.reports)
     return SimResult(recorder.report("simulate", extra), recorder.history, life.plan)
 
 
-def _progress(total: int, name: str):
+@dataclass(frozen=True)
+class _TargetTrack:
+    """The target on every tick: its truth (arrays for the recorder, floats for the loop:
+    cheaper per tick) and its reports' noise and whether each is sent."""
+    times_s: np.ndarray
+    truth_x_m: np.ndarray
+    truth_y_m: np.ndarray
+    t: list[float]
+    x: list[float]
+    y: list[float]
+    vx: list[float]
+    vy: list[float]
+    noise_x: list[float]
+    noise_y: list[float]
+    reported: list[bool]
+
+    @property
+    def steps(self) -> int:
+        return len(self.t)
+
+    @classmethod
+    def of(cls, mission: Mission, seed: int, motion_offset_s: float) -> "_TargetTrack":
+        dt = mission.step_s
+        steps = int(round(mission.duration_s / dt))
+        times = np.arange(steps) * dt
+        tx, ty, tvx, tvy = target_truth(mission.target, times, motion_offset_s)
+        noise, reported = report_noise(mission.target.measurement, seed, steps, dt)
+        return cls(times, tx, ty, times.tolist(), tx.tolist(), ty.tolist(), tvx.tolist(), tvy.tolist(),
+                   noise[:, 0].tolist(), noise[:, 1].tolist(), reported.tolist())
+
+
+def _estimate_summary(seed: int, pos_err: list[float], vel_err: list[float], settle_from: int,
+                      reports: int) -> dict[str, Any]:
+    """The report's seed and target-estimate error, after the filter's first 2 s (``settle_from``)."""
+    pos, vel = np.array(pos_err[settle_from:]), np.array(vel_err[settle_from:])
+    return {"seed": seed, "target_estimate_error": {
+        "position_m": {"mean": round(float(pos.mean()), 4), "max": round(float(pos.max()), 4)},
+        "velocity_mps": {"mean": round(float(vel.mean()), 4), "max": round(float(vel.max()), 4)},
+        "reports": reports}}
+
+
+def _progress(total: int, name: str) -> Any:
     from tqdm import tqdm  # shown only on runs long enough to need it (delay)
     return tqdm(total=total, desc=name, unit="step", delay=1.0, file=sys.stderr, leave=False)

@@ -7,33 +7,45 @@ from __future__ import annotations
 
 import numpy as np
 
-from .mission import Mission, MissionError
+from .mission import Mission, MissionError, Spawn
+
+MAX_ATTEMPTS = 10000  # draws per vehicle before the annulus is judged too small
 
 
-def initial_poses(mission: Mission, target_x_m: float, target_y_m: float):
+def initial_poses(mission: Mission, target_x_m: float, target_y_m: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Start poses: as given, or drawn from the spawn seed for vehicles without one."""
     n = len(mission.vehicles)
     x, y, psi = np.zeros(n), np.zeros(n), np.zeros(n)
-    rng = np.random.default_rng(mission.spawn.seed) if mission.spawn else None
     placed: list[int] = []
     for k, v in enumerate(mission.vehicles):
         if v.start is not None:
             x[k], y[k], psi[k] = v.start.x_m, v.start.y_m, np.radians(v.start.heading_deg)
             placed.append(k)
-    for k, v in enumerate(mission.vehicles):
-        if v.start is not None:
-            continue
-        sp = mission.spawn
-        for _attempt in range(10000):  # rejection sampling keeps the starts apart
-            r = np.sqrt(rng.uniform(sp.min_range_m ** 2, sp.max_range_m ** 2))
-            a = rng.uniform(0, 2 * np.pi)
-            x[k], y[k] = target_x_m + r * np.sin(a), target_y_m + r * np.cos(a)
-            if not placed or np.hypot(x[placed] - x[k], y[placed] - y[k]).min() >= sp.min_spacing_m:
-                break
-        else:
-            raise MissionError(mission.source, "spawn", f"cannot place {len(mission.vehicles)} vehicles "
-                               f"{sp.min_spacing_m:g} m apart between {sp.min_range_m:g} and "
-                               f"{sp.max_range_m:g} m; widen the annulus or lower min_spacing_m")
+    unplaced = [k for k, v in enumerate(mission.vehicles) if v.start is None]
+    if not unplaced:
+        return x, y, psi
+    sp = mission.spawn
+    if sp is None:  # the parser refuses this; a mission built in code may not
+        raise MissionError(mission.source, "spawn", "missing; vehicles without a start need a spawn section")
+    rng = np.random.default_rng(sp.seed)
+    for k in unplaced:
+        x[k], y[k] = _draw_apart(mission, sp, rng, x[placed], y[placed], target_x_m, target_y_m)
         psi[k] = rng.uniform(-np.pi, np.pi)
         placed.append(k)
     return x, y, psi
+
+
+def _draw_apart(mission: Mission, sp: Spawn, rng: np.random.Generator, placed_x: np.ndarray,
+                placed_y: np.ndarray, target_x_m: float, target_y_m: float) -> tuple[float, float]:
+    """A point in the spawn annulus at least ``min_spacing_m`` from every placed one
+    (rejection sampling: uniform over the annulus' area)."""
+    for _attempt in range(MAX_ATTEMPTS):
+        r = np.sqrt(rng.uniform(sp.min_range_m ** 2, sp.max_range_m ** 2))
+        a = rng.uniform(0, 2 * np.pi)
+        px, py = target_x_m + r * np.sin(a), target_y_m + r * np.cos(a)
+        if not len(placed_x) or np.hypot(placed_x - px, placed_y - py).min() >= sp.min_spacing_m:
+            return float(px), float(py)
+    raise MissionError(mission.source, "spawn", f"cannot place {len(mission.vehicles)} vehicles "
+                       f"{sp.min_spacing_m:g} m apart between {sp.min_range_m:g} and "
+                       f"{sp.max_range_m:g} m; widen the annulus or lower min_spacing_m")

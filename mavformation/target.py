@@ -13,7 +13,8 @@ from .mission import Measurement, Target
 from .model import advance
 
 
-def target_truth(target: Target, t_s: np.ndarray, motion_offset_s: float = 0.0):
+def target_truth(target: Target, t_s: np.ndarray, motion_offset_s: float = 0.0
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """True (x_m, y_m, vx_mps, vy_mps) at times ``t_s``, the motion ``motion_offset_s`` in.
 
     After the last segment the target keeps that segment's motion: a controller that
@@ -58,7 +59,8 @@ def report_every_ticks(measurement: Measurement, step_s: float) -> int:
     return max(1, int(round(1.0 / (measurement.rate_hz * step_s))))
 
 
-def report_noise(measurement: Measurement, seed: int, steps: int, step_s: float):
+def report_noise(measurement: Measurement, seed: int, steps: int, step_s: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """Per tick of ``step_s``: the report's noise (steps, 2) in metres and whether it is sent.
 
     Reports fall every 1/rate_hz (rounded to ticks), each dropped with the mission's
