@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 from .mavlink import mav
 
@@ -299,7 +299,9 @@ class Plane:
         return link.command_ack_encode(command, result, 0, 0, *self._requester)
 
     def _command(self, command: int, p, frame: int, t_s, x_m, y_m, link) -> list:
-        before, result, after = [], UNSUPPORTED, []
+        before: list[Any] = []  # messages sent before the ACK, and after it
+        after: list[Any] = []
+        result = UNSUPPORTED
         if command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
             result = self._arm_disarm(p)
         elif command == mav.MAV_CMD_DO_SET_MODE:

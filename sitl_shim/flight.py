@@ -48,45 +48,41 @@ class Fleet:
     airspeed_mps: np.ndarray
     bank_rad: np.ndarray
     pitch_rad: np.ndarray
-    # commands, written by the autopilots every tick
-    bank_cmd_rad: np.ndarray = field(default=None)
-    pitch_direct: np.ndarray = field(default=None)    # bool: pitch commanded, else TECS holds altitude
-    throttle_direct: np.ndarray = field(default=None)  # bool: throttle commanded, else TECS holds airspeed
-    pitch_cmd_rad: np.ndarray = field(default=None)
-    throttle: np.ndarray = field(default=None)
-    airspeed_target_mps: np.ndarray = field(default=None)
-    alt_target_m: np.ndarray = field(default=None)
-    cruise_mps: np.ndarray = field(default=None)
-    trim_throttle: np.ndarray = field(default=None)
-    airspeed_min_mps: np.ndarray = field(default=None)
-    roll_tau_s: np.ndarray = field(default=None)       # each plane's bank lag (RLL2SRV_TCONST)
-    roll_rate_max_rps: np.ndarray = field(default=None)
-    turn_eff: np.ndarray = field(default=None)         # share of g tan(phi) / V achieved (SHIM_TURN_EFF)
-    eas2tas: np.ndarray = field(default=None)          # true over indicated airspeed (SHIM_EAS2TAS)
-    climb_max_mps: np.ndarray = field(default=None)    # held climb-rate limit (a GUIDED_CHANGE_ALTITUDE rate)
+    # commands, written by the autopilots every tick; these and the rates below start from
+    # __post_init__ (one value per plane), never from the constructor
+    bank_cmd_rad: np.ndarray = field(init=False)
+    pitch_direct: np.ndarray = field(init=False)    # bool: pitch commanded, else TECS holds altitude
+    throttle_direct: np.ndarray = field(init=False)  # bool: throttle commanded, else TECS holds airspeed
+    pitch_cmd_rad: np.ndarray = field(init=False)
+    throttle: np.ndarray = field(init=False)
+    airspeed_target_mps: np.ndarray = field(init=False)
+    alt_target_m: np.ndarray = field(init=False)
+    cruise_mps: np.ndarray = field(init=False)
+    trim_throttle: np.ndarray = field(init=False)
+    airspeed_min_mps: np.ndarray = field(init=False)
+    roll_tau_s: np.ndarray = field(init=False)       # each plane's bank lag (RLL2SRV_TCONST)
+    roll_rate_max_rps: np.ndarray = field(init=False)
+    turn_eff: np.ndarray = field(init=False)         # share of g tan(phi) / V achieved (SHIM_TURN_EFF)
+    eas2tas: np.ndarray = field(init=False)          # true over indicated airspeed (SHIM_EAS2TAS)
+    climb_max_mps: np.ndarray = field(init=False)    # held climb-rate limit (a GUIDED_CHANGE_ALTITUDE rate)
     # the Euler-angle rates of the last step, for telemetry
-    yaw_rate_rps: np.ndarray = field(default=None)
-    bank_rate_rps: np.ndarray = field(default=None)
-    pitch_rate_rps: np.ndarray = field(default=None)
+    yaw_rate_rps: np.ndarray = field(init=False)
+    bank_rate_rps: np.ndarray = field(init=False)
+    pitch_rate_rps: np.ndarray = field(init=False)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         n = len(self.x_m)
-        for name, value in (("bank_cmd_rad", 0.0), ("pitch_cmd_rad", 0.0), ("throttle", 0.45),
-                            ("trim_throttle", 0.45), ("airspeed_min_mps", 10.0), ("yaw_rate_rps", 0.0),
-                            ("bank_rate_rps", 0.0), ("pitch_rate_rps", 0.0), ("climb_max_mps", CLIMB_MAX_MPS),
-                            ("roll_tau_s", ROLL_TAU_S), ("roll_rate_max_rps", ROLL_RATE_MAX_RPS),
-                            ("turn_eff", 1.0), ("eas2tas", 1.0)):
-            if getattr(self, name) is None:
-                setattr(self, name, np.full(n, value))
-        for name in ("pitch_direct", "throttle_direct"):
-            if getattr(self, name) is None:
-                setattr(self, name, np.zeros(n, dtype=bool))
-        if self.airspeed_target_mps is None:
-            self.airspeed_target_mps = self.airspeed_mps.copy()
-        if self.cruise_mps is None:
-            self.cruise_mps = self.airspeed_mps.copy()
-        if self.alt_target_m is None:
-            self.alt_target_m = self.alt_m.copy()
+        self.bank_cmd_rad, self.pitch_cmd_rad = np.full(n, 0.0), np.full(n, 0.0)
+        self.throttle, self.trim_throttle = np.full(n, 0.45), np.full(n, 0.45)
+        self.airspeed_min_mps = np.full(n, 10.0)
+        self.yaw_rate_rps, self.bank_rate_rps, self.pitch_rate_rps = np.full(n, 0.0), np.full(n, 0.0), np.full(n, 0.0)
+        self.climb_max_mps = np.full(n, CLIMB_MAX_MPS)
+        self.roll_tau_s, self.roll_rate_max_rps = np.full(n, ROLL_TAU_S), np.full(n, ROLL_RATE_MAX_RPS)
+        self.turn_eff, self.eas2tas = np.full(n, 1.0), np.full(n, 1.0)
+        self.pitch_direct, self.throttle_direct = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+        self.airspeed_target_mps = self.airspeed_mps.copy()
+        self.cruise_mps = self.airspeed_mps.copy()
+        self.alt_target_m = self.alt_m.copy()
 
     @classmethod
     def at(cls, x_m, y_m, alt_m, heading_rad, airspeed_mps) -> "Fleet":

@@ -15,6 +15,7 @@ import selectors
 import socket
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 from .mavlink import datagrams, is_signed, mav
 
@@ -48,7 +49,7 @@ class Impairment:
 
 @dataclass
 class Peer:
-    parser: object
+    parser: Any  # a pymavlink MAVLink decoder (pymavlink has no type hints)
     last_heard_s: float
     errors_seen: int = 0
 

@@ -8,18 +8,20 @@ import signal
 import socket
 import sys
 import time
+from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from mavformation.geo import LocalFrame
 from mavformation.laws.geometry import eta_rad, wrap_pi
 from mavformation.laws.tracking import tracking_yaw_rate_rps
-from mavformation.mission import Airframe, Mission, Target
+from mavformation.mission import Airframe, Measurement, Mission, Target
 from mavformation.model import G_MPS2
 from mavformation.spawn import initial_poses
 from mavformation.target import report_every_ticks, report_noise, target_truth
 
-from .autopilot import BACKGROUND, STATS, TELEMETRY, Plane, as_int, background_message, timesync_tc1_ns
+from .autopilot import BACKGROUND, STATS, TELEMETRY, Plane, Steering, as_int, background_message, timesync_tc1_ns
 from .px4 import Px4Plane
 from .flight import CLIMB_MAX_MPS, Fleet, body_rates
 from .mavlink import datagrams, mav
@@ -62,7 +64,7 @@ class Rover:
         self.period_s = 1.0 / target.measurement.rate_hz
         # within the mission's duration, the noise and dropouts simulate draws for the same seed
         self.step_s = step_s
-        self.schedule = None
+        self.schedule: tuple[np.ndarray, np.ndarray] | None = None  # simulate's (noise, sent) per tick
         if step_s is not None and duration_s > 0:
             self.period_s = report_every_ticks(target.measurement, step_s) * step_s  # on simulate's ticks
             self.schedule = report_noise(target.measurement, seed, int(round(duration_s / step_s)), step_s)
@@ -116,52 +118,61 @@ class World:
         for k, plane in enumerate(self.planes):
             plane.alt_m = float(f.alt_m[k])
             s = plane.steering(t, f.x_m[k], f.y_m[k])
-            lim = plane.params
-            roll_limit = math.radians(lim["ROLL_LIMIT_DEG"])
-            f.airspeed_target_mps[k] = plane.airspeed_target(t)
-            f.alt_target_m[k] = plane.altitude_target_m
-            f.climb_max_mps[k] = min(CLIMB_MAX_MPS, plane.climb_rate_mps or CLIMB_MAX_MPS)
-            f.trim_throttle[k] = lim["TRIM_THROTTLE"] / 100.0
-            f.airspeed_min_mps[k] = lim["AIRSPEED_MIN"]
-            f.roll_tau_s[k] = lim["RLL2SRV_TCONST"]
-            f.roll_rate_max_rps[k] = math.radians(lim["SHIM_ROLL_RATE"])
-            f.turn_eff[k] = lim["SHIM_TURN_EFF"]
-            f.eas2tas[k] = lim["SHIM_EAS2TAS"]
-            f.pitch_direct[k] = s.pitch_rad is not None
-            f.throttle_direct[k] = s.throttle is not None
-            if s.pitch_rad is not None:  # ModeGuided::update(): within PTCH_LIM_MIN/MAX_DEG
-                f.pitch_cmd_rad[k] = min(max(s.pitch_rad, math.radians(lim["PTCH_LIM_MIN_DEG"])),
-                                         math.radians(lim["PTCH_LIM_MAX_DEG"]))
-            if s.throttle is not None:
-                f.throttle[k] = s.throttle
+            self._commands(k, plane, s, t)
             if s.kind == "orbit":
                 orbit[k] = True
                 cx[k], cy[k], radius[k] = s.centre_x_m, s.centre_y_m, s.radius_m
-            elif s.kind == "bank":
-                f.bank_cmd_rad[k] = min(max(s.bank_rad, -roll_limit), roll_limit)
-            elif s.kind == "heading":
-                f.bank_cmd_rad[k] = self._heading_bank_rad(k, s, roll_limit)
-            else:
-                f.bank_cmd_rad[k] = 0.0
         if orbit.any():  # all orbiting planes at once: the tracking law around the point
-            idx = np.nonzero(orbit)[0]
-            dx, dy = f.x_m[idx] - cx[idx], f.y_m[idx] - cy[idx]
-            rng = np.maximum(np.hypot(dx, dy), 1.0)
-            eta = eta_rad(f.heading_rad[idx], np.arctan2(dx, dy))
-            # in the air mass the fixed point drifts at minus the wind (the autopilot's wind
-            # estimate): the paper's moving-target case
-            drift_speed = math.hypot(*self.wind)
-            drift_heading = math.atan2(-self.wind[0], -self.wind[1])
-            r = tracking_yaw_rate_rps(rng, eta, f.heading_rad[idx], f.airspeed_mps[idx], radius[idx],
-                                      drift_speed, drift_heading, LOITER_K1, LOITER_K2)
-            bank = np.arctan(f.airspeed_mps[idx] * r / G_MPS2)
-            limits = np.radians([self.planes[k].params["ROLL_LIMIT_DEG"] for k in idx])
-            f.bank_cmd_rad[idx] = np.clip(bank, -limits, limits)
+            self._orbit_banks(np.nonzero(orbit)[0], cx, cy, radius)
         f.step(dt_s, *self.wind)
         self.t_s += dt_s
         self.ticks += 1
 
-    def _heading_bank_rad(self, k: int, s, roll_limit_rad: float) -> float:
+    def _commands(self, k: int, plane: Plane, s: Steering, t: float) -> None:
+        """Plane ``k``'s limits and what its guidance asks, into the fleet (an orbit's bank
+        comes from :meth:`_orbit_banks`, for all orbiting planes at once)."""
+        f, lim = self.fleet, plane.params
+        f.airspeed_target_mps[k] = plane.airspeed_target(t)
+        f.alt_target_m[k] = plane.altitude_target_m
+        f.climb_max_mps[k] = min(CLIMB_MAX_MPS, plane.climb_rate_mps or CLIMB_MAX_MPS)
+        f.trim_throttle[k] = lim["TRIM_THROTTLE"] / 100.0
+        f.airspeed_min_mps[k] = lim["AIRSPEED_MIN"]
+        f.roll_tau_s[k] = lim["RLL2SRV_TCONST"]
+        f.roll_rate_max_rps[k] = math.radians(lim["SHIM_ROLL_RATE"])
+        f.turn_eff[k] = lim["SHIM_TURN_EFF"]
+        f.eas2tas[k] = lim["SHIM_EAS2TAS"]
+        f.pitch_direct[k] = s.pitch_rad is not None
+        f.throttle_direct[k] = s.throttle is not None
+        if s.pitch_rad is not None:  # ModeGuided::update(): within PTCH_LIM_MIN/MAX_DEG
+            f.pitch_cmd_rad[k] = min(max(s.pitch_rad, math.radians(lim["PTCH_LIM_MIN_DEG"])),
+                                     math.radians(lim["PTCH_LIM_MAX_DEG"]))
+        if s.throttle is not None:
+            f.throttle[k] = s.throttle
+        roll_limit = math.radians(lim["ROLL_LIMIT_DEG"])
+        if s.kind == "bank":
+            f.bank_cmd_rad[k] = min(max(s.bank_rad, -roll_limit), roll_limit)
+        elif s.kind == "heading":
+            f.bank_cmd_rad[k] = self._heading_bank_rad(k, s, roll_limit)
+        elif s.kind != "orbit":
+            f.bank_cmd_rad[k] = 0.0
+
+    def _orbit_banks(self, idx: np.ndarray, cx: np.ndarray, cy: np.ndarray, radius: np.ndarray) -> None:
+        """The banks of planes ``idx`` orbiting their points: the tracking law (5) about each."""
+        f = self.fleet
+        dx, dy = f.x_m[idx] - cx[idx], f.y_m[idx] - cy[idx]
+        rng = np.maximum(np.hypot(dx, dy), 1.0)
+        eta = eta_rad(f.heading_rad[idx], np.arctan2(dx, dy))
+        # in the air mass the fixed point drifts at minus the wind (the autopilot's wind
+        # estimate): the paper's moving-target case
+        drift_speed = math.hypot(*self.wind)
+        drift_heading = math.atan2(-self.wind[0], -self.wind[1])
+        r = tracking_yaw_rate_rps(rng, eta, f.heading_rad[idx], f.airspeed_mps[idx], radius[idx],
+                                  drift_speed, drift_heading, LOITER_K1, LOITER_K2)
+        bank = np.arctan(f.airspeed_mps[idx] * r / G_MPS2)
+        limits = np.radians([self.planes[k].params["ROLL_LIMIT_DEG"] for k in idx])
+        f.bank_cmd_rad[idx] = np.clip(bank, -limits, limits)
+
+    def _heading_bank_rad(self, k: int, s: Steering, roll_limit_rad: float) -> float:
         """ModeGuided::update(), heading path: bank = GUIDED_P (centidegrees per radian) times the
         heading error (of the yaw, or of the ground course), within atan(accel / g) and the roll
         limit (measured: 22.1 deg at 4 m/s^2). That the turn is then slower than asked (7.3 deg/s
@@ -184,9 +195,10 @@ class World:
         self._handle_now(endpoint, endpoint.admit(msgs))
 
     def _handle_now(self, endpoint: Endpoint, msgs: list) -> None:
-        if endpoint is self._rover_ep:
+        rv = self.rover
+        if rv is not None and endpoint is rv.ep:
             for msg in msgs:
-                self._handle_rover(msg)
+                self._handle_rover(rv, msg)
             return
         k = self._index[endpoint.sysid]
         plane = self.planes[k]
@@ -201,8 +213,8 @@ class World:
                 else:  # REQUEST_MESSAGE for a telemetry message
                     endpoint.send(self._telemetry(k, reply, endpoint.link))
 
-    def _handle_rover(self, msg) -> None:
-        ep, rv = self._rover_ep, self.rover
+    def _handle_rover(self, rv: Rover, msg: Any) -> None:
+        ep = rv.ep
         kind = msg.get_type()
         if kind == "PARAM_REQUEST_LIST" or kind == "PARAM_REQUEST_READ":
             # clients such as MAVProxy keep asking until a system has a parameter
@@ -230,7 +242,7 @@ class World:
             if held:
                 self._handle_now(ep, held)
         for sysid, start, end in self.link_losses:
-            ep = self._rover_ep if sysid not in self._index else self.endpoints[self._index[sysid]]
+            ep = self._endpoint_of(sysid)
             ep.muted = start <= t < end
         beat = t >= self._next_heartbeat
         if beat:
@@ -260,22 +272,29 @@ class World:
             while plane.notes:
                 severity, text = plane.notes.pop(0)
                 ep.send(ep.link.statustext_encode(severity, text.encode()[:50]))
-        while self.rover and t >= self.rover.next_s - 1e-9:  # every report due, on its own time
-            self._rover_report()
         rv = self.rover
+        while rv and t >= rv.next_s - 1e-9:  # every report due, on its own time
+            self._rover_report(rv)
         if rv and rv.stats_interval_s is not None and t - self._rover_stats_last_s >= rv.stats_interval_s - 1e-9:
             self._rover_stats_last_s = t
             self._stats(rv.ep, rv.boot_s(t))
 
-    def _rover_report(self) -> None:
-        rv = self.rover
+    def _endpoint_of(self, sysid: int) -> Endpoint:
+        if sysid in self._index:
+            return self.endpoints[self._index[sysid]]
+        if self.rover is None or sysid != self.rover.ep.sysid:
+            raise ValueError(f"no system with sysid {sysid}")
+        return self.rover.ep
+
+    def _rover_report(self, rv: Rover) -> None:
         t = rv.next_s  # the measurement's own time: physics ticks need not fall on it
         rv.reports += 1
         rv.next_s = rv.reports * rv.period_s
         meas = rv.target.measurement
-        k = None if rv.schedule is None else int(round(t / rv.step_s))
-        if k is not None and k < len(rv.schedule[1]):
-            keep, (nx, ny) = bool(rv.schedule[1][k]), rv.schedule[0][k]
+        sched = rv.schedule
+        k = None if sched is None or rv.step_s is None else int(round(t / rv.step_s))
+        if sched is not None and k is not None and k < len(sched[1]):
+            keep, (nx, ny) = bool(sched[1][k]), sched[0][k]
         else:
             keep = rv.reports == 1 or rv.rng.random() >= meas.dropout
             nx, ny = (rv.rng.normal(0, meas.noise_m, 2) if meas.noise_m > 0 else (0.0, 0.0))
@@ -453,11 +472,12 @@ class World:
 
     def _greet(self, ep: Endpoint) -> None:
         """A frozen world's first words to a new peer: heartbeat, and one of everything it streams."""
-        if ep is self._rover_ep:
-            if self.rover.reports == 0:
-                self._rover_report()
-            elif self.rover.last_report is not None:
-                ep.send(self.rover.last_report)
+        rv = self.rover
+        if rv is not None and ep is rv.ep:
+            if rv.reports == 0:
+                self._rover_report(rv)
+            elif rv.last_report is not None:
+                ep.send(rv.last_report)
             return
         k = self._index[ep.sysid]
         plane = self.planes[k]
@@ -472,57 +492,38 @@ SENSORS_ALL = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_
                | mav.MAV_SYS_STATUS_SENSOR_GPS | mav.MAV_SYS_STATUS_GEOFENCE)
 
 
-def build_world(mission: Mission | None, vehicles: int = 0, home=None, base_port: int = 14560,
-                key: bytes | None = None, target_only: bool = False, wind=(0.0, 0.0), seed: int = 0,
+class PlaneSpec(NamedTuple):
+    """One plane to build: where it starts and what it is."""
+    sysid: int
+    x_m: float
+    y_m: float
+    heading_rad: float
+    alt_m: float
+    airspeed_mps: float
+    roll_limit_deg: float
+    orbit_m: float
+    airframe: Airframe
+
+
+def build_world(mission: Mission | None, vehicles: int = 0, home: Sequence[float] | None = None,
+                base_port: int = 14560, key: bytes | None = None, target_only: bool = False,
+                wind: tuple[float, float] = (0.0, 0.0), seed: int = 0,
                 boot_ages_s: dict[int, float] | None = None, utc_start_s: float | None = None) -> World:
     """Planes at the mission's starts (or ``vehicles`` around ``home``) plus the target rover.
 
     ``boot_ages_s``: sysid -> seconds that system booted before the shim started (the rest
     take their defaults, :func:`default_boot_age_s` and TARGET_BOOT_AGE_S)."""
-    if mission is not None:
-        frame = LocalFrame(mission.home.lat_deg, mission.home.lon_deg, mission.home.alt_m)
-        x0, y0, psi0 = initial_poses(mission, mission.target.start_x_m, mission.target.start_y_m)
-        specs = [(v.id, x0[k], y0[k], psi0[k], v.altitude_m, v.airspeed_mps, v.roll_limit_deg, v.orbit_m,
-                  v.airframe) for k, v in enumerate(mission.vehicles)]
-        target = mission.target
-        for v in mission.vehicles:
-            if not 1 <= v.id <= 250:
-                raise ValueError(f"{mission.source}: vehicle id {v.id}: MAVLink system ids run from 1 to 250")
-    else:
-        if not 0 <= vehicles <= 250:
-            raise ValueError(f"--vehicles {vehicles}: MAVLink system ids run from 1 to 250")
-        frame = LocalFrame(*(home or (-35.363262, 149.165237, 584.0)))
-        specs = []
-        for k in range(vehicles):
-            a = 2 * math.pi * k / max(vehicles, 1)
-            specs.append((k + 1, 300 * math.sin(a), 300 * math.cos(a), a + math.pi / 2, 100.0, 20.0, 35.0, 100.0,
-                          Airframe()))
-        from mavformation.mission import Measurement
-        target = Target(200, 0.0, 0.0, (), Measurement(5.0, 0.0, 0.0), 0.5)
+    frame, specs, target = _mission_specs(mission) if mission is not None else _ring_specs(vehicles, home)
     if target_only:
         specs = []
-    boot_ages_s = dict(boot_ages_s or {})
-    known = {spec[0] for spec in specs} | {target.sysid}
-    for sysid, age in boot_ages_s.items():
-        if sysid not in known:
-            raise ValueError(f"--boot-age {sysid}=...: no system with sysid {sysid} (systems: {sorted(known)})")
-        if not 0.0 <= age <= MAX_BOOT_AGE_S:
-            raise ValueError(f"--boot-age {sysid}={age:g}: expected 0 to {MAX_BOOT_AGE_S:g} seconds")
-    planes, endpoints = [], []
-    for k, (vid, x, y, _psi, alt, v, roll, orbit, airframe) in enumerate(specs):
-        kind = Px4Plane if airframe.autopilot == "px4" else Plane
-        planes.append(kind(vid, x, y, alt, v, roll, loiter_radius_m(v, roll, orbit)))
-        planes[-1].params["RLL2SRV_TCONST"] = float(airframe.roll_tau_s)
-        planes[-1].params["SHIM_ROLL_RATE"] = float(airframe.roll_rate_max_dps)
-        planes[-1].params["SHIM_TURN_EFF"] = float(airframe.turn_efficiency)
-        planes[-1].params["SHIM_EAS2TAS"] = float(airframe.eas2tas)
-        planes[-1].params["SCHED_LOOP_RATE"] = float(airframe.loop_rate_hz)
-        planes[-1].params["TRIM_THROTTLE"] = float(airframe.trim_throttle_pct)
-        planes[-1].home_alt_amsl_m = frame.alt_m
-        planes[-1].boot_age_s = default_boot_age_s(k)
-        endpoints.append(Endpoint(vid, 1, 0 if base_port == 0 else base_port + 1 + k, key))
-    fleet = Fleet.at([s[1] for s in specs], [s[2] for s in specs], [s[4] for s in specs],
-                     [s[3] for s in specs], [s[5] for s in specs])
+    boot_ages_s = _checked_boot_ages(boot_ages_s, specs, target)
+    planes: list[Plane] = []
+    endpoints: list[Endpoint] = []
+    for k, spec in enumerate(specs):
+        planes.append(_plane(spec, frame, default_boot_age_s(k)))
+        endpoints.append(Endpoint(spec.sysid, 1, 0 if base_port == 0 else base_port + 1 + k, key))
+    fleet = Fleet.at([s.x_m for s in specs], [s.y_m for s in specs], [s.alt_m for s in specs],
+                     [s.heading_rad for s in specs], [s.airspeed_mps for s in specs])
     rover = Rover(target, Endpoint(target.sysid, 1, base_port, key), seed,
                   mission.step_s if mission else None, mission.duration_s if mission else 0.0)
     for plane in planes:
@@ -531,6 +532,60 @@ def build_world(mission: Mission | None, vehicles: int = 0, home=None, base_port
     world = World(planes, fleet, frame, endpoints, rover, wind, utc_start_s)
     world.bind()
     return world
+
+
+def _mission_specs(mission: Mission) -> tuple[LocalFrame, list[PlaneSpec], Target]:
+    """The mission's vehicles at its starts (drawn from its spawn section where it has one)."""
+    frame = LocalFrame(mission.home.lat_deg, mission.home.lon_deg, mission.home.alt_m)
+    x0, y0, psi0 = initial_poses(mission, mission.target.start_x_m, mission.target.start_y_m)
+    specs = [PlaneSpec(v.id, x0[k], y0[k], psi0[k], v.altitude_m, v.airspeed_mps, v.roll_limit_deg, v.orbit_m,
+                       v.airframe) for k, v in enumerate(mission.vehicles)]
+    for v in mission.vehicles:
+        if not 1 <= v.id <= 250:
+            raise ValueError(f"{mission.source}: vehicle id {v.id}: MAVLink system ids run from 1 to 250")
+    return frame, specs, mission.target
+
+
+def _ring_specs(vehicles: int, home: Sequence[float] | None
+                ) -> tuple[LocalFrame, list[PlaneSpec], Target]:
+    """Without a mission: ``vehicles`` planes on a 300 m ring around ``home``, a still target."""
+    if not 0 <= vehicles <= 250:
+        raise ValueError(f"--vehicles {vehicles}: MAVLink system ids run from 1 to 250")
+    frame = LocalFrame(*(home or (-35.363262, 149.165237, 584.0)))
+    specs = []
+    for k in range(vehicles):
+        a = 2 * math.pi * k / max(vehicles, 1)
+        specs.append(PlaneSpec(k + 1, 300 * math.sin(a), 300 * math.cos(a), a + math.pi / 2, 100.0, 20.0, 35.0,
+                               100.0, Airframe()))
+    return frame, specs, Target(200, 0.0, 0.0, (), Measurement(5.0, 0.0, 0.0), 0.5)
+
+
+def _checked_boot_ages(boot_ages_s: dict[int, float] | None, specs: list[PlaneSpec],
+                       target: Target) -> dict[int, float]:
+    boot_ages = dict(boot_ages_s or {})
+    known = {spec.sysid for spec in specs} | {target.sysid}
+    for sysid, age in boot_ages.items():
+        if sysid not in known:
+            raise ValueError(f"--boot-age {sysid}=...: no system with sysid {sysid} (systems: {sorted(known)})")
+        if not 0.0 <= age <= MAX_BOOT_AGE_S:
+            raise ValueError(f"--boot-age {sysid}={age:g}: expected 0 to {MAX_BOOT_AGE_S:g} seconds")
+    return boot_ages
+
+
+def _plane(spec: PlaneSpec, frame: LocalFrame, boot_age_s: float) -> Plane:
+    """An ArduPlane (or a PX4 plane, as its airframe says) with the airframe's parameters."""
+    kind = Px4Plane if spec.airframe.autopilot == "px4" else Plane
+    v, roll, af = spec.airspeed_mps, spec.roll_limit_deg, spec.airframe
+    plane = kind(spec.sysid, spec.x_m, spec.y_m, spec.alt_m, v, roll, loiter_radius_m(v, roll, spec.orbit_m))
+    plane.params["RLL2SRV_TCONST"] = float(af.roll_tau_s)
+    plane.params["SHIM_ROLL_RATE"] = float(af.roll_rate_max_dps)
+    plane.params["SHIM_TURN_EFF"] = float(af.turn_efficiency)
+    plane.params["SHIM_EAS2TAS"] = float(af.eas2tas)
+    plane.params["SCHED_LOOP_RATE"] = float(af.loop_rate_hz)
+    plane.params["TRIM_THROTTLE"] = float(af.trim_throttle_pct)
+    plane.home_alt_amsl_m = frame.alt_m
+    plane.boot_age_s = boot_age_s
+    return plane
 
 
 def print_connections(world: World, out=sys.stdout) -> None:
