@@ -20,6 +20,7 @@ for HOLD) so that the world flies both the same way.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from .autopilot import (ACCEPTED, BACKGROUND, DENIED, FAILED, GUIDED, INFO, LOITER, MANUAL, RTL, TEMP_REJECTED, UNSUPPORTED,
                         Forced, Plane, Steering, _euler, as_int)
@@ -72,7 +73,7 @@ class Px4Plane(Plane):
     FIRMWARE = ((1, 15, 0), 0x26AC, 0x0011)
     FIRMWARE_TYPE = mav.FIRMWARE_VERSION_TYPE_OFFICIAL
 
-    def __init__(self, *args, **kwargs):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.params["COM_OF_LOSS_T"] = 1.0
         self._stream_since_s: float | None = None
