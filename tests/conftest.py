@@ -1,21 +1,6 @@
-from dataclasses import replace
 from pathlib import Path
 
 import pytest
-
-from mavformation.mission import Mission, load_mission
-
-MISSIONS = Path(__file__).resolve().parent.parent / "missions"
-
-
-def paper(name: str) -> Mission:
-    return load_mission(MISSIONS / "paper" / f"{name}.yaml")
-
-
-def perfect_sensing(m: Mission) -> Mission:
-    """Noise-free, gap-free target reports: the case where the laws converge exactly."""
-    meas = replace(m.target.measurement, noise_m=0.0, dropout=0.0)
-    return replace(m, target=replace(m.target, measurement=meas))
 
 
 @pytest.fixture

@@ -16,7 +16,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import MISSIONS
+from mission_files import MISSIONS
 from mavformation import cli
 
 CYCLIC = MISSIONS / "fixed-wing" / "cyclic-three.yaml"
@@ -178,6 +178,7 @@ def mutate(doc, choice, value, delete: bool):
     return doc
 
 
+@pytest.mark.slow
 @settings(max_examples=int(os.environ.get("FUZZ_EXAMPLES", 120)), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(base=st.integers(0, len(DOCS) - 1), choice=st.integers(0, 10_000), value=WEIRD, delete=st.booleans())
 def test_any_mutant_mission_is_accepted_and_flown_or_refused_in_one_line(base, choice, value, delete, tmp_path,

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # left out by -m "not slow"
+
 BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
 SMOKE = {
     "bench_core.py": ["--smoke"],

@@ -3,7 +3,7 @@ import json
 import subprocess
 import sys
 
-from conftest import MISSIONS
+from mission_files import MISSIONS
 
 
 def run(*args, cwd=None):

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from conftest import MISSIONS
+from mission_files import MISSIONS
 from mavformation.mission import load_mission
 from mavformation.runtime.controller import Controller, RunOptions, TargetLost
 from scripted import GUIDED, LOITER, Scripted, ScriptedWorld

@@ -6,7 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from conftest import paper, perfect_sensing
+from mission_files import paper, perfect_sensing
 from mavformation.report import formation_problems
 from mavformation.simulate import simulate
 
@@ -148,6 +148,7 @@ def test_fig8_triangles(name):
     assert not formation_problems(rep, m)
 
 
+@pytest.mark.slow
 def test_fig9_avoidance_keeps_vehicles_apart():
     """Without u_a the closest approach falls far below d_min = 7 m; with it, it stays
     near d_min (measured over noise seeds 0-7: 6.1-7.8 m); the paper's (18) alone does

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from conftest import MISSIONS
+from mission_files import MISSIONS
 from mavformation.lifecycle import FormationLife
 from mavformation.mission import load_mission
 from mavformation.runtime.controller import Flight

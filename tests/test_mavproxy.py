@@ -10,6 +10,8 @@ import pytest
 
 from shim_client import Shim
 
+pytestmark = pytest.mark.slow  # flights over MAVLink: left out by -m 'not slow'
+
 HAVE_MAVPROXY = importlib.util.find_spec("MAVProxy") is not None
 if not HAVE_MAVPROXY and os.environ.get("CI") != "true":
     pytest.skip("MAVProxy is not installed (pip install --no-deps mavproxy; CI installs it)",

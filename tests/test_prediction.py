@@ -6,7 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from conftest import MISSIONS
+from mission_files import MISSIONS
 from mavformation.mission import load_mission
 from mavformation.plan import make_plan
 from mavformation.prediction import ARC_HORIZON_S, by_tracking_law, seen

@@ -13,7 +13,7 @@ from collections import defaultdict
 
 from pymavlink import mavutil
 
-from conftest import MISSIONS
+from mission_files import MISSIONS
 from tlog_stats import BUDGET_BPS, tlog_traffic
 
 CYCLIC = str(MISSIONS / "fixed-wing" / "cyclic-three.yaml")

@@ -23,8 +23,10 @@ from pathlib import Path
 
 import pytest
 
-from conftest import MISSIONS
+from mission_files import MISSIONS
 from tlog_stats import BUDGET_BPS, tlog_traffic
+
+pytestmark = pytest.mark.slow  # flights over MAVLink: left out by -m 'not slow'
 
 ARDUPLANE = os.environ.get("MAVFORMATION_ARDUPLANE")
 PX4 = os.environ.get("MAVFORMATION_PX4")

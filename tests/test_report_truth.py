@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import paper, perfect_sensing
+from mission_files import paper, perfect_sensing
 from mavformation.mission import parse_mission
 from mavformation.plan import make_plan
 from mavformation.report import (VERDICT_ESTIMATE, VERDICT_REPORTS, VERDICT_TRUTH, Recorder, formation_problems,

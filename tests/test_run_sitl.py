@@ -8,9 +8,11 @@ import time
 
 import pytest
 
-from conftest import MISSIONS
+from mission_files import MISSIONS
 from mavformation.mission import load_mission
 from mavformation.simulate import simulate
+
+pytestmark = pytest.mark.slow  # flights over MAVLink: left out by -m 'not slow'
 
 CYCLIC = str(MISSIONS / "fixed-wing" / "cyclic-three.yaml")
 CYCLIC_HEADING = str(MISSIONS / "fixed-wing" / "cyclic-three-heading.yaml")

@@ -15,7 +15,7 @@ import sys
 
 import pytest
 
-from conftest import MISSIONS
+from mission_files import MISSIONS
 from mavformation.mission import load_mission
 from sitl_shim.world import build_world
 

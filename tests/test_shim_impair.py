@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from conftest import MISSIONS
+from mission_files import MISSIONS
 from shim_client import Client, Shim
 
 CYCLIC = str(MISSIONS / "fixed-wing" / "cyclic-three.yaml")

@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from conftest import MISSIONS
+from mission_files import MISSIONS
 from mavformation.mission import Segment, load_mission
 from mavformation.plot import history_path, load_history
 from mavformation.report import InitialState, VehicleState

@@ -2,7 +2,7 @@
 reaches its shape from random starts in 20 seeds (about 1 s of simulation each)."""
 import pytest
 
-from conftest import paper
+from mission_files import paper
 from mavformation.sweep import sweep
 
 PATTERNS = ["fig8a-balanced-line", "fig8b-uniform-line", "fig8c-balanced-triangle", "fig8d-uniform-triangle"]

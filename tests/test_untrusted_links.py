@@ -16,7 +16,9 @@ import pytest
 
 import impair
 from shim_client import Shim
-from conftest import MISSIONS
+from mission_files import MISSIONS
+
+pytestmark = pytest.mark.slow  # flights over MAVLink: left out by -m 'not slow'
 
 CYCLIC = str(MISSIONS / "fixed-wing" / "cyclic-three.yaml")
 COMMANDS = {"COMMAND_LONG", "COMMAND_INT", "PARAM_REQUEST_READ", "PARAM_SET", "SET_MODE", "SET_ATTITUDE_TARGET"}

@@ -1,0 +1,18 @@
+"""The project's mission files, for tests to load (a module of its own: conftest.py is
+pytest's, not something to import from)."""
+from dataclasses import replace
+from pathlib import Path
+
+from mavformation.mission import Mission, load_mission
+
+MISSIONS = Path(__file__).resolve().parent.parent / "missions"
+
+
+def paper(name: str) -> Mission:
+    return load_mission(MISSIONS / "paper" / f"{name}.yaml")
+
+
+def perfect_sensing(m: Mission) -> Mission:
+    """Noise-free, gap-free target reports: the case where the laws converge exactly."""
+    meas = replace(m.target.measurement, noise_m=0.0, dropout=0.0)
+    return replace(m, target=replace(m.target, measurement=meas))
