@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import signal
 from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
 import threading
 import time
 from dataclasses import dataclass
@@ -202,8 +203,7 @@ class Controller:
         deadline = time.monotonic() + self.opt.preflight_timeout_s
         self._identify(deadline)
         self._check_separation()  # where they are when first heard: before any time passes (lock-step)
-        for vid in sorted(self.own):
-            self._configure(vid)
+        self._configure_all()
         self._quiet_links()
         self.log(f"preflight: {len(self.vehicles)} vehicles and the target heard on their own links; "
                  "airspeeds within limits")
@@ -234,6 +234,24 @@ class Controller:
         if heard:
             return why + f" (that link carries system(s) {', '.join(map(str, heard))} instead)"
         return why
+
+    def _configure_all(self) -> None:
+        """Each commanded vehicle configured at once, not one after another: on a lossy radio every
+        unanswered request waits out its timeout, and three vehicles in a row waited three
+        times as long. The first failure in vehicle order is the one reported."""
+        vids = sorted(self.own)
+        with ThreadPoolExecutor(max_workers=len(vids)) as pool:
+            outcomes = list(pool.map(self._configured, vids))
+        for failure in outcomes:
+            if failure is not None:
+                raise failure
+
+    def _configured(self, vid: int) -> PreflightError | None:
+        try:
+            self._configure(vid)
+        except PreflightError as exc:
+            return exc
+        return None
 
     def _configure(self, vid: int) -> None:
         """Telemetry rates, autopilot, profile, limits and airspeed of one commanded vehicle."""
