@@ -24,7 +24,7 @@ import pytest
 from mission_files import MISSIONS, paper
 from mavformation.simulate import simulate
 
-pytestmark = pytest.mark.slow  # flights over MAVLink: left out by -m 'not slow'
+pytestmark = pytest.mark.slow  # flights over MAVLink: left out by -m "not slow"
 
 BAR = {"angle_deg": 2.0, "distance_m": 0.5, "range_m": 0.5}
 

@@ -10,7 +10,7 @@ import pytest
 
 from shim_client import Shim
 
-pytestmark = pytest.mark.slow  # flights over MAVLink: left out by -m 'not slow'
+pytestmark = pytest.mark.slow  # flights over MAVLink: left out by -m "not slow"
 
 HAVE_MAVPROXY = importlib.util.find_spec("MAVProxy") is not None
 if not HAVE_MAVPROXY and os.environ.get("CI") != "true":

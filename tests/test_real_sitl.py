@@ -26,7 +26,8 @@ import pytest
 from mission_files import MISSIONS
 from tlog_stats import BUDGET_BPS, tlog_traffic
 
-pytestmark = pytest.mark.slow  # flights over MAVLink: left out by -m 'not slow'
+# slow; and one worker flies them all: the SITL fleets listen on fixed ports (5760 + 10 k)
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("real-sitl")]
 
 ARDUPLANE = os.environ.get("MAVFORMATION_ARDUPLANE")
 PX4 = os.environ.get("MAVFORMATION_PX4")

@@ -12,7 +12,7 @@ from mission_files import MISSIONS
 from mavformation.mission import load_mission
 from mavformation.simulate import simulate
 
-pytestmark = pytest.mark.slow  # flights over MAVLink: left out by -m 'not slow'
+pytestmark = pytest.mark.slow  # flights over MAVLink: left out by -m "not slow"
 
 CYCLIC = str(MISSIONS / "fixed-wing" / "cyclic-three.yaml")
 CYCLIC_HEADING = str(MISSIONS / "fixed-wing" / "cyclic-three-heading.yaml")

@@ -18,7 +18,7 @@ import impair
 from shim_client import Shim
 from mission_files import MISSIONS
 
-pytestmark = pytest.mark.slow  # flights over MAVLink: left out by -m 'not slow'
+pytestmark = pytest.mark.slow  # flights over MAVLink: left out by -m "not slow"
 
 CYCLIC = str(MISSIONS / "fixed-wing" / "cyclic-three.yaml")
 COMMANDS = {"COMMAND_LONG", "COMMAND_INT", "PARAM_REQUEST_READ", "PARAM_SET", "SET_MODE", "SET_ATTITUDE_TARGET"}
