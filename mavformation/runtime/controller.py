@@ -56,6 +56,7 @@ TARGET_STALE_WARN_S = 2.0   # no target report for this long: say the estimate i
 PREFLIGHT_RETRIES = 9       # a command or parameter read is tried this often before "no answer"
 TIMESYNC_PERIOD_S = 5.0     # vehicle seconds between round-trip measurements (30 B each way)
 STOP_BURSTS, STOP_BURST_GAP_S = 2, 0.2  # streams stopped twice over, 0.2 s of vehicle time apart
+VIEW_RATE_MIN_S = 0.5       # the live view's B/s over less vehicle time than this: not shown
 QUIET_LISTEN_S = 2.5        # vehicle seconds heard before unread streams are stopped (ArduPlane's slowest: 1 Hz)
 # what the controller reads or an autopilot sends only when asked or when something happens
 NEVER_STOPPED = frozenset({"HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD", "COMMAND_ACK",
@@ -671,6 +672,8 @@ class Controller:
                 a = np.degrees(rates.bearing_rad[j] - rates.bearing_rad[i]) % 360.0
                 err[link.seeker_id] = ((a - link.intended_angle_deg + 180) % 360 - 180, "deg")
         rates_now = self._link_rates(*self._view_traffic)
+        # bytes over a few milliseconds (the first refresh, at the first tick) are no rate
+        fresh = self.now_s() - self._view_traffic[0] >= VIEW_RATE_MIN_S
         self._view_traffic = (self.now_s(), self.router.traffic_now())
         rows = []
         for k, v in enumerate(vs):
@@ -681,7 +684,8 @@ class Controller:
                          "setpoint_error": None if e is None else round(float(e), 1), "setpoint_unit": unit,
                          "bank_cmd_deg": round(float(bank_deg[k]), 1) if plan.active[k] else None,
                          "age_s": round(float(age[k]), 2),
-                         "down_Bps": rates_now[str(v.sysid)]["down"], "up_Bps": rates_now[str(v.sysid)]["up"]})
+                         "down_Bps": rates_now[str(v.sysid)]["down"] if fresh else None,
+                         "up_Bps": rates_now[str(v.sysid)]["up"] if fresh else None})
         state = "engaged" if engagement.engaged else "tracking (formation not engaged yet)"
         assert self.recorder is not None  # made at the first tick, before any view
         settle = self.recorder.settle_time_s()
@@ -750,6 +754,7 @@ class Controller:
             finally:
                 for s, h in old.items():
                     signal.signal(s, h)
+                self.view.close()
                 self.router.close()
                 if isinstance(self.clock, LockstepClock):
                     self.clock.close()

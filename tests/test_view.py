@@ -1,0 +1,62 @@
+"""The live view: a table redrawn in place on a real terminal (tmux), plain blocks into a pipe."""
+from __future__ import annotations
+
+import io
+import shutil
+import subprocess
+import sys
+import time
+import uuid
+
+import pytest
+
+from mission_files import MISSIONS
+from mavformation.runtime.view import COLUMNS, LiveView, plain
+
+ROW = {"id": 2, "mode": "GUIDED", "range_error_m": -1.234, "setpoint_error": 2.46, "setpoint_unit": "deg",
+       "bank_cmd_deg": None, "age_s": 0.05, "down_Bps": None, "up_Bps": 216.4}
+
+
+def test_a_plain_block_has_every_column_and_leaves_unknowns_blank():
+    text = plain(12.34, [ROW], "engaged")
+    title, head, row = text.splitlines()
+    assert title == "t    12.3 s   formation: engaged"
+    assert head.split() == " ".join(COLUMNS).split()
+    assert row.split() == ["2", "GUIDED", "-1.23", "+2.5", "deg", "0.05", "216"]  # no bank, no down rate
+
+
+def test_into_a_pipe_every_refresh_is_a_block():
+    out = io.StringIO()
+    view = LiveView("table", period_s=0.0, out=out)
+    for t in (1.0, 2.0):
+        view.show(t, [ROW], "tracking")
+    view.close()
+    assert out.getvalue().count("range err m") == 2
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("tmux") is None, reason="needs tmux for a real terminal")
+def test_on_a_terminal_one_table_is_redrawn_in_place(tmp_path):
+    """A lock-step flight in a tmux pane: its whole scrollback holds one table, the last one,
+    with the log's lines above it."""
+    session = f"mf-{uuid.uuid4().hex[:8]}"
+    done = tmp_path / "done"
+    cmd = (f"{sys.executable} -m mavformation run {MISSIONS / 'fixed-wing' / 'cyclic-three.yaml'} --sitl --lockstep "
+           f"--report {tmp_path / 'r.json'}; echo $? > {done}; sleep 60")  # the pane stays to be read
+    subprocess.run(["tmux", "new-session", "-d", "-s", session, "-x", "160", "-y", "40", cmd], check=True,
+                   env={"TERM": "xterm-256color", "PATH": "/usr/bin:/bin"})
+    try:
+        deadline = time.monotonic() + 240
+        while not done.exists() and time.monotonic() < deadline:
+            time.sleep(0.5)
+        screen = subprocess.run(["tmux", "capture-pane", "-p", "-S", "-", "-t", session],
+                                capture_output=True, text=True).stdout
+        assert done.exists(), screen
+        assert done.read_text().strip() == "0", screen
+    finally:
+        subprocess.run(["tmux", "kill-session", "-t", session], capture_output=True)
+    assert screen.count("range err m") == 1, screen       # one table, redrawn: not a block a second
+    assert "formation: engaged" in screen
+    lines = screen.splitlines()
+    table_at = next(k for k, line in enumerate(lines) if "range err m" in line)
+    assert any("engaged: vehicle(s) [1, 2, 3] in GUIDED" in line for line in lines[:table_at])
