@@ -14,6 +14,7 @@ from typing import Any, Literal, TypeVar, get_args
 
 import yaml
 
+from .connections import EXPECTED, known_kind
 from .model import G_MPS2
 
 # Closed sets of names read from mission files. Literal, not Enum: the values live in frozen
@@ -514,9 +515,8 @@ def _links(node: _Node | None, target: Target, vehicles: tuple[Vehicle, ...]) ->
         if key != "target" and (isinstance(key, bool) or not isinstance(key, int) or key not in {v.id for v in vehicles}):
             raise node.error(str(key), "expected a vehicle id or 'target' as the key")
         conn = node.string(name)
-        if not conn.startswith(("udpout:", "udpin:", "udp:", "tcp:", "/dev/", "COM")):
-            raise node.error(str(key), f"expected a connection string (udpout:, udpin:, udp:, tcp:, or a serial "
-                             f"device), got {conn!r}")
+        if not known_kind(conn):
+            raise node.error(str(key), f"expected a connection string ({EXPECTED}), got {conn!r}")
         links[sysid] = conn
     node.done()
     return links

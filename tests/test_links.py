@@ -9,6 +9,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
 from mavformation.mav.links import Router, Signing, UdpLink, open_link, signing_time_now  # noqa: E402
+from mission_files import MISSIONS  # noqa: E402
 
 KEY = bytes(range(32))
 
@@ -157,3 +158,47 @@ def test_router_delivers_a_system_only_from_its_own_link():
         router.close()
     assert sorted(got) == [1, 2] and router.counts.misrouted[2] == 1
     assert router.heard_on[spec_a][2] == 1
+
+
+def free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_tcpin_listens_and_a_ground_station_link_connects_to_it():
+    """``tcpin:`` as pymavlink means it: the controller listens; a vehicle (here a plain TCP
+    client speaking MAVLink bytes) connects, is heard, and is answered on that connection."""
+    port = free_tcp_port()
+    link = open_link(f"tcpin:127.0.0.1:{port}", Signing(None))
+    try:
+        client = socket.create_connection(("127.0.0.1", port), timeout=2.0)
+        deadline = time.monotonic() + 3.0
+        heard: list = []
+        while not heard and time.monotonic() < deadline:
+            client.sendall(frame(7)[0])
+            heard = [m for m in drain(link, 0.2) if m.get_type() == "HEARTBEAT"]
+        assert heard and heard[0].get_srcSystem() == 7
+        link.send(link.encoder.heartbeat_encode(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 4))
+        parser = mav.MAVLink(None)
+        back = [m for m in parser.parse_buffer(client.recv(4096)) or [] if m.get_type() == "HEARTBEAT"]
+        assert back and back[0].type == mav.MAV_TYPE_GCS
+        client.close()
+    finally:
+        link.close()
+
+
+def test_every_pymavlink_connection_kind_is_a_mission_link(tmp_mission):
+    """The mission's links: take the strings pymavlink takes (and still refuse others)."""
+    from mavformation.mission import MissionError, load_mission
+    base = (MISSIONS / "fixed-wing" / "cyclic-three.yaml").read_text()
+    text = base + ("links: {1: 'tcpin:0.0.0.0:5760', 2: 'udpbcast:192.168.1.255:14550', 3: 'mcast:', "
+                   "target: 'udp:0.0.0.0:14550'}\n")
+    m = load_mission(tmp_mission(text))
+    assert m.links[1] == "tcpin:0.0.0.0:5760" and m.links[3] == "mcast:"
+    try:
+        load_mission(tmp_mission(base + "links: {1: 'ws://x:1'}\n"))
+    except MissionError as exc:
+        assert "links.1: expected a connection string (udpout:HOST:PORT" in str(exc) and "tcpin:" in str(exc)
+    else:
+        raise AssertionError("a ws:// link was accepted")

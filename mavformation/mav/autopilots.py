@@ -10,16 +10,22 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+from pymavlink import mavutil
+
 from . import mav
 
 AutopilotName = Literal["ardupilot", "px4"]   # the flavours flown (Flavour.name)
 
-# ArduPlane's custom_mode numbers
-ARDUPILOT_MODES = {"MANUAL": 0, "CIRCLE": 1, "AUTO": 10, "RTL": 11, "LOITER": 12, "TAKEOFF": 13, "GUIDED": 15}
+# ArduPlane's custom_mode numbers, from pymavlink's table of them (mode_mapping_apm is
+# ArduPlane's: MANUAL 0 ... GUIDED 15), not a copy of our own
+ARDUPILOT_MODES: dict[str, int] = {name: number for number, name in sorted(mavutil.mode_mapping_apm.items())}
 
-# PX4: custom_mode = main_mode << 16 | sub_mode << 24 (px4_custom_mode.h)
-PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}
-PX4_AUTO_SUB = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6}
+# PX4: custom_mode = main_mode << 16 | sub_mode << 24 (px4_custom_mode.h); the numbers are
+# pymavlink's PX4_CUSTOM_* constants, and its px4_map names the modes QGroundControl shows
+PX4_MAIN = {name: getattr(mavutil, f"PX4_CUSTOM_MAIN_MODE_{name}")
+            for name in ("MANUAL", "ALTCTL", "POSCTL", "AUTO", "ACRO", "OFFBOARD", "STABILIZED")}
+PX4_AUTO_SUB = {name: getattr(mavutil, f"PX4_CUSTOM_SUB_MODE_AUTO_{name}")
+                for name in ("READY", "TAKEOFF", "LOITER", "MISSION", "RTL", "LAND")}
 
 # what the controller needs to know of a vehicle, by meaning
 LIMITS = ("roll_limit_deg", "airspeed_min_mps", "airspeed_max_mps", "trim_throttle",
@@ -85,9 +91,7 @@ ARDUPILOT = Flavour(
 PX4 = Flavour(
     "px4", "OFFBOARD",
     {"HOLD": px4_custom_mode(PX4_MAIN["AUTO"], PX4_AUTO_SUB["LOITER"]),  # first: AUTO.LOITER is shown as HOLD
-     **{name: px4_custom_mode(PX4_MAIN[name]) for name in ("MANUAL", "ALTCTL", "POSCTL", "OFFBOARD", "STABILIZED")},
-     **{name: px4_custom_mode(PX4_MAIN["AUTO"], PX4_AUTO_SUB[name])
-        for name in ("LOITER", "RTL", "MISSION", "TAKEOFF", "LAND")}},
+     **{name: px4_custom_mode(main, sub) for name, (_base, main, sub) in mavutil.px4_map.items()}},
     {"roll_limit_deg": ("FW_R_LIM", 1.0), "airspeed_min_mps": ("FW_AIRSPD_MIN", 1.0),
      "airspeed_max_mps": ("FW_AIRSPD_MAX", 1.0), "trim_throttle": ("FW_THR_TRIM", 1.0),
      "pitch_max_deg": ("FW_P_LIM_MAX", 1.0), "pitch_min_deg": ("FW_P_LIM_MIN", 1.0),

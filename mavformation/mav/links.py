@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Iterator, Literal, Protocol
 
 from . import mav
+from ..connections import EXPECTED, SERIAL_KINDS, STREAM_KINDS, UDP_KINDS
 
 GCS_SYSID, GCS_COMPID = 255, 190
 GCS_HEARTBEAT_PERIOD_S = 1.0   # wall time: a signed run lost every vehicle when it was sent by vehicle time
@@ -276,14 +277,15 @@ class UdpLink(_Parsing):
 
 
 class StreamLink(_Parsing):
-    """``tcp:`` and serial devices: pymavlink's mavutil moves the bytes, our parser reads them."""
+    """``tcp:``, ``tcpin:``, ``udpbcast:``, ``mcast:`` and serial devices: pymavlink's mavutil
+    moves the bytes (as it means each of them), our parser reads them."""
 
     def __init__(self, spec: str, signing: Signing):
         from pymavlink import mavutil
         self.spec, self.signing = spec, signing
         self.counts = LinkCounts()
         device, _, baud = spec.partition(",")
-        if spec.startswith("tcp:"):
+        if spec.startswith(("tcp:", "tcpin:", "udpbcast:")):
             _split_host_port(device)
         if baud and not baud.isdigit():
             raise LinkError(f"{spec}: the baud rate after ',' must be a whole number")
@@ -322,18 +324,14 @@ class StreamLink(_Parsing):
         self.conn.close()
 
 
-UDP_KINDS = ("udpout:", "udpin:", "udp:")
-
-
 def open_link(spec: str, signing: Signing, expected: set[int] | None = None,
               policy: PeerPolicy = "first") -> Link:
     """A link from a pymavlink-style connection string; :class:`LinkError` names a bad one."""
     if spec.startswith(UDP_KINDS):
         return UdpLink(spec, signing, expected, policy)
-    if spec.startswith(("tcp:", "/dev/", "COM")):
+    if spec.startswith(STREAM_KINDS + SERIAL_KINDS):
         return StreamLink(spec, signing)
-    raise LinkError(f"{spec}: expected udpout:HOST:PORT, udpin:HOST:PORT, udp:HOST:PORT, tcp:HOST:PORT "
-                    "or a serial device (/dev/..., COMn)[,BAUD]")
+    raise LinkError(f"{spec}: expected {EXPECTED}")
 
 
 @dataclass
