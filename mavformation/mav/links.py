@@ -148,6 +148,7 @@ class Link(Protocol):
     def fileno(self) -> int: ...
     def read(self) -> list[MavMessage]: ...
     def send(self, msg: MavMessage, sysid: int | None = None) -> bytes: ...
+    def send_raw(self, frame: bytes, sysid: int | None = None) -> None: ...
     def close(self) -> None: ...
 
 
@@ -272,6 +273,16 @@ class UdpLink(_Parsing):
                     pass  # a peer that went away; the vehicle's heartbeat timeout says so
         return buf
 
+    def send_raw(self, frame: bytes, sysid: int | None = None) -> None:
+        """A frame packed elsewhere (another ground station's, forwarded), to ``sysid``'s peer
+        or to every peer."""
+        for addr in self._addresses(sysid):
+            try:
+                self.sock.sendto(frame, addr)
+                self.counts.bytes_out += len(frame)
+            except OSError:
+                pass
+
     def close(self) -> None:
         self.sock.close()
 
@@ -320,6 +331,11 @@ class StreamLink(_Parsing):
             self.counts.bytes_out += len(buf)
         return buf
 
+    def send_raw(self, frame: bytes, sysid: int | None = None) -> None:
+        with self._lock:   # whole frames, never interleaved with the controller's
+            self.conn.write(frame)
+            self.counts.bytes_out += len(frame)
+
     def close(self) -> None:
         self.conn.close()
 
@@ -354,6 +370,7 @@ class Router:
                  handler: Callable[[MavMessage, float], None], tlog: Any = None):
         self.links, self.assign = links, assign
         self.handler, self.tlog = handler, tlog
+        self.relay: Callable[[bytes], None] | None = None  # --out: every accepted frame, as it arrived
         self.counts = RouteCounts()
         self.heard_on: dict[str, Counter] = {spec: Counter() for spec in links}  # spec -> sysids heard
         # bytes that crossed each system's link, by (direction, message): the radio budget
@@ -428,6 +445,8 @@ class Router:
                 packet = msg.get_msgbuf()
                 self._log(packet)
                 self.traffic[sysid][("down", msg.get_type())] += len(packet)
+                if self.relay is not None:
+                    self.relay(bytes(packet))
                 self.handler(msg, received)
 
     def send(self, sysid: int, build: Callable[[Encoder], MavMessage]) -> bool:
@@ -441,6 +460,21 @@ class Router:
         self._log(packet)
         self.traffic[sysid][("up", msg.get_type())] += len(packet)
         return True
+
+    def send_forwarded(self, frame: bytes, sysids: list[int], kind: str) -> bool:
+        """Another ground station's frame, as it arrived, to each of ``sysids`` on its own link (once
+        a link: to that system's peer, or to every peer for several); False if no link carries
+        any of them. Its bytes count in the radio budget as ``KIND (forwarded)``."""
+        by_spec: dict[str, list[int]] = {}
+        for sysid in sysids:
+            if sysid in self.assign:
+                by_spec.setdefault(self.assign[sysid], []).append(sysid)
+        for spec, shared in sorted(by_spec.items()):
+            self.links[spec].send_raw(frame, shared[0] if len(shared) == 1 else None)
+            self._log(frame)
+            for sysid in shared:  # sent once: each system its share, as for the heartbeat
+                self.traffic[sysid][("up", f"{kind} (forwarded)")] += len(frame) / len(shared)  # type: ignore[assignment]
+        return bool(by_spec)
 
     def traffic_now(self) -> dict[int, Counter]:
         """A copy of :attr:`traffic`, to difference against a later one."""

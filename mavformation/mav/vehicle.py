@@ -20,7 +20,7 @@ from typing import Callable
 from . import mav
 from .autopilots import ARDUPILOT, LIMITS, Flavour, flavour_of
 from .clock import LinkDelay, SystemClock
-from .links import MavMessage, Router
+from .links import GCS_COMPID, GCS_SYSID, MavMessage, Router
 
 MOTION_T_NAME = "MOTION_T"   # the shim's rover: seconds into the mission's target motion
 AUTOPILOT_COMPID = 1   # MAV_COMP_ID_AUTOPILOT1: a camera or gimbal of the same system says nothing of its mode
@@ -120,6 +120,8 @@ class Vehicle:
             elif kind == "PARAM_VALUE":
                 self.params[msg.param_id] = msg.param_value
             elif kind == "COMMAND_ACK":
+                if not for_us(msg):
+                    return   # another ground station's answer (forwarded to it by --out)
                 self._serial += 1
                 self._acks[msg.command] = (msg.result, self._serial)
             elif kind == "STATUSTEXT":
@@ -245,6 +247,13 @@ class Vehicle:
                     return False
                 self._lock.wait(min(left, 0.2))
         return True
+
+
+def for_us(ack: MavMessage) -> bool:
+    """A COMMAND_ACK addressed to this ground station (or to nobody in particular: an older
+    autopilot leaves the target 0), not to another one on the same vehicle."""
+    return (getattr(ack, "target_system", 0) in (0, GCS_SYSID)
+            and getattr(ack, "target_component", 0) in (0, GCS_COMPID))
 
 
 def send_timesync(router: Router, sysid: int, now_s: float) -> None:
