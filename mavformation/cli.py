@@ -279,7 +279,8 @@ def _run_options(args: argparse.Namespace, key: bytes | None, lockstep: tuple[st
     view: ViewStyle = "quiet" if args.quiet else ("json" if args.json_lines else "table")
     return RunOptions(speedup=args.speedup, key=key, tlog_path=args.tlog, companion=args.companion,
                       view=view, preflight_timeout_s=args.preflight_timeout,
-                      peer_policy=args.peer, require_signing=args.require_signing, lockstep=lockstep)
+                      peer_policy=args.peer, require_signing=args.require_signing, lockstep=lockstep,
+                      outputs=tuple(args.out))
 
 
 def _run_log(args: argparse.Namespace) -> Callable[[str], None]:
@@ -494,6 +495,10 @@ def _add_run_links(r: argparse.ArgumentParser) -> None:
                         "(default), or follow its latest address")
     r.add_argument("--preflight-timeout", type=float, default=20.0, metavar="S",
                    help="wall seconds to wait for every vehicle and the target to be heard (default 20)")
+    r.add_argument("--out", action="append", default=[], metavar="CONN",
+                   help="another ground station (as MAVProxy's --out: udpout:/udp:/udpin:/tcpin:/tcp:HOST:PORT): "
+                        "every vehicle's and the target's frames relayed to it, what it sends to the vehicle "
+                        "it addresses; repeatable")
 
 
 def main(argv: list[str] | None = None) -> int:

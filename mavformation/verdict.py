@@ -24,6 +24,9 @@ class ExitCode(IntEnum):
 
 
 SAFE_OUTCOMES = ("ok",)   # a disengage outcome that confirms the exit mode by its ACK
+# outcomes whose mode the vehicle's own heartbeat confirms, left as they are: a lost vehicle back in
+# another mode, and one a pilot (or its failsafe) took out of the control mode
+LEFT_AS_FOUND = ("lost, left in ", "taken, left in ")
 
 
 def verdict_problems(report: dict, mission: Mission) -> list[str]:
@@ -31,8 +34,10 @@ def verdict_problems(report: dict, mission: Mission) -> list[str]:
     problems = formation_problems(report, mission)
     lost = sorted(int(vid) for vid in report.get("lost", {}) if int(vid) not in mission.may_lose)
     if lost:
+        taken = sorted(int(vid) for vid in report.get("taken", {}) if int(vid) in lost)
+        why = f"; {', '.join(map(str, taken))} taken by a pilot or its failsafe" if taken else ""
         problems.append(f"vehicle(s) {', '.join(map(str, lost))} lost during the run "
-                        "(formation.may_lose does not name them)")
+                        f"(formation.may_lose does not name them{why})")
     if report.get("target_lost_at_s") is not None:
         problems.append(f"target lost at {report['target_lost_at_s']:g} s")
     if report.get("aborted"):
@@ -45,7 +50,7 @@ def verdict_problems(report: dict, mission: Mission) -> list[str]:
 def not_handed_back(report: dict) -> dict[str, str]:
     """Vehicles whose safe mode at the end was not confirmed, with what happened instead."""
     return {vid: outcome for vid, outcome in report.get("disengage", {}).items() if outcome not in SAFE_OUTCOMES
-            and not outcome.startswith("lost, left in ")}
+            and not outcome.startswith(LEFT_AS_FOUND)}
 
 
 def exit_code(report: dict) -> ExitCode:

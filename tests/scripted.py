@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-GUIDED, LOITER = 15, 12            # ArduPlane's Mode::Number
+MANUAL, GUIDED, LOITER = 0, 15, 12  # ArduPlane's Mode::Number
 HEARTBEAT_PERIOD_S, POSITION_PERIOD_S = 1.0, 0.25
 HOME_LAT, HOME_LON = -35.363261, 149.165230
 
@@ -30,6 +30,7 @@ class Scripted:
     positions_until_s: float = math.inf   # heartbeats go on, positions stop
     refuse_modes: set[int] = field(default_factory=set)  # DO_SET_MODE to these is DENIED
     commands: list[tuple[int, tuple[float, ...]]] = field(default_factory=list)  # (command, params) received
+    received: list[str] = field(default_factory=list)  # every message type addressed to it, in order
 
     def __post_init__(self) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -80,6 +81,8 @@ class Scripted:
                 return
             self.peer = self.peer or addr
             for msg in self.enc.parse_buffer(data) or []:
+                if getattr(msg, "target_system", None) == self.sysid:
+                    self.received.append(msg.get_type())
                 if msg.get_type() == "COMMAND_LONG" and msg.target_system == self.sysid:
                     self.answer(msg)
 

@@ -129,3 +129,40 @@ def test_disengage_hands_back_what_it_can_and_says_why_not(fly):
     assert outcome == {1: "refused (MAV_RESULT_DENIED)", 2: "lost, not heard", 3: "ok"}
     assert _mode_commands(world.systems[1]) == [LOITER] and _mode_commands(world.systems[2]) == []
     assert world.systems[3].mode == LOITER
+
+
+def _tick_until(c: Controller, f, t_s: float) -> None:
+    """The controller's own tick at the mission's step, the world stepped to each tick's time."""
+    while c.now_s() < t_s - 1e-9:
+        c._pass_until(round(c.now_s() + c.m.step_s, 6))
+        c._tick(f, c.now_s())
+
+
+def test_a_vehicle_a_pilot_switched_out_of_guided_is_no_longer_commanded(fly):
+    """Vehicle 2's heartbeat shows MANUAL from 5.0 s on (another ground station switched it): from
+    the tick that reads it no setpoint goes to it, the plan drops it, and disengage sends it nothing
+    while 1 and 3 go to LOITER."""
+    from mavformation.runtime.controller import Flight
+    from scripted import MANUAL
+    c, world, log = fly(**{f"v{v}": Scripted(v, mode=GUIDED) for v in (1, 2, 3)})
+    until(c, 1.0)
+    f = Flight(c.m, [c.vehicles[v] for v in c.m.vehicle_ids], c.own, {}, c.now_s())
+    _tick_until(c, f, 4.5)
+    v2 = world.systems[2]
+    assert v2.received.count("SET_ATTITUDE_TARGET") > 10 and c.taken == {}
+    v2.mode = MANUAL          # its next heartbeat, at 5.0 s, says so
+    _tick_until(c, f, 5.0)
+    assert c.taken == {2: (4.0, "MANUAL")}  # mission time: the flight began at 1.0 s
+    assert any(w.startswith("vehicle 2: left GUIDED for MANUAL at 4.0 s (another ground station or its "
+                            "failsafe): no longer commanded; the formation re-forms without it") for w in c.warnings)
+    sent_by_then = len(v2.received)
+    _tick_until(c, f, 8.0)
+    assert v2.received[sent_by_then:] == []                      # not one setpoint more
+    assert f.life is not None and f.life.plan.active.tolist() == [True, False, True]
+    # 1 went on being flown: the 3 s since, at the mission's 4 Hz, on top of what 2 had by then
+    assert world.systems[1].received.count("SET_ATTITUDE_TARGET") >= v2.received.count("SET_ATTITUDE_TARGET") + 11
+    assert c._report()["taken"] == {"2": {"at_s": 4.0, "mode": "MANUAL"}} and c._report()["lost"] == {"2": 4.0}
+    outcome = c.disengage()
+    assert outcome == {1: "ok", 2: "taken, left in MANUAL", 3: "ok"}
+    assert v2.received[sent_by_then:] == [] and v2.mode == MANUAL  # no mode command, nothing at all
+    assert world.systems[1].mode == LOITER and world.systems[3].mode == LOITER

@@ -29,6 +29,7 @@ from ..geo import LocalFrame
 from ..mav import mav
 from ..mav.autopilots import Flavour
 from ..mav.clock import ControllerClock, LockstepClock
+from ..mav.forward import Forwarder
 from ..mav.links import Link, LinkError, MavMessage, PeerPolicy, Router, Signing, open_link
 from ..mav.tlog import TLog
 from ..mav.vehicle import TargetFeed, Vehicle, send_timesync
@@ -121,6 +122,7 @@ class RunOptions:
     peer_policy: PeerPolicy = "first"  # udpin: answer a system at the first address heard, or its latest
     require_signing: bool = False  # refuse to fly a vehicle whose frames are not signed with the key
     lockstep: tuple[str, int] | None = None  # the shim's STEP port: time moves only when we say
+    outputs: tuple[str, ...] = ()  # --out: other ground stations, every vehicle's traffic relayed to each
 
 
 class Controller:
@@ -140,6 +142,7 @@ class Controller:
         self.links = self._open_links()
         tlog = TLog(self.opt.tlog_path) if self.opt.tlog_path else None
         self.router = Router(self.links, self.assign, self._dispatch, tlog)
+        self.forwarder = self._open_outputs()
         self.vehicles = {vid: Vehicle(vid, self.router) for vid in mission.vehicle_ids}
         self.specs = {spec.id: spec for spec in mission.vehicles}
         # the vehicles this process commands: all of them from a ground station, one on a companion
@@ -162,6 +165,8 @@ class Controller:
         self.warnings: list[str] = []
         self._heard_again: set[int] = set()
         self._target_stale_warned = False
+        self.taken: dict[int, tuple[float, str]] = {}  # vehicle -> (mission time, mode) it left our mode for
+        self._in_control_seen: set[int] = set()  # seen in the control mode since the flight began
 
     def _open_links(self) -> dict[str, Link]:
         """One link per connection string, expecting the systems assigned to it; on a bad one
@@ -178,6 +183,30 @@ class Controller:
                 link.close()
             raise
         return links
+
+    def _open_outputs(self) -> Forwarder | None:
+        """The --out ground stations, relayed every vehicle's and the target's frames; on a bad
+        one (OutputError, a ValueError) the links are closed again."""
+        if not self.opt.outputs:
+            return None
+        try:
+            forwarder = Forwarder(self.opt.outputs, self._forward_up, self._flown)
+        except ValueError:
+            for link in self.links.values():
+                link.close()
+            raise
+        self.router.relay = forwarder.relay
+        return forwarder
+
+    def _forward_up(self, frame: bytes, target_sysid: int, kind: str) -> bool:
+        """A ground station's frame to the system it addresses; 0: to every vehicle."""
+        sysids = [target_sysid] if target_sysid else list(self.m.vehicle_ids)
+        return self.router.send_forwarded(frame, sysids, kind)
+
+    def _flown(self, sysid: int) -> bool:
+        """Whether this process still flies the vehicle (0: any vehicle), neither lost nor taken."""
+        flying = self.own - set(self.lost_at_s)
+        return bool(flying) if sysid == 0 else sysid in flying
 
     def _dispatch(self, msg: MavMessage, wall_s: float) -> None:
         sysid = msg.get_srcSystem()
@@ -415,6 +444,9 @@ class Controller:
         for vid, v in self.vehicles.items():
             if vid not in self.own:
                 continue
+            if vid in self.taken:  # the pilot's now: no mode command, nothing at all
+                outcome[vid] = f"taken, left in {v.mode_name}"
+                continue
             if vid in self.lost_at_s:
                 # a lost vehicle is left to its own failsafe unless it is back and still waits in GUIDED
                 if not self._heard(v):
@@ -501,7 +533,8 @@ class Controller:
         life = f.life
         assert life is not None  # made by the first _sense
         t_s = now - f.t0
-        if self._check_links(f.vs, now, t_s):  # a vehicle was lost: the others re-form without it
+        lost = self._check_links(f.vs, now, t_s)
+        if self._check_taken(f.vs, t_s) or lost:  # lost or taken: the others re-form without it
             life.without(frozenset(self.lost_at_s), snap.x, snap.y, snap.est)
         if life.try_engage(snap.x, snap.y, snap.est, t_s):
             self.log(f"formation engaged at {t_s:.1f} s")
@@ -564,6 +597,8 @@ class Controller:
             "target_reports": self.target.reports,
             "target_lost_at_s": self.target_lost_at_s,
             "lost": {str(vid): round(t, 2) for vid, t in self.lost_at_s.items()},
+            "taken": {str(vid): {"at_s": round(t, 2), "mode": mode} for vid, (t, mode) in self.taken.items()},
+            "forwarding": self.forwarder.counts() if self.forwarder is not None else {},
             "warnings": self.warnings,
             "refused": self._refused_counts(),
             "link_bytes_per_s": self._link_rates(*self._traffic_from, by_message=True),
@@ -650,15 +685,44 @@ class Controller:
                           "its own failsafe has it")
         for vid in list(self.lost_at_s):
             v = self.vehicles[vid]
-            if self._heard(v) and vid not in self._heard_again:
+            if self._heard(v) and vid not in self._heard_again and vid not in self.taken:
                 self._heard_again.add(vid)
                 then = (f" (it is handed back to {self.opt.exit_mode} at the end if still in {v.mode_name})"
                         if v.in_control_mode() else "")
                 self.log(f"vehicle {vid}: heard again in {v.mode_name}; not taken back into the formation{then}")
+        if self.own <= set(self.lost_at_s) and self.taken:
+            raise RuntimeError(f"vehicle(s) {sorted(self.own)}: none left to command (taken by a pilot: "
+                               f"{sorted(self.taken)}; lost: {sorted(set(self.lost_at_s) - set(self.taken))})")
         if self.own <= set(self.lost_at_s):
             raise RuntimeError(f"vehicle(s) {sorted(self.own)}: all lost "
                                f"(nothing heard, or no position believed, for {HEARTBEAT_TIMEOUT_S:g} s)")
         return bool(newly)
+
+    def _check_taken(self, vs: list[Vehicle], t_s: float) -> bool:
+        """A commanded vehicle whose heartbeat left the control mode (a pilot on another ground
+        station switched it, or its own failsafe did) is no longer commanded; True if one left just now.
+
+        ArduPlane's heartbeat shows a mode change at once (Plane::set_mode() sends one). Only a
+        vehicle seen in the control mode since the flight began counts: a heartbeat sent before
+        engage and read after it is not a pilot. It is counted lost from then on (the plan drops
+        it, the verdict counts it), and at the end left as it is.
+        """
+        newly = False
+        for v in vs:
+            vid = v.sysid
+            if vid not in self.own or vid in self.lost_at_s:
+                continue
+            if v.in_control_mode():
+                self._in_control_seen.add(vid)
+            elif vid in self._in_control_seen:
+                newly = True
+                flavour = self._flavour(vid)
+                self.taken[vid] = (t_s, v.mode_name)
+                self.lost_at_s[vid] = t_s
+                self.warn(f"vehicle {vid}: left {flavour.control_mode} for {v.mode_name} at {t_s:.1f} s "
+                          "(another ground station or its failsafe): no longer commanded; the formation "
+                          "re-forms without it")
+        return newly
 
     def _show(self, t_s: float, vs: list[Vehicle], plan: Plan, rates: YawRates, est: TargetEstimate,
               bank_deg: np.ndarray, age: np.ndarray, engagement: Engagement) -> None:
@@ -679,7 +743,8 @@ class Controller:
         for k, v in enumerate(vs):
             e, unit = err.get(v.sysid, (None, ""))
             mode = v.mode_name
-            rows.append({"id": v.sysid, "mode": f"LOST ({mode})" if v.sysid in self.lost_at_s else mode,
+            label = "TAKEN" if v.sysid in self.taken else "LOST"
+            rows.append({"id": v.sysid, "mode": f"{label} ({mode})" if v.sysid in self.lost_at_s else mode,
                          "range_error_m": round(float(rates.range_m[k] - plan.orbit_m[k]), 2),
                          "setpoint_error": None if e is None else round(float(e), 1), "setpoint_unit": unit,
                          "bank_cmd_deg": round(float(bank_deg[k]), 1) if plan.active[k] else None,
@@ -731,6 +796,8 @@ class Controller:
         if threading.current_thread() is threading.main_thread():
             old = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
         self.router.start()
+        if self.forwarder is not None:
+            self.forwarder.start()
         engaged = False
         try:
             self.preflight()
@@ -755,6 +822,8 @@ class Controller:
                 for s, h in old.items():
                     signal.signal(s, h)
                 self.view.close()
+                if self.forwarder is not None:
+                    self.forwarder.close()
                 self.router.close()
                 if isinstance(self.clock, LockstepClock):
                     self.clock.close()
