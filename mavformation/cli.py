@@ -14,14 +14,17 @@ from typing import TYPE_CHECKING, Callable, TypeAlias, TypeVar
 from .mission import VARIANTS, Mission, MissionError, Variant, load_mission
 
 if TYPE_CHECKING:  # the run's modules load only when a run is asked for
+    from .plot import PlotSpec
     from .report import InitialState
     from .runtime.controller import Controller, RunOptions
     from .runtime.sitl import ShimProcess
     from .runtime.view import ViewStyle
+    from .web.server import MapServer
 
 T = TypeVar("T")
 Subparsers: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"
 Outage = tuple[int, float, float]   # (vehicle, from, until): seconds of the mission
+HistorySource: TypeAlias = "tuple[dict, PlotSpec, dict, bool]"  # arrays, plan, report, target as reported
 
 
 INTERNAL_ERROR = 70  # EX_SOFTWARE: a fault of ours, not of the input
@@ -198,6 +201,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"error: {problem}", file=sys.stderr)
         return ExitCode.BAD_INPUT
     shim = None
+    mapper = None
     try:
         key = load_key(args.key) if args.key else None
         problem = _run_sitl_problem(args)
@@ -205,6 +209,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(f"error: {problem}", file=sys.stderr)
             return ExitCode.BAD_INPUT
         external_step = _lockstep_address(args.lockstep) if isinstance(args.lockstep, str) else None
+        mapper = _start_map(args.map, "--map") if args.map is not None else None  # its URL before preflight
         if args.sitl:
             shim = _start_run_shim(args, m)
             vehicle_links, target_link = shim.vehicles, shim.target[1]
@@ -213,6 +218,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         ctl = Controller(m, vehicle_links, target_link,
                          _run_options(args, key, shim.lockstep if shim is not None else external_step),
                          _run_log(args))
+        ctl.map = mapper
         flown = _fly(ctl)
         if not isinstance(flown, dict):
             return flown
@@ -222,6 +228,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     finally:
         if shim is not None:
             shim.stop()
+        if mapper is not None:
+            mapper.stop()
     return _finish_run(args, m, ctl, flown)
 
 
@@ -351,39 +359,100 @@ def _write_run_outputs(args: argparse.Namespace, ctl: Controller, rep: dict) -> 
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from .plot import history_path, load_history, plot_arrays, plot_run
+    from .plot import plot_arrays
     path = Path(args.source)
     out = args.output or str(path.with_suffix(".png"))
+    source = _history_source(args, "plotting")
+    if source is None:
+        return 2
+    arrays, spec, report, _ = source
+    plot_arrays(arrays, spec, report, out)
+    print(f"plot: {out}")
+    return 0
+
+
+def _history_source(args: argparse.Namespace, doing: str) -> HistorySource | None:
+    """A flight's history arrays, plan and report, from R.json (its .history.npz beside it) or a
+    .tlog (with --mission), and whether its target is the target's own reports (a .tlog's); None
+    after one line saying what is wrong."""
+    from .plot import PlotSpec, history_path, load_history
+    path = Path(args.source)
     if path.suffix == ".tlog":
         if not args.mission:
-            print("error: plotting a .tlog needs --mission MISSION.yaml (the log has no set-points)", file=sys.stderr)
-            return 2
+            print(f"error: {doing} a .tlog needs --mission MISSION.yaml (the log has no set-points)", file=sys.stderr)
+            return None
         from .replay import replay_tlog
         m = _load(args.mission)
         read = _read_input(path, "a .tlog of this mission", lambda: replay_tlog(str(path), m))
         if read is None:
-            return 2
+            return None
         rec, plan = read
-        plot_run(rec.history, plan, rec.report("replay"), out)
-    else:
-        import json
-        hist = history_path(path)
-        report = _read_input(path, "a report JSON", lambda: json.loads(path.read_text(encoding="utf-8")))
-        if report is None:
-            return 2
-        if not isinstance(report, dict):
-            print(f"error: {path}: not a report JSON (expected an object)", file=sys.stderr)
-            return 2
-        if not hist.exists():
-            print(f"error: {hist}: no history beside the report (simulate/run --report write it)", file=sys.stderr)
-            return 2
-        loaded = _read_input(hist, "a history (.history.npz)", lambda: load_history(hist))
-        if loaded is None:
-            return 2
-        arrays, spec = loaded
-        plot_arrays(arrays, spec, report, out)
-    print(f"plot: {out}")
+        return rec.history.arrays(plan), PlotSpec.from_plan(plan), rec.report("replay"), True
+    hist = history_path(path)
+    report = _read_input(path, "a report JSON", lambda: json.loads(path.read_text(encoding="utf-8")))
+    if report is None:
+        return None
+    if not isinstance(report, dict):
+        print(f"error: {path}: not a report JSON (expected an object)", file=sys.stderr)
+        return None
+    if not hist.exists():
+        print(f"error: {hist}: no history beside the report (simulate/run --report write it)", file=sys.stderr)
+        return None
+    loaded = _read_input(hist, "a history (.history.npz)", lambda: load_history(hist))
+    if loaded is None:
+        return None
+    arrays, spec = loaded
+    return arrays, spec, report, False
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    """A flown mission in the map page, with a time slider, until Ctrl+C or SIGTERM."""
+    import signal
+    import threading
+    from .runtime.mapfeed import NO_TOLERANCES, replay_frames
+    source = _history_source(args, "viewing")
+    if source is None:
+        return 2
+    arrays, spec, report, reported = source
+    tolerances = _load(args.mission).tolerances if args.mission else NO_TOLERANCES
+    frames = replay_frames(arrays, spec, report, tolerances, target_reported=reported)
+    try:
+        server = _start_map(args.port, "--port", {"mission": report.get("mission"), "source": args.source,
+                                                  "frames": frames})
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    done = threading.Event()
+    old = {s: signal.signal(s, lambda *_: done.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    print(f"view: {len(frames)} frames of {report.get('mission')}, {frames[-1]['t_s'] if frames else 0:g} s; "
+          "Ctrl+C ends it", file=sys.stderr, flush=True)
+    try:
+        while not done.wait(0.5):
+            pass
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        server.stop()
     return 0
+
+
+def _start_map(port: int, option: str, replay: dict | None = None) -> MapServer:
+    """The map page's server, listening on 127.0.0.1 (port 0: a free one); its URL on stderr.
+    ValueError if the port cannot be had."""
+    from .web.server import MapServer
+    server = MapServer(port, replay=replay)
+    try:
+        url = server.start()
+    except OSError as exc:
+        raise ValueError(f"{option} {port}: cannot listen on 127.0.0.1:{port} ({exc.strerror or exc})") from None
+    print(f"map: {url}", file=sys.stderr, flush=True)
+    return server
+
+
+def _port(text: str) -> int:
+    if not text.isdigit() or int(text) > 65535:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a TCP port, 0-65535 (0: a free one)")
+    return int(text)
 
 
 def _read_input(path: Path, what: str, read: Callable[[], T]) -> T | None:
@@ -419,6 +488,12 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--mission", help="with a .tlog: the mission that was flown")
     pl.add_argument("-o", "--output", help="PNG to write (default: beside the source)")
     pl.set_defaults(func=cmd_plot)
+    vw = sub.add_parser("view", help="replay a flight in the map page (a browser), from a report or a .tlog")
+    vw.add_argument("source", help="R.json written by simulate/run (its .history.npz beside it), or a .tlog")
+    vw.add_argument("--mission", help="the mission flown: needed with a .tlog; with a report, its tolerances "
+                    "colour the links")
+    vw.add_argument("--port", type=_port, default=8765, help="port on 127.0.0.1 (default 8765; 0: a free one)")
+    vw.set_defaults(func=cmd_view)
     t = sub.add_parser("sitl", help="run the SITL shim for a mission's vehicles (see python -m sitl_shim -h)")
     t.add_argument("mission")
     t.add_argument("shim_args", nargs=argparse.REMAINDER, help="--speedup K, --base-port P, --key F, ...")
@@ -479,6 +554,8 @@ def _add_run(sub: Subparsers) -> None:
     r.add_argument("--tlog", help="write a MAVLink .tlog of everything sent and received here")
     r.add_argument("--quiet", action="store_true", help="no live view, no progress lines")
     r.add_argument("--json-lines", action="store_true", help="the live view as one JSON object a line on stdout")
+    r.add_argument("--map", nargs="?", type=_port, const=8765, default=None, metavar="PORT",
+                   help="serve a live map on http://127.0.0.1:PORT/ while flying (default 8765; 0: a free one)")
     r.set_defaults(func=cmd_run)
 
 

@@ -167,6 +167,12 @@ class Recorder:
         self._reports_x.append(float(x_m))
         self._reports_y.append(float(y_m))
 
+    def last_target_report(self) -> tuple[float, float, float] | None:
+        """(t_s, x_m, y_m) of the newest position the target reported, or None (the live map)."""
+        if not self._reports_t:
+            return None
+        return self._reports_t[-1], self._reports_x[-1], self._reports_y[-1]
+
     def observe_target_track(self, t_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray) -> None:
         """The target's true positions (offline, noise-free): judged like reports, named "truth"."""
         self._reports_truth = True

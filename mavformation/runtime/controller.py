@@ -41,6 +41,7 @@ from ..prediction import ARC_HORIZON_S, seen
 from ..report import Recorder, initial_state
 from ..step import Snapshot, YawRates, step
 from .setpoints import AttitudeLoops, attitude_setpoints, heading_setpoints
+from .mapfeed import MapSink, live_frame
 from .view import LiveView, ViewStyle
 
 HEADING_PERIOD_S = 0.25     # the heading profile re-sends its command at 4 Hz of vehicle time
@@ -150,6 +151,7 @@ class Controller:
         self.target = TargetFeed(mission.target.sysid)
         self.stop_requested = threading.Event()
         self.view = LiveView(self.opt.view)
+        self.map: MapSink | None = None  # the live map page (run --map), given by the CLI
         self.recorder: Recorder | None = None  # created at the first tick, kept for plots
         self.partial_report: dict | None = None  # the report up to an error that ended the run
         self.disengage_outcome: dict[int, str] = {}
@@ -503,6 +505,8 @@ class Controller:
                               saturated & f.own_mask & life.plan.active)
         if self.view.due():
             self._show(now - f.t0, f.vs, life.plan, rates, snap.est, np.degrees(bank), snap.age, life.engagement)
+        if self.map is not None and self.map.due():  # a frame for the map page, 5 Hz of wall time at most
+            self.map.publish(live_frame(self, f, snap, life, now - f.t0))
 
     def _target_reports(self, f: "Flight") -> list[tuple[float, float, float]]:
         """New target reports into the estimator; (mission time, x, y) of each, for the recorder."""

@@ -1,0 +1,1 @@
+"""The map page: a local web server (aiohttp) and its static files (docs/map.md)."""

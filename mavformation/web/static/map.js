@@ -1,0 +1,208 @@
+"use strict";
+// The map page: draws frames (docs/map.md) on a canvas, east/north in metres, and lists the
+// vehicles in a table. Live: frames over a WebSocket. Replay: every frame at once, a slider.
+const COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf",
+                 "#bcbd22", "#7f7f7f"];
+const TRAIL_S = 30;        // seconds of mission time behind each vehicle (about one orbit at 0.2 rad/s)
+const canvas = document.getElementById("map");
+const ctx = canvas.getContext("2d");
+const $ = id => document.getElementById(id);
+let trails = new Map();    // vehicle id -> [[t_s, x_m, y_m], ...]
+let extent = null;         // half the view's width in metres, smoothed so the map does not jump
+
+function colourOf(id, ids) { return COLOURS[ids.indexOf(id) % COLOURS.length]; }
+
+function linkColour(l, tol) {
+  if (l.error === null || !l.active) return "#aaa";
+  const e = Math.abs(l.error) / (l.unit === "deg" ? tol.angle_deg : tol.distance_m);
+  return e <= 1 ? "#2a2" : e <= 3 ? "#e90" : "#d22";
+}
+
+function centreOf(f) {
+  const t = f.target.estimate || f.target.reported;
+  return t ? [t.x_m, t.y_m] : [0, 0];
+}
+
+function fit(f, c) {
+  let r = 50;
+  for (const v of f.vehicles) r = Math.max(r, v.orbit_m * 1.4, Math.hypot(v.x_m - c[0], v.y_m - c[1]) * 1.15);
+  extent = extent === null || r > extent ? r : extent + (r - extent) * 0.05;
+  return extent;
+}
+
+function niceStep(span) {
+  const raw = span / 6, p = Math.pow(10, Math.floor(Math.log10(raw)));
+  for (const m of [1, 2, 5]) if (m * p >= raw) return m * p;
+  return 10 * p;
+}
+
+function grid(c, s, W, H, X, Y) {
+  const step = niceStep(W / s);
+  ctx.strokeStyle = "#eee"; ctx.fillStyle = "#999"; ctx.lineWidth = 1; ctx.font = "11px sans-serif";
+  for (let x = Math.floor((c[0] - W / 2 / s) / step) * step; X(x) < W; x += step) {
+    ctx.beginPath(); ctx.moveTo(X(x), 0); ctx.lineTo(X(x), H); ctx.stroke();
+    ctx.fillText(`${Math.round(x)} E`, X(x) + 2, H - 4);
+  }
+  for (let y = Math.floor((c[1] - H / 2 / s) / step) * step; Y(y) > 0; y += step) {
+    ctx.beginPath(); ctx.moveTo(0, Y(y)); ctx.lineTo(W, Y(y)); ctx.stroke();
+    ctx.fillText(`${Math.round(y)} N`, 2, Y(y) - 2);
+  }
+  ctx.fillStyle = "#555";
+  ctx.fillText(`grid ${step} m`, W - 70, 14);
+}
+
+function orbits(f, c, s, X, Y, ids) {
+  const n = f.vehicles.length, dash = 8;
+  f.vehicles.forEach((v, k) => {
+    if (!v.active) return;
+    ctx.strokeStyle = colourOf(v.id, ids); ctx.lineWidth = 1;
+    ctx.setLineDash([dash, dash * (n - 1) || dash]); ctx.lineDashOffset = k * dash;  // shared orbits interleave
+    ctx.beginPath(); ctx.arc(X(c[0]), Y(c[1]), v.orbit_m * s, 0, 2 * Math.PI); ctx.stroke();
+  });
+  ctx.setLineDash([]); ctx.lineDashOffset = 0;
+}
+
+function links(f, X, Y) {
+  const at = new Map(f.vehicles.map(v => [v.id, v]));
+  ctx.font = "11px sans-serif";
+  for (const l of f.links) {
+    const a = at.get(l.from), b = at.get(l.to);
+    const ax = X(a.x_m), ay = Y(a.y_m), bx = X(b.x_m), by = Y(b.y_m);
+    ctx.strokeStyle = ctx.fillStyle = linkColour(l, f.tolerances); ctx.lineWidth = 2;
+    ctx.beginPath(); ctx.moveTo(ax, ay); ctx.lineTo(bx, by); ctx.stroke();
+    const ang = Math.atan2(by - ay, bx - ax), hx = bx - 14 * Math.cos(ang), hy = by - 14 * Math.sin(ang);
+    ctx.beginPath(); ctx.moveTo(hx, hy);
+    ctx.lineTo(hx - 8 * Math.cos(ang - 0.4), hy - 8 * Math.sin(ang - 0.4));
+    ctx.lineTo(hx - 8 * Math.cos(ang + 0.4), hy - 8 * Math.sin(ang + 0.4)); ctx.closePath(); ctx.fill();
+    if (l.error !== null) ctx.fillText(`${l.error > 0 ? "+" : ""}${l.error.toFixed(1)} ${l.unit}`, (ax + bx) / 2 + 4, (ay + by) / 2 - 4);
+  }
+}
+
+function vehicles(f, X, Y, ids) {
+  ctx.lineWidth = 1.5;
+  for (const v of f.vehicles) {
+    const col = v.active ? colourOf(v.id, ids) : "#888", pts = trails.get(v.id) || [];
+    ctx.strokeStyle = col; ctx.globalAlpha = 0.5; ctx.beginPath();
+    pts.forEach(([, x, y], i) => (i ? ctx.lineTo(X(x), Y(y)) : ctx.moveTo(X(x), Y(y))));
+    ctx.lineTo(X(v.x_m), Y(v.y_m));
+    ctx.stroke(); ctx.globalAlpha = 1;
+    const h = v.heading_deg * Math.PI / 180, x = X(v.x_m), y = Y(v.y_m);
+    const dx = Math.sin(h), dy = -Math.cos(h);  // compass heading: 0 north (up), 90 east (right)
+    ctx.fillStyle = col; ctx.beginPath();
+    ctx.moveTo(x + 12 * dx, y + 12 * dy);
+    ctx.lineTo(x - 7 * dx - 6 * dy, y - 7 * dy + 6 * dx);
+    ctx.lineTo(x - 7 * dx + 6 * dy, y - 7 * dy - 6 * dx); ctx.closePath(); ctx.fill();
+    ctx.font = "bold 12px sans-serif";
+    ctx.fillText(v.lost_at_s === null ? String(v.id) : `${v.id} LOST`, x + 9, y - 9);
+  }
+}
+
+function target(f, X, Y) {
+  const r = f.target.reported, e = f.target.estimate;
+  if (r) { ctx.fillStyle = "#000"; ctx.fillRect(X(r.x_m) - 4, Y(r.y_m) - 4, 8, 8); }
+  if (e) {
+    const x = X(e.x_m), y = Y(e.y_m);
+    ctx.strokeStyle = "#000"; ctx.lineWidth = 1.5; ctx.beginPath();
+    ctx.moveTo(x - 9, y); ctx.lineTo(x + 9, y); ctx.moveTo(x, y - 9); ctx.lineTo(x, y + 9); ctx.stroke();
+  }
+}
+
+function draw(f) {
+  const W = canvas.width, H = canvas.height, ids = f.vehicles.map(v => v.id);
+  const c = centreOf(f), s = Math.min(W, H) / (2 * fit(f, c));  // pixels per metre
+  const X = x => W / 2 + (x - c[0]) * s, Y = y => H / 2 - (y - c[1]) * s;
+  ctx.clearRect(0, 0, W, H);
+  grid(c, s, W, H, X, Y);
+  orbits(f, c, s, X, Y, ids);
+  links(f, X, Y);
+  vehicles(f, X, Y, ids);
+  target(f, X, Y);
+}
+
+function cell(tr, text) { const td = document.createElement("td"); td.textContent = text; tr.appendChild(td); return td; }
+function xy(p) { return p ? `${p.x_m.toFixed(1)} E, ${p.y_m.toFixed(1)} N` : "-"; }
+
+function tables(f) {
+  const ids = f.vehicles.map(v => v.id), body = $("vehicles").tBodies[0];
+  body.replaceChildren(...f.vehicles.map(v => {
+    const tr = document.createElement("tr");
+    tr.dataset.id = v.id; tr.dataset.xM = v.x_m; tr.dataset.yM = v.y_m;
+    if (v.lost_at_s !== null) tr.className = "lost";
+    const id = cell(tr, String(v.id)), sw = document.createElement("span");
+    sw.className = "swatch"; sw.style.background = colourOf(v.id, ids); id.prepend(sw);
+    cell(tr, v.mode || "-").className = "mode";
+    cell(tr, v.range_error_m.toFixed(2)).className = "range-error";
+    cell(tr, `${v.heading_deg.toFixed(0)}°`);
+    return tr;
+  }));
+  $("links").tBodies[0].replaceChildren(...f.links.map(l => {
+    const tr = document.createElement("tr");
+    cell(tr, `${l.from}→${l.to}`); cell(tr, l.layer);
+    cell(tr, l.error === null ? "-" : `${l.error.toFixed(1)} ${l.unit}`).style.color = linkColour(l, f.tolerances);
+    return tr;
+  }));
+  for (const [key, el] of [["reported", $("target-reported")], ["estimate", $("target-estimate")]]) {
+    el.textContent = xy(f.target[key]);
+    el.dataset.xM = f.target[key] ? f.target[key].x_m : "";
+  }
+  const lost = Object.entries(f.lost);
+  $("lost").textContent = lost.length ? "lost: " + lost.map(([id, t]) => `vehicle ${id} at ${t.toFixed(1)} s`).join(", ") : "";
+  $("warnings").replaceChildren(...f.warnings.map(w => { const li = document.createElement("li"); li.textContent = w; return li; }));
+}
+
+function render(f) {
+  $("mission").textContent = f.mission;
+  $("time").textContent = `t ${f.t_s.toFixed(1)} s`; $("time").dataset.tS = f.t_s;
+  $("state").textContent = `formation: ${f.formation}`; $("state").dataset.state = f.formation;
+  draw(f);
+  tables(f);
+}
+
+function addTrail(t_s, points) {
+  for (const [id, x, y] of points) {
+    const t = trails.get(id) || [];
+    if (t.length && t[t.length - 1][0] > t_s) t.length = 0;  // time went back: a new run
+    t.push([t_s, x, y]);
+    while (t[0][0] < t_s - TRAIL_S) t.shift();
+    trails.set(id, t);
+  }
+}
+function framePoints(f) { return f.vehicles.map(v => [v.id, v.x_m, v.y_m]); }
+
+function live() {
+  const ws = new WebSocket(`ws://${location.host}/ws`);
+  ws.onopen = () => { $("link").textContent = "live"; };
+  ws.onmessage = ev => {
+    const m = JSON.parse(ev.data);
+    if (m.kind === "trail") { trails = new Map(); m.trail.forEach(t => addTrail(t.t_s, t.p)); }
+    else if (m.kind === "frame") { addTrail(m.frame.t_s, framePoints(m.frame)); render(m.frame); }
+  };
+  ws.onclose = () => { $("link").textContent = "disconnected: the run has ended (or not begun)"; setTimeout(live, 1000); };
+}
+
+async function replay() {
+  const data = await (await fetch("/replay.json")).json(), frames = data.frames, slider = $("slider");
+  $("replay").hidden = false; $("link").textContent = `replay of ${data.source}`;
+  slider.max = String(frames.length - 1);
+  const show = i => {
+    trails = new Map(); extent = null;
+    let first = i;
+    while (first > 0 && frames[first - 1].t_s >= frames[i].t_s - TRAIL_S) first--;
+    frames.slice(first, i + 1).forEach(f => addTrail(f.t_s, framePoints(f)));
+    render(frames[i]);
+  };
+  slider.addEventListener("input", () => show(Number(slider.value)));
+  let timer = null;
+  $("play").addEventListener("click", () => {
+    if (timer !== null) { clearInterval(timer); timer = null; $("play").textContent = "play"; return; }
+    $("play").textContent = "pause";
+    timer = setInterval(() => {
+      const i = Math.min(Number(slider.value) + 1, frames.length - 1);
+      slider.value = String(i); show(i);
+      if (i === frames.length - 1) $("play").click();
+    }, 50);  // frames are 0.2 s apart: four times real time
+  });
+  if (frames.length) show(0);
+}
+
+fetch("/info.json").then(r => r.json()).then(info => (info.mode === "replay" ? replay() : live()));
