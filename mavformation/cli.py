@@ -387,7 +387,8 @@ def _history_source(args: argparse.Namespace, doing: str) -> HistorySource | Non
         if read is None:
             return None
         rec, plan = read
-        return rec.history.arrays(plan), PlotSpec.from_plan(plan), rec.report("replay"), True
+        report = rec.report("replay")  # first: it flushes the last ticks into the history
+        return rec.history.arrays(plan), PlotSpec.from_plan(plan), report, True
     hist = history_path(path)
     report = _read_input(path, "a report JSON", lambda: json.loads(path.read_text(encoding="utf-8")))
     if report is None:

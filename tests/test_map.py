@@ -77,7 +77,8 @@ def browser():
 def flight(browser, tmp_path_factory):
     """The lock-step flight with its map, started once the browser is up (it lasts a few seconds)."""
     report = tmp_path_factory.mktemp("map") / "r.json"
-    run = Process("run", CYCLIC, "--sitl", "--lockstep", "--map", "0", "--quiet", "--report", str(report))
+    run = Process("run", CYCLIC, "--sitl", "--lockstep", "--map", "0", "--quiet", "--report", str(report),
+                  "--tlog", str(report.with_suffix(".tlog")))
     run.report = report
     yield run
     run.stop()
@@ -134,6 +135,25 @@ def test_replay_moves_with_the_slider(browser, flight):
         after = (shown_time(page), page.get_attribute('#vehicles tr[data-id="1"]', "data-x-m"))
         assert after[0] > before[0] + 60 and after[1] != before[1], (before, after)
         page.close()
+        view.proc.send_signal(signal.SIGTERM)
+        assert view.wait(15) == 0
+    finally:
+        view.stop()
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("map")
+def test_replay_of_a_tlog(flight):
+    """The same flight from its .tlog: every vehicle, the target as it reported itself, to the end."""
+    assert flight.wait() == 0, "".join(flight.lines)[-2000:]
+    view = Process("view", str(flight.report.with_suffix(".tlog")), "--mission", CYCLIC, "--port", "0")
+    try:
+        url = view.url()
+        last = json.loads(urllib.request.urlopen(url + "state.json", timeout=10).read())
+        frames = json.loads(urllib.request.urlopen(url + "replay.json", timeout=10).read())["frames"]
+        assert [v["id"] for v in last["vehicles"]] == [1, 2, 3]
+        assert last["target"]["reported"] is not None and last["target"]["estimate"] is None
+        assert frames[-1] == last and last["t_s"] > 150 and len(frames) > 700  # 0.2 s apart
         view.proc.send_signal(signal.SIGTERM)
         assert view.wait(15) == 0
     finally:
