@@ -40,3 +40,20 @@ def test_ci_runs_the_readmes_test_command():
     assert len(commands) == 2, commands
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").strip().splitlines()[-1]
     assert ci == commands[1]
+
+
+def test_the_degradation_table_is_the_scripts_not_hand_edited():
+    """The README's and docs/radio.md's degradation tables are what benchmarks/degradation.py
+    prints from the rows it measured (docs/data/), every row of them."""
+    import json
+    import sys
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import degradation
+    finally:
+        sys.path.pop(0)
+    rows = json.loads((ROOT / "docs" / "data" / "degradation-2026-12-16.json").read_text(encoding="utf-8"))
+    table = degradation.markdown(rows)
+    assert len(table.splitlines()) == 2 + 4 * 3    # 20/10/5/2 Hz x 0/10/30 % loss
+    for page in ("README.md", "docs/radio.md"):
+        assert table in (ROOT / page).read_text(encoding="utf-8"), page
