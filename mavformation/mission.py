@@ -23,6 +23,7 @@ LawName = Literal["all_to_all", "ring", "cyclic", "chain_angle", "chain_distance
 Variant = Literal["paper", "phase"]             # a chain_angle layer's formation term
 Order = Literal["angular", "listed"]            # how a layer's members are put front to back
 AvoidanceVariant = Literal["paper", "orbit"]
+AvoidanceFilter = Literal["none", "safety"]     # "safety": the barrier filter on (19), laws/safety.py
 Profile = Literal["attitude", "heading"]        # how `run` steers a vehicle
 Autopilot = Literal["ardupilot", "px4"]         # what the SITL shim emulates on a vehicle (airframe.autopilot)
 
@@ -39,6 +40,7 @@ CHAIN_LAWS: tuple[LawName, ...] = ("chain_angle", "chain_distance")
 VARIANTS: tuple[Variant, ...] = get_args(Variant)
 ORDERS: tuple[Order, ...] = get_args(Order)
 VARIANTS_AVOIDANCE: tuple[AvoidanceVariant, ...] = get_args(AvoidanceVariant)
+AVOIDANCE_FILTERS: tuple[AvoidanceFilter, ...] = get_args(AvoidanceFilter)
 PROFILES: tuple[Profile, ...] = get_args(Profile)
 AUTOPILOTS: tuple[Autopilot, ...] = get_args(Autopilot)
 
@@ -185,6 +187,10 @@ class Avoidance:
     detect_m: float
     gain: float
     max_rps: float
+    filter: AvoidanceFilter = "none"  # "safety": a barrier on every close pair's distance (laws/safety.py)
+    barrier_rate_ps: float = 10.0     # the barrier's rate a: h'' + 2 a h' + a^2 h >= 0
+    filter_radius_m: float = 21.0     # pairs closer than this get a barrier row
+    vertical_separation_m: float | None = None  # altitude layering: bands more than this apart never conflict
 
 
 @dataclass(frozen=True)
@@ -768,6 +774,10 @@ def _avoidance(node: _Node) -> Avoidance:
     variant = node.choice("variant", VARIANTS_AVOIDANCE, "paper")
     out = Avoidance(enabled, variant, d_min, node.number("detect_m", 1.5 * d_min, lo=d_min),
                     node.number("gain", 1.0, lo=0, lo_open=True),
-                    node.number("max_rps", 3.0, lo=0, lo_open=True))
+                    node.number("max_rps", 3.0, lo=0, lo_open=True),
+                    node.choice("filter", AVOIDANCE_FILTERS, "none"),
+                    node.number("barrier_rate_ps", 10.0, lo=0, lo_open=True, hi=100.0),
+                    node.number("filter_radius_m", 3.0 * d_min, lo=d_min),
+                    node.optional_number("vertical_separation_m", lo=0, lo_open=True))
     node.done()
     return out

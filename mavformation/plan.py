@@ -24,6 +24,7 @@ import numpy as np
 
 from .laws.formation import (beta0_from_distance_rad, cyclic_cos_beta0)
 from .laws.geometry import TWO_PI, compass_bearing_rad
+from .laws.safety import altitude_bands
 from .mission import BALANCED_LAWS, Avoidance, LawName, Layer, Mission
 from .model import max_yaw_rate_rps
 
@@ -103,6 +104,7 @@ class Plan:
     avoidance: Avoidance
     layer_orders: dict[str, tuple[int, ...]]
     active: np.ndarray  # per agent: flying in this plan (False: lost, left out of every link and check)
+    band: np.ndarray    # per agent: altitude band (laws/safety.py); pairs in different bands never conflict
 
     @property
     def n(self) -> int:
@@ -214,7 +216,9 @@ def make_plan(mission: Mission, x_m: np.ndarray, y_m: np.ndarray,
                 np.array([index[l.seeker_id] for l in links], dtype=np.intp),
                 np.array([index[l.sought_id] for l in links], dtype=np.intp),
                 tuple(c.balanced), mission.avoidance, c.orders,
-                np.array([vid not in without for vid in ids], dtype=bool))
+                np.array([vid not in without for vid in ids], dtype=bool),
+                altitude_bands(np.array([v.altitude_m for v in mission.vehicles]),
+                               mission.avoidance.vertical_separation_m))
 
 
 # one link's row of its family: seeker, sought (indices), virtual, gain, set-point, cv

@@ -231,7 +231,13 @@ class Recorder:
         i, j = plan.link_seeker, plan.link_sought
         angle = separation_angle_rad(bearing[:, i], bearing[:, j])
         dist = np.hypot(x[:, j] - x[:, i], y[:, j] - y[:, i])
-        sep = _min_separation_rows(x, y) if act.all() else _min_separation_rows(x[:, act], y[:, act])
+        if plan.avoidance.vertical_separation_m is not None:  # layering: same-band pairs only
+            sep = np.full(m, np.inf)
+            for band in np.unique(plan.band[act]):
+                cols = act & (plan.band == band)
+                sep = np.minimum(sep, _min_separation_rows(x[:, cols], y[:, cols]))
+        else:
+            sep = _min_separation_rows(x, y) if act.all() else _min_separation_rows(x[:, act], y[:, act])
         return _Block(t, x, y, rng, range_err, bearing, angle, dist, sep)
 
     def _judge(self, b: "_Block") -> None:
@@ -350,6 +356,12 @@ class Recorder:
             "initial": self.initial,
             "final": self._final_block(),
         }
+        sep_v = m.avoidance.vertical_separation_m
+        if sep_v is not None:  # only with layering on: the default report keeps its keys
+            report["min_separation_pairs"] = (f"same altitude band only (bands more than {sep_v:g} m apart "
+                                              "vertically are not counted)")
+        if m.avoidance.filter != "none":
+            report["avoidance_filter"] = m.avoidance.filter
         if extra:
             report.update(extra)
         return report

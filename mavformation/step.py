@@ -14,6 +14,7 @@ from .estimation import TargetEstimate
 from .laws.avoidance import avoidance_yaw_rate_rps, orbit_avoidance_yaw_rate_rps
 from .laws.formation import (all_to_all_rps, cosine_coupling_rps, distance_coupling_rps,
                              phase_coupling_rps, sum_per_agent)
+from .laws.safety import safety_filter_rps
 from .laws.geometry import eta_rad, relative_bearing_rad, separation_angle_rad, target_speed_heading
 from .laws.tracking import tracking_yaw_rate_rps
 from .plan import FamilyKind, Plan
@@ -42,13 +43,14 @@ class Snapshot:
 
 @dataclass(frozen=True)
 class YawRates:
-    """Eq. (19): u = u_t + u_c + u_a, each per agent, rad/s (compass sense)."""
+    """Eq. (19): u = u_t + u_c + u_a (+ the safety filter's change), each per agent, rad/s (compass sense)."""
     tracking_rps: np.ndarray
     formation_rps: np.ndarray
     avoidance_rps: np.ndarray
     total_rps: np.ndarray
     range_m: np.ndarray
     bearing_rad: np.ndarray
+    safety_rps: np.ndarray | None = None  # the safety filter's change to the sum (None: no filter)
 
 
 def close_pairs(x_m: np.ndarray, y_m: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -101,16 +103,48 @@ def step(plan: Plan, snap: Snapshot) -> YawRates:
         u_c[m] += all_to_all_rps(x[m], y[m], psi[m], plan.orbit_m[m], tgt.x_m, tgt.y_m, grp.kappa,
                                  grp.virtual, None if snap.fresh is None else snap.fresh[m].astype(float))
 
+    u_a = _avoidance_rps(plan, snap)
+    nominal = u_t + u_c + u_a
+    if plan.avoidance.filter == "none":
+        return YawRates(u_t, u_c, u_a, nominal, range_m, bearing)
+    total = _safety_filtered_rps(plan, snap, nominal, speed)
+    return YawRates(u_t, u_c, u_a, total, range_m, bearing, total - nominal)
+
+
+def _conflicting(plan: Plan, snap: Snapshot, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Of pairs (i, j), those that conflict: j's position fresh, both in one altitude band."""
+    if snap.fresh is not None and len(i):
+        keep = snap.fresh[j]
+        i, j = i[keep], j[keep]
+    if plan.avoidance.vertical_separation_m is not None and len(i):
+        keep = plan.band[i] == plan.band[j]
+        i, j = i[keep], j[keep]
+    return i, j
+
+
+def _avoidance_rps(plan: Plan, snap: Snapshot) -> np.ndarray:
+    """Eq. (18) (or its along-track variant) over the conflicting pairs closer than detect_m."""
+    av, x, y = plan.avoidance, snap.x_m, snap.y_m
+    if not av.enabled:
+        return np.zeros(plan.n)
+    i, j = _conflicting(plan, snap, *close_pairs(x, y, av.detect_m))
+    beta = relative_bearing_rad(x[i], y[i], snap.heading_rad[i], x[j], y[j])
+    law = avoidance_yaw_rate_rps if av.variant == "paper" else orbit_avoidance_yaw_rate_rps
+    return law(i, beta, np.hypot(x[j] - x[i], y[j] - y[i]), av.d_min_m, av.gain, av.max_rps, plan.n)
+
+
+def _safety_filtered_rps(plan: Plan, snap: Snapshot, nominal_rps: np.ndarray, speed_mps: np.ndarray) -> np.ndarray:
+    """The sum (19) through the safety filter (laws/safety.py), pairs within filter_radius_m.
+
+    A pair is a row only if both positions are fresh: a stale one is a prediction.
+    """
     av = plan.avoidance
-    if av.enabled:
-        i, j = close_pairs(x, y, av.detect_m)
-        if snap.fresh is not None and len(i):
-            keep = snap.fresh[j]
-            i, j = i[keep], j[keep]
-        beta = relative_bearing_rad(x[i], y[i], psi[i], x[j], y[j])
-        law = avoidance_yaw_rate_rps if av.variant == "paper" else orbit_avoidance_yaw_rate_rps
-        u_a = law(i, beta, np.hypot(x[j] - x[i], y[j] - y[i]),
-                                     av.d_min_m, av.gain, av.max_rps, n)
-    else:
-        u_a = np.zeros(n)
-    return YawRates(u_t, u_c, u_a, u_t + u_c + u_a, range_m, bearing)
+    i, j = close_pairs(snap.x_m, snap.y_m, av.filter_radius_m)
+    upper = i < j
+    i, j = _conflicting(plan, snap, i[upper], j[upper])
+    if snap.fresh is not None and len(i):
+        keep = snap.fresh[i]
+        i, j = i[keep], j[keep]
+    return safety_filter_rps(nominal_rps, i, j, snap.x_m, snap.y_m, snap.heading_rad,
+                             np.broadcast_to(np.asarray(speed_mps, dtype=float), (plan.n,)),
+                             av.d_min_m, av.barrier_rate_ps, plan.max_yaw_rate_rps)
