@@ -69,7 +69,7 @@ def flown(tmp_path_factory):
 
 
 @pytest.mark.parametrize("name", ["fig6-uniform-angle-two-orbits", "fig7-uniform-distance-two-orbits",
-                                  "fig8a-balanced-line", "fig9-avoidance-on"])
+                                  "fig8a-balanced-line", "fig9-avoidance-on", "fig9-avoidance-safety"])
 def test_run_sitl_agrees_with_simulate(flown, name):
     run = flown(name)
     sim = simulate(paper(name), seed=0).report
@@ -84,7 +84,7 @@ def test_run_sitl_agrees_with_simulate(flown, name):
     for a, b in zip(run["balanced_layers"], sim["balanced_layers"]):
         for ga, gb in zip(sorted(a["gaps_deg"]), sorted(b["gaps_deg"])):
             assert abs(ga - gb) <= BAR["angle_deg"]
-    if name == "fig9-avoidance-on":  # avoidance holds over MAVLink as it does offline
+    if name.startswith("fig9-avoidance"):  # avoidance (and the safety filter) hold over MAVLink as offline
         assert run["min_separation_m"] >= sim["min_separation_m"] - 0.5, (run["min_separation_m"], sim["min_separation_m"])
     assert run["disengage"] == {str(v): "ok" for v in paper(name).vehicle_ids}
 
