@@ -17,6 +17,7 @@ SMOKE = {
     "degradation.py": ["--rates", "20", "--loss", "10", "--latency", "200", "--speedup", "20",
                        "--duration", "50"],
     "neighbour_gaps.py": [],
+    "fig9_separation.py": ["--seeds", "1", "--random", "0", "--jobs", "1"],
 }
 
 
