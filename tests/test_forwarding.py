@@ -11,7 +11,6 @@ import os
 import socket
 import subprocess
 import sys
-import threading
 import time
 
 import pytest
@@ -21,27 +20,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from mission_files import MISSIONS
 from shim_client import close_world, handle, open_world
 from mavformation.mav.forward import Forwarder, Output, OutputError
+from stream_lines import Lines
 
 CYCLIC = str(MISSIONS / "fixed-wing" / "cyclic-three.yaml")
 MANUAL, GUIDED = 0, 15   # ArduPlane's Mode::Number (mode.h)
 HAVE_MAVPROXY = importlib.util.find_spec("MAVProxy") is not None
-
-
-class Lines:
-    """A process's stream read as it comes, so the test waits for events, not for time."""
-
-    def __init__(self, stream):
-        self.lines: list[str] = []
-        threading.Thread(target=lambda: [self.lines.append(l.rstrip("\n")) for l in stream], daemon=True).start()
-
-    def wait_for(self, text: str, timeout: float, who: str) -> str:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            for line in list(self.lines):
-                if text in line:
-                    return line
-            time.sleep(0.1)
-        raise AssertionError(f"{who} never printed {text!r}; it printed:\n" + "\n".join(self.lines[-40:]))
 
 
 def free_udp_port() -> int:
@@ -77,17 +60,17 @@ def test_mavproxy_on_the_output_sees_every_vehicle_and_takes_vehicle_2(tmp_path)
         [sys.executable, "-m", "mavformation", "run", CYCLIC, "--sitl", "--speedup", "5",
          "--out", f"udpout:127.0.0.1:{port}", "--report", str(report), "--tlog", str(tlog), "--json-lines"],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    seen, said = Lines(proxy.stdout), Lines(run.stderr)
+    seen, said = Lines(proxy.stdout, "MAVProxy"), Lines(run.stderr, "the run")
     try:
         for vid in (1, 2, 3):
-            seen.wait_for(f"Detected vehicle {vid}:1", 60, "MAVProxy")
-        said.wait_for("formation engaged at", 120, "the run")
+            seen.wait_for(f"Detected vehicle {vid}:1", 60)
+        said.wait_for("formation engaged at", 120)
         proxy.stdin.write("vehicle 2\n")
         proxy.stdin.flush()
-        seen.wait_for("Set vehicle 2", 10, "MAVProxy")
+        seen.wait_for("Set vehicle 2", 10)
         proxy.stdin.write("mode MANUAL\n")
         proxy.stdin.flush()
-        warning = said.wait_for("vehicle 2: left GUIDED for MANUAL at", 30, "the run")
+        warning = said.wait_for("vehicle 2: left GUIDED for MANUAL at", 30)
         code = run.wait(180)
     finally:
         for p in (run, proxy):

@@ -3,12 +3,11 @@ import importlib.util
 import os
 import subprocess
 import sys
-import threading
-import time
 
 import pytest
 
 from shim_client import Shim
+from stream_lines import Lines
 
 pytestmark = pytest.mark.slow  # flights over MAVLink: left out by -m "not slow"
 
@@ -16,28 +15,6 @@ HAVE_MAVPROXY = importlib.util.find_spec("MAVProxy") is not None
 if not HAVE_MAVPROXY and os.environ.get("CI") != "true":
     pytest.skip("MAVProxy is not installed (pip install --no-deps mavproxy; CI installs it)",
                 allow_module_level=True)
-
-
-class Output:
-    """MAVProxy's output, read as it comes, so the test waits for events, not for time."""
-
-    def __init__(self, proc):
-        self.lines: list[str] = []
-        self._thread = threading.Thread(target=self._read, args=(proc,), daemon=True)
-        self._thread.start()
-
-    def _read(self, proc):
-        for line in proc.stdout:
-            self.lines.append(line.rstrip("\n"))
-
-    def wait_for(self, text: str, timeout: float = 30.0) -> str:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            for line in list(self.lines):
-                if text in line:
-                    return line
-            time.sleep(0.1)
-        raise AssertionError(f"MAVProxy never printed {text!r}; it printed:\n" + "\n".join(self.lines[-40:]))
 
 
 def test_mavproxy_sees_mode_armed_state_and_position(tmp_path):
@@ -48,7 +25,7 @@ def test_mavproxy_sees_mode_armed_state_and_position(tmp_path):
          "--state-basedir", str(tmp_path), "--source-system", "250"],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         cwd=tmp_path, env=dict(os.environ, MAVLINK20="1"))
-    out = Output(proc)
+    out = Lines(proc.stdout, "MAVProxy")
     try:
         out.wait_for("Detected vehicle 1:1")
         out.wait_for("ARMED")
