@@ -1,0 +1,226 @@
+"""Issue 14's scaling table: the controller's loop, simulate and the shim against team size.
+
+Three measurements, each bounded in time, each row kept as JSON:
+- ``loop``: bench_loop's flight (the shim in its own process, the controller flying N
+  vehicles at R Hz over real UDP at 1x for --seconds), for every size and rate, on a
+  quiet machine and again with a busy loop (``sh -c 'while :; do :; done'``) on the
+  other core. Each cell is its own process with a time limit; tick p50/p99/max and the
+  missed ticks are the controller's own (the wall time of one tick, snapshot to the
+  last setpoint sent), taken after preflight and engage.
+- ``simulate``: simulate's real-time factor (simulated s per wall s) on a chain mission
+  made on the fly (bench_core.team: one chain_angle layer, 100 Hz step).
+- ``shim``: the shim's own real-time factor, bench_shim.wall_per_sim_second (every
+  vehicle's telemetry at 10 Hz to one UDP peer, timed without the wall clock).
+
+Run: python benchmarks/scaling.py [--sizes 10,50,100,250] [--rates 20,50] [--seconds 10]
+     [--sim-sizes 5,10,50,250] [--no-busy] [--out docs/data/scaling-2026-12-16.json]
+     [--table-from ROWS.json] [--smoke]
+     python benchmarks/scaling.py --cell 250 50 15 [--profile FILE]   (one cell; cProfile of its loop)
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+OUT = HERE.parent / "docs" / "data" / "scaling-2026-12-16.json"
+
+
+def fly_cell(n: int, rate_hz: float, seconds: float, profile: str | None = None) -> dict:
+    """One controller flight against the shim, in this process; its tick figures."""
+    import cProfile
+
+    from bench_loop import mission_file
+    from mavformation.mission import load_mission
+    from mavformation.runtime.controller import Controller, RunOptions
+    from mavformation.runtime.sitl import start_shim
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = mission_file(n, rate_hz, seconds, Path(tmp))
+        doc = yaml.safe_load(path.read_text())
+        # bench_loop's ring puts neighbours 3 m apart in altitude: at 250 vehicles two of them can
+        # loiter within preflight's 10 m before engage (a slow setup, the other core busy). What is
+        # measured here is the loop's cost, not that check: 1 m
+        doc["formation"]["engage_min_separation_m"] = 1.0
+        path.write_text(yaml.safe_dump(doc))
+        m = load_mission(path)
+        t0 = time.monotonic()
+        shim = start_shim(str(path), timeout_s=60)
+        try:
+            ctl = Controller(m, shim.vehicles, shim.target[1],
+                             RunOptions(view="quiet", preflight_timeout_s=60), log=lambda *a: None)
+            fly, marks = ctl.fly, {}
+            prof = cProfile.Profile() if profile else None
+            io_prof = cProfile.Profile() if profile else None  # the I/O thread: parsing and routing
+            if io_prof is not None:
+                read = ctl.router._read
+
+                def profiled_read(spec: str) -> None:  # enabled in the I/O thread while the loop flies
+                    if "fly" in marks and "end" not in marks and "io" not in marks:
+                        marks["io"] = time.monotonic()
+                        io_prof.enable()
+                    elif "end" in marks and "io" in marks and "io_end" not in marks:
+                        marks["io_end"] = time.monotonic()
+                        io_prof.disable()
+                    read(spec)
+                ctl.router._read = profiled_read  # type: ignore[method-assign]
+
+            def timed_fly() -> dict:  # the loop alone: preflight and engage are not the question
+                marks["fly"] = time.monotonic()
+                if prof is not None:
+                    prof.enable()
+                try:
+                    return fly()
+                finally:
+                    if prof is not None:
+                        prof.disable()
+                    marks["end"] = time.monotonic()
+            ctl.fly = timed_fly  # type: ignore[method-assign]
+            rep = ctl.run()
+        finally:
+            shim.stop()
+    if prof is not None and io_prof is not None and profile is not None:
+        prof.dump_stats(profile)
+        io_prof.dump_stats(profile + ".io")
+    ticks = np.array(ctl.tick_wall_s) * 1e3
+    return {"kind": "loop", "vehicles": n, "rate_hz": rate_hz, "seconds": seconds,
+            "ticks": int(len(ticks)), "expected_ticks": int(round(seconds * rate_hz)),
+            "missed": int(rep["missed_ticks"]),
+            "p50_ms": round(float(np.percentile(ticks, 50)), 3), "p99_ms": round(float(np.percentile(ticks, 99)), 3),
+            "max_ms": round(float(ticks.max()), 3), "budget_ms": round(1e3 / rate_hz, 3),
+            "setup_s": round(marks["fly"] - t0, 1), "wall_s": round(marks["end"] - t0, 1)}
+
+
+def loop_row(n: int, rate_hz: float, seconds: float, busy: bool, limit_s: float) -> dict:
+    """fly_cell in a child process with a time limit; with a busy loop beside it if asked."""
+    hog = subprocess.Popen(["sh", "-c", "while :; do :; done"]) if busy else None
+    try:
+        proc = subprocess.run([sys.executable, __file__, "--cell", str(n), str(rate_hz), str(seconds)],
+                              capture_output=True, text=True, timeout=limit_s)
+        if proc.returncode == 0:
+            row = json.loads(proc.stdout.strip().splitlines()[-1])
+        else:
+            row = {"kind": "loop", "vehicles": n, "rate_hz": rate_hz, "error": proc.stderr.strip()[-300:]}
+    except subprocess.TimeoutExpired:
+        row = {"kind": "loop", "vehicles": n, "rate_hz": rate_hz, "error": f"over {limit_s:g} s"}
+    finally:
+        if hog is not None:
+            os.kill(hog.pid, signal.SIGKILL)
+            hog.wait()
+    row["busy"] = busy
+    return row
+
+
+def sim_row(n: int, duration_s: float) -> dict:
+    from bench_core import team
+    from mavformation.mission import parse_mission
+    from mavformation.simulate import simulate
+
+    m = parse_mission(team(n, "chain_angle", orbit_m=max(200.0, 3.0 * n), duration_s=duration_s), f"<chain-{n}>")
+    t0 = time.perf_counter()
+    simulate(m)
+    wall = time.perf_counter() - t0
+    return {"kind": "simulate", "vehicles": n, "step_hz": round(1 / m.step_s), "sim_s": duration_s,
+            "wall_s": round(wall, 3), "rtf": round(duration_s / wall, 1)}
+
+
+def shim_row(n: int, sim_s: float) -> dict:
+    from bench_shim import wall_per_sim_second
+
+    wall, msgs = wall_per_sim_second(n, sim_s)
+    return {"kind": "shim", "vehicles": n, "sim_s": sim_s, "wall_per_sim_s_ms": round(wall * 1e3, 1),
+            "messages_per_s": round(msgs), "rtf": round(1 / wall, 1)}
+
+
+def _tick(r: dict) -> str:
+    if "error" in r:
+        return f"failed: {r['error'].splitlines()[-1][:60]}"
+    return f"{r['p50_ms']:.2f} / {r['p99_ms']:.2f} / {r['max_ms']:.0f} ms, {r['missed']} missed"
+
+
+def markdown(rows: list[dict]) -> str:
+    loops = [r for r in rows if r["kind"] == "loop"]
+    out = []
+    if loops:
+        out += ["| vehicles | rate | budget | quiet: tick p50 / p99 / max, missed | other core busy: p50 / p99 / max, missed |",
+                "|---:|---:|---:|---|---|"]
+        for rate in sorted({r["rate_hz"] for r in loops}):
+            for n in sorted({r["vehicles"] for r in loops}):
+                cell = {r["busy"]: r for r in loops if r["vehicles"] == n and r["rate_hz"] == rate}
+                if cell:
+                    out.append(f"| {n} | {rate:g} Hz | {1e3 / rate:g} ms | "
+                               + " | ".join(_tick(cell[b]) if b in cell else "" for b in (False, True)) + " |")
+    sims = {r["vehicles"]: r for r in rows if r["kind"] == "simulate"}
+    shims = {r["vehicles"]: r for r in rows if r["kind"] == "shim"}
+    if sims or shims:
+        out += ["", "| vehicles | simulate (chain, 100 Hz): real-time factor | shim (10 Hz telemetry): real-time factor |",
+                "|---:|---:|---:|"]
+        for n in sorted(set(sims) | set(shims)):
+            s = f"{sims[n]['rtf']:g}x" if n in sims else ""
+            h = f"{shims[n]['rtf']:g}x" if n in shims else ""
+            out.append(f"| {n} | {s} | {h} |")
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--sizes", default="10,50,100,250")
+    p.add_argument("--rates", default="20,50")
+    p.add_argument("--seconds", type=float, default=10.0, help="flight time of each loop cell, at 1x")
+    p.add_argument("--sim-sizes", default="5,10,50,250")
+    p.add_argument("--shim-sizes", default="5,10,50,100,250")
+    p.add_argument("--no-busy", action="store_true", help="skip the loop cells with the other core busy")
+    p.add_argument("--smoke", action="store_true", help="seconds, not minutes: tiny teams, short flights (CI)")
+    p.add_argument("--out", help=f"write the rows as JSON here (the dated run: {OUT.relative_to(HERE.parent)})")
+    p.add_argument("--table-from", metavar="ROWS.json", help="print the table of rows written by --out; run nothing")
+    p.add_argument("--cell", nargs=3, metavar=("N", "RATE", "SECONDS"), help="fly one loop cell in this process and print its row as JSON (what each cell runs; "
+                   "and what to profile)")
+    p.add_argument("--profile", help="with --cell: cProfile the flight loop into this file (its tick) "
+                   "and FILE.io (the MAVLink I/O thread)")
+    args = p.parse_args(argv)
+    if args.table_from:
+        print(markdown(json.loads(Path(args.table_from).read_text())))
+        return 0
+    if args.cell:
+        print(json.dumps(fly_cell(int(args.cell[0]), float(args.cell[1]), float(args.cell[2]), args.profile)))
+        return 0
+    if args.smoke:
+        sizes, rates, seconds, sim_sizes, shim_sizes = [3], [20.0], 2.0, [5], [3]
+    else:
+        sizes = [int(s) for s in args.sizes.split(",")]
+        rates = [float(r) for r in args.rates.split(",")]
+        seconds = args.seconds
+        sim_sizes = [int(s) for s in args.sim_sizes.split(",")]
+        shim_sizes = [int(s) for s in args.shim_sizes.split(",")]
+    rows: list[dict] = []
+
+    def keep(row: dict) -> None:
+        rows.append(row)
+        print(json.dumps(row), file=sys.stderr, flush=True)
+        if args.out:  # written as it goes: a run cut short keeps what it measured
+            Path(args.out).write_text(json.dumps(rows, indent=1) + "\n")
+    for n in sim_sizes:
+        keep(sim_row(n, 2.0 if args.smoke else (20.0 if n >= 100 else 60.0)))
+    for n in shim_sizes:
+        keep(shim_row(n, 0.5 if args.smoke else 2.0))
+    for busy in ((False,) if (args.no_busy or args.smoke) else (False, True)):
+        for rate in rates:
+            for n in sizes:  # setup (preflight, engage) is ~20 s at 250 vehicles; the limit leaves room
+                keep(loop_row(n, rate, seconds, busy, limit_s=60 + 3 * seconds + 0.4 * n))
+    print(markdown(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
