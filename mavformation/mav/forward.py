@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 from . import mav
+from .links import LinkError, split_host_port
 
 UP_FRAMES_PER_S = 200        # frames from one output forwarded per second of wall time
 BACKLOG_DROP_LIMIT = 10_000  # datagrams (or reads) dropped at most per resume: bounded work
@@ -55,11 +56,11 @@ class OutputCounts:
 
 
 def _host_port(spec: str) -> tuple[str, str, int]:
-    kind, _, rest = spec.partition(":")
-    host, sep, port = rest.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
-        raise OutputError(f"--out {spec}: expected {kind}:HOST:PORT with a port from 0 to 65535")
-    return kind, host, int(port)
+    """KIND:HOST:PORT as the links read it; its error said as an --out error."""
+    try:
+        return split_host_port(spec)
+    except LinkError as exc:
+        raise OutputError(f"--out {exc}") from None
 
 
 class _Peer:

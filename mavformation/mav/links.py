@@ -176,7 +176,7 @@ class _Parsing:
         return out
 
 
-def _split_host_port(spec: str) -> tuple[str, str, int]:
+def split_host_port(spec: str) -> tuple[str, str, int]:
     kind, _, rest = spec.partition(":")
     host, sep, port = rest.rpartition(":")
     if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
@@ -189,7 +189,7 @@ class UdpLink(_Parsing):
 
     def __init__(self, spec: str, signing: Signing, expected: set[int] | None = None,
                  policy: PeerPolicy = "first"):
-        kind, host, port = _split_host_port(spec)
+        kind, host, port = split_host_port(spec)
         self.spec, self.signing, self.policy = spec, signing, policy
         self.expected = expected   # the systems this link carries; None: any
         self.counts = LinkCounts()
@@ -297,7 +297,7 @@ class StreamLink(_Parsing):
         self.counts = LinkCounts()
         device, _, baud = spec.partition(",")
         if spec.startswith(("tcp:", "tcpin:", "udpbcast:")):
-            _split_host_port(device)
+            split_host_port(device)
         if baud and not baud.isdigit():
             raise LinkError(f"{spec}: the baud rate after ',' must be a whole number")
         try:
