@@ -106,12 +106,14 @@ class World:
         self._rover_stats_last_s = -1e9
         self._reported: dict[tuple[int, str], int] = {}
         self.link_losses: list[tuple[int, float, float]] = []  # (sysid, from s, until s) of simulated time
+        self._velocity: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # the fleet's, until it moves
 
     # ----- simulation -----------------------------------------------------
     def step(self, dt_s: float | None = None) -> None:
         """One physics step of ``dt_s`` (default: the main loop's period)."""
         dt_s = self.dt_s if dt_s is None else dt_s
         f, t = self.fleet, self.t_s
+        self._velocity = None
         n = len(self.planes)
         orbit = np.zeros(n, dtype=bool)
         cx, cy, radius = np.zeros(n), np.zeros(n), np.ones(n)
@@ -125,6 +127,7 @@ class World:
         if orbit.any():  # all orbiting planes at once: the tracking law around the point
             self._orbit_banks(np.nonzero(orbit)[0], cx, cy, radius)
         f.step(dt_s, *self.wind)
+        self._velocity = None
         self.t_s += dt_s
         self.ticks += 1
 
@@ -179,7 +182,7 @@ class World:
         where 11.4 was due) is the airframe's, SHIM_TURN_EFF, not the heading path's."""
         f, plane = self.fleet, self.planes[k]
         if s.course:
-            ve, vn, _ = (float(v[k]) for v in f.ground_velocity(*self.wind))
+            ve, vn, _ = self.ground_velocity_of(k)
             now = math.atan2(ve, vn)
         else:
             now = float(f.heading_rad[k])
@@ -189,7 +192,17 @@ class World:
         return min(max(bank, -limit), limit)
 
     # ----- MAVLink ----------------------------------------------------------
+    def ground_velocity_of(self, k: int) -> tuple[float, float, float]:
+        """Plane ``k``'s (east, north, up) ground velocity, m/s. The whole fleet's is computed
+        once per state, not once per message: per message it made a telemetry round O(n^2),
+        28 % of the shim's time at 250 vehicles."""
+        if self._velocity is None:
+            ve, vn, vu = self.fleet.ground_velocity(*self.wind)
+            self._velocity = (np.asarray(ve), np.asarray(vn), np.asarray(vu))
+        return float(self._velocity[0][k]), float(self._velocity[1][k]), float(self._velocity[2][k])
+
     def handle(self, endpoint: Endpoint, msgs: list) -> None:
+        self._velocity = None   # a command may move a plane's state before the next step
         if endpoint.muted:
             return  # the radio is out: what was sent never arrived
         self._handle_now(endpoint, endpoint.admit(msgs))
@@ -319,7 +332,7 @@ class World:
         lat, lon = self.frame.to_global(f.x_m[k], f.y_m[k])
         lat_e7, lon_e7 = int(round(lat * 1e7)), int(round(lon * 1e7))
         alt_amsl_mm = int((self.frame.alt_m + f.alt_m[k]) * 1000)
-        ve, vn, vu = (float(v[k]) for v in f.ground_velocity(*self.wind))
+        ve, vn, vu = self.ground_velocity_of(k)
         heading_deg = math.degrees(f.heading_rad[k]) % 360.0
         if msg_id == mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             return link.global_position_int_encode(boot_ms, lat_e7, lon_e7, alt_amsl_mm, int(f.alt_m[k] * 1000),
