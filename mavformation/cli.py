@@ -11,7 +11,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable, TypeAlias, TypeVar
 
-from .mission import VARIANTS, Mission, MissionError, Variant, load_mission
+from .mission import VARIANTS, Mission, MissionError, Tolerances, Variant, load_mission
 
 if TYPE_CHECKING:  # the run's modules load only when a run is asked for
     from .plot import PlotSpec
@@ -410,12 +410,12 @@ def cmd_view(args: argparse.Namespace) -> int:
     """A flown mission in the map page, with a time slider, until Ctrl+C or SIGTERM."""
     import signal
     import threading
-    from .runtime.mapfeed import NO_TOLERANCES, replay_frames
+    from .runtime.mapfeed import replay_frames
     source = _history_source(args, "viewing")
     if source is None:
         return 2
     arrays, spec, report, reported = source
-    tolerances = _load(args.mission).tolerances if args.mission else NO_TOLERANCES
+    tolerances = _load(args.mission).tolerances if args.mission else Tolerances()
     frames = replay_frames(arrays, spec, report, tolerances, target_reported=reported)
     try:
         server = _start_map(args.port, "--port", {"mission": report.get("mission"), "source": args.source,

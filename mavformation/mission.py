@@ -195,9 +195,9 @@ class Avoidance:
 
 @dataclass(frozen=True)
 class Tolerances:
-    range_m: float
-    angle_deg: float
-    distance_m: float
+    range_m: float = 1.0      # the defaults of a mission without `tolerances:`
+    angle_deg: float = 5.0
+    distance_m: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -496,9 +496,10 @@ def _gains(node: _Node) -> Gains:
 
 
 def _tolerances(node: _Node) -> Tolerances:
-    tolerances = Tolerances(node.number("range_m", 1.0, lo=0, lo_open=True),
-                            node.number("angle_deg", 5.0, lo=0, lo_open=True),
-                            node.number("distance_m", 1.0, lo=0, lo_open=True))
+    d = Tolerances()
+    tolerances = Tolerances(node.number("range_m", d.range_m, lo=0, lo_open=True),
+                            node.number("angle_deg", d.angle_deg, lo=0, lo_open=True),
+                            node.number("distance_m", d.distance_m, lo=0, lo_open=True))
     node.done()
     return tolerances
 

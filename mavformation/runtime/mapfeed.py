@@ -8,7 +8,6 @@ a report's history (or a .tlog's), by the same functions, so both pages read ali
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -25,7 +24,6 @@ if TYPE_CHECKING:
 MAP_PERIOD_S = 0.2          # a live frame at most every 0.2 s of wall time (5 Hz)
 REPLAY_PERIOD_S = 0.2       # replay frames 0.2 s of mission time apart
 WARNINGS_SHOWN = 8          # the newest warnings a frame carries
-NO_TOLERANCES = Tolerances(range_m=1.0, angle_deg=5.0, distance_m=1.0)  # the mission parser's defaults
 ENGAGED, TRACKING = "engaged", "tracking (formation not engaged yet)"
 
 
@@ -35,20 +33,6 @@ class MapSink(Protocol):
     def due(self) -> bool: ...
 
     def publish(self, frame: dict[str, Any]) -> None: ...
-
-
-class WallTicker:
-    """True once every ``period_s`` of wall time (the controller's clock may run 16x)."""
-
-    def __init__(self, period_s: float = MAP_PERIOD_S):
-        self.period_s, self._next = period_s, 0.0
-
-    def due(self) -> bool:
-        now = time.monotonic()
-        if now < self._next:
-            return False
-        self._next = now + self.period_s
-        return True
 
 
 @dataclass(frozen=True)
@@ -120,7 +104,7 @@ def live_frame(ctl: Controller, f: Flight, snap: Sensed, life: FormationLife, t_
     that the tick flies by)."""
     est = (float(snap.est.x_m), float(snap.est.y_m))
     last = life.recorder.last_target_report()
-    modes = [f"LOST ({v.mode_name})" if v.sysid in ctl.lost_at_s else v.mode_name for v in f.vs]
+    modes = [ctl.mode_label(v) for v in f.vs]
     scene = Scene(t_s, life.plan.ids, snap.x, snap.y, np.degrees(snap.psi), life.plan.orbit_m, est, est,
                   None if last is None else (last[1], last[2]), modes, life.plan.links, life.plan.active)
     state = ENGAGED if life.engaged else TRACKING
