@@ -746,9 +746,7 @@ class Controller:
         rows = []
         for k, v in enumerate(vs):
             e, unit = err.get(v.sysid, (None, ""))
-            mode = v.mode_name
-            label = "TAKEN" if v.sysid in self.taken else "LOST"
-            rows.append({"id": v.sysid, "mode": f"{label} ({mode})" if v.sysid in self.lost_at_s else mode,
+            rows.append({"id": v.sysid, "mode": self.mode_label(v),
                          "range_error_m": round(float(rates.range_m[k] - plan.orbit_m[k]), 2),
                          "setpoint_error": None if e is None else round(float(e), 1), "setpoint_unit": unit,
                          "bank_cmd_deg": round(float(bank_deg[k]), 1) if plan.active[k] else None,
@@ -761,6 +759,13 @@ class Controller:
         if settle is not None:
             state += f", settled since {settle:.1f} s"
         self.view.show(t_s, rows, state)
+
+    def mode_label(self, v: Vehicle) -> str:
+        """A vehicle's mode as the live view and the map show it: LOST (mode) or TAKEN (mode)
+        once it is out of the formation."""
+        if v.sysid not in self.lost_at_s:
+            return v.mode_name
+        return f"{'TAKEN' if v.sysid in self.taken else 'LOST'} ({v.mode_name})"
 
     def _say_seen(self, vid: int, state: Seen, age_s: float, t_s: float) -> None:
         """A vehicle's reports resumed, stopped and it is predicted, or it dropped out."""

@@ -37,23 +37,31 @@ def in_place_possible(out: TextIO) -> bool:
     return out.isatty() and os.environ.get("TERM", "") not in ("", "dumb")
 
 
+class WallTicker:
+    """True once every ``period_s`` of wall time (the controller's clock may run 16x)."""
+
+    def __init__(self, period_s: float):
+        self.period_s, self._next = period_s, 0.0
+
+    def due(self) -> bool:
+        now = time.monotonic()
+        if now < self._next:
+            return False
+        self._next = now + self.period_s
+        return True
+
+
 class LiveView:
     """``table`` (on stderr: redrawn in place on a terminal), ``json`` (lines on stdout) or ``quiet``."""
 
     def __init__(self, style: ViewStyle = "table", period_s: float = 1.0, out: TextIO | None = None):
         self.style, self.period_s = style, period_s
         self.out = out or (sys.stdout if style == "json" else sys.stderr)
-        self._next = 0.0
+        self._ticker = WallTicker(period_s)
         self._live: Any = None   # rich.live.Live, started at the first refresh on a terminal
 
     def due(self) -> bool:
-        if self.style == "quiet":
-            return False
-        now = time.monotonic()
-        if now < self._next:
-            return False
-        self._next = now + self.period_s
-        return True
+        return self.style != "quiet" and self._ticker.due()
 
     def show(self, t_s: float, rows: list[dict[str, Any]], state: str) -> None:
         if self.style == "json":

@@ -17,7 +17,8 @@ from typing import Any
 
 from aiohttp import WSCloseCode, web
 
-from ..runtime.mapfeed import MAP_PERIOD_S, WallTicker
+from ..runtime.mapfeed import MAP_PERIOD_S
+from ..runtime.view import WallTicker
 
 HOST = "127.0.0.1"           # never another interface: the page commands nothing, but shows where aircraft are
 DEFAULT_PORT = 8765
