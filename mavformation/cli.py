@@ -118,26 +118,36 @@ def _simulate_inputs(args: argparse.Namespace, m: Mission) -> tuple[InitialState
     return starts, outages
 
 
+def _print_judged(judged: dict, indent: str, what: str) -> None:
+    """A window's range error, each link against its set-points and each balanced layer's gaps."""
+    worst = max((v["max"] for v in judged["range_error_m"].values() if v["max"] is not None), default=0.0)
+    print(f"{indent}{what}: max {worst:.2f} m")
+    for link in judged["links"]:
+        if link["check"] == "none":
+            continue
+        print(f"{indent}link {link['from']}->{link['to']} ({link['layer']}): angle {link['angle_deg']['mean']:.1f} deg "
+              f"(intended {link['intended_angle_deg']:.1f}), distance {link['distance_m']['mean']:.2f} m "
+              f"(intended {link['intended_distance_m']:.2f})")
+    for layer in judged["balanced_layers"]:
+        print(f"{indent}layer {layer['name']}: gaps {', '.join(f'{g:.1f}' for g in layer['gaps_deg'])} deg")
+
+
 def _print_simulation(args: argparse.Namespace, m: Mission, rep: dict, seed: int,
                       starts: InitialState | None) -> None:
     """The summary of a simulation: errors over the final window, each link and layer, the verdict."""
     from .report import formation_problems
     problems = formation_problems(rep, m)
-    worst = max(v["max"] for v in rep["range_error_m"].values())
     settle = rep["settle_time_s"]
     print(f"{m.name}: {rep['duration_s']:g} s simulated, seed {seed}")
     if starts is not None:
         print(f"  started from {args.starts_from}'s initial state (target motion "
               f"{starts.target_motion_t_s or 0.0:g} s in)")
-    print(f"  range error over the last {m.window_s:g} s: max {worst:.2f} m")
-    for link in rep["links"]:
-        if link["check"] == "none":
-            continue
-        print(f"  link {link['from']}->{link['to']} ({link['layer']}): angle {link['angle_deg']['mean']:.1f} deg "
-              f"(intended {link['intended_angle_deg']:.1f}), distance {link['distance_m']['mean']:.2f} m "
-              f"(intended {link['intended_distance_m']:.2f})")
-    for layer in rep["balanced_layers"]:
-        print(f"  layer {layer['name']}: gaps {', '.join(f'{g:.1f}' for g in layer['gaps_deg'])} deg")
+    if rep.get("phases"):
+        for ph in rep["phases"]:
+            print(f"  phase {ph['name']}, {ph['from_s']:g}-{ph['to_s']:g} s (ended: {ph['ended_by']}):")
+            _print_judged(ph, "    ", "range error over its judged window")
+    else:
+        _print_judged(rep, "  ", f"range error over the last {m.window_s:g} s")
     closest = ("no pair of vehicles" if rep["min_separation_m"] is None else
                f"{rep['min_separation_m']:.2f} m at {rep['min_separation_t_s']:.1f} s")
     print(f"  closest approach {closest}; "

@@ -2,12 +2,18 @@
 
 A plan from the first positions; tracking alone until every vehicle is on its
 orbit, then the formation engages (its pursuit order read there); a re-plan
-without a vehicle that is lost; and the recorder that judges all of it. The
-offline loop and the controller's tick both drive one :class:`FormationLife`.
+without a vehicle that is lost; the phases of a mission that changes formation in
+flight; and the recorder that judges all of it. The offline loop and the
+controller's tick both drive one :class:`FormationLife`.
+
+A phase switch is bumpless: for the phase's ``transition_s`` the yaw rate flown is
+blended from the old plan's to the new one's with a smoothstep weight, so the command
+(and the bank set from it) moves no faster than the difference over the span.
 """
 from __future__ import annotations
 
-from dataclasses import replace
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -15,6 +21,9 @@ from .estimation import TargetEstimate
 from .mission import Mission
 from .plan import Plan, make_plan
 from .report import Recorder
+from .step import YawRates
+
+PHASE_CHECK_S = 1.0  # how often a phase waiting for "settled" asks the recorder (a flush each time)
 
 
 class Engagement:
@@ -24,9 +33,9 @@ class Engagement:
     read from the vehicles' places on their orbits, not from where they started.
     """
 
-    def __init__(self, mission: Mission):
+    def __init__(self, mission: Mission, from_s: float = 0.0):
         self.within_m = mission.engage_within_m
-        self.engaged_at_s: float | None = None if mission.layers else 0.0
+        self.engaged_at_s: float | None = None if mission.layers else from_s
 
     @property
     def engaged(self) -> bool:
@@ -50,18 +59,52 @@ class Engagement:
         return make_plan(mission, x_m, y_m, target.x_m, target.y_m, without=lost)
 
 
+@dataclass(frozen=True)
+class Fade:
+    """A plan switched to at ``from_s``, faded in over ``span_s``."""
+    plan: Plan
+    from_s: float
+    span_s: float
+
+    def weight(self, t_s: float) -> float:
+        """Its share at ``t_s``: smoothstep, 0 at the switch and 1 after the span."""
+        a = min(max((t_s - self.from_s) / self.span_s, 0.0), 1.0) if self.span_s > 0 else 1.0
+        return a * a * (3.0 - 2.0 * a)
+
+
+def blended(old: YawRates, new: YawRates, w: float) -> YawRates:
+    """``old`` and ``new`` mixed, ``w`` of the new (ranges and bearings are the same in both)."""
+    def mix(a: np.ndarray | None, b: np.ndarray | None) -> np.ndarray | None:
+        if a is None or b is None:
+            return b
+        return (1.0 - w) * a + w * b
+    return replace(new, tracking_rps=(1.0 - w) * old.tracking_rps + w * new.tracking_rps,
+                   formation_rps=(1.0 - w) * old.formation_rps + w * new.formation_rps,
+                   avoidance_rps=(1.0 - w) * old.avoidance_rps + w * new.avoidance_rps,
+                   total_rps=(1.0 - w) * old.total_rps + w * new.total_rps,
+                   safety_rps=mix(old.safety_rps, new.safety_rps))
+
+
 class FormationLife:
-    """Plan, engagement, re-plan and recorder of one flight.
+    """Plan, engagement, phases, re-plan and recorder of one flight.
 
     ``plan`` is the formation as planned (all links); ``active`` the plan flown now
-    (no formation links before engagement).
+    (no formation links before engagement); ``flying`` the mission as the current
+    phase flies it (its layers and orbits).
     """
 
     def __init__(self, mission: Mission, x_m: np.ndarray, y_m: np.ndarray, target_x_m: float,
                  target_y_m: float, record_every: int):
         self.mission = mission
-        self.engagement = Engagement(mission)
-        self.plan: Plan = make_plan(mission, x_m, y_m, target_x_m, target_y_m)
+        self.phase = 0
+        self.phase_from_s = 0.0
+        self.flying = mission.in_phase(0)
+        self.lost: frozenset[int] = frozenset()
+        self.fades: list[Fade] = []  # plans still fading in, oldest first, after the one they fade from
+        self._faded_from: Plan | None = None
+        self._next_check_s = PHASE_CHECK_S
+        self.engagement = Engagement(self.flying)
+        self.plan: Plan = make_plan(self.flying, x_m, y_m, target_x_m, target_y_m)
         self.recorder = Recorder(mission, self.plan, record_every=record_every)
         self.active: Plan = self.engagement.before(self.plan)
         if self.engagement.engaged:  # no formation layers: tracking alone, engaged from the start
@@ -71,17 +114,90 @@ class FormationLife:
     def engaged(self) -> bool:
         return self.engagement.engaged
 
+    @property
+    def phase_label(self) -> str:
+        """The phase flying now, for the live view and the map ("" without phases)."""
+        if not self.mission.phases:
+            return ""
+        return f"phase {self.mission.phases[self.phase].name} ({self.phase + 1}/{len(self.mission.phases)})"
+
     def try_engage(self, x_m: np.ndarray, y_m: np.ndarray, target: TargetEstimate, t_s: float) -> bool:
         """Engage now if every vehicle is on its orbit; True if it just did."""
-        engaged = self.engagement.try_engage(self.mission, x_m, y_m, target, self.plan, t_s)
+        before = self.active
+        engaged = self.engagement.try_engage(self.flying, x_m, y_m, target, self.plan, t_s)
         if engaged is None:
             return False
         self.active = self.plan = engaged
         self.recorder.set_plan(engaged, t_s)
+        if self.phase > 0:  # a later phase's links fade in too
+            self._fade_from(before, t_s)
         return True
 
     def without(self, lost: frozenset[int], x_m: np.ndarray, y_m: np.ndarray, target: TargetEstimate) -> None:
         """The others re-form without the ``lost`` vehicles (their links re-planned around them)."""
-        self.plan = make_plan(self.mission, x_m, y_m, target.x_m, target.y_m, without=lost)
+        self.lost = lost
+        self.fades, self._faded_from = [], None  # the old plans still count on them
+        self.plan = make_plan(self.flying, x_m, y_m, target.x_m, target.y_m, without=lost)
         self.active = self.plan if self.engaged else self.engagement.before(self.plan)
         self.recorder.set_plan(self.plan, self.engagement.engaged_at_s)
+
+    def next_phase(self, x_m: np.ndarray, y_m: np.ndarray, target: TargetEstimate, t_s: float) -> str | None:
+        """Switch to the next phase if its start has come: how it came ("at 60 s", "settled", "timeout"), or None."""
+        why = self._phase_due(t_s)
+        if why is None:
+            return None
+        before = self.active
+        nxt = self.mission.phases[self.phase + 1]
+        # judged on the span it held if it ended by settling (the same test as the verdict's), else window_s
+        self.recorder.end_phase(t_s, why, nxt.settled_for_s if why == "settled" else self.mission.window_s)
+        self.phase += 1
+        self.phase_from_s = t_s
+        self.flying = self.mission.in_phase(self.phase)
+        self.engagement = Engagement(self.flying, t_s)
+        self.plan = make_plan(self.flying, x_m, y_m, target.x_m, target.y_m, without=self.lost)
+        self.recorder.begin_phase(self.mission.phases[self.phase].name, self.flying, self.plan)
+        self.active = self.engagement.before(self.plan)
+        if self.engagement.engaged:
+            self.recorder.set_plan(self.plan, t_s)
+        self._fade_from(before, t_s)
+        return why
+
+    def _phase_due(self, t_s: float) -> str | None:
+        phases = self.mission.phases
+        if self.phase + 1 >= len(phases):
+            return None
+        nxt = phases[self.phase + 1]
+        if nxt.start == "at":
+            return f"at {nxt.at_s:g} s" if t_s >= nxt.at_s - 1e-9 else None
+        if nxt.timeout_s is not None and t_s >= self.phase_from_s + nxt.timeout_s - 1e-9:
+            return "timeout"
+        if t_s < self._next_check_s:
+            return None
+        self._next_check_s = t_s + PHASE_CHECK_S
+        return "settled" if self.recorder.holds_over(t_s, nxt.settled_for_s) else None
+
+    def _fade_from(self, plan: Plan, t_s: float) -> None:
+        """Fade from ``plan`` (or from the fades still running) to the plan active now."""
+        span = self.mission.phases[self.phase].transition_s
+        if span <= 0:
+            self.fades, self._faded_from = [], None
+            return
+        if not self.fades:
+            self._faded_from = plan
+        if self.fades and self.fades[-1].from_s == t_s:  # engaged on the tick it switched: one fade
+            self.fades[-1] = Fade(self.active, t_s, span)
+        else:
+            self.fades.append(Fade(self.active, t_s, span))
+
+    def rates(self, t_s: float, compute: Callable[[Plan], YawRates]) -> YawRates:
+        """``compute`` on the plan flown now; during switches, blended from the plans before it."""
+        done = [k for k, f in enumerate(self.fades) if f.weight(t_s) >= 1.0]
+        if done:  # faded in: what it faded from no longer counts
+            self._faded_from = self.fades[done[-1]].plan
+            self.fades = self.fades[done[-1] + 1:]
+        if not self.fades or self._faded_from is None:
+            return compute(self.active)
+        out = compute(self._faded_from)
+        for f in self.fades:
+            out = blended(out, compute(f.plan), f.weight(t_s))
+        return out

@@ -26,6 +26,7 @@ AvoidanceVariant = Literal["paper", "orbit"]
 AvoidanceFilter = Literal["none", "safety"]     # "safety": the barrier filter on (19), laws/safety.py
 Profile = Literal["attitude", "heading"]        # how `run` steers a vehicle
 Autopilot = Literal["ardupilot", "px4"]         # what the SITL shim emulates on a vehicle (airframe.autopilot)
+PhaseStart = Literal["at", "settled"]           # a phase starts at a time, or once the one before has settled
 
 LAWS: dict[LawName, str] = {
     "all_to_all": "(13) balanced circular, all-to-all",
@@ -180,6 +181,24 @@ class Layer:
 
 
 @dataclass(frozen=True)
+class Phase:
+    """One formation of a mission that changes in flight: its layers and orbits, and when it starts.
+
+    ``start`` "at": at ``at_s`` of mission time; "settled": once the phase before has held
+    every tolerance for ``settled_for_s`` (or, if it never does, ``timeout_s`` after it began).
+    The switch is blended over ``transition_s`` (see lifecycle.py).
+    """
+    name: str
+    layers: tuple[Layer, ...]
+    orbits_m: tuple[tuple[int, float], ...]  # (vehicle id, orbit) changed by this phase
+    start: PhaseStart = "at"
+    at_s: float = 0.0
+    settled_for_s: float = 10.0
+    timeout_s: float | None = None
+    transition_s: float = 5.0
+
+
+@dataclass(frozen=True)
 class Avoidance:
     enabled: bool
     variant: AvoidanceVariant  # "paper": eq. (18); "orbit": (18) plus an along-track part
@@ -222,6 +241,7 @@ class Mission:
     # a neighbour whose reports stopped is carried along its orbit this long, then dropped
     # from its seekers' terms (0: dropped after 1.5 s, carried along its arc till then)
     predict_neighbours_s: float = 10.0
+    phases: tuple[Phase, ...] = ()  # empty: one formation, ``layers``, from start to end
 
     @property
     def vehicle_ids(self) -> tuple[int, ...]:
@@ -231,6 +251,15 @@ class Mission:
         """The same mission with the target parked at its start (for exact checks)."""
         still = tuple(replace(s, speed_mps=0.0, turn_rate_dps=0.0) for s in self.target.segments)
         return replace(self, target=replace(self.target, segments=still))
+
+    def in_phase(self, k: int) -> "Mission":
+        """The mission as phase ``k`` flies it: its layers, and its vehicles on its orbits."""
+        if not self.phases:
+            return self
+        ph = self.phases[k]
+        orbits = dict(ph.orbits_m)
+        vehicles = tuple(replace(v, orbit_m=orbits.get(v.id, v.orbit_m)) for v in self.vehicles)
+        return replace(self, layers=ph.layers, vehicles=vehicles)
 
     def with_seed(self, seed: int) -> "Mission":
         """Random starts for every vehicle from ``seed`` (needs a spawn section)."""
@@ -434,14 +463,19 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
     _check_target_slower(source, target, vehicles)
     gains = _gains(root.child("gains", {}))
     ids = {v.id: v for v in vehicles}
-    formation = root.child("formation", {"layers": []})
+    formation = root.child("formation", {} if root.has("phases") else {"layers": []})
     # Engage on orbit: the pursuit order is read from the vehicles' places then, and
     # vehicles still converging from afar overtake each other (CONVENTIONS.md trap 3).
     engage_within = formation.number("engage_within_m", 2.0, lo=0, lo_open=True)
     engage_separation = formation.number("engage_min_separation_m", 10.0, lo=0)
     predict_neighbours = formation.number("predict_neighbours_s", 10.0, lo=0, hi=60.0)
     may_lose = _id_list(formation, "may_lose", ids)
-    layers = _layers(formation, ids)
+    phases = _phases(root, ids) if root.has("phases") else ()
+    if phases and formation.has("layers"):
+        raise formation.error("layers", "a mission with phases lists its layers in each phase, not here")
+    layers = phases[0].layers if phases else _layers(formation, ids)
+    if phases:
+        formation.done()
     avoidance = _avoidance(root.child("avoidance", {"enabled": False}))
     tolerances = _tolerances(root.child("tolerances", {}))
     # default home: ArduPilot SITL's (CMAC, Canberra)
@@ -452,7 +486,7 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
     root.done()
     return Mission(name, source, duration, step, window, vehicles, spawn, target, gains,
                    layers, avoidance, tolerances, engage_within, home, links, may_lose, engage_separation,
-                   predict_neighbours)
+                   predict_neighbours, phases)
 
 
 def _clock(root: _Node) -> tuple[float, float, float]:
@@ -767,6 +801,84 @@ def _check_beta0_reachable(ln: _Node, beta0_deg: float, orbits: list[float]) -> 
                 raise ln.error("beta0_deg", f"{beta0_deg:g} deg cannot be held between the {a:g} m and {b:g} m "
                                "orbits without virtual agents; set virtual_agents: true or another "
                                "beta0_deg") from None
+
+
+def _phases(root: _Node, vehicles: dict[int, Vehicle]) -> tuple[Phase, ...]:
+    """The ``phases`` list: the first flies from the start, each later one starts when it says."""
+    out: list[Phase] = []
+    for k, (path, item) in enumerate(root.items("phases")):
+        out.append(_phase(_Node(root.source, path, item), k, out, vehicles))
+    if len({p.name for p in out}) != len(out):
+        raise root.error("phases", "phase names must be unique")
+    return tuple(out)
+
+
+def _phase(node: _Node, k: int, earlier: list[Phase], vehicles: dict[int, Vehicle]) -> Phase:
+    name = node.string("name", f"phase{k + 1}")
+    transition = node.number("transition_s", 5.0, lo=0)
+    start_node = node.optional_child("start")
+    if k == 0 and start_node is not None:
+        raise node.error("start", "the first phase starts with the mission; only later phases take a start")
+    start: PhaseStart = "at"
+    at_s, settled_for, timeout = 0.0, 10.0, None
+    if k > 0:
+        if start_node is None:
+            raise node.error("start", "missing; expected {at_s: T} or {settled_for_s: S[, timeout_s: T]}")
+        start, at_s, settled_for, timeout = _phase_start(start_node, earlier[-1])
+    orbits = _phase_orbits(node, k, vehicles)
+    own = {vid: replace(v, orbit_m=dict(orbits).get(vid, v.orbit_m)) for vid, v in vehicles.items()}
+    _check_phase_rates(node, list(own.values()))
+    layers = _layers(node, own)  # checks (and closes) the node
+    return Phase(name, layers, orbits, start, at_s, settled_for, timeout, transition)
+
+
+def _phase_start(node: _Node, before: Phase) -> tuple[PhaseStart, float, float, float | None]:
+    """(start, at_s, settled_for_s, timeout_s) of a later phase's ``start`` block."""
+    if node.has("at_s") == node.has("settled_for_s"):
+        raise node.error("at_s", "expected exactly one of at_s (a time) or settled_for_s (once the "
+                         "phase before has held its tolerances this long)")
+    if node.has("at_s"):
+        at = node.number("at_s", lo=0, lo_open=True)
+        if before.start == "at" and at <= before.at_s:
+            raise node.error("at_s", f"expected a time after the phase before starts ({before.at_s:g} s), got {at:g}")
+        node.done()
+        return "at", at, 10.0, None
+    settled_for = node.number("settled_for_s", lo=0, lo_open=True)
+    timeout = node.optional_number("timeout_s", lo=0, lo_open=True)
+    node.done()
+    return "settled", 0.0, settled_for, timeout
+
+
+def _phase_orbits(node: _Node, k: int, vehicles: dict[int, Vehicle]) -> tuple[tuple[int, float], ...]:
+    """A phase's changed orbits, ``orbits_m: {id: metres}``, each flyable inside its vehicle's roll limit."""
+    raw = node.raw("orbits_m", {})
+    if not isinstance(raw, dict):
+        raise node.error("orbits_m", f"expected a mapping of vehicle id to orbit radius, got {_kind(raw)}")
+    if raw and k == 0:
+        raise node.error("orbits_m", "the first phase flies the vehicles' own orbit_m; change orbits in later phases")
+    out = []
+    for vid, orbit in raw.items():
+        if isinstance(vid, bool) or vid not in vehicles:
+            raise node.error(f"orbits_m.{vid}", f"{_short(vid)} is not a vehicle id")
+        if isinstance(orbit, bool) or not isinstance(orbit, (int, float)) or not _finite(orbit) or orbit <= 0:
+            raise node.error(f"orbits_m.{vid}", f"expected an orbit radius > 0 in metres, got {_short(orbit)}")
+        v = vehicles[vid]
+        needed = math.degrees(math.atan(v.airspeed_mps**2 / (G_MPS2 * orbit * v.airframe.turn_efficiency)))
+        if needed >= v.roll_limit_deg:
+            raise node.error(f"orbits_m.{vid}", f"a {orbit:g} m orbit at {v.airspeed_mps:g} m/s needs "
+                             f"{needed:.1f} deg of bank, more than roll_limit_deg {v.roll_limit_deg:g}")
+        out.append((vid, float(orbit)))
+    return tuple(out)
+
+
+def _check_phase_rates(node: _Node, vehicles: list[Vehicle]) -> None:
+    """Eq. (10) in a phase: its orbits keep every vehicle's V/rho equal (airspeeds do not change)."""
+    rates = [v.airspeed_mps / v.orbit_m for v in vehicles]
+    for v, rate in zip(vehicles, rates):
+        if abs(rate - rates[0]) > 1e-6 * rates[0]:
+            raise node.error(f"orbits_m.{v.id}", f"breaks eq. (10): V/rho {v.airspeed_mps:g}/{v.orbit_m:g} = "
+                             f"{rate:.4f} rad/s but vehicle {vehicles[0].id} has {rates[0]:.4f} rad/s (airspeeds "
+                             f"stay; use {v.airspeed_mps / rates[0]:.4g} m)")
 
 
 def _avoidance(node: _Node) -> Avoidance:

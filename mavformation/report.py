@@ -82,6 +82,7 @@ class History:
     range_m: list = field(default_factory=list)
     formation_rps: list = field(default_factory=list)
     avoidance_rps: list = field(default_factory=list)
+    total_rps: list = field(default_factory=list)  # the sum (19) asked for, before the roll limit
     min_separation_m: list = field(default_factory=list)
 
     def arrays(self, plan: Plan) -> dict[str, np.ndarray]:
@@ -119,17 +120,13 @@ class Recorder:
         self._tx, self._ty = np.zeros(self._block), np.zeros(self._block)
         self._sat = np.zeros((self._block, n), dtype=bool)
         self._fill = 0
-        self._win_range: list[np.ndarray] = []
-        self._win_angle: list[np.ndarray] = []
-        self._win_dist: list[np.ndarray] = []
-        self._win_rel: list[list[np.ndarray]] = []
-        # the final window's samples, judged against the target's reports at report time
-        # (a report after a sample may arrive after its block was flushed)
-        self._win_t: list[np.ndarray] = []
-        self._win_x: list[np.ndarray] = []
-        self._win_y: list[np.ndarray] = []
-        self._win_txy: list[np.ndarray] = []
-        self._win_orbit: list[np.ndarray] = []  # rho_d, NaN for a vehicle judged by nothing
+        # the final window's samples; judged against the target's reports at report time
+        # (a report after a sample may arrive after its block was flushed). A mission with
+        # phases keeps the last window_s of the phase flying, as its end is not known ahead.
+        self._window = _Window(None if mission.phases else self.window_start_s, self._span_s(mission))
+        self.phases: list[dict] = []  # the phases flown before this one, each judged on its own window
+        self.phase_name = mission.phases[0].name if mission.phases else ""
+        self._phase_from_s = 0.0
         self._reports_t: list[float] = []
         self._reports_x: list[float] = []
         self._reports_y: list[float] = []
@@ -152,13 +149,12 @@ class Recorder:
         self._dist_idx = np.array([k for k, c in enumerate(checks) if c == "distance"], dtype=np.intp)
         self._intended_angle = np.radians([plan.links[k].intended_angle_deg for k in self._angle_idx])
         self._intended_dist = np.array([plan.links[k].intended_distance_m for k in self._dist_idx])
-        self._win_rel = [[] for _ in plan.balanced]
 
     def set_plan(self, plan: Plan, engaged_at_s: float | None = None) -> None:
         """Judge links as ``plan`` orders them from now on (it changes when the formation engages)."""
         self._flush()
         self.engaged_at_s = engaged_at_s
-        self._win_angle, self._win_dist = [], []
+        self._window.links_changed()
         self._configure(plan)
 
     def observe_target_report(self, t_s: float, x_m: float, y_m: float) -> None:
@@ -196,6 +192,7 @@ class Recorder:
         if self.ticks % self.record_every == 0:  # history rows: a few per second
             self.history.formation_rps.append(rates.formation_rps.copy())
             self.history.avoidance_rps.append(rates.avoidance_rps.copy())
+            self.history.total_rps.append(rates.total_rps.copy())
         self.ticks += 1
         self._fill += 1
         if self._fill == self._block:
@@ -262,21 +259,17 @@ class Recorder:
 
     def _keep_window(self, b: "_Block", m: int) -> None:
         """The block's ticks inside the final window, kept for the report's statistics."""
-        win = b.t >= self.window_start_s - 1e-9
+        win = self._window.takes(b.t)
         if not win.any():
             return
-        self._win_range.append(b.range_err[win])
-        self._win_angle.append(b.angle[win])
-        self._win_dist.append(b.dist[win])
-        self._win_t.append(b.t[win].copy())
-        self._win_x.append(b.x[win].copy())
-        self._win_y.append(b.y[win].copy())
-        self._win_txy.append(np.column_stack((self._tx[:m][win], self._ty[:m][win])))
-        self._win_orbit.append(np.broadcast_to(np.where(self.plan.active, self.plan.orbit_m, np.nan),
-                                               b.x[win].shape).copy())
-        for c, chk in enumerate(self.plan.balanced):
-            rel = (b.bearing[win][:, chk.members] - b.bearing[win][:, chk.members[:1]]) % TWO_PI
-            self._win_rel[c].append(rel)
+        self._window.add({
+            "t": b.t[win].copy(), "range": b.range_err[win], "angle": b.angle[win], "dist": b.dist[win],
+            "x": b.x[win].copy(), "y": b.y[win].copy(),
+            "txy": np.column_stack((self._tx[:m][win], self._ty[:m][win])),
+            # rho_d, NaN for a vehicle judged by nothing
+            "orbit": np.broadcast_to(np.where(self.plan.active, self.plan.orbit_m, np.nan), b.x[win].shape).copy(),
+            **{f"rel{c}": (b.bearing[win][:, chk.members] - b.bearing[win][:, chk.members[:1]]) % TWO_PI
+               for c, chk in enumerate(self.plan.balanced)}})
 
     def _keep_history(self, b: "_Block", m: int) -> None:
         """Every ``record_every``-th tick of the block into the history, counted over the whole run."""
@@ -296,24 +289,24 @@ class Recorder:
         if not self._ever_ok or not self._last_ok:
             return None
         if self._last_bad_t is None:
-            return 0.0
+            return self._phase_from_s
         return self._last_bad_t + self.mission.step_s
 
-    def _vs_reports(self) -> tuple[dict | None, dict | None, RangeVerdict]:
+    def _vs_reports(self, w: "_Window") -> tuple[dict | None, dict | None, RangeVerdict]:
         """Over the final window: each range error |rho - rho_d| with rho measured from the target's
         reports (interpolated at the sample's time), the estimate's distance from them, and the
         series the verdict uses (the reports if they cover any sample, else the estimate)."""
-        if not self._win_t or not self._reports_t:
+        t = w.column("t")
+        if t is None or not self._reports_t:
             return None, None, VERDICT_ESTIMATE
-        t = np.concatenate(self._win_t)
         rx, ry, covered = interpolate_track(t, np.array(self._reports_t), np.array(self._reports_x),
                                             np.array(self._reports_y), self.report_period_s)
         if not covered.any():
             return None, None, VERDICT_ESTIMATE
         rx, ry = rx[covered], ry[covered]
-        x, y = np.concatenate(self._win_x)[covered], np.concatenate(self._win_y)[covered]
-        err = np.abs(np.hypot(x - rx[:, None], y - ry[:, None]) - np.concatenate(self._win_orbit)[covered])
-        txy = np.concatenate(self._win_txy)[covered]
+        x, y = w.column("x")[covered], w.column("y")[covered]
+        err = np.abs(np.hypot(x - rx[:, None], y - ry[:, None]) - w.column("orbit")[covered])
+        txy = w.column("txy")[covered]
         est = np.hypot(txy[:, 0] - rx, txy[:, 1] - ry)
         ranges = {str(vid): {"max": _nan_stat(np.nanmax, err[:, k]), "mean": _nan_stat(np.nanmean, err[:, k])}
                   for k, vid in enumerate(self.plan.ids)}
@@ -325,27 +318,18 @@ class Recorder:
         m, plan = self.mission, self.plan
         if self.ticks == 0:
             raise RuntimeError("no tick was observed")
-        vs_reports, estimate_vs_reports, verdict = self._vs_reports()
-        win_range = np.concatenate(self._win_range) if self._win_range else np.zeros((1, plan.n))
-        links, layers = self._link_rows(), self._layer_rows()
+        end_s = round(self._final[0] + m.step_s, 6)
+        if m.phases:
+            self._window.cut(end_s - m.window_s)
         report = {
             "version": REPORT_VERSION,
             "mission": m.name,
             "mode": mode,
-            "duration_s": round(self._final[0] + m.step_s, 6),
+            "duration_s": end_s,
             "window_s": m.window_s,
             "vehicles": [{"id": v.id, "orbit_m": v.orbit_m, "airspeed_mps": v.airspeed_mps}
                          for v in m.vehicles],
-            # None for a vehicle lost before the final window
-            "range_error_m": {str(vid): {"max": _nan_stat(np.nanmax, win_range[:, k]),
-                                         "mean": _nan_stat(np.nanmean, win_range[:, k])}
-                              for k, vid in enumerate(plan.ids)},
-            # the same, with rho measured from the target's own reports (simulate: its true track)
-            "range_error_vs_reports_m": vs_reports,
-            "target_estimate_vs_reports_m": estimate_vs_reports,
-            "range_verdict": verdict,  # which of the two formation_problems judges
-            "links": links,
-            "balanced_layers": layers,
+            **self._judged(),
             "engaged_at_s": _round(self.engaged_at_s),
             "min_separation_m": _round(self._min_sep),
             "min_separation_t_s": _round(self._min_sep_t),
@@ -362,15 +346,73 @@ class Recorder:
                                               "vertically are not counted)")
         if m.avoidance.filter != "none":
             report["avoidance_filter"] = m.avoidance.filter
+        if m.phases:  # each phase judged on its own window; the top level repeats the last
+            report["phase"] = self.phase_name
+            report["phases"] = [*self.phases, self._phase_summary(end_s, "mission end")]
         if extra:
             report.update(extra)
         return report
 
-    def _link_rows(self) -> list[dict]:
-        """Each link's angle and distance over the final window, beside its set-points."""
+    def _judged(self, window: "_Window | None" = None) -> dict:
+        """What :func:`formation_problems` reads, over ``window`` (the report's, as it is now)."""
+        plan, w = self.plan, window or self._window
+        vs_reports, estimate_vs_reports, verdict = self._vs_reports(w)
+        win_range = w.column("range", np.zeros((1, plan.n)))
+        return {
+            # None for a vehicle lost before the final window
+            "range_error_m": {str(vid): {"max": _nan_stat(np.nanmax, win_range[:, k]),
+                                         "mean": _nan_stat(np.nanmean, win_range[:, k])}
+                              for k, vid in enumerate(plan.ids)},
+            # the same, with rho measured from the target's own reports (simulate: its true track)
+            "range_error_vs_reports_m": vs_reports,
+            "target_estimate_vs_reports_m": estimate_vs_reports,
+            "range_verdict": verdict,  # which of the two formation_problems judges
+            "links": self._link_rows(w),
+            "balanced_layers": self._layer_rows(w),
+        }
+
+    def _phase_summary(self, end_s: float, ended_by: str) -> dict:
+        return {"name": self.phase_name, "from_s": _round(self._phase_from_s), "to_s": _round(end_s),
+                "ended_by": ended_by, "orbits_m": {str(vid): float(r) for vid, r in zip(self.plan.ids, self.plan.orbit_m)},
+                "engaged_at_s": _round(self.engaged_at_s), "settle_time_s": _round(self.settle_time_s()),
+                "pursuit_order": {name: list(order) for name, order in self.plan.layer_orders.items()},
+                **self._judged()}
+
+    def end_phase(self, t_end_s: float, ended_by: str, judged_s: float) -> None:
+        """Judge the phase flown so far on its own last ``judged_s``; the next starts judging afresh."""
+        self._flush()
+        self._window.cut(t_end_s - judged_s)
+        self.phases.append(self._phase_summary(t_end_s, ended_by))
+        self._window = _Window(None, self._span_s(self.mission))
+        self._last_bad_t, self._ever_ok, self._last_ok = None, False, False
+        self._phase_from_s, self.engaged_at_s = t_end_s, None
+
+    @staticmethod
+    def _span_s(mission: Mission) -> float:
+        """How much a rolling window keeps: the report's window, and the longest hold a phase waits for."""
+        return max([mission.window_s, *(p.settled_for_s for p in mission.phases if p.start == "settled")])
+
+    def begin_phase(self, name: str, mission: Mission, plan: Plan) -> None:
+        """Phase ``name`` flies from now: ``mission`` as it flies it (its orbits), ``plan`` before engaging."""
+        self.phase_name, self.mission = name, mission
+        self._configure(plan)
+
+    def holds_over(self, t_s: float, span_s: float) -> bool:
+        """Whether the formation, engaged for at least ``span_s``, would pass its verdict
+        (:func:`formation_problems`) on the last ``span_s`` before ``t_s``: a phase has settled."""
+        self._flush()
+        if self.engaged_at_s is None or self.engaged_at_s > t_s - span_s + 1e-9:
+            return False
+        recent = _Window(None, span_s)
+        recent.blocks = list(self._window.blocks)
+        recent.cut(t_s - span_s)
+        return not formation_problems(self._judged(recent), self.mission)
+
+    def _link_rows(self, w: "_Window") -> list[dict]:
+        """Each link's angle and distance over the window, beside its set-points."""
         plan = self.plan
-        win_angle = np.concatenate(self._win_angle) if self._win_angle else np.zeros((1, len(plan.links)))
-        win_dist = np.concatenate(self._win_dist) if self._win_dist else np.zeros((1, len(plan.links)))
+        win_angle = w.column("angle", np.zeros((1, len(plan.links))))
+        win_dist = w.column("dist", np.zeros((1, len(plan.links))))
         return [{"from": link.seeker_id, "to": link.sought_id, "layer": link.layer, "law": link.law,
                  "angle_deg": circular_stats_deg(win_angle[:, k]),
                  "distance_m": _stats(win_dist[:, k]),
@@ -379,12 +421,12 @@ class Recorder:
                  "check": link.check}
                 for k, link in enumerate(plan.links)]
 
-    def _layer_rows(self) -> list[dict]:
-        """Each balanced layer's mean shape over the final window: members in bearing order, gaps."""
+    def _layer_rows(self, w: "_Window") -> list[dict]:
+        """Each balanced layer's mean shape over the window: members in bearing order, gaps."""
         plan = self.plan
         layers = []
         for k, chk in enumerate(plan.balanced):
-            rel = np.concatenate(self._win_rel[k]) if self._win_rel[k] else np.zeros((1, len(chk.members)))
+            rel = w.column(f"rel{k}", np.zeros((1, len(chk.members))))
             mean_rel = np.angle(np.mean(np.exp(1j * rel), axis=0)) % TWO_PI  # the mean shape
             order = np.argsort(mean_rel)
             gaps = np.diff(np.append(mean_rel[order], TWO_PI))
@@ -404,6 +446,51 @@ class Recorder:
                           "bearing_deg": _round(np.degrees(bearing[k]) % 360.0)}
                          for k, vid in enumerate(self.plan.ids)],
         }
+
+
+class _Window:
+    """The ticks a report's statistics are taken over, block by block: from a fixed start (the
+    final window), or the newest ``span_s`` (rolling: a phase, whose end is not known ahead).
+
+    The links' columns (angle, dist, rel*) start again when the plan's links change.
+    """
+    LINK_COLUMNS = ("angle", "dist")
+
+    def __init__(self, start_s: float | None, span_s: float):
+        self.start_s, self.span_s = start_s, span_s
+        self.blocks: list[dict[str, np.ndarray]] = []
+
+    def takes(self, t_s: np.ndarray) -> np.ndarray:
+        """Which of a block's ticks belong to the window."""
+        if self.start_s is None:
+            return np.ones(len(t_s), dtype=bool)
+        return t_s >= self.start_s - 1e-9
+
+    def add(self, block: dict[str, np.ndarray]) -> None:
+        self.blocks.append(block)
+        if self.start_s is None:  # rolling: blocks wholly older than the span are dropped
+            newest = float(block["t"][-1])
+            while len(self.blocks) > 1 and float(self.blocks[0]["t"][-1]) < newest - self.span_s - 1e-9:
+                self.blocks.pop(0)
+
+    def links_changed(self) -> None:
+        for b in self.blocks:
+            for key in [k for k in b if k in self.LINK_COLUMNS or k.startswith("rel")]:
+                del b[key]
+
+    def cut(self, from_s: float) -> None:
+        """Only the ticks at or after ``from_s`` from now on."""
+        kept = []
+        for b in self.blocks:
+            keep = b["t"] >= from_s - 1e-9
+            if keep.any():
+                kept.append({k: v[keep] for k, v in b.items()})
+        self.blocks = kept
+
+    def column(self, key: str, default: Any = None) -> Any:
+        """One series over the window, ticks first (``default`` if no block holds it)."""
+        parts = [b[key] for b in self.blocks if key in b]
+        return np.concatenate(parts) if parts else default
 
 
 @dataclass(frozen=True)
@@ -484,6 +571,9 @@ def formation_problems(report: dict, mission: Mission) -> list[str]:
     its set-points with the orbit period (CONVENTIONS.md trap 5). Ranges are
     judged on the series ``range_verdict`` names (see :func:`judged_ranges`).
     """
+    if report.get("phases"):  # every phase on its own window (the top level repeats the last)
+        return [f"phase {ph['name']}: {p}" for ph in report["phases"]
+                for p in formation_problems({**ph, "phases": None}, mission)]
     tol = mission.tolerances
     problems = []
     errors, allowed_m, against = judged_ranges(report, mission)

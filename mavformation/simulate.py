@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -127,12 +127,11 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
         if k == 0:
             recorder.set_initial(initial_state(plan.ids, x, y, psi, airspeed, altitude_m,
                                                est.x_m, est.y_m, motion_offset_s))
+        life.next_phase(x, y, est, t)
         life.try_engage(x, y, est, t)
         est_pos_err.append(math.hypot(est.x_m - track.x[k], est.y_m - track.y[k]))
         est_vel_err.append(math.hypot(est.vx_mps - track.vx[k], est.vy_mps - track.vy[k]))
-        rates = gaps.rates(life.active, x, y, psi, command, airspeed, est, t) if gaps else None
-        if rates is None:
-            rates = step(life.active, Snapshot(x, y, psi, est))
+        rates = life.rates(t, _step_through(gaps, x, y, psi, command, airspeed, est, t))
         command = np.minimum(np.maximum(rates.total_rps, -max_rate), max_rate)
         recorder.observe(t, x, y, psi, track.x[k], track.y[k], rates, command != rates.total_rps)
         x, y, psi = advance(x, y, psi, airspeed, command, dt)
@@ -143,6 +142,15 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
     extra = _estimate_summary(seed, est_pos_err, est_vel_err, min(track.steps - 1, int(round(2.0 / dt))),
                               estimator.reports)
     return SimResult(recorder.report("simulate", extra), recorder.history, life.plan)
+
+
+def _step_through(gaps: Gaps | None, x: np.ndarray, y: np.ndarray, psi: np.ndarray, command: np.ndarray,
+                  airspeed: np.ndarray, est: TargetEstimate, t: float) -> Callable[[Plan], YawRates]:
+    """The control step of one tick for any plan: through the radio gaps if there are any."""
+    def rates(plan: Plan) -> YawRates:
+        through = gaps.rates(plan, x, y, psi, command, airspeed, est, t) if gaps else None
+        return step(plan, Snapshot(x, y, psi, est)) if through is None else through
+    return rates
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,7 @@ from ..mav.tlog import TLog
 from ..mav.vehicle import TargetFeed, Vehicle, send_timesync
 from ..mission import Mission, Telemetry
 from ..model import advance
-from ..lifecycle import Engagement, FormationLife
+from ..lifecycle import FormationLife
 from ..plan import Plan
 from ..prediction import ARC_HORIZON_S, seen
 from ..report import Recorder, initial_state
@@ -504,7 +504,7 @@ class Controller:
         life.recorder.observe(now - f.t0, snap.x, snap.y, snap.psi, snap.est.x_m, snap.est.y_m, rates,
                               saturated & f.own_mask & life.plan.active)
         if self.view.due():
-            self._show(now - f.t0, f.vs, life.plan, rates, snap.est, np.degrees(bank), snap.age, life.engagement)
+            self._show(now - f.t0, f.vs, life, rates, snap.est, np.degrees(bank), snap.age)
         if self.map is not None and self.map.due():  # a frame for the map page, 5 Hz of wall time at most
             self.map.publish(live_frame(self, f, snap, life, now - f.t0))
 
@@ -540,8 +540,12 @@ class Controller:
         lost = self._check_links(f.vs, now, t_s)
         if self._check_taken(f.vs, t_s) or lost:  # lost or taken: the others re-form without it
             life.without(frozenset(self.lost_at_s), snap.x, snap.y, snap.est)
+        why = life.next_phase(snap.x, snap.y, snap.est, t_s)
+        if why is not None:
+            self.log(f"{life.phase_label} from {t_s:.1f} s ({why}), blended over "
+                     f"{self.m.phases[life.phase].transition_s:g} s")
         if life.try_engage(snap.x, snap.y, snap.est, t_s):
-            self.log(f"formation engaged at {t_s:.1f} s")
+            self.log(f"formation engaged at {t_s:.1f} s" + (f" ({life.phase_label})" if life.phase else ""))
         seen_as = np.where(snap.age <= ARC_HORIZON_S, Seen.REPORTED,
                            np.where(snap.fresh, Seen.PREDICTED, Seen.DROPPED))
         for k in np.nonzero(seen_as != f.seen_before)[0]:
@@ -561,7 +565,7 @@ class Controller:
         kin_speed = np.where(np.abs(snap.ground_speed - f.airspeed_target) < 0.5 * f.airspeed_target,
                              snap.ground_speed, f.airspeed_target)
         assert f.life is not None
-        return step(f.life.active, Snapshot(xl, yl, psil, est, snap.fresh, kin_speed))
+        return f.life.rates(now - f.t0, lambda plan: step(plan, Snapshot(xl, yl, psil, est, snap.fresh, kin_speed)))
 
     def _command(self, f: "Flight", snap: "Sensed", rates: YawRates, now: float) -> tuple[np.ndarray, np.ndarray]:
         """Setpoints from the yaw rates, sent to each commanded vehicle at its own rate;
@@ -728,10 +732,10 @@ class Controller:
                           "re-forms without it")
         return newly
 
-    def _show(self, t_s: float, vs: list[Vehicle], plan: Plan, rates: YawRates, est: TargetEstimate,
-              bank_deg: np.ndarray, age: np.ndarray, engagement: Engagement) -> None:
+    def _show(self, t_s: float, vs: list[Vehicle], life: FormationLife, rates: YawRates, est: TargetEstimate,
+              bank_deg: np.ndarray, age: np.ndarray) -> None:
         """One refresh of the live view: what each vehicle is doing and how far off it is."""
-        err = {}
+        plan, err = life.plan, {}
         for link in plan.links:
             if link.check == "none":
                 continue
@@ -753,7 +757,9 @@ class Controller:
                          "age_s": round(float(age[k]), 2),
                          "down_Bps": rates_now[str(v.sysid)]["down"] if fresh else None,
                          "up_Bps": rates_now[str(v.sysid)]["up"] if fresh else None})
-        state = "engaged" if engagement.engaged else "tracking (formation not engaged yet)"
+        state = "engaged" if life.engaged else "tracking (formation not engaged yet)"
+        if life.phase_label:
+            state = f"{life.phase_label}: {state}"
         assert self.recorder is not None  # made at the first tick, before any view
         settle = self.recorder.settle_time_s()
         if settle is not None:
