@@ -36,7 +36,7 @@ def test_phases_parse_with_their_own_layers_orbits_and_starts():
     assert [p.name for p in m.phases] == ["ring", "arc", "wide"]
     assert m.layers == m.phases[0].layers  # the first phase is the mission's formation from the start
     arc, wide = m.phases[1], m.phases[2]
-    assert (arc.start, arc.settled_for_s, arc.timeout_s) == ("settled", 20.0, 150.0)
+    assert (arc.start, arc.settled_for_s, arc.timeout_s) == ("settled", 30.0, 150.0)
     assert (wide.start, wide.at_s) == ("at", 200.0)
     assert [v.orbit_m for v in m.in_phase(2).vehicles] == [120.0] * 3
     assert [v.orbit_m for v in m.in_phase(1).vehicles] == [100.0] * 3
@@ -82,7 +82,7 @@ def test_phases_switch_in_order_and_each_is_judged_on_its_window(three):
     rep = three.report
     ring, arc, wide = rep["phases"]
     assert [p["name"] for p in rep["phases"]] == ["ring", "arc", "wide"] and rep["phase"] == "wide"
-    assert ring["ended_by"] == "settled" and ring["engaged_at_s"] + 20.0 <= ring["to_s"] < 150.0
+    assert ring["ended_by"] == "settled" and ring["engaged_at_s"] + 30.0 <= ring["to_s"] < 150.0
     assert arc["from_s"] == ring["to_s"] and arc["ended_by"] == "at 200 s" and arc["to_s"] == 200.0
     assert wide["from_s"] == 200.0 and wide["ended_by"] == "mission end" and wide["to_s"] == 380.0
     assert wide["orbits_m"] == {"1": 120.0, "2": 120.0, "3": 120.0}

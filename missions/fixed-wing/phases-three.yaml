@@ -1,7 +1,7 @@
 # Formation pattern switching over MAVLink (issue 15): cyclic-three's aeroplanes and rover
 # fly three phases in one mission.
 # 1. ring: balanced cyclic pursuit (15), 120 deg apart.
-# 2. arc: once the ring has held its tolerances for 20 s (or 150 s after it began), a
+# 2. arc: once the ring has held its tolerances for 30 s (or 150 s after it began), a
 #    chain by separation angle (7)/(17), phase variant: 2 keeps 40 deg behind 1, 3 keeps
 #    40 deg behind 2.
 # 3. wide: at 200 s, the ring again on 120 m orbits (airspeeds stay: V/rho is 0.167 rad/s
@@ -32,7 +32,7 @@ phases:
     layers:
       - {name: ring, law: cyclic, members: [1, 2, 3], kappa: 0.1}
   - name: arc
-    start: {settled_for_s: 20, timeout_s: 150}
+    start: {settled_for_s: 30, timeout_s: 150}
     transition_s: 8
     layers:
       - {name: arc, law: chain_angle, members: [1, 2, 3], separation_deg: 40, variant: phase, kappa: 0.1}
