@@ -125,6 +125,18 @@ def test_arduplane_sitl_flies_the_fixed_wing_missions_as_simulate_does(arduplane
         assert_within_radio_budget(tmp_path / "run.tlog", {1, 2, 3})
 
 
+@needs_arduplane
+@pytest.mark.parametrize("arduplane_fleet", [(3, "phases-three")], indirect=True, ids=["phases"])
+def test_arduplane_sitl_flies_phases_as_simulate_does(arduplane_fleet, tmp_path):
+    """Ring, arc, then a wider ring: switched as planned, each phase passing, the last like simulate's."""
+    path = FIXED / "phases-three.yaml"
+    p, run, sim = fly(path, arduplane_fleet, ARDUPLANE_SPEEDUP, tmp_path)
+    assert [ph["name"] for ph in run["phases"]] == ["ring", "arc", "wide"]
+    assert [ph["ended_by"] for ph in run["phases"]] == ["settled", "at 200 s", "mission end"]
+    assert run["phases"][1]["to_s"] == pytest.approx(200.0, abs=0.5)
+    assert_like_simulate(p, run, sim, path)
+
+
 def assert_within_radio_budget(tlog: Path, vehicles: set[int]) -> None:
     """At most BUDGET_BPS each way per vehicle, and only what the controller reads while it flies."""
     traffic = tlog_traffic(tlog)
