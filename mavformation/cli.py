@@ -57,7 +57,7 @@ def _apply_variant(m: Mission, variant: Variant | None) -> Mission:
 
 
 def _parse_outage(spec: str, ids: tuple[int, ...]) -> Outage:
-    """``2@150-160``: vehicle 2 silent from 150 s until 160 s of the mission."""
+    """``2@150-160``: vehicle (or target) 2 silent from 150 s until 160 s of the mission."""
     try:
         sysid, _, span = spec.partition("@")
         start, _, end = span.partition("-")
@@ -65,7 +65,7 @@ def _parse_outage(spec: str, ids: tuple[int, ...]) -> Outage:
     except ValueError:
         raise ValueError(f"--outage {spec!r}: expected SYSID@FROM-UNTIL (seconds)") from None
     if out[0] not in ids:
-        raise ValueError(f"--outage {spec!r}: no vehicle {out[0]} (vehicles: {list(ids)})")
+        raise ValueError(f"--outage {spec!r}: no vehicle or target {out[0]} (systems: {list(ids)})")
     if not (math.isfinite(out[1]) and math.isfinite(out[2]) and out[1] < out[2]):
         raise ValueError(f"--outage {spec!r}: expected FROM < UNTIL, both finite")
     return out
@@ -111,7 +111,8 @@ def _simulate_inputs(args: argparse.Namespace, m: Mission) -> tuple[InitialState
         print(f"error: {exc}", file=sys.stderr)
         return None
     try:
-        outages = [_parse_outage(spec, m.vehicle_ids) for spec in args.outage]
+        systems = (*m.vehicle_ids, *(t.sysid for t in m.all_targets))
+        outages = [_parse_outage(spec, systems) for spec in args.outage]
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return None
@@ -220,9 +221,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             return ExitCode.BAD_INPUT
         external_step = _lockstep_address(args.lockstep) if isinstance(args.lockstep, str) else None
         mapper = _start_map(args.map, "--map") if args.map is not None else None  # its URL before preflight
+        target_link: str | dict[int, str]
         if args.sitl:
             shim = _start_run_shim(args, m)
-            vehicle_links, target_link = shim.vehicles, shim.target[1]
+            vehicle_links, target_link = shim.vehicles, shim.targets or {shim.target[0]: shim.target[1]}
         else:
             vehicle_links, target_link = _connected_links(args, m)
         ctl = Controller(m, vehicle_links, target_link,
@@ -275,21 +277,41 @@ def _start_run_shim(args: argparse.Namespace, m: Mission) -> ShimProcess:
     shim_args += ["--lockstep"] if args.lockstep is True else []
     shim_args += [f"--link-loss={spec}" for spec in args.link_loss]
     shim_args += [f"--impair={args.impair}"] if args.impair else []
-    return start_shim(m.source, *shim_args)
+    return start_shim(m.source, *shim_args, targets=len(m.all_targets))
 
 
-def _connected_links(args: argparse.Namespace, m: Mission) -> tuple[dict[int, str], str]:
-    """(vehicle links, target link) from the mission's links: section and --connect/--target over it;
-    ValueError if a vehicle or the target has none."""
-    vehicle_links = {k: v for k, v in m.links.items() if k != m.target.sysid}
+def _connected_links(args: argparse.Namespace, m: Mission) -> tuple[dict[int, str], str | dict[int, str]]:
+    """(vehicle links, target link(s)) from the mission's links: section and --connect/--target over it;
+    ValueError if a vehicle or a target has none. With several targets, --target NAME=CONNECTION."""
+    targets = {t.sysid for t in m.all_targets}
+    vehicle_links = {k: v for k, v in m.links.items() if k not in targets}
     vehicle_links.update(_parse_connect(args.connect, m.vehicle_ids))
     missing = set(m.vehicle_ids) - set(vehicle_links)
     if missing:
         raise ValueError(f"no --connect for vehicle(s) {sorted(missing)}")
-    target_link = args.target or m.links.get(m.target.sysid)
+    if len(targets) > 1:
+        return vehicle_links, _target_links(args.target, m)
+    if args.target and len(args.target) > 1:
+        raise ValueError(f"--target given {len(args.target)} times: the mission has one target")
+    target_link = args.target[0] if args.target else m.links.get(m.target.sysid)
     if not target_link:
         raise ValueError("--target CONNECTION is needed")
     return vehicle_links, target_link
+
+
+def _target_links(given: list[str] | None, m: Mission) -> dict[int, str]:
+    """Several targets' links: the mission's, then each ``--target NAME=CONNECTION`` over them."""
+    by_name = {t.name: t.sysid for t in m.all_targets}
+    links = {sysid: m.links[sysid] for sysid in by_name.values() if sysid in m.links}
+    for spec in given or []:
+        name, sep, conn = spec.partition("=")
+        if not sep or name not in by_name:
+            raise ValueError(f"--target {spec!r}: expected NAME=CONNECTION, NAME one of {', '.join(by_name)}")
+        links[by_name[name]] = conn
+    missing = [name for name, sysid in by_name.items() if sysid not in links]
+    if missing:
+        raise ValueError(f"no --target NAME=CONNECTION for target(s) {', '.join(missing)}")
+    return links
 
 
 def _run_options(args: argparse.Namespace, key: bytes | None, lockstep: tuple[str, int] | None) -> RunOptions:
@@ -574,7 +596,9 @@ def _add_run_links(r: argparse.ArgumentParser) -> None:
     """run's options for real links: where each system is, the key, whom to trust, how long to wait."""
     r.add_argument("--connect", nargs="*", default=[], metavar="SYSID=CONN",
                    help="per-vehicle pymavlink connection strings (udpout:, udpin:, tcp:, serial)")
-    r.add_argument("--target", help="connection on which the target's GLOBAL_POSITION_INT arrives")
+    r.add_argument("--target", action="append",
+                   help="connection on which the target's GLOBAL_POSITION_INT arrives; with several "
+                        "targets, NAME=CONNECTION, once for each")
     r.add_argument("--key", help="MAVLink 2 signing key file")
     r.add_argument("--require-signing", action="store_true",
                    help="refuse to fly (preflight) a vehicle whose frames are not signed with --key")

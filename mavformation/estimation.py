@@ -9,7 +9,11 @@ rate and with gaps; between reports the estimate is predicted forward.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Union
+
+import numpy as np
 
 
 @dataclass(frozen=True)
@@ -19,6 +23,33 @@ class TargetEstimate:
     y_m: float
     vx_mps: float
     vy_mps: float
+
+
+@dataclass(frozen=True)
+class AgentTargets:
+    """Each agent's own target as estimated, with several targets: arrays indexed like the
+    plan's agents, with TargetEstimate's field names (the laws read either)."""
+    x_m: np.ndarray
+    y_m: np.ndarray
+    vx_mps: np.ndarray
+    vy_mps: np.ndarray
+
+    @classmethod
+    def of(cls, estimates: Sequence[TargetEstimate], target_of: np.ndarray) -> "AgentTargets":
+        """Agent k's target is ``estimates[target_of[k]]``."""
+        table = np.array([[e.x_m, e.y_m, e.vx_mps, e.vy_mps] for e in estimates])[target_of]
+        return cls(table[:, 0], table[:, 1], table[:, 2], table[:, 3])
+
+    def subset(self, keep: np.ndarray) -> "AgentTargets":
+        return AgentTargets(self.x_m[keep], self.y_m[keep], self.vx_mps[keep], self.vy_mps[keep])
+
+
+Estimate = Union[TargetEstimate, AgentTargets]  # one target for all, or each agent's own
+
+
+def agents_estimate(estimates: Sequence[TargetEstimate], target_of: np.ndarray) -> Estimate:
+    """What the control step is given: the one estimate, or each agent's own if there are several."""
+    return estimates[0] if len(estimates) == 1 else AgentTargets.of(estimates, target_of)
 
 
 class _Axis:

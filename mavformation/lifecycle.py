@@ -17,13 +17,14 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .estimation import TargetEstimate
+from .estimation import AgentTargets, Estimate, TargetEstimate
 from .mission import Mission
 from .plan import Plan, make_plan
 from .report import Recorder
 from .step import YawRates
 
 PHASE_CHECK_S = 1.0  # how often a phase waiting for "settled" asks the recorder (a flush each time)
+REGROUP_S = 5.0      # a group joining another target is blended over this (a phase's own transition_s if any)
 
 
 class Engagement:
@@ -45,18 +46,19 @@ class Engagement:
         """The plan to fly until engagement: no formation links."""
         return replace(plan, families=(), all_to_all=()) if not self.engaged else plan
 
-    def ready(self, x_m: np.ndarray, y_m: np.ndarray, target: TargetEstimate, plan: Plan) -> bool:
+    def ready(self, x_m: np.ndarray, y_m: np.ndarray, target: Estimate, plan: Plan) -> bool:
         rng = np.hypot(x_m - target.x_m, y_m - target.y_m)
         return bool(np.all((np.abs(rng - plan.orbit_m) <= self.within_m) | ~plan.active))
 
-    def try_engage(self, mission: Mission, x_m: np.ndarray, y_m: np.ndarray, target: TargetEstimate,
+    def try_engage(self, mission: Mission, x_m: np.ndarray, y_m: np.ndarray, target: Estimate,
                    plan: Plan, t_s: float) -> Plan | None:
         """The plan to fly from now on if the formation engages now (order read here), else None."""
         if self.engaged or not self.ready(x_m, y_m, target, plan):
             return None
         self.engaged_at_s = t_s
         lost = frozenset(vid for vid, a in zip(plan.ids, plan.active) if not a)
-        return make_plan(mission, x_m, y_m, target.x_m, target.y_m, without=lost)
+        return make_plan(mission, x_m, y_m, target.x_m, target.y_m, without=lost,
+                         target_of=tuple(int(k) for k in plan.target_of))
 
 
 @dataclass(frozen=True)
@@ -93,13 +95,15 @@ class FormationLife:
     phase flies it (its layers and orbits).
     """
 
-    def __init__(self, mission: Mission, x_m: np.ndarray, y_m: np.ndarray, target_x_m: float,
-                 target_y_m: float, record_every: int):
+    def __init__(self, mission: Mission, x_m: np.ndarray, y_m: np.ndarray, target_x_m: float | np.ndarray,
+                 target_y_m: float | np.ndarray, record_every: int):
         self.mission = mission
         self.phase = 0
         self.phase_from_s = 0.0
         self.flying = mission.in_phase(0)
         self.lost: frozenset[int] = frozenset()
+        self.joined: dict[int, int] = {}             # a lost target -> the target its group tracks now
+        self.held: dict[int, TargetEstimate] = {}    # a lost target -> its last estimate, held still (loiter)
         self.fades: list[Fade] = []  # plans still fading in, oldest first, after the one they fade from
         self._faded_from: Plan | None = None
         self._next_check_s = PHASE_CHECK_S
@@ -121,7 +125,7 @@ class FormationLife:
             return ""
         return f"phase {self.mission.phases[self.phase].name} ({self.phase + 1}/{len(self.mission.phases)})"
 
-    def try_engage(self, x_m: np.ndarray, y_m: np.ndarray, target: TargetEstimate, t_s: float) -> bool:
+    def try_engage(self, x_m: np.ndarray, y_m: np.ndarray, target: Estimate, t_s: float) -> bool:
         """Engage now if every vehicle is on its orbit; True if it just did."""
         before = self.active
         engaged = self.engagement.try_engage(self.flying, x_m, y_m, target, self.plan, t_s)
@@ -133,15 +137,15 @@ class FormationLife:
             self._fade_from(before, t_s)
         return True
 
-    def without(self, lost: frozenset[int], x_m: np.ndarray, y_m: np.ndarray, target: TargetEstimate) -> None:
+    def without(self, lost: frozenset[int], x_m: np.ndarray, y_m: np.ndarray, target: Estimate) -> None:
         """The others re-form without the ``lost`` vehicles (their links re-planned around them)."""
         self.lost = lost
         self.fades, self._faded_from = [], None  # the old plans still count on them
-        self.plan = make_plan(self.flying, x_m, y_m, target.x_m, target.y_m, without=lost)
+        self.plan = make_plan(self.flying, x_m, y_m, target.x_m, target.y_m, without=lost, target_of=self._target_of())
         self.active = self.plan if self.engaged else self.engagement.before(self.plan)
         self.recorder.set_plan(self.plan, self.engagement.engaged_at_s)
 
-    def next_phase(self, x_m: np.ndarray, y_m: np.ndarray, target: TargetEstimate, t_s: float) -> str | None:
+    def next_phase(self, x_m: np.ndarray, y_m: np.ndarray, target: Estimate, t_s: float) -> str | None:
         """Switch to the next phase if its start has come: how it came ("at 60 s", "settled", "timeout"), or None."""
         why = self._phase_due(t_s)
         if why is None:
@@ -154,7 +158,8 @@ class FormationLife:
         self.phase_from_s = t_s
         self.flying = self.mission.in_phase(self.phase)
         self.engagement = Engagement(self.flying, t_s)
-        self.plan = make_plan(self.flying, x_m, y_m, target.x_m, target.y_m, without=self.lost)
+        self.plan = make_plan(self.flying, x_m, y_m, target.x_m, target.y_m, without=self.lost,
+                              target_of=self._target_of())
         self.recorder.begin_phase(self.mission.phases[self.phase].name, self.flying, self.plan)
         self.active = self.engagement.before(self.plan)
         if self.engagement.engaged:
@@ -176,9 +181,47 @@ class FormationLife:
         self._next_check_s = t_s + PHASE_CHECK_S
         return "settled" if self.recorder.holds_over(t_s, nxt.settled_for_s) else None
 
+    def _target_of(self) -> tuple[int, ...]:
+        """Each vehicle's target as the phase's layers say, a lost target's group on the one it joined."""
+        out = []
+        for k in self.flying.target_of():
+            while k in self.joined:
+                k = self.joined[k]
+            out.append(k)
+        return tuple(out)
+
+    def effective(self, estimates: list[TargetEstimate]) -> list[TargetEstimate]:
+        """The estimates the formation flies by: a loitering group's target held where it was last estimated."""
+        return [self.held.get(k, e) for k, e in enumerate(estimates)]
+
+    def target_lost(self, k: int, alive: list[bool], estimates: list[TargetEstimate], x_m: np.ndarray,
+                    y_m: np.ndarray, t_s: float) -> str:
+        """Target ``k`` stopped reporting: its group joins the nearest target still reporting
+        ("join", re-planned there, blended) or circles its last estimate held still ("loiter",
+        or when no other is left). What was done, for the log."""
+        others = [j for j, ok in enumerate(alive) if ok and j != k and j not in self.joined]
+        lost = estimates[k]
+        if self.mission.all_targets[k].on_lost == "join" and others:
+            j = min(others, key=lambda o: np.hypot(estimates[o].x_m - lost.x_m, estimates[o].y_m - lost.y_m))
+            self.joined[k] = j
+            before = self.active
+            self.plan = make_plan(self.flying, x_m, y_m, *self._positions(estimates),
+                                  without=self.lost, target_of=self._target_of())
+            self.active = self.plan if self.engaged else self.engagement.before(self.plan)
+            self.recorder.set_plan(self.plan, self.engagement.engaged_at_s)
+            self._fade_from(before, t_s)
+            return f"its group joins {self.mission.all_targets[j].name}"
+        self.held[k] = TargetEstimate(lost.x_m, lost.y_m, 0.0, 0.0)
+        self.recorder.loiter(k, t_s)
+        return "its group circles its last estimate, held still"
+
+    def _positions(self, estimates: list[TargetEstimate]) -> tuple[np.ndarray, np.ndarray]:
+        at = AgentTargets.of(self.effective(estimates), np.array(self._target_of()))
+        return at.x_m, at.y_m
+
     def _fade_from(self, plan: Plan, t_s: float) -> None:
         """Fade from ``plan`` (or from the fades still running) to the plan active now."""
-        span = self.mission.phases[self.phase].transition_s
+        span = self.mission.phases[self.phase].transition_s if self.mission.phases else REGROUP_S
         if span <= 0:
             self.fades, self._faded_from = [], None
             return

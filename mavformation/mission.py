@@ -26,7 +26,8 @@ AvoidanceVariant = Literal["paper", "orbit"]
 AvoidanceFilter = Literal["none", "safety"]     # "safety": the barrier filter on (19), laws/safety.py
 Profile = Literal["attitude", "heading"]        # how `run` steers a vehicle
 Autopilot = Literal["ardupilot", "px4"]         # what the SITL shim emulates on a vehicle (airframe.autopilot)
-PhaseStart = Literal["at", "settled"]           # a phase starts at a time, or once the one before has settled
+PhaseStart = Literal["at", "settled"]
+TargetLostRule = Literal["join", "loiter"]      # a target gone silent: its group joins the nearest other, or holds           # a phase starts at a time, or once the one before has settled
 
 LAWS: dict[LawName, str] = {
     "all_to_all": "(13) balanced circular, all-to-all",
@@ -44,6 +45,7 @@ VARIANTS_AVOIDANCE: tuple[AvoidanceVariant, ...] = get_args(AvoidanceVariant)
 AVOIDANCE_FILTERS: tuple[AvoidanceFilter, ...] = get_args(AvoidanceFilter)
 PROFILES: tuple[Profile, ...] = get_args(Profile)
 AUTOPILOTS: tuple[Autopilot, ...] = get_args(Autopilot)
+TARGET_LOST_RULES: tuple[TargetLostRule, ...] = get_args(TargetLostRule)
 
 # Limits that keep every later step finite and within memory (issue: bad input never ends
 # in a traceback, a hang or an out-of-memory)
@@ -156,6 +158,10 @@ class Target:
     measurement: Measurement
     accel_noise_mps2: float  # estimator's process noise: how hard the target may manoeuvre
     lost_after_s: float = 10.0  # `run`: how long the estimate is flown on without a report; then the safe action
+    name: str = "target"
+    # with several targets, what its group does once it is lost: "join" the nearest target
+    # still reporting (same orbits), or "loiter" about its last estimate, held still
+    on_lost: TargetLostRule = "join"
 
 
 @dataclass(frozen=True)
@@ -178,6 +184,7 @@ class Layer:
     separation_m: float | None
     separation_deg: float | None
     beta0_deg: float | None
+    target: int = 0  # index into Mission.targets: the target this layer's members track
 
 
 @dataclass(frozen=True)
@@ -242,6 +249,17 @@ class Mission:
     # from its seekers' terms (0: dropped after 1.5 s, carried along its arc till then)
     predict_neighbours_s: float = 10.0
     phases: tuple[Phase, ...] = ()  # empty: one formation, ``layers``, from start to end
+    targets: tuple[Target, ...] = ()  # every target, ``target`` first (parse_mission fills it)
+
+    @property
+    def all_targets(self) -> tuple[Target, ...]:
+        return self.targets or (self.target,)
+
+    def target_of(self) -> tuple[int, ...]:
+        """Each vehicle's target (an index into ``all_targets``) as the layers flown now say:
+        a vehicle in no layer tracks the first."""
+        of = {m: layer.target for layer in self.layers for m in layer.members}
+        return tuple(of.get(vid, 0) for vid in self.vehicle_ids)
 
     @property
     def vehicle_ids(self) -> tuple[int, ...]:
@@ -459,8 +477,9 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
         [root.number("telemetry_hz", min(1.0 / step, 40.0), lo=0.1, hi=200.0)] * 3 + [1.0 / step])))
     spawn = _spawn(root.optional_child("spawn"))
     vehicles = _vehicles(root, orbit_rate, spawn is not None, telemetry)
-    target = _target(root.child("target"), duration)
-    _check_target_slower(source, target, vehicles)
+    targets = _targets(root, duration, vehicles)
+    target = targets[0]
+    names = tuple(t.name for t in targets)
     gains = _gains(root.child("gains", {}))
     ids = {v.id: v for v in vehicles}
     formation = root.child("formation", {} if root.has("phases") else {"layers": []})
@@ -470,23 +489,21 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
     engage_separation = formation.number("engage_min_separation_m", 10.0, lo=0)
     predict_neighbours = formation.number("predict_neighbours_s", 10.0, lo=0, hi=60.0)
     may_lose = _id_list(formation, "may_lose", ids)
-    phases = _phases(root, ids) if root.has("phases") else ()
+    phases = _phases(root, ids, names) if root.has("phases") else ()
     if phases and formation.has("layers"):
         raise formation.error("layers", "a mission with phases lists its layers in each phase, not here")
-    layers = phases[0].layers if phases else _layers(formation, ids)
+    layers = phases[0].layers if phases else _layers(formation, ids, names)
     if phases:
         formation.done()
     avoidance = _avoidance(root.child("avoidance", {"enabled": False}))
     tolerances = _tolerances(root.child("tolerances", {}))
     # default home: ArduPilot SITL's (CMAC, Canberra)
     home = _home(root.child("home", {"lat_deg": -35.363262, "lon_deg": 149.165237, "alt_m": 584.0}))
-    links = _links(root.optional_child("links"), target, vehicles)
-    if target.sysid in ids:
-        raise MissionError(source, "target.sysid", f"{target.sysid} is also a vehicle id; MAVLink systems need their own ids")
+    links = _links(root.optional_child("links"), targets, vehicles)
     root.done()
     return Mission(name, source, duration, step, window, vehicles, spawn, target, gains,
                    layers, avoidance, tolerances, engage_within, home, links, may_lose, engage_separation,
-                   predict_neighbours, phases)
+                   predict_neighbours, phases, targets if len(targets) > 1 else ())
 
 
 def _clock(root: _Node) -> tuple[float, float, float]:
@@ -513,12 +530,12 @@ def _spawn(node: _Node | None) -> Spawn | None:
     return spawn
 
 
-def _check_target_slower(source: str, target: Target, vehicles: tuple[Vehicle, ...]) -> None:
+def _check_target_slower(source: str, path: str, target: Target, vehicles: tuple[Vehicle, ...]) -> None:
     """The laws assume V >> Vt: every segment slower than the slowest vehicle."""
     slowest = min(vehicles, key=lambda v: v.airspeed_mps)
     for i, seg in enumerate(target.segments):
         if seg.speed_mps >= slowest.airspeed_mps:
-            raise MissionError(source, f"target.motion[{i}].speed_mps",
+            raise MissionError(source, f"{path}.motion[{i}].speed_mps",
                                f"{seg.speed_mps:g} m/s: the target must be slower than every vehicle "
                                f"(vehicle {slowest.id} flies {slowest.airspeed_mps:g} m/s; the laws assume V >> Vt)")
 
@@ -545,16 +562,20 @@ def _home(node: _Node) -> Home:
     return home
 
 
-def _links(node: _Node | None, target: Target, vehicles: tuple[Vehicle, ...]) -> dict[int, str]:
-    """sysid -> connection string, keyed in the file by vehicle id or 'target'."""
+def _links(node: _Node | None, targets: tuple[Target, ...], vehicles: tuple[Vehicle, ...]) -> dict[int, str]:
+    """sysid -> connection string, keyed in the file by vehicle id, 'target' (the first) or a target's name."""
     links: dict[int, str] = {}
     if node is None:
         return links
+    by_name = {"target": targets[0].sysid, **{t.name: t.sysid for t in targets}}
     for key in list(node.data):
-        name = "target" if key == "target" else key
-        sysid = target.sysid if key == "target" else key
-        if key != "target" and (isinstance(key, bool) or not isinstance(key, int) or key not in {v.id for v in vehicles}):
-            raise node.error(str(key), "expected a vehicle id or 'target' as the key")
+        name = key
+        sysid: int = by_name.get(key, 0) if isinstance(key, str) else key
+        if not isinstance(key, str) and (isinstance(key, bool) or not isinstance(key, int)
+                                         or key not in {v.id for v in vehicles}):
+            raise node.error(str(key), "expected a vehicle id, 'target' or a target's name as the key")
+        if isinstance(key, str) and key not in by_name:
+            raise node.error(key, f"expected a vehicle id, 'target' or a target's name ({', '.join(by_name)})")
         conn = node.string(name)
         if not known_kind(conn):
             raise node.error(str(key), f"expected a connection string ({EXPECTED}), got {conn!r}")
@@ -665,7 +686,34 @@ def _check_orbit_rates(root: _Node, vehicles: list[Vehicle], orbit_rate: float |
         raise root.error("orbit_rate_rps", f"is {orbit_rate:g} but the vehicles' V/rho is {rates[0]:.4f}")
 
 
-def _target(node: _Node, duration: float) -> Target:
+def _targets(root: _Node, duration: float, vehicles: tuple[Vehicle, ...]) -> tuple[Target, ...]:
+    """``target:`` (one) or ``targets:`` (several, each named), every one slower than the vehicles
+    and a MAVLink system of its own."""
+    if root.has("targets") and root.has("target"):
+        raise root.error("targets", "give target (one) or targets (several), not both")
+    found: tuple[Target, ...]
+    if not root.has("targets"):
+        found = (_target(root.child("target"), duration),)
+        paths = ["target"]
+    else:
+        listed = root.items("targets")
+        found = tuple(_target(_Node(root.source, path, item), duration, named=True) for path, item in listed)
+        paths = [path for path, _ in listed]
+    ids = {v.id for v in vehicles}
+    seen: dict[int, str] = {}
+    for t, path in zip(found, paths):
+        _check_target_slower(root.source, path, t, vehicles)
+        if t.sysid in ids:
+            raise MissionError(root.source, f"{path}.sysid", f"{t.sysid} is also a vehicle id; MAVLink systems need their own ids")
+        if t.sysid in seen:
+            raise MissionError(root.source, f"{path}.sysid", f"{t.sysid} is also target {seen[t.sysid]}'s; each target is a system of its own")
+        seen[t.sysid] = t.name
+    if len({t.name for t in found}) != len(found):
+        raise root.error("targets", "target names must be unique")
+    return found
+
+
+def _target(node: _Node, duration: float, named: bool = False) -> Target:
     start = node.child("start", {"x_m": 0.0, "y_m": 0.0})
     x0, y0 = start.number("x_m"), start.number("y_m")
     start.done()
@@ -687,20 +735,27 @@ def _target(node: _Node, duration: float) -> Target:
     accel = node.number("accel_noise_mps2", 0.5, lo=0, lo_open=True, hi=100.0)
     sysid = node.integer("sysid", 200, lo=1, hi=254)
     lost_after = node.number("lost_after_s", 10.0, lo=0, lo_open=True)
+    name = node.string("name") if named else "target"
+    on_lost = node.choice("on_lost", TARGET_LOST_RULES, "join") if named else "join"
     node.done()
-    return Target(sysid, x0, y0, tuple(segments), measurement, accel, lost_after)
+    return Target(sysid, x0, y0, tuple(segments), measurement, accel, lost_after, name, on_lost)
 
 
-def _layers(node: _Node, vehicles: dict[int, Vehicle]) -> tuple[Layer, ...]:
+def _layers(node: _Node, vehicles: dict[int, Vehicle], targets: tuple[str, ...] = ("target",)) -> tuple[Layer, ...]:
     layers: list[Layer] = []
     seeks_in: dict[int, str] = {}  # vehicle id -> the one layer it seeks others in
+    tracks: dict[int, tuple[int, str]] = {}  # vehicle id -> (its target, the layer that says so)
     raw = node.raw("layers", [])
     if not isinstance(raw, list):
         raise node.error("layers", f"expected a list, got {_kind(raw)}")
     for i, item in enumerate(raw):
         path = f"{node.path}.layers[{i}]" if node.path else f"layers[{i}]"
         ln = _Node(node.source, path, item)
-        layers.append(_layer(ln, f"layer{i + 1}", layers, seeks_in, vehicles))
+        layer = _layer(ln, f"layer{i + 1}", layers, seeks_in, vehicles)
+        if ln.has("target"):
+            layer = replace(layer, target=_target_index(ln, targets))
+        _check_one_target(ln, layer, tracks, targets)
+        layers.append(layer)
         ln.done()
     if len({l.name for l in layers}) != len(layers):
         raise node.error("layers", "layer names must be unique")
@@ -737,6 +792,23 @@ def _layer(ln: _Node, default_name: str, earlier: list[Layer], seeks_in: dict[in
                  ln.number("kv", 1.0, lo=0, lo_open=True),
                  ln.number("cv", 2.0, lo=1, lo_open=True),
                  sep_m, sep_deg, beta0_deg)
+
+
+def _target_index(ln: _Node, targets: tuple[str, ...]) -> int:
+    name = ln.string("target")
+    if name not in targets:
+        raise ln.error("target", f"{name!r} is not a target (targets: {', '.join(targets)})")
+    return targets.index(name)
+
+
+def _check_one_target(ln: _Node, layer: Layer, tracks: dict[int, tuple[int, str]], targets: tuple[str, ...]) -> None:
+    """A vehicle tracks one target: every layer it is in names the same one."""
+    ln.used.add("target")
+    for m in layer.members:
+        k, where = tracks.setdefault(m, (layer.target, layer.name))
+        if k != layer.target:
+            raise ln.error("target", f"vehicle {m} tracks {targets[k]} in layer '{where}'; a vehicle tracks "
+                           "one target, so its layers must name the same one")
 
 
 def _members(ln: _Node, vehicles: dict[int, Vehicle]) -> tuple[int, ...]:
@@ -803,17 +875,17 @@ def _check_beta0_reachable(ln: _Node, beta0_deg: float, orbits: list[float]) -> 
                                "beta0_deg") from None
 
 
-def _phases(root: _Node, vehicles: dict[int, Vehicle]) -> tuple[Phase, ...]:
+def _phases(root: _Node, vehicles: dict[int, Vehicle], targets: tuple[str, ...]) -> tuple[Phase, ...]:
     """The ``phases`` list: the first flies from the start, each later one starts when it says."""
     out: list[Phase] = []
     for k, (path, item) in enumerate(root.items("phases")):
-        out.append(_phase(_Node(root.source, path, item), k, out, vehicles))
+        out.append(_phase(_Node(root.source, path, item), k, out, vehicles, targets))
     if len({p.name for p in out}) != len(out):
         raise root.error("phases", "phase names must be unique")
     return tuple(out)
 
 
-def _phase(node: _Node, k: int, earlier: list[Phase], vehicles: dict[int, Vehicle]) -> Phase:
+def _phase(node: _Node, k: int, earlier: list[Phase], vehicles: dict[int, Vehicle], targets: tuple[str, ...]) -> Phase:
     name = node.string("name", f"phase{k + 1}")
     transition = node.number("transition_s", 5.0, lo=0)
     start_node = node.optional_child("start")
@@ -828,7 +900,7 @@ def _phase(node: _Node, k: int, earlier: list[Phase], vehicles: dict[int, Vehicl
     orbits = _phase_orbits(node, k, vehicles)
     own = {vid: replace(v, orbit_m=dict(orbits).get(vid, v.orbit_m)) for vid, v in vehicles.items()}
     _check_phase_rates(node, list(own.values()))
-    layers = _layers(node, own)  # checks (and closes) the node
+    layers = _layers(node, own, targets)  # checks (and closes) the node
     return Phase(name, layers, orbits, start, at_s, settled_for, timeout, transition)
 
 

@@ -105,6 +105,7 @@ class Plan:
     layer_orders: dict[str, tuple[int, ...]]
     active: np.ndarray  # per agent: flying in this plan (False: lost, left out of every link and check)
     band: np.ndarray    # per agent: altitude band (laws/safety.py); pairs in different bands never conflict
+    target_of: np.ndarray  # per agent: the target it tracks (an index into Mission.all_targets)
 
     @property
     def n(self) -> int:
@@ -184,11 +185,14 @@ def surviving_layers(layers: tuple[Layer, ...], without: frozenset[int]) -> tupl
 
 
 def make_plan(mission: Mission, x_m: np.ndarray, y_m: np.ndarray,
-              target_x_m: float, target_y_m: float, without: frozenset[int] = frozenset()) -> Plan:
+              target_x_m: float | np.ndarray, target_y_m: float | np.ndarray,
+              without: frozenset[int] = frozenset(), target_of: tuple[int, ...] | None = None) -> Plan:
     """Compile the mission's layers for vehicles at (x_m, y_m) as the formation engages.
 
     Vehicles in ``without`` (lost) keep their place in the arrays but are in no
-    link, layer or check: the others re-form among themselves.
+    link, layer or check: the others re-form among themselves. The target position is
+    each vehicle's own (an array) when there are several; ``target_of`` overrides which
+    target each vehicle tracks (a lost target's group joining another), else the layers say.
     """
     ids = mission.vehicle_ids
     layers = surviving_layers(mission.layers, frozenset(without))
@@ -218,7 +222,8 @@ def make_plan(mission: Mission, x_m: np.ndarray, y_m: np.ndarray,
                 tuple(c.balanced), mission.avoidance, c.orders,
                 np.array([vid not in without for vid in ids], dtype=bool),
                 altitude_bands(np.array([v.altitude_m for v in mission.vehicles]),
-                               mission.avoidance.vertical_separation_m))
+                               mission.avoidance.vertical_separation_m),
+                np.array(mission.target_of() if target_of is None else target_of, dtype=np.intp))
 
 
 # one link's row of its family: seeker, sought (indices), virtual, gain, set-point, cv

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .estimation import TargetEstimate
+from .estimation import AgentTargets, Estimate
 from .laws.geometry import eta_rad, target_speed_heading
 from .laws.tracking import tracking_yaw_rate_rps
 from .model import advance
@@ -25,7 +25,7 @@ PREDICT_DT_S = 0.25   # the step a stale neighbour is flown on by (5) with
 
 
 def seen(plan: Plan, x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, speed_mps: np.ndarray,
-         yaw_rate_rps: np.ndarray, age_s: np.ndarray, target: TargetEstimate, predict_s: float
+         yaw_rate_rps: np.ndarray, age_s: np.ndarray, target: Estimate, predict_s: float
          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(x, y, heading, fresh) as a seeker believes them from reports ``age_s`` old.
 
@@ -40,7 +40,8 @@ def seen(plan: Plan, x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, 
     if predict_s <= 0 or not old.any():
         return x, y, psi, age_s <= max(predict_s, ARC_HORIZON_S)
     ox, oy, opsi = by_tracking_law(x_m[old], y_m[old], heading_rad[old], np.broadcast_to(speed_mps, x_m.shape)[old],
-                                   age_s[old], target, plan.orbit_m[old], plan.k1, plan.k2,
+                                   age_s[old], target.subset(old) if isinstance(target, AgentTargets) else target,
+                                   plan.orbit_m[old], plan.k1, plan.k2,
                                    np.broadcast_to(plan.max_yaw_rate_rps, x_m.shape)[old])
     x, y, psi = x.copy(), y.copy(), psi.copy()
     x[old], y[old], psi[old] = ox, oy, opsi
@@ -48,7 +49,7 @@ def seen(plan: Plan, x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, 
 
 
 def by_tracking_law(x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, speed_mps: np.ndarray,
-                    age_s: np.ndarray, target: TargetEstimate, orbit_m: np.ndarray, k1: float, k2: float,
+                    age_s: np.ndarray, target: Estimate, orbit_m: np.ndarray, k1: float, k2: float,
                     max_rate_rps: np.ndarray, dt_s: float = PREDICT_DT_S
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each agent's last report flown on by the tracking law (5) for ``age_s``, about the target

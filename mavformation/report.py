@@ -117,7 +117,8 @@ class Recorder:
         self._block = max(8, min(block, 4_000_000 // max(n * (n - 1) // 2, 1)))
         self._t = np.zeros(self._block)
         self._x, self._y, self._psi = (np.zeros((self._block, n)) for _ in range(3))
-        self._tx, self._ty = np.zeros(self._block), np.zeros(self._block)
+        # each vehicle's own target position (the same column n times with one target)
+        self._tx, self._ty = np.zeros((self._block, n)), np.zeros((self._block, n))
         self._sat = np.zeros((self._block, n), dtype=bool)
         self._fill = 0
         # the final window's samples; judged against the target's reports at report time
@@ -127,11 +128,9 @@ class Recorder:
         self.phases: list[dict] = []  # the phases flown before this one, each judged on its own window
         self.phase_name = mission.phases[0].name if mission.phases else ""
         self._phase_from_s = 0.0
-        self._reports_t: list[float] = []
-        self._reports_x: list[float] = []
-        self._reports_y: list[float] = []
+        self._tracks = [_Track(1.0 / t.measurement.rate_hz) for t in mission.all_targets]  # what each reported
+        self.loitering: dict[int, float] = {}  # lost target -> when its group began to circle its last estimate
         self._reports_truth = False
-        self.report_period_s = 1.0 / mission.target.measurement.rate_hz
         self.initial: dict | None = None
         self._min_sep = float("inf")
         self._min_sep_t = 0.0
@@ -157,33 +156,42 @@ class Recorder:
         self._window.links_changed()
         self._configure(plan)
 
-    def observe_target_report(self, t_s: float, x_m: float, y_m: float) -> None:
-        """One position the target reported: ``t_s`` on this recorder's clock, x/y in the local frame."""
-        self._reports_t.append(float(t_s))
-        self._reports_x.append(float(x_m))
-        self._reports_y.append(float(y_m))
+    def observe_target_report(self, t_s: float, x_m: float, y_m: float, target: int = 0) -> None:
+        """One position a target reported: ``t_s`` on this recorder's clock, x/y in the local frame."""
+        tr = self._tracks[target]
+        tr.t.append(float(t_s))
+        tr.x.append(float(x_m))
+        tr.y.append(float(y_m))
 
-    def last_target_report(self) -> tuple[float, float, float] | None:
-        """(t_s, x_m, y_m) of the newest position the target reported, or None (the live map)."""
-        if not self._reports_t:
+    def last_target_report(self, target: int = 0) -> tuple[float, float, float] | None:
+        """(t_s, x_m, y_m) of the newest position a target reported, or None (the live map)."""
+        tr = self._tracks[target]
+        if not tr.t:
             return None
-        return self._reports_t[-1], self._reports_x[-1], self._reports_y[-1]
+        return tr.t[-1], tr.x[-1], tr.y[-1]
 
-    def observe_target_track(self, t_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray) -> None:
-        """The target's true positions (offline, noise-free): judged like reports, named "truth"."""
+    def observe_target_track(self, t_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, target: int = 0) -> None:
+        """A target's true positions (offline, noise-free): judged like reports, named "truth"."""
         self._reports_truth = True
-        self._reports_t.extend(np.asarray(t_s, dtype=float).tolist())
-        self._reports_x.extend(np.asarray(x_m, dtype=float).tolist())
-        self._reports_y.extend(np.asarray(y_m, dtype=float).tolist())
+        tr = self._tracks[target]
+        tr.t.extend(np.asarray(t_s, dtype=float).tolist())
+        tr.x.extend(np.asarray(x_m, dtype=float).tolist())
+        tr.y.extend(np.asarray(y_m, dtype=float).tolist())
+
+    def loiter(self, target: int, t_s: float) -> None:
+        """Target ``target`` was lost and its group circles its last estimate from ``t_s``: its
+        reports no longer judge that group, and the verdict names the loss."""
+        self.loitering[target] = t_s
 
     def set_initial(self, initial: dict) -> None:
         """The state at the first tick (see :func:`initial_state`), carried into the report."""
         self.initial = initial
 
     def observe(self, t_s: float, x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray,
-                target_x_m: float, target_y_m: float, rates: YawRates,
+                target_x_m: float | np.ndarray, target_y_m: float | np.ndarray, rates: YawRates,
                 saturated: np.ndarray) -> None:
-        """One tick: positions, the target position they are judged against, yaw rates."""
+        """One tick: positions, the target position they are judged against (each vehicle's
+        own, as an array, with several targets), yaw rates."""
         k = self._fill
         self._t[k] = t_s
         self._x[k], self._y[k], self._psi[k] = x_m, y_m, heading_rad
@@ -212,14 +220,14 @@ class Recorder:
         self._keep_window(b, m)
         self._keep_history(b, m)
         self._final = (float(b.t[-1]), b.x[-1].copy(), b.y[-1].copy(), self._psi[m - 1].copy(),
-                       float(self._tx[m - 1]), float(self._ty[m - 1]), b.rng[-1].copy(), b.bearing[-1].copy())
+                       float(self._tx[m - 1, 0]), float(self._ty[m - 1, 0]), b.rng[-1].copy(), b.bearing[-1].copy())
         self._fill = 0
 
     def _measure(self, m: int) -> "_Block":
         """The geometry of the first ``m`` buffered ticks, as the current plan orders the links."""
         plan = self.plan
         t, x, y = self._t[:m], self._x[:m], self._y[:m]
-        dx, dy = x - self._tx[:m, None], y - self._ty[:m, None]
+        dx, dy = x - self._tx[:m], y - self._ty[:m]
         rng = np.hypot(dx, dy)
         act = plan.active
         # a lost vehicle's last report is not where it is: it is judged by nothing
@@ -265,7 +273,7 @@ class Recorder:
         self._window.add({
             "t": b.t[win].copy(), "range": b.range_err[win], "angle": b.angle[win], "dist": b.dist[win],
             "x": b.x[win].copy(), "y": b.y[win].copy(),
-            "txy": np.column_stack((self._tx[:m][win], self._ty[:m][win])),
+            "tx": self._tx[:m][win], "ty": self._ty[:m][win],
             # rho_d, NaN for a vehicle judged by nothing
             "orbit": np.broadcast_to(np.where(self.plan.active, self.plan.orbit_m, np.nan), b.x[win].shape).copy(),
             **{f"rel{c}": (b.bearing[win][:, chk.members] - b.bearing[win][:, chk.members[:1]]) % TWO_PI
@@ -279,8 +287,8 @@ class Recorder:
         h.t_s.extend(b.t[rows].tolist())
         h.x_m.extend(b.x[rows].copy())
         h.y_m.extend(b.y[rows].copy())
-        h.target_x_m.extend(self._tx[rows].tolist())
-        h.target_y_m.extend(self._ty[rows].tolist())
+        h.target_x_m.extend(self._tx[rows, 0].tolist())  # the first vehicle's target (plots, map)
+        h.target_y_m.extend(self._ty[rows, 0].tolist())
         h.range_m.extend(b.rng[rows])
         h.min_separation_m.extend(b.sep[rows].tolist())
 
@@ -297,19 +305,28 @@ class Recorder:
         reports (interpolated at the sample's time), the estimate's distance from them, and the
         series the verdict uses (the reports if they cover any sample, else the estimate)."""
         t = w.column("t")
-        if t is None or not self._reports_t:
+        if t is None:
             return None, None, VERDICT_ESTIMATE
-        rx, ry, covered = interpolate_track(t, np.array(self._reports_t), np.array(self._reports_x),
-                                            np.array(self._reports_y), self.report_period_s)
-        if not covered.any():
+        ids, est_parts = self.plan.ids, []
+        per_vehicle: dict[int, dict[str, float | None]] = {}
+        for k, tr in enumerate(self._tracks):
+            cols = np.nonzero(self.plan.target_of == k)[0]
+            if not len(cols) or not tr.t or k in self.loitering:
+                continue
+            rx, ry, covered = interpolate_track(t, np.array(tr.t), np.array(tr.x), np.array(tr.y), tr.period_s)
+            if not covered.any():
+                continue
+            rx, ry = rx[covered], ry[covered]
+            x, y = w.column("x")[covered][:, cols], w.column("y")[covered][:, cols]
+            err = np.abs(np.hypot(x - rx[:, None], y - ry[:, None]) - w.column("orbit")[covered][:, cols])
+            # the estimate of target k, as its first vehicle flew by it
+            est_parts.append(np.hypot(w.column("tx")[covered][:, cols[0]] - rx, w.column("ty")[covered][:, cols[0]] - ry))
+            for c, col in enumerate(cols.tolist()):
+                per_vehicle[col] = {"max": _nan_stat(np.nanmax, err[:, c]), "mean": _nan_stat(np.nanmean, err[:, c])}
+        if not est_parts:
             return None, None, VERDICT_ESTIMATE
-        rx, ry = rx[covered], ry[covered]
-        x, y = w.column("x")[covered], w.column("y")[covered]
-        err = np.abs(np.hypot(x - rx[:, None], y - ry[:, None]) - w.column("orbit")[covered])
-        txy = w.column("txy")[covered]
-        est = np.hypot(txy[:, 0] - rx, txy[:, 1] - ry)
-        ranges = {str(vid): {"max": _nan_stat(np.nanmax, err[:, k]), "mean": _nan_stat(np.nanmean, err[:, k])}
-                  for k, vid in enumerate(self.plan.ids)}
+        est = np.concatenate(est_parts)
+        ranges = {str(vid): per_vehicle.get(k, {"max": None, "mean": None}) for k, vid in enumerate(ids)}
         return ranges, {"max": _round(est.max()), "mean": _round(est.mean())}, (
             VERDICT_TRUTH if self._reports_truth else VERDICT_REPORTS)
 
@@ -346,6 +363,8 @@ class Recorder:
                                               "vertically are not counted)")
         if m.avoidance.filter != "none":
             report["avoidance_filter"] = m.avoidance.filter
+        if self.loitering:
+            report["targets_loitered"] = {m.all_targets[k].name: _round(t) for k, t in self.loitering.items()}
         if m.phases:  # each phase judged on its own window; the top level repeats the last
             report["phase"] = self.phase_name
             report["phases"] = [*self.phases, self._phase_summary(end_s, "mission end")]
@@ -446,6 +465,15 @@ class Recorder:
                           "bearing_deg": _round(np.degrees(bearing[k]) % 360.0)}
                          for k, vid in enumerate(self.plan.ids)],
         }
+
+
+@dataclass
+class _Track:
+    """What one target reported (or, offline, its true track), on the recorder's clock."""
+    period_s: float
+    t: list[float] = field(default_factory=list)
+    x: list[float] = field(default_factory=list)
+    y: list[float] = field(default_factory=list)
 
 
 class _Window:
@@ -571,6 +599,10 @@ def formation_problems(report: dict, mission: Mission) -> list[str]:
     its set-points with the orbit period (CONVENTIONS.md trap 5). Ranges are
     judged on the series ``range_verdict`` names (see :func:`judged_ranges`).
     """
+    loitered = [f"target {name} lost at {t:g} s: its group circled its last estimate"
+                for name, t in (report.get("targets_loitered") or {}).items()]
+    if loitered:
+        return loitered + formation_problems({**report, "targets_loitered": None}, mission)
     if report.get("phases"):  # every phase on its own window (the top level repeats the last)
         return [f"phase {ph['name']}: {p}" for ph in report["phases"]
                 for p in formation_problems({**ph, "phases": None}, mission)]
@@ -609,8 +641,9 @@ def judged_ranges(report: dict, mission: Mission) -> tuple[dict, float, str]:
     verdict = report.get("range_verdict", VERDICT_ESTIMATE)
     series = report.get("range_error_vs_reports_m")
     tol_m = mission.tolerances.range_m
-    if verdict == VERDICT_REPORTS and series:
-        return series, tol_m + 2.0 * mission.target.measurement.noise_m, " (vs the target's reports)"
+    if verdict == VERDICT_REPORTS and series:  # several targets: the noisiest one's allowance
+        noise_m = max(t.measurement.noise_m for t in mission.all_targets)
+        return series, tol_m + 2.0 * noise_m, " (vs the target's reports)"
     if verdict == VERDICT_TRUTH and series:
         return series, tol_m, " (vs the true target)"
     return report["range_error_m"], tol_m, ""

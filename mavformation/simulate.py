@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from .estimation import TargetEstimate, TargetEstimator
-from .mission import Mission, Pose
+from .estimation import Estimate, TargetEstimate, TargetEstimator, agents_estimate
+from .mission import Mission, Pose, Target
 from .model import advance
 from .prediction import seen
 from .lifecycle import FormationLife
@@ -64,7 +64,7 @@ class Gaps:
         return [k for k, t0, t1 in self.outages if t0 <= t < t1]
 
     def rates(self, plan: Plan, x: np.ndarray, y: np.ndarray, psi: np.ndarray, rate: np.ndarray,
-              speed: np.ndarray, est: TargetEstimate, t: float) -> YawRates | None:
+              speed: np.ndarray, est: Estimate, t: float) -> YawRates | None:
         """The yaw rates through the gaps at ``t``: None if nobody is silent."""
         quiet = self.silent(t)
         hx, hy, hpsi, hr, ht = self.heard
@@ -89,7 +89,7 @@ class Gaps:
         return out
 
     def _one_view(self, plan: Plan, x: np.ndarray, y: np.ndarray, psi: np.ndarray, rate: np.ndarray,
-                  age: np.ndarray, speed: np.ndarray, est: TargetEstimate) -> YawRates:
+                  age: np.ndarray, speed: np.ndarray, est: Estimate) -> YawRates:
         bx, by, bpsi, fresh = seen(plan, x, y, psi, speed, rate, age, est, self.predict_s)
         return step(plan, Snapshot(bx, by, bpsi, est, fresh))
 
@@ -106,46 +106,113 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
     """
     mission, motion_offset_s = (mission, 0.0) if starts_from is None else starting_from(mission, starts_from)
     dt = mission.step_s
-    track = _TargetTrack.of(mission, seed, motion_offset_s)
-    estimator = TargetEstimator(mission.target.accel_noise_mps2, mission.target.measurement.noise_m)
-    x, y, psi = initial_poses(mission, track.x[0], track.y[0])
-    life = FormationLife(mission, x, y, track.x[0], track.y[0], record_every=int(round(record_dt_s / dt)))
+    vehicle_gaps, target_gaps = _split_outages(mission, outages)
+    targets = _Targets(mission, seed, motion_offset_s, target_gaps)
+    track = targets.tracks[0]
+    start_x, start_y = targets.per_agent([tr.x[0] for tr in targets.tracks], [tr.y[0] for tr in targets.tracks],
+                                         np.array(mission.target_of()))
+    x, y, psi = initial_poses(mission, start_x, start_y)
+    life = FormationLife(mission, x, y, start_x, start_y, record_every=int(round(record_dt_s / dt)))
     plan, recorder = life.plan, life.recorder
-    recorder.observe_target_track(track.times_s, track.truth_x_m, track.truth_y_m)  # judge ranges on the truth too
+    for j, tr in enumerate(targets.tracks):  # judge ranges on the truth too
+        recorder.observe_target_track(tr.times_s, tr.truth_x_m, tr.truth_y_m, target=j)
     altitude_m = np.array([v.altitude_m for v in mission.vehicles])
     max_rate, airspeed = plan.max_yaw_rate_rps, plan.airspeed_mps
-    est_pos_err: list[float] = []
-    est_vel_err: list[float] = []
-    gaps = Gaps(mission, plan.ids, outages) if outages else None
+    gaps = Gaps(mission, plan.ids, vehicle_gaps) if vehicle_gaps else None
     command = np.zeros(len(x))
 
     bar = _progress(track.steps, mission.name) if progress else None
     for k, t in enumerate(track.t):
-        if track.reported[k]:
-            estimator.report(t, track.x[k] + track.noise_x[k], track.y[k] + track.noise_y[k])
-        est = estimator.estimate(t)
+        est = targets.estimate(k, t, life, x, y)
         if k == 0:
+            first = targets.estimators[0].estimate(t)
             recorder.set_initial(initial_state(plan.ids, x, y, psi, airspeed, altitude_m,
-                                               est.x_m, est.y_m, motion_offset_s))
+                                               first.x_m, first.y_m, motion_offset_s))
         life.next_phase(x, y, est, t)
         life.try_engage(x, y, est, t)
-        est_pos_err.append(math.hypot(est.x_m - track.x[k], est.y_m - track.y[k]))
-        est_vel_err.append(math.hypot(est.vx_mps - track.vx[k], est.vy_mps - track.vy[k]))
         rates = life.rates(t, _step_through(gaps, x, y, psi, command, airspeed, est, t))
         command = np.minimum(np.maximum(rates.total_rps, -max_rate), max_rate)
-        recorder.observe(t, x, y, psi, track.x[k], track.y[k], rates, command != rates.total_rps)
+        truth_x, truth_y = targets.per_agent(*targets.judged_at(k, life), life.plan.target_of)
+        recorder.observe(t, x, y, psi, truth_x, truth_y, rates, command != rates.total_rps)
         x, y, psi = advance(x, y, psi, airspeed, command, dt)
         if bar is not None and k % 500 == 0:
             bar.update(min(500, track.steps - k))
     if bar is not None:
         bar.close()
-    extra = _estimate_summary(seed, est_pos_err, est_vel_err, min(track.steps - 1, int(round(2.0 / dt))),
-                              estimator.reports)
+    extra = _estimate_summary(seed, targets.pos_err, targets.vel_err, min(track.steps - 1, int(round(2.0 / dt))),
+                              sum(e.reports for e in targets.estimators))
+    if targets.lost_at_s:
+        extra["targets_lost"] = targets.lost_at_s
     return SimResult(recorder.report("simulate", extra), recorder.history, life.plan)
 
 
+def _split_outages(mission: Mission, outages: Sequence[Outage]) -> tuple[list[Outage], list[Outage]]:
+    """(the vehicles' radio gaps, the targets' report gaps)."""
+    targets = {t.sysid for t in mission.all_targets}
+    return [o for o in outages if o[0] not in targets], [o for o in outages if o[0] in targets]
+
+
+class _Targets:
+    """Every target's true track and reports, each one's estimator, and the lost-target rule.
+
+    The first target's noise comes from ``seed`` itself (a one-target mission flies as it
+    always did); target k's from ``[seed, k]``. A target whose reports stop for its
+    ``lost_after_s`` is lost, and its group follows its ``on_lost`` rule (lifecycle.py);
+    with one target there is no other group to join, and the estimate is flown on.
+    """
+
+    def __init__(self, mission: Mission, seed: int, motion_offset_s: float, gaps: Sequence[Outage]):
+        self.mission = mission
+        self.tracks = [_TargetTrack.of(mission, t, seed if j == 0 else [seed, j], motion_offset_s if j == 0 else 0.0)
+                       for j, t in enumerate(mission.all_targets)]
+        self.estimators = [TargetEstimator(t.accel_noise_mps2, t.measurement.noise_m) for t in mission.all_targets]
+        self.gaps = [[(t0, t1) for sysid, t0, t1 in gaps if sysid == t.sysid] for t in mission.all_targets]
+        self.last_report_s = [0.0] * len(self.tracks)
+        self.lost_at_s: dict[str, float] = {}
+        self.pos_err: list[float] = []
+        self.vel_err: list[float] = []
+
+    def per_agent(self, xs: list[float], ys: list[float], target_of: np.ndarray) -> tuple[Any, Any]:
+        """One target's position as floats, or each agent's own target's as arrays."""
+        if len(xs) == 1:
+            return xs[0], ys[0]
+        return np.array(xs)[target_of], np.array(ys)[target_of]
+
+    def judged_at(self, k: int, life: FormationLife) -> tuple[list[float], list[float]]:
+        """Where each target truly is at tick ``k`` (a loitering group's: the point it circles)."""
+        held = life.held
+        xs = [held[j].x_m if j in held else tr.x[k] for j, tr in enumerate(self.tracks)]
+        ys = [held[j].y_m if j in held else tr.y[k] for j, tr in enumerate(self.tracks)]
+        return xs, ys
+
+    def estimate(self, k: int, t: float, life: FormationLife, x: np.ndarray, y: np.ndarray) -> Estimate:
+        """Tick ``k``: the reports that arrive, each target's estimate (held if its group loiters),
+        a lost target's rule applied; what the control step is given."""
+        ests = []
+        for j, (tr, est) in enumerate(zip(self.tracks, self.estimators)):
+            if tr.reported[k] and not any(t0 <= t < t1 for t0, t1 in self.gaps[j]):
+                est.report(t, tr.x[k] + tr.noise_x[k], tr.y[k] + tr.noise_y[k])
+                self.last_report_s[j] = t
+            e = est.estimate(t)
+            self.pos_err.append(math.hypot(e.x_m - tr.x[k], e.y_m - tr.y[k]))
+            self.vel_err.append(math.hypot(e.vx_mps - tr.vx[k], e.vy_mps - tr.vy[k]))
+            ests.append(e)
+        if len(ests) > 1:
+            self._check_lost(t, ests, life, x, y)
+        return agents_estimate(life.effective(ests), life.plan.target_of)
+
+    def _check_lost(self, t: float, ests: list[TargetEstimate], life: FormationLife, x: np.ndarray,
+                    y: np.ndarray) -> None:
+        for j, target in enumerate(self.mission.all_targets):
+            if target.name in self.lost_at_s or t - self.last_report_s[j] < target.lost_after_s:
+                continue
+            self.lost_at_s[target.name] = round(t, 4)
+            alive = [other.name not in self.lost_at_s for other in self.mission.all_targets]
+            life.target_lost(j, alive, ests, x, y, t)
+
+
 def _step_through(gaps: Gaps | None, x: np.ndarray, y: np.ndarray, psi: np.ndarray, command: np.ndarray,
-                  airspeed: np.ndarray, est: TargetEstimate, t: float) -> Callable[[Plan], YawRates]:
+                  airspeed: np.ndarray, est: Estimate, t: float) -> Callable[[Plan], YawRates]:
     """The control step of one tick for any plan: through the radio gaps if there are any."""
     def rates(plan: Plan) -> YawRates:
         through = gaps.rates(plan, x, y, psi, command, airspeed, est, t) if gaps else None
@@ -174,12 +241,12 @@ class _TargetTrack:
         return len(self.t)
 
     @classmethod
-    def of(cls, mission: Mission, seed: int, motion_offset_s: float) -> "_TargetTrack":
+    def of(cls, mission: Mission, target: Target, seed: int | list[int], motion_offset_s: float) -> "_TargetTrack":
         dt = mission.step_s
         steps = int(round(mission.duration_s / dt))
         times = np.arange(steps) * dt
-        tx, ty, tvx, tvy = target_truth(mission.target, times, motion_offset_s)
-        noise, reported = report_noise(mission.target.measurement, seed, steps, dt)
+        tx, ty, tvx, tvy = target_truth(target, times, motion_offset_s)
+        noise, reported = report_noise(target.measurement, seed, steps, dt)
         return cls(times, tx, ty, times.tolist(), tx.tolist(), ty.tolist(), tvx.tolist(), tvy.tolist(),
                    noise[:, 0].tolist(), noise[:, 1].tolist(), reported.tolist())
 

@@ -12,9 +12,10 @@ from .mission import Mission, MissionError, Spawn
 MAX_ATTEMPTS = 10000  # draws per vehicle before the annulus is judged too small
 
 
-def initial_poses(mission: Mission, target_x_m: float, target_y_m: float
+def initial_poses(mission: Mission, target_x_m: float | np.ndarray, target_y_m: float | np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Start poses: as given, or drawn from the spawn seed for vehicles without one."""
+    """Start poses: as given, or drawn from the spawn seed for vehicles without one (about each
+    vehicle's own target, given as arrays, with several)."""
     n = len(mission.vehicles)
     x, y, psi = np.zeros(n), np.zeros(n), np.zeros(n)
     placed: list[int] = []
@@ -30,7 +31,8 @@ def initial_poses(mission: Mission, target_x_m: float, target_y_m: float
         raise MissionError(mission.source, "spawn", "missing; vehicles without a start need a spawn section")
     rng = np.random.default_rng(sp.seed)
     for k in unplaced:
-        x[k], y[k] = _draw_apart(mission, sp, rng, x[placed], y[placed], target_x_m, target_y_m)
+        tx, ty = (float(np.broadcast_to(v, (len(mission.vehicles),))[k]) for v in (target_x_m, target_y_m))
+        x[k], y[k] = _draw_apart(mission, sp, rng, x[placed], y[placed], tx, ty)
         psi[k] = rng.uniform(-np.pi, np.pi)
         placed.append(k)
     return x, y, psi

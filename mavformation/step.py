@@ -7,10 +7,11 @@ so the simulator and the controller agree by construction.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from .estimation import TargetEstimate
+from .estimation import Estimate
 from .laws.avoidance import avoidance_yaw_rate_rps, orbit_avoidance_yaw_rate_rps
 from .laws.formation import (all_to_all_rps, cosine_coupling_rps, distance_coupling_rps,
                              phase_coupling_rps, sum_per_agent)
@@ -36,7 +37,7 @@ class Snapshot:
     x_m: np.ndarray
     y_m: np.ndarray
     heading_rad: np.ndarray
-    target: TargetEstimate
+    target: Estimate  # one target's estimate, or each agent's own (several targets)
     fresh: np.ndarray | None = None
     speed_mps: np.ndarray | None = None
 
@@ -83,9 +84,10 @@ def step(plan: Plan, snap: Snapshot) -> YawRates:
         i, j = fam.seeker, fam.sought
         if fam.kind == FamilyKind.COSINE or fam.kind == FamilyKind.DISTANCE:
             xj, yj = x[j], y[j]
-            if fam.virtual_scale is not None:  # eq. (11): j projected onto i's orbit
-                xj = tgt.x_m + fam.virtual_scale * (xj - tgt.x_m)
-                yj = tgt.y_m + fam.virtual_scale * (yj - tgt.y_m)
+            if fam.virtual_scale is not None:  # eq. (11): j projected onto i's orbit (about i's target)
+                txi, tyi = _at(tgt.x_m, i), _at(tgt.y_m, i)
+                xj = txi + fam.virtual_scale * (xj - txi)
+                yj = tyi + fam.virtual_scale * (yj - tyi)
             beta = relative_bearing_rad(x[i], y[i], psi[i], xj, yj)
             if fam.kind == FamilyKind.COSINE:
                 terms = cosine_coupling_rps(beta, fam.setpoint, fam.gain)
@@ -100,7 +102,7 @@ def step(plan: Plan, snap: Snapshot) -> YawRates:
 
     for grp in plan.all_to_all:
         m = grp.members
-        u_c[m] += all_to_all_rps(x[m], y[m], psi[m], plan.orbit_m[m], tgt.x_m, tgt.y_m, grp.kappa,
+        u_c[m] += all_to_all_rps(x[m], y[m], psi[m], plan.orbit_m[m], _at(tgt.x_m, m[0]), _at(tgt.y_m, m[0]), grp.kappa,
                                  grp.virtual, None if snap.fresh is None else snap.fresh[m].astype(float))
 
     u_a = _avoidance_rps(plan, snap)
@@ -109,6 +111,11 @@ def step(plan: Plan, snap: Snapshot) -> YawRates:
         return YawRates(u_t, u_c, u_a, nominal, range_m, bearing)
     total = _safety_filtered_rps(plan, snap, nominal, speed)
     return YawRates(u_t, u_c, u_a, total, range_m, bearing, total - nominal)
+
+
+def _at(value: Any, index: Any) -> Any:
+    """One target's coordinate for all, or the agents' own at ``index``."""
+    return value[index] if isinstance(value, np.ndarray) else value
 
 
 def _conflicting(plan: Plan, snap: Snapshot, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -59,7 +59,7 @@ def report_every_ticks(measurement: Measurement, step_s: float) -> int:
     return max(1, int(round(1.0 / (measurement.rate_hz * step_s))))
 
 
-def report_noise(measurement: Measurement, seed: int, steps: int, step_s: float
+def report_noise(measurement: Measurement, seed: int | list[int], steps: int, step_s: float
                  ) -> tuple[np.ndarray, np.ndarray]:
     """Per tick of ``step_s``: the report's noise (steps, 2) in metres and whether it is sent.
 

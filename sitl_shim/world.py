@@ -57,7 +57,7 @@ class Rover:
     controller the target's true velocity.
     """
 
-    def __init__(self, target: Target, endpoint: Endpoint, seed: int = 0, step_s: float | None = None,
+    def __init__(self, target: Target, endpoint: Endpoint, seed: int | list[int] = 0, step_s: float | None = None,
                  duration_s: float = 0.0):
         self.target, self.ep = target, endpoint
         self.rng = np.random.default_rng(seed)
@@ -75,6 +75,7 @@ class Rover:
         self.last_report = None   # the last GLOBAL_POSITION_INT sent (a frozen lock-step world repeats it)
         self.boot_age_s = TARGET_BOOT_AGE_S
         self.stats_interval_s: float | None = None  # the shim's counters: off until asked for
+        self.stats_last_s = -1e9
 
     def boot_s(self, t_s: float) -> float:
         return t_s + self.boot_age_s
@@ -86,9 +87,9 @@ class Rover:
 
 class World:
     def __init__(self, planes: list[Plane], fleet: Fleet, frame: LocalFrame, endpoints: list[Endpoint],
-                 rover: Rover | None, wind=(0.0, 0.0), utc_start_s: float | None = None):
+                 rovers: list[Rover], wind=(0.0, 0.0), utc_start_s: float | None = None):
         self.planes, self.fleet, self.frame = planes, fleet, frame
-        self.endpoints, self.rover = endpoints, rover
+        self.endpoints, self.rovers = endpoints, rovers  # every target a MAVLink system of its own
         self.wind = wind
         self.t_s = 0.0
         # one simulated UTC for every system (SYSTEM_TIME, PX4's GPS time): the wall clock when the
@@ -103,7 +104,6 @@ class World:
         # not after the old, longer interval has run out
         self._last_sent = [dict.fromkeys(p.intervals_s, -1e9) for p in planes]
         self._next_heartbeat = 0.0
-        self._rover_stats_last_s = -1e9
         self._reported: dict[tuple[int, str], int] = {}
         self.link_losses: list[tuple[int, float, float]] = []  # (sysid, from s, until s) of simulated time
         self._velocity: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # the fleet's, until it moves
@@ -207,9 +207,17 @@ class World:
             return  # the radio is out: what was sent never arrived
         self._handle_now(endpoint, endpoint.admit(msgs))
 
+    @property
+    def rover(self) -> Rover | None:
+        """The first target (the one target of most missions)."""
+        return self.rovers[0] if self.rovers else None
+
+    def _rover_of(self, endpoint: Endpoint) -> Rover | None:
+        return next((rv for rv in self.rovers if endpoint is rv.ep), None)
+
     def _handle_now(self, endpoint: Endpoint, msgs: list) -> None:
-        rv = self.rover
-        if rv is not None and endpoint is rv.ep:
+        rv = self._rover_of(endpoint)
+        if rv is not None:
             for msg in msgs:
                 self._handle_rover(rv, msg)
             return
@@ -260,13 +268,13 @@ class World:
         beat = t >= self._next_heartbeat
         if beat:
             self._next_heartbeat = t + 1.0
-            if self.rover:
-                ep = self.rover.ep
+            for rover in self.rovers:
+                ep = rover.ep
                 ep.send(ep.link.heartbeat_encode(mav.MAV_TYPE_GROUND_ROVER, mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
                                                  mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0, mav.MAV_STATE_ACTIVE))
                 # the shim's own word (no real target says it): how far into the mission's motion
                 # the target is, so a flight can be simulated again from the same moment
-                ep.send(ep.link.named_value_float_encode(int(self.rover.boot_s(t) * 1000) & 0xFFFFFFFF,
+                ep.send(ep.link.named_value_float_encode(int(rover.boot_s(t) * 1000) & 0xFFFFFFFF,
                                                          MOTION_T_NAME, float(t)))
         for k, plane in enumerate(self.planes):
             ep = self.endpoints[k]
@@ -285,19 +293,20 @@ class World:
             while plane.notes:
                 severity, text = plane.notes.pop(0)
                 ep.send(ep.link.statustext_encode(severity, text.encode()[:50]))
-        rv = self.rover
-        while rv and t >= rv.next_s - 1e-9:  # every report due, on its own time
-            self._rover_report(rv)
-        if rv and rv.stats_interval_s is not None and t - self._rover_stats_last_s >= rv.stats_interval_s - 1e-9:
-            self._rover_stats_last_s = t
-            self._stats(rv.ep, rv.boot_s(t))
+        for rv in self.rovers:
+            while t >= rv.next_s - 1e-9:  # every report due, on its own time
+                self._rover_report(rv)
+            if rv.stats_interval_s is not None and t - rv.stats_last_s >= rv.stats_interval_s - 1e-9:
+                rv.stats_last_s = t
+                self._stats(rv.ep, rv.boot_s(t))
 
     def _endpoint_of(self, sysid: int) -> Endpoint:
         if sysid in self._index:
             return self.endpoints[self._index[sysid]]
-        if self.rover is None or sysid != self.rover.ep.sysid:
-            raise ValueError(f"no system with sysid {sysid}")
-        return self.rover.ep
+        for rv in self.rovers:
+            if sysid == rv.ep.sysid:
+                return rv.ep
+        raise ValueError(f"no system with sysid {sysid}")
 
     def _rover_report(self, rv: Rover) -> None:
         t = rv.next_s  # the measurement's own time: physics ticks need not fall on it
@@ -389,8 +398,7 @@ class World:
     # ----- loop ---------------------------------------------------------------
     def bind(self) -> None:
         self._index = {ep.sysid: k for k, ep in enumerate(self.endpoints)}
-        self._rover_ep = self.rover.ep if self.rover else None
-        self._all_eps = self.endpoints + ([self.rover.ep] if self.rover else [])
+        self._all_eps = self.endpoints + [rv.ep for rv in self.rovers]
 
     @contextlib.contextmanager
     def _serving(self):
@@ -402,7 +410,7 @@ class World:
         def request_stop(*_):
             stop["now"] = True
         old = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
-        all_eps = self.endpoints + ([self.rover.ep] if self.rover else [])
+        all_eps = self.endpoints + [rv.ep for rv in self.rovers]
         sel = make_selector(all_eps)
         try:
             yield stop, sel, all_eps
@@ -485,8 +493,8 @@ class World:
 
     def _greet(self, ep: Endpoint) -> None:
         """A frozen world's first words to a new peer: heartbeat, and one of everything it streams."""
-        rv = self.rover
-        if rv is not None and ep is rv.ep:
+        rv = self._rover_of(ep)
+        if rv is not None:
             if rv.reports == 0:
                 self._rover_report(rv)
             elif rv.last_report is not None:
@@ -526,10 +534,10 @@ def build_world(mission: Mission | None, vehicles: int = 0, home: Sequence[float
 
     ``boot_ages_s``: sysid -> seconds that system booted before the shim started (the rest
     take their defaults, :func:`default_boot_age_s` and TARGET_BOOT_AGE_S)."""
-    frame, specs, target = _mission_specs(mission) if mission is not None else _ring_specs(vehicles, home)
+    frame, specs, targets = _mission_specs(mission) if mission is not None else _ring_specs(vehicles, home)
     if target_only:
         specs = []
-    boot_ages_s = _checked_boot_ages(boot_ages_s, specs, target)
+    boot_ages_s = _checked_boot_ages(boot_ages_s, specs, targets)
     planes: list[Plane] = []
     endpoints: list[Endpoint] = []
     for k, spec in enumerate(specs):
@@ -537,30 +545,43 @@ def build_world(mission: Mission | None, vehicles: int = 0, home: Sequence[float
         endpoints.append(Endpoint(spec.sysid, 1, 0 if base_port == 0 else base_port + 1 + k, key))
     fleet = Fleet.at([s.x_m for s in specs], [s.y_m for s in specs], [s.alt_m for s in specs],
                      [s.heading_rad for s in specs], [s.airspeed_mps for s in specs])
-    rover = Rover(target, Endpoint(target.sysid, 1, base_port, key), seed,
-                  mission.step_s if mission else None, mission.duration_s if mission else 0.0)
+    rovers = [_rover(t, j, base_port, len(specs), key, seed, mission) for j, t in enumerate(targets)]
     for plane in planes:
         plane.boot_age_s = boot_ages_s.get(plane.sysid, plane.boot_age_s)
-    rover.boot_age_s = boot_ages_s.get(target.sysid, rover.boot_age_s)
-    world = World(planes, fleet, frame, endpoints, rover, wind, utc_start_s)
+    for rover in rovers:
+        rover.boot_age_s = boot_ages_s.get(rover.ep.sysid, rover.boot_age_s)
+    world = World(planes, fleet, frame, endpoints, rovers, wind, utc_start_s)
     world.bind()
     return world
 
 
-def _mission_specs(mission: Mission) -> tuple[LocalFrame, list[PlaneSpec], Target]:
+def _rover(target: Target, j: int, base_port: int, planes: int, key: bytes | None, seed: int,
+           mission: Mission | None) -> Rover:
+    """Target ``j``: the first on the base port, the others after the planes' ports. Its reports
+    draw from simulate's seed for it (``seed``, then ``[seed, j]``)."""
+    port = 0 if base_port == 0 else (base_port if j == 0 else base_port + planes + j)
+    return Rover(target, Endpoint(target.sysid, 1, port, key), seed if j == 0 else [seed, j],
+                 mission.step_s if mission else None, mission.duration_s if mission else 0.0)
+
+
+def _mission_specs(mission: Mission) -> tuple[LocalFrame, list[PlaneSpec], tuple[Target, ...]]:
     """The mission's vehicles at its starts (drawn from its spawn section where it has one)."""
     frame = LocalFrame(mission.home.lat_deg, mission.home.lon_deg, mission.home.alt_m)
-    x0, y0, psi0 = initial_poses(mission, mission.target.start_x_m, mission.target.start_y_m)
+    of = np.array(mission.target_of())
+    starts = [(t.start_x_m, t.start_y_m) for t in mission.all_targets]
+    tx = starts[0][0] if len(starts) == 1 else np.array([s[0] for s in starts])[of]
+    ty = starts[0][1] if len(starts) == 1 else np.array([s[1] for s in starts])[of]
+    x0, y0, psi0 = initial_poses(mission, tx, ty)
     specs = [PlaneSpec(v.id, x0[k], y0[k], psi0[k], v.altitude_m, v.airspeed_mps, v.roll_limit_deg, v.orbit_m,
                        v.airframe) for k, v in enumerate(mission.vehicles)]
     for v in mission.vehicles:
         if not 1 <= v.id <= 250:
             raise ValueError(f"{mission.source}: vehicle id {v.id}: MAVLink system ids run from 1 to 250")
-    return frame, specs, mission.target
+    return frame, specs, mission.all_targets
 
 
 def _ring_specs(vehicles: int, home: Sequence[float] | None
-                ) -> tuple[LocalFrame, list[PlaneSpec], Target]:
+                ) -> tuple[LocalFrame, list[PlaneSpec], tuple[Target, ...]]:
     """Without a mission: ``vehicles`` planes on a 300 m ring around ``home``, a still target."""
     if not 0 <= vehicles <= 250:
         raise ValueError(f"--vehicles {vehicles}: MAVLink system ids run from 1 to 250")
@@ -570,13 +591,13 @@ def _ring_specs(vehicles: int, home: Sequence[float] | None
         a = 2 * math.pi * k / max(vehicles, 1)
         specs.append(PlaneSpec(k + 1, 300 * math.sin(a), 300 * math.cos(a), a + math.pi / 2, 100.0, 20.0, 35.0,
                                100.0, Airframe()))
-    return frame, specs, Target(200, 0.0, 0.0, (), Measurement(5.0, 0.0, 0.0), 0.5)
+    return frame, specs, (Target(200, 0.0, 0.0, (), Measurement(5.0, 0.0, 0.0), 0.5),)
 
 
 def _checked_boot_ages(boot_ages_s: dict[int, float] | None, specs: list[PlaneSpec],
-                       target: Target) -> dict[int, float]:
+                       targets: tuple[Target, ...]) -> dict[int, float]:
     boot_ages = dict(boot_ages_s or {})
-    known = {spec.sysid for spec in specs} | {target.sysid}
+    known = {spec.sysid for spec in specs} | {t.sysid for t in targets}
     for sysid, age in boot_ages.items():
         if sysid not in known:
             raise ValueError(f"--boot-age {sysid}=...: no system with sysid {sysid} (systems: {sorted(known)})")
@@ -604,7 +625,7 @@ def _plane(spec: PlaneSpec, frame: LocalFrame, boot_age_s: float) -> Plane:
 def print_connections(world: World, out=sys.stdout) -> None:
     for ep in world.endpoints:
         print(f"vehicle sysid {ep.sysid}: {ep.connection_string}", file=out)
-    if world.rover:
-        print(f"target sysid {world.rover.ep.sysid}: {world.rover.ep.connection_string}", file=out)
+    for rover in world.rovers:
+        print(f"target sysid {rover.ep.sysid}: {rover.ep.connection_string}", file=out)
     out.flush()
 

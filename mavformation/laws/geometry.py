@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import math
-from typing import Union, overload
+from typing import Any, Union, overload
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -36,8 +36,11 @@ def eta_rad(heading_rad: ArrayLike, bearing_from_target_rad: Values) -> np.ndarr
     return wrap_pi(np.asarray(heading_rad) - bearing_from_target_rad - np.pi / 2)
 
 
-def target_speed_heading(vx_mps: float, vy_mps: float) -> tuple[float, float]:
-    """Eq. (3): target speed and compass heading from east/north velocity (one target)."""
+def target_speed_heading(vx_mps: Any, vy_mps: Any) -> tuple[Any, Any]:
+    """Eq. (3): target speed and compass heading from east/north velocity (one target, or each
+    agent's own as arrays)."""
+    if isinstance(vx_mps, np.ndarray):
+        return np.hypot(vx_mps, vy_mps), np.arctan2(vx_mps, vy_mps)
     return math.hypot(vx_mps, vy_mps), math.atan2(vx_mps, vy_mps)
 
 

@@ -24,7 +24,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..estimation import TargetEstimate, TargetEstimator
+from ..estimation import Estimate, TargetEstimate, TargetEstimator, agents_estimate
 from ..geo import LocalFrame
 from ..mav import mav
 from ..mav.autopilots import Flavour
@@ -127,7 +127,7 @@ class RunOptions:
 
 
 class Controller:
-    def __init__(self, mission: Mission, vehicle_links: dict[int, str], target_link: str,
+    def __init__(self, mission: Mission, vehicle_links: dict[int, str], target_link: str | dict[int, str],
                  options: RunOptions | None = None, log: Callable[[str], None] = print):
         self.m, self.opt, self.log = mission, options or RunOptions(), log
         self.frame = LocalFrame(mission.home.lat_deg, mission.home.lon_deg, mission.home.alt_m)
@@ -138,7 +138,12 @@ class Controller:
         self.clock: ControllerClock | LockstepClock = (
             LockstepClock(self.opt.lockstep) if self.opt.lockstep else ControllerClock(self.opt.speedup))
         # every system the controller knows, and the one link it is flown on
-        self.assign = {**{vid: vehicle_links[vid] for vid in mission.vehicle_ids}, mission.target.sysid: target_link}
+        target_links = target_link if isinstance(target_link, dict) else {mission.target.sysid: target_link}
+        missing = [t.name for t in mission.all_targets if t.sysid not in target_links]
+        if missing:
+            raise ValueError(f"no connection for target(s) {', '.join(missing)}")
+        self.assign = {**{vid: vehicle_links[vid] for vid in mission.vehicle_ids},
+                       **{t.sysid: target_links[t.sysid] for t in mission.all_targets}}
         self.signing = Signing(self.opt.key)
         self.links = self._open_links()
         tlog = TLog(self.opt.tlog_path) if self.opt.tlog_path else None
@@ -148,7 +153,9 @@ class Controller:
         self.specs = {spec.id: spec for spec in mission.vehicles}
         # the vehicles this process commands: all of them from a ground station, one on a companion
         self.own = set(self.vehicles) if self.opt.companion is None else {self.opt.companion}
-        self.target = TargetFeed(mission.target.sysid)
+        self.targets = [TargetFeed(t.sysid) for t in mission.all_targets]  # the mission's order
+        self.target = self.targets[0]
+        self._feeds = {feed.sysid: feed for feed in self.targets}
         self.stop_requested = threading.Event()
         self.view = LiveView(self.opt.view)
         self.map: MapSink | None = None  # the live map page (run --map), given by the CLI
@@ -164,9 +171,11 @@ class Controller:
         self.keepalive: HoldStream | None = None
         self.lost_at_s: dict[int, float] = {}  # vehicle -> mission time its heartbeat was lost
         self.target_lost_at_s: float | None = None
+        self.targets_lost: dict[str, float] = {}  # several targets: name -> mission time it was lost
+        self._targets_newly_lost: list[int] = []  # lost this tick, their groups' rule not applied yet
         self.warnings: list[str] = []
         self._heard_again: set[int] = set()
-        self._target_stale_warned = False
+        self._target_stale_warned: set[int] = set()  # targets said to be silent (indices)
         self.taken: dict[int, tuple[float, str]] = {}  # vehicle -> (mission time, mode) it left our mode for
         self._in_control_seen: set[int] = set()  # seen in the control mode since the flight began
 
@@ -213,8 +222,9 @@ class Controller:
     def _dispatch(self, msg: MavMessage, wall_s: float) -> None:
         sysid = msg.get_srcSystem()
         received_s = self.clock.at_wall_s(wall_s)
-        if sysid == self.target.sysid:
-            self.target.on_message(msg, received_s, wall_s)
+        feed = self._feeds.get(sysid)
+        if feed is not None:
+            feed.on_message(msg, received_s, wall_s)
         elif sysid in self.vehicles:
             self.vehicles[sysid].on_message(msg, received_s, wall_s)
 
@@ -237,7 +247,8 @@ class Controller:
         self._check_separation()  # where they are when first heard: before any time passes (lock-step)
         self._configure_all()
         self._quiet_links()
-        self.log(f"preflight: {len(self.vehicles)} vehicles and the target heard on their own links; "
+        targets = "the target" if len(self.targets) == 1 else f"{len(self.targets)} targets"
+        self.log(f"preflight: {len(self.vehicles)} vehicles and {targets} heard on their own links; "
                  "airspeeds within limits")
 
     def _identify(self, deadline: float) -> None:
@@ -248,10 +259,11 @@ class Controller:
                 raise PreflightError(self._unheard(vid, "no heartbeat and position"))
             if self.opt.require_signing and self.links[self.assign[vid]].counts.unsigned_by_sysid[vid]:
                 raise PreflightError(f"vehicle {vid}: sends unsigned frames; --require-signing refuses it")
-        while self.target.reports == 0:
-            if time.monotonic() > deadline:
-                raise PreflightError(self._unheard(self.target.sysid, "no GLOBAL_POSITION_INT", "target sysid"))
-            time.sleep(0.05)
+        for feed in self.targets:
+            while feed.reports == 0:
+                if time.monotonic() > deadline:
+                    raise PreflightError(self._unheard(feed.sysid, "no GLOBAL_POSITION_INT", "target sysid"))
+                time.sleep(0.05)
 
     def _unheard(self, sysid: int, what: str, noun: str = "vehicle") -> str:
         """Why a system was not heard: silence, another system on its link, or unsigned frames."""
@@ -357,7 +369,7 @@ class Controller:
         if self.clock.lockstep:
             return
         now = self.now_s()
-        for sysid in [*sorted(self.own), self.target.sysid]:
+        for sysid in [*sorted(self.own), *(feed.sysid for feed in self.targets)]:
             send_timesync(self.router, sysid, now)
 
     def _restore_streams(self, vid: int) -> None:
@@ -508,28 +520,31 @@ class Controller:
         if self.map is not None and self.map.due():  # a frame for the map page, 5 Hz of wall time at most
             self.map.publish(live_frame(self, f, snap, life, now - f.t0))
 
-    def _target_reports(self, f: "Flight") -> list[tuple[float, float, float]]:
-        """New target reports into the estimator; (mission time, x, y) of each, for the recorder."""
+    def _target_reports(self, f: "Flight") -> list[tuple[float, float, float, int]]:
+        """New target reports into their estimators; (mission time, x, y, target) of each, for the recorder."""
         out = []
-        for p in self.target.drain():
-            tx, ty = self.frame.to_local(p.lat_deg, p.lon_deg)
-            f.estimator.report(p.t_s, tx, ty)
-            out.append((p.t_s - f.t0, tx, ty))
+        for j, feed in enumerate(self.targets):
+            for p in feed.drain():
+                tx, ty = self.frame.to_local(p.lat_deg, p.lon_deg)
+                f.estimators[j].report(p.t_s, tx, ty)
+                out.append((p.t_s - f.t0, tx, ty, j))
         return out
 
     def _sense(self, f: "Flight", now: float) -> "Sensed":
         """Every vehicle's last report brought to now (predicted if stale), and the target estimate."""
         x0, y0, psi0, age, alt, airspeed, yaw_rate, ground_speed = self._reports(f.vs, now)
-        est = f.estimator.estimate(now)
+        targets = [e.estimate(now) for e in f.estimators]
         turn = np.where(np.isfinite(yaw_rate), yaw_rate, 0.0)
         if f.life is None:  # the first tick: the plan comes from these positions
             x, y, psi = advance(x0, y0, psi0, ground_speed, turn, age)
-            f.life = FormationLife(self.m, x, y, est.x_m, est.y_m, record_every=max(1, int(round(0.05 / self.m.step_s))))
+            first = agents_estimate(targets, np.array(self.m.target_of()))
+            f.life = FormationLife(self.m, x, y, first.x_m, first.y_m, record_every=max(1, int(round(0.05 / self.m.step_s))))
             self.recorder = f.life.recorder
-            f.life.recorder.set_initial(initial_state(self.m.vehicle_ids, x, y, psi, airspeed, alt, est.x_m,
-                                                      est.y_m, self.target.motion_t_at(now)))
+            f.life.recorder.set_initial(initial_state(self.m.vehicle_ids, x, y, psi, airspeed, alt, targets[0].x_m,
+                                                      targets[0].y_m, self.target.motion_t_at(now)))
+        est = agents_estimate(f.life.effective(targets), f.life.plan.target_of)
         x, y, psi, fresh = seen(f.life.plan, x0, y0, psi0, ground_speed, turn, age, est, self.m.predict_neighbours_s)
-        return Sensed(x, y, psi, fresh, age, alt, airspeed, yaw_rate, turn, ground_speed, est)
+        return Sensed(x, y, psi, fresh, age, alt, airspeed, yaw_rate, turn, ground_speed, est, targets)
 
     def _live(self, f: "Flight", snap: "Sensed", now: float) -> FormationLife:
         """The formation's life this tick: re-planned without a lost vehicle, engaged once on orbit,
@@ -540,6 +555,11 @@ class Controller:
         lost = self._check_links(f.vs, now, t_s)
         if self._check_taken(f.vs, t_s) or lost:  # lost or taken: the others re-form without it
             life.without(frozenset(self.lost_at_s), snap.x, snap.y, snap.est)
+        for j in self._targets_newly_lost:  # several targets: the lost one's group follows its rule
+            alive = [t.name not in self.targets_lost for t in self.m.all_targets]
+            what = life.target_lost(j, alive, snap.targets, snap.x, snap.y, t_s)
+            self.warn(f"target {self.m.all_targets[j].name} lost at {t_s:.1f} s: {what}")
+        self._targets_newly_lost = []
         why = life.next_phase(snap.x, snap.y, snap.est, t_s)
         if why is not None:
             self.log(f"{life.phase_label} from {t_s:.1f} s ({why}), blended over "
@@ -560,7 +580,9 @@ class Controller:
         lead = np.array([v.delay.one_way_s if v.sysid in self.own else 0.0 for v in f.vs])
         xl, yl, psil = advance(snap.x, snap.y, snap.psi, snap.ground_speed, snap.turn, lead)
         ahead_s = float(lead[f.owned].mean()) if f.owned else 0.0
-        est = f.estimator.estimate(now + ahead_s) if ahead_s > 0 else snap.est  # none measured: the same
+        assert f.life is not None
+        est = (agents_estimate(f.life.effective([e.estimate(now + ahead_s) for e in f.estimators]), f.life.plan.target_of)
+               if ahead_s > 0 else snap.est)  # no delay measured: the same
         # the kinematic V is the speed over the ground; a wild GPS speed falls back to the airspeed
         kin_speed = np.where(np.abs(snap.ground_speed - f.airspeed_target) < 0.5 * f.airspeed_target,
                              snap.ground_speed, f.airspeed_target)
@@ -604,6 +626,9 @@ class Controller:
                                 "p99": round(float(np.percentile(ticks, 99)) * 1e3, 3)},
             "target_reports": self.target.reports,
             "target_lost_at_s": self.target_lost_at_s,
+            **({"targets": {t.name: {"sysid": t.sysid, "reports": feed.reports, "lost_at_s": self.targets_lost.get(t.name),
+                                     "on_lost": t.on_lost} for t, feed in zip(self.m.all_targets, self.targets)}}
+               if len(self.targets) > 1 else {}),
             "lost": {str(vid): round(t, 2) for vid, t in self.lost_at_s.items()},
             "taken": {str(vid): {"at_s": round(t, 2), "mode": mode} for vid, (t, mode) in self.taken.items()},
             "forwarding": self.forwarder.counts() if self.forwarder is not None else {},
@@ -633,31 +658,45 @@ class Controller:
     def _refused_counts(self) -> dict:
         """What the link layer refused, per system and per link: forged, stale, foreign."""
         clocks = {str(vid): vars(v.clock.counts) for vid, v in self.vehicles.items()}
-        clocks[f"target {self.target.sysid}"] = vars(self.target.clock.counts)
+        for feed in self.targets:
+            clocks[f"target {feed.sysid}"] = vars(feed.clock.counts)
         links = {spec: {k: v for k, v in vars(link.counts).items() if k != "unsigned_by_sysid"}
                  for spec, link in self.links.items()}
         route = {"misrouted": dict(self.router.counts.misrouted), "unexpected": dict(self.router.counts.unexpected)}
         return {"clock": clocks, "links": links, "routing": route}
 
     def _check_target(self, now: float, t0: float) -> None:
-        """Warn when target reports stop; past ``target.lost_after_s`` end the run (the safe action)."""
-        last = self.target.last_report_s
-        silent = now - last if last is not None else float("inf")
-        if silent < TARGET_STALE_WARN_S:
-            if self._target_stale_warned:
-                self.log(f"target sysid {self.target.sysid}: reporting again at {now - t0:.1f} s")
-            self._target_stale_warned = False
+        """Warn when a target's reports stop. Past its ``lost_after_s``: with one target (or the
+        last one) end the run (the safe action); with several, its group follows its rule."""
+        for j, (target, feed) in enumerate(zip(self.m.all_targets, self.targets)):
+            if target.name in self.targets_lost:
+                continue
+            last = feed.last_report_s
+            silent = now - last if last is not None else float("inf")
+            if silent < TARGET_STALE_WARN_S:
+                if j in self._target_stale_warned:
+                    self.log(f"target sysid {feed.sysid}: reporting again at {now - t0:.1f} s")
+                self._target_stale_warned.discard(j)
+                continue
+            if j not in self._target_stale_warned:
+                self._target_stale_warned.add(j)
+                then = (f"every vehicle goes to {self.opt.exit_mode}" if len(self.targets) == 1 else
+                        f"its group {'joins the nearest other target' if target.on_lost == 'join' else 'circles its last estimate'}")
+                self.warn(f"target sysid {feed.sysid}: no report for {silent:.1f} s at {now - t0:.1f} s: "
+                          f"flying on its estimate (extrapolated); at {target.lost_after_s:g} s without one {then}")
+            if silent >= target.lost_after_s:
+                self._target_lost(j, silent, now - t0)
+
+    def _target_lost(self, j: int, silent_s: float, t_s: float) -> None:
+        target, feed = self.m.all_targets[j], self.targets[j]
+        self.targets_lost[target.name] = round(t_s, 2)
+        if len(self.targets_lost) < len(self.targets):
+            self._targets_newly_lost.append(j)
             return
-        if not self._target_stale_warned:
-            self._target_stale_warned = True
-            self.warn(f"target sysid {self.target.sysid}: no report for {silent:.1f} s at {now - t0:.1f} s: "
-                      f"flying on its estimate (extrapolated); at {self.m.target.lost_after_s:g} s without one "
-                      f"every vehicle goes to {self.opt.exit_mode}")
-        if silent >= self.m.target.lost_after_s:
-            self.target_lost_at_s = round(now - t0, 2)
-            raise TargetLost(f"target sysid {self.target.sysid}: no report for {silent:.1f} s "
-                             f"(target.lost_after_s {self.m.target.lost_after_s:g}); every vehicle to "
-                             f"{self.opt.exit_mode}")
+        self.target_lost_at_s = round(t_s, 2)
+        every = "" if len(self.targets) == 1 else "the last target: "
+        raise TargetLost(f"{every}target sysid {feed.sysid}: no report for {silent_s:.1f} s "
+                         f"(target.lost_after_s {target.lost_after_s:g}); every vehicle to {self.opt.exit_mode}")
 
     def _lost_because(self, v: Vehicle, now: float) -> str | None:
         """Why a vehicle can no longer be flown, or None: no heartbeat, or no position believed.
@@ -732,7 +771,7 @@ class Controller:
                           "re-forms without it")
         return newly
 
-    def _show(self, t_s: float, vs: list[Vehicle], life: FormationLife, rates: YawRates, est: TargetEstimate,
+    def _show(self, t_s: float, vs: list[Vehicle], life: FormationLife, rates: YawRates, est: Estimate,
               bank_deg: np.ndarray, age: np.ndarray) -> None:
         """One refresh of the live view: what each vehicle is doing and how far off it is."""
         plan, err = life.plan, {}
@@ -873,7 +912,7 @@ class Flight:
         n = len(vehicles)
         self.vs, self.t0 = vehicles, t0
         self.limits = FlightLimits.read(mission, limits)
-        self.estimator = TargetEstimator(mission.target.accel_noise_mps2, mission.target.measurement.noise_m)
+        self.estimators = [TargetEstimator(t.accel_noise_mps2, t.measurement.noise_m) for t in mission.all_targets]
         self.life: FormationLife | None = None   # from the first tick's positions
         self.owned = [k for k, v in enumerate(vehicles) if v.sysid in own]
         self.own_mask = np.array([v.sysid in own for v in vehicles])
@@ -911,7 +950,8 @@ class Sensed:
     yaw_rate: np.ndarray     # NaN where no ATTITUDE has come
     turn: np.ndarray         # the same, 0 where unknown
     ground_speed: np.ndarray
-    est: TargetEstimate
+    est: Estimate                 # what the step flies by: the target's, or each vehicle's own
+    targets: list[TargetEstimate]  # every target's estimate, in the mission's order
 
 
 def _not_accepted(result: int | None) -> str:

@@ -102,7 +102,8 @@ def frame(s: Scene, mission: str, state: str, tolerances: Tolerances, warnings: 
 def live_frame(ctl: Controller, f: Flight, snap: Sensed, life: FormationLife, t_s: float) -> dict[str, Any]:
     """The frame of this tick, from the controller's own snapshot and plan (nothing recomputed
     that the tick flies by)."""
-    est = (float(snap.est.x_m), float(snap.est.y_m))
+    first = snap.targets[0]  # the map draws the first target (several: docs/phases.md)
+    est = (float(first.x_m), float(first.y_m))
     last = life.recorder.last_target_report()
     modes = [ctl.mode_label(v) for v in f.vs]
     scene = Scene(t_s, life.plan.ids, snap.x, snap.y, np.degrees(snap.psi), life.plan.orbit_m, est, est,

@@ -15,8 +15,9 @@ LOCKSTEP = re.compile(r"^lockstep: ([\d.]+):(\d+)$")
 class ShimProcess:
     proc: subprocess.Popen
     vehicles: dict[int, str]
-    target: tuple[int, str]
+    target: tuple[int, str]                   # the first target's (sysid, connection)
     lockstep: tuple[str, int] | None = None   # the shim's STEP port, when it runs lock-step
+    targets: dict[int, str] | None = None     # every target's connection, by sysid
 
     def stop(self, timeout_s: float = 10.0) -> int:
         if self.proc.poll() is None:
@@ -28,12 +29,14 @@ class ShimProcess:
             return self.proc.wait()
 
 
-def start_shim(mission_path: str | None, *args: str, timeout_s: float = 20.0) -> ShimProcess:
-    """``python -m sitl_shim MISSION --base-port 0 ARGS``; returns once it printed its systems."""
+def start_shim(mission_path: str | None, *args: str, timeout_s: float = 20.0, targets: int = 1) -> ShimProcess:
+    """``python -m sitl_shim MISSION --base-port 0 ARGS``; returns once it printed its systems
+    (its ``targets`` target lines come last)."""
     cmd = [sys.executable, "-m", "sitl_shim"] + ([mission_path] if mission_path else []) + ["--base-port", "0", *args]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert proc.stdout is not None and proc.stderr is not None  # both asked for as pipes
     vehicles: dict[int, str] = {}
+    found: dict[int, str] = {}
     lockstep = None
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -47,6 +50,9 @@ def start_shim(mission_path: str | None, *args: str, timeout_s: float = 20.0) ->
         elif m and m.group(1) == "vehicle":
             vehicles[int(m.group(2))] = m.group(3)
         elif m:
-            return ShimProcess(proc, vehicles, (int(m.group(2)), m.group(3)), lockstep)
+            found[int(m.group(2))] = m.group(3)
+            if len(found) == targets:
+                first = next(iter(found.items()))
+                return ShimProcess(proc, vehicles, first, lockstep, found)
     proc.kill()
     raise RuntimeError("the SITL shim did not print its connections in time")
