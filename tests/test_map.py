@@ -120,6 +120,25 @@ def test_live_map_shows_every_vehicle_the_target_and_moves(browser, flight):
 
 @pytest.mark.slow
 @pytest.mark.xdist_group("map")
+@pytest.mark.slow
+@pytest.mark.xdist_group("map")
+def test_live_map_says_the_phase(browser, tmp_path):
+    """phases-three in lock-step with its map: the page's state line names the phase flying, and
+    it moves on from the ring to the arc."""
+    run = Process("run", str(MISSIONS / "fixed-wing" / "phases-three.yaml"), "--sitl", "--lockstep", "--map", "0",
+                  "--quiet", "--report", str(tmp_path / "r.json"))
+    try:
+        page = browser.new_page()
+        page.goto(run.url())
+        page.wait_for_function("document.getElementById('state').dataset.state.startsWith('phase ring (1/3)')",
+                               timeout=60_000)
+        page.wait_for_function("document.getElementById('state').dataset.state.startsWith('phase arc (2/3)')",
+                               timeout=120_000)
+        assert run.wait() == 0
+    finally:
+        run.stop()
+
+
 def test_replay_moves_with_the_slider(browser, flight):
     assert flight.wait() == 0, "".join(flight.lines)[-2000:]
     view = Process("view", str(flight.report), "--port", "0")

@@ -37,7 +37,7 @@ def test_phases_parse_with_their_own_layers_orbits_and_starts():
     assert m.layers == m.phases[0].layers  # the first phase is the mission's formation from the start
     arc, wide = m.phases[1], m.phases[2]
     assert (arc.start, arc.settled_for_s, arc.timeout_s) == ("settled", 30.0, 150.0)
-    assert (wide.start, wide.at_s) == ("at", 200.0)
+    assert (wide.start, wide.at_s) == ("at", 300.0)
     assert [v.orbit_m for v in m.in_phase(2).vehicles] == [120.0] * 3
     assert [v.orbit_m for v in m.in_phase(1).vehicles] == [100.0] * 3
     assert m.in_phase(1).layers[0].law == "chain_angle"
@@ -83,11 +83,11 @@ def test_phases_switch_in_order_and_each_is_judged_on_its_window(three):
     ring, arc, wide = rep["phases"]
     assert [p["name"] for p in rep["phases"]] == ["ring", "arc", "wide"] and rep["phase"] == "wide"
     assert ring["ended_by"] == "settled" and ring["engaged_at_s"] + 30.0 <= ring["to_s"] < 150.0
-    assert arc["from_s"] == ring["to_s"] and arc["ended_by"] == "at 200 s" and arc["to_s"] == 200.0
-    assert wide["from_s"] == 200.0 and wide["ended_by"] == "mission end" and wide["to_s"] == 380.0
+    assert arc["from_s"] == ring["to_s"] and arc["ended_by"] == "at 300 s" and arc["to_s"] == 300.0
+    assert wide["from_s"] == 300.0 and wide["ended_by"] == "mission end" and wide["to_s"] == 480.0
     assert wide["orbits_m"] == {"1": 120.0, "2": 120.0, "3": 120.0}
     # the wide ring engages once every vehicle is within engage_within_m of its new orbit
-    assert 200.0 < wide["engaged_at_s"] < 240.0
+    assert 300.0 < wide["engaged_at_s"] < 340.0
     # the arc's links, measured here from the history over its last 40 s: 40 deg behind each leader
     for link in arc["links"]:
         measured = _window_angles_deg(three.history, arc, link["from"], link["to"], list(three.plan.ids))
@@ -100,7 +100,7 @@ def test_a_phase_failing_its_window_fails_the_verdict_by_name(three):
     from mavformation.report import formation_problems
     m = load_mission(THREE)
     assert formation_problems(three.report, m) == []
-    tight = replace(m, tolerances=replace(m.tolerances, angle_deg=0.5))
+    tight = replace(m, tolerances=replace(m.tolerances, angle_deg=0.1))
     problems = formation_problems(three.report, tight)
     assert problems and all(p.startswith("phase ") for p in problems)
     assert any(p.startswith("phase arc: link") for p in problems)
@@ -157,7 +157,7 @@ def test_phases_over_the_shim_agree_with_simulate(three, tmp_path):
     assert [ph["name"] for ph in run["phases"]] == ["ring", "arc", "wide"]
     assert [ph["ended_by"] for ph in run["phases"]] == [ph["ended_by"] for ph in sim["phases"]]
     assert abs(run["phases"][0]["to_s"] - sim["phases"][0]["to_s"]) < 10.0
-    assert run["phases"][1]["to_s"] == pytest.approx(200.0, abs=0.1)
+    assert run["phases"][1]["to_s"] == pytest.approx(300.0, abs=0.1)
     assert run["formation_reached"] is True
     text = p.stdout + p.stderr
     assert "phase arc (2/3) from" in text and "formation: phase wide (3/3): engaged" in text

@@ -132,8 +132,8 @@ def test_arduplane_sitl_flies_phases_as_simulate_does(arduplane_fleet, tmp_path)
     path = FIXED / "phases-three.yaml"
     p, run, sim = fly(path, arduplane_fleet, ARDUPLANE_SPEEDUP, tmp_path)
     assert [ph["name"] for ph in run["phases"]] == ["ring", "arc", "wide"]
-    assert [ph["ended_by"] for ph in run["phases"]] == ["settled", "at 200 s", "mission end"]
-    assert run["phases"][1]["to_s"] == pytest.approx(200.0, abs=0.5)
+    assert [ph["ended_by"] for ph in run["phases"]] == ["settled", "at 300 s", "mission end"]
+    assert run["phases"][1]["to_s"] == pytest.approx(300.0, abs=0.5)
     assert_like_simulate(p, run, sim, path)
 
 

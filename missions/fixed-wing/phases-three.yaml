@@ -4,12 +4,12 @@
 # 2. arc: once the ring has held its tolerances for 30 s (or 150 s after it began), a
 #    chain by separation angle (7)/(17), phase variant: 2 keeps 40 deg behind 1, 3 keeps
 #    40 deg behind 2.
-# 3. wide: at 200 s, the ring again on 120 m orbits (airspeeds stay: V/rho is 0.167 rad/s
+# 3. wide: at 300 s, the ring again on 120 m orbits (airspeeds stay: V/rho is 0.167 rad/s
 #    for all three, eq. (10)).
 # Each switch is blended over 8 s, so the bank commanded moves at most a few deg/s
 # faster than the formation itself asks (docs/phases.md).
 name: phases-three
-duration_s: 380
+duration_s: 480
 step_s: 0.05
 window_s: 40
 orbit_rate_rps: 0.2
@@ -21,7 +21,7 @@ vehicles:
   - {id: 3, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07}, altitude_m: 140, start: {x_m: -220, y_m: -120, heading_deg: 330}}
 target:
   motion:
-    - {duration_s: 380, speed_mps: 1.5, heading_deg: 60}
+    - {duration_s: 480, speed_mps: 1.5, heading_deg: 60}
   measurement: {rate_hz: 5, noise_m: 1.0, dropout: 0.05}
   accel_noise_mps2: 0.1
 formation:
@@ -37,7 +37,7 @@ phases:
     layers:
       - {name: arc, law: chain_angle, members: [1, 2, 3], separation_deg: 40, variant: phase, kappa: 0.1}
   - name: wide
-    start: {at_s: 200}
+    start: {at_s: 300}
     transition_s: 8
     orbits_m: {1: 120, 2: 120, 3: 120}
     layers:
