@@ -138,12 +138,7 @@ class Controller:
         self.clock: ControllerClock | LockstepClock = (
             LockstepClock(self.opt.lockstep) if self.opt.lockstep else ControllerClock(self.opt.speedup))
         # every system the controller knows, and the one link it is flown on
-        target_links = target_link if isinstance(target_link, dict) else {mission.target.sysid: target_link}
-        missing = [t.name for t in mission.all_targets if t.sysid not in target_links]
-        if missing:
-            raise ValueError(f"no connection for target(s) {', '.join(missing)}")
-        self.assign = {**{vid: vehicle_links[vid] for vid in mission.vehicle_ids},
-                       **{t.sysid: target_links[t.sysid] for t in mission.all_targets}}
+        self.assign = {**{vid: vehicle_links[vid] for vid in mission.vehicle_ids}, **_target_links(mission, target_link)}
         self.signing = Signing(self.opt.key)
         self.links = self._open_links()
         tlog = TLog(self.opt.tlog_path) if self.opt.tlog_path else None
@@ -952,6 +947,15 @@ class Sensed:
     ground_speed: np.ndarray
     est: Estimate                 # what the step flies by: the target's, or each vehicle's own
     targets: list[TargetEstimate]  # every target's estimate, in the mission's order
+
+
+def _target_links(mission: Mission, given: str | dict[int, str]) -> dict[int, str]:
+    """Every target's connection by sysid: one string for the one target, or one each."""
+    links = given if isinstance(given, dict) else {mission.target.sysid: given}
+    missing = [t.name for t in mission.all_targets if t.sysid not in links]
+    if missing:
+        raise ValueError(f"no connection for target(s) {', '.join(missing)}")
+    return {t.sysid: links[t.sysid] for t in mission.all_targets}
 
 
 def _not_accepted(result: int | None) -> str:
