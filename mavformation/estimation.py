@@ -10,6 +10,11 @@ rate and with gaps; between reports the estimate is predicted forward.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Generic, TypeVar, overload
+
+import numpy as np
+
+F = TypeVar("F", float, np.ndarray)  # one target's state, or one per seed (a batched run)
 
 
 @dataclass(frozen=True)
@@ -21,23 +26,56 @@ class TargetEstimate:
     vy_mps: float
 
 
-class _Axis:
+@dataclass(frozen=True)
+class SeedEstimates:
+    """One :class:`TargetEstimate` per seed of a batched run, as (S, 1) columns: they broadcast
+    against the seeds' (S, n) agents."""
+    x_m: np.ndarray
+    y_m: np.ndarray
+    vx_mps: np.ndarray
+    vy_mps: np.ndarray
+
+    def of(self, seed: int) -> TargetEstimate:
+        """Seed number ``seed`` (its row)'s estimate."""
+        return TargetEstimate(float(self.x_m[seed, 0]), float(self.y_m[seed, 0]),
+                              float(self.vx_mps[seed, 0]), float(self.vy_mps[seed, 0]))
+
+
+@overload
+def _cube_fourth(dt: float) -> tuple[float, float]: ...
+@overload
+def _cube_fourth(dt: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+def _cube_fourth(dt: float | np.ndarray) -> tuple[float | np.ndarray, float | np.ndarray]:
+    """dt**3, dt**4 by Python's float power, also per seed: numpy's power differs from it in
+    the last bit, and a batched run must equal the serial one. Few distinct gaps: each once."""
+    if not isinstance(dt, np.ndarray):
+        return dt ** 3, dt ** 4
+    gaps, where = np.unique(dt, return_inverse=True)
+    values = gaps.tolist()
+    return np.array([g ** 3 for g in values])[where], np.array([g ** 4 for g in values])[where]
+
+
+class _Axis(Generic[F]):
     __slots__ = ("p", "v", "ppp", "ppv", "pvv")
 
-    def __init__(self, p: float, var_p: float, var_v: float):
-        self.p, self.v = p, 0.0
-        self.ppp, self.ppv, self.pvv = var_p, 0.0, var_v
+    def __init__(self, p: F, v: F, ppp: F, ppv: F, pvv: F):
+        self.p: F = p
+        self.v: F = v
+        self.ppp: F = ppp
+        self.ppv: F = ppv
+        self.pvv: F = pvv
 
-    def predict(self, dt: float, q: float) -> None:
+    def predict(self, dt: F, q: float) -> None:
         self.p += self.v * dt
+        dt3, dt4 = _cube_fourth(dt)
         # P <- F P F' + Q, F = [[1, dt], [0, 1]], Q for piecewise-constant acceleration
         ppp = self.ppp + 2 * dt * self.ppv + dt * dt * self.pvv
         ppv = self.ppv + dt * self.pvv
-        self.ppp = ppp + q * dt**4 / 4
-        self.ppv = ppv + q * dt**3 / 2
+        self.ppp = ppp + q * dt4 / 4
+        self.ppv = ppv + q * dt3 / 2
         self.pvv += q * dt * dt
 
-    def correct(self, z: float, r: float) -> None:
+    def correct(self, z: F, r: float) -> None:
         s = self.ppp + r
         kp, kv = self.ppp / s, self.ppv / s
         innovation = z - self.p
@@ -48,16 +86,20 @@ class _Axis:
         self.ppp -= kp * self.ppp
 
 
+def _noise(accel_noise_mps2: float, noise_m: float, initial_speed_sd_mps: float) -> tuple[float, float, float]:
+    """(process noise q, measurement noise r, initial velocity variance) of the filter."""
+    r = max(noise_m, 0.05) ** 2  # a perfect sensor still leaves rounding
+    return accel_noise_mps2 ** 2, r, initial_speed_sd_mps ** 2
+
+
 class TargetEstimator:
     """Feed it :meth:`report` with each received position; ask :meth:`estimate`."""
 
     def __init__(self, accel_noise_mps2: float = 0.5, noise_m: float = 1.0,
                  initial_speed_sd_mps: float = 10.0):
-        self._q = accel_noise_mps2 ** 2
-        self._r = max(noise_m, 0.05) ** 2  # a perfect sensor still leaves rounding
-        self._speed_var = initial_speed_sd_mps ** 2
+        self._q, self._r, self._speed_var = _noise(accel_noise_mps2, noise_m, initial_speed_sd_mps)
         self._t: float | None = None
-        self._axes: tuple[_Axis, _Axis] | None = None  # east, north: from the first report on
+        self._axes: tuple[_Axis[float], _Axis[float]] | None = None  # east, north: from the first report on
         self.reports = 0
 
     @property
@@ -68,7 +110,7 @@ class TargetEstimator:
         """Take one reported position at time ``t_s`` (seconds, non-decreasing)."""
         self.reports += 1
         if self._t is None or self._axes is None:
-            self._axes = (_Axis(x_m, self._r, self._speed_var), _Axis(y_m, self._r, self._speed_var))
+            self._axes = (_Axis(x_m, 0.0, self._r, 0.0, self._speed_var), _Axis(y_m, 0.0, self._r, 0.0, self._speed_var))
             self._t = t_s
             return
         dt = t_s - self._t
@@ -88,3 +130,51 @@ class TargetEstimator:
         dt = max(t_s - self._t, 0.0)
         ax, ay = self._axes
         return TargetEstimate(ax.p + ax.v * dt, ay.p + ay.v * dt, ax.v, ay.v)
+
+
+class SeedEstimator:
+    """:class:`TargetEstimator` for S seeds at once: the same filter (the same ``_Axis``) on
+    (S,) arrays, each seed's state moved only by its own reports."""
+
+    def __init__(self, seeds: int, accel_noise_mps2: float = 0.5, noise_m: float = 1.0,
+                 initial_speed_sd_mps: float = 10.0):
+        self._q, self._r, self._speed_var = _noise(accel_noise_mps2, noise_m, initial_speed_sd_mps)
+        self._t = np.zeros(seeds)
+        self._axes: tuple[_Axis[np.ndarray], _Axis[np.ndarray]] | None = None
+        self.reports = np.zeros(seeds, dtype=np.int64)
+
+    def report(self, sent: np.ndarray, t_s: float, x_m: np.ndarray, y_m: np.ndarray) -> None:
+        """The positions reported at ``t_s`` by the seeds where ``sent`` (x_m, y_m: every seed's)."""
+        self.reports += sent
+        if self._axes is None:  # every seed's first report is at the first tick (target.report_noise)
+            if not sent.all():
+                raise ValueError("every seed needs its first report at the first tick")
+            self._axes = (self._first(x_m), self._first(y_m))
+            self._t[:] = t_s
+            return
+        idx = np.nonzero(sent)[0]
+        dt = t_s - self._t[idx]
+        if (dt < 0).any():  # the serial filter drops a late report; a batch's clock never sends one
+            raise ValueError("reports out of order")
+        for axis, z in zip(self._axes, (x_m[idx], y_m[idx])):
+            part = _Axis(*(getattr(axis, name)[idx] for name in _Axis.__slots__))
+            part.predict(dt, self._q)
+            part.correct(z, self._r)
+            for name in _Axis.__slots__:
+                getattr(axis, name)[idx] = getattr(part, name)
+        self._t[idx] = t_s
+
+    def _first(self, z: np.ndarray) -> "_Axis[np.ndarray]":
+        """One axis started at the first reports; every field its own array (updated in place)."""
+        seeds = len(z)
+        return _Axis(z.astype(float, copy=True), np.zeros(seeds), np.full(seeds, self._r), np.zeros(seeds),
+                     np.full(seeds, self._speed_var))
+
+    def estimate(self, t_s: float) -> SeedEstimates:
+        """Every seed's position predicted to ``t_s`` and velocity, as (S, 1) columns."""
+        if self._axes is None:
+            raise RuntimeError("no target report received yet")
+        dt = np.maximum(t_s - self._t, 0.0)
+        ax, ay = self._axes
+        return SeedEstimates((ax.p + ax.v * dt)[:, None], (ay.p + ay.v * dt)[:, None],
+                             ax.v[:, None].copy(), ay.v[:, None].copy())

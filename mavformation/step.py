@@ -10,21 +10,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .estimation import TargetEstimate
+from .estimation import SeedEstimates, TargetEstimate
 from .laws.avoidance import avoidance_yaw_rate_rps, orbit_avoidance_yaw_rate_rps
 from .laws.formation import (all_to_all_rps, cosine_coupling_rps, distance_coupling_rps,
                              phase_coupling_rps, sum_per_agent)
 from .laws.safety import safety_filter_rps
-from .laws.geometry import eta_rad, relative_bearing_rad, separation_angle_rad, target_speed_heading
+from .laws.geometry import at, eta_rad, relative_bearing_rad, separation_angle_rad, target_speed_heading
 from .laws.tracking import tracking_yaw_rate_rps
-from .plan import FamilyKind, Plan
+from .plan import FamilyKind, LinkFamily, Plan
 
 DENSE_PAIRS_MAX = 400  # above this many agents, close pairs come from a k-d tree
 
 
 @dataclass(frozen=True)
 class Snapshot:
-    """What the controller knows at one tick; arrays are indexed like ``plan.ids``.
+    """What the controller knows at one tick; arrays are indexed like ``plan.ids``
+    (with a leading seed axis, (S, n), in a batched run: see :func:`step`).
 
     ``fresh`` marks agents whose position may be used by others' formation terms
     (None: all); a stale neighbour drops out of its seekers' terms, tracking goes on.
@@ -36,7 +37,7 @@ class Snapshot:
     x_m: np.ndarray
     y_m: np.ndarray
     heading_rad: np.ndarray
-    target: TargetEstimate
+    target: TargetEstimate | SeedEstimates
     fresh: np.ndarray | None = None
     speed_mps: np.ndarray | None = None
 
@@ -54,7 +55,13 @@ class YawRates:
 
 
 def close_pairs(x_m: np.ndarray, y_m: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Ordered pairs (i, j), i != j, closer than ``radius_m``."""
+    """Ordered pairs (i, j), i != j, closer than ``radius_m``.
+
+    Of (S, n) positions (a batched run), pairs within each seed, as indices into the
+    raveled arrays (seed s's agent i is s n + i), seed by seed in the single run's order.
+    """
+    if x_m.ndim == 2:
+        return _close_pairs_per_seed(x_m, y_m, radius_m)
     n = len(x_m)
     if n <= DENSE_PAIRS_MAX:
         d2 = (x_m[:, None] - x_m[None, :]) ** 2 + (y_m[:, None] - y_m[None, :]) ** 2
@@ -66,10 +73,27 @@ def close_pairs(x_m: np.ndarray, y_m: np.ndarray, radius_m: float) -> tuple[np.n
     return np.concatenate((pairs[:, 0], pairs[:, 1])), np.concatenate((pairs[:, 1], pairs[:, 0]))
 
 
-def step(plan: Plan, snap: Snapshot) -> YawRates:
-    """Yaw-rate components for every agent from one snapshot."""
+def _close_pairs_per_seed(x_m: np.ndarray, y_m: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
+    seeds, n = x_m.shape
+    if n <= DENSE_PAIRS_MAX:
+        d2 = (x_m[:, :, None] - x_m[:, None, :]) ** 2 + (y_m[:, :, None] - y_m[:, None, :]) ** 2
+        d2[:, np.arange(n), np.arange(n)] = np.inf
+        s, i, j = np.nonzero(d2 < radius_m * radius_m)
+        return s * n + i, s * n + j
+    each = [close_pairs(x_m[s], y_m[s], radius_m) for s in range(seeds)]
+    return (np.concatenate([i + s * n for s, (i, _) in enumerate(each)]),
+            np.concatenate([j + s * n for s, (_, j) in enumerate(each)]))
+
+
+def step(plan: Plan, snap: Snapshot, formation_on: np.ndarray | None = None) -> YawRates:
+    """Yaw-rate components for every agent from one snapshot.
+
+    Batched (many seeds at once): the snapshot's arrays are (S, n), its target (S, 1)
+    columns, the plan's link indices shared (L,) or per seed (S, L) (see
+    :func:`mavformation.batch.stack_plans`); ``formation_on`` (S,) says which seeds fly
+    their formation links yet (False: not yet engaged, as the single run's ``before`` plan).
+    """
     x, y, psi, tgt = snap.x_m, snap.y_m, snap.heading_rad, snap.target
-    n = plan.n
     dx, dy = x - tgt.x_m, y - tgt.y_m
     range_m = np.maximum(np.hypot(dx, dy), 1e-6)
     bearing = np.arctan2(dx, dy)  # compass bearing from the target
@@ -77,32 +101,9 @@ def step(plan: Plan, snap: Snapshot) -> YawRates:
     speed = plan.airspeed_mps if snap.speed_mps is None else snap.speed_mps
     u_t = tracking_yaw_rate_rps(range_m, eta_rad(psi, bearing), psi, speed,
                                 plan.orbit_m, vt, psi_t, plan.k1, plan.k2)
-
-    u_c = np.zeros(n)
-    for fam in plan.families:
-        i, j = fam.seeker, fam.sought
-        if fam.kind == FamilyKind.COSINE or fam.kind == FamilyKind.DISTANCE:
-            xj, yj = x[j], y[j]
-            if fam.virtual_scale is not None:  # eq. (11): j projected onto i's orbit
-                xj = tgt.x_m + fam.virtual_scale * (xj - tgt.x_m)
-                yj = tgt.y_m + fam.virtual_scale * (yj - tgt.y_m)
-            beta = relative_bearing_rad(x[i], y[i], psi[i], xj, yj)
-            if fam.kind == FamilyKind.COSINE:
-                terms = cosine_coupling_rps(beta, fam.setpoint, fam.gain)
-            else:  # (16) regulates the actual distance, bearing to the virtual agent
-                terms = distance_coupling_rps(beta, np.hypot(x[j] - x[i], y[j] - y[i]),
-                                              fam.setpoint, fam.gain, fam.cv)
-        else:
-            terms = phase_coupling_rps(separation_angle_rad(bearing[i], bearing[j]), fam.setpoint, fam.gain)
-        if snap.fresh is not None:
-            terms = np.where(snap.fresh[j], terms, 0.0)
-        u_c += sum_per_agent(i, terms, n)
-
-    for grp in plan.all_to_all:
-        m = grp.members
-        u_c[m] += all_to_all_rps(x[m], y[m], psi[m], plan.orbit_m[m], tgt.x_m, tgt.y_m, grp.kappa,
-                                 grp.virtual, None if snap.fresh is None else snap.fresh[m].astype(float))
-
+    u_c = _formation_rps(plan, snap, bearing)
+    if formation_on is not None:  # exactly the zeros of a plan without links
+        u_c = np.where(formation_on[:, None], u_c, 0.0)
     u_a = _avoidance_rps(plan, snap)
     nominal = u_t + u_c + u_a
     if plan.avoidance.filter == "none":
@@ -111,26 +112,89 @@ def step(plan: Plan, snap: Snapshot) -> YawRates:
     return YawRates(u_t, u_c, u_a, total, range_m, bearing, total - nominal)
 
 
+def _formation_rps(plan: Plan, snap: Snapshot, bearing: np.ndarray) -> np.ndarray:
+    """u_c: every link family's terms summed per seeker, then the dense all-to-all groups."""
+    x, y, psi, tgt = snap.x_m, snap.y_m, snap.heading_rad, snap.target
+    u_c = np.zeros(x.shape)
+    for fam in plan.families:
+        u_c += sum_per_agent(fam.seeker, _family_terms(fam, snap, bearing), plan.n)
+    for grp in plan.all_to_all:
+        m = grp.members
+        terms = all_to_all_rps(at(x, m), at(y, m), at(psi, m), plan.orbit_m[m], tgt.x_m, tgt.y_m, grp.kappa,
+                               grp.virtual, None if snap.fresh is None else at(snap.fresh, m).astype(float))
+        if m.ndim == 1:
+            u_c[..., m] += terms
+        else:  # members per seed: each seed's row at its own members
+            u_c[np.arange(len(m))[:, None], m] += terms
+    return u_c
+
+
+def _family_terms(fam: LinkFamily, snap: Snapshot, bearing: np.ndarray) -> np.ndarray:
+    """One family's per-link terms; a stale sought agent's are 0."""
+    x, y, psi = snap.x_m, snap.y_m, snap.heading_rad
+    i, j = fam.seeker, fam.sought
+    if fam.kind == FamilyKind.COSINE or fam.kind == FamilyKind.DISTANCE:
+        xi, yi, xj, yj = at(x, i), at(y, i), at(x, j), at(y, j)
+        sx, sy = _sought_as_seen(fam, snap.target, xj, yj)
+        beta = relative_bearing_rad(xi, yi, at(psi, i), sx, sy)
+        if fam.kind == FamilyKind.COSINE:
+            terms = cosine_coupling_rps(beta, fam.setpoint, fam.gain)
+        else:  # (16) regulates the actual distance, bearing to the virtual agent
+            terms = distance_coupling_rps(beta, np.hypot(xj - xi, yj - yi), fam.setpoint, fam.gain, fam.cv)
+    else:
+        terms = phase_coupling_rps(separation_angle_rad(at(bearing, i), at(bearing, j)), fam.setpoint, fam.gain)
+    if snap.fresh is not None:
+        terms = np.where(at(snap.fresh, j), terms, 0.0)
+    return terms
+
+
+def _sought_as_seen(fam: LinkFamily, tgt: TargetEstimate | SeedEstimates, xj: np.ndarray,
+                    yj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where the seekers steer on: eq. (11), j projected onto i's orbit, where the plan has virtual links.
+
+    A NaN scale is a seed whose own plan had no virtual link (stacked beside seeds that
+    have some): its sought agents are taken as they are, as its single run takes them.
+    """
+    scale = fam.virtual_scale
+    if scale is None:
+        return xj, yj
+    px, py = tgt.x_m + scale * (xj - tgt.x_m), tgt.y_m + scale * (yj - tgt.y_m)
+    unscaled = np.isnan(scale)
+    if unscaled.any():
+        px, py = np.where(unscaled, xj, px), np.where(unscaled, yj, py)
+    return px, py
+
+
 def _conflicting(plan: Plan, snap: Snapshot, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Of pairs (i, j), those that conflict: j's position fresh, both in one altitude band."""
+    """Of pairs (i, j), those that conflict: j's position fresh, both in one altitude band.
+
+    Indices into the raveled arrays (batched: seed s's agent k is s n + k).
+    """
     if snap.fresh is not None and len(i):
-        keep = snap.fresh[j]
+        keep = snap.fresh.ravel()[j]
         i, j = i[keep], j[keep]
     if plan.avoidance.vertical_separation_m is not None and len(i):
-        keep = plan.band[i] == plan.band[j]
+        band = np.broadcast_to(plan.band, snap.x_m.shape).ravel()
+        keep = band[i] == band[j]
         i, j = i[keep], j[keep]
     return i, j
 
 
 def _avoidance_rps(plan: Plan, snap: Snapshot) -> np.ndarray:
-    """Eq. (18) (or its along-track variant) over the conflicting pairs closer than detect_m."""
-    av, x, y = plan.avoidance, snap.x_m, snap.y_m
+    """Eq. (18) (or its along-track variant) over the conflicting pairs closer than detect_m.
+
+    Batched, the seeds' agents are raveled into one list: pairs never cross seeds.
+    """
+    av = plan.avoidance
     if not av.enabled:
-        return np.zeros(plan.n)
-    i, j = _conflicting(plan, snap, *close_pairs(x, y, av.detect_m))
-    beta = relative_bearing_rad(x[i], y[i], snap.heading_rad[i], x[j], y[j])
+        return np.zeros(snap.x_m.shape)
+    x, y, psi = snap.x_m.ravel(), snap.y_m.ravel(), snap.heading_rad.ravel()
+    i, j = _conflicting(plan, snap, *close_pairs(snap.x_m, snap.y_m, av.detect_m))
+    beta = relative_bearing_rad(x[i], y[i], psi[i], x[j], y[j])
     law = avoidance_yaw_rate_rps if av.variant == "paper" else orbit_avoidance_yaw_rate_rps
-    return law(i, beta, np.hypot(x[j] - x[i], y[j] - y[i]), av.d_min_m, av.gain, av.max_rps, plan.n)
+    u_a = law(i, beta, np.hypot(x[j] - x[i], y[j] - y[i]), av.d_min_m, av.gain, av.max_rps, x.size)
+    shaped: np.ndarray = u_a.reshape(snap.x_m.shape)
+    return shaped
 
 
 def _safety_filtered_rps(plan: Plan, snap: Snapshot, nominal_rps: np.ndarray, speed_mps: np.ndarray) -> np.ndarray:
@@ -143,8 +207,25 @@ def _safety_filtered_rps(plan: Plan, snap: Snapshot, nominal_rps: np.ndarray, sp
     upper = i < j
     i, j = _conflicting(plan, snap, i[upper], j[upper])
     if snap.fresh is not None and len(i):
-        keep = snap.fresh[i]
+        keep = snap.fresh.ravel()[i]
         i, j = i[keep], j[keep]
-    return safety_filter_rps(nominal_rps, i, j, snap.x_m, snap.y_m, snap.heading_rad,
-                             np.broadcast_to(np.asarray(speed_mps, dtype=float), (plan.n,)),
-                             av.d_min_m, av.barrier_rate_ps, plan.max_yaw_rate_rps)
+    speed = np.broadcast_to(np.asarray(speed_mps, dtype=float), snap.x_m.shape)
+    if snap.x_m.ndim == 1:
+        return safety_filter_rps(nominal_rps, i, j, snap.x_m, snap.y_m, snap.heading_rad, speed,
+                                 av.d_min_m, av.barrier_rate_ps, plan.max_yaw_rate_rps)
+    return _safety_filtered_per_seed(plan, snap, nominal_rps, speed, i, j)
+
+
+def _safety_filtered_per_seed(plan: Plan, snap: Snapshot, nominal_rps: np.ndarray, speed_mps: np.ndarray,
+                              i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """Batched: the filter seed by seed, on the seeds with rows. Hildreth sweeps until every
+    row of its problem holds, so one seed's rows must not wait on another's."""
+    av, n = plan.avoidance, snap.x_m.shape[1]
+    total: np.ndarray = nominal_rps.copy()  # a seed without rows: the sum as it is, as the single run returns it
+    seed_of = i // n
+    for s in np.unique(seed_of).tolist():
+        rows = seed_of == s
+        total[s] = safety_filter_rps(nominal_rps[s], i[rows] - s * n, j[rows] - s * n, snap.x_m[s], snap.y_m[s],
+                                     snap.heading_rad[s], speed_mps[s], av.d_min_m, av.barrier_rate_ps,
+                                     plan.max_yaw_rate_rps)
+    return total

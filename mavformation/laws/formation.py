@@ -61,12 +61,21 @@ def separation_angle_from_distance_rad(separation_m: ArrayLike, orbit_m: ArrayLi
 
 
 def sum_per_agent(seeker_idx: np.ndarray, link_terms: np.ndarray, n_agents: int) -> np.ndarray:
-    """Add link terms into their seekers' yaw rates (an agent may seek several)."""
-    return np.bincount(seeker_idx, weights=link_terms, minlength=n_agents)
+    """Add link terms into their seekers' yaw rates (an agent may seek several).
+
+    Terms per seed (S, L) of a batched run give (S, n): each seed's links go to bins of
+    their own, in link order, so every sum is added in the order of the single run.
+    """
+    if link_terms.ndim == 1:
+        return np.bincount(seeker_idx, weights=link_terms, minlength=n_agents)
+    seeds = link_terms.shape[0]
+    flat = np.broadcast_to(seeker_idx, link_terms.shape) + n_agents * np.arange(seeds)[:, None]
+    summed = np.bincount(flat.ravel(), weights=link_terms.ravel(), minlength=seeds * n_agents)
+    return summed.reshape(seeds, n_agents)
 
 
 def all_to_all_rps(x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, orbit_m: np.ndarray,
-                   target_x_m: float, target_y_m: float, kappa: float, virtual: bool,
+                   target_x_m: Values, target_y_m: Values, kappa: float, virtual: bool,
                    weight: np.ndarray | None = None, chunk: int = 512) -> np.ndarray:
     """Eq. (13): -kappa sum_{j != i} cos(beta~_ij) for every member, summed densely.
 
@@ -74,25 +83,26 @@ def all_to_all_rps(x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, or
     gamma_ij the direction from i to (virtual) j, so the sum needs only the sums of
     unit vectors. O(n^2) work in row chunks of ``chunk``: memory O(chunk n), no
     link list of n (n - 1) entries. ``weight`` (0/1 per j) drops stale neighbours.
+    Members may carry a leading seed axis (S, n), the target then (S, 1): a batched run.
     """
-    n = len(x_m)
+    n = x_m.shape[-1]
     theta = np.pi / 2 - heading_rad
     cos_t, sin_t = np.cos(theta), np.sin(theta)
-    out = np.empty(n)
+    out = np.empty(x_m.shape)
     rel_x, rel_y = x_m - target_x_m, y_m - target_y_m
     for a in range(0, n, chunk):
         b = min(a + chunk, n)
         if virtual:  # eq. (11): j seen on i's orbit
-            scale = orbit_m[a:b, None] / orbit_m[None, :]
-            dx = scale * rel_x[None, :] - rel_x[a:b, None]
-            dy = scale * rel_y[None, :] - rel_y[a:b, None]
+            scale = orbit_m[..., a:b, None] / orbit_m[..., None, :]
+            dx = scale * rel_x[..., None, :] - rel_x[..., a:b, None]
+            dy = scale * rel_y[..., None, :] - rel_y[..., a:b, None]
         else:
-            dx = rel_x[None, :] - rel_x[a:b, None]
-            dy = rel_y[None, :] - rel_y[a:b, None]
+            dx = rel_x[..., None, :] - rel_x[..., a:b, None]
+            dy = rel_y[..., None, :] - rel_y[..., a:b, None]
         d = np.hypot(dx, dy)
-        d[np.arange(b - a), np.arange(a, b)] = np.inf  # no self term
+        d[..., np.arange(b - a), np.arange(a, b)] = np.inf  # no self term
         inv = 1.0 / np.maximum(d, 1e-9)
         if weight is not None:
-            inv *= weight[None, :]
-        out[a:b] = cos_t[a:b] * (dx * inv).sum(axis=1) + sin_t[a:b] * (dy * inv).sum(axis=1)
+            inv *= weight[..., None, :]
+        out[..., a:b] = cos_t[..., a:b] * (dx * inv).sum(axis=-1) + sin_t[..., a:b] * (dy * inv).sum(axis=-1)
     return -kappa * out

@@ -36,9 +36,34 @@ def eta_rad(heading_rad: ArrayLike, bearing_from_target_rad: Values) -> np.ndarr
     return wrap_pi(np.asarray(heading_rad) - bearing_from_target_rad - np.pi / 2)
 
 
-def target_speed_heading(vx_mps: float, vy_mps: float) -> tuple[float, float]:
-    """Eq. (3): target speed and compass heading from east/north velocity (one target)."""
-    return math.hypot(vx_mps, vy_mps), math.atan2(vx_mps, vy_mps)
+@overload
+def target_speed_heading(vx_mps: float, vy_mps: float) -> tuple[float, float]: ...
+@overload
+def target_speed_heading(vx_mps: np.ndarray, vy_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+@overload
+def target_speed_heading(vx_mps: Values, vy_mps: Values) -> tuple[Values, Values]: ...
+def target_speed_heading(vx_mps: Values, vy_mps: Values) -> tuple[Values, Values]:
+    """Eq. (3): target speed and compass heading from east/north velocity (one target, or one per seed).
+
+    Per seed (arrays) by the same ``math`` functions, element by element: numpy's hypot
+    and arctan2 differ from math's in the last bit, and a batched run must equal the serial.
+    """
+    if isinstance(vx_mps, np.ndarray) and isinstance(vy_mps, np.ndarray):
+        vx, vy = vx_mps.ravel().tolist(), vy_mps.ravel().tolist()
+        return (np.array(list(map(math.hypot, vx, vy))).reshape(vx_mps.shape),
+                np.array(list(map(math.atan2, vx, vy))).reshape(vx_mps.shape))
+    return math.hypot(float(vx_mps), float(vy_mps)), math.atan2(float(vx_mps), float(vy_mps))
+
+
+def at(values: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``values[idx]`` along the agent axis: values (n,) or per seed (S, n), idx (L,) or per seed (S, L).
+
+    A batched run stacks its seeds on a leading axis; one seed's plan (1-D indices) reads
+    every seed alike, per-seed plans (2-D indices) read each seed's own row.
+    """
+    if values.ndim == 1 or idx.ndim == 1:
+        return values[..., idx]
+    return np.take_along_axis(values, idx, axis=-1)
 
 
 def virtual_agent_xy(x_j_m: ArrayLike, y_j_m: ArrayLike, target_x_m: float, target_y_m: float,

@@ -7,7 +7,7 @@ from numpy.typing import ArrayLike
 from .geometry import Values, wrap_pi
 
 
-def zeta(airspeed_mps: Values, target_speed_mps: float, target_heading_rad: float,
+def zeta(airspeed_mps: Values, target_speed_mps: Values, target_heading_rad: Values,
          heading_rad: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Eq. (2): zeta1, zeta2 such that range rate = zeta1 sin(eta + zeta2).
 
@@ -22,11 +22,12 @@ def zeta(airspeed_mps: Values, target_speed_mps: float, target_heading_rad: floa
 
 def tracking_yaw_rate_rps(range_m: np.ndarray, eta: np.ndarray, heading_rad: np.ndarray,
                           airspeed_mps: Values, orbit_m: Values,
-                          target_speed_mps: float, target_heading_rad: float,
+                          target_speed_mps: Values, target_heading_rad: Values,
                           k1: float, k2: float) -> np.ndarray:
     """Eq. (5): yaw rate that drives the 2D range to ``orbit_m`` (rho_d).
 
-    ``target_speed_mps`` and ``target_heading_rad`` are estimates, never truth.
+    ``target_speed_mps`` and ``target_heading_rad`` are estimates, never truth (one per
+    seed, as (S, 1) columns, in a batched run).
     The asin argument is clipped to [-1, 1]: far from the orbit the law saturates
     into flying straight at (or away from) the orbit.
     """
