@@ -201,6 +201,27 @@ class Recorder:
         if self._fill == self._block:
             self._flush()
 
+    def observe_ticks(self, t_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray,
+                      target_x_m: np.ndarray, target_y_m: np.ndarray, formation_rps: np.ndarray,
+                      avoidance_rps: np.ndarray, saturated: np.ndarray) -> None:
+        """Many ticks at once, one per row in time order: what ``observe`` on each would keep
+        (the batched simulator's feed; a call per tick per seed would cost more than the flight)."""
+        done = 0
+        while done < len(t_s):
+            k = min(self._block - self._fill, len(t_s) - done)
+            rows, buf = slice(done, done + k), slice(self._fill, self._fill + k)
+            self._t[buf], self._tx[buf], self._ty[buf] = t_s[rows], target_x_m[rows], target_y_m[rows]
+            self._x[buf], self._y[buf], self._psi[buf] = x_m[rows], y_m[rows], heading_rad[rows]
+            self._sat[buf] = saturated[rows]
+            kept = done + np.nonzero((self.ticks + np.arange(k)) % self.record_every == 0)[0]
+            self.history.formation_rps.extend(formation_rps[kept])
+            self.history.avoidance_rps.extend(avoidance_rps[kept])
+            self.ticks += k
+            self._fill += k
+            done += k
+            if self._fill == self._block:
+                self._flush()
+
     def _flush(self) -> None:
         """Metrics of the buffered ticks, all at once."""
         m = self._fill
