@@ -155,7 +155,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     m = _apply_variant(_load(args.mission), args.variant)
     seeds = range(args.first, args.first + args.seeds)
     rows = []
-    for s, problems in tqdm(sweep(m, seeds, args.jobs), total=len(seeds), desc=m.name, unit="seed",
+    for s, problems in tqdm(sweep(m, seeds, args.jobs, batched=not args.serial), total=len(seeds), desc=m.name, unit="seed",
                             file=sys.stderr, disable=args.quiet, leave=False):
         rows.append((s, problems))
         if problems and not args.quiet:
@@ -529,6 +529,8 @@ def _add_sweep(sub: Subparsers) -> None:
     w.add_argument("--strict", action="store_true", help="exit 1 unless every seed succeeds")
     w.add_argument("--jobs", type=int, default=None, metavar="N",
                    help="processes to fly the seeds in (default: every core); the results do not depend on it")
+    w.add_argument("--serial", action="store_true",
+                   help="fly each seed as its own simulate, not in batches of seeds (the same results, slower)")
     w.add_argument("--quiet", action="store_true")
     w.set_defaults(func=cmd_sweep)
 

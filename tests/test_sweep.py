@@ -17,10 +17,20 @@ def test_fig8_pattern_from_20_random_starts(name):
 
 def test_a_sweep_finds_the_same_across_processes_as_in_one():
     """The paper's own law (7) on Fig. 8(b)'s lines fails from random starts: the same seeds,
-    with the same first problem, whether one process flies them or two."""
+    with the same first problem, whether one process flies them or two, in batches of seeds
+    or each seed as its own simulate."""
     from dataclasses import replace
     base = paper("fig8b-uniform-line")
     m = replace(base, layers=tuple(replace(l, variant="paper") if l.law == "chain_angle" else l for l in base.layers))
     serial, parallel = list(sweep(m, range(4), jobs=1)), list(sweep(m, range(4), jobs=2))
-    assert serial == parallel and [s for s, _ in serial] == [0, 1, 2, 3]
+    unbatched = list(sweep(m, range(4), jobs=2, batched=False))
+    assert serial == parallel == unbatched and [s for s, _ in serial] == [0, 1, 2, 3]
     assert any(problems for _, problems in serial)   # a comparison of failures, not of empty lists
+
+
+def test_chunks_cover_the_seeds_in_order_evenly():
+    from mavformation.sweep import chunks
+    parts = chunks(range(10, 1010), jobs=2, most=200)
+    assert len(parts) % 2 == 0 and max(map(len, parts)) <= 200 and max(map(len, parts)) - min(map(len, parts)) <= 1
+    assert [s for p in parts for s in p] == list(range(10, 1010))
+    assert chunks(range(3), jobs=4) == [range(0, 1), range(1, 2), range(2, 3)]
