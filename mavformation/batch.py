@@ -28,6 +28,9 @@ from .step import Snapshot, YawRates, step
 from .target import report_noise, target_truth
 
 TICKS_BUFFERED = 256  # ticks held per seed before they go to the seeds' recorders
+# The recorders' block: a report does not depend on where blocks end (only on where the
+# plan changes, which flushes), and at 1024 a batch's recorders cost 40 % less than at 256
+RECORD_BLOCK = 1024
 _LINK_FIELDS = ("seeker", "sought", "virtual", "gain", "setpoint", "cv")
 
 
@@ -56,15 +59,21 @@ def _stacked_scale(families: Sequence[LinkFamily]) -> np.ndarray | None:
                      for f in families])
 
 
-def _stack_family(families: Sequence[LinkFamily]) -> LinkFamily:
-    """One family of every seed's plan, its arrays (S, L)."""
+def _flat(rows: np.ndarray, n: int) -> np.ndarray:
+    """Per-seed agent indices (S, L) into the raveled (S, n) arrays: seed s's agent k is s n + k."""
+    return rows + n * np.arange(len(rows))[:, None]
+
+
+def _stack_family(families: Sequence[LinkFamily], n: int) -> LinkFamily:
+    """One family of every seed's plan, its arrays (S, L), its agent indices flat."""
     rows = {f: np.stack([getattr(fam, f) for fam in families]) for f in _LINK_FIELDS}
-    return LinkFamily(families[0].kind, rows["seeker"], rows["sought"], rows["virtual"], rows["gain"],
-                      rows["setpoint"], rows["cv"], _stacked_scale(families))
+    return LinkFamily(families[0].kind, _flat(rows["seeker"], n), _flat(rows["sought"], n), rows["virtual"],
+                      rows["gain"], rows["setpoint"], rows["cv"], _stacked_scale(families))
 
 
 def stack_plans(plans: Sequence[Plan]) -> Plan:
-    """The seeds' plans as one Plan for the batched step: link arrays (S, L), members (S, m).
+    """The seeds' plans as one Plan for the batched step: link arrays (S, L), members (S, m),
+    agent indices flat into the raveled (S, n) arrays (laws/geometry.py ``at``).
 
     What step() does not read (links for reports, layer orders) is the first seed's:
     each seed's recorder judges by its own plan.
@@ -72,8 +81,8 @@ def stack_plans(plans: Sequence[Plan]) -> Plan:
     ref = plans[0]
     for p in plans[1:]:
         _check_like(p, ref)
-    families = tuple(_stack_family([p.families[k] for p in plans]) for k in range(len(ref.families)))
-    groups = tuple(replace(grp, members=np.stack([p.all_to_all[k].members for p in plans]))
+    families = tuple(_stack_family([p.families[k] for p in plans], ref.n) for k in range(len(ref.families)))
+    groups = tuple(replace(grp, members=_flat(np.stack([p.all_to_all[k].members for p in plans]), ref.n))
                    for k, grp in enumerate(ref.all_to_all))
     return replace(ref, families=families, all_to_all=groups)
 
@@ -96,10 +105,12 @@ class SeedPlans:
                 return
             for f in _LINK_FIELDS:
                 getattr(into, f)[seed] = getattr(fam, f)
+            into.seeker[seed] += seed * plan.n  # flat, as stack_plans makes them
+            into.sought[seed] += seed * plan.n
             if into.virtual_scale is not None:
                 into.virtual_scale[seed] = np.nan if fam.virtual_scale is None else fam.virtual_scale
         for k, grp in enumerate(plan.all_to_all):
-            self.stacked.all_to_all[k].members[seed] = grp.members
+            self.stacked.all_to_all[k].members[seed] = grp.members + seed * plan.n
 
 
 @dataclass(frozen=True)
@@ -183,7 +194,7 @@ class _Flight:
         tx0, ty0 = float(tr.x[0]), float(tr.y[0])
         poses = [initial_poses(m, tx0, ty0) for m, _ in runs]
         self.x, self.y, self.psi = (np.stack([p[c] for p in poses]) for c in range(3))
-        self.lives = [FormationLife(m, p[0].copy(), p[1].copy(), tx0, ty0, record_every)
+        self.lives = [FormationLife(m, p[0].copy(), p[1].copy(), tx0, ty0, record_every, RECORD_BLOCK)
                       for (m, _), p in zip(runs, poses)]
         for life in self.lives:  # judge ranges on the truth too
             life.recorder.observe_target_track(np.arange(len(tr.t)) * mission.step_s, tr.x, tr.y)
@@ -191,7 +202,7 @@ class _Flight:
         self.engaged = np.array([life.engaged for life in self.lives])
         self.estimator = SeedEstimator(len(runs), mission.target.accel_noise_mps2, mission.target.measurement.noise_m)
         self.ticks = _Ticks(self.lives, len(mission.vehicles))
-        self.est_err = np.zeros((4, len(tr.t), len(runs)))  # est - truth: x, y, vx, vy per tick and seed
+        self.est_err = np.zeros((4, len(runs), len(tr.t)))  # est - truth: x, y, vx, vy; a seed's row contiguous
 
     def start(self, est: SeedEstimates) -> None:
         """The first tick's state into every report's ``initial`` block."""
@@ -223,8 +234,8 @@ class _Flight:
             self.start(est)
         if not self.engaged.all():
             self.try_engage(est, t)
-        est_err[0, k], est_err[1, k] = est.x_m[:, 0] - tr.x[k], est.y_m[:, 0] - tr.y[k]
-        est_err[2, k], est_err[3, k] = est.vx_mps[:, 0] - tr.vx[k], est.vy_mps[:, 0] - tr.vy[k]
+        est_err[0, :, k], est_err[1, :, k] = est.x_m[:, 0] - tr.x[k], est.y_m[:, 0] - tr.y[k]
+        est_err[2, :, k], est_err[3, :, k] = est.vx_mps[:, 0] - tr.vx[k], est.vy_mps[:, 0] - tr.vy[k]
         plan = self.plans.stacked
         rates = step(plan, Snapshot(self.x, self.y, self.psi, est), self.engaged)
         rate_max = plan.max_yaw_rate_rps
@@ -240,7 +251,7 @@ class _Flight:
         settle = min(steps - 1, int(round(2.0 / dt)))
         out = []
         for s, (seed, life) in enumerate(zip(self.seeds, self.lives)):
-            ex, ey, evx, evy = (self.est_err[c, :, s].tolist() for c in range(4))
+            ex, ey, evx, evy = (self.est_err[c, s].tolist() for c in range(4))
             pos, vel = list(map(math.hypot, ex, ey)), list(map(math.hypot, evx, evy))  # math's, as simulate's
             extra = _estimate_summary(seed, pos, vel, settle, int(self.estimator.reports[s]))
             out.append(SimResult(life.recorder.report("simulate", extra), life.recorder.history, life.plan))

@@ -58,11 +58,11 @@ class FormationLife:
     """
 
     def __init__(self, mission: Mission, x_m: np.ndarray, y_m: np.ndarray, target_x_m: float,
-                 target_y_m: float, record_every: int):
+                 target_y_m: float, record_every: int, record_block: int = 256):
         self.mission = mission
         self.engagement = Engagement(mission)
         self.plan: Plan = make_plan(mission, x_m, y_m, target_x_m, target_y_m)
-        self.recorder = Recorder(mission, self.plan, record_every=record_every)
+        self.recorder = Recorder(mission, self.plan, record_every=record_every, block=record_block)
         self.active: Plan = self.engagement.before(self.plan)
         if self.engagement.engaged:  # no formation layers: tracking alone, engaged from the start
             self.recorder.set_plan(self.plan, 0.0)

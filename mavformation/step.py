@@ -89,7 +89,7 @@ def step(plan: Plan, snap: Snapshot, formation_on: np.ndarray | None = None) -> 
     """Yaw-rate components for every agent from one snapshot.
 
     Batched (many seeds at once): the snapshot's arrays are (S, n), its target (S, 1)
-    columns, the plan's link indices shared (L,) or per seed (S, L) (see
+    columns, the plan's link indices shared (L,) or per seed (S, L), flat (see
     :func:`mavformation.batch.stack_plans`); ``formation_on`` (S,) says which seeds fly
     their formation links yet (False: not yet engaged, as the single run's ``before`` plan).
     """
@@ -120,12 +120,13 @@ def _formation_rps(plan: Plan, snap: Snapshot, bearing: np.ndarray) -> np.ndarra
         u_c += sum_per_agent(fam.seeker, _family_terms(fam, snap, bearing), plan.n)
     for grp in plan.all_to_all:
         m = grp.members
-        terms = all_to_all_rps(at(x, m), at(y, m), at(psi, m), plan.orbit_m[m], tgt.x_m, tgt.y_m, grp.kappa,
+        orbit = plan.orbit_m[m] if m.ndim == 1 else at(np.broadcast_to(plan.orbit_m, x.shape), m)
+        terms = all_to_all_rps(at(x, m), at(y, m), at(psi, m), orbit, tgt.x_m, tgt.y_m, grp.kappa,
                                grp.virtual, None if snap.fresh is None else at(snap.fresh, m).astype(float))
         if m.ndim == 1:
             u_c[..., m] += terms
-        else:  # members per seed: each seed's row at its own members
-            u_c[np.arange(len(m))[:, None], m] += terms
+        else:  # members per seed, flat: each seed's row at its own members
+            u_c.reshape(-1)[m] += terms
     return u_c
 
 

@@ -19,7 +19,7 @@ from .simulate import simulate
 
 # seeds per batch: past ~100 the per-tick cost of numpy calls is spread thin (docs/speed.md),
 # and a batch holds ~2.5 MB per seed (the truth track each recorder judges ranges on)
-CHUNK_SEEDS = 200
+CHUNK_SEEDS = 250
 
 Problems = tuple[int, list[str]]
 

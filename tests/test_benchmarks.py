@@ -19,6 +19,7 @@ SMOKE = {
     "neighbour_gaps.py": [],
     "fig9_separation.py": ["--seeds", "1", "--random", "0", "--jobs", "1"],
     "scaling.py": ["--smoke"],
+    "sweep_seeds.py": ["--smoke"],
 }
 
 

@@ -63,13 +63,14 @@ def separation_angle_from_distance_rad(separation_m: ArrayLike, orbit_m: ArrayLi
 def sum_per_agent(seeker_idx: np.ndarray, link_terms: np.ndarray, n_agents: int) -> np.ndarray:
     """Add link terms into their seekers' yaw rates (an agent may seek several).
 
-    Terms per seed (S, L) of a batched run give (S, n): each seed's links go to bins of
-    their own, in link order, so every sum is added in the order of the single run.
+    Terms per seed (S, L) of a batched run give (S, n); seekers shared (L,) or per seed
+    (S, L), flat (seed s's agent k is s n + k, see geometry.at). Each seed's links go to
+    bins of their own, in link order: every sum is added in the order of the single run.
     """
     if link_terms.ndim == 1:
         return np.bincount(seeker_idx, weights=link_terms, minlength=n_agents)
     seeds = link_terms.shape[0]
-    flat = np.broadcast_to(seeker_idx, link_terms.shape) + n_agents * np.arange(seeds)[:, None]
+    flat = seeker_idx if seeker_idx.ndim == 2 else seeker_idx + n_agents * np.arange(seeds)[:, None]
     summed = np.bincount(flat.ravel(), weights=link_terms.ravel(), minlength=seeds * n_agents)
     return summed.reshape(seeds, n_agents)
 

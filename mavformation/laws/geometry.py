@@ -56,14 +56,15 @@ def target_speed_heading(vx_mps: Values, vy_mps: Values) -> tuple[Values, Values
 
 
 def at(values: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """``values[idx]`` along the agent axis: values (n,) or per seed (S, n), idx (L,) or per seed (S, L).
+    """``values[idx]`` along the agent axis: values (n,) or per seed (S, n).
 
-    A batched run stacks its seeds on a leading axis; one seed's plan (1-D indices) reads
-    every seed alike, per-seed plans (2-D indices) read each seed's own row.
+    A batched run stacks its seeds on a leading axis. Shared indices (L,) read every seed
+    alike; per-seed indices (S, L) are flat, into the raveled (S, n) values (seed s's agent
+    k is s n + k): made once per plan, they make a tick's gather one ``take``.
     """
-    if values.ndim == 1 or idx.ndim == 1:
+    if idx.ndim == 1:
         return values[..., idx]
-    return np.take_along_axis(values, idx, axis=-1)
+    return np.take(values, idx)
 
 
 def virtual_agent_xy(x_j_m: ArrayLike, y_j_m: ArrayLike, target_x_m: float, target_y_m: float,
