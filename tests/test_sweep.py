@@ -34,3 +34,16 @@ def test_chunks_cover_the_seeds_in_order_evenly():
     assert len(parts) % 2 == 0 and max(map(len, parts)) <= 200 and max(map(len, parts)) - min(map(len, parts)) <= 1
     assert [s for p in parts for s in p] == list(range(10, 1010))
     assert chunks(range(3), jobs=4) == [range(0, 1), range(1, 2), range(2, 3)]
+
+
+def test_a_chunk_that_cannot_be_batched_is_flown_seed_by_seed(monkeypatch):
+    from dataclasses import replace
+    import mavformation.sweep as sw
+    m = replace(paper("balanced-cyclic"), duration_s=15.0, window_s=5.0)
+
+    def refuse(*args, **kwargs):
+        raise sw.NotBatchable("as if the seeds' plans differed")
+
+    batched = sw.chunk_problems(m, range(2))
+    monkeypatch.setattr(sw, "simulate_seeds", refuse)
+    assert sw.chunk_problems(m, range(2)) == batched == [sw.seed_problems(m, s) for s in range(2)]
