@@ -96,7 +96,7 @@ class FormationLife:
     """
 
     def __init__(self, mission: Mission, x_m: np.ndarray, y_m: np.ndarray, target_x_m: float | np.ndarray,
-                 target_y_m: float | np.ndarray, record_every: int):
+                 target_y_m: float | np.ndarray, record_every: int, record_block: int = 256):
         self.mission = mission
         self.phase = 0
         self.phase_from_s = 0.0
@@ -109,7 +109,7 @@ class FormationLife:
         self._next_check_s = PHASE_CHECK_S
         self.engagement = Engagement(self.flying)
         self.plan: Plan = make_plan(self.flying, x_m, y_m, target_x_m, target_y_m)
-        self.recorder = Recorder(mission, self.plan, record_every=record_every)
+        self.recorder = Recorder(mission, self.plan, record_every=record_every, block=record_block)
         self.active: Plan = self.engagement.before(self.plan)
         if self.engagement.engaged:  # no formation layers: tracking alone, engaged from the start
             self.recorder.set_plan(self.plan, 0.0)
