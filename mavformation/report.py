@@ -21,7 +21,7 @@ import numpy as np
 from .laws.geometry import TWO_PI, separation_angle_rad, wrap_pi
 from .mission import Mission
 from .plan import Plan
-from .step import DENSE_PAIRS_MAX, YawRates
+from .step import YawRates
 
 REPORT_VERSION = 2  # 2: initial, range_error_vs_reports_m, target_estimate_vs_reports_m, range_verdict
 
@@ -47,15 +47,28 @@ def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
     return _PAIRS[n]
 
 
+# above this many vehicles a tick's closest pair comes from a k-d tree: at 250, 0.15 ms a tick
+# where all 31,125 pairs took 2.3 ms (the same distances, measured); and the recorder finds it
+# as each tick comes, not for a whole block at once (a 0.3 s stall every block)
+SEPARATION_TREE_FROM = 64
+
+
 def _min_separation_rows(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
     """Closest distance between any two vehicles, for each row (tick) of (ticks, n) arrays."""
     ticks, n = x_m.shape
     if n < 2:
         return np.full(ticks, np.inf)
-    if n <= DENSE_PAIRS_MAX:
+    if n <= SEPARATION_TREE_FROM:
         i, j = _pairs(n)
         return np.sqrt(((x_m[:, i] - x_m[:, j]) ** 2 + (y_m[:, i] - y_m[:, j]) ** 2).min(axis=1))
     return np.array([_nearest_pair_m(x_m[r], y_m[r]) for r in range(ticks)])
+
+
+def warm_up(vehicles: int) -> None:
+    """Import what a recorder of this many vehicles will need, before the flight: scipy's
+    import takes 1-2 s, a stall no tick should meet."""
+    if vehicles > SEPARATION_TREE_FROM:
+        import scipy.spatial  # noqa: F401
 
 
 def _nearest_pair_m(x_m: np.ndarray, y_m: np.ndarray) -> float:
@@ -120,6 +133,8 @@ class Recorder:
         # each vehicle's own target position (the same column n times with one target)
         self._tx, self._ty = np.zeros((self._block, n)), np.zeros((self._block, n))
         self._sat = np.zeros((self._block, n), dtype=bool)
+        self._sep_each_tick = n > SEPARATION_TREE_FROM
+        self._sep = np.zeros(self._block)
         self._fill = 0
         # the final window's samples; judged against the target's reports at report time
         # (a report after a sample may arrive after its block was flushed). A mission with
@@ -197,6 +212,8 @@ class Recorder:
         self._x[k], self._y[k], self._psi[k] = x_m, y_m, heading_rad
         self._tx[k], self._ty[k] = target_x_m, target_y_m
         self._sat[k] = saturated
+        if self._sep_each_tick:
+            self._sep[k] = self._separation_rows(self._x[k:k + 1], self._y[k:k + 1])[0]
         if self.ticks % self.record_every == 0:  # history rows: a few per second
             self.history.formation_rps.append(rates.formation_rps.copy())
             self.history.avoidance_rps.append(rates.avoidance_rps.copy())
@@ -219,6 +236,8 @@ class Recorder:
             self._t[buf], self._tx[buf], self._ty[buf] = t_s[rows], target_x_m[rows, None], target_y_m[rows, None]
             self._x[buf], self._y[buf], self._psi[buf] = x_m[rows], y_m[rows], heading_rad[rows]
             self._sat[buf] = saturated[rows]
+            if self._sep_each_tick:
+                self._sep[buf] = self._separation_rows(self._x[buf], self._y[buf])
             kept = done + np.nonzero((self.ticks + np.arange(k)) % self.record_every == 0)[0]
             self.history.formation_rps.extend(formation_rps[kept])
             self.history.avoidance_rps.extend(avoidance_rps[kept])
@@ -259,14 +278,19 @@ class Recorder:
         i, j = plan.link_seeker, plan.link_sought
         angle = separation_angle_rad(bearing[:, i], bearing[:, j])
         dist = np.hypot(x[:, j] - x[:, i], y[:, j] - y[:, i])
+        sep = self._sep[:m].copy() if self._sep_each_tick else self._separation_rows(x, y)
+        return _Block(t, x, y, rng, range_err, bearing, angle, dist, sep)
+
+    def _separation_rows(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Each row's closest pair of active vehicles (within one altitude band, with layering)."""
+        plan, act = self.plan, self.plan.active
         if plan.avoidance.vertical_separation_m is not None:  # layering: same-band pairs only
-            sep = np.full(m, np.inf)
+            sep = np.full(len(x), np.inf)
             for band in np.unique(plan.band[act]):
                 cols = act & (plan.band == band)
                 sep = np.minimum(sep, _min_separation_rows(x[:, cols], y[:, cols]))
-        else:
-            sep = _min_separation_rows(x, y) if act.all() else _min_separation_rows(x[:, act], y[:, act])
-        return _Block(t, x, y, rng, range_err, bearing, angle, dist, sep)
+            return sep
+        return _min_separation_rows(x, y) if act.all() else _min_separation_rows(x[:, act], y[:, act])
 
     def _judge(self, b: "_Block") -> None:
         """Which ticks are inside every tolerance: what the settle time is read from."""

@@ -160,6 +160,72 @@ def test_router_delivers_a_system_only_from_its_own_link():
     assert router.heard_on[spec_a][2] == 1
 
 
+def _two_vehicle_router(a: socket.socket, b: socket.socket) -> tuple[Router, str, str]:
+    links = {spec: open_link(spec, Signing()) for spec in
+             (f"udpout:127.0.0.1:{a.getsockname()[1]}", f"udpout:127.0.0.1:{b.getsockname()[1]}")}
+    spec_a, spec_b = sorted(links)
+    if links[spec_a].fixed_peer[1] != a.getsockname()[1]:
+        spec_a, spec_b = spec_b, spec_a
+    return Router(links, {1: spec_a, 2: spec_b}, lambda msg, wall: None), spec_a, spec_b
+
+
+def _timesync(enc):
+    return enc.timesync_encode(0, 7)
+
+
+def timesyncs(sock: socket.socket) -> list[bytes]:
+    """The TIMESYNC frames waiting on ``sock`` (the router's own 1 Hz HEARTBEAT left out)."""
+    parser, out = mav.MAVLink(None), []
+    sock.settimeout(0.0)
+    while True:
+        try:
+            data = sock.recvfrom(65535)[0]
+        except (socket.timeout, BlockingIOError):
+            return out
+        if parser.parse_buffer(data)[0].get_type() == "TIMESYNC":
+            out.append(data)
+
+
+def test_a_batch_is_held_until_its_end_then_sent_by_the_io_thread_in_order():
+    """Inside router.batch() sends are packed, not sent; at its end the I/O thread sends them,
+    each to its own system's link, in the order they were made, with rising sequence numbers."""
+    a, b = udp(), udp()
+    router, spec_a, spec_b = _two_vehicle_router(a, b)
+    router.start()
+    try:
+        with router.batch():
+            for sysid in (1, 2, 1):
+                assert router.send(sysid, _timesync)
+            time.sleep(0.2)  # nothing may leave while the batch is open
+            assert timesyncs(a) == [] and timesyncs(b) == []
+        deadline, got_a, got_b = time.monotonic() + 2.0, [], []
+        while (len(got_a) < 2 or not got_b) and time.monotonic() < deadline:
+            got_a += timesyncs(a)
+            got_b += timesyncs(b)
+            time.sleep(0.01)
+    finally:
+        router.close()
+    assert len(got_a) == 2 and len(got_b) == 1 and len(router.batches_sent) == 1
+    parser = mav.MAVLink(None)
+    seqs = [parser.parse_buffer(f)[0].get_seq() for f in got_a]
+    assert seqs[1] == (seqs[0] + 1) % 256  # packed in order on link a's encoder
+    assert router.traffic[1][("up", "TIMESYNC")] == 2 * len(got_a[0])
+
+
+def test_an_undeferred_batch_sends_in_the_caller_before_it_returns():
+    """Lock-step: the world may step as soon as the tick returns, so its setpoints leave first."""
+    a, b = udp(), udp()
+    router, _, _ = _two_vehicle_router(a, b)
+    router.start()
+    try:
+        with router.batch(defer=False):
+            router.send(2, _timesync)
+        time.sleep(0.05)
+        assert len(timesyncs(b)) == 1 and timesyncs(a) == []
+    finally:
+        router.close()
+
+
 def free_tcp_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

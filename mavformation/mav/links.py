@@ -17,6 +17,9 @@ a system's messages only from the link that system was assigned to.
 """
 from __future__ import annotations
 
+import collections
+import contextlib
+
 import hashlib
 import os
 import queue
@@ -147,6 +150,7 @@ class Link(Protocol):
 
     def fileno(self) -> int: ...
     def read(self) -> list[MavMessage]: ...
+    def pack(self, msg: MavMessage) -> bytes: ...
     def send(self, msg: MavMessage, sysid: int | None = None) -> bytes: ...
     def send_raw(self, frame: bytes, sysid: int | None = None) -> None: ...
     def close(self) -> None: ...
@@ -174,6 +178,15 @@ class _Parsing:
             else:
                 self.counts.bad_frames += 1
         return out
+
+
+def _packed(msg: MavMessage, encoder: Encoder) -> bytes:
+    """``msg`` framed by ``encoder``, whose sequence number then moves on, as pymavlink's own
+    send does (packing alone does not: every frame went out as sequence 0, and an autopilot
+    counts a gap in them as lost packets)."""
+    buf = bytes(msg.pack(encoder))
+    encoder.seq = (encoder.seq + 1) % 256
+    return buf
 
 
 def split_host_port(spec: str) -> tuple[str, str, int]:
@@ -260,17 +273,16 @@ class UdpLink(_Parsing):
             return [addr] if addr else []
         return sorted(set(self.peer_of.values()))
 
+    def pack(self, msg: MavMessage) -> bytes:
+        """The frame, with this link's sequence number (and signature): sent later by send_raw."""
+        with self._lock:   # signing timestamps must rise strictly: one pack at a time
+            return _packed(msg, self.encoder)
+
     def send(self, msg: MavMessage, sysid: int | None = None) -> bytes:
         """Pack once; send to ``sysid``'s peer (or, for a broadcast such as HEARTBEAT, to
         each peer address once)."""
-        with self._lock:   # signing timestamps must rise strictly: one pack at a time
-            buf = msg.pack(self.encoder)
-            for addr in self._addresses(sysid):
-                try:
-                    self.sock.sendto(buf, addr)
-                    self.counts.bytes_out += len(buf)
-                except OSError:
-                    pass  # a peer that went away; the vehicle's heartbeat timeout says so
+        buf = self.pack(msg)
+        self.send_raw(buf, sysid)  # a peer that went away: the vehicle's heartbeat timeout says so
         return buf
 
     def send_raw(self, frame: bytes, sysid: int | None = None) -> None:
@@ -324,9 +336,13 @@ class StreamLink(_Parsing):
             out.extend(self._decode(self.parser, bytes(data)))
         return out
 
+    def pack(self, msg: MavMessage) -> bytes:
+        with self._lock:
+            return _packed(msg, self.encoder)
+
     def send(self, msg: MavMessage, sysid: int | None = None) -> bytes:
         with self._lock:
-            buf = msg.pack(self.encoder)
+            buf = _packed(msg, self.encoder)
             self.conn.write(buf)
             self.counts.bytes_out += len(buf)
         return buf
@@ -385,6 +401,10 @@ class Router:
         self._sel.register(self._wake_r, selectors.EVENT_READ, None)
         self._syncs: queue.SimpleQueue[threading.Event] = queue.SimpleQueue()
         self._next_heartbeat = 0.0
+        # a tick's frames, packed by the tick and sent by the I/O thread (see batch)
+        self._outbox: collections.deque[tuple[str, bytes, int]] = collections.deque()
+        self._batching: int | None = None  # the thread id whose sends are held, while it batches
+        self.batches_sent: list[float] = []  # time.monotonic() each batch's last frame left
 
     def start(self) -> None:
         self._heartbeat()
@@ -407,7 +427,7 @@ class Router:
         while not self._stop.is_set():
             for key, _ in self._sel.select(0.05):
                 if key.data is None:
-                    self._serve_syncs()
+                    self._on_wake()
                 else:
                     self._read(key.data)
             self._heartbeat()
@@ -421,8 +441,38 @@ class Router:
         if not done.wait(timeout_s):
             raise RuntimeError("the MAVLink I/O thread did not catch up")
 
-    def _serve_syncs(self) -> None:
+    @contextlib.contextmanager
+    def batch(self, defer: bool = True) -> Iterator[None]:
+        """The sends of this thread inside the block are packed here and sent together by the
+        I/O thread when it ends (``defer``), or here at its end. Each send is a system call,
+        and each gives the GIL to the busy I/O thread and waits to get it back: 250 of them
+        a tick made most of a tick's time at 250 vehicles (docs/speed.md)."""
+        self._batching = threading.get_ident()
+        try:
+            yield
+        finally:
+            self._batching = None
+            if defer and self._thread.is_alive():
+                os.write(self._wake_w, b"o")
+            else:
+                self._flush_outbox()
+
+    def _on_wake(self) -> None:
         os.read(self._wake_r, 4096)
+        self._flush_outbox()
+        if not self._syncs.empty():
+            self._serve_syncs()
+
+    def _flush_outbox(self) -> None:
+        sent = False
+        while self._outbox:
+            spec, packet, sysid = self._outbox.popleft()
+            self.links[spec].send_raw(packet, sysid)
+            sent = True
+        if sent:
+            self.batches_sent.append(time.monotonic())
+
+    def _serve_syncs(self) -> None:
         for spec, link in self.links.items():
             for _ in range(10_000):  # bounded: a flood cannot hold a tick for ever
                 if not select.select([link.fileno()], [], [], 0)[0]:
@@ -456,7 +506,11 @@ class Router:
             return False
         link = self.links[spec]
         msg = build(link.encoder)
-        packet = link.send(msg, sysid)
+        if self._batching == threading.get_ident():
+            packet = link.pack(msg)
+            self._outbox.append((spec, packet, sysid))
+        else:
+            packet = link.send(msg, sysid)
         self._log(packet)
         self.traffic[sysid][("up", msg.get_type())] += len(packet)
         return True

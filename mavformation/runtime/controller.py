@@ -38,7 +38,7 @@ from ..model import advance
 from ..lifecycle import FormationLife
 from ..plan import Plan
 from ..prediction import ARC_HORIZON_S, seen
-from ..report import Recorder, initial_state
+from ..report import Recorder, initial_state, warm_up
 from ..step import Snapshot, YawRates, step
 from .setpoints import AttitudeLoops, attitude_setpoints, heading_setpoints
 from .mapfeed import MapSink, live_frame
@@ -150,6 +150,7 @@ class Controller:
         self.own = set(self.vehicles) if self.opt.companion is None else {self.opt.companion}
         self.targets = [TargetFeed(t.sysid) for t in mission.all_targets]  # the mission's order
         self.target = self.targets[0]
+        warm_up(len(mission.vehicles))
         self._feeds = {feed.sysid: feed for feed in self.targets}
         self.stop_requested = threading.Event()
         self.view = LiveView(self.opt.view)
@@ -601,13 +602,15 @@ class Controller:
             self.keepalive.stop()
             self.keepalive = None
         assert f.life is not None
-        for k in f.owned:
-            if not f.life.plan.active[k]:
-                continue  # lost: its own failsafe has it; a returning one is not taken back
-            if not f.heading[k] and f.setpoint_due(k, now):
-                f.vs[k].send_attitude(float(bank[k]), float(pitch[k]), float(thrust[k]), int(now * 1000))
-            elif f.heading[k] and send_heading:
-                f.vs[k].send_heading(float(hdg[k]), float(accel[k]))
+        # packed here, sent by the I/O thread (lock-step: here, before the world may step)
+        with self.router.batch(defer=not self.clock.lockstep):
+            for k in f.owned:
+                if not f.life.plan.active[k]:
+                    continue  # lost: its own failsafe has it; a returning one is not taken back
+                if not f.heading[k] and f.setpoint_due(k, now):
+                    f.vs[k].send_attitude(float(bank[k]), float(pitch[k]), float(thrust[k]), int(now * 1000))
+                elif f.heading[k] and send_heading:
+                    f.vs[k].send_heading(float(hdg[k]), float(accel[k]))
         # the heading profile sends no bank: its vehicles are never on our roll limit
         return bank, np.where(f.heading, False, saturated)
 
@@ -819,21 +822,20 @@ class Controller:
                       "neighbours' formation terms")
 
     def _reports(self, vs: list[Vehicle], now: float) -> tuple[np.ndarray, ...]:
-        """Each vehicle's last report in the local frame, its course, and its age (not moved on)."""
-        n = len(vs)
-        x, y, psi, age = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
-        alt, airspeed, yaw_rate, speed = np.zeros(n), np.zeros(n), np.full(n, np.nan), np.zeros(n)
-        for k, v in enumerate(vs):
-            p, a = v.position, v.attitude
-            assert p is not None  # preflight waited for every vehicle's position; it is never unset
-            age[k] = max(0.0, now - p.t_s)
-            x[k], y[k] = self.frame.to_local(p.lat_deg, p.lon_deg)
-            speed[k] = math.hypot(p.ve_mps, p.vn_mps)
-            psi[k] = math.atan2(p.ve_mps, p.vn_mps) if speed[k] > 1.0 else math.radians(p.heading_deg or 0.0)
-            alt[k] = p.rel_alt_m
-            airspeed[k] = v.airspeed_mps if v.airspeed_mps is not None else speed[k]
-            if a is not None:
-                yaw_rate[k] = a.heading_rate_rps
+        """Each vehicle's last report in the local frame, its course, and its age (not moved on);
+        one row of plain numbers a vehicle, then whole arrays (a per-vehicle loop of numpy
+        scalars cost 2 ms a tick at 250 vehicles)."""
+        nan = math.nan
+        rows = np.array([(p.t_s, p.lat_deg, p.lon_deg, p.ve_mps, p.vn_mps, p.heading_deg or 0.0, p.rel_alt_m,
+                          nan if v.airspeed_mps is None else v.airspeed_mps,
+                          nan if v.attitude is None else v.attitude.heading_rate_rps)
+                         for v in vs for p in (_position(v),)], dtype=float).reshape(len(vs), 9)
+        t, lat, lon, ve, vn, heading_deg, alt, airspeed, yaw_rate = rows.T
+        age = np.maximum(0.0, now - t)
+        x, y = self.frame.to_local(lat, lon)
+        speed = np.hypot(ve, vn)
+        psi = np.where(speed > 1.0, np.arctan2(ve, vn), np.radians(heading_deg))
+        airspeed = np.where(np.isnan(airspeed), speed, airspeed)
         return x, y, psi, age, alt, airspeed, yaw_rate, speed
 
     def run(self) -> dict:
@@ -947,6 +949,12 @@ class Sensed:
     ground_speed: np.ndarray
     est: Estimate                 # what the step flies by: the target's, or each vehicle's own
     targets: list[TargetEstimate]  # every target's estimate, in the mission's order
+
+
+def _position(v: Vehicle) -> Any:
+    p = v.position
+    assert p is not None  # preflight waited for every vehicle's position; it is never unset
+    return p
 
 
 def _target_links(mission: Mission, given: str | dict[int, str]) -> dict[int, str]:
