@@ -160,13 +160,17 @@ def _print_simulation(args: argparse.Namespace, m: Mission, rep: dict, seed: int
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import sweep
+    from .sweep import sweep, sweep_on_ray
     from tqdm import tqdm
 
     m = _apply_variant(_load(args.mission), args.variant)
     seeds = range(args.first, args.first + args.seeds)
     rows = []
-    for s, problems in tqdm(sweep(m, seeds, args.jobs, batched=not args.serial), total=len(seeds), desc=m.name, unit="seed",
+    if args.ray and (args.serial or args.jobs):
+        print("error: --ray spreads the batches over the cluster's CPUs: not with --serial or --jobs", file=sys.stderr)
+        return 2
+    flown = sweep_on_ray(m, seeds, args.ray) if args.ray else sweep(m, seeds, args.jobs, batched=not args.serial)
+    for s, problems in tqdm(flown, total=len(seeds), desc=m.name, unit="seed",
                             file=sys.stderr, disable=args.quiet, leave=False):
         rows.append((s, problems))
         if problems and not args.quiet:
@@ -563,6 +567,9 @@ def _add_sweep(sub: Subparsers) -> None:
                    help="processes to fly the seeds in (default: every core); the results do not depend on it")
     w.add_argument("--serial", action="store_true",
                    help="fly each seed as its own simulate, not in batches of seeds (the same results, slower)")
+    w.add_argument("--ray", metavar="ADDRESS",
+                   help="fly the batches as tasks of a Ray cluster (auto, ray://HOST:10001, or local); "
+                        "pip install 'mavformation[ray]'")
     w.add_argument("--quiet", action="store_true")
     w.set_defaults(func=cmd_sweep)
 

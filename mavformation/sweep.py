@@ -7,6 +7,7 @@ how long it takes. ``batched=False`` flies each seed as its own ``simulate``.
 """
 from __future__ import annotations
 
+import logging
 import math
 import os
 from concurrent.futures import ProcessPoolExecutor
@@ -63,6 +64,27 @@ def sweep(mission: Mission, seeds: range, jobs: int | None = None, batched: bool
     with ProcessPoolExecutor(max_workers=jobs) as pool:
         for done in pool.map(chunk_problems, [mission] * len(parts), parts):
             yield from done
+
+
+def sweep_on_ray(mission: Mission, seeds: range, address: str) -> Iterator[Problems]:
+    """(seed, problems) for every seed, in seed order, the chunks as tasks of the Ray cluster at
+    ``address`` (``auto``: the one this machine belongs to; ``local``: a new one here). The
+    package travels with the tasks (``py_modules``): a worker needs numpy and PyYAML only."""
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError("--ray needs Ray: pip install 'mavformation[ray]'") from None
+    import mavformation
+    ray.init(address=None if address == "local" else address, logging_level=logging.ERROR, log_to_driver=False,
+             runtime_env={"py_modules": [os.path.dirname(mavformation.__file__)]})
+    try:
+        cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        task = ray.remote(chunk_problems)
+        refs = [task.remote(mission, part) for part in chunks(seeds, cpus)]
+        for ref in refs:  # in seed order: the same rows as the serial run, whatever finishes first
+            yield from ray.get(ref)
+    finally:
+        ray.shutdown()
 
 
 def _serial(mission: Mission, seeds: range, jobs: int) -> Iterator[Problems]:

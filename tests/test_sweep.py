@@ -47,3 +47,16 @@ def test_a_chunk_that_cannot_be_batched_is_flown_seed_by_seed(monkeypatch):
     batched = sw.chunk_problems(m, range(2))
     monkeypatch.setattr(sw, "simulate_seeds", refuse)
     assert sw.chunk_problems(m, range(2)) == batched == [sw.seed_problems(m, s) for s in range(2)]
+
+
+@pytest.mark.slow
+def test_a_sweep_on_a_ray_cluster_finds_what_the_serial_one_does():
+    """sweep --ray: the batches as tasks of a Ray cluster (a local one here, started for the
+    test), the package shipped with them; the same (seed, problems) rows as seed-by-seed."""
+    pytest.importorskip("ray", reason="Ray not installed: pip install 'mavformation[ray]'")
+    from mavformation.sweep import sweep, sweep_on_ray
+    m = paper("fig9-avoidance-on")
+    seeds = range(3, 9)
+    on_ray = list(sweep_on_ray(m, seeds, "local"))
+    assert on_ray == list(sweep(m, seeds, jobs=1, batched=False))
+    assert [s for s, _ in on_ray] == list(seeds)
