@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .mavlink import datagrams, is_signed, mav
+from .wire import Packer, frame
 
 PEER_TIMEOUT_S = 10.0       # wall seconds: a peer not heard for this long gets no telemetry
 MAX_DATAGRAMS_PER_WAKE = 200  # a flood cannot starve the simulation clock
@@ -159,8 +160,17 @@ class Endpoint:
     def send(self, msg) -> None:
         """Pack once and send to every peer heard recently (through the impairment, if any)."""
         if self.muted:
+            return  # before packing: a muted radio's frames take no signing timestamp
+        self._route(msg.pack(self.link))
+
+    def send_payload(self, packer: Packer, payload: bytes) -> None:
+        """As :meth:`send`, for a payload already packed (see :mod:`sitl_shim.wire`): the same
+        bytes, without a pymavlink message object per frame."""
+        if self.muted:
             return
-        buf = msg.pack(self.link)
+        self._route(frame(self.link, packer.msg_id, packer.crc_extra, payload))
+
+    def _route(self, buf: bytes) -> None:
         if self.impair is not None:
             if self.impair.lost():
                 return
