@@ -27,6 +27,9 @@ from .flight import CLIMB_MAX_MPS, Fleet, body_rates
 from .mavlink import datagrams, mav
 from .lockstep import StepBarrier, parse_step
 from .network import Clock, Endpoint, make_selector
+from . import telemetry
+from .telemetry import FleetState
+from .wire import Packer, payload_of
 
 MOTION_T_NAME = b"MOTION_T"  # NAMED_VALUE_FLOAT: the target's seconds into its motion (shim only)
 PHYSICS_DT_S = 0.02   # 50 Hz simulation step: ArduPlane's default main loop (SCHED_LOOP_RATE)
@@ -103,6 +106,9 @@ class World:
         # when each message last went out: a rate raised by SET_MESSAGE_INTERVAL applies at once,
         # not after the old, longer interval has run out
         self._last_sent = [dict.fromkeys(p.intervals_s, -1e9) for p in planes]
+        self._next_due = [-math.inf] * len(planes)   # nothing of plane k's is due before (see _emit_due)
+        self._intervals_seen: list[dict] = [{} for _ in planes]  # its intervals when that was worked out
+        self._constant_payloads: dict[int, tuple[Packer, bytes]] = {}
         self._next_heartbeat = 0.0
         self._reported: dict[tuple[int, str], int] = {}
         self.link_losses: list[tuple[int, float, float]] = []  # (sysid, from s, until s) of simulated time
@@ -196,10 +202,14 @@ class World:
         """Plane ``k``'s (east, north, up) ground velocity, m/s. The whole fleet's is computed
         once per state, not once per message: per message it made a telemetry round O(n^2),
         28 % of the shim's time at 250 vehicles."""
+        ve, vn, vu = self._fleet_velocity()
+        return float(ve[k]), float(vn[k]), float(vu[k])
+
+    def _fleet_velocity(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if self._velocity is None:
             ve, vn, vu = self.fleet.ground_velocity(*self.wind)
             self._velocity = (np.asarray(ve), np.asarray(vn), np.asarray(vu))
-        return float(self._velocity[0][k]), float(self._velocity[1][k]), float(self._velocity[2][k])
+        return self._velocity
 
     def handle(self, endpoint: Endpoint, msgs: list) -> None:
         self._velocity = None   # a command may move a plane's state before the next step
@@ -276,20 +286,16 @@ class World:
                 # the target is, so a flight can be simulated again from the same moment
                 ep.send(ep.link.named_value_float_encode(int(rover.boot_s(t) * 1000) & 0xFFFFFFFF,
                                                          MOTION_T_NAME, float(t)))
+        state: list[FleetState] = []  # the fleet read once, at the first telemetry message due
         for k, plane in enumerate(self.planes):
             ep = self.endpoints[k]
             if beat or plane.heartbeat_now:  # a mode change is announced at once
                 plane.heartbeat_now = False
                 ep.send(plane.heartbeat(ep.link))
-            last = self._last_sent[k]
-            for msg_id, interval in plane.intervals_s.items():
-                if interval is not None and t - last[msg_id] >= interval - 1e-9:
-                    # keep the cadence (no drift), unless far behind it
-                    last[msg_id] = last[msg_id] + interval if t - last[msg_id] < 2 * interval else t
-                    if msg_id == STATS:
-                        self._stats(ep, plane.boot_s(t))
-                    else:
-                        ep.send(self._telemetry(k, msg_id, ep.link))
+            # most ticks nothing of a plane's is due: skip its 30-odd intervals unless one may be,
+            # or a client changed them (a raised rate applies at once)
+            if t >= self._next_due[k] or plane.intervals_s != self._intervals_seen[k]:
+                self._emit_due(k, plane, ep, t, state)
             while plane.notes:
                 severity, text = plane.notes.pop(0)
                 ep.send(ep.link.statustext_encode(severity, text.encode()[:50]))
@@ -299,6 +305,51 @@ class World:
             if rv.stats_interval_s is not None and t - rv.stats_last_s >= rv.stats_interval_s - 1e-9:
                 rv.stats_last_s = t
                 self._stats(rv.ep, rv.boot_s(t))
+
+    def _emit_due(self, k: int, plane: Plane, ep: Endpoint, t: float, state: list[FleetState]) -> None:
+        """Plane ``k``'s messages due at ``t``; then when the next may be."""
+        last = self._last_sent[k]
+        for msg_id, interval in plane.intervals_s.items():
+            if interval is not None and t - last[msg_id] >= interval - 1e-9:
+                # keep the cadence (no drift), unless far behind it
+                last[msg_id] = last[msg_id] + interval if t - last[msg_id] < 2 * interval else t
+                if msg_id == STATS:
+                    self._stats(ep, plane.boot_s(t))
+                else:
+                    self._stream(k, plane, msg_id, ep, state)
+        # a bound 1 us early, well beyond the rounding of t - last: the exact test above decides
+        due = [last[msg_id] + interval for msg_id, interval in plane.intervals_s.items() if interval is not None]
+        self._next_due[k] = min(due) - 1e-6 if due else math.inf
+        self._intervals_seen[k] = dict(plane.intervals_s)
+
+    def _stream(self, k: int, plane: Plane, msg_id: int, ep: Endpoint, state: list[FleetState]) -> None:
+        """``ep.send(self._telemetry(k, msg_id, ep.link))``: the same frame, packed from the
+        fleet's values (:mod:`sitl_shim.telemetry`) without a pymavlink message."""
+        constant = self._constant_payloads.get(msg_id)
+        if constant is None and msg_id in CONSTANT_TELEMETRY:  # the same content from every plane, always
+            msg = self._telemetry(k, msg_id, ep.link)
+            constant = self._constant_payloads[msg_id] = (Packer(type(msg)), payload_of(msg))
+        if constant is not None:
+            ep.send_payload(*constant)
+            return
+        if msg_id not in telemetry.PACKERS:
+            ep.send(self._telemetry(k, msg_id, ep.link))  # nothing else is streamed; kept for its error
+            return
+        if not state:
+            state.append(FleetState(self, self._fleet_velocity()))
+        s, boot_s = state[0], plane.boot_s(self.t_s)
+        boot_ms = int(boot_s * 1000)
+        if msg_id == mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            payload = telemetry.global_position_int(s, k, boot_ms)
+        elif msg_id == mav.MAVLINK_MSG_ID_ATTITUDE:
+            payload = telemetry.attitude(s, k, boot_ms)
+        elif msg_id == mav.MAVLINK_MSG_ID_VFR_HUD:
+            payload = telemetry.vfr_hud(s, k, plane.params["TRIM_THROTTLE"])
+        elif msg_id == mav.MAVLINK_MSG_ID_GPS_RAW_INT:
+            payload = telemetry.gps_raw_int(s, k, plane.gps_time_usec(boot_s, self.utc_s()))
+        else:
+            payload = telemetry.system_time(self.utc_s(), boot_ms)
+        ep.send_payload(telemetry.PACKERS[msg_id], payload)
 
     def _endpoint_of(self, sysid: int) -> Endpoint:
         if sysid in self._index:
@@ -508,6 +559,8 @@ class World:
                 ep.send(self._telemetry(k, msg_id, ep.link))
 
 
+# what _telemetry sends the same, whatever the plane and its state: packed once
+CONSTANT_TELEMETRY = frozenset(BACKGROUND) | {mav.MAVLINK_MSG_ID_SYS_STATUS}
 SENSORS_ALL = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
                | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | mav.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
                | mav.MAV_SYS_STATUS_SENSOR_GPS | mav.MAV_SYS_STATUS_GEOFENCE)

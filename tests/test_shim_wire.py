@@ -1,0 +1,168 @@
+"""The shim's fast telemetry path sends pymavlink's bytes, frame for frame.
+
+sitl_shim.wire frames payloads itself and sitl_shim.telemetry packs the streamed messages
+from the fleet's arrays (docs/speed.md: pymavlink's per-message objects were the shim's
+cost at 250 vehicles). Every frame must stay what pymavlink made of ``World._telemetry``'s
+message: the same trimmed payload, sequence number, CRC and signature. Checked here against
+pymavlink itself, over random field values and random fleet states, signed and not.
+"""
+import math
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20.ardupilotmega import _x25crc_slow
+
+from sitl_shim import wire
+from sitl_shim.autopilot import BACKGROUND, TELEMETRY, background_message
+from sitl_shim.mavlink import mav
+from sitl_shim.world import build_world
+from mavformation.mission import load_mission
+
+KEY = bytes(range(32))
+SETTINGS = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def twin_links(sysid: int, compid: int, seq: int, key: bytes | None, timestamp: int = 0, link_id: int = 0):
+    """Two pymavlink links in the same state: one packs with pymavlink, one is framed by wire."""
+    links = []
+    for _ in range(2):
+        link = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        link.seq = seq
+        if key:
+            link.signing.secret_key, link.signing.sign_outgoing = key, True
+            link.signing.link_id, link.signing.timestamp = link_id, timestamp
+        links.append(link)
+    return links
+
+
+@given(st.binary(max_size=300), st.integers(0, 0xFFFF))
+@SETTINGS
+def test_both_crcs_are_pymavlinks_x25(data, start):
+    crc = _x25crc_slow()
+    crc.crc = start
+    crc.accumulate(data)
+    assert wire.crc_mcrf4xx_hqx(data, start) == crc.crc
+    assert wire.crc_mcrf4xx(data, start) == crc.crc
+
+
+def field_values(cls):
+    """A strategy for every field of pymavlink message class ``cls``, in wire order."""
+    ranges = {"B": (0, 2**8 - 1), "b": (-2**7, 2**7 - 1), "H": (0, 2**16 - 1), "h": (-2**15, 2**15 - 1),
+              "I": (0, 2**32 - 1), "i": (-2**31, 2**31 - 1), "Q": (0, 2**64 - 1), "q": (-2**63, 2**63 - 1)}
+    out = []
+    for code in cls.unpacker.format[1:]:
+        if code in ranges:
+            lo, hi = ranges[code]
+            out.append(st.one_of(st.just(0), st.integers(lo, hi)))  # zeros: the payload's tail is cut
+        elif code == "f":
+            out.append(st.floats(width=32, allow_nan=False))
+        else:
+            out.append(st.floats(allow_nan=False))
+    return st.tuples(*out)
+
+
+STREAMED = [mav.mavlink_map[m] for m in TELEMETRY] + [mav.MAVLink_heartbeat_message]
+
+
+@pytest.mark.parametrize("cls", STREAMED, ids=lambda c: c.msgname)
+@given(data=st.data(), sysid=st.integers(1, 255), compid=st.integers(0, 255), seq=st.integers(0, 255),
+       signed=st.booleans(), timestamp=st.integers(0, 2**48 - 2), link_id=st.integers(0, 255))
+@SETTINGS
+def test_a_frame_is_pymavlinks_frame(cls, data, sysid, compid, seq, signed, timestamp, link_id):
+    values = data.draw(field_values(cls))
+    ours, theirs = twin_links(sysid, compid, seq, KEY if signed else None, timestamp, link_id)
+    msg = cls(*(values[cls.ordered_fieldnames.index(name)] for name in cls.fieldnames))
+    packer = wire.Packer(cls)
+    assert wire.frame(ours, packer.msg_id, packer.crc_extra, packer.payload(*values)) == msg.pack(theirs)
+    assert ours.signing.timestamp == theirs.signing.timestamp
+
+
+@pytest.mark.parametrize("msg_id", sorted(BACKGROUND), ids=lambda m: BACKGROUND[m])
+@pytest.mark.parametrize("signed", [False, True])
+def test_a_constant_payload_frames_as_pymavlink_packs_it(msg_id, signed):
+    ours, theirs = twin_links(7, 1, 0, KEY if signed else None, 12345)
+    packer = wire.Packer(mav.mavlink_map[msg_id])
+    payload = wire.payload_of(background_message(msg_id))
+    for _ in range(3):  # the signing timestamp moves on alike
+        assert wire.frame(ours, packer.msg_id, packer.crc_extra, payload) == background_message(msg_id).pack(theirs)
+
+
+def test_an_all_zero_payload_keeps_one_byte_as_pymavlink_does():
+    ours, theirs = twin_links(1, 1, 0, None)
+    packer = wire.Packer(mav.MAVLink_system_time_message)
+    assert wire.frame(ours, packer.msg_id, packer.crc_extra, packer.payload(0, 0)) == \
+        mav.MAVLink_system_time_message(0, 0).pack(theirs)
+
+
+def worlds():
+    """An ArduPlane ring and a PX4 mission (its GPS time is UTC), signed and not."""
+    return [(None, None), (None, KEY), ("missions/fixed-wing/cyclic-three-px4.yaml", KEY)]
+
+
+def fleet_state():
+    angle = st.one_of(st.floats(-20.0, 20.0), st.sampled_from([0.0, -0.0, math.pi, -math.pi, 2 * math.pi,
+                                                               math.nextafter(math.pi, 0), 1e-300]))
+    return st.fixed_dictionaries({
+        "x_m": st.floats(-60_000, 60_000), "y_m": st.floats(-60_000, 60_000), "alt_m": st.floats(-500, 8000),
+        "heading_rad": angle, "bank_rad": st.floats(-1.5, 1.5), "pitch_rad": angle.map(lambda a: a / 30),
+        "airspeed_mps": st.floats(0, 80), "throttle": st.floats(0, 1), "throttle_direct": st.booleans(),
+        "bank_rate_rps": st.floats(-10, 10), "pitch_rate_rps": st.floats(-10, 10), "yaw_rate_rps": st.floats(-10, 10),
+        "eas2tas": st.floats(0.5, 2.0)})
+
+
+@pytest.mark.parametrize("mission,key", worlds())
+@given(states=st.lists(fleet_state(), min_size=3, max_size=3), wind=st.tuples(st.floats(-20, 20), st.floats(-20, 20)),
+       t_s=st.floats(0, 100_000), seq=st.integers(0, 255))
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_streamed_telemetry_is_telemetrys_message_packed_by_pymavlink(mission, key, states, wind, t_s, seq):
+    world = build_world(load_mission(mission) if mission else None, 3, base_port=0, key=key, wind=wind,
+                        utc_start_s=1_800_000_000.0)
+    try:
+        for field in states[0]:
+            getattr(world.fleet, field)[:] = [s[field] for s in states]
+        world.t_s = t_s
+        for k, (plane, ep) in enumerate(zip(world.planes, world.endpoints)):
+            sent: list[bytes] = []
+            ep._route = sent.append
+            ep.link.seq = seq
+            ref = twin_links(ep.sysid, ep.compid, seq, key, ep.link.signing.timestamp)[0]
+            for msg_id in list(TELEMETRY) + sorted(BACKGROUND):
+                world._stream(k, plane, msg_id, ep, [])
+                assert sent.pop() == world._telemetry(k, msg_id, ref).pack(ref), mav.mavlink_map[msg_id].msgname
+    finally:
+        for ep in world.endpoints + [rv.ep for rv in world.rovers]:
+            ep.close()
+
+
+def run_and_record(skip: bool, changes: list, key: bytes | None, ticks: int = 250) -> list[bytes]:
+    """Every frame a world sends in ``ticks`` ticks, with interval ``changes`` (tick, plane, msg, s)
+    made as a client's SET_MESSAGE_INTERVAL makes them; ``skip=False`` works out every plane's
+    intervals at every tick, as the shim did before it skipped planes with nothing due."""
+    world = build_world(None, 4, base_port=0, key=key, utc_start_s=1_800_000_000.0)
+    sent: list[bytes] = []
+    for ep in world.endpoints + [rv.ep for rv in world.rovers]:
+        ep._route = sent.append
+        ep.link.signing.timestamp = 1000
+    try:
+        for tick in range(ticks):
+            for when, k, msg_id, interval in changes:
+                if when == tick:
+                    world.planes[k].intervals_s[msg_id] = interval
+            if not skip:
+                world._next_due = [-math.inf] * len(world.planes)
+            world.step()
+            world.emit()
+    finally:
+        for ep in world.endpoints + [rv.ep for rv in world.rovers]:
+            ep.close()
+    return sent
+
+
+@given(st.lists(st.tuples(st.integers(0, 249), st.integers(0, 3), st.sampled_from(sorted(TELEMETRY) + sorted(BACKGROUND)),
+                          st.one_of(st.none(), st.sampled_from([0.0, 0.02, 0.05, 0.1, 0.3, 1.0, 2.5]))),
+                max_size=12), st.booleans())
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_skipping_planes_with_nothing_due_sends_the_same_frames(changes, signed):
+    key = KEY if signed else None
+    assert run_and_record(True, changes, key) == run_and_record(False, changes, key)
