@@ -14,6 +14,7 @@ import random
 import selectors
 import socket
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -163,12 +164,18 @@ class Endpoint:
             return  # before packing: a muted radio's frames take no signing timestamp
         self._route(msg.pack(self.link))
 
-    def send_payload(self, packer: Packer, payload: bytes) -> None:
-        """As :meth:`send`, for a payload already packed (see :mod:`sitl_shim.wire`): the same
-        bytes, without a pymavlink message object per frame."""
-        if self.muted:
+    def send_payloads(self, packed: list[tuple[Packer, bytes]]) -> None:
+        """As :meth:`send` for each, in order, of payloads already packed (see :mod:`sitl_shim.wire`):
+        the same bytes, without a pymavlink message object per frame, and without an impairment
+        to the peers looked up once for them all."""
+        if self.muted or not packed:
             return
-        self._route(frame(self.link, packer.msg_id, packer.crc_extra, payload))
+        link = self.link
+        if self.impair is not None:  # each message its own draw, in order
+            for packer, payload in packed:
+                self._route(frame(link, packer.msg_id, packer.crc_extra, payload))
+            return
+        self._transmit_all([frame(link, packer.msg_id, packer.crc_extra, payload) for packer, payload in packed])
 
     def _route(self, buf: bytes) -> None:
         if self.impair is not None:
@@ -180,15 +187,18 @@ class Endpoint:
         self._transmit(buf)
 
     def _transmit(self, buf: bytes) -> None:
+        self._transmit_all((buf,))
+
+    def _transmit_all(self, bufs: Sequence[bytes]) -> None:
         now = time.monotonic()
-        for addr, peer in list(self.peers.items()):
-            if now - peer.last_heard_s > PEER_TIMEOUT_S:
-                continue
-            try:
-                self.sock.sendto(buf, addr)
-                self.counters.sent += 1
-            except OSError:
-                pass  # a peer that went away: dropped when its timeout passes
+        live = [addr for addr, peer in self.peers.items() if now - peer.last_heard_s <= PEER_TIMEOUT_S]
+        for buf in bufs:
+            for addr in live:
+                try:
+                    self.sock.sendto(buf, addr)
+                    self.counters.sent += 1
+                except OSError:
+                    pass  # a peer that went away: dropped when its timeout passes
 
     def close(self) -> None:
         self.sock.close()

@@ -4,7 +4,7 @@
 fleet's arrays as a numpy scalar; that and pymavlink's packing were most of the shim's time at
 250 vehicles (docs/speed.md). For the stream, :class:`FleetState` reads the fleet once per
 state (one ``tolist`` an array, so the values are Python floats) and the functions here pack
-each message's payload with its struct, for :meth:`Endpoint.send_payload`. The formulas are
+each message's payload with its struct, for :meth:`Endpoint.send_payloads`. The formulas are
 ``_telemetry``'s, in the same order, on the same float64 values: only the basic arithmetic
 (+, -, *, /, %) of float64 is done by numpy on whole arrays, and that is correctly rounded
 either way; every transcendental function is called per plane exactly as ``_telemetry`` calls

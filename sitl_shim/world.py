@@ -309,32 +309,39 @@ class World:
     def _emit_due(self, k: int, plane: Plane, ep: Endpoint, t: float, state: list[FleetState]) -> None:
         """Plane ``k``'s messages due at ``t``; then when the next may be."""
         last = self._last_sent[k]
+        batch: list[tuple[Packer, bytes]] = []  # sent together (Endpoint.send_payloads)
         for msg_id, interval in plane.intervals_s.items():
             if interval is not None and t - last[msg_id] >= interval - 1e-9:
                 # keep the cadence (no drift), unless far behind it
                 last[msg_id] = last[msg_id] + interval if t - last[msg_id] < 2 * interval else t
+                packed = None if msg_id == STATS else self._packed(k, plane, msg_id, ep, state)
+                if packed is not None:
+                    batch.append(packed)
+                    continue
+                ep.send_payloads(batch)  # what was due before it goes first
+                batch = []
                 if msg_id == STATS:
                     self._stats(ep, plane.boot_s(t))
                 else:
-                    self._stream(k, plane, msg_id, ep, state)
+                    ep.send(self._telemetry(k, msg_id, ep.link))
+        ep.send_payloads(batch)
         # a bound 1 us early, well beyond the rounding of t - last: the exact test above decides
         due = [last[msg_id] + interval for msg_id, interval in plane.intervals_s.items() if interval is not None]
         self._next_due[k] = min(due) - 1e-6 if due else math.inf
         self._intervals_seen[k] = dict(plane.intervals_s)
 
-    def _stream(self, k: int, plane: Plane, msg_id: int, ep: Endpoint, state: list[FleetState]) -> None:
-        """``ep.send(self._telemetry(k, msg_id, ep.link))``: the same frame, packed from the
-        fleet's values (:mod:`sitl_shim.telemetry`) without a pymavlink message."""
+    def _packed(self, k: int, plane: Plane, msg_id: int, ep: Endpoint,
+                state: list[FleetState]) -> tuple[Packer, bytes] | None:
+        """``self._telemetry(k, msg_id, ep.link)`` as its packer and payload, packed from the fleet's
+        values (:mod:`sitl_shim.telemetry`) without a pymavlink message; None: not packed here."""
         constant = self._constant_payloads.get(msg_id)
         if constant is None and msg_id in CONSTANT_TELEMETRY:  # the same content from every plane, always
             msg = self._telemetry(k, msg_id, ep.link)
             constant = self._constant_payloads[msg_id] = (Packer(type(msg)), payload_of(msg))
         if constant is not None:
-            ep.send_payload(*constant)
-            return
+            return constant
         if msg_id not in telemetry.PACKERS:
-            ep.send(self._telemetry(k, msg_id, ep.link))  # nothing else is streamed; kept for its error
-            return
+            return None
         if not state:
             state.append(FleetState(self, self._fleet_velocity()))
         s, boot_s = state[0], plane.boot_s(self.t_s)
@@ -349,7 +356,7 @@ class World:
             payload = telemetry.gps_raw_int(s, k, plane.gps_time_usec(boot_s, self.utc_s()))
         else:
             payload = telemetry.system_time(self.utc_s(), boot_ms)
-        ep.send_payload(telemetry.PACKERS[msg_id], payload)
+        return telemetry.PACKERS[msg_id], payload
 
     def _endpoint_of(self, sysid: int) -> Endpoint:
         if sysid in self._index:

@@ -124,11 +124,11 @@ def test_streamed_telemetry_is_telemetrys_message_packed_by_pymavlink(mission, k
         world.t_s = t_s
         for k, (plane, ep) in enumerate(zip(world.planes, world.endpoints)):
             sent: list[bytes] = []
-            ep._route = sent.append
+            ep._transmit_all = sent.extend
             ep.link.seq = seq
             ref = twin_links(ep.sysid, ep.compid, seq, key, ep.link.signing.timestamp)[0]
             for msg_id in list(TELEMETRY) + sorted(BACKGROUND):
-                world._stream(k, plane, msg_id, ep, [])
+                ep.send_payloads([world._packed(k, plane, msg_id, ep, [])])
                 assert sent.pop() == world._telemetry(k, msg_id, ref).pack(ref), mav.mavlink_map[msg_id].msgname
     finally:
         for ep in world.endpoints + [rv.ep for rv in world.rovers]:
@@ -142,7 +142,7 @@ def run_and_record(skip: bool, changes: list, key: bytes | None, ticks: int = 25
     world = build_world(None, 4, base_port=0, key=key, utc_start_s=1_800_000_000.0)
     sent: list[bytes] = []
     for ep in world.endpoints + [rv.ep for rv in world.rovers]:
-        ep._route = sent.append
+        ep._transmit_all = sent.extend
         ep.link.signing.timestamp = 1000
     try:
         for tick in range(ticks):
@@ -166,3 +166,29 @@ def run_and_record(skip: bool, changes: list, key: bytes | None, ticks: int = 25
 def test_skipping_planes_with_nothing_due_sends_the_same_frames(changes, signed):
     key = KEY if signed else None
     assert run_and_record(True, changes, key) == run_and_record(False, changes, key)
+
+
+@pytest.mark.parametrize("loss,latency_s", [(0.3, 0.0), (0.3, 0.2)])
+def test_through_an_impairment_packed_payloads_fare_as_messages_do(loss, latency_s):
+    """Each message its own draw of the radio's loss, in order, and the same delay."""
+    import random
+
+    from sitl_shim.network import Endpoint, Impairment
+    eps = [Endpoint(5, 1, 0, KEY), Endpoint(5, 1, 0, KEY)]
+    sent: list[list[bytes]] = [[], []]
+    for ep, out in zip(eps, sent):
+        ep.impair = Impairment(loss, latency_s, random.Random(4))
+        ep.link.signing.timestamp = 77
+        ep._transmit_all = out.extend
+    packer = wire.Packer(mav.MAVLink_system_time_message)
+    try:
+        for i in range(40):
+            eps[0].send_payloads([(packer, packer.payload(i, 2 * i)), (packer, packer.payload(0, i))])
+            eps[1].send(mav.MAVLink_system_time_message(i, 2 * i))
+            eps[1].send(mav.MAVLink_system_time_message(0, i))
+            for ep in eps:
+                ep.due(i * 0.1)
+        assert sent[0] == sent[1] and 0 < len(sent[0]) < 80
+    finally:
+        for ep in eps:
+            ep.close()
