@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .mavlink import datagrams, is_signed, mav
-from .wire import Packer, frame
+from .wire import Packer, frame, frames
 
 PEER_TIMEOUT_S = 10.0       # wall seconds: a peer not heard for this long gets no telemetry
 MAX_DATAGRAMS_PER_WAKE = 200  # a flood cannot starve the simulation clock
@@ -81,6 +81,7 @@ class Endpoint:
         self._outbox: list = []   # (due s, n, packet) held by the impairment's latency
         self._inbox: list = []    # (due s, n, message) likewise, towards the autopilot
         self._order = itertools.count()
+        self._frames: dict = {}   # unsigned frames of constant payloads (wire.frames)
 
     @property
     def connection_string(self) -> str:
@@ -175,7 +176,7 @@ class Endpoint:
             for packer, payload in packed:
                 self._route(frame(link, packer.msg_id, packer.crc_extra, payload))
             return
-        self._transmit_all([frame(link, packer.msg_id, packer.crc_extra, payload) for packer, payload in packed])
+        self._transmit_all(frames(link, packed, self._frames))
 
     def _route(self, buf: bytes) -> None:
         if self.impair is not None:

@@ -14,8 +14,8 @@ from __future__ import annotations
 import binascii
 import hashlib
 import struct
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
 
 from .mavlink import mav
 
@@ -82,6 +82,31 @@ class Packer:
     def payload(self, *fields: Any) -> bytes:
         """The payload of ``fields``, given in wire order (not the ``*_encode`` order)."""
         return self.struct.pack(*fields)
+
+
+class Constant(NamedTuple):
+    """A payload that never changes: its unsigned frame on a link can be kept (:func:`frames`)."""
+    packer: Packer
+    payload: bytes
+
+
+def frames(link: Any, packed: Sequence[tuple[Packer, bytes]], memo: dict) -> list[bytes]:
+    """:func:`frame` of each (packer, payload), in order. An unsigned frame depends only on its
+    payload and the link's sequence number and ids, so a :class:`Constant`'s is kept in ``memo``
+    (at most one per constant and link state) and sent again: 40 % of the shim's stream at its
+    defaults is such messages. Every signed frame differs (its timestamp)."""
+    if link.signing.sign_outgoing:
+        return [frame(link, packer.msg_id, packer.crc_extra, payload) for packer, payload in packed]
+    state = (link.seq, link.srcSystem, link.srcComponent)
+    out = []
+    for item in packed:
+        buf = memo.get((item, state)) if type(item) is Constant else None
+        if buf is None:
+            buf = frame(link, item[0].msg_id, item[0].crc_extra, item[1])
+            if type(item) is Constant:
+                memo[(item, state)] = buf
+        out.append(buf)
+    return out
 
 
 def payload_of(msg: Any) -> bytes:

@@ -29,7 +29,7 @@ from .lockstep import StepBarrier, parse_step
 from .network import Clock, Endpoint, make_selector
 from . import telemetry
 from .telemetry import FleetState
-from .wire import Packer, payload_of
+from .wire import Constant, Packer, payload_of
 
 MOTION_T_NAME = b"MOTION_T"  # NAMED_VALUE_FLOAT: the target's seconds into its motion (shim only)
 PHYSICS_DT_S = 0.02   # 50 Hz simulation step: ArduPlane's default main loop (SCHED_LOOP_RATE)
@@ -108,7 +108,7 @@ class World:
         self._last_sent = [dict.fromkeys(p.intervals_s, -1e9) for p in planes]
         self._next_due = [-math.inf] * len(planes)   # nothing of plane k's is due before (see _emit_due)
         self._intervals_seen: list[dict] = [{} for _ in planes]  # its intervals when that was worked out
-        self._constant_payloads: dict[int, tuple[Packer, bytes]] = {}
+        self._constant_payloads: dict[int, Constant] = {}
         self._next_heartbeat = 0.0
         self._reported: dict[tuple[int, str], int] = {}
         self.link_losses: list[tuple[int, float, float]] = []  # (sysid, from s, until s) of simulated time
@@ -337,7 +337,7 @@ class World:
         constant = self._constant_payloads.get(msg_id)
         if constant is None and msg_id in CONSTANT_TELEMETRY:  # the same content from every plane, always
             msg = self._telemetry(k, msg_id, ep.link)
-            constant = self._constant_payloads[msg_id] = (Packer(type(msg)), payload_of(msg))
+            constant = self._constant_payloads[msg_id] = Constant(Packer(type(msg)), payload_of(msg))
         if constant is not None:
             return constant
         if msg_id not in telemetry.PACKERS:

@@ -128,8 +128,9 @@ def test_streamed_telemetry_is_telemetrys_message_packed_by_pymavlink(mission, k
             ep.link.seq = seq
             ref = twin_links(ep.sysid, ep.compid, seq, key, ep.link.signing.timestamp)[0]
             for msg_id in list(TELEMETRY) + sorted(BACKGROUND):
-                ep.send_payloads([world._packed(k, plane, msg_id, ep, [])])
-                assert sent.pop() == world._telemetry(k, msg_id, ref).pack(ref), mav.mavlink_map[msg_id].msgname
+                for _ in range(2):  # a constant's frame made, then kept (wire.frames)
+                    ep.send_payloads([world._packed(k, plane, msg_id, ep, [])])
+                    assert sent.pop() == world._telemetry(k, msg_id, ref).pack(ref), mav.mavlink_map[msg_id].msgname
     finally:
         for ep in world.endpoints + [rv.ep for rv in world.rovers]:
             ep.close()
@@ -192,3 +193,20 @@ def test_through_an_impairment_packed_payloads_fare_as_messages_do(loss, latency
     finally:
         for ep in eps:
             ep.close()
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_kept_frames_of_constant_payloads_are_pymavlinks_frames(signed):
+    """wire.frames keeps a Constant's unsigned frame; a new sequence number or ids make a new one."""
+    ours, theirs = twin_links(9, 1, 0, KEY if signed else None, 500)
+    background = sorted(BACKGROUND)[:3]
+    items = [wire.Constant(wire.Packer(mav.mavlink_map[m]), wire.payload_of(background_message(m)))
+             for m in background]
+    packer = wire.Packer(mav.MAVLink_system_time_message)
+    memo: dict = {}
+    for seq, sysid in ((0, 9), (0, 9), (5, 9), (0, 9), (0, 10)):
+        ours.seq, ours.srcSystem, theirs.seq, theirs.srcSystem = seq, sysid, seq, sysid
+        msgs = [background_message(m) for m in background] + [mav.MAVLink_system_time_message(seq, 1)]
+        got = wire.frames(ours, items + [(packer, packer.payload(seq, 1))], memo)
+        assert got == [msg.pack(theirs) for msg in msgs]
+    assert len(memo) == (0 if signed else 3 * 3)
