@@ -53,7 +53,9 @@ crc_mcrf4xx = _fastest_crc()
 
 def frame(link: Any, msg_id: int, crc_extra: int, payload: bytes) -> bytes:
     """The MAVLink 2 frame pymavlink's ``_pack`` makes of ``payload`` (its message's
-    fields in wire order) on ``link`` (a pymavlink ``MAVLink``)."""
+    fields in wire order) on ``link`` (a pymavlink ``MAVLink``). The sequence number is read,
+    not advanced, as ``_pack`` does: only ``MAVLink.send`` advances it, and the shim's
+    endpoints pack without it, so their frames all carry the link's seq, 0."""
     # MAVLink 2 drops the payload's trailing zero bytes, but always keeps one byte
     payload = payload.rstrip(b"\0") or payload[:1]
     signing = link.signing
