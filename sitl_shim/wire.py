@@ -79,7 +79,6 @@ class Packer:
         self.msg_id: int = cls.id
         self.crc_extra: int = cls.crc_extra
         self.struct: struct.Struct = cls.unpacker
-        self.wire_order: tuple[str, ...] = tuple(cls.ordered_fieldnames)
 
     def payload(self, *fields: Any) -> bytes:
         """The payload of ``fields``, given in wire order (not the ``*_encode`` order)."""
