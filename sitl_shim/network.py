@@ -14,10 +14,12 @@ import random
 import selectors
 import socket
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 from .mavlink import datagrams, is_signed, mav
+from .wire import Packer, frame, frames
 
 PEER_TIMEOUT_S = 10.0       # wall seconds: a peer not heard for this long gets no telemetry
 MAX_DATAGRAMS_PER_WAKE = 200  # a flood cannot starve the simulation clock
@@ -79,6 +81,7 @@ class Endpoint:
         self._outbox: list = []   # (due s, n, packet) held by the impairment's latency
         self._inbox: list = []    # (due s, n, message) likewise, towards the autopilot
         self._order = itertools.count()
+        self._frames: dict = {}   # unsigned frames of constant payloads (wire.frames)
 
     @property
     def connection_string(self) -> str:
@@ -159,8 +162,23 @@ class Endpoint:
     def send(self, msg) -> None:
         """Pack once and send to every peer heard recently (through the impairment, if any)."""
         if self.muted:
+            return  # before packing: a muted radio's frames take no signing timestamp
+        self._route(msg.pack(self.link))
+
+    def send_payloads(self, packed: list[tuple[Packer, bytes]]) -> None:
+        """As :meth:`send` for each, in order, of payloads already packed (see :mod:`sitl_shim.wire`):
+        the same bytes, without a pymavlink message object per frame, and without an impairment
+        to the peers looked up once for them all."""
+        if self.muted or not packed:
             return
-        buf = msg.pack(self.link)
+        link = self.link
+        if self.impair is not None:  # each message its own draw, in order
+            for packer, payload in packed:
+                self._route(frame(link, packer.msg_id, packer.crc_extra, payload))
+            return
+        self._transmit_all(frames(link, packed, self._frames))
+
+    def _route(self, buf: bytes) -> None:
         if self.impair is not None:
             if self.impair.lost():
                 return
@@ -170,15 +188,18 @@ class Endpoint:
         self._transmit(buf)
 
     def _transmit(self, buf: bytes) -> None:
+        self._transmit_all((buf,))
+
+    def _transmit_all(self, bufs: Sequence[bytes]) -> None:
         now = time.monotonic()
-        for addr, peer in list(self.peers.items()):
-            if now - peer.last_heard_s > PEER_TIMEOUT_S:
-                continue
-            try:
-                self.sock.sendto(buf, addr)
-                self.counters.sent += 1
-            except OSError:
-                pass  # a peer that went away: dropped when its timeout passes
+        live = [addr for addr, peer in self.peers.items() if now - peer.last_heard_s <= PEER_TIMEOUT_S]
+        for buf in bufs:
+            for addr in live:
+                try:
+                    self.sock.sendto(buf, addr)
+                    self.counters.sent += 1
+                except OSError:
+                    pass  # a peer that went away: dropped when its timeout passes
 
     def close(self) -> None:
         self.sock.close()
