@@ -81,7 +81,6 @@ class Endpoint:
         self._outbox: list = []   # (due s, n, packet) held by the impairment's latency
         self._inbox: list = []    # (due s, n, message) likewise, towards the autopilot
         self._order = itertools.count()
-        self._frames: dict = {}   # unsigned frames of constant payloads (wire.frames)
 
     @property
     def connection_string(self) -> str:
@@ -161,22 +160,27 @@ class Endpoint:
 
     def send(self, msg) -> None:
         """Pack once and send to every peer heard recently (through the impairment, if any)."""
-        if self.muted:
-            return  # before packing: a muted radio's frames take no signing timestamp
-        self._route(msg.pack(self.link))
+        link = self.link
+        if self.muted:  # sent into a dead radio: its sequence number moves on, no signing timestamp
+            link.seq = (link.seq + 1) % 256
+            return
+        buf = msg.pack(link)
+        link.seq = (link.seq + 1) % 256  # as ArduPilot's, with every frame (pymavlink's pack does not)
+        self._route(buf)
 
     def send_payloads(self, packed: list[tuple[Packer, bytes]]) -> None:
         """As :meth:`send` for each, in order, of payloads already packed (see :mod:`sitl_shim.wire`):
         the same bytes, without a pymavlink message object per frame, and without an impairment
         to the peers looked up once for them all."""
-        if self.muted or not packed:
-            return
         link = self.link
+        if self.muted or not packed:
+            link.seq = (link.seq + len(packed)) % 256
+            return
         if self.impair is not None:  # each message its own draw, in order
             for packer, payload in packed:
                 self._route(frame(link, packer.msg_id, packer.crc_extra, payload))
             return
-        self._transmit_all(frames(link, packed, self._frames))
+        self._transmit_all(frames(link, packed))
 
     def _route(self, buf: bytes) -> None:
         if self.impair is not None:

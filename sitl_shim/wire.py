@@ -53,9 +53,9 @@ crc_mcrf4xx = _fastest_crc()
 
 def frame(link: Any, msg_id: int, crc_extra: int, payload: bytes) -> bytes:
     """The MAVLink 2 frame pymavlink's ``_pack`` makes of ``payload`` (its message's
-    fields in wire order) on ``link`` (a pymavlink ``MAVLink``). The sequence number is read,
-    not advanced, as ``_pack`` does: only ``MAVLink.send`` advances it, and the shim's
-    endpoints pack without it, so their frames all carry the link's seq, 0."""
+    fields in wire order) on ``link`` (a pymavlink ``MAVLink``), whose sequence number then
+    moves on, as ArduPilot's does with every frame it sends on a channel (a gap in them is
+    how a ground station counts lost frames)."""
     # MAVLink 2 drops the payload's trailing zero bytes, but always keeps one byte
     payload = payload.rstrip(b"\0") or payload[:1]
     signing = link.signing
@@ -68,6 +68,7 @@ def frame(link: Any, msg_id: int, crc_extra: int, payload: bytes) -> bytes:
         buf += SIGNATURE_HEAD.pack(signing.link_id, signing.timestamp)[:7]
         buf += hashlib.sha256(signing.secret_key + buf).digest()[:6]
         signing.timestamp += 1
+    link.seq = (link.seq + 1) % 256
     return buf
 
 
@@ -91,23 +92,10 @@ class Constant(NamedTuple):
     payload: bytes
 
 
-def frames(link: Any, packed: Sequence[tuple[Packer, bytes]], memo: dict) -> list[bytes]:
-    """:func:`frame` of each (packer, payload), in order. An unsigned frame depends only on its
-    payload and the link's sequence number and ids, so a :class:`Constant`'s is kept in ``memo``
-    (at most one per constant and link state) and sent again: 40 % of the shim's stream at its
-    defaults is such messages. Every signed frame differs (its timestamp)."""
-    if link.signing.sign_outgoing:
-        return [frame(link, packer.msg_id, packer.crc_extra, payload) for packer, payload in packed]
-    state = (link.seq, link.srcSystem, link.srcComponent)
-    out = []
-    for item in packed:
-        buf = memo.get((item, state)) if type(item) is Constant else None
-        if buf is None:
-            buf = frame(link, item[0].msg_id, item[0].crc_extra, item[1])
-            if type(item) is Constant:
-                memo[(item, state)] = buf
-        out.append(buf)
-    return out
+def frames(link: Any, packed: Sequence[tuple[Packer, bytes]]) -> list[bytes]:
+    """:func:`frame` of each (packer, payload), in order. No frame is kept to send again:
+    each carries the next sequence number (a constant's payload is packed once, though)."""
+    return [frame(link, packer.msg_id, packer.crc_extra, payload) for packer, payload in packed]
 
 
 def payload_of(msg: Any) -> bytes:

@@ -36,6 +36,13 @@ def twin_links(sysid: int, compid: int, seq: int, key: bytes | None, timestamp: 
     return links
 
 
+def sent(msg, link) -> bytes:
+    """``msg`` as pymavlink's ``MAVLink.send`` frames it: packed, then the sequence number moves on."""
+    buf = msg.pack(link)
+    link.seq = (link.seq + 1) % 256
+    return buf
+
+
 @given(st.binary(max_size=300), st.integers(0, 0xFFFF))
 @SETTINGS
 def test_both_crcs_are_pymavlinks_x25(data, start):
@@ -74,8 +81,8 @@ def test_a_frame_is_pymavlinks_frame(cls, data, sysid, compid, seq, signed, time
     ours, theirs = twin_links(sysid, compid, seq, KEY if signed else None, timestamp, link_id)
     msg = cls(*(values[cls.ordered_fieldnames.index(name)] for name in cls.fieldnames))
     packer = wire.Packer(cls)
-    assert wire.frame(ours, packer.msg_id, packer.crc_extra, packer.payload(*values)) == msg.pack(theirs)
-    assert ours.signing.timestamp == theirs.signing.timestamp
+    assert wire.frame(ours, packer.msg_id, packer.crc_extra, packer.payload(*values)) == sent(msg, theirs)
+    assert ours.signing.timestamp == theirs.signing.timestamp and ours.seq == theirs.seq == (seq + 1) % 256
 
 
 @pytest.mark.parametrize("msg_id", sorted(BACKGROUND), ids=lambda m: BACKGROUND[m])
@@ -84,15 +91,15 @@ def test_a_constant_payload_frames_as_pymavlink_packs_it(msg_id, signed):
     ours, theirs = twin_links(7, 1, 0, KEY if signed else None, 12345)
     packer = wire.Packer(mav.mavlink_map[msg_id])
     payload = wire.payload_of(background_message(msg_id))
-    for _ in range(3):  # the signing timestamp moves on alike
-        assert wire.frame(ours, packer.msg_id, packer.crc_extra, payload) == background_message(msg_id).pack(theirs)
+    for _ in range(3):  # the signing timestamp and the sequence number move on alike
+        assert wire.frame(ours, packer.msg_id, packer.crc_extra, payload) == sent(background_message(msg_id), theirs)
 
 
 def test_an_all_zero_payload_keeps_one_byte_as_pymavlink_does():
     ours, theirs = twin_links(1, 1, 0, None)
     packer = wire.Packer(mav.MAVLink_system_time_message)
     assert wire.frame(ours, packer.msg_id, packer.crc_extra, packer.payload(0, 0)) == \
-        mav.MAVLink_system_time_message(0, 0).pack(theirs)
+        sent(mav.MAVLink_system_time_message(0, 0), theirs)
 
 
 def worlds():
@@ -123,14 +130,14 @@ def test_streamed_telemetry_is_telemetrys_message_packed_by_pymavlink(mission, k
             getattr(world.fleet, field)[:] = [s[field] for s in states]
         world.t_s = t_s
         for k, (plane, ep) in enumerate(zip(world.planes, world.endpoints)):
-            sent: list[bytes] = []
-            ep._transmit_all = sent.extend
+            frames_out: list[bytes] = []
+            ep._transmit_all = frames_out.extend
             ep.link.seq = seq
             ref = twin_links(ep.sysid, ep.compid, seq, key, ep.link.signing.timestamp)[0]
             for msg_id in list(TELEMETRY) + sorted(BACKGROUND):
-                for _ in range(2):  # a constant's frame made, then kept (wire.frames)
+                for _ in range(2):  # twice: the second with the next sequence number
                     ep.send_payloads([world._packed(k, plane, msg_id, ep, [])])
-                    assert sent.pop() == world._telemetry(k, msg_id, ref).pack(ref), mav.mavlink_map[msg_id].msgname
+                    assert frames_out.pop() == sent(world._telemetry(k, msg_id, ref), ref), mav.mavlink_map[msg_id].msgname
     finally:
         for ep in world.endpoints + [rv.ep for rv in world.rovers]:
             ep.close()
@@ -196,17 +203,27 @@ def test_through_an_impairment_packed_payloads_fare_as_messages_do(loss, latency
 
 
 @pytest.mark.parametrize("signed", [False, True])
-def test_kept_frames_of_constant_payloads_are_pymavlinks_frames(signed):
-    """wire.frames keeps a Constant's unsigned frame; a new sequence number or ids make a new one."""
-    ours, theirs = twin_links(9, 1, 0, KEY if signed else None, 500)
-    background = sorted(BACKGROUND)[:3]
-    items = [wire.Constant(wire.Packer(mav.mavlink_map[m]), wire.payload_of(background_message(m)))
-             for m in background]
-    packer = wire.Packer(mav.MAVLink_system_time_message)
-    memo: dict = {}
-    for seq, sysid in ((0, 9), (0, 9), (5, 9), (0, 9), (0, 10)):
-        ours.seq, ours.srcSystem, theirs.seq, theirs.srcSystem = seq, sysid, seq, sysid
-        msgs = [background_message(m) for m in background] + [mav.MAVLink_system_time_message(seq, 1)]
-        got = wire.frames(ours, items + [(packer, packer.payload(seq, 1))], memo)
-        assert got == [msg.pack(theirs) for msg in msgs]
-    assert len(memo) == (0 if signed else 3 * 3)
+def test_sequence_numbers_rise_by_one_a_frame_and_across_a_dead_radio(signed):
+    """As ArduPilot's: every frame a system sends takes the next sequence number (mod 256), and
+    frames sent into a muted radio take theirs too, so the receiver sees the gap as loss."""
+    world = build_world(None, 1, base_port=0, key=KEY if signed else None)
+    try:
+        ep, plane = world.endpoints[0], world.planes[0]
+        got: list[bytes] = []
+        ep._transmit_all = got.extend
+        ep.link.seq = 250
+        items = [world._packed(0, plane, m, ep, []) for m in sorted(BACKGROUND)[:4]]
+        ep.send_payloads(items)               # 250..253
+        ep.muted = True
+        ep.send_payloads(items[:2])           # 254, 255: never arrive
+        ep.send(plane.heartbeat(ep.link))     # 0: never arrives
+        ep.muted = False
+        ep.send(plane.heartbeat(ep.link))     # 1
+        ep.send_payloads(items[:1])           # 2
+        parser = mav.MAVLink(None)
+        if signed:
+            parser.signing.secret_key = KEY
+        assert [parser.parse_buffer(f)[0].get_seq() for f in got] == [250, 251, 252, 253, 1, 2]
+    finally:
+        for e in world.endpoints + [rv.ep for rv in world.rovers]:
+            e.close()
