@@ -181,6 +181,8 @@ class _Targets:
     def judged_at(self, k: int, life: FormationLife) -> tuple[list[float], list[float]]:
         """Where each target truly is at tick ``k`` (a loitering group's: the point it circles)."""
         held = life.held
+        if not held:
+            return [tr.x[k] for tr in self.tracks], [tr.y[k] for tr in self.tracks]
         xs = [held[j].x_m if j in held else tr.x[k] for j, tr in enumerate(self.tracks)]
         ys = [held[j].y_m if j in held else tr.y[k] for j, tr in enumerate(self.tracks)]
         return xs, ys
@@ -190,15 +192,16 @@ class _Targets:
         a lost target's rule applied; what the control step is given."""
         ests = []
         for j, (tr, est) in enumerate(zip(self.tracks, self.estimators)):
-            if tr.reported[k] and not any(t0 <= t < t1 for t0, t1 in self.gaps[j]):
+            if tr.reported[k] and not (self.gaps[j] and any(t0 <= t < t1 for t0, t1 in self.gaps[j])):
                 est.report(t, tr.x[k] + tr.noise_x[k], tr.y[k] + tr.noise_y[k])
                 self.last_report_s[j] = t
             e = est.estimate(t)
             self.pos_err.append(math.hypot(e.x_m - tr.x[k], e.y_m - tr.y[k]))
             self.vel_err.append(math.hypot(e.vx_mps - tr.vx[k], e.vy_mps - tr.vy[k]))
             ests.append(e)
-        if len(ests) > 1:
-            self._check_lost(t, ests, life, x, y)
+        if len(ests) == 1 and not life.held:
+            return ests[0]
+        self._check_lost(t, ests, life, x, y)
         return agents_estimate(life.effective(ests), life.plan.target_of)
 
     def _check_lost(self, t: float, ests: list[TargetEstimate], life: FormationLife, x: np.ndarray,

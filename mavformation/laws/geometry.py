@@ -62,8 +62,8 @@ def at(values: np.ndarray, idx: np.ndarray) -> np.ndarray:
     alike; per-seed indices (S, L) are flat, into the raveled (S, n) values (seed s's agent
     k is s n + k): made once per plan, they make a tick's gather one ``take``.
     """
-    if idx.ndim == 1:
-        return values[..., idx]
+    if idx.ndim == 1:  # a single run's (n,) values: plain indexing, a third of the Ellipsis' cost
+        return values[idx] if values.ndim == 1 else values[..., idx]
     return np.take(values, idx)
 
 
