@@ -144,3 +144,20 @@ def test_a_rover_lost_over_the_shim_hands_its_ring_to_the_other(tmp_path):
     for v in rep["final"]["vehicles"]:
         orbit = 100.0 if v["id"] <= 3 else 120.0
         assert abs(np.hypot(v["x_m"] - ax[0], v["y_m"] - ay[0]) - orbit) < 8.0
+
+
+@pytest.mark.slow
+def test_a_rover_lost_with_loiter_over_the_shim_fails_the_verdict_by_name(tmp_path):
+    """on_lost: loiter: ring B circles B's last estimate; the run names the loss and exits 5."""
+    data = _raw()
+    data["targets"][1]["on_lost"] = "loiter"
+    mission = tmp_path / "two-loiter.yaml"
+    mission.write_text(yaml.safe_dump(data))
+    out = tmp_path / "r.json"
+    p = subprocess.run([sys.executable, "-m", "mavformation", "run", str(mission), "--sitl", "--lockstep",
+                        "--link-loss", "201@150", "--report", str(out), "--quiet"],
+                       capture_output=True, text=True, timeout=300)
+    rep = json.loads(out.read_text())
+    assert p.returncode == 5, p.stderr[-2000:]
+    assert 159.0 <= rep["targets_loitered"]["B"] <= 161.0 and rep["formation_reached"] is False
+    assert "target B lost at" in p.stdout + p.stderr
