@@ -16,8 +16,10 @@ import threading
 import time
 import urllib.error
 import urllib.request
+from pathlib import Path
 
 import pytest
+import yaml
 
 from mission_files import MISSIONS
 
@@ -75,9 +77,16 @@ def browser():
 
 @pytest.fixture(scope="module")
 def flight(browser, tmp_path_factory):
-    """The lock-step flight with its map, started once the browser is up (it lasts a few seconds)."""
-    report = tmp_path_factory.mktemp("map") / "r.json"
-    run = Process("run", CYCLIC, "--sitl", "--lockstep", "--map", "0", "--quiet", "--report", str(report),
+    """The lock-step flight with its map, started once the browser is up: cyclic-three flown for
+    600 s, not 240, so that it still moves (some 30 s of wall time) when a page that is slow to
+    first open (a fresh browser profile, a busy machine) is ready; its 240 s were over once."""
+    folder = tmp_path_factory.mktemp("map")
+    report = folder / "r.json"
+    data = yaml.safe_load(Path(CYCLIC).read_text())
+    data["duration_s"] = data["target"]["motion"][0]["duration_s"] = 600
+    mission = folder / "cyclic-three-600s.yaml"
+    mission.write_text(yaml.safe_dump(data))
+    run = Process("run", str(mission), "--sitl", "--lockstep", "--map", "0", "--quiet", "--report", str(report),
                   "--tlog", str(report.with_suffix(".tlog")))
     run.report = report
     yield run
