@@ -205,11 +205,34 @@ def test_a_batch_is_held_until_its_end_then_sent_by_the_io_thread_in_order():
             time.sleep(0.01)
     finally:
         router.close()
-    assert len(got_a) == 2 and len(got_b) == 1 and len(router.batches_sent) == 1
+    assert len(got_a) == 2 and len(got_b) == 1 and router.batches_sent == 1
     parser = mav.MAVLink(None)
     seqs = [parser.parse_buffer(f)[0].get_seq() for f in got_a]
     assert seqs[1] == (seqs[0] + 1) % 256  # packed in order on link a's encoder
     assert router.traffic[1][("up", "TIMESYNC")] == 2 * len(got_a[0])
+
+
+def test_a_frame_sent_at_once_during_a_batch_leaves_after_the_frames_held_before_it():
+    """Another thread's frame on the same link (the I/O thread's heartbeat, a command) while a
+    batch holds frames: the held ones go first, so frames leave in the order they were packed
+    (a signed frame after a later-signed one is refused by its receiver as a replay)."""
+    import threading
+    a, b = udp(), udp()
+    router, _, _ = _two_vehicle_router(a, b)
+    try:
+        with router.batch():
+            router.send(1, _timesync)
+            router.send(1, _timesync)
+            other = threading.Thread(target=router.send, args=(1, lambda enc: enc.timesync_encode(0, 9)))
+            other.start()
+            other.join()
+        got = timesyncs(a)
+    finally:
+        router.close()
+    parser = mav.MAVLink(None)
+    msgs = [parser.parse_buffer(f)[0] for f in got]
+    assert [m.ts1 for m in msgs] == [7, 7, 9]
+    assert [m.get_seq() for m in msgs] == sorted(m.get_seq() for m in msgs)
 
 
 def test_an_undeferred_batch_sends_in_the_caller_before_it_returns():

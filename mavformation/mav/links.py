@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import collections
 import contextlib
-
 import hashlib
 import os
 import queue
@@ -280,9 +279,11 @@ class UdpLink(_Parsing):
 
     def send(self, msg: MavMessage, sysid: int | None = None) -> bytes:
         """Pack once; send to ``sysid``'s peer (or, for a broadcast such as HEARTBEAT, to
-        each peer address once)."""
-        buf = self.pack(msg)
-        self.send_raw(buf, sysid)  # a peer that went away: the vehicle's heartbeat timeout says so
+        each peer address once). Packed and sent under one lock: a signed frame must leave
+        after every frame signed before it, or the receiver refuses it as a replay."""
+        with self._lock:
+            buf = _packed(msg, self.encoder)
+            self.send_raw(buf, sysid)  # a peer that went away: the vehicle's heartbeat timeout says so
         return buf
 
     def send_raw(self, frame: bytes, sysid: int | None = None) -> None:
@@ -404,7 +405,9 @@ class Router:
         # a tick's frames, packed by the tick and sent by the I/O thread (see batch)
         self._outbox: collections.deque[tuple[str, bytes, int]] = collections.deque()
         self._batching: int | None = None  # the thread id whose sends are held, while it batches
-        self.batches_sent: list[float] = []  # time.monotonic() each batch's last frame left
+        # held frames leave before any frame packed after them (signing timestamps, sequence numbers)
+        self._send_lock = threading.Lock()
+        self.batches_sent = 0  # batches the I/O thread (or the batching thread) has sent
 
     def start(self) -> None:
         self._heartbeat()
@@ -415,8 +418,8 @@ class Router:
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + GCS_HEARTBEAT_PERIOD_S
             for spec, link in self.links.items():
-                packet = link.send(link.encoder.heartbeat_encode(
-                    mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE))
+                packet = self._send_now(spec, link.encoder.heartbeat_encode(
+                    mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE), None)
                 self._log(packet)
                 for sysid in self._sharing[spec]:  # one heartbeat a link: each system's share of it
                     # a fraction of a byte: a Counter adds floats as well (typeshed says int only)
@@ -464,13 +467,23 @@ class Router:
             self._serve_syncs()
 
     def _flush_outbox(self) -> None:
-        sent = False
+        with self._send_lock:
+            self._drain_outbox()
+
+    def _drain_outbox(self) -> None:
+        """The held frames, in the order they were packed (the send lock held)."""
+        if not self._outbox:
+            return
         while self._outbox:
             spec, packet, sysid = self._outbox.popleft()
             self.links[spec].send_raw(packet, sysid)
-            sent = True
-        if sent:
-            self.batches_sent.append(time.monotonic())
+        self.batches_sent += 1
+
+    def _send_now(self, spec: str, msg: MavMessage, sysid: int | None) -> bytes:
+        """``msg`` on link ``spec`` at once, after any frame held before it."""
+        with self._send_lock:
+            self._drain_outbox()
+            return self.links[spec].send(msg, sysid)
 
     def _serve_syncs(self) -> None:
         for spec, link in self.links.items():
@@ -507,10 +520,11 @@ class Router:
         link = self.links[spec]
         msg = build(link.encoder)
         if self._batching == threading.get_ident():
-            packet = link.pack(msg)
-            self._outbox.append((spec, packet, sysid))
+            with self._send_lock:  # packed and queued in one: nothing packed later can leave first
+                packet = link.pack(msg)
+                self._outbox.append((spec, packet, sysid))
         else:
-            packet = link.send(msg, sysid)
+            packet = self._send_now(spec, msg, sysid)
         self._log(packet)
         self.traffic[sysid][("up", msg.get_type())] += len(packet)
         return True
