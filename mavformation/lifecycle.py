@@ -76,15 +76,14 @@ class Fade:
 
 def blended(old: YawRates, new: YawRates, w: float) -> YawRates:
     """``old`` and ``new`` mixed, ``w`` of the new (ranges and bearings are the same in both)."""
-    def mix(a: np.ndarray | None, b: np.ndarray | None) -> np.ndarray | None:
-        if a is None or b is None:
-            return b
+    def mix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return (1.0 - w) * a + w * b
-    return replace(new, tracking_rps=(1.0 - w) * old.tracking_rps + w * new.tracking_rps,
-                   formation_rps=(1.0 - w) * old.formation_rps + w * new.formation_rps,
-                   avoidance_rps=(1.0 - w) * old.avoidance_rps + w * new.avoidance_rps,
-                   total_rps=(1.0 - w) * old.total_rps + w * new.total_rps,
-                   safety_rps=mix(old.safety_rps, new.safety_rps))
+    safety = (new.safety_rps if old.safety_rps is None or new.safety_rps is None
+              else mix(old.safety_rps, new.safety_rps))  # a filter's change on one side only: the new side's
+    return replace(new, tracking_rps=mix(old.tracking_rps, new.tracking_rps),
+                   formation_rps=mix(old.formation_rps, new.formation_rps),
+                   avoidance_rps=mix(old.avoidance_rps, new.avoidance_rps),
+                   total_rps=mix(old.total_rps, new.total_rps), safety_rps=safety)
 
 
 class FormationLife:
@@ -125,6 +124,10 @@ class FormationLife:
             return ""
         return f"phase {self.mission.phases[self.phase].name} ({self.phase + 1}/{len(self.mission.phases)})"
 
+    def with_phase(self, state: str) -> str:
+        """A formation state for the live view and the map, with the phase flying, if any."""
+        return f"{self.phase_label}: {state}" if self.phase_label else state
+
     def try_engage(self, x_m: np.ndarray, y_m: np.ndarray, target: Estimate, t_s: float) -> bool:
         """Engage now if every vehicle is on its orbit; True if it just did."""
         before = self.active
@@ -141,7 +144,14 @@ class FormationLife:
         """The others re-form without the ``lost`` vehicles (their links re-planned around them)."""
         self.lost = lost
         self.fades, self._faded_from = [], None  # the old plans still count on them
-        self.plan = make_plan(self.flying, x_m, y_m, target.x_m, target.y_m, without=lost, target_of=self._target_of())
+        self._replan(x_m, y_m, target.x_m, target.y_m)
+
+    def _replan(self, x_m: np.ndarray, y_m: np.ndarray, target_x_m: float | np.ndarray,
+                target_y_m: float | np.ndarray) -> None:
+        """The phase's plan again, without the lost vehicles and with each group's target now,
+        flown at once if engaged (else its tracking alone) and judged from here on."""
+        self.plan = make_plan(self.flying, x_m, y_m, target_x_m, target_y_m, without=self.lost,
+                              target_of=self._target_of())
         self.active = self.plan if self.engaged else self.engagement.before(self.plan)
         self.recorder.set_plan(self.plan, self.engagement.engaged_at_s)
 
@@ -205,10 +215,7 @@ class FormationLife:
             j = min(others, key=lambda o: np.hypot(estimates[o].x_m - lost.x_m, estimates[o].y_m - lost.y_m))
             self.joined[k] = j
             before = self.active
-            self.plan = make_plan(self.flying, x_m, y_m, *self._positions(estimates),
-                                  without=self.lost, target_of=self._target_of())
-            self.active = self.plan if self.engaged else self.engagement.before(self.plan)
-            self.recorder.set_plan(self.plan, self.engagement.engaged_at_s)
+            self._replan(x_m, y_m, *self._positions(estimates))
             self._fade_from(before, t_s)
             return f"its group joins {self.mission.all_targets[j].name}"
         self.held[k] = TargetEstimate(lost.x_m, lost.y_m, 0.0, 0.0)

@@ -356,6 +356,7 @@ class Recorder:
             return None, None, VERDICT_ESTIMATE
         ids, est_parts = self.plan.ids, []
         per_vehicle: dict[int, dict[str, float | None]] = {}
+        wx, wy, orbit, wtx, wty = (w.column(key) for key in ("x", "y", "orbit", "tx", "ty"))  # once, not per target
         for k, tr in enumerate(self._tracks):
             cols = np.nonzero(self.plan.target_of == k)[0]
             if not len(cols) or not tr.t or k in self.loitering:
@@ -364,10 +365,10 @@ class Recorder:
             if not covered.any():
                 continue
             rx, ry = rx[covered], ry[covered]
-            x, y = w.column("x")[covered][:, cols], w.column("y")[covered][:, cols]
-            err = np.abs(np.hypot(x - rx[:, None], y - ry[:, None]) - w.column("orbit")[covered][:, cols])
+            x, y = wx[covered][:, cols], wy[covered][:, cols]
+            err = np.abs(np.hypot(x - rx[:, None], y - ry[:, None]) - orbit[covered][:, cols])
             # the estimate of target k, as its first vehicle flew by it
-            est_parts.append(np.hypot(w.column("tx")[covered][:, cols[0]] - rx, w.column("ty")[covered][:, cols[0]] - ry))
+            est_parts.append(np.hypot(wtx[covered][:, cols[0]] - rx, wty[covered][:, cols[0]] - ry))
             for c, col in enumerate(cols.tolist()):
                 per_vehicle[col] = {"max": _nan_stat(np.nanmax, err[:, c]), "mean": _nan_stat(np.nanmean, err[:, c])}
         if not est_parts:
@@ -469,10 +470,7 @@ class Recorder:
         self._flush()
         if self.engaged_at_s is None or self.engaged_at_s > t_s - span_s + 1e-9:
             return False
-        recent = _Window(None, span_s)
-        recent.blocks = list(self._window.blocks)
-        recent.cut(t_s - span_s)
-        return not formation_problems(self._judged(recent), self.mission)
+        return not formation_problems(self._judged(self._window.since(t_s - span_s)), self.mission)
 
     def _link_rows(self, w: "_Window") -> list[dict]:
         """Each link's angle and distance over the window, beside its set-points."""
@@ -553,14 +551,18 @@ class _Window:
             for key in [k for k in b if k in self.LINK_COLUMNS or k.startswith("rel")]:
                 del b[key]
 
-    def cut(self, from_s: float) -> None:
-        """Only the ticks at or after ``from_s`` from now on."""
-        kept = []
+    def since(self, from_s: float) -> "_Window":
+        """A rolling window of this one's ticks at or after ``from_s``."""
+        out = _Window(None, self.span_s)
         for b in self.blocks:
             keep = b["t"] >= from_s - 1e-9
             if keep.any():
-                kept.append({k: v[keep] for k, v in b.items()})
-        self.blocks = kept
+                out.blocks.append({k: v[keep] for k, v in b.items()})
+        return out
+
+    def cut(self, from_s: float) -> None:
+        """Only the ticks at or after ``from_s`` from now on."""
+        self.blocks = self.since(from_s).blocks
 
     def column(self, key: str, default: Any = None) -> Any:
         """One series over the window, ticks first (``default`` if no block holds it)."""

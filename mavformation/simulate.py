@@ -18,7 +18,7 @@ from .plan import Plan
 from .report import History, InitialState, Recorder, initial_state
 from .spawn import initial_poses
 from .step import Snapshot, YawRates, step
-from .target import report_noise, target_started_at, target_truth
+from .target import per_agent, report_noise, target_seed, target_started_at, target_truth
 
 
 Outage = tuple[int, float, float]  # (sysid, from s, until s)
@@ -109,8 +109,8 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
     vehicle_gaps, target_gaps = _split_outages(mission, outages)
     targets = _Targets(mission, seed, motion_offset_s, target_gaps)
     track = targets.tracks[0]
-    start_x, start_y = targets.per_agent([tr.x[0] for tr in targets.tracks], [tr.y[0] for tr in targets.tracks],
-                                         np.array(mission.target_of()))
+    start_x, start_y = per_agent([tr.x[0] for tr in targets.tracks], [tr.y[0] for tr in targets.tracks],
+                                 np.array(mission.target_of()))
     x, y, psi = initial_poses(mission, start_x, start_y)
     life = FormationLife(mission, x, y, start_x, start_y, record_every=int(round(record_dt_s / dt)))
     plan, recorder = life.plan, life.recorder
@@ -132,7 +132,7 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
         life.try_engage(x, y, est, t)
         rates = life.rates(t, _step_through(gaps, x, y, psi, command, airspeed, est, t))
         command = np.minimum(np.maximum(rates.total_rps, -max_rate), max_rate)
-        truth_x, truth_y = targets.per_agent(*targets.judged_at(k, life), life.plan.target_of)
+        truth_x, truth_y = per_agent(*targets.judged_at(k, life), life.plan.target_of)
         recorder.observe(t, x, y, psi, truth_x, truth_y, rates, command != rates.total_rps)
         x, y, psi = advance(x, y, psi, airspeed, command, dt)
         if bar is not None and k % 500 == 0:
@@ -163,7 +163,7 @@ class _Targets:
 
     def __init__(self, mission: Mission, seed: int, motion_offset_s: float, gaps: Sequence[Outage]):
         self.mission = mission
-        self.tracks = [_TargetTrack.of(mission, t, seed if j == 0 else [seed, j], motion_offset_s if j == 0 else 0.0)
+        self.tracks = [_TargetTrack.of(mission, t, target_seed(seed, j), motion_offset_s if j == 0 else 0.0)
                        for j, t in enumerate(mission.all_targets)]
         self.estimators = [TargetEstimator(t.accel_noise_mps2, t.measurement.noise_m) for t in mission.all_targets]
         self.gaps = [[(t0, t1) for sysid, t0, t1 in gaps if sysid == t.sysid] for t in mission.all_targets]
@@ -171,12 +171,6 @@ class _Targets:
         self.lost_at_s: dict[str, float] = {}
         self.pos_err: list[float] = []
         self.vel_err: list[float] = []
-
-    def per_agent(self, xs: list[float], ys: list[float], target_of: np.ndarray) -> tuple[Any, Any]:
-        """One target's position as floats, or each agent's own target's as arrays."""
-        if len(xs) == 1:
-            return xs[0], ys[0]
-        return np.array(xs)[target_of], np.array(ys)[target_of]
 
     def judged_at(self, k: int, life: FormationLife) -> tuple[list[float], list[float]]:
         """Where each target truly is at tick ``k`` (a loitering group's: the point it circles)."""

@@ -7,6 +7,7 @@ so the simulator and the controller agree by construction.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -121,7 +122,7 @@ def _formation_rps(plan: Plan, snap: Snapshot, bearing: np.ndarray) -> np.ndarra
     for grp in plan.all_to_all:
         m = grp.members
         orbit = plan.orbit_m[m] if m.ndim == 1 else at(np.broadcast_to(plan.orbit_m, x.shape), m)
-        tx, ty = (tgt.x_m[m[0]], tgt.y_m[m[0]]) if isinstance(tgt, AgentTargets) else (tgt.x_m, tgt.y_m)
+        tx, ty = _target_at(tgt, m[0])  # one layer, one target
         terms = all_to_all_rps(at(x, m), at(y, m), at(psi, m), orbit, tx, ty, grp.kappa,
                                grp.virtual, None if snap.fresh is None else at(snap.fresh, m).astype(float))
         if m.ndim == 1:
@@ -161,12 +162,19 @@ def _sought_as_seen(fam: LinkFamily, tgt: Estimate | SeedEstimates, xj: np.ndarr
     scale = fam.virtual_scale
     if scale is None:
         return xj, yj
-    tx, ty = (tgt.x_m[fam.seeker], tgt.y_m[fam.seeker]) if isinstance(tgt, AgentTargets) else (tgt.x_m, tgt.y_m)
+    tx, ty = _target_at(tgt, fam.seeker)
     px, py = tx + scale * (xj - tx), ty + scale * (yj - ty)
     unscaled = np.isnan(scale)
     if unscaled.any():
         px, py = np.where(unscaled, xj, px), np.where(unscaled, yj, py)
     return px, py
+
+
+def _target_at(tgt: Estimate | SeedEstimates, index: Any) -> tuple[Any, Any]:
+    """The target's position as agents ``index`` see it: their own with several targets, else the one."""
+    if isinstance(tgt, AgentTargets):
+        return tgt.x_m[index], tgt.y_m[index]
+    return tgt.x_m, tgt.y_m
 
 
 def _conflicting(plan: Plan, snap: Snapshot, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

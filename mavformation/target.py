@@ -5,7 +5,9 @@ The controller never reads this: it sees only reported positions, through
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -42,6 +44,20 @@ def target_truth(target: Target, t_s: np.ndarray, motion_offset_s: float = 0.0
         x0, y0, psi0 = (float(v) for v in advance(x0, y0, psi0, seg.speed_mps, rate, seg.duration_s))
         t0 += seg.duration_s
     return x, y, vx, vy
+
+
+def target_seed(seed: int, k: int) -> int | list[int]:
+    """The noise seed of a mission's target ``k``: ``seed`` for the first (a one-target mission
+    draws as it always did), ``[seed, k]`` for the others. ``simulate`` and the shim's rovers
+    both draw from it, so a run and a simulation see the same reports."""
+    return seed if k == 0 else [seed, k]
+
+
+def per_agent(xs: Sequence[float], ys: Sequence[float], target_of: np.ndarray) -> tuple[Any, Any]:
+    """One target's (x, y) as floats, or, with several, each agent's own target's as arrays."""
+    if len(xs) == 1:
+        return xs[0], ys[0]
+    return np.asarray(xs)[target_of], np.asarray(ys)[target_of]
 
 
 def target_started_at(target: Target, x_m: float, y_m: float, motion_t_s: float) -> Target:

@@ -87,7 +87,7 @@ class Packer:
 
 
 class Constant(NamedTuple):
-    """A payload that never changes: its unsigned frame on a link can be kept (:func:`frames`)."""
+    """A payload that never changes, packed once (each frame of it still gets its own sequence number)."""
     packer: Packer
     payload: bytes
 

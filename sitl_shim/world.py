@@ -19,7 +19,7 @@ from mavformation.laws.tracking import tracking_yaw_rate_rps
 from mavformation.mission import Airframe, Measurement, Mission, Target
 from mavformation.model import G_MPS2
 from mavformation.spawn import initial_poses
-from mavformation.target import report_every_ticks, report_noise, target_truth
+from mavformation.target import per_agent, report_every_ticks, report_noise, target_seed, target_truth
 
 from .autopilot import BACKGROUND, STATS, TELEMETRY, Plane, Steering, as_int, background_message, timesync_tc1_ns
 from .px4 import Px4Plane
@@ -618,20 +618,18 @@ def build_world(mission: Mission | None, vehicles: int = 0, home: Sequence[float
 def _rover(target: Target, j: int, base_port: int, planes: int, key: bytes | None, seed: int,
            mission: Mission | None) -> Rover:
     """Target ``j``: the first on the base port, the others after the planes' ports. Its reports
-    draw from simulate's seed for it (``seed``, then ``[seed, j]``)."""
+    draw from simulate's seed for it (:func:`mavformation.target.target_seed`)."""
     port = 0 if base_port == 0 else (base_port if j == 0 else base_port + planes + j)
-    return Rover(target, Endpoint(target.sysid, 1, port, key), seed if j == 0 else [seed, j],
+    return Rover(target, Endpoint(target.sysid, 1, port, key), target_seed(seed, j),
                  mission.step_s if mission else None, mission.duration_s if mission else 0.0)
 
 
 def _mission_specs(mission: Mission) -> tuple[LocalFrame, list[PlaneSpec], tuple[Target, ...]]:
     """The mission's vehicles at its starts (drawn from its spawn section where it has one)."""
     frame = LocalFrame(mission.home.lat_deg, mission.home.lon_deg, mission.home.alt_m)
-    of = np.array(mission.target_of())
-    starts = [(t.start_x_m, t.start_y_m) for t in mission.all_targets]
-    tx = starts[0][0] if len(starts) == 1 else np.array([s[0] for s in starts])[of]
-    ty = starts[0][1] if len(starts) == 1 else np.array([s[1] for s in starts])[of]
-    x0, y0, psi0 = initial_poses(mission, tx, ty)
+    targets = mission.all_targets
+    x0, y0, psi0 = initial_poses(mission, *per_agent([t.start_x_m for t in targets], [t.start_y_m for t in targets],
+                                                     np.array(mission.target_of())))
     specs = [PlaneSpec(v.id, x0[k], y0[k], psi0[k], v.altitude_m, v.airspeed_mps, v.roll_limit_deg, v.orbit_m,
                        v.airframe) for k, v in enumerate(mission.vehicles)]
     for v in mission.vehicles:

@@ -576,13 +576,12 @@ class Controller:
         lead = np.array([v.delay.one_way_s if v.sysid in self.own else 0.0 for v in f.vs])
         xl, yl, psil = advance(snap.x, snap.y, snap.psi, snap.ground_speed, snap.turn, lead)
         ahead_s = float(lead[f.owned].mean()) if f.owned else 0.0
-        assert f.life is not None
+        assert f.life is not None  # made by the first _sense
         est = (agents_estimate(f.life.effective([e.estimate(now + ahead_s) for e in f.estimators]), f.life.plan.target_of)
                if ahead_s > 0 else snap.est)  # no delay measured: the same
         # the kinematic V is the speed over the ground; a wild GPS speed falls back to the airspeed
         kin_speed = np.where(np.abs(snap.ground_speed - f.airspeed_target) < 0.5 * f.airspeed_target,
                              snap.ground_speed, f.airspeed_target)
-        assert f.life is not None
         return f.life.rates(now - f.t0, lambda plan: step(plan, Snapshot(xl, yl, psil, est, snap.fresh, kin_speed)))
 
     def _command(self, f: "Flight", snap: "Sensed", rates: YawRates, now: float) -> tuple[np.ndarray, np.ndarray]:
@@ -794,9 +793,7 @@ class Controller:
                          "age_s": round(float(age[k]), 2),
                          "down_Bps": rates_now[str(v.sysid)]["down"] if fresh else None,
                          "up_Bps": rates_now[str(v.sysid)]["up"] if fresh else None})
-        state = "engaged" if life.engaged else "tracking (formation not engaged yet)"
-        if life.phase_label:
-            state = f"{life.phase_label}: {state}"
+        state = life.with_phase("engaged" if life.engaged else "tracking (formation not engaged yet)")
         assert self.recorder is not None  # made at the first tick, before any view
         settle = self.recorder.settle_time_s()
         if settle is not None:

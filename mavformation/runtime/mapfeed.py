@@ -108,9 +108,7 @@ def live_frame(ctl: Controller, f: Flight, snap: Sensed, life: FormationLife, t_
     modes = [ctl.mode_label(v) for v in f.vs]
     scene = Scene(t_s, life.plan.ids, snap.x, snap.y, np.degrees(snap.psi), life.plan.orbit_m, est, est,
                   None if last is None else (last[1], last[2]), modes, life.plan.links, life.plan.active)
-    state = ENGAGED if life.engaged else TRACKING
-    if life.phase_label:
-        state = f"{life.phase_label}: {state}"
+    state = life.with_phase(ENGAGED if life.engaged else TRACKING)
     if ctl.lost_at_s:
         state += f", {len(ctl.lost_at_s)} lost"
     lost = {vid: round(t, 2) for vid, t in ctl.lost_at_s.items()}
