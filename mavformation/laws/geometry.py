@@ -33,7 +33,8 @@ def eta_rad(heading_rad: ArrayLike, bearing_from_target_rad: Values) -> np.ndarr
     With the compass bearing alpha from the target to the UAV,
     eta = wrap(psi - alpha - pi/2); eta = 0 flies a clockwise orbit.
     """
-    return wrap_pi(np.asarray(heading_rad) - bearing_from_target_rad - np.pi / 2)
+    eta: np.ndarray = np.asarray(heading_rad) - bearing_from_target_rad - np.pi / 2
+    return wrap_pi(eta)
 
 
 @overload
@@ -82,7 +83,8 @@ def relative_bearing_rad(x_i_m: Values, y_i_m: Values, heading_i_rad: ArrayLike,
     theta_i = pi/2 - psi_i is the math angle of the velocity; result in [-pi, pi).
     """
     line_of_sight = np.arctan2(np.asarray(y_j_m) - y_i_m, np.asarray(x_j_m) - x_i_m)
-    return wrap_pi(line_of_sight - (np.pi / 2 - np.asarray(heading_i_rad)))
+    bearing: np.ndarray = line_of_sight - (np.pi / 2 - np.asarray(heading_i_rad))
+    return wrap_pi(bearing)
 
 
 def separation_angle_rad(bearing_from_rad: Values, bearing_to_rad: np.ndarray) -> np.ndarray:

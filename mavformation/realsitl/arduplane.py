@@ -115,7 +115,8 @@ def mission_homes(mission_path: Path, count: int) -> list[tuple[float, float, fl
     starts = [v.start for v in m.vehicles[:count] if v.start is not None]
     if len(starts) < count:
         raise ValueError(f"{mission_path}: needs a start for each of {count} vehicles to place their homes")
-    return [(*frame.to_global(s.x_m, s.y_m), m.home.alt_m) for s in starts]
+    homes = [frame.to_global(s.x_m, s.y_m) for s in starts]
+    return [(float(lat), float(lon), m.home.alt_m) for lat, lon in homes]
 
 
 def port_of(serial_port: int, instance: int) -> int:
