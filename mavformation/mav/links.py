@@ -29,9 +29,10 @@ import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterator, Literal, Protocol
+from typing import Any, Callable, Iterable, Iterator, Literal, Protocol
 
 from . import mav
+from .wire import FrameReader, Layout, frame_payload
 from ..connections import EXPECTED, SERIAL_KINDS, STREAM_KINDS, UDP_KINDS
 
 GCS_SYSID, GCS_COMPID = 255, 190
@@ -121,6 +122,10 @@ class Signing:
             m.signing.timestamp = signing_time_now()
         return m
 
+    def reader(self) -> FrameReader:
+        """A parser for one address or stream, reading whole frames where it can (:mod:`.wire`)."""
+        return FrameReader(self.parser())
+
     def encoder(self, sysid: int = GCS_SYSID) -> mav.MAVLink:
         m = mav.MAVLink(None, srcSystem=sysid, srcComponent=GCS_COMPID)
         if self.key:
@@ -150,6 +155,7 @@ class Link(Protocol):
     def fileno(self) -> int: ...
     def read(self) -> list[MavMessage]: ...
     def pack(self, msg: MavMessage) -> bytes: ...
+    def frame(self, layout: Layout, payload: bytes) -> bytes: ...
     def send(self, msg: MavMessage, sysid: int | None = None) -> bytes: ...
     def send_raw(self, frame: bytes, sysid: int | None = None) -> None: ...
     def close(self) -> None: ...
@@ -160,10 +166,10 @@ class _Parsing:
 
     counts: LinkCounts
 
-    def _decode(self, parser: mav.MAVLink, data: bytes) -> list[MavMessage]:
+    def _decode(self, reader: FrameReader, data: bytes) -> list[MavMessage]:
         out = []
         self.counts.bytes_in += len(data)
-        for msg in parser.parse_buffer(data) or []:
+        for msg in reader.parse(data):
             if msg.get_type() != "BAD_DATA":
                 out.append(msg)
                 continue
@@ -220,7 +226,7 @@ class UdpLink(_Parsing):
         self.sock.setblocking(False)
         self.encoder = signing.encoder()
         self.peer_of: dict[int, tuple[str, int]] = {}     # udpin: sysid -> the address it is answered at
-        self._parsers: dict[tuple[str, int], mav.MAVLink] = {}
+        self._parsers: dict[tuple[str, int], FrameReader] = {}
         self._lock = threading.Lock()   # the control loop and the hold stream both send
 
     def fileno(self) -> int:
@@ -233,8 +239,8 @@ class UdpLink(_Parsing):
         out: list[MavMessage] = []
         for data, addr in datagrams(self.sock, READ_LIMIT):
             if self._is_peer(addr):
-                parser = self._parsers.get(addr) or self._parsers.setdefault(addr, self.signing.parser())
-                out.extend(self._decode(parser, data))
+                reader = self._parsers.get(addr) or self._parsers.setdefault(addr, self.signing.reader())
+                out.extend(self._decode(reader, data))
             elif self.fixed_peer:
                 self.counts.foreign_datagrams += 1
             else:
@@ -244,7 +250,7 @@ class UdpLink(_Parsing):
     def _probe(self, data: bytes, addr: tuple[str, int]) -> list[MavMessage]:
         """udpin: a datagram from a new address. It becomes a system's peer only if it holds
         a valid (and, with a key, correctly signed) frame from a system this link expects."""
-        msgs = self._decode(self.signing.parser(), data)   # a throw-away parser: no state kept
+        msgs = self._decode(self.signing.reader(), data)   # a throw-away parser: no state kept
         claimed = [m for m in msgs if self.expected is None or m.get_srcSystem() in self.expected]
         taken = []
         for m in claimed:
@@ -260,7 +266,7 @@ class UdpLink(_Parsing):
     def _adopt(self, sysid: int, addr: tuple[str, int]) -> None:
         old = self.peer_of.get(sysid)
         self.peer_of[sysid] = addr
-        self._parsers.setdefault(addr, self.signing.parser())
+        self._parsers.setdefault(addr, self.signing.reader())
         if old is not None and old != addr and old not in self.peer_of.values():
             self._parsers.pop(old, None)   # "latest": the old address is no longer anyone's peer
 
@@ -276,6 +282,11 @@ class UdpLink(_Parsing):
         """The frame, with this link's sequence number (and signature): sent later by send_raw."""
         with self._lock:   # signing timestamps must rise strictly: one pack at a time
             return _packed(msg, self.encoder)
+
+    def frame(self, layout: Layout, payload: bytes) -> bytes:
+        """As :meth:`pack`, for a payload packed in wire order."""
+        with self._lock:
+            return frame_payload(self.encoder, layout, payload)
 
     def send(self, msg: MavMessage, sysid: int | None = None) -> bytes:
         """Pack once; send to ``sysid``'s peer (or, for a broadcast such as HEARTBEAT, to
@@ -319,7 +330,7 @@ class StreamLink(_Parsing):
         except (OSError, ValueError) as exc:
             raise LinkError(f"{spec}: {getattr(exc, 'strerror', None) or exc}") from None
         self.encoder = signing.encoder()
-        self.parser = signing.parser()
+        self.reader = signing.reader()
         self._lock = threading.Lock()
 
     def fileno(self) -> int:
@@ -334,12 +345,16 @@ class StreamLink(_Parsing):
                 break
             if not data:
                 break
-            out.extend(self._decode(self.parser, bytes(data)))
+            out.extend(self._decode(self.reader, bytes(data)))
         return out
 
     def pack(self, msg: MavMessage) -> bytes:
         with self._lock:
             return _packed(msg, self.encoder)
+
+    def frame(self, layout: Layout, payload: bytes) -> bytes:
+        with self._lock:
+            return frame_payload(self.encoder, layout, payload)
 
     def send(self, msg: MavMessage, sysid: int | None = None) -> bytes:
         with self._lock:
@@ -418,8 +433,11 @@ class Router:
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + GCS_HEARTBEAT_PERIOD_S
             for spec, link in self.links.items():
-                packet = self._send_now(spec, link.encoder.heartbeat_encode(
-                    mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE), None)
+                msg = link.encoder.heartbeat_encode(
+                    mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)
+                with self._send_lock:  # after any frame held before it
+                    self._drain_outbox()
+                    packet = link.send(msg, None)
                 self._log(packet)
                 for sysid in self._sharing[spec]:  # one heartbeat a link: each system's share of it
                     # a fraction of a byte: a Counter adds floats as well (typeshed says int only)
@@ -479,12 +497,6 @@ class Router:
             self.links[spec].send_raw(packet, sysid)
         self.batches_sent += 1
 
-    def _send_now(self, spec: str, msg: MavMessage, sysid: int | None) -> bytes:
-        """``msg`` on link ``spec`` at once, after any frame held before it."""
-        with self._send_lock:
-            self._drain_outbox()
-            return self.links[spec].send(msg, sysid)
-
     def _serve_syncs(self) -> None:
         for spec, link in self.links.items():
             for _ in range(10_000):  # bounded: a flood cannot hold a tick for ever
@@ -519,15 +531,44 @@ class Router:
             return False
         link = self.links[spec]
         msg = build(link.encoder)
-        if self._batching == threading.get_ident():
-            with self._send_lock:  # packed and queued in one: nothing packed later can leave first
-                packet = link.pack(msg)
-                self._outbox.append((spec, packet, sysid))
-        else:
-            packet = self._send_now(spec, msg, sysid)
-        self._log(packet)
-        self.traffic[sysid][("up", msg.get_type())] += len(packet)
+        self._deliver(spec, sysid, msg.get_type(), lambda: link.pack(msg))
         return True
+
+    def send_payloads(self, layout: Layout, items: Iterable[tuple[int, bytes]]) -> None:
+        """Payloads packed in wire order (:func:`.wire.payloads`), each to its system on its own
+        link: framed, and sent or (batching) held, in one hold of the send lock. The setpoints:
+        250 a tick at 250 vehicles, without a pymavlink object each. No link: not sent."""
+        batching = self._batching == threading.get_ident()
+        sent = []
+        with self._send_lock:
+            if not batching:
+                self._drain_outbox()
+            for sysid, body in items:
+                spec = self.assign.get(sysid)
+                if spec is None:
+                    continue
+                packet = self.links[spec].frame(layout, body)
+                if batching:
+                    self._outbox.append((spec, packet, sysid))
+                else:
+                    self.links[spec].send_raw(packet, sysid)
+                sent.append((sysid, packet))
+        for sysid, packet in sent:
+            self._log(packet)
+            self.traffic[sysid][("up", layout.name)] += len(packet)
+
+    def _deliver(self, spec: str, sysid: int, kind: str, pack: Callable[[], bytes]) -> None:
+        """Pack and send (or, batching, hold) one frame. Packed under the send lock, so frames
+        leave in the order they were packed (sequence numbers, signing timestamps)."""
+        with self._send_lock:
+            packet = pack()
+            if self._batching == threading.get_ident():
+                self._outbox.append((spec, packet, sysid))
+            else:
+                self._drain_outbox()
+                self.links[spec].send_raw(packet, sysid)
+        self._log(packet)
+        self.traffic[sysid][("up", kind)] += len(packet)
 
     def send_forwarded(self, frame: bytes, sysids: list[int], kind: str) -> bool:
         """Another ground station's frame, as it arrived, to each of ``sysids`` on its own link (once

@@ -15,16 +15,20 @@ import threading
 import time
 from collections import Counter, deque
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Sequence
+
+import numpy as np
 
 from . import mav
 from .autopilots import ARDUPILOT, LIMITS, Flavour, flavour_of
 from .clock import LinkDelay, SystemClock
 from .links import GCS_COMPID, GCS_SYSID, MavMessage, Router
+from .wire import SET_ATTITUDE_TARGET, payloads
 
 MOTION_T_NAME = "MOTION_T"   # the shim's rover: seconds into the mission's target motion
 AUTOPILOT_COMPID = 1   # MAV_COMP_ID_AUTOPILOT1: a camera or gimbal of the same system says nothing of its mode
 HDG_UNKNOWN = 65535    # GLOBAL_POSITION_INT.hdg (UINT16_MAX) from a vehicle that does not know its heading
+ANSWERS = frozenset({"COMMAND_ACK", "PARAM_VALUE"})   # what command() and read_param() wait for
 
 
 @dataclass(frozen=True)
@@ -72,6 +76,9 @@ class Vehicle:
         self.heard_s: float | None = None   # the same, on the controller's clock
         self.first_heard_s: float | None = None  # its first word, on the controller's clock
         self.autopilot: int | None = None   # HEARTBEAT.autopilot: which flavour of modes and params
+        # ArduPlane or PX4, from the heartbeat; None before one is heard or for another autopilot
+        self.flavour: Flavour | None = None
+        self._in_control = False   # its last heartbeat's mode is GUIDED or OFFBOARD (read every tick)
         self.mode: int | None = None
         self.armed = False
         self.position: Position | None = None
@@ -80,6 +87,7 @@ class Vehicle:
         self.params: dict[str, float] = {}
         self._acks: dict[int, tuple[int, int]] = {}  # command -> (result, serial)
         self._serial = 0
+        self._watching = 0   # threads in wait(): woken by any message, the rest by an answer
         self.statustext: deque[str] = deque(maxlen=50)
         self.kinds_heard: Counter[str] = Counter()  # messages from its autopilot, by type
 
@@ -100,7 +108,9 @@ class Vehicle:
             self.kinds_heard[kind] += 1
             if kind == "HEARTBEAT":
                 self.autopilot = msg.autopilot
+                self.flavour = flavour_of(msg.autopilot)
                 self.mode = msg.custom_mode
+                self._in_control = self.flavour is not None and self.flavour.in_control(self.mode)
                 self.armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
             elif kind == "GLOBAL_POSITION_INT":
                 t = self.clock.accept(kind, msg.time_boot_ms / 1000.0, received_s)
@@ -128,21 +138,18 @@ class Vehicle:
                 self.statustext.append(msg.text)
             else:
                 return
-            self._lock.notify_all()
+            if self._watching or kind in ANSWERS:  # a waiter to wake: 250 idle ones cost the GIL
+                self._lock.notify_all()
 
     # ----- from the control side -------------------------------------------
-    @property
-    def flavour(self) -> Flavour | None:
-        """ArduPlane or PX4, from the heartbeat; None before one is heard or for another autopilot."""
-        return None if self.autopilot is None else flavour_of(self.autopilot)
 
     @property
     def mode_name(self) -> str:
         return (self.flavour or ARDUPILOT).mode_name(self.mode)
 
     def in_control_mode(self) -> bool:
-        """In the mode where it takes our setpoints (GUIDED, OFFBOARD)."""
-        return self.flavour is not None and self.flavour.in_control(self.mode)
+        """In the mode where it takes our setpoints (GUIDED, OFFBOARD), by its last heartbeat."""
+        return self._in_control
 
     def heard_within(self, seconds: float) -> bool:
         return self.heard_wall_s is not None and time.monotonic() - self.heard_wall_s <= seconds
@@ -204,14 +211,8 @@ class Vehicle:
         return None
 
     def send_attitude(self, roll_rad: float, pitch_rad: float, thrust: float, time_ms: int) -> None:
-        """SET_ATTITUDE_TARGET: roll and pitch in the quaternion, and thrust; the yaw left to the
-        autopilot (on ArduPlane a yaw in the quaternion would hold the rudder for 3 s)."""
-        cr, sr = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
-        cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
-        q = [cr * cp, sr * cp, cr * sp, -sr * sp]
-        mask = (self.flavour or ARDUPILOT).attitude_type_mask
-        self.router.send(self.sysid, lambda enc: enc.set_attitude_target_encode(
-            time_ms & 0xFFFFFFFF, self.sysid, AUTOPILOT_COMPID, mask, q, 0.0, 0.0, 0.0, thrust))
+        """One SET_ATTITUDE_TARGET, as :func:`send_attitudes` sends them."""
+        send_attitudes(self.router, [self], np.array([roll_rad]), np.array([pitch_rad]), np.array([thrust]), time_ms)
 
     def send_heading(self, heading_deg: float, lateral_accel_mps2: float) -> None:
         """MAV_CMD_GUIDED_CHANGE_HEADING, p1 0: course over ground (HEADING_TYPE; 1 would be the
@@ -241,12 +242,32 @@ class Vehicle:
         """Block until ``predicate(self)`` holds (re-checked on every message), or time out."""
         deadline = time.monotonic() + timeout_s
         with self._lock:
-            while not predicate(self):
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return False
-                self._lock.wait(min(left, 0.2))
+            self._watching += 1
+            try:
+                while not predicate(self):
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        return False
+                    self._lock.wait(min(left, 0.2))
+            finally:
+                self._watching -= 1
         return True
+
+
+def send_attitudes(router: Router, vehicles: Sequence[Vehicle], roll_rad: np.ndarray, pitch_rad: np.ndarray,
+                   thrust: np.ndarray, time_ms: int) -> None:
+    """SET_ATTITUDE_TARGET to each vehicle: roll and pitch in the quaternion, and thrust; the yaw
+    left to the autopilot (on ArduPlane a yaw in the quaternion would hold the rudder for 3 s).
+    The payloads are one array, framed in one pass: at 250 vehicles a message object each was
+    most of a tick (docs/speed.md)."""
+    half_roll, half_pitch = np.asarray(roll_rad, dtype=float) / 2, np.asarray(pitch_rad, dtype=float) / 2
+    cr, sr, cp, sp = np.cos(half_roll), np.sin(half_roll), np.cos(half_pitch), np.sin(half_pitch)
+    sysids = [v.sysid for v in vehicles]
+    rows = payloads(SET_ATTITUDE_TARGET, len(vehicles), time_boot_ms=time_ms & 0xFFFFFFFF,
+                    q=np.stack([cr * cp, sr * cp, cr * sp, -sr * sp], axis=-1), thrust=thrust,
+                    target_system=sysids, target_component=AUTOPILOT_COMPID,
+                    type_mask=[(v.flavour or ARDUPILOT).attitude_type_mask for v in vehicles])
+    router.send_payloads(SET_ATTITUDE_TARGET, zip(sysids, rows))
 
 
 def for_us(ack: MavMessage) -> bool:

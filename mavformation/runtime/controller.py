@@ -32,7 +32,7 @@ from ..mav.clock import ControllerClock, LockstepClock
 from ..mav.forward import Forwarder
 from ..mav.links import Link, LinkError, MavMessage, PeerPolicy, Router, Signing, open_link
 from ..mav.tlog import TLog
-from ..mav.vehicle import TargetFeed, Vehicle, send_timesync
+from ..mav.vehicle import TargetFeed, Vehicle, send_attitudes, send_timesync
 from ..mission import Mission, Telemetry
 from ..model import advance
 from ..lifecycle import FormationLife
@@ -104,9 +104,9 @@ class HoldStream:
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            time_ms = int(self.clock.now_s() * 1000)
-            for v, trim in zip(self.vehicles, self.trim):
-                v.send_attitude(0.0, 0.0, trim, time_ms)
+            level = np.zeros(len(self.vehicles))
+            send_attitudes(self.vehicles[0].router, self.vehicles, level, level, np.array(self.trim),
+                           int(self.clock.now_s() * 1000))
             self._stop.wait(self.clock.wall_wait_s(HOLD_PERIOD_S))
 
 
@@ -427,9 +427,9 @@ class Controller:
     def _lead_in(self, vehicles: list[Vehicle]) -> None:
         """Lock-step: the hold stream's setpoints sent tick by tick as the world steps."""
         t = self.clock.now_s()
+        level, trim = np.zeros(len(vehicles)), np.array([self.limits[v.sysid]["trim_throttle"] for v in vehicles])
         for k in range(int(round(OFFBOARD_LEAD_S / HOLD_PERIOD_S))):
-            for v in vehicles:
-                v.send_attitude(0.0, 0.0, self.limits[v.sysid]["trim_throttle"], int(self.clock.now_s() * 1000))
+            send_attitudes(self.router, vehicles, level, level, trim, int(self.clock.now_s() * 1000))
             self._pass_until(t + (k + 1) * HOLD_PERIOD_S)
 
     def _pass_until(self, t_s: float) -> None:
@@ -443,10 +443,16 @@ class Controller:
     def _heard(self, v: Vehicle, timeout_s: float = HEARTBEAT_TIMEOUT_S) -> bool:
         """Heard lately: within ``timeout_s`` of vehicle time (and never less than 1 s of wall
         time, unless lock-step)."""
+        return bool(self._heard_all([v], np.array([timeout_s]))[0])
+
+    def _heard_all(self, vs: list[Vehicle], timeout_s: np.ndarray) -> np.ndarray:
+        """:meth:`_heard` for each vehicle, with its own timeout: one array op for a fleet."""
         if self.clock.lockstep:
-            return v.heard_s is not None and self.now_s() - v.heard_s <= timeout_s
-        wall_s = max(timeout_s / self.opt.speedup, HEARTBEAT_TIMEOUT_MIN_WALL_S)
-        return v.heard_within(wall_s)
+            heard_s = np.array([math.nan if v.heard_s is None else v.heard_s for v in vs])
+            return self.now_s() - heard_s <= timeout_s
+        heard_wall_s = np.array([math.nan if v.heard_wall_s is None else v.heard_wall_s for v in vs])
+        return time.monotonic() - heard_wall_s <= np.maximum(timeout_s / self.opt.speedup,
+                                                             HEARTBEAT_TIMEOUT_MIN_WALL_S)
 
     def disengage(self) -> dict[int, str]:
         """Every vehicle to the exit mode; returns each one's outcome (retried, ACK checked)."""
@@ -603,12 +609,13 @@ class Controller:
         assert f.life is not None
         # packed here, sent by the I/O thread (lock-step: here, before the world may step)
         with self.router.batch(defer=not self.clock.lockstep):
-            for k in f.owned:
-                if not f.life.plan.active[k]:
-                    continue  # lost: its own failsafe has it; a returning one is not taken back
-                if not f.heading[k] and f.setpoint_due(k, now):
-                    f.vs[k].send_attitude(float(bank[k]), float(pitch[k]), float(thrust[k]), int(now * 1000))
-                elif f.heading[k] and send_heading:
+            # lost: its own failsafe has it; a returning one is not taken back
+            flown = [k for k in f.owned if f.life.plan.active[k]]
+            due = [k for k in flown if not f.heading[k] and f.setpoint_due(k, now)]
+            if due:
+                send_attitudes(self.router, [f.vs[k] for k in due], bank[due], pitch[due], thrust[due], int(now * 1000))
+            for k in flown:
+                if f.heading[k] and send_heading:
                     f.vs[k].send_heading(float(hdg[k]), float(accel[k]))
         # the heading profile sends no bank: its vehicles are never on our roll limit
         return bank, np.where(f.heading, False, saturated)
@@ -695,21 +702,22 @@ class Controller:
         raise TargetLost(f"{every}target sysid {feed.sysid}: no report for {silent_s:.1f} s "
                          f"(target.lost_after_s {target.lost_after_s:g}); every vehicle to {self.opt.exit_mode}")
 
-    def _lost_because(self, v: Vehicle, now: float) -> str | None:
-        """Why a vehicle can no longer be flown, or None: no heartbeat, or no position believed.
+    def _lost_because(self, vs: list[Vehicle], now: float) -> dict[int, str]:
+        """Why each vehicle (by index) that can no longer be flown cannot: no heartbeat, or no
+        position believed.
 
         A vehicle this process commands is lost after 3 s: it cannot be steered on a guess. A
         neighbour flown by its own companion is predicted for ``predict_neighbours_s`` first.
         """
-        timeout_s = HEARTBEAT_TIMEOUT_S if v.sysid in self.own else max(
-            HEARTBEAT_TIMEOUT_S, self.m.predict_neighbours_s)
-        if not self._heard(v, timeout_s):
-            return f"nothing heard for {timeout_s:g} s"
-        if v.position is not None and now - v.position.t_s > max(POSITION_TIMEOUT_S, timeout_s):
-            # heard, but every position refused (forged, replayed) or none sent: flying it on an
-            # old position would steer it by a guess
-            return f"no position believed for {now - v.position.t_s:.1f} s"
-        return None
+        timeout_s = np.array([HEARTBEAT_TIMEOUT_S if v.sysid in self.own else
+                              max(HEARTBEAT_TIMEOUT_S, self.m.predict_neighbours_s) for v in vs])
+        heard = self._heard_all(vs, timeout_s)
+        # heard, but every position refused (forged, replayed) or none sent: flying it on an
+        # old position would steer it by a guess
+        position_age_s = now - np.array([math.nan if v.position is None else v.position.t_s for v in vs])
+        stale = position_age_s > np.maximum(POSITION_TIMEOUT_S, timeout_s)
+        return {int(k): f"nothing heard for {timeout_s[k]:g} s" if not heard[k]
+                else f"no position believed for {position_age_s[k]:.1f} s" for k in np.nonzero(~heard | stale)[0]}
 
     def _check_links(self, vs: list[Vehicle], now: float, t_s: float) -> bool:
         """Count vehicles lost after a heartbeat timeout; True if one was lost just now.
@@ -718,11 +726,9 @@ class Controller:
         commands is lost does the run end.
         """
         newly: list[int] = []
-        for v in vs:
-            if v.sysid in self.lost_at_s:
-                continue
-            why = self._lost_because(v, now)
-            if why:
+        for k, why in self._lost_because(vs, now).items():
+            v = vs[k]
+            if v.sysid not in self.lost_at_s:
                 newly.append(v.sysid)
                 self.lost_at_s[v.sysid] = t_s
                 self.warn(f"vehicle {v.sysid}: {why}: lost at {t_s:.1f} s; the formation re-forms without it, "

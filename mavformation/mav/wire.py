@@ -1,0 +1,175 @@
+"""MAVLink 2 frames read and written in a few ``struct`` calls, for the messages that stream.
+
+At 250 vehicles the controller takes in about 11,500 frames a second, and pymavlink's
+parser walks each one byte by byte in Python: half of the I/O thread's time, and the GIL
+it holds is what the tick waits for (docs/speed.md). :class:`FrameReader` reads a whole
+frame at once when it is one it can vouch for: MAVLink 2, a message without arrays or
+strings, a good CRC, and either no key (unsigned or signed, as pymavlink takes them) or a
+key and a signature the parser's own ``check_signature`` accepts. Anything else (garbage,
+MAVLink 1, a message with arrays, a bad CRC, a refused signature, a truncated frame) goes,
+with everything after it, to the pymavlink parser it wraps, which decides and counts as it
+always did. The messages are pymavlink's own classes with the same fields, bytes and
+header, so no reader of them can tell the two paths apart (``tests/test_wire.py``).
+
+:func:`frame_payload` is the other way: a payload packed with its message's own
+``struct`` framed as pymavlink's ``_pack`` frames it, for the setpoints a tick sends.
+"""
+from __future__ import annotations
+
+import hashlib
+import re
+import struct
+from typing import Any, NamedTuple, Sequence
+
+import numpy as np
+from fastcrc.crc16 import mcrf4xx
+
+from . import mav
+
+STX_V2 = 0xFD
+SIGNED = 0x01            # the only incompatibility flag MAVLink 2 defines
+HEADER_LEN = 10          # stx, len, incompat, compat, seq, sysid, compid, msgid (3 bytes)
+CHECKSUM_LEN = 2
+SIGNATURE_LEN = 13       # link id, 6-byte timestamp, 6-byte hash
+_HEADER = struct.Struct("<BBBBBBBHB")
+_CHECKSUM = struct.Struct("<H")
+_SIGN_HEAD = struct.Struct("<BQ")   # link id and timestamp; only the first 7 bytes are sent
+
+
+class Layout(NamedTuple):
+    """What reading or writing one message type takes: its class, id, CRC_EXTRA, payload
+    struct (fields in wire order) and the wire position of each field in the class's order."""
+    cls: Any
+    msg_id: int
+    crc_extra: int
+    payload: struct.Struct
+    order: tuple[int, ...]
+    name: str
+    extra: bytes   # CRC_EXTRA as the byte the checksum ends with
+    wire_fields: tuple[tuple[str, int], ...]   # (name, count) in wire order: what a payload packs
+
+
+def _layout(cls: Any) -> Layout:
+    counts = [max(n, 1) for n in cls.array_lengths]
+    return Layout(cls, cls.id, cls.crc_extra, cls.unpacker, tuple(cls.orders), cls.msgname,
+                  bytes((cls.crc_extra,)), tuple(zip(cls.ordered_fieldnames, counts)))
+
+
+def layout_of(cls: Any) -> Layout | None:
+    """The layout of a pymavlink message class, or None when it has an array or a string
+    (those need pymavlink's own unpacking: lists and trimmed bytes)."""
+    if any(n != 1 for n in cls.lengths) or any(t == "char" for t in cls.fieldtypes):
+        return None
+    return _layout(cls)
+
+
+# every message of the dialect that can be read whole, by id
+LAYOUTS: dict[int, Layout] = {
+    msg_id: lay for msg_id, cls in mav.mavlink_map.items() if (lay := layout_of(cls)) is not None}
+
+
+class FrameReader:
+    """A link address's parser: frames read whole where they can be, pymavlink's otherwise."""
+
+    def __init__(self, parser: mav.MAVLink):
+        self.parser = parser   # holds the signing state, and any frame begun in an earlier read
+
+    def parse(self, data: bytes) -> list[Any]:
+        """The messages (and pymavlink's BAD_DATA) in ``data``, in order."""
+        if self.parser.buf_len():   # a frame split across reads: pymavlink holds its first part
+            return self.parser.parse_buffer(data) or []
+        out: list[Any] = []
+        i, n = 0, len(data)
+        while i < n:
+            msg = self._whole(data, i, n) if n - i >= HEADER_LEN + CHECKSUM_LEN else None
+            if msg is None:
+                out.extend(self.parser.parse_buffer(data[i:]) or [])
+                break
+            out.append(msg)
+            i += len(msg._msgbuf)
+        return out
+
+    def _whole(self, data: bytes, i: int, n: int) -> Any:
+        """The message of the frame at ``i`` if it is one to read here (pymavlink's class, as its
+        ``decode`` makes it), else None."""
+        stx, mlen, flags, compat, seq, sysid, compid, id_low, id_high = _HEADER.unpack_from(data, i)
+        lay = LAYOUTS.get(id_low | id_high << 16)
+        if stx != STX_V2 or flags & ~SIGNED or lay is None:
+            return None
+        tail = CHECKSUM_LEN + (SIGNATURE_LEN if flags else 0)
+        end = i + HEADER_LEN + mlen
+        if end + tail > n:
+            return None
+        view = memoryview(data)
+        crc = _CHECKSUM.unpack_from(data, end)[0]
+        if crc != mcrf4xx(lay.extra, mcrf4xx(view[i + 1:end])):
+            return None
+        frame = bytearray(view[i:end + tail])
+        signing = self.parser.signing
+        if signing.secret_key is not None:
+            # with a key only a good signature passes; checked here (it records the timestamp)
+            if not flags or not self.parser.check_signature(frame, sysid, compid):
+                return None
+        size = lay.payload.size
+        wire = lay.payload.unpack_from(data, i + HEADER_LEN) if mlen >= size else \
+            lay.payload.unpack(bytes(view[i + HEADER_LEN:end]) + bytes(size - mlen))
+        msg = lay.cls(*[wire[k] for k in lay.order])
+        if flags and signing.secret_key is not None:
+            msg._signed = True
+            msg._link_id = frame[-SIGNATURE_LEN]
+        msg._msgbuf = frame
+        msg._payload = frame[6:-tail]   # as pymavlink's decode slices it
+        msg._crc = crc
+        msg._header = mav.MAVLink_header(lay.msg_id, flags, compat, mlen, seq, sysid, compid)
+        return msg
+
+
+SET_ATTITUDE_TARGET = _layout(mav.MAVLink_set_attitude_target_message)
+
+
+# struct's codes as numpy's little-endian types: a whole tick's payloads in one array
+_NUMPY_TYPES = {"B": "u1", "b": "i1", "H": "<u2", "h": "<i2", "I": "<u4", "i": "<i4", "Q": "<u8", "q": "<i8",
+                "f": "<f4", "d": "<f8", "c": "S1", "s": "S1"}
+
+
+def _dtype(lay: Layout) -> np.dtype:
+    """The payload as a packed numpy record: the same bytes as ``lay.payload`` packs."""
+    codes = re.findall(r"(\d*)([a-zA-Z])", lay.payload.format.lstrip("<"))
+    fields = []
+    for (name, count), (_, code) in zip(lay.wire_fields, codes):
+        fields.append((name, _NUMPY_TYPES[code], (count,)) if count > 1 else (name, _NUMPY_TYPES[code]))
+    dtype = np.dtype(fields)
+    assert dtype.itemsize == lay.payload.size   # packed: no padding between fields
+    return dtype
+
+
+def payloads(lay: Layout, n: int, **columns: np.ndarray | Sequence[int] | float | int) -> list[bytes]:
+    """``n`` payloads of ``lay``'s message from columns (arrays of n, or one value for all) by
+    field name, each as ``lay.payload.pack`` packs it; a field not given (an extension this code
+    does not know of) is zero, as pymavlink sends it unset. Values are cast as struct casts them
+    (floats rounded to nearest, integers as given)."""
+    rows = np.zeros(n, dtype=_dtype(lay))
+    for name, column in columns.items():
+        rows[name] = column
+    buf, size = rows.tobytes(), lay.payload.size
+    return [buf[k:k + size] for k in range(0, n * size, size)]
+
+
+def frame_payload(encoder: mav.MAVLink, lay: Layout, packed: bytes) -> bytes:
+    """``packed`` (its fields packed in wire order) framed on ``encoder`` as pymavlink's
+    ``_pack`` frames it: trailing zeros trimmed (one byte kept), the encoder's sequence number
+    and ids, CRC and, when it signs, the signature (its timestamp then moves on). The
+    sequence number moves on too, as :func:`~mavformation.mav.links._packed` does."""
+    body = packed.rstrip(b"\0") or packed[:1]
+    signing = encoder.signing
+    flags = SIGNED if signing.sign_outgoing else 0
+    head = _HEADER.pack(STX_V2, len(body), flags, 0, encoder.seq, encoder.srcSystem, encoder.srcComponent,
+                        lay.msg_id & 0xFFFF, lay.msg_id >> 16)
+    out = head + body
+    out += _CHECKSUM.pack(mcrf4xx(lay.extra, mcrf4xx(out[1:])))  # header and payload, then CRC_EXTRA
+    if flags:
+        out += _SIGN_HEAD.pack(signing.link_id, signing.timestamp)[:7]
+        out += hashlib.sha256(signing.secret_key + out).digest()[:6]
+        signing.timestamp += 1
+    encoder.seq = (encoder.seq + 1) % 256
+    return out
