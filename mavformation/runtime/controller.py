@@ -55,6 +55,7 @@ HEARTBEAT_TIMEOUT_S = 3.0   # vehicle seconds without a heartbeat: the vehicle i
 HEARTBEAT_TIMEOUT_MIN_WALL_S = 1.0  # a faster shim clock never makes it shorter than this
 POSITION_TIMEOUT_S = 3.0    # vehicle seconds without a believed position: the vehicle is lost too
 TARGET_STALE_WARN_S = 2.0   # no target report for this long: say the estimate is being held
+CONFIGURE_AT_ONCE = 25   # vehicles configured side by side at preflight
 PREFLIGHT_RETRIES = 9       # a command or parameter read is tried this often before "no answer"
 TIMESYNC_PERIOD_S = 5.0     # vehicle seconds between round-trip measurements (30 B each way)
 STOP_BURSTS, STOP_BURST_GAP_S = 2, 0.2  # streams stopped twice over, 0.2 s of vehicle time apart
@@ -276,11 +277,14 @@ class Controller:
         return why
 
     def _configure_all(self) -> None:
-        """Each commanded vehicle configured at once, not one after another: on a lossy radio every
+        """Commanded vehicles configured side by side, not one after another: on a lossy radio every
         unanswered request waits out its timeout, and three vehicles in a row waited three
-        times as long. The first failure in vehicle order is the one reported."""
+        times as long. At most ``CONFIGURE_AT_ONCE`` at a time: 250 threads waiting on their
+        answers at once starved the I/O thread of the GIL, and with the other core busy some
+        parameter reads timed out (docs/speed.md). The first failure in vehicle order is the
+        one reported."""
         vids = sorted(self.own)
-        with ThreadPoolExecutor(max_workers=len(vids)) as pool:
+        with ThreadPoolExecutor(max_workers=min(len(vids), CONFIGURE_AT_ONCE)) as pool:
             outcomes = list(pool.map(self._configured, vids))
         for failure in outcomes:
             if failure is not None:
