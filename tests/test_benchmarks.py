@@ -13,6 +13,7 @@ BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
 SMOKE = {
     "bench_core.py": ["--smoke"],
     "bench_shim.py": ["--smoke"],
+    "bench_wire.py": ["--smoke"],
     "bench_loop.py": ["--sizes", "3", "--rates", "20", "--seconds", "2"],
     "degradation.py": ["--rates", "20", "--loss", "10", "--latency", "200", "--speedup", "20",
                        "--duration", "50"],

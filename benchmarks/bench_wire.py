@@ -1,0 +1,103 @@
+"""The controller's MAVLink wire code against pymavlink: frames read, and a tick's setpoints framed.
+
+    python benchmarks/bench_wire.py [--frames N] [--vehicles N] [--smoke]
+
+Reading: GLOBAL_POSITION_INT, ATTITUDE and HEARTBEAT frames (what a vehicle streams), one a
+datagram, through ``FrameReader.parse`` and through pymavlink's ``parse_buffer``. Writing: one
+tick's SET_ATTITUDE_TARGET for N vehicles on their own links, through ``send_attitudes``' path
+(one record array, ``frame_payload``) and through pymavlink's encode and pack. Prints
+microseconds a frame both ways and their ratio (docs/speed.md); the frames are checked equal first.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+
+from mavformation.mav.links import Signing, _packed
+from mavformation.mav.wire import SET_ATTITUDE_TARGET, frame_payload, payloads
+
+
+def streamed_frames() -> list[bytes]:
+    enc = Signing().encoder(sysid=7)
+    msgs = [enc.global_position_int_encode(123456, 473977430, 85455940, 500000, 100000, 1500, -200, 10, 9000),
+            enc.attitude_encode(123456, 0.3, 0.05, 1.2, 0.01, 0.02, 0.2),
+            enc.heartbeat_encode(1, 3, 217, 15, 4, 3)]
+    return [_packed(m, enc) for m in msgs]
+
+
+def read_us(frames: list[bytes], rounds: int) -> tuple[float, float]:
+    fast, plain = Signing().reader(), Signing().parser()
+    assert [bytes(m.get_msgbuf()) for f in frames for m in fast.parse(f)] == \
+        [bytes(m.get_msgbuf()) for f in frames for m in plain.parse_buffer(f) or []]
+    t = time.perf_counter()
+    for _ in range(rounds):
+        for f in frames:
+            fast.parse(f)
+    ours = time.perf_counter() - t
+    t = time.perf_counter()
+    for _ in range(rounds):
+        for f in frames:
+            plain.parse_buffer(f)
+    theirs = time.perf_counter() - t
+    n = rounds * len(frames)
+    return ours / n * 1e6, theirs / n * 1e6
+
+
+def tick(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return rng.uniform(-0.6, 0.6, n), rng.uniform(-0.2, 0.2, n), rng.uniform(0.3, 0.7, n)
+
+
+def ours_frames(encoders: list, roll: np.ndarray, pitch: np.ndarray, thrust: np.ndarray) -> list[bytes]:
+    r, p = roll / 2, pitch / 2
+    q = np.stack([np.cos(r) * np.cos(p), np.sin(r) * np.cos(p), np.cos(r) * np.sin(p), -np.sin(r) * np.sin(p)], axis=-1)
+    rows = payloads(SET_ATTITUDE_TARGET, len(encoders), time_boot_ms=1000, q=q, thrust=thrust,
+                    target_system=list(range(1, len(encoders) + 1)), target_component=1, type_mask=7)
+    return [frame_payload(enc, SET_ATTITUDE_TARGET, row) for enc, row in zip(encoders, rows)]
+
+
+def theirs_frames(encoders: list, roll: np.ndarray, pitch: np.ndarray, thrust: np.ndarray) -> list[bytes]:
+    out = []
+    for k, enc in enumerate(encoders):
+        r, p = float(roll[k]) / 2, float(pitch[k]) / 2
+        q = [math.cos(r) * math.cos(p), math.sin(r) * math.cos(p), math.cos(r) * math.sin(p), -math.sin(r) * math.sin(p)]
+        out.append(_packed(enc.set_attitude_target_encode(1000, k + 1, 1, 7, q, 0.0, 0.0, 0.0, float(thrust[k])), enc))
+    return out
+
+
+def write_us(n: int, ticks: int) -> tuple[float, float]:
+    rng = np.random.default_rng(1)
+    sample = tick(n, rng)
+    # the same bytes both ways (numpy's and math's sin/cos may differ in the last bit; not on these)
+    assert ours_frames([Signing().encoder() for _ in range(n)], *sample) == \
+        theirs_frames([Signing().encoder() for _ in range(n)], *sample)
+    timings = []
+    for build in (ours_frames, theirs_frames):
+        encoders = [Signing().encoder() for _ in range(n)]
+        t = time.perf_counter()
+        for _ in range(ticks):
+            build(encoders, *sample)
+        timings.append((time.perf_counter() - t) / (ticks * n) * 1e6)
+    return timings[0], timings[1]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=60_000, help="frames read each way")
+    ap.add_argument("--vehicles", type=int, default=250, help="setpoints a tick")
+    ap.add_argument("--ticks", type=int, default=200)
+    ap.add_argument("--smoke", action="store_true", help="a few hundred frames: that it runs (CI)")
+    args = ap.parse_args()
+    frames, ticks = (300, 3) if args.smoke else (args.frames, args.ticks)
+    ours, theirs = read_us(streamed_frames(), max(1, frames // 3))
+    print(f"read:  FrameReader {ours:.2f} us a frame, pymavlink {theirs:.2f} us: {theirs / ours:.1f}x")
+    ours, theirs = write_us(args.vehicles, ticks)
+    print(f"write: {args.vehicles} setpoints a tick, {ours:.2f} us a frame, pymavlink {theirs:.2f} us: "
+          f"{theirs / ours:.1f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
