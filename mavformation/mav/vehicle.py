@@ -210,10 +210,6 @@ class Vehicle:
                     self._lock.wait(max(0.0, deadline - time.monotonic()))
         return None
 
-    def send_attitude(self, roll_rad: float, pitch_rad: float, thrust: float, time_ms: int) -> None:
-        """One SET_ATTITUDE_TARGET, as :func:`send_attitudes` sends them."""
-        send_attitudes(self.router, [self], np.array([roll_rad]), np.array([pitch_rad]), np.array([thrust]), time_ms)
-
     def send_heading(self, heading_deg: float, lateral_accel_mps2: float) -> None:
         """MAV_CMD_GUIDED_CHANGE_HEADING, p1 0: course over ground (HEADING_TYPE; 1 would be the
         nose's heading, which wind makes differ); not waiting for its ACK: it is re-sent."""
