@@ -167,9 +167,13 @@ def frame_payload(encoder: mav.MAVLink, lay: Layout, packed: bytes) -> bytes:
                         lay.msg_id & 0xFFFF, lay.msg_id >> 16)
     out = head + body
     out += _CHECKSUM.pack(mcrf4xx(lay.extra, mcrf4xx(out[1:])))  # header and payload, then CRC_EXTRA
-    if flags:
-        out += _SIGN_HEAD.pack(signing.link_id, signing.timestamp)[:7]
-        out += hashlib.sha256(signing.secret_key + out).digest()[:6]
-        signing.timestamp += 1
     encoder.seq = (encoder.seq + 1) % 256
-    return out
+    return out + _signature(signing, out) if flags else out
+
+
+def _signature(signing: Any, frame: bytes) -> bytes:
+    """The 13 bytes a signed frame ends with: link id, 48-bit timestamp, and the first 6 bytes
+    of SHA-256 over the key, the frame and those 7; the link's timestamp then moves on."""
+    stamp = _SIGN_HEAD.pack(signing.link_id, signing.timestamp)[:7]
+    signing.timestamp += 1
+    return stamp + hashlib.sha256(signing.secret_key + frame + stamp).digest()[:6]
