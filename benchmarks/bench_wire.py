@@ -5,7 +5,7 @@
 Reading: GLOBAL_POSITION_INT, ATTITUDE and HEARTBEAT frames (what a vehicle streams), one a
 datagram, through ``FrameReader.parse`` and through pymavlink's ``parse_buffer``. Writing: one
 tick's SET_ATTITUDE_TARGET for N vehicles on their own links, through ``send_attitudes``' path
-(one record array, ``frame_payload``) and through pymavlink's encode and pack. Prints
+(``attitude_target_payloads``, one record array, then ``frame_payload``) and through pymavlink's encode and pack. Prints
 microseconds a frame both ways and their ratio (docs/speed.md); the frames are checked equal first.
 """
 from __future__ import annotations
@@ -17,7 +17,8 @@ import time
 import numpy as np
 
 from mavformation.mav.links import Signing, _packed
-from mavformation.mav.wire import SET_ATTITUDE_TARGET, frame_payload, payloads
+from mavformation.mav.vehicle import attitude_target_payloads
+from mavformation.mav.wire import SET_ATTITUDE_TARGET, frame_payload
 
 
 def streamed_frames() -> list[bytes]:
@@ -51,10 +52,7 @@ def tick(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.n
 
 
 def ours_frames(encoders: list, roll: np.ndarray, pitch: np.ndarray, thrust: np.ndarray) -> list[bytes]:
-    r, p = roll / 2, pitch / 2
-    q = np.stack([np.cos(r) * np.cos(p), np.sin(r) * np.cos(p), np.cos(r) * np.sin(p), -np.sin(r) * np.sin(p)], axis=-1)
-    rows = payloads(SET_ATTITUDE_TARGET, len(encoders), time_boot_ms=1000, q=q, thrust=thrust,
-                    target_system=list(range(1, len(encoders) + 1)), target_component=1, type_mask=7)
+    rows = attitude_target_payloads(list(range(1, len(encoders) + 1)), [7] * len(encoders), roll, pitch, thrust, 1000)
     return [frame_payload(enc, SET_ATTITUDE_TARGET, row) for enc, row in zip(encoders, rows)]
 
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import functools
 import hashlib
 import os
 import queue
@@ -531,23 +532,27 @@ class Router:
             return False
         link = self.links[spec]
         msg = build(link.encoder)
-        self._deliver(spec, sysid, msg.get_type(), lambda: link.pack(msg))
+        self._deliver(msg.get_type(), [(sysid, lambda: link.pack(msg))])
         return True
 
     def send_payloads(self, layout: Layout, items: Iterable[tuple[int, bytes]]) -> None:
         """Payloads packed in wire order (:func:`.wire.payloads`), each to its system on its own
-        link: framed, and sent or (batching) held, in one hold of the send lock. The setpoints:
-        250 a tick at 250 vehicles, without a pymavlink object each. No link: not sent."""
+        link, in one hold of the send lock. The setpoints: 250 a tick at 250 vehicles, without a
+        pymavlink object each. No link: not sent."""
+        self._deliver(layout.name, [(sysid, functools.partial(self.links[self.assign[sysid]].frame, layout, body))
+                                    for sysid, body in items if sysid in self.assign])
+
+    def _deliver(self, kind: str, frames: list[tuple[int, Callable[[], bytes]]]) -> None:
+        """Pack and send (or, batching, hold) frames, each to its system on its own link. Packed
+        under the send lock, so frames leave in the order they were packed (sequence numbers,
+        signing timestamps), after any held before them."""
         batching = self._batching == threading.get_ident()
         sent = []
         with self._send_lock:
             if not batching:
                 self._drain_outbox()
-            for sysid, body in items:
-                spec = self.assign.get(sysid)
-                if spec is None:
-                    continue
-                packet = self.links[spec].frame(layout, body)
+            for sysid, pack in frames:
+                spec, packet = self.assign[sysid], pack()
                 if batching:
                     self._outbox.append((spec, packet, sysid))
                 else:
@@ -555,20 +560,7 @@ class Router:
                 sent.append((sysid, packet))
         for sysid, packet in sent:
             self._log(packet)
-            self.traffic[sysid][("up", layout.name)] += len(packet)
-
-    def _deliver(self, spec: str, sysid: int, kind: str, pack: Callable[[], bytes]) -> None:
-        """Pack and send (or, batching, hold) one frame. Packed under the send lock, so frames
-        leave in the order they were packed (sequence numbers, signing timestamps)."""
-        with self._send_lock:
-            packet = pack()
-            if self._batching == threading.get_ident():
-                self._outbox.append((spec, packet, sysid))
-            else:
-                self._drain_outbox()
-                self.links[spec].send_raw(packet, sysid)
-        self._log(packet)
-        self.traffic[sysid][("up", kind)] += len(packet)
+            self.traffic[sysid][("up", kind)] += len(packet)
 
     def send_forwarded(self, frame: bytes, sysids: list[int], kind: str) -> bool:
         """Another ground station's frame, as it arrived, to each of ``sysids`` on its own link (once

@@ -151,9 +151,6 @@ class Vehicle:
         """In the mode where it takes our setpoints (GUIDED, OFFBOARD), by its last heartbeat."""
         return self._in_control
 
-    def heard_within(self, seconds: float) -> bool:
-        return self.heard_wall_s is not None and time.monotonic() - self.heard_wall_s <= seconds
-
     def command(self, command: int, *params: float, retries: int = 3, timeout_s: float = 1.0) -> int | None:
         """COMMAND_LONG, resent until ACKed (``retries`` more times); the result, or None: no answer."""
         for attempt in range(retries + 1):
@@ -250,19 +247,25 @@ class Vehicle:
         return True
 
 
-def send_attitudes(router: Router, vehicles: Sequence[Vehicle], roll_rad: np.ndarray, pitch_rad: np.ndarray,
-                   thrust: np.ndarray, time_ms: int) -> None:
-    """SET_ATTITUDE_TARGET to each vehicle: roll and pitch in the quaternion, and thrust; the yaw
-    left to the autopilot (on ArduPlane a yaw in the quaternion would hold the rudder for 3 s).
-    The payloads are one array, framed in one pass: at 250 vehicles a message object each was
-    most of a tick (docs/speed.md)."""
+def attitude_target_payloads(sysids: Sequence[int], type_masks: Sequence[int], roll_rad: np.ndarray,
+                             pitch_rad: np.ndarray, thrust: np.ndarray, time_ms: int) -> list[bytes]:
+    """SET_ATTITUDE_TARGET payloads, one a vehicle, as one array: roll and pitch in the quaternion,
+    and thrust; the yaw left to the autopilot (on ArduPlane a yaw in the quaternion would hold
+    the rudder for 3 s)."""
     half_roll, half_pitch = np.asarray(roll_rad, dtype=float) / 2, np.asarray(pitch_rad, dtype=float) / 2
     cr, sr, cp, sp = np.cos(half_roll), np.sin(half_roll), np.cos(half_pitch), np.sin(half_pitch)
-    sysids = [v.sysid for v in vehicles]
-    rows = payloads(SET_ATTITUDE_TARGET, len(vehicles), time_boot_ms=time_ms & 0xFFFFFFFF,
+    return payloads(SET_ATTITUDE_TARGET, len(sysids), time_boot_ms=time_ms & 0xFFFFFFFF,
                     q=np.stack([cr * cp, sr * cp, cr * sp, -sr * sp], axis=-1), thrust=thrust,
-                    target_system=sysids, target_component=AUTOPILOT_COMPID,
-                    type_mask=[(v.flavour or ARDUPILOT).attitude_type_mask for v in vehicles])
+                    target_system=sysids, target_component=AUTOPILOT_COMPID, type_mask=type_masks)
+
+
+def send_attitudes(router: Router, vehicles: Sequence[Vehicle], roll_rad: np.ndarray, pitch_rad: np.ndarray,
+                   thrust: np.ndarray, time_ms: int) -> None:
+    """SET_ATTITUDE_TARGET to each vehicle, framed in one pass: at 250 vehicles a message object
+    each was most of a tick (docs/speed.md)."""
+    sysids = [v.sysid for v in vehicles]
+    masks = [(v.flavour or ARDUPILOT).attitude_type_mask for v in vehicles]
+    rows = attitude_target_payloads(sysids, masks, roll_rad, pitch_rad, thrust, time_ms)
     router.send_payloads(SET_ATTITUDE_TARGET, zip(sysids, rows))
 
 

@@ -16,6 +16,7 @@ header, so no reader of them can tell the two paths apart (``tests/test_wire.py`
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import re
 import struct
@@ -132,6 +133,7 @@ _NUMPY_TYPES = {"B": "u1", "b": "i1", "H": "<u2", "h": "<i2", "I": "<u4", "i": "
                 "f": "<f4", "d": "<f8", "c": "S1", "s": "S1"}
 
 
+@functools.cache   # once a message type, not once a tick
 def _dtype(lay: Layout) -> np.dtype:
     """The payload as a packed numpy record: the same bytes as ``lay.payload`` packs."""
     codes = re.findall(r"(\d*)([a-zA-Z])", lay.payload.format.lstrip("<"))

@@ -91,7 +91,8 @@ class HoldStream:
     """
 
     def __init__(self, vehicles: list[Vehicle], trim_throttle: list[float], clock: ControllerClock | LockstepClock):
-        self.vehicles, self.trim, self.clock = vehicles, trim_throttle, clock
+        self.vehicles, self.clock = vehicles, clock
+        self._level, self._trim = np.zeros(len(vehicles)), np.array(trim_throttle)  # wings level at trim
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="hold-stream", daemon=True)
 
@@ -105,8 +106,7 @@ class HoldStream:
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            level = np.zeros(len(self.vehicles))
-            send_attitudes(self.vehicles[0].router, self.vehicles, level, level, np.array(self.trim),
+            send_attitudes(self.vehicles[0].router, self.vehicles, self._level, self._level, self._trim,
                            int(self.clock.now_s() * 1000))
             self._stop.wait(self.clock.wall_wait_s(HOLD_PERIOD_S))
 
