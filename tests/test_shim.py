@@ -236,8 +236,10 @@ def test_garbage_other_sysids_and_a_flood(shim):
         c.mav.command_long_send(3, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0, mav.MAVLINK_MSG_ID_ATTITUDE, 0, 0, 0, 0, 0, 0)
     hb = c.wait("HEARTBEAT", timeout=10, condition=from_sys(3))  # still alive
     assert hb.custom_mode == 12 and hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED  # not disarmed by sysid 77
-    # the shim's counters come only when asked for
-    assert c.command(3, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_NAMED_VALUE_INT, 1_000_000) == 0
+    # the shim's counters come only when asked for; the ACK queues behind the flood's 6000 answers,
+    # which a loaded machine reads slowly: the wait is for robustness, not a speed claim
+    assert c.command(3, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_NAMED_VALUE_INT, 1_000_000,
+                     timeout=20) == 0
     t0 = time.monotonic()
     counters = {}
     while set(counters) != {"rx_bad", "rx_other"} and time.monotonic() - t0 < 10:
