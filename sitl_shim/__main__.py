@@ -10,6 +10,7 @@ from mavformation.mission import MissionError, load_mission
 
 from .mavlink import load_key
 from .network import Impairment
+from .split import SPLIT_FROM_VEHICLES, auto_parts, run_split, run_split_lockstep
 from .world import build_world, print_connections
 
 
@@ -39,6 +40,9 @@ def parser() -> argparse.ArgumentParser:
                    help="every system's radio, both ways: each message lost with LOSS_PCT %% probability, "
                         "the rest LATENCY_MS late, in simulated time (seeded by --seed); real time only: "
                         "a lock-step world is frozen between steps, so a late reply would never come")
+    p.add_argument("--processes", default="auto", metavar="N|auto",
+                   help="fly the vehicles in N processes, a share each (auto: one a core from "
+                        f"{SPLIT_FROM_VEHICLES} vehicles on, else 1)")
     p.add_argument("--boot-age", action="append", default=[], metavar="SYSID=SECONDS",
                    help="system SYSID booted SECONDS before the shim started: its time_boot_ms starts "
                         "there (default: vehicle k, in mission order from 0, 30 + 7.3 k; the target 5); "
@@ -114,6 +118,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.impair and args.lockstep:
             raise ValueError("--impair needs real time: a lock-step world is frozen between steps, "
                              "so a delayed reply would never come")
+        parts = parse_processes(args.processes, len(world.planes))
         if args.impair:
             for ep in world.endpoints + [rv.ep for rv in world.rovers]:
                 ep.impair = parse_impair(args.impair, args.seed * 1000 + ep.sysid)  # its own draws
@@ -123,17 +128,40 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    failure = None
     if args.lockstep:
         control = lockstep_socket()
         # printed first: a launcher reads lines until the target's, the last
         print(f"lockstep: 127.0.0.1:{control.getsockname()[1]}", flush=True)
         print_connections(world)
-        world.run_lockstep(control, args.duration, args.lockstep_clients)
+        if parts > 1:
+            failure = run_split_lockstep(world, parts, control, args.duration, args.lockstep_clients)
+        else:
+            world.run_lockstep(control, args.duration, args.lockstep_clients)
     else:
         print_connections(world)
-        world.run(args.speedup, args.duration)
+        if parts > 1:
+            failure = run_split(world, parts, args.speedup, args.duration)
+        else:
+            world.run(args.speedup, args.duration)
+    if failure:
+        print(f"error: {failure}; every part stopped", file=sys.stderr)
+        return 1
     print("sitl_shim: stopped", file=sys.stderr)
     return 0
+
+
+def parse_processes(spec: str, vehicles: int) -> int:
+    """``--processes``: N or auto (:func:`sitl_shim.split.auto_parts`), at most one a vehicle."""
+    if spec == "auto":
+        return auto_parts(vehicles)
+    try:
+        n = int(spec)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ValueError(f"--processes {spec!r}: expected a whole number >= 1, or auto")
+    return max(1, min(n, vehicles))
 
 
 if __name__ == "__main__":

@@ -23,7 +23,8 @@ to TECS):
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import copy
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -83,6 +84,13 @@ class Fleet:
         self.airspeed_target_mps = self.airspeed_mps.copy()
         self.cruise_mps = self.airspeed_mps.copy()
         self.alt_target_m = self.alt_m.copy()
+
+    def take(self, index: np.ndarray) -> "Fleet":
+        """The planes at ``index``, every field copied (commands and rates too)."""
+        part = copy.copy(self)
+        for f in fields(self):
+            setattr(part, f.name, getattr(self, f.name)[index].copy())
+        return part
 
     @classmethod
     def at(cls, x_m, y_m, alt_m, heading_rad, airspeed_mps) -> "Fleet":

@@ -217,9 +217,10 @@ def _signing_timestamp() -> int:
 class Clock:
     """Simulated time running ``speedup`` times faster than the wall clock."""
 
-    def __init__(self, speedup: float):
+    def __init__(self, speedup: float, wall0: float | None = None):
         self.speedup = speedup
-        self._wall0 = time.monotonic()
+        # a shim split over processes (sitl_shim.split) starts every part's clock at one instant
+        self._wall0 = time.monotonic() if wall0 is None else wall0
 
     def now_s(self) -> float:
         return (time.monotonic() - self._wall0) * self.speedup

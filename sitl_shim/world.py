@@ -6,6 +6,7 @@ import math
 import selectors
 import signal
 import socket
+import struct
 import sys
 import time
 from collections.abc import Sequence
@@ -86,6 +87,10 @@ class Rover:
     def position(self, t_s: float) -> tuple[float, float]:
         x, y, _, _ = target_truth(self.target, np.array([t_s]))
         return float(x[0]), float(y[0])
+
+
+class _Orphaned(Exception):
+    """The process that steps this part of a split shim is gone."""
 
 
 class World:
@@ -479,11 +484,13 @@ class World:
             for ep in all_eps:
                 ep.close()
 
-    def run(self, speedup: float = 1.0, duration_s: float | None = None) -> None:
-        """Run until SIGINT/SIGTERM (or ``duration_s`` of simulated time)."""
-        clock = Clock(speedup)
+    def run(self, speedup: float = 1.0, duration_s: float | None = None, wall0: float | None = None,
+            orphaned=lambda: False) -> None:
+        """Run until SIGINT/SIGTERM (or ``duration_s`` of simulated time, or ``orphaned()``:
+        the process that started this part of a split shim is gone)."""
+        clock = Clock(speedup, wall0)
         with self._serving() as (stop, sel, _):
-            while not stop["now"] and (duration_s is None or self.t_s < duration_s):
+            while not stop["now"] and (duration_s is None or self.t_s < duration_s) and not orphaned():
                 now = clock.now_s()
                 if now - self.t_s > 1.0:  # far behind the wall: skip ahead rather than spiral
                     self.late_ticks += int((now - self.t_s) / self.dt_s)
@@ -504,6 +511,25 @@ class World:
         UDP deterministic and as fast as the two processes allow. With ``clients`` > 1 (a
         companion per vehicle) it moves only as far as all of them have asked."""
         self.barrier = StepBarrier(clients)
+        self._lockstep(control, lambda all_eps: self._step_request(control, all_eps), duration_s)
+
+    def serve_steps(self, pipe: "socket.socket", duration_s: float | None = None) -> None:
+        """Lock-step for one part of a split shim (:mod:`sitl_shim.split`): the times to step to
+        come over ``pipe`` from the process that holds the STEP port (one float64 each), and
+        the time reached goes back the same way. An empty read: that process is gone."""
+        def step_asked(all_eps: list[Endpoint]) -> bool:
+            data = pipe.recv(8)
+            if not data:
+                raise _Orphaned
+            self._advance_to(struct.unpack("<d", data)[0], all_eps)
+            pipe.send(struct.pack("<d", self.t_s))
+            return True
+        with contextlib.suppress(_Orphaned):
+            self._lockstep(pipe, step_asked, duration_s)
+
+    def _lockstep(self, control: "socket.socket", step_asked, duration_s: float | None) -> None:
+        """The lock-step loop over every endpoint and ``control``: ``step_asked(all_eps)`` when
+        ``control`` is readable (True once it stepped the world)."""
         stepping = False
         next_greeting = 0.0
         with self._serving() as (stop, sel, all_eps):
@@ -511,7 +537,7 @@ class World:
             while not stop["now"] and (duration_s is None or self.t_s < duration_s):
                 for key, _ in sel.select(0.2):
                     if key.data is None:
-                        stepping = self._step_request(control, all_eps) or stepping
+                        stepping = step_asked(all_eps) or stepping
                     else:
                         self._receive(key.data)
                 if not stepping and (any(ep.new_peer for ep in all_eps) or time.monotonic() >= next_greeting):
@@ -539,15 +565,35 @@ class World:
             if until is not None:
                 self.barrier.ask(addr, until)
         while (until := self.barrier.step_to(self.t_s)) is not None:
-            for ep in all_eps:  # the setpoints of the ticks that asked for this step
-                self._receive(ep)
-            while self.t_s < until - 1e-9:  # land on the time asked: a last, shorter step if need be
-                self.step(min(self.dt_s, until - self.t_s))
-                self.emit()
+            self._advance_to(until, all_eps)
             for addr in self.barrier.answered(self.t_s):
                 control.sendto(b"AT %.9f" % self.t_s, addr)
                 served = True
         return served
+
+    def _advance_to(self, until_s: float, all_eps: list[Endpoint]) -> None:
+        for ep in all_eps:  # the setpoints of the ticks that asked for this step
+            self._receive(ep)
+        while self.t_s < until_s - 1e-9:  # land on the time asked: a last, shorter step if need be
+            self.step(min(self.dt_s, until_s - self.t_s))
+            self.emit()
+
+    # ----- a world in parts (sitl_shim.split) ------------------------------------
+    def part(self, index: np.ndarray, with_rovers: bool) -> "World":
+        """The planes at ``index`` (and the targets, if ``with_rovers``) as a world of their own,
+        before it has flown: its own planes fly as they would in the whole world, for nothing
+        of one plane depends on another's (each has its socket, its state and its draws). The
+        step, the UTC and the wind are the whole world's."""
+        assert self.ticks == 0, "a world is cut into parts before it flies"
+        planes = [self.planes[k] for k in index]
+        endpoints = [self.endpoints[k] for k in index]
+        part = World(planes, self.fleet.take(index), self.frame, endpoints, self.rovers if with_rovers else [],
+                     self.wind, self.utc_start_s)
+        part.dt_s = self.dt_s
+        sysids = {ep.sysid for ep in endpoints + [rv.ep for rv in part.rovers]}
+        part.link_losses = [loss for loss in self.link_losses if loss[0] in sysids]
+        part.bind()
+        return part
 
     def _greet(self, ep: Endpoint) -> None:
         """A frozen world's first words to a new peer: heartbeat, and one of everything it streams."""

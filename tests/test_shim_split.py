@@ -1,0 +1,118 @@
+"""sitl_shim --processes N: one shim over several processes (sitl_shim/split.py), real processes
+and real UDP. A split world must fly exactly as the whole one, and never outlive its parts."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from mission_files import MISSIONS
+from shim_client import Client, Shim
+from sitl_shim.split import auto_parts
+
+pytestmark = pytest.mark.slow
+
+FOUR = MISSIONS / "fixed-wing" / "cyclic-four.yaml"
+
+
+def children(pid, expected):
+    """The shim's part processes (forked just after it printed its connections)."""
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        found = [int(c) for c in path.read_text().split()] if path.exists() else []
+        if len(found) >= expected:
+            return found
+        time.sleep(0.05)
+    return found
+
+
+def alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    stat = Path(f"/proc/{pid}/stat").read_text()
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has exited
+
+
+def gone_within(pids, seconds):
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        if not any(alive(p) for p in pids):
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def fly(mission, parts, report):
+    shim = Shim(str(mission), "--lockstep", "--processes", str(parts))
+    assert len(children(shim.proc.pid, parts)) == (parts if parts > 1 else 0)
+    step = f"{shim._shim.lockstep[0]}:{shim._shim.lockstep[1]}"
+    try:
+        p = subprocess.run([sys.executable, "-m", "mavformation", "run", str(mission), "--lockstep", step, "--connect",
+                            *(f"{k}={v}" for k, v in shim.vehicles.items()), "--target", shim.target[1],
+                            "--report", str(report), "--quiet"], capture_output=True, text=True, timeout=180)
+    finally:
+        assert shim.stop() == 0
+    assert p.returncode in (0, 5), p.stderr   # 5: 40 s is too short to settle; the flight is what counts
+    rep = json.loads(report.read_text())
+    del rep["refused"]  # ports, and the frozen world's repeated greetings (wall-clock paced)
+    del rep["tick_latency_ms"]  # the controller's wall time
+    return rep
+
+
+def test_a_split_lockstep_world_flies_exactly_as_the_whole(tmp_path):
+    """4 vehicles over 3 processes (the first with the target) against one process: the same
+    flight to the last digit of the report, for the parts step exactly as the whole world."""
+    mission = tmp_path / "four.yaml"
+    mission.write_text(FOUR.read_text().replace("duration_s: 300\n", "duration_s: 40\n", 1))
+    whole = fly(mission, 1, tmp_path / "whole.json")
+    split = fly(mission, 3, tmp_path / "split.json")
+    assert whole["duration_s"] >= 39 and whole["engaged_at_s"] is not None  # it flew, engaged
+    assert split == whole
+
+
+def test_real_time_parts_answer_and_stop_together():
+    shim = Shim(str(FOUR), "--speedup", "4", "--processes", "2")
+    parts = children(shim.proc.pid, 2)
+    assert len(parts) == 2
+    for sysid in (1, 4):  # one in each part
+        c = Client(shim.vehicles[sysid])
+        assert c.wait("HEARTBEAT", condition=lambda m: m.get_srcSystem() == sysid).custom_mode == 12
+        assert c.command(sysid, 176, 1, 15) == 0   # DO_SET_MODE GUIDED: the part's autopilot answers
+        c.close()
+    c = Client(shim.target[1])
+    assert c.wait("GLOBAL_POSITION_INT", condition=lambda m: m.get_srcSystem() == 200)  # the first part's
+    c.close()
+    assert shim.stop() == 0 and gone_within(parts, 5)
+
+
+def test_a_failed_part_stops_the_shim_and_the_other_parts():
+    shim = Shim(str(FOUR), "--speedup", "4", "--processes", "2")
+    first, second = children(shim.proc.pid, 2)
+    os.kill(second, signal.SIGKILL)
+    assert shim.proc.wait(15) == 1
+    assert "part 1 exited with -9; every part stopped" in shim.proc.stderr.read()
+    assert gone_within([first], 5)
+
+
+@pytest.mark.parametrize("lockstep", [False, True], ids=["real-time", "lockstep"])
+def test_parts_do_not_outlive_a_killed_shim(lockstep):
+    shim = Shim(str(FOUR), *(["--lockstep"] if lockstep else ["--speedup", "4"]), "--processes", "2")
+    parts = children(shim.proc.pid, 2)
+    assert len(parts) == 2
+    shim.proc.kill()   # no chance to stop them: they notice on their own
+    shim.proc.wait(5)
+    assert gone_within(parts, 5)
+
+
+def test_auto_splits_large_teams_one_part_a_core():
+    assert auto_parts(3, cores=2) == 1 and auto_parts(99, cores=8) == 1
+    assert auto_parts(100, cores=2) == 2 and auto_parts(250, cores=2) == 2
+    assert auto_parts(250, cores=8) == 5    # parts of 50 vehicles at least
+    assert auto_parts(250, cores=1) == 1
