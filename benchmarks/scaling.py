@@ -10,7 +10,9 @@ Three measurements, each bounded in time, each row kept as JSON:
 - ``simulate``: simulate's real-time factor (simulated s per wall s) on a chain mission
   made on the fly (bench_core.team: one chain_angle layer, 100 Hz step).
 - ``shim``: the shim's own real-time factor, bench_shim.wall_per_sim_second (every
-  vehicle's telemetry at 10 Hz to one UDP peer, timed without the wall clock).
+  vehicle's telemetry at 10 Hz to one UDP peer, timed without the wall clock: one core),
+  and the shim as real processes split as ``--processes auto`` does in lock-step,
+  stepped as fast as it answers (bench_shim.lockstep_speedup).
 
 Run: python benchmarks/scaling.py [--sizes 10,50,100,250] [--rates 20,50] [--seconds 10]
      [--sim-sizes 5,10,50,250] [--no-busy] [--out docs/data/scaling-2026-12-16.json]
@@ -37,7 +39,8 @@ sys.path.insert(0, str(HERE))
 OUT = HERE.parent / "docs" / "data" / "scaling-2026-12-16.json"
 
 
-def fly_cell(n: int, rate_hz: float, seconds: float, profile: str | None = None) -> dict:
+def fly_cell(n: int, rate_hz: float, seconds: float, profile: str | None = None,
+             shim_processes: str = "auto") -> dict:
     """One controller flight against the shim, in this process; its tick figures."""
     import cProfile
 
@@ -56,7 +59,7 @@ def fly_cell(n: int, rate_hz: float, seconds: float, profile: str | None = None)
         path.write_text(yaml.safe_dump(doc))
         m = load_mission(path)
         t0 = time.monotonic()
-        shim = start_shim(str(path), timeout_s=60)
+        shim = start_shim(str(path), "--processes", shim_processes, timeout_s=60)
         try:
             ctl = Controller(m, shim.vehicles, shim.target[1],
                              RunOptions(view="quiet", preflight_timeout_s=60), log=lambda *a: None)
@@ -136,11 +139,14 @@ def sim_row(n: int, duration_s: float) -> dict:
 
 
 def shim_row(n: int, sim_s: float) -> dict:
-    from bench_shim import wall_per_sim_second
+    from bench_shim import lockstep_speedup, wall_per_sim_second
+    from sitl_shim.split import auto_parts
 
     wall, msgs = wall_per_sim_second(n, sim_s)
+    parts = auto_parts(n, None)
     return {"kind": "shim", "vehicles": n, "sim_s": sim_s, "wall_per_sim_s_ms": round(wall * 1e3, 1),
-            "messages_per_s": round(msgs), "rtf": round(1 / wall, 1)}
+            "messages_per_s": round(msgs), "rtf": round(1 / wall, 1),
+            "processes": parts, "process_rtf": round(lockstep_speedup(n, parts, 2 * sim_s), 1)}
 
 
 def _tick(r: dict) -> str:
@@ -164,12 +170,15 @@ def markdown(rows: list[dict]) -> str:
     sims = {r["vehicles"]: r for r in rows if r["kind"] == "simulate"}
     shims = {r["vehicles"]: r for r in rows if r["kind"] == "shim"}
     if sims or shims:
-        out += ["", "| vehicles | simulate (chain, 100 Hz): real-time factor | shim (10 Hz telemetry): real-time factor |",
-                "|---:|---:|---:|"]
+        out += ["", "| vehicles | simulate (chain, 100 Hz): real-time factor | shim (10 Hz telemetry), one core: "
+                "real-time factor | shim as processes (lock-step, --processes auto) |",
+                "|---:|---:|---:|---:|"]
         for n in sorted(set(sims) | set(shims)):
             s = f"{sims[n]['rtf']:g}x" if n in sims else ""
             h = f"{shims[n]['rtf']:g}x" if n in shims else ""
-            out.append(f"| {n} | {s} | {h} |")
+            procs = (f"{shims[n]['process_rtf']:g}x ({shims[n]['processes']} process"
+                     f"{'es' if shims[n]['processes'] > 1 else ''})") if "process_rtf" in shims.get(n, {}) else ""
+            out.append(f"| {n} | {s} | {h} | {procs} |")
     return "\n".join(out)
 
 
@@ -186,6 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--table-from", metavar="ROWS.json", help="print the table of rows written by --out; run nothing")
     p.add_argument("--cell", nargs=3, metavar=("N", "RATE", "SECONDS"), help="fly one loop cell in this process and print its row as JSON (what each cell runs; "
                    "and what to profile)")
+    p.add_argument("--shim-processes", default="auto", help="with --cell: the shim's --processes")
     p.add_argument("--profile", help="with --cell: cProfile the flight loop into this file (its tick) "
                    "and FILE.io (the MAVLink I/O thread)")
     args = p.parse_args(argv)
@@ -193,7 +203,8 @@ def main(argv: list[str] | None = None) -> int:
         print(markdown(json.loads(Path(args.table_from).read_text())))
         return 0
     if args.cell:
-        print(json.dumps(fly_cell(int(args.cell[0]), float(args.cell[1]), float(args.cell[2]), args.profile)))
+        print(json.dumps(fly_cell(int(args.cell[0]), float(args.cell[1]), float(args.cell[2]), args.profile,
+                                  args.shim_processes)))
         return 0
     if args.smoke:
         sizes, rates, seconds, sim_sizes, shim_sizes = [3], [20.0], 2.0, [5], [3]

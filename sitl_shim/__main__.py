@@ -10,7 +10,7 @@ from mavformation.mission import MissionError, load_mission
 
 from .mavlink import load_key
 from .network import Impairment
-from .split import SPLIT_FROM_VEHICLES, auto_parts, run_split, run_split_lockstep
+from .split import LOCKSTEP_SPLIT_FROM_VEHICLES, auto_parts, run_split, run_split_lockstep
 from .world import build_world, print_connections
 
 
@@ -41,8 +41,9 @@ def parser() -> argparse.ArgumentParser:
                         "the rest LATENCY_MS late, in simulated time (seeded by --seed); real time only: "
                         "a lock-step world is frozen between steps, so a late reply would never come")
     p.add_argument("--processes", default="auto", metavar="N|auto",
-                   help="fly the vehicles in N processes, a share each (auto: one a core from "
-                        f"{SPLIT_FROM_VEHICLES} vehicles on, else 1)")
+                   help="fly the vehicles in N processes, a share each (auto: as many as the "
+                        "vehicles times --speedup need, at most one a core; with --lockstep, one a core "
+                        f"from {LOCKSTEP_SPLIT_FROM_VEHICLES} vehicles on)")
     p.add_argument("--boot-age", action="append", default=[], metavar="SYSID=SECONDS",
                    help="system SYSID booted SECONDS before the shim started: its time_boot_ms starts "
                         "there (default: vehicle k, in mission order from 0, 30 + 7.3 k; the target 5); "
@@ -118,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.impair and args.lockstep:
             raise ValueError("--impair needs real time: a lock-step world is frozen between steps, "
                              "so a delayed reply would never come")
-        parts = parse_processes(args.processes, len(world.planes))
+        parts = parse_processes(args.processes, len(world.planes), None if args.lockstep else args.speedup)
         if args.impair:
             for ep in world.endpoints + [rv.ep for rv in world.rovers]:
                 ep.impair = parse_impair(args.impair, args.seed * 1000 + ep.sysid)  # its own draws
@@ -151,10 +152,10 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def parse_processes(spec: str, vehicles: int) -> int:
+def parse_processes(spec: str, vehicles: int, speedup: float | None) -> int:
     """``--processes``: N or auto (:func:`sitl_shim.split.auto_parts`), at most one a vehicle."""
     if spec == "auto":
-        return auto_parts(vehicles)
+        return auto_parts(vehicles, speedup)
     try:
         n = int(spec)
     except ValueError:

@@ -1,7 +1,7 @@
 """One shim over several processes, each flying a share of the vehicles on a core of its own.
 
-A shim process is one thread: at 250 vehicles its telemetry alone fills a core (about
-3x real time on this project's 2-core machine, docs/speed.md). The vehicles do not
+A shim process is one thread: at 250 vehicles it keeps up with 3-4x real time on this
+project's 2-core machine, a core full (docs/speed.md). The vehicles do not
 interact (each has its socket, its state and its draws), so the world is cut into
 parts of consecutive vehicles before it flies (:meth:`World.part`); the first part also
 flies the targets. Every socket is bound before the parts are forked, so the ports and
@@ -32,16 +32,25 @@ from .lockstep import StepBarrier, parse_step
 from .mavlink import datagrams
 from .world import World
 
-SPLIT_FROM_VEHICLES = 100  # below this one process keeps up at the speedups the tests use
+# Real time: one process keeps up with about 1000 vehicle-speedups on this project's machine
+# (bench_shim: 250 vehicles at 4.3x, 100 at 10x); a part is given half that, room for a busy
+# machine. At 1x one process flies all 250: more processes would only take cores from the
+# controller beside it (benchmarks/scaling.py, 250 at 50 Hz: tick p99 11-19 ms whole, 21-28 split).
+VEHICLE_SPEEDUP_PER_PART = 500.0
+# Lock-step: the parts step in parallel while the controller waits for them, from this size on
+LOCKSTEP_SPLIT_FROM_VEHICLES = 100
 STOP_WAIT_S = 10.0         # how long a stopped part may take to close before it is killed
 
 
-def auto_parts(vehicles: int, cores: int | None = None) -> int:
-    """``--processes auto``: one part a core, and a part no smaller than SPLIT_FROM_VEHICLES / 2."""
+def auto_parts(vehicles: int, speedup: float | None, cores: int | None = None) -> int:
+    """``--processes auto`` for ``vehicles`` at ``speedup`` (None: lock-step): as many parts as
+    the load needs, at most one a core."""
     cores = len(os.sched_getaffinity(0)) if cores is None else cores
-    if vehicles < SPLIT_FROM_VEHICLES:
-        return 1
-    return max(1, min(cores, math.ceil(vehicles / (SPLIT_FROM_VEHICLES / 2))))
+    if speedup is None:
+        wanted = 1 if vehicles < LOCKSTEP_SPLIT_FROM_VEHICLES else cores
+    else:
+        wanted = math.ceil(vehicles * speedup / VEHICLE_SPEEDUP_PER_PART)
+    return max(1, min(cores, wanted, vehicles))
 
 
 def cut(world: World, parts: int) -> list[World]:

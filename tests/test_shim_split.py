@@ -111,8 +111,10 @@ def test_parts_do_not_outlive_a_killed_shim(lockstep):
     assert gone_within(parts, 5)
 
 
-def test_auto_splits_large_teams_one_part_a_core():
-    assert auto_parts(3, cores=2) == 1 and auto_parts(99, cores=8) == 1
-    assert auto_parts(100, cores=2) == 2 and auto_parts(250, cores=2) == 2
-    assert auto_parts(250, cores=8) == 5    # parts of 50 vehicles at least
-    assert auto_parts(250, cores=1) == 1
+def test_auto_parts_follow_the_load_one_part_a_core_at_most():
+    assert auto_parts(250, 1.0, cores=2) == 1           # 1x: one process keeps up, the controller gets a core
+    assert auto_parts(250, 4.0, cores=2) == 2 and auto_parts(250, 4.0, cores=8) == 2
+    assert auto_parts(250, 10.0, cores=8) == 5 and auto_parts(250, 100.0, cores=8) == 8
+    assert auto_parts(3, 1000.0, cores=8) == 3          # never more parts than vehicles
+    assert auto_parts(99, None, cores=2) == 1 and auto_parts(100, None, cores=2) == 2  # lock-step
+    assert auto_parts(250, 10.0, cores=1) == 1
