@@ -21,7 +21,8 @@ from sitl_shim.mavlink import mav
 from sitl_shim.world import PHYSICS_DT_S, build_world
 
 
-def wall_per_sim_second(n: int, sim_s: float = 2.0) -> float:
+def wall_per_sim_second(n: int, sim_s: float = 2.0) -> tuple[float, float]:
+    """Wall seconds per simulated second, and messages sent per simulated second."""
     world = build_world(None, vehicles=n, base_port=0)
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))
@@ -53,6 +54,7 @@ def lockstep_speedup(n: int, processes: int, sim_s: float) -> float:
     from mavformation.runtime.sitl import start_shim
     shim = start_shim(None, "--vehicles", str(n), "--lockstep", "--processes", str(processes), timeout_s=60)
     assert shim.lockstep is not None
+    step_port = shim.lockstep
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))
     sink.setblocking(False)
@@ -62,7 +64,7 @@ def lockstep_speedup(n: int, processes: int, sim_s: float) -> float:
         control.settimeout(60)
 
         def step_to(t_s: float) -> None:
-            control.sendto(b"STEP %.3f" % t_s, shim.lockstep)
+            control.sendto(b"STEP %.3f" % t_s, step_port)
             while not control.recv(64).startswith(b"AT"):
                 pass
         step_to(0.5)  # the commands are handled before this first step
@@ -138,9 +140,9 @@ def main() -> int:
     print(f"largest tested team flown at 1x on one core: {best_1x} vehicles (10 Hz telemetry)")
     print("\nthe shim as processes, lock-step, stepped as fast as it answers (10 Hz telemetry):")
     print("vehicles  processes  speedup")
-    for n, processes in (((10, 1), (10, 2)) if smoke else ((100, 1), (100, 2), (250, 1), (250, 2))):
-        speedup = lockstep_speedup(n, processes, 1.0 if smoke else 6.0)
-        print(f"{n:8d}  {processes:9d}  {speedup:6.1f}x")
+    for n, parts in (((10, 1), (10, 2)) if smoke else ((100, 1), (100, 2), (250, 1), (250, 2))):
+        speedup = lockstep_speedup(n, parts, 1.0 if smoke else 6.0)
+        print(f"{n:8d}  {parts:9d}  {speedup:6.1f}x")
     print("\nin real time: the speedup asked for, and what arrives (ATTITUDEs of the first and last vehicle):")
     print("vehicles  asked  processes  delivered")
     for n, asked, processes in (((10, 5.0, "auto"),) if smoke else
