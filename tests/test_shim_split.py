@@ -61,8 +61,11 @@ def fly(mission, parts, report):
         assert shim.stop() == 0
     assert p.returncode in (0, 5), p.stderr   # 5: 40 s is too short to settle; the flight is what counts
     rep = json.loads(report.read_text())
-    del rep["refused"]  # ports, and the frozen world's repeated greetings (wall-clock paced)
-    del rep["tick_latency_ms"]  # the controller's wall time
+    # what is paced by the wall clock, not the flight: ports and the frozen world's repeated
+    # greetings, the controller's tick time, its 1 Hz GCS heartbeat
+    del rep["refused"], rep["tick_latency_ms"]
+    for link in rep["link_bytes_per_s"].values():
+        del link["up"], link["up_by_message"]["HEARTBEAT"]
     return rep
 
 
