@@ -15,8 +15,8 @@ Three measurements, each bounded in time, each row kept as JSON:
   stepped as fast as it answers (bench_shim.lockstep_speedup).
 
 Run: python benchmarks/scaling.py [--sizes 10,50,100,250] [--rates 20,50] [--seconds 10]
-     [--sim-sizes 5,10,50,250] [--no-busy] [--out docs/data/scaling-2026-12-16.json]
-     [--table-from ROWS.json] [--smoke]
+     [--sim-sizes 5,10,50,250] [--no-busy] [--out docs/data/scaling-2026-12-19b.json]
+     [--table-from ROWS.json] [--into docs/speed.md] [--smoke]
      python benchmarks/scaling.py --cell 250 50 15 [--profile FILE]   (one cell; cProfile of its loop)
 """
 from __future__ import annotations
@@ -36,7 +36,7 @@ import yaml
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-OUT = HERE.parent / "docs" / "data" / "scaling-2026-12-16.json"
+OUT = HERE.parent / "docs" / "data" / "scaling-2026-12-19b.json"
 
 
 def fly_cell(n: int, rate_hz: float, seconds: float, profile: str | None = None,
@@ -193,6 +193,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--smoke", action="store_true", help="seconds, not minutes: tiny teams, short flights (CI)")
     p.add_argument("--out", help=f"write the rows as JSON here (the dated run: {OUT.relative_to(HERE.parent)})")
     p.add_argument("--table-from", metavar="ROWS.json", help="print the table of rows written by --out; run nothing")
+    p.add_argument("--into", metavar="DOC.md", help="also write the table into DOC.md, between its "
+                   f"{BEGIN} and {END} lines (docs/speed.md)")
     p.add_argument("--cell", nargs=3, metavar=("N", "RATE", "SECONDS"), help="fly one loop cell in this process and print its row as JSON (what each cell runs; "
                    "and what to profile)")
     p.add_argument("--shim-processes", default="auto", help="with --cell: the shim's --processes")
@@ -200,7 +202,10 @@ def main(argv: list[str] | None = None) -> int:
                    "and FILE.io (the MAVLink I/O thread)")
     args = p.parse_args(argv)
     if args.table_from:
-        print(markdown(json.loads(Path(args.table_from).read_text())))
+        rows = json.loads(Path(args.table_from).read_text())
+        print(markdown(rows))
+        if args.into:
+            write_into(Path(args.into), rows, Path(args.table_from))
         return 0
     if args.cell:
         print(json.dumps(fly_cell(int(args.cell[0]), float(args.cell[1]), float(args.cell[2]), args.profile,
@@ -230,7 +235,27 @@ def main(argv: list[str] | None = None) -> int:
             for n in sizes:  # setup (preflight, engage) is ~20 s at 250 vehicles; the limit leaves room
                 keep(loop_row(n, rate, seconds, busy, limit_s=60 + 3 * seconds + 0.4 * n))
     print(markdown(rows))
+    if args.into:
+        write_into(Path(args.into), rows, Path(args.out) if args.out else None)
     return 0
+
+
+BEGIN, END = "<!-- scaling-table:begin -->", "<!-- scaling-table:end -->"
+
+
+def write_into(doc: Path, rows: list[dict], source: Path | None) -> None:
+    """The table in place of what stands between the doc's BEGIN and END lines, with where its
+    rows are kept and when they were taken."""
+    text = doc.read_text()
+    if text.count(BEGIN) != 1 or text.count(END) != 1 or text.index(BEGIN) > text.index(END):
+        raise SystemExit(f"error: {doc}: expected one {BEGIN} line and one {END} line after it")
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    kept = f" [the rows]({os.path.relpath(source, doc.parent)});" if source is not None else ""
+    when = time.strftime("%Y-%m-%d", time.localtime(source.stat().st_mtime if source else time.time()))
+    body = (f"\nWritten by `benchmarks/scaling.py --into` from the run of {when};{kept} each cell flown "
+            f"once, on this machine.\n\n{markdown(rows)}\n")
+    doc.write_text(head + BEGIN + body + END + tail)
 
 
 if __name__ == "__main__":

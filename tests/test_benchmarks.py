@@ -35,3 +35,22 @@ def test_benchmark_runs(name):
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.strip(), "a benchmark that prints nothing measured nothing"
     assert "Traceback" not in proc.stderr
+
+
+def test_the_scaling_table_is_written_into_the_doc_between_its_marks(tmp_path):
+    rows = tmp_path / "rows.json"
+    rows.write_text('[{"kind": "simulate", "vehicles": 5, "step_hz": 100, "sim_s": 2.0, "wall_s": 0.02, "rtf": 100.0}]')
+    doc = tmp_path / "speed.md"
+    doc.write_text("# Speed\n\nbefore\n<!-- scaling-table:begin -->\nold table\n<!-- scaling-table:end -->\nafter\n")
+    proc = subprocess.run([sys.executable, str(BENCH / "scaling.py"), "--table-from", str(rows), "--into", str(doc)],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    text = doc.read_text()
+    assert text.startswith("# Speed\n\nbefore\n<!-- scaling-table:begin -->\n") and text.endswith(
+        "<!-- scaling-table:end -->\nafter\n")
+    assert "old table" not in text and "| 5 | 100x |" in text and "[the rows](rows.json)" in text
+    doc.write_text("no marks\n")
+    proc = subprocess.run([sys.executable, str(BENCH / "scaling.py"), "--table-from", str(rows), "--into", str(doc)],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode != 0 and "expected one <!-- scaling-table:begin --> line" in proc.stderr
+    assert doc.read_text() == "no marks\n"  # nothing lost
