@@ -45,7 +45,8 @@ STOP_WAIT_S = 10.0         # how long a stopped part may take to close before it
 def auto_parts(vehicles: int, speedup: float | None, cores: int | None = None) -> int:
     """``--processes auto`` for ``vehicles`` at ``speedup`` (None: lock-step): as many parts as
     the load needs, at most one a core."""
-    cores = len(os.sched_getaffinity(0)) if cores is None else cores
+    if cores is None:  # the cores this process may run on (Linux), else the machine's
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     if speedup is None:
         wanted = 1 if vehicles < LOCKSTEP_SPLIT_FROM_VEHICLES else cores
     else:
