@@ -11,18 +11,20 @@ Three measurements, each bounded in time, each row kept as JSON:
   made on the fly (bench_core.team: one chain_angle layer, 100 Hz step).
 - ``shim``: the shim's own real-time factor, bench_shim.wall_per_sim_second (every
   vehicle's telemetry at 10 Hz to one UDP peer, timed without the wall clock: one core),
-  and the shim as real processes split as ``--processes auto`` does in lock-step,
-  stepped as fast as it answers (bench_shim.lockstep_speedup).
+  and the shim as real processes split in two from 100 vehicles (one part a core), in
+  lock-step, stepped as fast as it answers (bench_shim.lockstep_speedup).
 
 Run: python benchmarks/scaling.py [--sizes 10,50,100,250] [--rates 20,50] [--seconds 10]
      [--sim-sizes 5,10,50,250] [--no-busy] [--out docs/data/scaling-2026-12-19b.json]
      [--table-from ROWS.json] [--into docs/speed.md] [--smoke]
-     python benchmarks/scaling.py --cell 250 50 15 [--profile FILE]   (one cell; cProfile of its loop)
+     python benchmarks/scaling.py --cell 250 50 15 [--profile FILE] [--shim-processes N] [--lockstep]
+       (one cell; cProfile of its loop)
 """
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import subprocess
@@ -40,8 +42,9 @@ OUT = HERE.parent / "docs" / "data" / "scaling-2026-12-19b.json"
 
 
 def fly_cell(n: int, rate_hz: float, seconds: float, profile: str | None = None,
-             shim_processes: str = "auto") -> dict:
-    """One controller flight against the shim, in this process; its tick figures."""
+             shim_processes: str = "auto", lockstep: bool = False) -> dict:
+    """One controller flight against the shim, in this process; its tick figures (and, in
+    lock-step, where the shim waits for each tick, how fast the flight went: ``flight_rtf``)."""
     import cProfile
 
     from bench_loop import mission_file
@@ -59,10 +62,12 @@ def fly_cell(n: int, rate_hz: float, seconds: float, profile: str | None = None,
         path.write_text(yaml.safe_dump(doc))
         m = load_mission(path)
         t0 = time.monotonic()
-        shim = start_shim(str(path), "--processes", shim_processes, timeout_s=60)
+        shim = start_shim(str(path), "--processes", shim_processes, *(["--lockstep"] if lockstep else []),
+                          timeout_s=60)
         try:
             ctl = Controller(m, shim.vehicles, shim.target[1],
-                             RunOptions(view="quiet", preflight_timeout_s=60), log=lambda *a: None)
+                             RunOptions(view="quiet", preflight_timeout_s=60, lockstep=shim.lockstep),
+                             log=lambda *a: None)
             fly, marks = ctl.fly, {}
             prof = cProfile.Profile() if profile else None
             io_prof = cProfile.Profile() if profile else None  # the I/O thread: parsing and routing
@@ -102,7 +107,8 @@ def fly_cell(n: int, rate_hz: float, seconds: float, profile: str | None = None,
             "missed": int(rep["missed_ticks"]),
             "p50_ms": round(float(np.percentile(ticks, 50)), 3), "p99_ms": round(float(np.percentile(ticks, 99)), 3),
             "max_ms": round(float(ticks.max()), 3), "budget_ms": round(1e3 / rate_hz, 3),
-            "setup_s": round(marks["fly"] - t0, 1), "wall_s": round(marks["end"] - t0, 1)}
+            "setup_s": round(marks["fly"] - t0, 1), "wall_s": round(marks["end"] - t0, 1),
+            **({"lockstep": True, "flight_rtf": round(seconds / (marks["end"] - marks["fly"]), 2)} if lockstep else {})}
 
 
 def loop_row(n: int, rate_hz: float, seconds: float, busy: bool, limit_s: float) -> dict:
@@ -143,7 +149,7 @@ def shim_row(n: int, sim_s: float) -> dict:
     from sitl_shim.split import auto_parts
 
     wall, msgs = wall_per_sim_second(n, sim_s)
-    parts = auto_parts(n, None)
+    parts = 1 if n < 100 else auto_parts(n, math.inf)  # one a core: what splitting can give
     return {"kind": "shim", "vehicles": n, "sim_s": sim_s, "wall_per_sim_s_ms": round(wall * 1e3, 1),
             "messages_per_s": round(msgs), "rtf": round(1 / wall, 1),
             "processes": parts, "process_rtf": round(lockstep_speedup(n, parts, 2 * sim_s), 1)}
@@ -171,7 +177,7 @@ def markdown(rows: list[dict]) -> str:
     shims = {r["vehicles"]: r for r in rows if r["kind"] == "shim"}
     if sims or shims:
         out += ["", "| vehicles | simulate (chain, 100 Hz): real-time factor | shim (10 Hz telemetry), one core: "
-                "real-time factor | shim as processes (lock-step, --processes auto) |",
+                "real-time factor | shim as processes (lock-step; one a core from 100 vehicles) |",
                 "|---:|---:|---:|---:|"]
         for n in sorted(set(sims) | set(shims)):
             s = f"{sims[n]['rtf']:g}x" if n in sims else ""
@@ -198,18 +204,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cell", nargs=3, metavar=("N", "RATE", "SECONDS"), help="fly one loop cell in this process and print its row as JSON (what each cell runs; "
                    "and what to profile)")
     p.add_argument("--shim-processes", default="auto", help="with --cell: the shim's --processes")
+    p.add_argument("--lockstep", action="store_true", help="with --cell: the shim in lock-step (flight_rtf: "
+                   "simulated s per wall s)")
     p.add_argument("--profile", help="with --cell: cProfile the flight loop into this file (its tick) "
                    "and FILE.io (the MAVLink I/O thread)")
     args = p.parse_args(argv)
     if args.table_from:
-        rows = json.loads(Path(args.table_from).read_text())
-        print(markdown(rows))
+        kept = json.loads(Path(args.table_from).read_text())
+        print(markdown(kept))
         if args.into:
-            write_into(Path(args.into), rows, Path(args.table_from))
+            write_into(Path(args.into), kept, Path(args.table_from))
         return 0
     if args.cell:
         print(json.dumps(fly_cell(int(args.cell[0]), float(args.cell[1]), float(args.cell[2]), args.profile,
-                                  args.shim_processes)))
+                                  args.shim_processes, args.lockstep)))
         return 0
     if args.smoke:
         sizes, rates, seconds, sim_sizes, shim_sizes = [3], [20.0], 2.0, [5], [3]

@@ -10,7 +10,7 @@ from mavformation.mission import MissionError, load_mission
 
 from .mavlink import load_key
 from .network import Impairment
-from .split import LOCKSTEP_SPLIT_FROM_VEHICLES, auto_parts, run_split, run_split_lockstep
+from .split import auto_parts, run_split, run_split_lockstep
 from .world import build_world, print_connections
 
 
@@ -42,8 +42,7 @@ def parser() -> argparse.ArgumentParser:
                         "a lock-step world is frozen between steps, so a late reply would never come")
     p.add_argument("--processes", default="auto", metavar="N|auto",
                    help="fly the vehicles in N processes, a share each (auto: as many as the "
-                        "vehicles times --speedup need, at most one a core; with --lockstep, one a core "
-                        f"from {LOCKSTEP_SPLIT_FROM_VEHICLES} vehicles on)")
+                        "vehicles times --speedup need, at most one a core; with --lockstep, one)")
     p.add_argument("--boot-age", action="append", default=[], metavar="SYSID=SECONDS",
                    help="system SYSID booted SECONDS before the shim started: its time_boot_ms starts "
                         "there (default: vehicle k, in mission order from 0, 30 + 7.3 k; the target 5); "

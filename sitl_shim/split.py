@@ -37,20 +37,19 @@ from .world import World
 # machine. At 1x one process flies all 250: more processes would only take cores from the
 # controller beside it (benchmarks/scaling.py, 250 at 50 Hz: tick p99 11-19 ms whole, 21-28 split).
 VEHICLE_SPEEDUP_PER_PART = 500.0
-# Lock-step: the parts step in parallel while the controller waits for them, from this size on
-LOCKSTEP_SPLIT_FROM_VEHICLES = 100
 STOP_WAIT_S = 10.0         # how long a stopped part may take to close before it is killed
 
 
 def auto_parts(vehicles: int, speedup: float | None, cores: int | None = None) -> int:
-    """``--processes auto`` for ``vehicles`` at ``speedup`` (None: lock-step): as many parts as
-    the load needs, at most one a core."""
+    """``--processes auto`` for ``vehicles`` at ``speedup``: as many parts as the load needs, at
+    most one a core. Lock-step (None) stays whole: a controller flying 250 vehicles is the slower
+    side there, and a split shim only took cores from it (a 20 s flight at 50 Hz, 3 runs each:
+    0.72-0.79x real time whole, 0.71-0.81x split; ``scaling.py --cell 250 50 20 --lockstep``)."""
+    if speedup is None:
+        return 1
     if cores is None:  # the cores this process may run on (Linux), else the machine's
         cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    if speedup is None:
-        wanted = 1 if vehicles < LOCKSTEP_SPLIT_FROM_VEHICLES else cores
-    else:
-        wanted = math.ceil(vehicles * speedup / VEHICLE_SPEEDUP_PER_PART)
+    wanted = math.ceil(vehicles * speedup / VEHICLE_SPEEDUP_PER_PART)
     return max(1, min(cores, wanted, vehicles))
 
 

@@ -119,5 +119,5 @@ def test_auto_parts_follow_the_load_one_part_a_core_at_most():
     assert auto_parts(250, 4.0, cores=2) == 2 and auto_parts(250, 4.0, cores=8) == 2
     assert auto_parts(250, 10.0, cores=8) == 5 and auto_parts(250, 100.0, cores=8) == 8
     assert auto_parts(3, 1000.0, cores=8) == 3          # never more parts than vehicles
-    assert auto_parts(99, None, cores=2) == 1 and auto_parts(100, None, cores=2) == 2  # lock-step
+    assert auto_parts(250, None, cores=8) == 1          # lock-step: the controller is the slower side
     assert auto_parts(250, 10.0, cores=1) == 1
