@@ -9,7 +9,7 @@ import socket
 import struct
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -485,7 +485,7 @@ class World:
                 ep.close()
 
     def run(self, speedup: float = 1.0, duration_s: float | None = None, wall0: float | None = None,
-            orphaned=lambda: False) -> None:
+            orphaned: Callable[[], bool] = lambda: False) -> None:
         """Run until SIGINT/SIGTERM (or ``duration_s`` of simulated time, or ``orphaned()``:
         the process that started this part of a split shim is gone)."""
         clock = Clock(speedup, wall0)
@@ -527,7 +527,8 @@ class World:
         with contextlib.suppress(_Orphaned):
             self._lockstep(pipe, step_asked, duration_s)
 
-    def _lockstep(self, control: "socket.socket", step_asked, duration_s: float | None) -> None:
+    def _lockstep(self, control: "socket.socket", step_asked: Callable[[list[Endpoint]], bool],
+                  duration_s: float | None) -> None:
         """The lock-step loop over every endpoint and ``control``: ``step_asked(all_eps)`` when
         ``control`` is readable (True once it stepped the world)."""
         stepping = False
