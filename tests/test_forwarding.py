@@ -57,7 +57,7 @@ def test_mavproxy_on_the_output_sees_every_vehicle_and_takes_vehicle_2(tmp_path)
         env=dict(os.environ, MAVLINK20="1"))
     report, tlog = tmp_path / "r.json", tmp_path / "run.tlog"
     run = subprocess.Popen(
-        [sys.executable, "-m", "mavformation", "run", CYCLIC, "--sitl", "--speedup", "8",
+        [sys.executable, "-m", "mavformation", "run", CYCLIC, "--sitl", "--speedup", "5",
          "--out", f"udpout:127.0.0.1:{port}", "--report", str(report), "--tlog", str(tlog), "--json-lines"],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     seen, said = Lines(proxy.stdout, "MAVProxy"), Lines(run.stderr, "the run")
