@@ -1,5 +1,6 @@
 """sitl_shim --processes N: one shim over several processes (sitl_shim/split.py), real processes
 and real UDP. A split world must fly exactly as the whole one, and never outlive its parts."""
+import contextlib
 import json
 import os
 import signal
@@ -49,15 +50,29 @@ def gone_within(pids, seconds):
     return False
 
 
-def fly(mission, parts, report):
-    shim = Shim(str(mission), "--lockstep", "--processes", str(parts))
-    assert len(children(shim.proc.pid, parts)) == (parts if parts > 1 else 0)
-    step = f"{shim._shim.lockstep[0]}:{shim._shim.lockstep[1]}"
+@contextlib.contextmanager
+def split_shim(*args, parts=2):
+    """A shim started with ARGS, and its part processes; whatever the test found, neither the
+    shim nor a part outlives it."""
+    shim = Shim(str(FOUR), *args) if not args or args[0].startswith("-") else Shim(*args)
+    found = children(shim.proc.pid, parts) if parts > 1 else []
     try:
+        yield shim, found
+    finally:
+        if shim.proc.poll() is None:
+            shim.stop()
+        for pid in found:
+            if alive(pid):
+                os.kill(pid, signal.SIGKILL)
+
+
+def fly(mission, parts, report):
+    with split_shim(str(mission), "--lockstep", "--processes", str(parts), parts=parts) as (shim, found):
+        assert len(found) == (parts if parts > 1 else 0)
+        step = f"{shim._shim.lockstep[0]}:{shim._shim.lockstep[1]}"
         p = subprocess.run([sys.executable, "-m", "mavformation", "run", str(mission), "--lockstep", step, "--connect",
                             *(f"{k}={v}" for k, v in shim.vehicles.items()), "--target", shim.target[1],
                             "--report", str(report), "--quiet"], capture_output=True, text=True, timeout=180)
-    finally:
         assert shim.stop() == 0
     assert p.returncode in (0, 5), p.stderr   # 5: 40 s is too short to settle; the flight is what counts
     rep = json.loads(report.read_text())
@@ -81,37 +96,34 @@ def test_a_split_lockstep_world_flies_exactly_as_the_whole(tmp_path):
 
 
 def test_real_time_parts_answer_and_stop_together():
-    shim = Shim(str(FOUR), "--speedup", "4", "--processes", "2")
-    parts = children(shim.proc.pid, 2)
-    assert len(parts) == 2
-    for sysid in (1, 4):  # one in each part
-        c = Client(shim.vehicles[sysid])
-        assert c.wait("HEARTBEAT", condition=lambda m: m.get_srcSystem() == sysid).custom_mode == 12
-        assert c.command(sysid, 176, 1, 15) == 0   # DO_SET_MODE GUIDED: the part's autopilot answers
+    with split_shim("--speedup", "4", "--processes", "2") as (shim, parts):
+        assert len(parts) == 2
+        for sysid in (1, 4):  # one in each part
+            c = Client(shim.vehicles[sysid])
+            assert c.wait("HEARTBEAT", condition=lambda m: m.get_srcSystem() == sysid).custom_mode == 12
+            assert c.command(sysid, 176, 1, 15) == 0   # DO_SET_MODE GUIDED: the part's autopilot answers
+            c.close()
+        c = Client(shim.target[1])
+        assert c.wait("GLOBAL_POSITION_INT", condition=lambda m: m.get_srcSystem() == 200)  # the first part's
         c.close()
-    c = Client(shim.target[1])
-    assert c.wait("GLOBAL_POSITION_INT", condition=lambda m: m.get_srcSystem() == 200)  # the first part's
-    c.close()
-    assert shim.stop() == 0 and gone_within(parts, 5)
+        assert shim.stop() == 0 and gone_within(parts, 5)
 
 
 def test_a_failed_part_stops_the_shim_and_the_other_parts():
-    shim = Shim(str(FOUR), "--speedup", "4", "--processes", "2")
-    first, second = children(shim.proc.pid, 2)
-    os.kill(second, signal.SIGKILL)
-    assert shim.proc.wait(15) == 1
-    assert "part 1 exited with -9; every part stopped" in shim.proc.stderr.read()
-    assert gone_within([first], 5)
+    with split_shim("--speedup", "4", "--processes", "2") as (shim, (first, second)):
+        os.kill(second, signal.SIGKILL)
+        assert shim.proc.wait(15) == 1
+        assert "part 1 exited with -9; every part stopped" in shim.proc.stderr.read()
+        assert gone_within([first], 5)
 
 
 @pytest.mark.parametrize("lockstep", [False, True], ids=["real-time", "lockstep"])
 def test_parts_do_not_outlive_a_killed_shim(lockstep):
-    shim = Shim(str(FOUR), *(["--lockstep"] if lockstep else ["--speedup", "4"]), "--processes", "2")
-    parts = children(shim.proc.pid, 2)
-    assert len(parts) == 2
-    shim.proc.kill()   # no chance to stop them: they notice on their own
-    shim.proc.wait(5)
-    assert gone_within(parts, 5)
+    with split_shim(*(["--lockstep"] if lockstep else ["--speedup", "4"]), "--processes", "2") as (shim, parts):
+        assert len(parts) == 2
+        shim.proc.kill()   # no chance to stop them: they notice on their own
+        shim.proc.wait(5)
+        assert gone_within(parts, 5)
 
 
 def test_auto_parts_follow_the_load_one_part_a_core_at_most():
