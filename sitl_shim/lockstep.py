@@ -9,7 +9,10 @@ clients must fly the same span.
 """
 from __future__ import annotations
 
-from collections.abc import Iterable
+import socket
+from collections.abc import Callable, Iterable
+
+from .mavlink import datagrams
 
 Address = tuple[str, int]
 
@@ -52,3 +55,21 @@ class StepBarrier:
         for addr in done:
             del self.asks[addr]
         return done
+
+
+def serve_asks(control: socket.socket, barrier: StepBarrier, now_s: float,
+               advance: Callable[[float], float]) -> tuple[float, bool]:
+    """The ``STEP T`` asks waiting on ``control`` (non-blocking) given to ``barrier``; then, as far
+    as it lets the world move, ``advance(until)`` (returning the time reached) and ``AT T`` to
+    each client reached. The world's time after, and whether any client was answered."""
+    for data, addr in datagrams(control, 16):
+        until = parse_step(data)
+        if until is not None:
+            barrier.ask(addr, until)
+    served = False
+    while (until := barrier.step_to(now_s)) is not None:
+        now_s = advance(until)
+        for addr in barrier.answered(now_s):
+            control.sendto(b"AT %.9f" % now_s, addr)
+            served = True
+    return now_s, served

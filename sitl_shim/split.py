@@ -15,6 +15,7 @@ the whole one does.
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import multiprocessing
 import os
@@ -22,14 +23,13 @@ import signal
 import socket
 import struct
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from multiprocessing.connection import wait
 from typing import Any
 
 import numpy as np
 
-from .lockstep import StepBarrier, parse_step
-from .mavlink import datagrams
+from .lockstep import StepBarrier, serve_asks
 from .world import World
 
 # Real time: one process keeps up with about 1000 vehicle-speedups on this project's machine
@@ -104,10 +104,20 @@ class _StopRequested(Exception):
     pass
 
 
-def _on_signals() -> dict:
+@contextlib.contextmanager
+def _supervising(procs: list[Any]) -> Iterator[None]:
+    """The block runs until it ends or SIGINT/SIGTERM cuts it short; then every part is stopped."""
     def stop(*_: Any) -> None:
         raise _StopRequested
-    return {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    except _StopRequested:
+        pass
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        _stop(procs)
 
 
 def run_split(world: World, parts: int, speedup: float, duration_s: float | None) -> str | None:
@@ -117,19 +127,13 @@ def run_split(world: World, parts: int, speedup: float, duration_s: float | None
     parent = os.getpid()
     procs = _start(world, cut(world, parts),
                    lambda j, part: part.run(speedup, duration_s, wall0, lambda: os.getppid() != parent))
-    old = _on_signals()
-    try:
+    with _supervising(procs):
         while True:
             wait([p.sentinel for p in procs])
             failure = _failed(procs)
             if failure or all(p.exitcode is not None for p in procs):
                 return failure
-    except _StopRequested:
-        return None
-    finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
-        _stop(procs)
+    return None
 
 
 def run_split_lockstep(world: World, parts: int, control: socket.socket, duration_s: float | None,
@@ -150,34 +154,21 @@ def run_split_lockstep(world: World, parts: int, control: socket.socket, duratio
         theirs.close()
     ends = [mine for mine, _ in pipes]
     barrier, t_s = StepBarrier(clients), 0.0
-    old = _on_signals()
     try:
-        while duration_s is None or t_s < duration_s:
-            ready = wait([control] + [p.sentinel for p in procs], timeout=1.0)
-            failure = _failed(procs)
-            if failure:
-                return failure
-            if control not in ready:
-                continue
-            for data, addr in datagrams(control, 16):  # control is non-blocking
-                until = parse_step(data)
-                if until is not None:
-                    barrier.ask(addr, until)
-            while (until := barrier.step_to(t_s)) is not None:
-                t_s = _step_parts(ends, until, procs)
-                for addr in barrier.answered(t_s):
-                    control.sendto(b"AT %.9f" % t_s, addr)
-        return None
-    except _StopRequested:
-        return None
+        with _supervising(procs):
+            while duration_s is None or t_s < duration_s:
+                ready = wait([control] + [p.sentinel for p in procs], timeout=1.0)
+                failure = _failed(procs)
+                if failure:
+                    return failure
+                if control in ready:
+                    t_s, _ = serve_asks(control, barrier, t_s, lambda until_s: _step_parts(ends, until_s, procs))
     except ConnectionError as exc:
         return f"a part stopped answering: {exc}"
     finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
-        _stop(procs)
         for end in ends:
             end.close()
+    return None
 
 
 def _step_parts(ends: list[socket.socket], until_s: float, procs: list[Any]) -> float:

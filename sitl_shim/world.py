@@ -25,8 +25,8 @@ from mavformation.target import per_agent, report_every_ticks, report_noise, tar
 from .autopilot import BACKGROUND, STATS, TELEMETRY, Plane, Steering, as_int, background_message, timesync_tc1_ns
 from .px4 import Px4Plane
 from .flight import CLIMB_MAX_MPS, Fleet, body_rates
-from .mavlink import datagrams, mav
-from .lockstep import StepBarrier, parse_step
+from .mavlink import mav
+from .lockstep import StepBarrier, serve_asks
 from .network import Clock, Endpoint, make_selector
 from . import telemetry
 from .telemetry import FleetState
@@ -560,16 +560,10 @@ class World:
         """``STEP T`` asks: what the controllers sent before them is handled first, then the
         world steps as far as every client has asked (see StepBarrier) and answers those it
         reached. True if a step request was served."""
-        served = False
-        for data, addr in datagrams(control, 16):
-            until = parse_step(data)
-            if until is not None:
-                self.barrier.ask(addr, until)
-        while (until := self.barrier.step_to(self.t_s)) is not None:
-            self._advance_to(until, all_eps)
-            for addr in self.barrier.answered(self.t_s):
-                control.sendto(b"AT %.9f" % self.t_s, addr)
-                served = True
+        def advance(until_s: float) -> float:
+            self._advance_to(until_s, all_eps)
+            return self.t_s
+        _, served = serve_asks(control, self.barrier, self.t_s, advance)
         return served
 
     def _advance_to(self, until_s: float, all_eps: list[Endpoint]) -> None:
