@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import signal
 import subprocess
@@ -146,10 +145,10 @@ def sim_row(n: int, duration_s: float) -> dict:
 
 def shim_row(n: int, sim_s: float) -> dict:
     from bench_shim import lockstep_speedup, wall_per_sim_second
-    from sitl_shim.split import auto_parts
+    from sitl_shim.split import usable_cores
 
     wall, msgs = wall_per_sim_second(n, sim_s)
-    parts = 1 if n < 100 else auto_parts(n, math.inf)  # one a core: what splitting can give
+    parts = 1 if n < 100 else min(usable_cores(), n)  # one a core: what splitting can give
     return {"kind": "shim", "vehicles": n, "sim_s": sim_s, "wall_per_sim_s_ms": round(wall * 1e3, 1),
             "messages_per_s": round(msgs), "rtf": round(1 / wall, 1),
             "processes": parts, "process_rtf": round(lockstep_speedup(n, parts, 2 * sim_s), 1)}

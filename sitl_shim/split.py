@@ -47,10 +47,13 @@ def auto_parts(vehicles: int, speedup: float | None, cores: int | None = None) -
     0.72-0.79x real time whole, 0.71-0.81x split; ``scaling.py --cell 250 50 20 --lockstep``)."""
     if speedup is None:
         return 1
-    if cores is None:  # the cores this process may run on (Linux), else the machine's
-        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     wanted = math.ceil(vehicles * speedup / VEHICLE_SPEEDUP_PER_PART)
-    return max(1, min(cores, wanted, vehicles))
+    return max(1, min(usable_cores() if cores is None else cores, wanted, vehicles))
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (Linux), else the machine's."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 def cut(world: World, parts: int) -> list[World]:
