@@ -51,10 +51,10 @@ def gone_within(pids, seconds):
 
 
 @contextlib.contextmanager
-def split_shim(*args, parts=2):
-    """A shim started with ARGS, and its part processes; whatever the test found, neither the
-    shim nor a part outlives it."""
-    shim = Shim(str(FOUR), *args) if not args or args[0].startswith("-") else Shim(*args)
+def split_shim(*args, mission=FOUR, parts=2):
+    """A shim of ``mission`` started with ARGS, and its part processes; whatever the test found,
+    neither the shim nor a part outlives it."""
+    shim = Shim(str(mission), *args)
     found = children(shim.proc.pid, parts) if parts > 1 else []
     try:
         yield shim, found
@@ -67,7 +67,7 @@ def split_shim(*args, parts=2):
 
 
 def fly(mission, parts, report):
-    with split_shim(str(mission), "--lockstep", "--processes", str(parts), parts=parts) as (shim, found):
+    with split_shim("--lockstep", "--processes", str(parts), mission=mission, parts=parts) as (shim, found):
         assert len(found) == (parts if parts > 1 else 0)
         step = f"{shim._shim.lockstep[0]}:{shim._shim.lockstep[1]}"
         p = subprocess.run([sys.executable, "-m", "mavformation", "run", str(mission), "--lockstep", step, "--connect",
