@@ -84,6 +84,7 @@ def test_two_of_three_lost_is_no_success(tmp_path):
 
 SPEEDUP = 10.0
 KEY_TEXT = "mavformation untrusted-links test key"
+FLIGHT_TIMEOUT_S = 200.0  # wall seconds finish() waits for a flight
 
 
 class Hook:
@@ -159,7 +160,10 @@ class Flight:
         ports = {**{vid: int(c.rsplit(":", 1)[1]) for vid, c in self.shim.vehicles.items()},
                  200: int(self.shim.target[1].rsplit(":", 1)[1])}
         opts = paths or {}
-        self.paths = {sysid: impair.ImpairedPath(("127.0.0.1", port), lifetime_s=120.0, max_datagrams=400_000,
+        # the proxies outlive the longest flight finish() waits for: one that stopped before the
+        # hand-back left every vehicle "no answer" (exit 6) on a loaded CI machine
+        self.paths = {sysid: impair.ImpairedPath(("127.0.0.1", port), lifetime_s=FLIGHT_TIMEOUT_S + 30.0,
+                                                 max_datagrams=400_000,
                                                  **opts.get(sysid, {}))
                       for sysid, port in ports.items()}
         self.report = tmp_path / "r.json"
@@ -176,7 +180,7 @@ class Flight:
             time.sleep(0.05)
         return self.paths[sysid].client[1]
 
-    def finish(self, timeout_s: float = 200.0):
+    def finish(self, timeout_s: float = FLIGHT_TIMEOUT_S):
         try:
             out, err = self.proc.communicate(timeout=timeout_s)
         finally:
@@ -264,7 +268,7 @@ def test_thirty_percent_loss_and_duplicates_from_the_start(tmp_path):
     assert rep is not None, err
     # the ranges sit at the edge of the 8 m bound (tolerance + 2 noise_m): reached in most
     # runs, 8.27 m seen once; either way the exit code must match the verdict
-    assert code == (0 if rep["formation_reached"] else 5), (code, err)
+    assert code == (0 if rep["formation_reached"] else 5), (code, rep["disengage"], rep["lost"], err)
     assert max(e["max"] for e in rep["range_error_vs_reports_m"].values()) < 10.0
     (layer,) = rep["balanced_layers"]
     assert layer["gap_error_deg"] < 8.0
