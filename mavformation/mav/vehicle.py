@@ -14,8 +14,7 @@ import math
 import threading
 import time
 from collections import Counter, deque
-from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
 
@@ -31,8 +30,7 @@ HDG_UNKNOWN = 65535    # GLOBAL_POSITION_INT.hdg (UINT16_MAX) from a vehicle tha
 ANSWERS = frozenset({"COMMAND_ACK", "PARAM_VALUE"})   # what command() and read_param() wait for
 
 
-@dataclass(frozen=True)
-class Position:
+class Position(NamedTuple):  # a tuple: built 40 times a second a vehicle, 3x cheaper than a frozen dataclass
     """GLOBAL_POSITION_INT, decoded: degrees, metres, m/s (north, east); ``t_s`` on the controller's clock."""
     lat_deg: float
     lon_deg: float
@@ -43,8 +41,8 @@ class Position:
     t_s: float
 
 
-@dataclass(frozen=True)
-class Attitude:
+class Attitude(NamedTuple):
+    """ATTITUDE, decoded; ``t_s`` on the controller's clock."""
     roll_rad: float
     pitch_rad: float
     yaw_rad: float
@@ -71,7 +69,9 @@ class Vehicle:
         self.sysid, self.router = sysid, router
         self.clock = SystemClock()
         self.delay = LinkDelay()
-        self._lock = threading.Condition()
+        # the I/O thread takes the plain lock (entered in C); waiters wait on the condition over it
+        self._mutex = threading.Lock()
+        self._lock = threading.Condition(self._mutex)
         self.heard_wall_s: float | None = None  # when its autopilot was last heard (any message)
         self.heard_s: float | None = None   # the same, on the controller's clock
         self.first_heard_s: float | None = None  # its first word, on the controller's clock
@@ -97,7 +97,7 @@ class Vehicle:
         if msg.get_srcComponent() != AUTOPILOT_COMPID:
             return
         kind = msg.get_type()
-        with self._lock:
+        with self._mutex:
             if kind == "HEARTBEAT" and msg.type == mav.MAV_TYPE_GCS:
                 return
             # alive is any word from its autopilot: at 30 % loss three 1 Hz heartbeats in a
