@@ -7,6 +7,8 @@ datagram, through ``FrameReader.parse`` and through pymavlink's ``parse_buffer``
 tick's SET_ATTITUDE_TARGET for N vehicles on their own links, through ``send_attitudes``' path
 (``attitude_target_payloads``, one record array, then ``frame_payload``) and through pymavlink's encode and pack. Prints
 microseconds a frame both ways and their ratio (docs/speed.md); the frames are checked equal first.
+Taking in: what the I/O thread does with each streamed frame after reading it, the same three
+kinds (positions, attitudes, airspeeds) of one vehicle in turn through ``Vehicle.on_message``.
 """
 from __future__ import annotations
 
@@ -17,7 +19,7 @@ import time
 import numpy as np
 
 from mavformation.mav.links import Signing, _packed
-from mavformation.mav.vehicle import attitude_target_payloads
+from mavformation.mav.vehicle import Vehicle, attitude_target_payloads
 from mavformation.mav.wire import SET_ATTITUDE_TARGET, frame_payload
 
 
@@ -45,6 +47,27 @@ def read_us(frames: list[bytes], rounds: int) -> tuple[float, float]:
     theirs = time.perf_counter() - t
     n = rounds * len(frames)
     return ours / n * 1e6, theirs / n * 1e6
+
+
+def take_in_us(rounds: int) -> float:
+    """Microseconds a message in ``Vehicle.on_message``: GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD,
+    20 ms apart, each newer than the last (the clock accepts every one)."""
+    enc, reader = Signing().encoder(sysid=7), Signing().reader()
+    enc.srcComponent = 1   # the autopilot's own: anything else is dropped unread
+    msgs = []
+    for k in range(rounds):
+        boot_ms = 1000 + 20 * k
+        for m in (enc.global_position_int_encode(boot_ms, 473977430, 85455940, 500000, 100000, 1500, -200, 10, 9000),
+                  enc.attitude_encode(boot_ms, 0.3, 0.05, 1.2, 0.01, 0.02, 0.2),
+                  enc.vfr_hud_encode(20.0, 21.0, 90, 50, 100.0, 0.1)):
+            msgs.extend(reader.parse(_packed(m, enc)))
+    vehicle = Vehicle(7, None)  # type: ignore[arg-type]  # taking in sends nothing
+    t = time.perf_counter()
+    for k, m in enumerate(msgs):
+        vehicle.on_message(m, k * 0.0067, k * 0.0067)
+    took = time.perf_counter() - t
+    assert vehicle.clock.counts.accepted == 2 * rounds and vehicle.airspeed_mps == 20.0
+    return took / len(msgs) * 1e6
 
 
 def tick(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -91,6 +114,7 @@ def main() -> int:
     frames, ticks = (300, 3) if args.smoke else (args.frames, args.ticks)
     ours, theirs = read_us(streamed_frames(), max(1, frames // 3))
     print(f"read:  FrameReader {ours:.2f} us a frame, pymavlink {theirs:.2f} us: {theirs / ours:.1f}x")
+    print(f"take in: Vehicle.on_message {take_in_us(max(1, frames // 3)):.2f} us a message")
     ours, theirs = write_us(args.vehicles, ticks)
     print(f"write: {args.vehicles} setpoints a tick, {ours:.2f} us a frame, pymavlink {theirs:.2f} us: "
           f"{theirs / ours:.1f}x")
