@@ -137,15 +137,20 @@ class Endpoint:
                 out.append(msg)
         return out
 
-    def admit(self, msgs: list) -> list:
-        """What arrives of ``msgs`` now, through the impairment; the delayed are held for :meth:`due`."""
+    def admit(self, msgs: list, now_s: float | None = None) -> list:
+        """What arrives of ``msgs`` now, through the impairment; the delayed are held for :meth:`due`.
+
+        ``now_s``: the simulated time they were read at, in real time (None: the world's step).
+        The world's last step is up to a step behind it, more on a busy machine catching up;
+        held from that step, a round trip at 5x came back in 0.188 wall s for 2 x 0.5 s."""
         if self.impair is None:
             return msgs
         kept = [m for m in msgs if not self.impair.lost()]
         if self.impair.latency_s <= 0:
             return kept
+        arrived_s = self.sim_t_s if now_s is None else max(self.sim_t_s, now_s)
         for m in kept:
-            heapq.heappush(self._inbox, (self.sim_t_s + self.impair.latency_s, next(self._order), m))
+            heapq.heappush(self._inbox, (arrived_s + self.impair.latency_s, next(self._order), m))
         return []
 
     def due(self, t_s: float) -> list:

@@ -108,6 +108,7 @@ class World:
         self.dt_s = 1.0 / max(rates) if rates else PHYSICS_DT_S
         self.ticks = 0
         self.late_ticks = 0
+        self._clock: Clock | None = None   # real time: what "now" is between steps (None: lock-step)
         # when each message last went out: a rate raised by SET_MESSAGE_INTERVAL applies at once,
         # not after the old, longer interval has run out
         self._last_sent = [dict.fromkeys(p.intervals_s, -1e9) for p in planes]
@@ -220,7 +221,7 @@ class World:
         self._velocity = None   # a command may move a plane's state before the next step
         if endpoint.muted:
             return  # the radio is out: what was sent never arrived
-        self._handle_now(endpoint, endpoint.admit(msgs))
+        self._handle_now(endpoint, endpoint.admit(msgs, None if self._clock is None else self._clock.now_s()))
 
     @property
     def rover(self) -> Rover | None:
@@ -488,7 +489,7 @@ class World:
             orphaned: Callable[[], bool] = lambda: False) -> None:
         """Run until SIGINT/SIGTERM (or ``duration_s`` of simulated time, or ``orphaned()``:
         the process that started this part of a split shim is gone)."""
-        clock = Clock(speedup, wall0)
+        clock = self._clock = Clock(speedup, wall0)
         with self._serving() as (stop, sel, _):
             while not stop["now"] and (duration_s is None or self.t_s < duration_s) and not orphaned():
                 now = clock.now_s()

@@ -40,10 +40,31 @@ def test_latency_is_simulated_time_both_ways():
         client.wait("HEARTBEAT", 5)
         answered, trips = round_trips(client, 1, 20)
         assert answered == 20
-        # 2 x 0.5 simulated s at 5x: 0.2 wall s, and one physics step (20 ms) at most later
-        assert 0.19 <= min(trips) and sorted(trips)[10] < 0.3, trips
+        # 2 x 0.5 simulated s at 5x: 0.2 wall s, never sooner, and a physics step (20 ms) or so
+        # later; 1 ms for the clocks' granularity (0.188 was seen when held from the last step)
+        assert 0.199 <= min(trips) and sorted(trips)[10] < 0.3, trips
     finally:
         shim.stop()
+
+
+def test_a_message_is_held_from_when_it_was_read_not_from_the_last_step():
+    """Read 15 ms of simulated time after the world's last step (between steps, or while a busy
+    shim catches up), a message with 0.5 s of latency is due 0.5 s after it was read."""
+    from sitl_shim.network import Endpoint, Impairment
+    from mavformation.mav import mav
+
+    ep = Endpoint(1, 1, 0)
+    try:
+        ep.impair = Impairment(loss=0.0, latency_s=0.5)
+        msg = mav.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)
+        ep.due(10.0)                       # the world's last step
+        assert ep.admit([msg], now_s=10.015) == []
+        assert ep.due(10.5) == []          # 0.5 s after the step: too soon
+        assert ep.due(10.515) == [msg]
+        ep.admit([msg])                    # no clock (lock-step): held from the step
+        assert ep.due(11.015) == [msg]
+    finally:
+        ep.close()
 
 
 def test_loss_drops_each_way_at_its_rate():
