@@ -77,6 +77,8 @@ def test_a_reboot_is_believed_once_the_whole_stream_agrees():
     # believed only after RESYNC_REPORTS refused reports spanning RESYNC_SPAN_S (1 s: 20 reports)
     assert first == max(RESYNC_REPORTS - 1, 20) and all(r is not None for r in results[first:])
     assert clock.counts.resyncs == 1
+    # offset (received - stamped) before: -500 s (booted 500 s before zero); after: +2 s
+    assert clock.counts.largest_resync_s == 502.0
     assert abs(results[-1] - (2.0 + 39 * 0.05)) < 1e-9
 
 

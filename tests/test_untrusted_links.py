@@ -214,10 +214,11 @@ def test_forged_times_a_flood_and_jitter_change_nothing(tmp_path):
     assert target_hook.changed == 1 and v1_hook.changed == 50
     clocks, links = rep["refused"]["clock"], rep["refused"]["links"]
     assert clocks["target 200"]["ahead"] == 1          # the forged stamp refused, the estimate kept
-    # none of the 1000 s jumps believed (no resync), each refused as ahead. On a machine loaded past
-    # its cores (the suite beside two busy loops), a starved reader can also make a few genuine
-    # reports look early at 10x, and refuse them: seen once, 103 for 50. Refused, never believed.
-    assert clocks["1"]["ahead"] >= 50 and clocks["1"]["resyncs"] == 0
+    # none of the 1000 s jumps believed, each refused as ahead. On a machine loaded past its cores
+    # (the suite beside two busy loops), a starved reader can also make a few genuine reports look
+    # early at 10x, and refuse them (seen once: 103 for 50), and a shim that stalls and skips ahead
+    # is re-learned (seen once: one resync). Neither is a jump of 1000 s believed
+    assert clocks["1"]["ahead"] >= 50 and clocks["1"]["largest_resync_s"] < 100.0, clocks["1"]
     assert clocks["2"]["stale"] > 50                   # jitter reorders: the older of each pair refused
     flooded = next(c for spec, c in links.items() if spec == f.paths[3].connection_string)
     assert flooded["foreign_datagrams"] >= 95_000      # the kernel may drop a few under the burst

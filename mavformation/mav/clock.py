@@ -140,6 +140,9 @@ class ClockCounts:
     ahead: int = 0          # refused: mapped into the future
     stale: int = 0          # refused: not newer than the newest of its kind
     resyncs: int = 0        # the system's clock was re-learned (it rebooted)
+    # the largest change of offset a re-learning made, s: a reboot's is its uptime, a stalled
+    # simulator catching up a second or two; a forged jump believed would show as its size
+    largest_resync_s: float = 0.0
 
 
 @dataclass
@@ -200,6 +203,9 @@ class SystemClock:
 
     def _resync(self, kind: str, stamped_s: float, received_s: float, offset_s: float) -> float:
         """Every report for a while refused, all agreeing on one new offset: the system rebooted."""
+        before = self.offset_s
+        if before is not None:
+            self.counts.largest_resync_s = round(max(self.counts.largest_resync_s, abs(offset_s - before)), 3)
         self._samples.clear()
         self._newest.clear()
         self.counts.resyncs += 1
