@@ -38,6 +38,7 @@ import yaml
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 OUT = HERE.parent / "docs" / "data" / "scaling-2026-12-19b.json"
+SHIM_SPLIT_FROM = 100   # vehicles: from here the shim column's lock-step shim is split, one part a core
 
 
 def fly_cell(n: int, rate_hz: float, seconds: float, profile: str | None = None,
@@ -148,7 +149,7 @@ def shim_row(n: int, sim_s: float) -> dict:
     from sitl_shim.split import usable_cores
 
     wall, msgs = wall_per_sim_second(n, sim_s)
-    parts = 1 if n < 100 else min(usable_cores(), n)  # one a core: what splitting can give
+    parts = 1 if n < SHIM_SPLIT_FROM else min(usable_cores(), n)  # one a core: what splitting can give
     return {"kind": "shim", "vehicles": n, "sim_s": sim_s, "wall_per_sim_s_ms": round(wall * 1e3, 1),
             "messages_per_s": round(msgs), "rtf": round(1 / wall, 1),
             "processes": parts, "process_rtf": round(lockstep_speedup(n, parts, 2 * sim_s), 1)}
@@ -176,7 +177,7 @@ def markdown(rows: list[dict]) -> str:
     shims = {r["vehicles"]: r for r in rows if r["kind"] == "shim"}
     if sims or shims:
         out += ["", "| vehicles | simulate (chain, 100 Hz): real-time factor | shim (10 Hz telemetry), one core: "
-                "real-time factor | shim as processes (lock-step; one a core from 100 vehicles) |",
+                f"real-time factor | shim as processes (lock-step; one a core from {SHIM_SPLIT_FROM} vehicles) |",
                 "|---:|---:|---:|---:|"]
         for n in sorted(set(sims) | set(shims)):
             s = f"{sims[n]['rtf']:g}x" if n in sims else ""
