@@ -187,7 +187,7 @@ def timesyncs(sock: socket.socket) -> list[bytes]:
 
 
 def test_a_batch_is_held_until_its_end_then_sent_by_the_io_thread_in_order():
-    """Inside router.batch() sends are packed, not sent; at its end the I/O thread sends them,
+    """Inside router.batch() sends are held, not sent; at its end the I/O thread packs and sends them,
     each to its own system's link, in the order they were made, with rising sequence numbers."""
     a, b = udp(), udp()
     router, spec_a, spec_b = _two_vehicle_router(a, b)

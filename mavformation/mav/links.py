@@ -418,8 +418,8 @@ class Router:
         self._sel.register(self._wake_r, selectors.EVENT_READ, None)
         self._syncs: queue.SimpleQueue[threading.Event] = queue.SimpleQueue()
         self._next_heartbeat = 0.0
-        # a tick's frames, packed by the tick and sent by the I/O thread (see batch)
-        self._outbox: collections.deque[tuple[str, bytes, int]] = collections.deque()
+        # a tick's sends, held by the tick, packed and sent by the I/O thread (see batch)
+        self._outbox: collections.deque[tuple[str, Iterable[tuple[int, Callable[[], bytes]]]]] = collections.deque()
         self._batching: int | None = None  # the thread id whose sends are held, while it batches
         # held frames leave before any frame packed after them (signing timestamps, sequence numbers)
         self._send_lock = threading.Lock()
@@ -465,10 +465,11 @@ class Router:
 
     @contextlib.contextmanager
     def batch(self, defer: bool = True) -> Iterator[None]:
-        """The sends of this thread inside the block are packed here and sent together by the
-        I/O thread when it ends (``defer``), or here at its end. Each send is a system call,
+        """The sends of this thread inside the block are held, then packed and sent together by
+        the I/O thread when it ends (``defer``), or here at its end. Each send is a system call,
         and each gives the GIL to the busy I/O thread and waits to get it back: 250 of them
-        a tick made most of a tick's time at 250 vehicles (docs/speed.md)."""
+        a tick made most of a tick's time at 250 vehicles; framing them was a third of what was
+        left (docs/speed.md)."""
         self._batching = threading.get_ident()
         try:
             yield
@@ -490,12 +491,11 @@ class Router:
             self._drain_outbox()
 
     def _drain_outbox(self) -> None:
-        """The held frames, in the order they were packed (the send lock held)."""
+        """The held sends, packed and sent in the order they were made (the send lock held)."""
         if not self._outbox:
             return
         while self._outbox:
-            spec, packet, sysid = self._outbox.popleft()
-            self.links[spec].send_raw(packet, sysid)
+            self._pack_and_send(*self._outbox.popleft())
         self.batches_sent += 1
 
     def _serve_syncs(self) -> None:
@@ -538,29 +538,29 @@ class Router:
     def send_payloads(self, layout: Layout, items: Iterable[tuple[int, bytes]]) -> None:
         """Payloads packed in wire order (:func:`.wire.payloads`), each to its system on its own
         link, in one hold of the send lock. The setpoints: 250 a tick at 250 vehicles, without a
-        pymavlink object each. No link: not sent."""
-        self._deliver(layout.name, [(sysid, functools.partial(self.links[self.assign[sysid]].frame, layout, body))
-                                    for sysid, body in items if sysid in self.assign])
+        pymavlink object each. No link: not sent. Batching, even the framing waits for the I/O thread."""
+        self._deliver(layout.name, ((sysid, functools.partial(self.links[self.assign[sysid]].frame, layout, body))
+                                    for sysid, body in items if sysid in self.assign))
 
-    def _deliver(self, kind: str, frames: list[tuple[int, Callable[[], bytes]]]) -> None:
+    def _deliver(self, kind: str, frames: Iterable[tuple[int, Callable[[], bytes]]]) -> None:
         """Pack and send (or, batching, hold) frames, each to its system on its own link. Packed
         under the send lock, so frames leave in the order they were packed (sequence numbers,
         signing timestamps), after any held before them."""
-        batching = self._batching == threading.get_ident()
-        sent = []
         with self._send_lock:
-            if not batching:
-                self._drain_outbox()
-            for sysid, pack in frames:
-                spec, packet = self.assign[sysid], pack()
-                if batching:
-                    self._outbox.append((spec, packet, sysid))
-                else:
-                    self.links[spec].send_raw(packet, sysid)
-                sent.append((sysid, packet))
-        for sysid, packet in sent:
+            if self._batching == threading.get_ident():
+                self._outbox.append((kind, frames))
+                return
+            self._drain_outbox()
+            self._pack_and_send(kind, frames)
+
+    def _pack_and_send(self, kind: str, frames: Iterable[tuple[int, Callable[[], bytes]]]) -> None:
+        """Each frame packed, counted and sent (the send lock held): counted before it leaves, so
+        whoever receives it finds it counted."""
+        for sysid, pack in frames:
+            spec, packet = self.assign[sysid], pack()
             self._log(packet)
             self.traffic[sysid][("up", kind)] += len(packet)
+            self.links[spec].send_raw(packet, sysid)
 
     def send_forwarded(self, frame: bytes, sysids: list[int], kind: str) -> bool:
         """Another ground station's frame, as it arrived, to each of ``sysids`` on its own link (once
