@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from mavformation.mav import mav
 from mavformation.mav.links import Signing, _packed, signing_time_now
-from mavformation.mav.wire import LAYOUTS, SET_ATTITUDE_TARGET, frame_payload, payloads
+from mavformation.mav.wire import LAYOUTS, SET_ATTITUDE_TARGET, STREAMED_KINDS, frame_payload, payloads
 
 KEY, OTHER_KEY = bytes(range(32)), bytes(range(1, 33))
 RUNS = settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -115,6 +115,53 @@ def test_a_stream_cut_anywhere_reads_as_pymavlink_reads_it(key, pieces, cuts):
     edges = sorted({0, len(stream), *(c % (len(stream) + 1) for c in cuts)})
     got, want = read_both(key, [stream[a:b] for a, b in zip(edges, edges[1:])])
     assert got == want
+
+
+CLASS_BY_NAME = {cls.msgname: cls for cls in mav.mavlink_map.values()}
+
+
+def read_as_a_link(msg: object) -> tuple:
+    """What the controller reads of a message: its type, fields by name, frame and source ids."""
+    if msg.get_type() == "BAD_DATA":
+        return ("BAD_DATA", bytes(msg.data), msg.reason)
+    cls = CLASS_BY_NAME.get(msg.get_type())   # None: an unknown id (pymavlink's UNKNOWN_n)
+    fields = msg.to_dict() if cls is None else [(name, getattr(msg, name)) for name in cls.fieldnames]
+    return (msg.get_type(), repr(fields), bytes(msg.get_msgbuf()), msg.get_srcSystem(), msg.get_srcComponent())
+
+
+@pytest.mark.parametrize("key", [None, KEY], ids=["no key", "signing"])
+@given(pieces=st.lists(piece(), min_size=1, max_size=12))
+@RUNS
+def test_a_link_reads_streamed_messages_as_pymavlink_reads_them(key, pieces):
+    """A UDP link tries ``streamed`` first and ``parse`` when it declines (a frame held from an
+    earlier read, a signature, a key, another kind, damage): what comes out is pymavlink's."""
+    fast, plain = Signing(key).reader(), Signing(key).parser()
+    got, want, light = [], [], 0
+    for data in pieces:
+        msg = fast.streamed(data)
+        light += msg is not None
+        got += [read_as_a_link(msg)] if msg is not None else [read_as_a_link(m) for m in fast.parse(data)]
+        want += [read_as_a_link(m) for m in plain.parse_buffer(data) or []]
+    assert got == want
+    assert key is None or light == 0   # with a key every frame's signature is checked by the parser
+
+
+@pytest.mark.parametrize("kind", STREAMED_KINDS)
+def test_a_streamed_frame_is_read_in_one_go_only_when_nothing_else_is_pending(kind):
+    """Whole, unsigned, no key: a light message. A frame begun in an earlier read, a key, or a
+    signature: pymavlink's path."""
+    cls = mav.mavlink_map[getattr(mav, f"MAVLINK_MSG_ID_{kind}")]
+    enc = mav.MAVLink(None, srcSystem=7, srcComponent=1)
+    frame = bytes(cls(*range(1, len(cls.fieldnames) + 1)).pack(enc))
+    reader = Signing().reader()
+    light = reader.streamed(frame)
+    assert light is not None and light.get_type() == kind and light.get_msgbuf() == frame
+    assert [getattr(light, n) for n in cls.fieldnames] == list(range(1, len(cls.fieldnames) + 1))
+    reader.parse(frame[:5])                        # the start of a frame, held by the parser
+    assert reader.streamed(frame) is None
+    assert Signing(KEY).reader().streamed(frame) is None
+    enc.signing.secret_key, enc.signing.sign_outgoing, enc.signing.timestamp = KEY, True, signing_time_now()
+    assert Signing().reader().streamed(bytes(cls(*range(1, len(cls.fieldnames) + 1)).pack(enc))) is None
 
 
 def test_the_streamed_kinds_are_read_whole():

@@ -233,17 +233,20 @@ class UdpLink(_Parsing):
     def fileno(self) -> int:
         return self.sock.fileno()
 
-    def _is_peer(self, addr: tuple[str, int]) -> bool:
-        return addr == self.fixed_peer if self.fixed_peer else addr in self._parsers
-
     def read(self) -> list[MavMessage]:
         out: list[MavMessage] = []
+        parsers, fixed, counts = self._parsers, self.fixed_peer, self.counts
         for data, addr in datagrams(self.sock, READ_LIMIT):
-            if self._is_peer(addr):
-                reader = self._parsers.get(addr) or self._parsers.setdefault(addr, self.signing.reader())
-                out.extend(self._decode(reader, data))
-            elif self.fixed_peer:
-                self.counts.foreign_datagrams += 1
+            if addr == fixed or (fixed is None and addr in parsers):
+                reader = parsers.get(addr) or parsers.setdefault(addr, self.signing.reader())
+                msg = reader.streamed(data)   # a position, attitude or airspeed, read in one go
+                if msg is None:
+                    out.extend(self._decode(reader, data))
+                else:
+                    counts.bytes_in += len(data)
+                    out.append(msg)
+            elif fixed:
+                counts.foreign_datagrams += 1
             else:
                 out.extend(self._probe(data, addr))
         return out
@@ -509,21 +512,23 @@ class Router:
 
     def _read(self, spec: str) -> None:
         received = time.monotonic()
+        heard, assign, traffic, handler = self.heard_on[spec], self.assign, self.traffic, self.handler
         for msg in self.links[spec].read():
             sysid = msg.get_srcSystem()
-            self.heard_on[spec][sysid] += 1
-            own = self.assign.get(sysid)
+            heard[sysid] += 1
+            own = assign.get(sysid)
             if own is None:
                 self.counts.unexpected[sysid] += 1
             elif own != spec:
                 self.counts.misrouted[sysid] += 1
             else:
                 packet = msg.get_msgbuf()
-                self._log(packet)
-                self.traffic[sysid][("down", msg.get_type())] += len(packet)
+                if self.tlog is not None:
+                    self.tlog.write(packet)
+                traffic[sysid]["down", msg.get_type()] += len(packet)
                 if self.relay is not None:
                     self.relay(bytes(packet))
-                self.handler(msg, received)
+                handler(msg, received)
 
     def send(self, sysid: int, build: Callable[[Encoder], MavMessage]) -> bool:
         """Send ``build(encoder)`` to ``sysid`` on its own link; False if it has none."""

@@ -10,6 +10,9 @@ MAVLink 1, a message with arrays, a bad CRC, a refused signature, a truncated fr
 with everything after it, to the pymavlink parser it wraps, which decides and counts as it
 always did. The messages are pymavlink's own classes with the same fields, bytes and
 header, so no reader of them can tell the two paths apart (``tests/test_wire.py``).
+:meth:`FrameReader.streamed` is shorter still, for what every vehicle streams (positions,
+attitudes, airspeeds) when a datagram is exactly one such frame on a link without a key: the
+fields, source ids and frame the controller reads, as one tuple.
 
 :func:`frame_payload` is the other way: a payload packed with its message's own
 ``struct`` framed as pymavlink's ``_pack`` frames it, for the setpoints a tick sends.
@@ -18,6 +21,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import operator
 import re
 import struct
 from typing import Any, NamedTuple, Sequence
@@ -74,6 +78,7 @@ class FrameReader:
 
     def __init__(self, parser: mav.MAVLink):
         self.parser = parser   # holds the signing state, and any frame begun in an earlier read
+        self.keyed = parser.signing.secret_key is not None   # set once, when the parser is made
 
     def parse(self, data: bytes) -> list[Any]:
         """The messages (and pymavlink's BAD_DATA) in ``data``, in order."""
@@ -89,6 +94,26 @@ class FrameReader:
             out.append(msg)
             i += len(msg._msgbuf)
         return out
+
+    def streamed(self, data: bytes) -> Any:
+        """The message of ``data`` as a streamed message (:data:`STREAMED_KINDS`), when ``data``
+        is exactly one frame of one, unsigned, with a good CRC, read without a key and with
+        nothing held from an earlier read; else None, and :meth:`parse` reads it. Its fields
+        are the ones pymavlink reads (``tests/test_wire.py``)."""
+        n = len(data)
+        if n < HEADER_LEN + CHECKSUM_LEN or data[0] != STX_V2 or data[2] or data[8] or data[9]:
+            return None
+        kind = STREAMED.get(data[7])
+        mlen = data[1]
+        if kind is None or n != HEADER_LEN + mlen + CHECKSUM_LEN or self.keyed or self.parser.buf_len():
+            return None
+        lay = kind.layout
+        if data[-2] | data[-1] << 8 != mcrf4xx(data[1:-2] + lay.extra):
+            return None
+        size = lay.payload.size
+        wire = lay.payload.unpack_from(data, HEADER_LEN) if mlen >= size else \
+            lay.payload.unpack(data[HEADER_LEN:-2] + bytes(size - mlen))
+        return tuple.__new__(kind.cls, wire + (data[5], data[6], data))
 
     def _whole(self, data: bytes, i: int, n: int) -> Any:
         """The message of the frame at ``i`` if it is one to read here (pymavlink's class, as its
@@ -126,6 +151,50 @@ class FrameReader:
 
 
 SET_ATTITUDE_TARGET = _layout(mav.MAVLink_set_attitude_target_message)
+
+# What every vehicle streams many times a second: 87 % of what the controller takes in at 250
+# vehicles (docs/speed.md). Their frames are read as Streamed messages, not pymavlink's.
+STREAMED_KINDS = ("GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD")
+
+
+class _StreamedBase(tuple):
+    """What the controller reads of a message (its fields by pymavlink's names, its source ids,
+    its frame's bytes), as one tuple: a streamed message built 28,000 times a second at 250
+    vehicles, in a third of a pymavlink object's time."""
+    __slots__ = ()
+    msgname = ""
+
+    def get_type(self) -> str:
+        return self.msgname
+
+    def get_srcSystem(self) -> int:
+        return self[-3]   # type: ignore[no-any-return]
+
+    def get_srcComponent(self) -> int:
+        return self[-2]   # type: ignore[no-any-return]
+
+    def get_msgbuf(self) -> bytes:
+        return self[-1]   # type: ignore[no-any-return]
+
+
+def _streamed_class(lay: Layout) -> type:
+    """A tuple class for ``lay``'s message: its fields in wire order, then the source system,
+    component and the frame; each field by its name as a property."""
+    names = [name for name, _ in lay.wire_fields]
+    body: dict[str, Any] = {"__slots__": (), "msgname": lay.name, "_fields": tuple(names)}
+    for k, name in enumerate(names):
+        body[name] = property(operator.itemgetter(k))
+    return type(f"Streamed_{lay.name}", (_StreamedBase,), body)
+
+
+class StreamedLayout(NamedTuple):
+    layout: Layout
+    cls: type
+
+
+STREAMED: dict[int, StreamedLayout] = {
+    lay.msg_id: StreamedLayout(lay, _streamed_class(lay))
+    for lay in (LAYOUTS[getattr(mav, f"MAVLINK_MSG_ID_{kind}")] for kind in STREAMED_KINDS)}
 
 
 # struct's codes as numpy's little-endian types: a whole tick's payloads in one array
