@@ -7,13 +7,16 @@ datagram, through ``FrameReader.parse`` and through pymavlink's ``parse_buffer``
 tick's SET_ATTITUDE_TARGET for N vehicles on their own links, through ``send_attitudes``' path
 (``attitude_target_payloads``, one record array, then ``frame_payload``) and through pymavlink's encode and pack. Prints
 microseconds a frame both ways and their ratio (docs/speed.md); the frames are checked equal first.
-Taking in: what the I/O thread does with each streamed frame after reading it, the same three
+Streamed: positions, attitudes and airspeeds as a UDP link reads them, one tuple each
+(``FrameReader.streamed``), against ``FrameReader.parse``. Taking in: what the I/O thread does with each streamed frame after reading it, the same three
 kinds (positions, attitudes, airspeeds) of one vehicle in turn through ``Vehicle.on_message``.
+The read path: all of that for N vehicles on their own UDP links, in one thread (no GIL shared).
 """
 from __future__ import annotations
 
 import argparse
 import math
+import socket
 import time
 
 import numpy as np
@@ -49,6 +52,27 @@ def read_us(frames: list[bytes], rounds: int) -> tuple[float, float]:
     return ours / n * 1e6, theirs / n * 1e6
 
 
+def read_streamed_us(rounds: int) -> tuple[float, float]:
+    """Microseconds a frame: a position, an attitude and an airspeed (one datagram each) read as
+    a UDP link reads them (``FrameReader.streamed``), and through ``FrameReader.parse``."""
+    enc = Signing().encoder(sysid=7)
+    frames = [_packed(m, enc) for m in (
+        enc.global_position_int_encode(123456, 473977430, 85455940, 500000, 100000, 1500, -200, 10, 9000),
+        enc.attitude_encode(123456, 0.3, 0.05, 1.2, 0.01, 0.02, 0.2), enc.vfr_hud_encode(20.0, 21.0, 90, 50, 100.0, 0.1))]
+    reader = Signing().reader()
+    for f in frames:   # the same fields both ways
+        light, (whole,) = reader.streamed(f), reader.parse(f)
+        assert [getattr(light, name) for name in whole.fieldnames] == [getattr(whole, name) for name in whole.fieldnames]
+    timings = []
+    for read in (reader.streamed, reader.parse):
+        t = time.perf_counter()
+        for _ in range(rounds):
+            for f in frames:
+                read(f)
+        timings.append((time.perf_counter() - t) / (rounds * len(frames)) * 1e6)
+    return timings[0], timings[1]
+
+
 def take_in_us(rounds: int) -> float:
     """Microseconds a message in ``Vehicle.on_message``: GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD,
     20 ms apart, each newer than the last (the clock accepts every one)."""
@@ -68,6 +92,56 @@ def take_in_us(rounds: int) -> float:
     took = time.perf_counter() - t
     assert vehicle.clock.counts.accepted == 2 * rounds and vehicle.airspeed_mps == 20.0
     return took / len(msgs) * 1e6
+
+
+def read_path_us(n: int, rounds: int) -> tuple[float, float]:
+    """Microseconds a message through the I/O thread's whole path, in this one thread: ``n``
+    vehicles on their own UDP links (real sockets), each with a position, an attitude and an
+    airspeed waiting; ``Router._read`` on every link (recvfrom, reading, routing, the radio
+    budget's count) into each ``Vehicle.on_message``. The fastest and the median round."""
+    from mavformation.mav.clock import ControllerClock
+    from mavformation.mav.links import Router, UdpLink
+
+    vehicles_socks = []
+    for _ in range(n):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        vehicles_socks.append(s)
+    links = {f"udpout:127.0.0.1:{s.getsockname()[1]}": s for s in vehicles_socks}
+    opened = {spec: UdpLink(spec, Signing()) for spec in links}
+    assign = {k + 1: spec for k, spec in enumerate(opened)}
+    clock, vehicles = ControllerClock(), dict[int, Vehicle]()
+
+    def dispatch(msg: object, wall_s: float) -> None:   # as the controller's
+        vehicles[msg.get_srcSystem()].on_message(msg, clock.at_wall_s(wall_s), wall_s)  # type: ignore[attr-defined]
+    router = Router(dict(opened), assign, dispatch)
+    encoders = []
+    for sysid, spec in assign.items():
+        vehicles[sysid] = Vehicle(sysid, router)
+        enc = Signing().encoder(sysid=sysid)
+        enc.srcComponent = 1
+        encoders.append((enc, links[spec], opened[spec].sock.getsockname()))
+    per_round = []
+    try:
+        for r in range(rounds):
+            boot_ms = 1000 + 20 * r
+            for enc, sock, to in encoders:
+                for m in (enc.global_position_int_encode(boot_ms, 473977430, 85455940, 500000, 100000, 1500, -200, 10, 9000),
+                          enc.attitude_encode(boot_ms, 0.3, 0.05, 1.2, 0.01, 0.02, 0.2),
+                          enc.vfr_hud_encode(20.0, 21.0, 90, 50, 100.0, 0.1)):
+                    sock.sendto(_packed(m, enc), to)
+            time.sleep(0.01)   # all of it in the links' buffers
+            t = time.perf_counter()
+            for spec in opened:
+                router._read(spec)
+            per_round.append((time.perf_counter() - t) / (3 * n) * 1e6)
+    finally:
+        for s in vehicles_socks:
+            s.close()
+        for link in opened.values():
+            link.close()
+    assert all(v.clock.counts.accepted == 2 * rounds and v.airspeed_mps == 20.0 for v in vehicles.values())
+    return min(per_round), float(np.median(per_round))
 
 
 def tick(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -114,7 +188,13 @@ def main() -> int:
     frames, ticks = (300, 3) if args.smoke else (args.frames, args.ticks)
     ours, theirs = read_us(streamed_frames(), max(1, frames // 3))
     print(f"read:  FrameReader {ours:.2f} us a frame, pymavlink {theirs:.2f} us: {theirs / ours:.1f}x")
+    light, whole = read_streamed_us(max(1, frames // 3))
+    print(f"read streamed: FrameReader.streamed {light:.2f} us a frame, FrameReader.parse {whole:.2f} us: "
+          f"{whole / light:.1f}x")
     print(f"take in: Vehicle.on_message {take_in_us(max(1, frames // 3)):.2f} us a message")
+    fastest, median = read_path_us(args.vehicles, 3 if args.smoke else 30)
+    print(f"read path: {args.vehicles} links, Router._read into Vehicle.on_message, {median:.2f} us a message "
+          f"(median round; fastest {fastest:.2f})")
     ours, theirs = write_us(args.vehicles, ticks)
     print(f"write: {args.vehicles} setpoints a tick, {ours:.2f} us a frame, pymavlink {theirs:.2f} us: "
           f"{theirs / ours:.1f}x")
