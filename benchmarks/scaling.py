@@ -15,7 +15,7 @@ Three measurements, each bounded in time, each row kept as JSON:
   lock-step, stepped as fast as it answers (bench_shim.lockstep_speedup).
 
 Run: python benchmarks/scaling.py [--sizes 10,50,100,250] [--rates 20,50] [--seconds 10]
-     [--sim-sizes 5,10,50,250] [--no-busy] [--out docs/data/scaling-2026-12-19b.json]
+     [--sim-sizes 5,10,50,250] [--no-busy] [--out docs/data/scaling-2026-12-20.json]
      [--table-from ROWS.json] [--into docs/speed.md] [--smoke]
      python benchmarks/scaling.py --cell 250 50 15 [--profile FILE] [--shim-processes N] [--lockstep]
        (one cell; cProfile of its loop)
@@ -37,7 +37,7 @@ import yaml
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-OUT = HERE.parent / "docs" / "data" / "scaling-2026-12-19b.json"
+OUT = HERE.parent / "docs" / "data" / "scaling-2026-12-20.json"
 SHIM_SPLIT_FROM = 100   # vehicles: from here the shim column's lock-step shim is split, one part a core
 
 
