@@ -5,6 +5,8 @@ import os
 import socket
 import time
 
+import pytest
+
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
@@ -210,6 +212,31 @@ def test_a_batch_is_held_until_its_end_then_sent_by_the_io_thread_in_order():
     seqs = [parser.parse_buffer(f)[0].get_seq() for f in got_a]
     assert seqs[1] == (seqs[0] + 1) % 256  # packed in order on link a's encoder
     assert router.traffic[1][("up", "TIMESYNC")] == 2 * len(got_a[0])
+
+
+def test_a_held_send_that_cannot_be_packed_is_raised_to_the_sender_not_in_the_io_thread():
+    """Packed by the I/O thread, a bad message (a TIMESYNC stamp past int64) must not end that
+    thread, which every vehicle's telemetry needs: the next send still goes out, and the sender
+    hears of the failure when it asks, once."""
+    a, b = udp(), udp()
+    router, _, _ = _two_vehicle_router(a, b)
+    router.start()
+    try:
+        with router.batch():
+            router.send(1, lambda enc: enc.timesync_encode(0, 2**70))
+            router.send(1, _timesync)
+        with router.batch():
+            router.send(1, _timesync)
+        deadline, got = time.monotonic() + 2.0, []
+        while len(got) < 2 and time.monotonic() < deadline:
+            got += timesyncs(a)
+            time.sleep(0.01)
+        assert len(got) == 2 and router._thread.is_alive()
+        with pytest.raises(RuntimeError, match="could not pack 1 held send"):
+            router.raise_pack_failures()
+        router.raise_pack_failures()   # said once
+    finally:
+        router.close()
 
 
 def test_a_frame_sent_at_once_during_a_batch_leaves_after_the_frames_held_before_it():

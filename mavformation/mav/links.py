@@ -427,6 +427,7 @@ class Router:
         # held frames leave before any frame packed after them (signing timestamps, sequence numbers)
         self._send_lock = threading.Lock()
         self.batches_sent = 0  # batches the I/O thread (or the batching thread) has sent
+        self.pack_failures: list[str] = []   # held sends that could not be packed (raise_pack_failures)
 
     def start(self) -> None:
         self._heartbeat()
@@ -494,12 +495,24 @@ class Router:
             self._drain_outbox()
 
     def _drain_outbox(self) -> None:
-        """The held sends, packed and sent in the order they were made (the send lock held)."""
+        """The held sends, packed and sent in the order they were made (the send lock held). One
+        that cannot be packed is kept in :attr:`pack_failures`, not raised: raised here it would
+        end the I/O thread, and every vehicle would be lost for want of reading."""
         if not self._outbox:
             return
         while self._outbox:
-            self._pack_and_send(*self._outbox.popleft())
+            kind, frames = self._outbox.popleft()
+            try:
+                self._pack_and_send(kind, frames)
+            except Exception as exc:  # noqa: BLE001 - said by raise_pack_failures, in the sender's thread
+                self.pack_failures.append(f"{kind}: {type(exc).__name__}: {exc}")
         self.batches_sent += 1
+
+    def raise_pack_failures(self) -> None:
+        """Raise, in the caller's thread, what held sends could not be packed since the last call."""
+        if self.pack_failures:
+            failures, self.pack_failures = self.pack_failures, []
+            raise RuntimeError(f"could not pack {len(failures)} held send(s): {failures[0]}")
 
     def _serve_syncs(self) -> None:
         for spec, link in self.links.items():

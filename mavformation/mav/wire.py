@@ -159,8 +159,8 @@ STREAMED_KINDS = ("GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD")
 
 class _StreamedBase(tuple):
     """What the controller reads of a message (its fields by pymavlink's names, its source ids,
-    its frame's bytes), as one tuple: a streamed message built 28,000 times a second at 250
-    vehicles, in a third of a pymavlink object's time."""
+    its frame's bytes), as one tuple: read 28,000 times a second at 250 vehicles, in a third
+    of the time :meth:`FrameReader.parse` takes to build pymavlink's object (bench_wire)."""
     __slots__ = ()
     msgname = ""
 

@@ -611,7 +611,8 @@ class Controller:
             self.keepalive.stop()
             self.keepalive = None
         assert f.life is not None
-        # packed here, sent by the I/O thread (lock-step: here, before the world may step)
+        self.router.raise_pack_failures()   # the last tick's, packed by the I/O thread: the run ends as it would have
+        # held here, packed and sent by the I/O thread (lock-step: here, before the world may step)
         with self.router.batch(defer=not self.clock.lockstep):
             # lost: its own failsafe has it; a returning one is not taken back
             flown = [k for k in f.owned if f.life.plan.active[k]]
