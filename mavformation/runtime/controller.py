@@ -58,6 +58,9 @@ TARGET_STALE_WARN_S = 2.0   # no target report for this long: say the estimate i
 CONFIGURE_AT_ONCE = 25   # vehicles configured side by side at preflight
 PREFLIGHT_RETRIES = 9       # a command or parameter read is tried this often before "no answer"
 TIMESYNC_PERIOD_S = 5.0     # vehicle seconds between round-trip measurements (30 B each way)
+# ticks the recorder buffers before judging them: its metrics over 128 ticks of 250 vehicles were
+# 3-5 ms inside one tick; in blocks of 16 a tick carries an eighth of that (the report is the same)
+LIVE_RECORD_BLOCK = 16
 STOP_BURSTS, STOP_BURST_GAP_S = 2, 0.2  # streams stopped twice over, 0.2 s of vehicle time apart
 VIEW_RATE_MIN_S = 0.5       # the live view's B/s over less vehicle time than this: not shown
 QUIET_LISTEN_S = 2.5        # vehicle seconds heard before unread streams are stopped (ArduPlane's slowest: 1 Hz)
@@ -369,8 +372,9 @@ class Controller:
         if self.clock.lockstep:
             return
         now = self.now_s()
-        for sysid in [*sorted(self.own), *(feed.sysid for feed in self.targets)]:
-            send_timesync(self.router, sysid, now)
+        with self.router.batch():  # packed and sent by the I/O thread: 250 sends were 5 ms of one tick
+            for sysid in [*sorted(self.own), *(feed.sysid for feed in self.targets)]:
+                send_timesync(self.router, sysid, now)
 
     def _restore_streams(self, vid: int) -> None:
         """The streams stopped at preflight, and the ones asked, back to the autopilot's defaults
@@ -544,7 +548,8 @@ class Controller:
         if f.life is None:  # the first tick: the plan comes from these positions
             x, y, psi = advance(x0, y0, psi0, ground_speed, turn, age)
             first = agents_estimate(targets, np.array(self.m.target_of()))
-            f.life = FormationLife(self.m, x, y, first.x_m, first.y_m, record_every=max(1, int(round(0.05 / self.m.step_s))))
+            f.life = FormationLife(self.m, x, y, first.x_m, first.y_m,
+                                   record_every=max(1, int(round(0.05 / self.m.step_s))), record_block=LIVE_RECORD_BLOCK)
             self.recorder = f.life.recorder
             f.life.recorder.set_initial(initial_state(self.m.vehicle_ids, x, y, psi, airspeed, alt, targets[0].x_m,
                                                       targets[0].y_m, self.target.motion_t_at(now)))
