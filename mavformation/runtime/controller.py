@@ -372,9 +372,8 @@ class Controller:
         if self.clock.lockstep:
             return
         now = self.now_s()
-        with self.router.batch():  # packed and sent by the I/O thread: 250 sends were 5 ms of one tick
-            for sysid in [*sorted(self.own), *(feed.sysid for feed in self.targets)]:
-                send_timesync(self.router, sysid, now)
+        for sysid in [*sorted(self.own), *(feed.sysid for feed in self.targets)]:  # held with the tick's sends
+            send_timesync(self.router, sysid, now)
 
     def _restore_streams(self, vid: int) -> None:
         """The streams stopped at preflight, and the ones asked, back to the autopilot's defaults
@@ -505,7 +504,11 @@ class Controller:
                 self.missed_ticks += int((now - next_t) / self.m.step_s)
                 next_t = now
             next_t += self.m.step_s
-            self._tick(f, now)
+            # every send of the tick held, then packed and sent by the I/O thread once the tick is
+            # done (lock-step: here, before the world may step). Woken any sooner, that thread
+            # takes the GIL for its 250 sends while the tick waits: 2.5 ms a tick at 250 vehicles
+            with self.router.batch(defer=not self.clock.lockstep):
+                self._tick(f, now)
             self.tick_wall_s.append(time.perf_counter() - wall0)
         if self.recorder is None:
             raise RuntimeError("the run ended before its first tick")
@@ -617,16 +620,15 @@ class Controller:
             self.keepalive = None
         assert f.life is not None
         self.router.raise_pack_failures()   # the last tick's, packed by the I/O thread: the run ends as it would have
-        # held here, packed and sent by the I/O thread (lock-step: here, before the world may step)
-        with self.router.batch(defer=not self.clock.lockstep):
-            # lost: its own failsafe has it; a returning one is not taken back
-            flown = [k for k in f.owned if f.life.plan.active[k]]
-            due = [k for k in flown if not f.heading[k] and f.setpoint_due(k, now)]
-            if due:
-                send_attitudes(self.router, [f.vs[k] for k in due], bank[due], pitch[due], thrust[due], int(now * 1000))
-            for k in flown:
-                if f.heading[k] and send_heading:
-                    f.vs[k].send_heading(float(hdg[k]), float(accel[k]))
+        # held, as every send of the tick is (fly), and sent when the tick is done
+        # lost: its own failsafe has it; a returning one is not taken back
+        flown = [k for k in f.owned if f.life.plan.active[k]]
+        due = [k for k in flown if not f.heading[k] and f.setpoint_due(k, now)]
+        if due:
+            send_attitudes(self.router, [f.vs[k] for k in due], bank[due], pitch[due], thrust[due], int(now * 1000))
+        for k in flown:
+            if f.heading[k] and send_heading:
+                f.vs[k].send_heading(float(hdg[k]), float(accel[k]))
         # the heading profile sends no bank: its vehicles are never on our roll limit
         return bank, np.where(f.heading, False, saturated)
 
