@@ -243,8 +243,11 @@ def test_signed_links_refuse_relayed_and_replayed_frames(tmp_path):
     back = impair.flood(port2, datagrams=20_000, source_ports=200, seed=3, max_s=20.0)
     code, out, err, rep = f.finish()
     assert back == 0 and outside.bytes_back == 0
-    # the relay starts 10 s of wall time in (about 100 s of shim time; run time starts after preflight)
-    assert "1" in rep["lost"] and 70.0 < rep["lost"]["1"] < 130.0, rep["lost"]
+    # the relay starts 10 s of wall time in (about 100 s of shim time); run time starts after
+    # preflight, so vehicle 1 is lost at about 103 s less preflight's shim time: 25-30 s quiet,
+    # 34 s once in the suite beside two busy loops (lost at 69.1 s). 40 s: not before the relay
+    # could have begun, for any preflight up to a minute
+    assert "1" in rep["lost"] and 40.0 < rep["lost"]["1"] < 130.0, rep["lost"]
     assert rep["formation_reached"] is False and code == 5, (code, err)
     assert any("vehicle(s) 1 lost" in p for p in rep["verdict_problems"])
     links = rep["refused"]["links"]
