@@ -18,6 +18,7 @@ import argparse
 import math
 import socket
 import time
+from typing import Any
 
 import numpy as np
 
@@ -52,13 +53,18 @@ def read_us(frames: list[bytes], rounds: int) -> tuple[float, float]:
     return ours / n * 1e6, theirs / n * 1e6
 
 
+def streamed_messages(enc: Any, boot_ms: int) -> tuple[Any, ...]:
+    """What a vehicle streams, one of each, stamped ``boot_ms``: a position, an attitude, an airspeed."""
+    return (enc.global_position_int_encode(boot_ms, 473977430, 85455940, 500000, 100000, 1500, -200, 10, 9000),
+            enc.attitude_encode(boot_ms, 0.3, 0.05, 1.2, 0.01, 0.02, 0.2),
+            enc.vfr_hud_encode(20.0, 21.0, 90, 50, 100.0, 0.1))
+
+
 def read_streamed_us(rounds: int) -> tuple[float, float]:
     """Microseconds a frame: a position, an attitude and an airspeed (one datagram each) read as
     a UDP link reads them (``FrameReader.streamed``), and through ``FrameReader.parse``."""
     enc = Signing().encoder(sysid=7)
-    frames = [_packed(m, enc) for m in (
-        enc.global_position_int_encode(123456, 473977430, 85455940, 500000, 100000, 1500, -200, 10, 9000),
-        enc.attitude_encode(123456, 0.3, 0.05, 1.2, 0.01, 0.02, 0.2), enc.vfr_hud_encode(20.0, 21.0, 90, 50, 100.0, 0.1))]
+    frames = [_packed(m, enc) for m in streamed_messages(enc, 123456)]
     reader = Signing().reader()
     for f in frames:   # the same fields both ways
         light, (whole,) = reader.streamed(f), reader.parse(f)
@@ -81,9 +87,7 @@ def take_in_us(rounds: int) -> float:
     msgs = []
     for k in range(rounds):
         boot_ms = 1000 + 20 * k
-        for m in (enc.global_position_int_encode(boot_ms, 473977430, 85455940, 500000, 100000, 1500, -200, 10, 9000),
-                  enc.attitude_encode(boot_ms, 0.3, 0.05, 1.2, 0.01, 0.02, 0.2),
-                  enc.vfr_hud_encode(20.0, 21.0, 90, 50, 100.0, 0.1)):
+        for m in streamed_messages(enc, boot_ms):
             msgs.extend(reader.parse(_packed(m, enc)))
     vehicle = Vehicle(7, None)  # type: ignore[arg-type]  # taking in sends nothing
     t = time.perf_counter()
@@ -126,9 +130,7 @@ def read_path_us(n: int, rounds: int) -> tuple[float, float]:
         for r in range(rounds):
             boot_ms = 1000 + 20 * r
             for enc, sock, to in encoders:
-                for m in (enc.global_position_int_encode(boot_ms, 473977430, 85455940, 500000, 100000, 1500, -200, 10, 9000),
-                          enc.attitude_encode(boot_ms, 0.3, 0.05, 1.2, 0.01, 0.02, 0.2),
-                          enc.vfr_hud_encode(20.0, 21.0, 90, 50, 100.0, 0.1)):
+                for m in streamed_messages(enc, boot_ms):
                     sock.sendto(_packed(m, enc), to)
             time.sleep(0.01)   # all of it in the links' buffers
             t = time.perf_counter()

@@ -536,8 +536,7 @@ class Router:
                 self.counts.misrouted[sysid] += 1
             else:
                 packet = msg.get_msgbuf()
-                if self.tlog is not None:
-                    self.tlog.write(packet)
+                self._log(packet)
                 traffic[sysid]["down", msg.get_type()] += len(packet)
                 if self.relay is not None:
                     self.relay(bytes(packet))

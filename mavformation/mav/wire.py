@@ -73,6 +73,15 @@ LAYOUTS: dict[int, Layout] = {
     msg_id: lay for msg_id, cls in mav.mavlink_map.items() if (lay := layout_of(cls)) is not None}
 
 
+def _wire_values(lay: Layout, data: bytes, start: int, mlen: int) -> tuple[Any, ...]:
+    """The payload of ``mlen`` bytes at ``start``, unpacked in wire order; cut short (MAVLink 2
+    trims trailing zeros), it is padded with the zeros the sender trimmed."""
+    size = lay.payload.size
+    if mlen >= size:
+        return lay.payload.unpack_from(data, start)
+    return lay.payload.unpack(bytes(data[start:start + mlen]) + bytes(size - mlen))
+
+
 class FrameReader:
     """A link address's parser: frames read whole where they can be, pymavlink's otherwise."""
 
@@ -110,10 +119,7 @@ class FrameReader:
         lay = kind.layout
         if data[-2] | data[-1] << 8 != mcrf4xx(data[1:-2] + lay.extra):
             return None
-        size = lay.payload.size
-        wire = lay.payload.unpack_from(data, HEADER_LEN) if mlen >= size else \
-            lay.payload.unpack(data[HEADER_LEN:-2] + bytes(size - mlen))
-        return tuple.__new__(kind.cls, wire + (data[5], data[6], data))
+        return tuple.__new__(kind.cls, _wire_values(lay, data, HEADER_LEN, mlen) + (data[5], data[6], data))
 
     def _whole(self, data: bytes, i: int, n: int) -> Any:
         """The message of the frame at ``i`` if it is one to read here (pymavlink's class, as its
@@ -136,9 +142,7 @@ class FrameReader:
             # with a key only a good signature passes; checked here (it records the timestamp)
             if not flags or not self.parser.check_signature(frame, sysid, compid):
                 return None
-        size = lay.payload.size
-        wire = lay.payload.unpack_from(data, i + HEADER_LEN) if mlen >= size else \
-            lay.payload.unpack(bytes(view[i + HEADER_LEN:end]) + bytes(size - mlen))
+        wire = _wire_values(lay, data, i + HEADER_LEN, mlen)
         msg = lay.cls(*[wire[k] for k in lay.order])
         if flags and signing.secret_key is not None:
             msg._signed = True
@@ -181,7 +185,7 @@ def _streamed_class(lay: Layout) -> type:
     """A tuple class for ``lay``'s message: its fields in wire order, then the source system,
     component and the frame; each field by its name as a property."""
     names = [name for name, _ in lay.wire_fields]
-    body: dict[str, Any] = {"__slots__": (), "msgname": lay.name, "_fields": tuple(names)}
+    body: dict[str, Any] = {"__slots__": (), "msgname": lay.name}
     for k, name in enumerate(names):
         body[name] = property(operator.itemgetter(k))
     return type(f"Streamed_{lay.name}", (_StreamedBase,), body)

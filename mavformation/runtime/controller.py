@@ -507,6 +507,7 @@ class Controller:
             # every send of the tick held, then packed and sent by the I/O thread once the tick is
             # done (lock-step: here, before the world may step). Woken any sooner, that thread
             # takes the GIL for its 250 sends while the tick waits: 2.5 ms a tick at 250 vehicles
+            self.router.raise_pack_failures()   # the last tick's: the run ends as a failed pack always ended it
             with self.router.batch(defer=not self.clock.lockstep):
                 self._tick(f, now)
             self.tick_wall_s.append(time.perf_counter() - wall0)
@@ -619,9 +620,8 @@ class Controller:
             self.keepalive.stop()
             self.keepalive = None
         assert f.life is not None
-        self.router.raise_pack_failures()   # the last tick's, packed by the I/O thread: the run ends as it would have
-        # held, as every send of the tick is (fly), and sent when the tick is done
-        # lost: its own failsafe has it; a returning one is not taken back
+        # held, as every send of the tick is (fly); lost: its own failsafe has it; a returning one
+        # is not taken back
         flown = [k for k in f.owned if f.life.plan.active[k]]
         due = [k for k in flown if not f.heading[k] and f.setpoint_due(k, now)]
         if due:
