@@ -73,7 +73,7 @@ def _parse_outage(spec: str, ids: tuple[int, ...]) -> Outage:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     from .report import write_report
-    from .simulate import simulate
+    from .simulate import EngineError, simulate
 
     m = _apply_variant(_load(args.mission), args.variant)
     if args.spawn_seed is not None:
@@ -83,7 +83,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if inputs is None:
         return 2
     starts, outages = inputs
-    result = simulate(m, seed=seed, progress=not args.quiet, starts_from=starts, outages=outages)
+    try:
+        result = simulate(m, seed=seed, progress=not args.quiet, starts_from=starts, outages=outages,
+                          engine=args.engine)
+    except EngineError as exc:
+        print(f"error: --engine {args.engine}: {exc}", file=sys.stderr)
+        return 2
     rep = result.report
     if starts is not None:
         rep["starts_from"] = str(args.starts_from)
@@ -551,6 +556,9 @@ def _add_simulate(sub: Subparsers) -> None:
     s.add_argument("--outage", action="append", default=[], metavar="SYSID@FROM-UNTIL",
                    help="vehicle SYSID's radio out (it hears nobody, nobody hears it) over that span of "
                         "mission seconds; each side flies on its prediction (formation.predict_neighbours_s)")
+    s.add_argument("--engine", choices=("numpy", "compiled"), default="numpy",
+                   help="compiled: the loop as machine code, 10-20x faster (numba: pip install 'mavformation[fast]'); "
+                        "the same laws, not bit-equal to numpy's (docs/speed.md)")
     s.add_argument("--json", action="store_true", help="print the report JSON instead of a summary")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_simulate)

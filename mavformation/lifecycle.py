@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -25,6 +26,13 @@ from .step import YawRates
 
 PHASE_CHECK_S = 1.0  # how often a phase waiting for "settled" asks the recorder (a flush each time)
 REGROUP_S = 5.0      # a group joining another target is blended over this (a phase's own transition_s if any)
+
+
+def on_orbits(x_m: np.ndarray, y_m: np.ndarray, target_x_m: Any, target_y_m: Any, orbit_m: np.ndarray,
+              within_m: float, active: np.ndarray) -> Any:
+    """Every vehicle flying this plan within ``within_m`` of its orbit (compiled.py calls it too)."""
+    rng = np.hypot(x_m - target_x_m, y_m - target_y_m)
+    return np.all((np.abs(rng - orbit_m) <= within_m) | ~active)
 
 
 class Engagement:
@@ -47,8 +55,7 @@ class Engagement:
         return replace(plan, families=(), all_to_all=()) if not self.engaged else plan
 
     def ready(self, x_m: np.ndarray, y_m: np.ndarray, target: Estimate, plan: Plan) -> bool:
-        rng = np.hypot(x_m - target.x_m, y_m - target.y_m)
-        return bool(np.all((np.abs(rng - plan.orbit_m) <= self.within_m) | ~plan.active))
+        return bool(on_orbits(x_m, y_m, target.x_m, target.y_m, plan.orbit_m, self.within_m, plan.active))
 
     def try_engage(self, mission: Mission, x_m: np.ndarray, y_m: np.ndarray, target: Estimate,
                    plan: Plan, t_s: float) -> Plan | None:

@@ -37,7 +37,7 @@ def yaw_rate_for_bank_rps(airspeed_mps: ArrayLike, bank_rad: ArrayLike) -> np.nd
 
 def _sinc(h: ArrayLike) -> np.ndarray:
     """sin(h) / h, 1 at h = 0 (np.sinc is normalised and slower)."""
-    h = np.asarray(h, dtype=float)
+    h = np.asarray(h, dtype=np.float64)  # np.float64, not float: numba compiles this too (compiled.py)
     small = np.abs(h) < 1e-4
     safe = np.where(small, 1.0, h)
     return np.where(small, 1.0 - h * h / 6.0, np.sin(safe) / safe)

@@ -5,7 +5,7 @@ import math
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -22,6 +22,7 @@ from .target import per_agent, report_noise, target_seed, target_started_at, tar
 
 
 Outage = tuple[int, float, float]  # (sysid, from s, until s)
+Engine = Literal["numpy", "compiled"]
 
 
 @dataclass
@@ -96,14 +97,17 @@ class Gaps:
 
 def simulate(mission: Mission, seed: int = 0, progress: bool = False,
              record_dt_s: float = 0.05, starts_from: InitialState | None = None,
-             outages: Sequence[Outage] = ()) -> SimResult:
+             outages: Sequence[Outage] = (), engine: Engine = "numpy") -> SimResult:
     """Fly ``mission`` offline; the same ``seed`` gives the same run, bit for bit.
 
     ``seed`` drives the target's measurement noise and dropouts; random starts
     come from the mission's spawn seed (see :meth:`Mission.with_seed`). With
     ``starts_from`` (a report's ``initial`` block) the run starts from that state.
     ``outages``: (sysid, from s, until s) radio gaps (see :class:`Gaps`).
+    ``engine``: "compiled" flies the loop as machine code (compiled.py; numba, the extra "fast").
     """
+    if engine == "compiled":
+        _check_compiled(mission, bool(outages))
     mission, motion_offset_s = (mission, 0.0) if starts_from is None else starting_from(mission, starts_from)
     dt = mission.step_s
     vehicle_gaps, target_gaps = _split_outages(mission, outages)
@@ -112,7 +116,8 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
     start_x, start_y = per_agent([tr.x[0] for tr in targets.tracks], [tr.y[0] for tr in targets.tracks],
                                  np.array(mission.target_of()))
     x, y, psi = initial_poses(mission, start_x, start_y)
-    life = FormationLife(mission, x, y, start_x, start_y, record_every=int(round(record_dt_s / dt)))
+    life = FormationLife(mission, x, y, start_x, start_y, record_every=int(round(record_dt_s / dt)),
+                         record_block=1024 if engine == "compiled" else 256)  # fed in runs of ticks: fewer flushes
     plan, recorder = life.plan, life.recorder
     for j, tr in enumerate(targets.tracks):  # judge ranges on the truth too
         recorder.observe_target_track(tr.times_s, tr.truth_x_m, tr.truth_y_m, target=j)
@@ -122,7 +127,9 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
     command = np.zeros(len(x))
 
     bar = _progress(track.steps, mission.name) if progress else None
-    for k, t in enumerate(track.t):
+    if engine == "compiled":
+        _fly_compiled(mission, life, targets, x, y, psi, altitude_m, motion_offset_s, bar)
+    for k, t in enumerate(track.t if engine == "numpy" else ()):
         est = targets.estimate(k, t, life, x, y)
         if k == 0:
             first = targets.estimators[0].estimate(t)
@@ -143,7 +150,47 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
                               sum(e.reports for e in targets.estimators))
     if targets.lost_at_s:
         extra["targets_lost"] = targets.lost_at_s
+    if engine == "compiled":
+        extra["engine"] = "compiled"
     return SimResult(recorder.report("simulate", extra), recorder.history, life.plan)
+
+
+class EngineError(ValueError):
+    """The engine asked for cannot fly this run (a one-line reason)."""
+
+
+def _check_compiled(mission: Mission, outages: bool) -> None:
+    """Raise :class:`EngineError` if the compiled engine cannot fly ``mission`` here."""
+    from importlib.util import find_spec
+    if find_spec("numba") is None:
+        raise EngineError("needs numba: pip install 'mavformation[fast]'")
+    from .compiled import unsupported
+    why = unsupported(mission, outages)
+    if why is not None:
+        raise EngineError(f"{mission.source}: the compiled engine does not fly {why}; the numpy engine does")
+
+
+def _fly_compiled(mission: Mission, life: FormationLife, targets: "_Targets", x: np.ndarray, y: np.ndarray,
+                  psi: np.ndarray, altitude_m: np.ndarray, motion_offset_s: float, bar: Any) -> None:
+    """The loop below as compiled.py flies it: one target, no gaps, no phases; the same
+    records (the target estimate's errors, the initial state) kept on the way."""
+    from .compiled import estimates, fly
+    track, estimator = targets.tracks[0], targets.estimators[0]
+    est = estimates(track, estimator)
+    plan = life.plan
+    life.recorder.set_initial(initial_state(plan.ids, x, y, psi, plan.airspeed_mps, altitude_m,
+                                            float(est[0, 0]), float(est[0, 1]), motion_offset_s))
+    truth = np.column_stack((track.x, track.y, track.vx, track.vy))
+    err = est - truth
+    targets.pos_err.extend(map(math.hypot, err[:, 0].tolist(), err[:, 1].tolist()))
+    targets.vel_err.extend(map(math.hypot, err[:, 2].tolist(), err[:, 3].tolist()))
+    done = [0]
+
+    def shown(k: int) -> None:
+        bar.update(k - done[0])
+        done[0] = k
+    fly(mission, life, x, y, psi, track.times_s, est, track.truth_x_m, track.truth_y_m,
+        shown if bar is not None else None)
 
 
 def _split_outages(mission: Mission, outages: Sequence[Outage]) -> tuple[list[Outage], list[Outage]]:

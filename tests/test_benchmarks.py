@@ -12,6 +12,7 @@ pytestmark = pytest.mark.slow  # left out by -m "not slow"
 BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
 SMOKE = {
     "bench_core.py": ["--smoke"],
+    "bench_engines.py": ["--smoke"],
     "bench_shim.py": ["--smoke"],
     "bench_wire.py": ["--smoke"],
     "bench_loop.py": ["--sizes", "3", "--rates", "20", "--seconds", "2"],
@@ -28,7 +29,11 @@ def test_every_benchmark_has_a_smoke_run():
     assert sorted(p.name for p in BENCH.glob("*.py")) == sorted(SMOKE)
 
 
-@pytest.mark.parametrize("name", sorted(SMOKE))
+COMPILED = {"bench_engines.py"}  # numba compiles (or loads its cache): beside tests/test_compiled.py, once
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.xdist_group("compiled")) if n in COMPILED else n
+                                  for n in sorted(SMOKE)])
 def test_benchmark_runs(name):
     proc = subprocess.run([sys.executable, str(BENCH / name), *SMOKE[name]], capture_output=True, text=True,
                           timeout=300)

@@ -149,18 +149,20 @@ def test_fig8_triangles(name):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("compiled")  # on the worker that compiles the engine once (tests/test_compiled.py)
 def test_fig9_avoidance_keeps_vehicles_apart():
     """Without u_a the closest approach falls far below d_min = 7 m; with it, it stays
     near d_min (measured over noise seeds 0-7: 6.1-7.8 m); the paper's (18) alone does
-    less well than the along-track variant the mission ships with."""
+    less well than the along-track variant the mission ships with. Flown by the compiled
+    engine, which flies as the numpy one (tests/test_compiled.py)."""
     on_m, off_m = paper("fig9-avoidance-on"), paper("fig9-avoidance-off")
     paper_m = replace(on_m, avoidance=replace(on_m.avoidance, variant="paper"))
     offs, ons, printed, off_shape = [], [], [], 0
     for seed in range(8):
-        offs.append(simulate(off_m, seed=seed).report["min_separation_m"])
-        on = simulate(on_m, seed=seed).report
+        offs.append(simulate(off_m, seed=seed, engine="compiled").report["min_separation_m"])
+        on = simulate(on_m, seed=seed, engine="compiled").report
         ons.append(on["min_separation_m"])
-        printed.append(simulate(paper_m, seed=seed).report["min_separation_m"])
+        printed.append(simulate(paper_m, seed=seed, engine="compiled").report["min_separation_m"])
         off_shape += bool(formation_problems(on, on_m))
     assert off_shape <= 1  # measured: seed 6 ends with one link 1.55 m long (tolerance 1.5 m)
     assert max(offs) < 7.0 and min(offs) < 2.0

@@ -148,13 +148,15 @@ def test_filter_is_deterministic():
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("compiled")  # on the worker that compiles the engine once (tests/test_compiled.py)
 def test_fig9_with_the_filter_holds_d_min_in_every_seed():
     """Closest approach >= d_min = 7 m in 20 of 20 noise seeds (measured 7.03-7.76 m); the
-    formation reached in 18 (seeds 6 and 11 end with a link 1.6-2.2 m long, as without the filter)."""
+    formation reached in 18 (seeds 6 and 11 end with a link 1.6-2.2 m long, as without the filter).
+    Flown by the compiled engine, which flies as the numpy one (tests/test_compiled.py), 15x faster."""
     m = paper("fig9-avoidance-safety")
     seps, reached = [], 0
     for seed in range(20):
-        rep = simulate(m, seed=seed).report
+        rep = simulate(m, seed=seed, engine="compiled").report
         seps.append(rep["min_separation_m"])
         reached += not formation_problems(rep, m)
     assert min(seps) >= 7.0, seps

@@ -73,7 +73,7 @@ def project_yaw_rates_rps(nominal_rps: np.ndarray, i: np.ndarray, j: np.ndarray,
     deterministic, and the exact projection when the rows and boxes can all hold.
     When they cannot, the result is clipped to the box (the limit is the aircraft's).
     """
-    u = nominal_rps.astype(float, copy=True)
+    u = nominal_rps.astype(np.float64)  # a copy (numba compiles this too: compiled.py)
     if len(i) == 0:
         return u
     lam = np.zeros(len(i))

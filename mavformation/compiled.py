@@ -1,0 +1,294 @@
+"""``simulate --engine compiled``: the offline loop compiled by numba, for 1000x real time.
+
+The numpy engine pays about a microsecond per numpy call on arrays of ten agents, tens of
+calls a step: 60-220 us a step on the paper missions. Here the whole loop between two
+events of the formation's life runs as machine code, and the laws are the very functions
+of ``mavformation.laws`` and ``model.advance``, compiled from their own source
+(:func:`jitted`), not rewritten. What is compiled anew is only the orchestration that
+step.py does for a single run (which law on which links) and the loop itself.
+
+The life stays in Python, written once (lifecycle.py): the loop returns at the tick where
+every vehicle is on its orbit, ``FormationLife.try_engage`` reads the pursuit order there,
+and the loop goes on with the engaged plan. The target filter does not depend on the
+vehicles, so its estimates are made before the loop by the one filter (estimation.py).
+The recorder takes the ticks in blocks (``Recorder.observe_ticks``).
+
+Deterministic per seed, bit for bit, like the numpy engine; not bit-equal to it: numpy's
+vectorised atan2, hypot, asin and log (SIMD on AVX-512 machines) differ from the C
+library's in the last bit, which numba calls. The two engines' reports are compared in
+tests/test_compiled.py. Not flown here (an error says so): radio outages, several targets
+and phases.
+"""
+from __future__ import annotations
+
+import math
+import types
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .estimation import TargetEstimate, TargetEstimator
+from .laws.avoidance import avoidance_yaw_rate_rps, orbit_avoidance_yaw_rate_rps
+from .laws.safety import safety_filter_rps
+from .laws.formation import (all_to_all_rps, cosine_coupling_rps, distance_coupling_rps,
+                             phase_coupling_rps, sum_per_agent)
+from .laws.geometry import eta_rad, relative_bearing_rad, separation_angle_rad
+from .laws.tracking import tracking_yaw_rate_rps
+from .lifecycle import FormationLife, on_orbits
+from .mission import Mission
+from .model import advance
+from .plan import FamilyKind, Plan
+from .report import InitialState, initial_state
+
+KIND_CODE = {FamilyKind.COSINE: 0, FamilyKind.DISTANCE: 1, FamilyKind.PHASE: 2}
+
+
+def unsupported(mission: Mission, outages: bool) -> str | None:
+    """Why the compiled engine cannot fly ``mission``, or None if it can."""
+    if outages:
+        return "radio outages"
+    if len(mission.all_targets) > 1:
+        return "several targets"
+    if mission.phases:
+        return "phases"
+    return None
+
+
+_compiled: dict[Callable[..., Any], Any] = {}
+
+
+def jitted(fn: Callable[..., Any]) -> Any:
+    """``fn`` compiled by numba from its own source, with every mavformation function it
+    calls compiled the same way (its globals rebound to the compiled copies)."""
+    if fn in _compiled:
+        return _compiled[fn]
+    import numba  # the optional extra "fast"; asked for only by this engine
+
+    scope = dict(fn.__globals__)  # type: ignore[attr-defined]
+    copy = types.FunctionType(fn.__code__, scope, fn.__name__, fn.__defaults__, fn.__closure__)  # type: ignore[attr-defined]
+    _compiled[fn] = compiled = numba.njit(cache=True, error_model="numpy")(copy)
+    for name in fn.__code__.co_names:  # type: ignore[attr-defined]
+        callee = scope.get(name)
+        if isinstance(callee, types.FunctionType) and callee.__module__.startswith("mavformation"):
+            scope[name] = jitted(callee)
+    return compiled
+
+
+@dataclass(frozen=True)
+class Flat:
+    """A plan as the compiled step reads it: links of all families end to end (``fam_at``
+    where each starts), all-to-all members likewise (``grp_at``)."""
+    orbit_m: np.ndarray
+    airspeed_mps: np.ndarray
+    max_yaw_rate_rps: np.ndarray
+    active: np.ndarray
+    band: np.ndarray
+    k1: float
+    k2: float
+    fam_kind: np.ndarray
+    fam_at: np.ndarray
+    fam_scaled: np.ndarray
+    seeker: np.ndarray
+    sought: np.ndarray
+    gain: np.ndarray
+    setpoint: np.ndarray
+    cv: np.ndarray
+    scale: np.ndarray
+    grp_at: np.ndarray
+    members: np.ndarray
+    kappa: np.ndarray
+    grp_virtual: np.ndarray
+
+    @classmethod
+    def of(cls, plan: Plan) -> "Flat":
+        fams = plan.families
+        links = lambda field, dtype: np.concatenate(
+            [np.asarray(getattr(f, field), dtype=dtype) for f in fams] + [np.zeros(0, dtype)])
+        scale = np.concatenate([np.ones(len(f.seeker)) if f.virtual_scale is None else f.virtual_scale
+                                for f in fams] + [np.zeros(0)])
+        grps = plan.all_to_all
+        return cls(plan.orbit_m.astype(float), plan.airspeed_mps.astype(float), plan.max_yaw_rate_rps.astype(float),
+                   plan.active.astype(np.bool_), plan.band.astype(np.int64), float(plan.k1), float(plan.k2),
+                   np.array([KIND_CODE[f.kind] for f in fams], dtype=np.int64),
+                   np.cumsum([0] + [len(f.seeker) for f in fams]).astype(np.int64),
+                   np.array([f.virtual_scale is not None for f in fams], dtype=np.bool_),
+                   links("seeker", np.int64), links("sought", np.int64), links("gain", float),
+                   links("setpoint", float), links("cv", float), scale.astype(float),
+                   np.cumsum([0] + [len(g.members) for g in grps]).astype(np.int64),
+                   np.concatenate([g.members.astype(np.int64) for g in grps] + [np.zeros(0, np.int64)]),
+                   np.array([g.kappa for g in grps], dtype=float),
+                   np.array([g.virtual for g in grps], dtype=np.bool_))
+
+    def args(self) -> tuple[Any, ...]:
+        return tuple(getattr(self, f) for f in self.__dataclass_fields__)
+
+
+def _step_rates(x: np.ndarray, y: np.ndarray, psi: np.ndarray, tx: float, ty: float, tvx: float, tvy: float,
+                orbit: np.ndarray, airspeed: np.ndarray, max_rate: np.ndarray, active: np.ndarray,
+                band: np.ndarray, k1: float, k2: float, fam_kind: np.ndarray, fam_at: np.ndarray,
+                fam_scaled: np.ndarray, seeker: np.ndarray, sought: np.ndarray, gain: np.ndarray,
+                setpoint: np.ndarray, cv: np.ndarray, scale: np.ndarray, grp_at: np.ndarray,
+                members: np.ndarray, kappa: np.ndarray, grp_virtual: np.ndarray,
+                avoid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """step.py's ``step`` for one run, everything fresh: (u_t, u_c, u_a, the sum (19) as filtered).
+
+    ``avoid``: (enabled, orbit variant, detect_m, d_min_m, gain, max_rps, banded, safety filter,
+    filter_radius_m, barrier_rate_ps), as :func:`_avoid_row` packs the mission's.
+    """
+    n = len(x)
+    dx, dy = x - tx, y - ty
+    range_m = np.maximum(np.hypot(dx, dy), 1e-6)
+    bearing = np.arctan2(dx, dy)
+    vt, psi_t = math.hypot(tvx, tvy), math.atan2(tvx, tvy)  # eq. (3), as geometry.target_speed_heading
+    u_t = tracking_yaw_rate_rps(range_m, eta_rad(psi, bearing), psi, airspeed, orbit, vt, psi_t, k1, k2)
+    u_c = np.zeros(n)
+    for f in range(len(fam_kind)):
+        a, b = fam_at[f], fam_at[f + 1]
+        i, j = seeker[a:b], sought[a:b]
+        if fam_kind[f] == 2:
+            terms = phase_coupling_rps(separation_angle_rad(bearing[i], bearing[j]), setpoint[a:b], gain[a:b])
+        else:
+            xi, yi, xj, yj = x[i], y[i], x[j], y[j]
+            sx, sy = xj, yj
+            if fam_scaled[f]:  # eq. (11): j projected onto i's orbit
+                sx, sy = tx + scale[a:b] * (xj - tx), ty + scale[a:b] * (yj - ty)
+            beta = relative_bearing_rad(xi, yi, psi[i], sx, sy)
+            if fam_kind[f] == 0:
+                terms = cosine_coupling_rps(beta, setpoint[a:b], gain[a:b])
+            else:
+                terms = distance_coupling_rps(beta, np.hypot(xj - xi, yj - yi), setpoint[a:b], gain[a:b], cv[a:b])
+        u_c += sum_per_agent(i, terms, n)
+    for g in range(len(kappa)):
+        m = members[grp_at[g]:grp_at[g + 1]]
+        u_c[m] += all_to_all_rps(x[m], y[m], psi[m], orbit[m], tx, ty, kappa[g], grp_virtual[g])
+    u_a = np.zeros(n)
+    if avoid[0] > 0:
+        u_a = _avoidance(x, y, psi, band, avoid)
+    nominal = u_t + u_c + u_a
+    if avoid[7] > 0:
+        return u_t, u_c, u_a, _filtered(nominal, x, y, psi, airspeed, max_rate, band, avoid)
+    return u_t, u_c, u_a, nominal
+
+
+def _pairs(x: np.ndarray, y: np.ndarray, band: np.ndarray, radius_m: float, upper: bool,
+           banded: bool) -> tuple[np.ndarray, np.ndarray]:
+    """step.py's close pairs that conflict (one altitude band, if banded): ordered pairs i != j
+    row by row, as np.nonzero orders them; only i < j if ``upper``."""
+    n = len(x)
+    limit = radius_m * radius_m
+    pi, pj = np.empty(n * n, np.int64), np.empty(n * n, np.int64)
+    pairs = 0
+    for i in range(n):
+        for j in range(i + 1 if upper else 0, n):
+            if i != j and (x[i] - x[j]) ** 2 + (y[i] - y[j]) ** 2 < limit and (not banded or band[i] == band[j]):
+                pi[pairs], pj[pairs] = i, j
+                pairs += 1
+    return pi[:pairs], pj[:pairs]
+
+
+def _avoidance(x: np.ndarray, y: np.ndarray, psi: np.ndarray, band: np.ndarray, avoid: np.ndarray) -> np.ndarray:
+    """Eq. (18) (or its orbit variant) over the ordered pairs closer than detect_m."""
+    i, j = _pairs(x, y, band, avoid[2], False, avoid[6] > 0)
+    beta = relative_bearing_rad(x[i], y[i], psi[i], x[j], y[j])
+    dist = np.hypot(x[j] - x[i], y[j] - y[i])
+    if avoid[1] > 0:
+        return orbit_avoidance_yaw_rate_rps(i, beta, dist, avoid[3], avoid[4], avoid[5], len(x))
+    return avoidance_yaw_rate_rps(i, beta, dist, avoid[3], avoid[4], avoid[5], len(x))
+
+
+def _filtered(nominal: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.ndarray, airspeed: np.ndarray,
+              max_rate: np.ndarray, band: np.ndarray, avoid: np.ndarray) -> np.ndarray:
+    """The sum through the safety filter, pairs i < j within filter_radius_m (step.py)."""
+    i, j = _pairs(x, y, band, avoid[8], True, avoid[6] > 0)
+    return safety_filter_rps(nominal, i, j, x, y, psi, airspeed, avoid[3], avoid[9], max_rate)
+
+
+def _fly(k0: int, k_end: int, check_from: int, engaged: bool, within_m: float, dt: float,
+         x: np.ndarray, y: np.ndarray, psi: np.ndarray, est: np.ndarray, avoid: np.ndarray,
+         out_x: np.ndarray, out_y: np.ndarray, out_psi: np.ndarray, out_c: np.ndarray, out_a: np.ndarray,
+         out_total: np.ndarray, out_sat: np.ndarray,
+         orbit: np.ndarray, airspeed: np.ndarray, max_rate: np.ndarray, active: np.ndarray,
+         band: np.ndarray, k1: float, k2: float, fam_kind: np.ndarray, fam_at: np.ndarray,
+         fam_scaled: np.ndarray, seeker: np.ndarray, sought: np.ndarray, gain: np.ndarray,
+         setpoint: np.ndarray, cv: np.ndarray, scale: np.ndarray, grp_at: np.ndarray,
+         members: np.ndarray, kappa: np.ndarray, grp_virtual: np.ndarray) -> int:
+    """Ticks ``k0`` to ``k_end`` as simulate's loop flies them; the tick to stop at: ``k_end``, or
+    the first (from ``check_from``, not engaged) where every vehicle is on its orbit. The state
+    (x, y, psi) is moved in place; each tick's record goes to the ``out_`` rows."""
+    for k in range(k0, k_end):
+        tx, ty, tvx, tvy = est[k, 0], est[k, 1], est[k, 2], est[k, 3]
+        if not engaged and k >= check_from and on_orbits(x, y, tx, ty, orbit, within_m, active):
+            return k
+        u_t, u_c, u_a, total = _step_rates(x, y, psi, tx, ty, tvx, tvy, orbit, airspeed, max_rate, active, band,
+                                           k1, k2, fam_kind, fam_at, fam_scaled, seeker, sought, gain, setpoint,
+                                           cv, scale, grp_at, members, kappa, grp_virtual, avoid)
+        command = np.minimum(np.maximum(total, -max_rate), max_rate)
+        out_x[k], out_y[k], out_psi[k] = x, y, psi
+        out_c[k], out_a[k], out_total[k], out_sat[k] = u_c, u_a, total, command != total
+        nx, ny, npsi = advance(x, y, psi, airspeed, command, dt)
+        x[:], y[:], psi[:] = nx, ny, npsi
+    return k_end
+
+
+def _avoid_row(mission: Mission) -> np.ndarray:
+    av = mission.avoidance
+    return np.array([float(av.enabled), float(av.variant == "orbit"), av.detect_m, av.d_min_m, av.gain, av.max_rps,
+                     float(av.vertical_separation_m is not None), float(av.filter == "safety"), av.filter_radius_m,
+                     av.barrier_rate_ps])
+
+
+def estimates(track: Any, estimator: TargetEstimator) -> np.ndarray:
+    """The filter's estimate on every tick, (ticks, 4): x, y, vx, vy; as simulate's loop makes them
+    (a report, then the estimate of that tick), the filter run only on the ticks with a report."""
+    t = np.asarray(track.t)
+    sent = np.nonzero(np.asarray(track.reported))[0]
+    if len(sent) == 0 or sent[0] != 0:
+        raise ValueError("no target report on the first tick")  # measurement: rate_hz > 0, the first sent
+    state = np.empty((len(sent), 5))
+    for r, k in enumerate(sent.tolist()):
+        estimator.report(track.t[k], track.x[k] + track.noise_x[k], track.y[k] + track.noise_y[k])
+        ax, ay = estimator._axes  # type: ignore[misc]  # the filter's own state, read not changed
+        state[r] = ax.p, ax.v, ay.p, ay.v, estimator._t
+    last = np.searchsorted(sent, np.arange(len(t)), side="right") - 1
+    s = state[last]
+    dt = np.maximum(t - s[:, 4], 0.0)
+    return np.column_stack((s[:, 0] + s[:, 1] * dt, s[:, 2] + s[:, 3] * dt, s[:, 1], s[:, 3]))
+
+
+def fly(mission: Mission, life: FormationLife, x: np.ndarray, y: np.ndarray, psi: np.ndarray,
+        times: np.ndarray, est: np.ndarray, truth_x: np.ndarray, truth_y: np.ndarray,
+        progress: Callable[[int], None] | None = None) -> None:
+    """Fly every tick, the loop compiled between the formation's events; the recorder fed."""
+    fly_ticks = jitted(_fly)
+    ticks, n = len(times), len(x)
+    rows = {name: np.zeros((ticks, n)) for name in ("x", "y", "psi", "c", "a", "total")}
+    sat = np.zeros((ticks, n), dtype=np.bool_)
+    avoid = _avoid_row(mission)
+    x, y, psi = (np.array(a, dtype=float) for a in (x, y, psi))
+    k, check_from, fed = 0, 0, 0
+    while k < ticks:
+        flat = Flat.of(life.active)
+        stop = fly_ticks(k, ticks, check_from, life.engaged, mission.engage_within_m, mission.step_s,
+                         x, y, psi, est, avoid, rows["x"], rows["y"], rows["psi"], rows["c"], rows["a"],
+                         rows["total"], sat, *flat.args())
+        life.recorder.observe_ticks(times[fed:stop], rows["x"][fed:stop], rows["y"][fed:stop], rows["psi"][fed:stop],
+                                    truth_x[fed:stop], truth_y[fed:stop], rows["c"][fed:stop], rows["a"][fed:stop],
+                                    rows["total"][fed:stop], sat[fed:stop])
+        fed = k = stop
+        if progress is not None:
+            progress(stop)
+        if k < ticks:  # on their orbits: the life decides (numpy's hypot may see it a tick later)
+            e = est[k]
+            if not life.try_engage(x, y, TargetEstimate(float(e[0]), float(e[1]), float(e[2]), float(e[3])),
+                                   float(times[k])):
+                check_from = k + 1
+
+
+def first_state(plan: Plan, x: np.ndarray, y: np.ndarray, psi: np.ndarray, mission: Mission,
+                first: np.ndarray, motion_offset_s: float) -> InitialState | dict[str, Any]:
+    """The report's initial block, as simulate's first tick sets it."""
+    altitude_m = np.array([v.altitude_m for v in mission.vehicles])
+    return initial_state(plan.ids, x, y, psi, plan.airspeed_mps, altitude_m, float(first[0]), float(first[1]),
+                         motion_offset_s)

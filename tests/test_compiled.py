@@ -1,0 +1,80 @@
+"""simulate's compiled engine (compiled.py) against the numpy engine, which it must fly the same.
+
+The laws are the same functions in both; what the compiled engine writes anew is which law
+runs on which links, the loop, the recorder's feed and the filter's estimates made ahead.
+The two are not bit-equal (numpy's SIMD atan2, hypot, asin and log differ from the C
+library's in the last bit), so trajectories are compared to a micrometre and reports,
+which round, field by field.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mavformation.mission import load_mission
+from mavformation.simulate import EngineError, simulate
+
+pytest.importorskip("numba", reason="the compiled engine needs numba (pip install 'mavformation[fast]')")
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "missions" / "paper"
+# one compile (about a minute on this machine, then numba's cache): every test here on one worker
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("compiled")]
+
+
+def _without_engine(report: dict) -> str:
+    return json.dumps({k: v for k, v in report.items() if k != "engine"}, sort_keys=True)
+
+
+@pytest.mark.parametrize("name", [
+    "fig6-uniform-angle-two-orbits",   # chain_angle through virtual agents (11)
+    "fig8c-balanced-triangle",         # all-to-all (13) over distance chains (16): the hierarchy
+    "fig9-avoidance-on",               # avoidance (18), orbit variant
+    "fig9-avoidance-safety",           # and the safety filter
+    "balanced-ring",                   # ring (14), engaged from random starts
+])
+def test_the_compiled_engine_reports_what_the_numpy_engine_reports(name):
+    mission = load_mission(PAPER / f"{name}.yaml")
+    fast, slow = simulate(mission, engine="compiled"), simulate(mission)
+    assert fast.report["engine"] == "compiled" and "engine" not in slow.report
+    assert _without_engine(fast.report) == _without_engine(slow.report)
+    a, b = fast.history.arrays(fast.plan), slow.history.arrays(slow.plan)
+    assert len(a["t_s"]) == len(b["t_s"]) == int(round(mission.duration_s / 0.05))
+    for field in ("x_m", "y_m", "total_rps", "avoidance_rps"):
+        np.testing.assert_allclose(a[field], b[field], rtol=0, atol=1e-6, err_msg=field)
+
+
+@pytest.mark.parametrize("spawn_seed", [2, 7])
+def test_random_starts_and_noise_seeds_fly_the_same_in_both_engines(spawn_seed):
+    mission = load_mission(PAPER / "fig8a-balanced-line.yaml").with_seed(spawn_seed)
+    fast, slow = simulate(mission, seed=spawn_seed, engine="compiled"), simulate(mission, seed=spawn_seed)
+    assert _without_engine(fast.report) == _without_engine(slow.report)
+    assert fast.report["engaged_at_s"] == slow.report["engaged_at_s"] is not None
+
+
+def test_the_compiled_engine_is_deterministic_per_seed():
+    mission = load_mission(PAPER / "fig9-avoidance-on.yaml")
+
+    def flown(seed: int) -> dict:
+        result = simulate(mission, seed=seed, engine="compiled")
+        return result.history.arrays(result.plan)
+    runs = [flown(s) for s in (4, 4, 5)]
+    assert np.array_equal(runs[0]["x_m"], runs[1]["x_m"]) and np.array_equal(runs[0]["y_m"], runs[1]["y_m"])
+    assert not np.array_equal(runs[0]["x_m"], runs[2]["x_m"])  # the seed drives the target's noise
+
+
+def test_a_mission_the_compiled_engine_cannot_fly_is_refused_in_one_line():
+    proc = subprocess.run([sys.executable, "-m", "mavformation", "simulate", "missions/beyond/two-targets.yaml",
+                           "--engine", "compiled", "--quiet"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        "error: --engine compiled: missions/beyond/two-targets.yaml: the compiled engine does not fly several "
+        "targets; the numpy engine does"]
+    with pytest.raises(EngineError, match="radio outages"):
+        simulate(load_mission(PAPER / "fig6-uniform-angle-two-orbits.yaml"), outages=[(1, 10.0, 20.0)],
+                 engine="compiled")
