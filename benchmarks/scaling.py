@@ -8,7 +8,8 @@ Three measurements, each bounded in time, each row kept as JSON:
   missed ticks are the controller's own (the wall time of one tick, snapshot to the
   last setpoint sent), taken after preflight and engage.
 - ``simulate``: simulate's real-time factor (simulated s per wall s) on a chain mission
-  made on the fly (bench_core.team: one chain_angle layer, 100 Hz step).
+  made on the fly (bench_core.team: one chain_angle layer, 100 Hz step), with each engine
+  (the compiled one where numba is installed, after a first short flight that loads it).
 - ``shim``: the shim's own real-time factor, bench_shim.wall_per_sim_second (every
   vehicle's telemetry at 10 Hz to one UDP peer, timed without the wall clock: one core),
   and the shim as real processes split in two from 100 vehicles (one part a core), in
@@ -30,6 +31,8 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
+from importlib.util import find_spec
 from pathlib import Path
 
 import numpy as np
@@ -140,8 +143,15 @@ def sim_row(n: int, duration_s: float) -> dict:
     t0 = time.perf_counter()
     simulate(m)
     wall = time.perf_counter() - t0
-    return {"kind": "simulate", "vehicles": n, "step_hz": round(1 / m.step_s), "sim_s": duration_s,
-            "wall_s": round(wall, 3), "rtf": round(duration_s / wall, 1)}
+    row = {"kind": "simulate", "vehicles": n, "step_hz": round(1 / m.step_s), "sim_s": duration_s,
+           "wall_s": round(wall, 3), "rtf": round(duration_s / wall, 1)}
+    if find_spec("numba") is not None:  # the compiled engine, its first flight (cache load, or compile) apart
+        simulate(replace(m, duration_s=0.1, window_s=0.1), engine="compiled")
+        t0 = time.perf_counter()
+        simulate(m, engine="compiled")
+        wall = time.perf_counter() - t0
+        row.update(compiled_wall_s=round(wall, 3), compiled_rtf=round(duration_s / wall, 1))
+    return row
 
 
 def shim_row(n: int, sim_s: float) -> dict:
@@ -176,11 +186,14 @@ def markdown(rows: list[dict]) -> str:
     sims = {r["vehicles"]: r for r in rows if r["kind"] == "simulate"}
     shims = {r["vehicles"]: r for r in rows if r["kind"] == "shim"}
     if sims or shims:
-        out += ["", "| vehicles | simulate (chain, 100 Hz): real-time factor | shim (10 Hz telemetry), one core: "
-                f"real-time factor | shim as processes (lock-step; one a core from {SHIM_SPLIT_FROM} vehicles) |",
+        out += ["", "| vehicles | simulate (chain, 100 Hz): real-time factor, numpy / compiled | shim (10 Hz "
+                f"telemetry), one core: real-time factor | shim as processes (lock-step; one a core from "
+                f"{SHIM_SPLIT_FROM} vehicles) |",
                 "|---:|---:|---:|---:|"]
         for n in sorted(set(sims) | set(shims)):
             s = f"{sims[n]['rtf']:g}x" if n in sims else ""
+            if "compiled_rtf" in sims.get(n, {}):
+                s += f" / {sims[n]['compiled_rtf']:g}x"
             h = f"{shims[n]['rtf']:g}x" if n in shims else ""
             procs = (f"{shims[n]['process_rtf']:g}x ({shims[n]['processes']} process"
                      f"{'es' if shims[n]['processes'] > 1 else ''})") if "process_rtf" in shims.get(n, {}) else ""

@@ -40,9 +40,9 @@ from .lifecycle import FormationLife, on_orbits
 from .mission import Mission
 from .model import advance
 from .plan import FamilyKind, Plan
-from .report import InitialState, initial_state
 
-KIND_CODE = {FamilyKind.COSINE: 0, FamilyKind.DISTANCE: 1, FamilyKind.PHASE: 2}
+_COSINE, _DISTANCE, _PHASE = 0, 1, 2  # a family's formula in the compiled step (numba: constants)
+KIND_CODE = {FamilyKind.COSINE: _COSINE, FamilyKind.DISTANCE: _DISTANCE, FamilyKind.PHASE: _PHASE}
 
 
 def unsupported(mission: Mission, outages: bool) -> str | None:
@@ -68,6 +68,7 @@ def jitted(fn: Callable[..., Any]) -> Any:
 
     scope = dict(fn.__globals__)  # type: ignore[attr-defined]
     copy = types.FunctionType(fn.__code__, scope, fn.__name__, fn.__defaults__, fn.__closure__)  # type: ignore[attr-defined]
+    # error_model "numpy": a division by zero gives inf or nan, as in the numpy engine, not an exception
     _compiled[fn] = compiled = numba.njit(cache=True, error_model="numpy")(copy)
     for name in fn.__code__.co_names:  # type: ignore[attr-defined]
         callee = scope.get(name)
@@ -104,8 +105,9 @@ class Flat:
     @classmethod
     def of(cls, plan: Plan) -> "Flat":
         fams = plan.families
-        links = lambda field, dtype: np.concatenate(
-            [np.asarray(getattr(f, field), dtype=dtype) for f in fams] + [np.zeros(0, dtype)])
+
+        def links(field: str, dtype: Any) -> np.ndarray:  # every family's, end to end
+            return np.concatenate([np.asarray(getattr(f, field), dtype=dtype) for f in fams] + [np.zeros(0, dtype)])
         scale = np.concatenate([np.ones(len(f.seeker)) if f.virtual_scale is None else f.virtual_scale
                                 for f in fams] + [np.zeros(0)])
         grps = plan.all_to_all
@@ -126,7 +128,7 @@ class Flat:
 
 
 def _step_rates(x: np.ndarray, y: np.ndarray, psi: np.ndarray, tx: float, ty: float, tvx: float, tvy: float,
-                orbit: np.ndarray, airspeed: np.ndarray, max_rate: np.ndarray, active: np.ndarray,
+                orbit: np.ndarray, airspeed: np.ndarray, max_rate: np.ndarray,
                 band: np.ndarray, k1: float, k2: float, fam_kind: np.ndarray, fam_at: np.ndarray,
                 fam_scaled: np.ndarray, seeker: np.ndarray, sought: np.ndarray, gain: np.ndarray,
                 setpoint: np.ndarray, cv: np.ndarray, scale: np.ndarray, grp_at: np.ndarray,
@@ -147,7 +149,7 @@ def _step_rates(x: np.ndarray, y: np.ndarray, psi: np.ndarray, tx: float, ty: fl
     for f in range(len(fam_kind)):
         a, b = fam_at[f], fam_at[f + 1]
         i, j = seeker[a:b], sought[a:b]
-        if fam_kind[f] == 2:
+        if fam_kind[f] == _PHASE:
             terms = phase_coupling_rps(separation_angle_rad(bearing[i], bearing[j]), setpoint[a:b], gain[a:b])
         else:
             xi, yi, xj, yj = x[i], y[i], x[j], y[j]
@@ -155,7 +157,7 @@ def _step_rates(x: np.ndarray, y: np.ndarray, psi: np.ndarray, tx: float, ty: fl
             if fam_scaled[f]:  # eq. (11): j projected onto i's orbit
                 sx, sy = tx + scale[a:b] * (xj - tx), ty + scale[a:b] * (yj - ty)
             beta = relative_bearing_rad(xi, yi, psi[i], sx, sy)
-            if fam_kind[f] == 0:
+            if fam_kind[f] == _COSINE:
                 terms = cosine_coupling_rps(beta, setpoint[a:b], gain[a:b])
             else:
                 terms = distance_coupling_rps(beta, np.hypot(xj - xi, yj - yi), setpoint[a:b], gain[a:b], cv[a:b])
@@ -221,7 +223,7 @@ def _fly(k0: int, k_end: int, check_from: int, engaged: bool, within_m: float, d
         tx, ty, tvx, tvy = est[k, 0], est[k, 1], est[k, 2], est[k, 3]
         if not engaged and k >= check_from and on_orbits(x, y, tx, ty, orbit, within_m, active):
             return k
-        u_t, u_c, u_a, total = _step_rates(x, y, psi, tx, ty, tvx, tvy, orbit, airspeed, max_rate, active, band,
+        u_t, u_c, u_a, total = _step_rates(x, y, psi, tx, ty, tvx, tvy, orbit, airspeed, max_rate, band,
                                            k1, k2, fam_kind, fam_at, fam_scaled, seeker, sought, gain, setpoint,
                                            cv, scale, grp_at, members, kappa, grp_virtual, avoid)
         command = np.minimum(np.maximum(total, -max_rate), max_rate)
@@ -249,8 +251,7 @@ def estimates(track: Any, estimator: TargetEstimator) -> np.ndarray:
     state = np.empty((len(sent), 5))
     for r, k in enumerate(sent.tolist()):
         estimator.report(track.t[k], track.x[k] + track.noise_x[k], track.y[k] + track.noise_y[k])
-        ax, ay = estimator._axes  # type: ignore[misc]  # the filter's own state, read not changed
-        state[r] = ax.p, ax.v, ay.p, ay.v, estimator._t
+        state[r] = estimator.state()
     last = np.searchsorted(sent, np.arange(len(t)), side="right") - 1
     s = state[last]
     dt = np.maximum(t - s[:, 4], 0.0)
@@ -284,11 +285,3 @@ def fly(mission: Mission, life: FormationLife, x: np.ndarray, y: np.ndarray, psi
             if not life.try_engage(x, y, TargetEstimate(float(e[0]), float(e[1]), float(e[2]), float(e[3])),
                                    float(times[k])):
                 check_from = k + 1
-
-
-def first_state(plan: Plan, x: np.ndarray, y: np.ndarray, psi: np.ndarray, mission: Mission,
-                first: np.ndarray, motion_offset_s: float) -> InitialState | dict[str, Any]:
-    """The report's initial block, as simulate's first tick sets it."""
-    altitude_m = np.array([v.altitude_m for v in mission.vehicles])
-    return initial_state(plan.ids, x, y, psi, plan.airspeed_mps, altitude_m, float(first[0]), float(first[1]),
-                         motion_offset_s)

@@ -151,6 +151,13 @@ class TargetEstimator:
         ay.correct(y_m, self._r)
         self._t = t_s
 
+    def state(self) -> tuple[float, float, float, float, float]:
+        """(x, vx, y, vy, the last report's time): what :meth:`estimate` extrapolates from."""
+        if self._t is None or self._axes is None:
+            raise RuntimeError("no target report received yet")
+        ax, ay = self._axes
+        return ax.p, ax.v, ay.p, ay.v, self._t
+
     def estimate(self, t_s: float) -> TargetEstimate:
         """Position predicted to ``t_s`` and velocity; state is not changed."""
         if self._t is None or self._axes is None:

@@ -129,21 +129,22 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
     bar = _progress(track.steps, mission.name) if progress else None
     if engine == "compiled":
         _fly_compiled(mission, life, targets, x, y, psi, altitude_m, motion_offset_s, bar)
-    for k, t in enumerate(track.t if engine == "numpy" else ()):
-        est = targets.estimate(k, t, life, x, y)
-        if k == 0:
-            first = targets.estimators[0].estimate(t)
-            recorder.set_initial(initial_state(plan.ids, x, y, psi, airspeed, altitude_m,
-                                               first.x_m, first.y_m, motion_offset_s))
-        life.next_phase(x, y, est, t)
-        life.try_engage(x, y, est, t)
-        rates = life.rates(t, _step_through(gaps, x, y, psi, command, airspeed, est, t))
-        command = np.minimum(np.maximum(rates.total_rps, -max_rate), max_rate)
-        truth_x, truth_y = per_agent(*targets.judged_at(k, life), life.plan.target_of)
-        recorder.observe(t, x, y, psi, truth_x, truth_y, rates, command != rates.total_rps)
-        x, y, psi = advance(x, y, psi, airspeed, command, dt)
-        if bar is not None and k % 500 == 0:
-            bar.update(min(500, track.steps - k))
+    else:
+        for k, t in enumerate(track.t):
+            est = targets.estimate(k, t, life, x, y)
+            if k == 0:
+                first = targets.estimators[0].estimate(t)
+                recorder.set_initial(initial_state(plan.ids, x, y, psi, airspeed, altitude_m,
+                                                   first.x_m, first.y_m, motion_offset_s))
+            life.next_phase(x, y, est, t)
+            life.try_engage(x, y, est, t)
+            rates = life.rates(t, _step_through(gaps, x, y, psi, command, airspeed, est, t))
+            command = np.minimum(np.maximum(rates.total_rps, -max_rate), max_rate)
+            truth_x, truth_y = per_agent(*targets.judged_at(k, life), life.plan.target_of)
+            recorder.observe(t, x, y, psi, truth_x, truth_y, rates, command != rates.total_rps)
+            x, y, psi = advance(x, y, psi, airspeed, command, dt)
+            if bar is not None and k % 500 == 0:
+                bar.update(min(500, track.steps - k))
     if bar is not None:
         bar.close()
     extra = _estimate_summary(seed, targets.pos_err, targets.vel_err, min(track.steps - 1, int(round(2.0 / dt))),
