@@ -5,7 +5,8 @@ calls a step: 60-220 us a step on the paper missions. Here the whole loop betwee
 events of the formation's life runs as machine code, and the laws are the very functions
 of ``mavformation.laws`` and ``model.advance``, compiled from their own source
 (:func:`jitted`), not rewritten. What is compiled anew is only the orchestration that
-step.py does for a single run (which law on which links) and the loop itself.
+step.py does for a single run (which law on which links) and the loop itself, which runs on
+a thread of its own without the GIL while the recorder judges the ticks flown before.
 
 The life stays in Python, written once (lifecycle.py): the loop returns at the tick where
 every vehicle is on its orbit, ``FormationLife.try_engage`` reads the pursuit order there,
@@ -24,6 +25,7 @@ from __future__ import annotations
 import math
 import types
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -56,6 +58,7 @@ def unsupported(mission: Mission, outages: bool) -> str | None:
     return None
 
 
+CHUNK_TICKS = 1024  # ticks flown at a go; the recorder's block, so that each chunk flushes it once
 _compiled: dict[Callable[..., Any], Any] = {}
 
 
@@ -69,7 +72,7 @@ def jitted(fn: Callable[..., Any]) -> Any:
     scope = dict(fn.__globals__)  # type: ignore[attr-defined]
     copy = types.FunctionType(fn.__code__, scope, fn.__name__, fn.__defaults__, fn.__closure__)  # type: ignore[attr-defined]
     # error_model "numpy": a division by zero gives inf or nan, as in the numpy engine, not an exception
-    _compiled[fn] = compiled = numba.njit(cache=True, error_model="numpy")(copy)
+    _compiled[fn] = compiled = numba.njit(cache=True, nogil=True, error_model="numpy")(copy)
     for name in fn.__code__.co_names:  # type: ignore[attr-defined]
         callee = scope.get(name)
         if isinstance(callee, types.FunctionType) and callee.__module__.startswith("mavformation"):
@@ -261,27 +264,38 @@ def estimates(track: Any, estimator: TargetEstimator) -> np.ndarray:
 def fly(mission: Mission, life: FormationLife, x: np.ndarray, y: np.ndarray, psi: np.ndarray,
         times: np.ndarray, est: np.ndarray, truth_x: np.ndarray, truth_y: np.ndarray,
         progress: Callable[[int], None] | None = None) -> None:
-    """Fly every tick, the loop compiled between the formation's events; the recorder fed."""
+    """Fly every tick, the loop compiled between the formation's events, in chunks on a thread of
+    its own (it holds no GIL): the recorder takes each chunk while the next one flies."""
     fly_ticks = jitted(_fly)
     ticks, n = len(times), len(x)
-    rows = {name: np.zeros((ticks, n)) for name in ("x", "y", "psi", "c", "a", "total")}
-    sat = np.zeros((ticks, n), dtype=np.bool_)
+    rows = {name: np.empty((ticks, n)) for name in ("x", "y", "psi", "c", "a", "total")}
+    sat = np.empty((ticks, n), dtype=np.bool_)
     avoid = _avoid_row(mission)
     x, y, psi = (np.array(a, dtype=float) for a in (x, y, psi))
+
+    def feed(a: int, b: int) -> None:
+        life.recorder.observe_ticks(times[a:b], rows["x"][a:b], rows["y"][a:b], rows["psi"][a:b], truth_x[a:b],
+                                    truth_y[a:b], rows["c"][a:b], rows["a"][a:b], rows["total"][a:b], sat[a:b])
     k, check_from, fed = 0, 0, 0
-    while k < ticks:
-        flat = Flat.of(life.active)
-        stop = fly_ticks(k, ticks, check_from, life.engaged, mission.engage_within_m, mission.step_s,
-                         x, y, psi, est, avoid, rows["x"], rows["y"], rows["psi"], rows["c"], rows["a"],
-                         rows["total"], sat, *flat.args())
-        life.recorder.observe_ticks(times[fed:stop], rows["x"][fed:stop], rows["y"][fed:stop], rows["psi"][fed:stop],
-                                    truth_x[fed:stop], truth_y[fed:stop], rows["c"][fed:stop], rows["a"][fed:stop],
-                                    rows["total"][fed:stop], sat[fed:stop])
-        fed = k = stop
-        if progress is not None:
-            progress(stop)
-        if k < ticks:  # on their orbits: the life decides (numpy's hypot may see it a tick later)
-            e = est[k]
-            if not life.try_engage(x, y, TargetEstimate(float(e[0]), float(e[1]), float(e[2]), float(e[3])),
+    flat = Flat.of(life.active)
+    with ThreadPoolExecutor(1, thread_name_prefix="compiled-loop") as loop:
+        while k < ticks:
+            end = min(k + CHUNK_TICKS, ticks)
+            flying = loop.submit(fly_ticks, k, end, check_from, life.engaged, mission.engage_within_m,
+                                 mission.step_s, x, y, psi, est, avoid, rows["x"], rows["y"], rows["psi"], rows["c"],
+                                 rows["a"], rows["total"], sat, *flat.args())
+            feed(fed, k)  # the rows before k, while the loop writes those from k
+            fed = k
+            k = flying.result()
+            if progress is not None:
+                progress(k)
+            if k < end:  # on their orbits: the life decides (numpy's hypot may see it a tick later)
+                feed(fed, k)
+                fed = k
+                e = est[k]
+                if life.try_engage(x, y, TargetEstimate(float(e[0]), float(e[1]), float(e[2]), float(e[3])),
                                    float(times[k])):
-                check_from = k + 1
+                    flat = Flat.of(life.active)
+                else:
+                    check_from = k + 1
+    feed(fed, ticks)
