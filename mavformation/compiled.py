@@ -22,12 +22,15 @@ and phases.
 """
 from __future__ import annotations
 
+import hashlib
+import inspect
 import math
+import os
 import types
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 
@@ -69,15 +72,48 @@ def jitted(fn: Callable[..., Any]) -> Any:
         return _compiled[fn]
     import numba  # the optional extra "fast"; asked for only by this engine
 
+    if not _compiled:
+        numba.config.CACHE_DIR = _cache_dir(_callees(fn))  # type: ignore[attr-defined]  # read when caching starts
     scope = dict(fn.__globals__)  # type: ignore[attr-defined]
     copy = types.FunctionType(fn.__code__, scope, fn.__name__, fn.__defaults__, fn.__closure__)  # type: ignore[attr-defined]
     # error_model "numpy": a division by zero gives inf or nan, as in the numpy engine, not an exception
     _compiled[fn] = compiled = numba.njit(cache=True, nogil=True, error_model="numpy")(copy)
     for name in fn.__code__.co_names:  # type: ignore[attr-defined]
         callee = scope.get(name)
-        if isinstance(callee, types.FunctionType) and callee.__module__.startswith("mavformation"):
+        if _ours(callee):
             scope[name] = jitted(callee)
     return compiled
+
+
+def _ours(obj: Any) -> TypeGuard[types.FunctionType]:
+    return isinstance(obj, types.FunctionType) and obj.__module__.startswith("mavformation")
+
+
+def _callees(fn: Callable[..., Any]) -> list[Callable[..., Any]]:
+    """``fn`` and every mavformation function it calls, directly or not."""
+    found: list[Callable[..., Any]] = []
+    todo = [fn]
+    while todo:
+        f = todo.pop()
+        if f not in found:
+            found.append(f)
+            named = [f.__globals__.get(name) for name in f.__code__.co_names]  # type: ignore[attr-defined]
+            todo += [g for g in named if _ours(g)]
+    return found
+
+
+def _cache_dir(functions: list[Callable[..., Any]]) -> str:
+    """Where numba keeps the compiled loop: a folder named by the source of every function in it.
+
+    numba's own cache checks only the compiled function's file, so a changed law (another file)
+    would be flown from the old machine code; a new source is a new folder. Under
+    $NUMBA_CACHE_DIR if set, else ~/.cache/mavformation.
+    """
+    digest = hashlib.sha256()
+    for f in sorted(functions, key=lambda f: (f.__module__, f.__qualname__)):
+        digest.update(f"{f.__module__}.{f.__qualname__}\n{inspect.getsource(f)}".encode())
+    base = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "mavformation")
+    return os.path.join(base, "compiled-" + digest.hexdigest()[:16])
 
 
 @dataclass(frozen=True)

@@ -90,14 +90,15 @@ def project_yaw_rates_rps(nominal_rps: np.ndarray, i: np.ndarray, j: np.ndarray,
             lam[r] += step
             u[i[r]] += step * a_i[r]
             u[j[r]] += step * a_j[r]
-        uk = u[involved]
-        worst = max(worst, float(np.max(np.abs(uk) - hi)))
-        d_hi = np.maximum(-lam_hi, uk - hi)  # row -u >= -hi
-        lam_hi += d_hi
-        uk = uk - d_hi
-        d_lo = np.maximum(-lam_lo, -hi - uk)  # row u >= -hi
-        lam_lo += d_lo
-        u[involved] = uk + d_lo
+        for q in range(len(involved)):  # the boxes, one agent at a time (a few: cheaper than arrays)
+            k, uq = involved[q], u[involved[q]]
+            worst = max(worst, abs(uq) - hi[q])
+            d_hi = max(-lam_hi[q], uq - hi[q])  # row -u >= -hi
+            lam_hi[q] += d_hi
+            uq = uq - d_hi
+            d_lo = max(-lam_lo[q], -hi[q] - uq)  # row u >= -hi
+            lam_lo[q] += d_lo
+            u[k] = uq + d_lo
         if worst <= 1e-9:
             break
     clipped: np.ndarray = np.clip(u, -max_rps, max_rps)
