@@ -78,3 +78,19 @@ def test_a_mission_the_compiled_engine_cannot_fly_is_refused_in_one_line():
     with pytest.raises(EngineError, match="radio outages"):
         simulate(load_mission(PAPER / "fig6-uniform-angle-two-orbits.yaml"), outages=[(1, 10.0, 20.0)],
                  engine="compiled")
+
+
+def test_the_cache_folder_changes_with_any_function_compiled_into_the_loop(monkeypatch):
+    """numba checks only the compiled function's own file: a law edited elsewhere must not be
+    flown from the machine code of the old one."""
+    import inspect
+
+    from mavformation import compiled
+    from mavformation.laws import geometry, safety
+
+    functions = compiled._callees(compiled._fly)
+    assert {geometry.wrap_pi, safety.project_yaw_rates_rps, compiled._step_rates} <= set(functions)
+    before = compiled._cache_dir(functions)
+    source = inspect.getsource
+    monkeypatch.setattr(inspect, "getsource", lambda f: source(f) + ("#" if f is geometry.wrap_pi else ""))
+    assert compiled._cache_dir(functions) != before
