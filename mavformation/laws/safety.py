@@ -78,7 +78,7 @@ def project_yaw_rates_rps(nominal_rps: np.ndarray, i: np.ndarray, j: np.ndarray,
         return u
     lam = np.zeros(len(i))
     norm2 = np.maximum(a_i * a_i + a_j * a_j, 1e-12)
-    involved = np.unique(np.concatenate((i, j)))
+    involved = np.nonzero(np.bincount(np.concatenate((i, j)), minlength=len(u)))[0]  # np.unique, without a sort
     hi = max_rps[involved]
     lam_hi, lam_lo = np.zeros(len(involved)), np.zeros(len(involved))
     for _ in range(SWEEPS_MAX):
