@@ -18,6 +18,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from mission_files import MISSIONS
+from process_group import stop_group
 from shim_client import close_world, handle, open_world
 from mavformation.mav.forward import Forwarder, Output, OutputError
 from stream_lines import Lines
@@ -54,7 +55,7 @@ def test_mavproxy_on_the_output_sees_every_vehicle_and_takes_vehicle_2(tmp_path)
         [sys.executable, "-m", "MAVProxy.mavproxy", f"--master=udpin:127.0.0.1:{port}", "--state-basedir",
          str(tmp_path), "--logfile", str(tmp_path / "mavproxy.tlog")],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,
-        env=dict(os.environ, MAVLINK20="1"))
+        env=dict(os.environ, MAVLINK20="1"), start_new_session=True)
     report, tlog = tmp_path / "r.json", tmp_path / "run.tlog"
     run = subprocess.Popen(
         [sys.executable, "-m", "mavformation", "run", CYCLIC, "--sitl", "--speedup", "5",
@@ -73,13 +74,13 @@ def test_mavproxy_on_the_output_sees_every_vehicle_and_takes_vehicle_2(tmp_path)
         warning = said.wait_for("vehicle 2: left GUIDED for MANUAL at", 30)
         code = run.wait(180)
     finally:
-        for p in (run, proxy):
-            if p.poll() is None:
-                p.terminate()
-                try:
-                    p.wait(10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+        if run.poll() is None:
+            run.terminate()
+            try:
+                run.wait(10)
+            except subprocess.TimeoutExpired:
+                run.kill()
+        stop_group(proxy)  # MAVProxy and the processes it forked
     assert warning.endswith("(another ground station or its failsafe): no longer commanded; "
                             "the formation re-forms without it")
     rep = json.loads(report.read_text())

@@ -6,6 +6,7 @@ import sys
 
 import pytest
 
+from process_group import stop_group
 from shim_client import Shim
 from stream_lines import Lines
 
@@ -24,7 +25,7 @@ def test_mavproxy_sees_mode_armed_state_and_position(tmp_path):
         [sys.executable, "-m", "MAVProxy.mavproxy", "--master", shim.vehicles[1],
          "--state-basedir", str(tmp_path), "--source-system", "250"],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        cwd=tmp_path, env=dict(os.environ, MAVLINK20="1"))
+        cwd=tmp_path, env=dict(os.environ, MAVLINK20="1"), start_new_session=True)
     out = Lines(proc.stdout, "MAVProxy")
     try:
         out.wait_for("Detected vehicle 1:1")
@@ -37,11 +38,7 @@ def test_mavproxy_sees_mode_armed_state_and_position(tmp_path):
         proc.stdin.flush()
         line = out.wait_for("GLOBAL_POSITION_INT {")
     finally:
-        proc.terminate()  # its own "exit" can take long unloading modules: not what is tested
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_group(proc)  # its own "exit" can take long unloading modules: not what is tested
         assert shim.stop() == 0
     assert not any("fence breach" in l.lower() for l in out.lines)
     lat = int(line.split("lat : ")[1].split(",")[0]) / 1e7
