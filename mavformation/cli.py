@@ -557,7 +557,7 @@ def _add_simulate(sub: Subparsers) -> None:
                    help="vehicle SYSID's radio out (it hears nobody, nobody hears it) over that span of "
                         "mission seconds; each side flies on its prediction (formation.predict_neighbours_s)")
     s.add_argument("--engine", choices=("numpy", "compiled"), default="numpy",
-                   help="compiled: the loop as machine code, 10-20x faster (numba: pip install 'mavformation[fast]'); "
+                   help="compiled: the loop as machine code, 10-22x faster (numba: pip install 'mavformation[fast]'); "
                         "the same laws, not bit-equal to numpy's (docs/speed.md)")
     s.add_argument("--json", action="store_true", help="print the report JSON instead of a summary")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
