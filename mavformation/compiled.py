@@ -85,6 +85,14 @@ def jitted(fn: Callable[..., Any]) -> Any:
     return compiled
 
 
+def cold() -> bool:
+    """True if the loop has not been compiled here for this source: the next flight compiles it
+    (numba also compiles again, unannounced, when compiled.py is newer than its cache)."""
+    folder = _cache_dir(_callees(_fly))
+    return not (os.path.isdir(folder) and any(name.endswith(".nbi") for _, _, names in os.walk(folder)
+                                              for name in names))
+
+
 def _ours(obj: Any) -> TypeGuard[types.FunctionType]:
     return isinstance(obj, types.FunctionType) and obj.__module__.startswith("mavformation")
 

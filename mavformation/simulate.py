@@ -175,7 +175,9 @@ def _fly_compiled(mission: Mission, life: FormationLife, targets: "_Targets", x:
                   psi: np.ndarray, altitude_m: np.ndarray, motion_offset_s: float, bar: Any) -> None:
     """The loop below as compiled.py flies it: one target, no gaps, no phases; the same
     records (the target estimate's errors, the initial state) kept on the way."""
-    from .compiled import estimates, fly
+    from .compiled import cold, estimates, fly
+    if bar is not None and cold():  # a minute without a word would look like a hang
+        print("compiling the loop for this machine, once (about a minute)...", file=sys.stderr, flush=True)
     track, estimator = targets.tracks[0], targets.estimators[0]
     est = estimates(track, estimator)
     plan = life.plan

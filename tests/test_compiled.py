@@ -94,3 +94,15 @@ def test_the_cache_folder_changes_with_any_function_compiled_into_the_loop(monke
     source = inspect.getsource
     monkeypatch.setattr(inspect, "getsource", lambda f: source(f) + ("#" if f is geometry.wrap_pi else ""))
     assert compiled._cache_dir(functions) != before
+
+
+def test_a_cold_cache_is_told_apart_from_a_warm_one(tmp_path, monkeypatch):
+    """simulate says "compiling ..." before a minute of silence, and only then."""
+    from mavformation import compiled
+
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    assert compiled.cold()
+    folder = Path(compiled._cache_dir(compiled._callees(compiled._fly)))
+    (folder / "mavformation").mkdir(parents=True)
+    (folder / "mavformation" / "compiled._fly-123.py311.nbi").write_bytes(b"")
+    assert not compiled.cold()
