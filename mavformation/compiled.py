@@ -22,6 +22,7 @@ and phases.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import inspect
 import math
@@ -73,7 +74,7 @@ def jitted(fn: Callable[..., Any]) -> Any:
     import numba  # the optional extra "fast"; asked for only by this engine
 
     if not _compiled:
-        numba.config.CACHE_DIR = _cache_dir(_callees(fn))  # type: ignore[attr-defined]  # read when caching starts
+        numba.config.CACHE_DIR = _loop_cache_dir()  # type: ignore[attr-defined]  # read when caching starts
     scope = dict(fn.__globals__)  # type: ignore[attr-defined]
     copy = types.FunctionType(fn.__code__, scope, fn.__name__, fn.__defaults__, fn.__closure__)  # type: ignore[attr-defined]
     # error_model "numpy": a division by zero gives inf or nan, as in the numpy engine, not an exception
@@ -88,7 +89,7 @@ def jitted(fn: Callable[..., Any]) -> Any:
 def cold() -> bool:
     """True if the loop has not been compiled here for this source: the next flight compiles it
     (numba also compiles again, unannounced, when compiled.py is newer than its cache)."""
-    folder = _cache_dir(_callees(_fly))
+    folder = _loop_cache_dir()
     return not (os.path.isdir(folder) and any(name.endswith(".nbi") for _, _, names in os.walk(folder)
                                               for name in names))
 
@@ -108,6 +109,12 @@ def _callees(fn: Callable[..., Any]) -> list[Callable[..., Any]]:
             named = [f.__globals__.get(name) for name in f.__code__.co_names]  # type: ignore[attr-defined]
             todo += [g for g in named if _ours(g)]
     return found
+
+
+@functools.cache
+def _loop_cache_dir() -> str:
+    """The compiled loop's cache folder (reading the sources takes 20 ms: once a process)."""
+    return _cache_dir(_callees(_fly))
 
 
 def _cache_dir(functions: list[Callable[..., Any]]) -> str:
@@ -180,8 +187,9 @@ def _step_rates(x: np.ndarray, y: np.ndarray, psi: np.ndarray, tx: float, ty: fl
                 fam_scaled: np.ndarray, seeker: np.ndarray, sought: np.ndarray, gain: np.ndarray,
                 setpoint: np.ndarray, cv: np.ndarray, scale: np.ndarray, grp_at: np.ndarray,
                 members: np.ndarray, kappa: np.ndarray, grp_virtual: np.ndarray,
-                avoid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """step.py's ``step`` for one run, everything fresh: (u_t, u_c, u_a, the sum (19) as filtered).
+                avoid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """step.py's ``step`` for one run, everything fresh: (u_c, u_a, the sum (19) as filtered), what
+    the recorder keeps.
 
     ``avoid``: (enabled, orbit variant, detect_m, d_min_m, gain, max_rps, banded, safety filter,
     filter_radius_m, barrier_rate_ps), as :func:`_avoid_row` packs the mission's.
@@ -217,8 +225,8 @@ def _step_rates(x: np.ndarray, y: np.ndarray, psi: np.ndarray, tx: float, ty: fl
         u_a = _avoidance(x, y, psi, band, avoid)
     nominal = u_t + u_c + u_a
     if avoid[7] > 0:
-        return u_t, u_c, u_a, _filtered(nominal, x, y, psi, airspeed, max_rate, band, avoid)
-    return u_t, u_c, u_a, nominal
+        return u_c, u_a, _filtered(nominal, x, y, psi, airspeed, max_rate, band, avoid)
+    return u_c, u_a, nominal
 
 
 def _pairs(x: np.ndarray, y: np.ndarray, band: np.ndarray, radius_m: float, upper: bool,
@@ -270,9 +278,9 @@ def _fly(k0: int, k_end: int, check_from: int, engaged: bool, within_m: float, d
         tx, ty, tvx, tvy = est[k, 0], est[k, 1], est[k, 2], est[k, 3]
         if not engaged and k >= check_from and on_orbits(x, y, tx, ty, orbit, within_m, active):
             return k
-        u_t, u_c, u_a, total = _step_rates(x, y, psi, tx, ty, tvx, tvy, orbit, airspeed, max_rate, band,
-                                           k1, k2, fam_kind, fam_at, fam_scaled, seeker, sought, gain, setpoint,
-                                           cv, scale, grp_at, members, kappa, grp_virtual, avoid)
+        u_c, u_a, total = _step_rates(x, y, psi, tx, ty, tvx, tvy, orbit, airspeed, max_rate, band,
+                                     k1, k2, fam_kind, fam_at, fam_scaled, seeker, sought, gain, setpoint,
+                                     cv, scale, grp_at, members, kappa, grp_virtual, avoid)
         command = np.minimum(np.maximum(total, -max_rate), max_rate)
         out_x[k], out_y[k], out_psi[k] = x, y, psi
         out_c[k], out_a[k], out_total[k], out_sat[k] = u_c, u_a, total, command != total

@@ -187,13 +187,8 @@ def _fly_compiled(mission: Mission, life: FormationLife, targets: "_Targets", x:
     err = est - truth
     targets.pos_err.extend(map(math.hypot, err[:, 0].tolist(), err[:, 1].tolist()))
     targets.vel_err.extend(map(math.hypot, err[:, 2].tolist(), err[:, 3].tolist()))
-    done = [0]
-
-    def shown(k: int) -> None:
-        bar.update(k - done[0])
-        done[0] = k
     fly(mission, life, x, y, psi, track.times_s, est, track.truth_x_m, track.truth_y_m,
-        shown if bar is not None else None)
+        None if bar is None else lambda k: bar.update(k - bar.n))
 
 
 def _split_outages(mission: Mission, outages: Sequence[Outage]) -> tuple[list[Outage], list[Outage]]:

@@ -101,6 +101,8 @@ def test_a_cold_cache_is_told_apart_from_a_warm_one(tmp_path, monkeypatch):
     from mavformation import compiled
 
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    compiled._loop_cache_dir.cache_clear()  # read once a process, as numba reads it
+    monkeypatch.setattr(compiled, "_loop_cache_dir", compiled._loop_cache_dir.__wrapped__)
     assert compiled.cold()
     folder = Path(compiled._cache_dir(compiled._callees(compiled._fly)))
     (folder / "mavformation").mkdir(parents=True)

@@ -372,7 +372,8 @@ class Controller:
         if self.clock.lockstep:
             return
         now = self.now_s()
-        for sysid in [*sorted(self.own), *(feed.sysid for feed in self.targets)]:  # held with the tick's sends
+        # in a tick, held with the tick's sends (fly); in preflight, each sent as it is made
+        for sysid in [*sorted(self.own), *(feed.sysid for feed in self.targets)]:
             send_timesync(self.router, sysid, now)
 
     def _restore_streams(self, vid: int) -> None:
