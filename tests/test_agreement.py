@@ -24,7 +24,9 @@ import pytest
 from mission_files import MISSIONS, paper
 from mavformation.simulate import simulate
 
-pytestmark = pytest.mark.slow  # flights over MAVLink: left out by -m "not slow"
+# slow: flights over MAVLink, left out by -m "not slow"; one worker flies them all, so that
+# the determinism test gets the agreement test's flight of fig6 instead of flying it again
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("agreement")]
 
 BAR = {"angle_deg": 2.0, "distance_m": 0.5, "range_m": 0.5}
 
