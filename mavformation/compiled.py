@@ -296,28 +296,50 @@ def _avoid_row(mission: Mission) -> np.ndarray:
                      av.barrier_rate_ps])
 
 
-def estimates(track: Any, estimator: TargetEstimator) -> np.ndarray:
-    """The filter's estimate on every tick, (ticks, 4): x, y, vx, vy; as simulate's loop makes them
-    (a report, then the estimate of that tick), the filter run only on the ticks with a report."""
-    t = np.asarray(track.t)
-    sent = np.nonzero(np.asarray(track.reported))[0]
-    if len(sent) == 0 or sent[0] != 0:
-        raise ValueError("no target report on the first tick")  # measurement: rate_hz > 0, the first sent
-    state = np.empty((len(sent), 5))
-    for r, k in enumerate(sent.tolist()):
-        estimator.report(track.t[k], track.x[k] + track.noise_x[k], track.y[k] + track.noise_y[k])
-        state[r] = estimator.state()
-    last = np.searchsorted(sent, np.arange(len(t)), side="right") - 1
-    s = state[last]
-    dt = np.maximum(t - s[:, 4], 0.0)
-    return np.column_stack((s[:, 0] + s[:, 1] * dt, s[:, 2] + s[:, 3] * dt, s[:, 1], s[:, 3]))
+class Estimates:
+    """The filter's estimate on every tick, (ticks, 4): x, y, vx, vy, as simulate's loop makes them
+    (a report, then the estimate of that tick), the filter run only on the ticks with a report.
+
+    Made on demand, a chunk ahead of the loop (:meth:`upto`): the filter is Python, 5-10 ms of a
+    paper mission, and runs while the loop, which holds no GIL, flies the chunk before.
+    """
+
+    def __init__(self, track: Any, estimator: TargetEstimator):
+        self._track, self._estimator = track, estimator
+        self.t = np.asarray(track.t)
+        self._reported = np.asarray(track.reported)
+        if len(self.t) and not self._reported[0]:
+            raise ValueError("no target report on the first tick")  # measurement: rate_hz > 0, the first sent
+        self.rows = np.empty((len(self.t), 4))
+        self.made = 0
+        self._state = np.empty(5)  # the filter's state after the last report before ``made``
+
+    def upto(self, k_end: int) -> np.ndarray:
+        """Every row before ``k_end`` made (the rows, all of them, returned)."""
+        a, b = self.made, min(k_end, len(self.t))
+        if b <= a:
+            return self.rows
+        track = self._track
+        sent = a + np.nonzero(self._reported[a:b])[0]
+        state = np.empty((len(sent) + 1, 5))
+        state[0] = self._state
+        for r, k in enumerate(sent.tolist(), 1):
+            self._estimator.report(track.t[k], track.x[k] + track.noise_x[k], track.y[k] + track.noise_y[k])
+            state[r] = self._estimator.state()
+        s = state[np.searchsorted(sent, np.arange(a, b), side="right")]  # row 0: the report before a
+        dt = np.maximum(self.t[a:b] - s[:, 4], 0.0)
+        self.rows[a:b] = np.column_stack((s[:, 0] + s[:, 1] * dt, s[:, 2] + s[:, 3] * dt, s[:, 1], s[:, 3]))
+        self._state = state[-1]
+        self.made = b
+        return self.rows
 
 
 def fly(mission: Mission, life: FormationLife, x: np.ndarray, y: np.ndarray, psi: np.ndarray,
-        times: np.ndarray, est: np.ndarray, truth_x: np.ndarray, truth_y: np.ndarray,
+        times: np.ndarray, estimates: Estimates, truth_x: np.ndarray, truth_y: np.ndarray,
         progress: Callable[[int], None] | None = None) -> None:
     """Fly every tick, the loop compiled between the formation's events, in chunks on a thread of
-    its own (it holds no GIL): the recorder takes each chunk while the next one flies."""
+    its own (it holds no GIL): the recorder takes each chunk, and the filter makes the next one's
+    target estimates, while this one flies."""
     fly_ticks = jitted(_fly)
     ticks, n = len(times), len(x)
     rows = {name: np.empty((ticks, n)) for name in ("x", "y", "psi", "c", "a", "total")}
@@ -333,11 +355,13 @@ def fly(mission: Mission, life: FormationLife, x: np.ndarray, y: np.ndarray, psi
     with ThreadPoolExecutor(1, thread_name_prefix="compiled-loop") as loop:
         while k < ticks:
             end = min(k + CHUNK_TICKS, ticks)
+            est = estimates.upto(end)
             flying = loop.submit(fly_ticks, k, end, check_from, life.engaged, mission.engage_within_m,
                                  mission.step_s, x, y, psi, est, avoid, rows["x"], rows["y"], rows["psi"], rows["c"],
                                  rows["a"], rows["total"], sat, *flat.args())
             feed(fed, k)  # the rows before k, while the loop writes those from k
             fed = k
+            estimates.upto(end + CHUNK_TICKS)  # rows the loop does not read yet
             k = flying.result()
             if progress is not None:
                 progress(k)

@@ -175,20 +175,20 @@ def _fly_compiled(mission: Mission, life: FormationLife, targets: "_Targets", x:
                   psi: np.ndarray, altitude_m: np.ndarray, motion_offset_s: float, bar: Any) -> None:
     """The loop below as compiled.py flies it: one target, no gaps, no phases; the same
     records (the target estimate's errors, the initial state) kept on the way."""
-    from .compiled import cold, estimates, fly
+    from .compiled import Estimates, cold, fly
     if bar is not None and cold():  # a minute without a word would look like a hang
         print("compiling the loop for this machine, once (about a minute)...", file=sys.stderr, flush=True)
-    track, estimator = targets.tracks[0], targets.estimators[0]
-    est = estimates(track, estimator)
+    track = targets.tracks[0]
+    estimates = Estimates(track, targets.estimators[0])
+    first = estimates.upto(1)[0]
     plan = life.plan
     life.recorder.set_initial(initial_state(plan.ids, x, y, psi, plan.airspeed_mps, altitude_m,
-                                            float(est[0, 0]), float(est[0, 1]), motion_offset_s))
-    truth = np.column_stack((track.x, track.y, track.vx, track.vy))
-    err = est - truth
+                                            float(first[0]), float(first[1]), motion_offset_s))
+    fly(mission, life, x, y, psi, track.times_s, estimates, track.truth_x_m, track.truth_y_m,
+        None if bar is None else lambda k: bar.update(k - bar.n))
+    err = estimates.rows - np.column_stack((track.x, track.y, track.vx, track.vy))
     targets.pos_err.extend(map(math.hypot, err[:, 0].tolist(), err[:, 1].tolist()))
     targets.vel_err.extend(map(math.hypot, err[:, 2].tolist(), err[:, 3].tolist()))
-    fly(mission, life, x, y, psi, track.times_s, est, track.truth_x_m, track.truth_y_m,
-        None if bar is None else lambda k: bar.update(k - bar.n))
 
 
 def _split_outages(mission: Mission, outages: Sequence[Outage]) -> tuple[list[Outage], list[Outage]]:

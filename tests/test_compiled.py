@@ -108,3 +108,32 @@ def test_a_cold_cache_is_told_apart_from_a_warm_one(tmp_path, monkeypatch):
     (folder / "mavformation").mkdir(parents=True)
     (folder / "mavformation" / "compiled._fly-123.py311.nbi").write_bytes(b"")
     assert not compiled.cold()
+
+
+def test_estimates_made_ahead_in_any_chunks_are_the_filters_tick_by_tick():
+    """The compiled loop's target estimates, made a chunk ahead of it in uneven steps, equal
+    what simulate's numpy loop asks of the filter each tick (a report where one is sent, then
+    ``estimate`` of that tick), bit for bit."""
+    from mavformation.compiled import Estimates
+    from mavformation.estimation import TargetEstimator
+    from mavformation.simulate import _TargetTrack
+
+    mission = load_mission(PAPER / "fig9-avoidance-safety.yaml")  # 10 Hz reports, 2 % dropped, at 100 Hz
+    target = mission.target
+
+    def filter_() -> TargetEstimator:
+        return TargetEstimator(target.accel_noise_mps2, target.measurement.noise_m)
+    track = _TargetTrack.of(mission, target, 3, 0.0)
+    serial, expected = filter_(), []
+    for k in range(len(track.t)):
+        if track.reported[k]:
+            serial.report(track.t[k], track.x[k] + track.noise_x[k], track.y[k] + track.noise_y[k])
+        e = serial.estimate(track.t[k])
+        expected.append((e.x_m, e.y_m, e.vx_mps, e.vy_mps))
+    assert sum(track.reported) < len(track.t) / 5  # most ticks extrapolate from an older report
+
+    made = Estimates(track, filter_())
+    rng = np.random.default_rng(0)
+    while made.made < len(track.t):
+        rows = made.upto(made.made + int(rng.integers(1, 700)))
+    assert np.array_equal(rows, np.array(expected))
