@@ -10,3 +10,10 @@ def tmp_mission(tmp_path):
         p.write_text(text)
         return p
     return write
+
+
+def pytest_collection_modifyitems(items):
+    """The `slow` tests (flights, fuzzing, long simulations) first: xdist hands tests out in this
+    order, and a long flight started last kept one worker busy while the other had finished
+    (44 s of a 550 s run, 2026-12-20)."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
