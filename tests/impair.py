@@ -450,7 +450,10 @@ def flood(target_port: int, datagrams: int = 1000, source_ports: int = 32, paylo
           seed: int = 0, listen_s: float = 0.3, max_s: float = 5.0, host: str = LOOPBACK) -> int:
     """Small random datagrams at ``host:target_port`` from ``source_ports`` sockets, round robin.
 
-    Returns the bytes that came back to those sockets (0: the victim answered none).
+    Returns the bytes the victim sent back to those sockets (0: it answered none). Only the
+    victim's are counted: a source port is a free one the kernel picked, and another process may
+    still be sending to it for the socket that had it before (1629 bytes in one suite run, source not
+    recorded: most likely a shim of a test beside this one, whose ground station had gone).
     Stops after ``datagrams`` or ``max_s``, then listens ``listen_s`` for late answers.
     """
     target = loopback(host, target_port)
@@ -465,8 +468,8 @@ def flood(target_port: int, datagrams: int = 1000, source_ports: int = 32, paylo
                 break
             _send_quietly(socks[i % source_ports], rng.randbytes(payload_bytes), target)
             if i % 64 == 63:
-                back += _bytes_waiting(socks)  # keep our own queues from overflowing
-        return back + _listen(socks, listen_s)
+                back += _bytes_waiting(socks, target)  # keep our own queues from overflowing
+        return back + _listen(socks, listen_s, target)
     finally:
         for s in socks:
             s.close()
@@ -523,19 +526,20 @@ def _send_quietly(sock: socket.socket, data: bytes, target: tuple[str, int]) -> 
         return 0
 
 
-def _bytes_waiting(socks: list[socket.socket]) -> int:
-    return sum(len(d) for s in socks for d, _ in drain(s))
+def _bytes_waiting(socks: list[socket.socket], source: tuple[str, int]) -> int:
+    """Bytes waiting on ``socks`` that ``source`` sent (the rest read and dropped)."""
+    return sum(len(d) for s in socks for d, addr in drain(s) if addr[:2] == source)
 
 
-def _listen(socks: list[socket.socket], seconds: float) -> int:
-    """Bytes arriving on ``socks`` within ``seconds``."""
-    back, stop = _bytes_waiting(socks), time.monotonic() + seconds
+def _listen(socks: list[socket.socket], seconds: float, source: tuple[str, int]) -> int:
+    """Bytes from ``source`` arriving on ``socks`` within ``seconds``."""
+    back, stop = _bytes_waiting(socks, source), time.monotonic() + seconds
     with selectors.DefaultSelector() as sel:
         for s in socks:
             sel.register(s, selectors.EVENT_READ, s)
         while (left := stop - time.monotonic()) > 0:
             for key, _ in sel.select(left):
-                back += sum(len(d) for d, _ in drain(key.data))
+                back += _bytes_waiting([key.data], source)
     return back
 
 
