@@ -133,8 +133,17 @@ def test_live_map_shows_every_vehicle_the_target_and_moves(browser, flight):
 @pytest.mark.xdist_group("map")
 def test_live_map_says_the_phase(browser, tmp_path):
     """phases-three in lock-step with its map: the page's state line names the phase flying, and
-    it moves on from the ring to the arc."""
-    run = Process("run", str(MISSIONS / "fixed-wing" / "phases-three.yaml"), "--sitl", "--lockstep", "--map", "0",
+    it moves on from the ring to the arc.
+
+    The ring phase is held to 150 s of mission time (the mission's own ends when settled, at 64 s):
+    lock-step, 64 s went by in 2 s of wall time, and a page that took longer to open on a busy
+    machine never saw the ring at all (one suite run)."""
+    text = (MISSIONS / "fixed-wing" / "phases-three.yaml").read_text()
+    settled = "start: {settled_for_s: 30, timeout_s: 150}"
+    assert settled in text
+    mission = tmp_path / "phases-three-long-ring.yaml"
+    mission.write_text(text.replace(settled, "start: {at_s: 150}"))
+    run = Process("run", str(mission), "--sitl", "--lockstep", "--map", "0",
                   "--quiet", "--report", str(tmp_path / "r.json"))
     try:
         page = browser.new_page()
