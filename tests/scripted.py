@@ -12,6 +12,7 @@ import math
 import selectors
 import socket
 import threading
+import time
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
@@ -29,7 +30,9 @@ class Scripted:
     silent_from_s: float = math.inf       # nothing at all from here on
     positions_until_s: float = math.inf   # heartbeats go on, positions stop
     refuse_modes: set[int] = field(default_factory=set)  # DO_SET_MODE to these is DENIED
+    unanswered: float = 0                 # the first this many commands get no ACK (lost on the way)
     commands: list[tuple[int, tuple[float, ...]]] = field(default_factory=list)  # (command, params) received
+    command_times: list[float] = field(default_factory=list)  # time.monotonic() of each, as received
     received: list[str] = field(default_factory=list)  # every message type addressed to it, in order
 
     def __post_init__(self) -> None:
@@ -89,6 +92,9 @@ class Scripted:
     def answer(self, msg: mav.MAVLink_message) -> None:
         params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
         self.commands.append((msg.command, params))
+        self.command_times.append(time.monotonic())
+        if len(self.commands) <= self.unanswered:
+            return
         result = mav.MAV_RESULT_ACCEPTED
         if msg.command == mav.MAV_CMD_DO_SET_MODE:
             wanted = int(msg.param2)

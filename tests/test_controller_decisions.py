@@ -4,11 +4,15 @@ stale and then lost, what engage does with a refusal, and what disengage hands b
 Every time below is counted from the scripts' own periods (heartbeat 1 s, position 0.25 s)."""
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from mission_files import MISSIONS
 from mavformation.mission import load_mission
-from mavformation.runtime.controller import Controller, RunOptions, TargetLost
+from mavformation.mav import vehicle
+from mavformation.runtime.controller import (HANDBACK_RETRIES, PREFLIGHT_RETRIES, Controller, RunOptions,
+                                             TargetLost)
 from scripted import GUIDED, LOITER, Scripted, ScriptedWorld
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -129,6 +133,24 @@ def test_disengage_hands_back_what_it_can_and_says_why_not(fly):
     assert outcome == {1: "refused (MAV_RESULT_DENIED)", 2: "lost, not heard", 3: "ok"}
     assert _mode_commands(world.systems[1]) == [LOITER] and _mode_commands(world.systems[2]) == []
     assert world.systems[3].mode == LOITER
+
+
+def test_the_hand_back_outlasts_a_lossy_radio_and_runs_side_by_side(fly, monkeypatch):
+    """1 never answers: "no answer" after exactly HANDBACK_RETRIES + 1 tries; 2's first twelve mode
+    commands are lost (more than preflight's ten tries): still handed back; 3 answers at once. The
+    three are commanded side by side: 2 and 3 hear their first command before 1 its second."""
+    monkeypatch.setattr(vehicle, "ANSWER_TIMEOUT_S", 0.1)   # a try's wait: what is counted is tries
+    c, world, log = fly(v1=Scripted(1, mode=GUIDED, unanswered=math.inf),
+                        v2=Scripted(2, mode=GUIDED, unanswered=12), v3=Scripted(3, mode=GUIDED))
+    until(c, 2.0)
+    outcome = c.disengage()
+    assert outcome == {1: "no answer", 2: "ok", 3: "ok"}
+    v1, v2, v3 = (world.systems[v] for v in (1, 2, 3))
+    assert _mode_commands(v1) == [LOITER] * (HANDBACK_RETRIES + 1) and v1.mode == GUIDED
+    assert len(_mode_commands(v2)) >= 13 and v2.mode == LOITER   # a late ACK may cost one more try
+    assert _mode_commands(v3)[:1] == [LOITER] and v3.mode == LOITER
+    assert max(v2.command_times[0], v3.command_times[0]) < v1.command_times[1]
+    assert PREFLIGHT_RETRIES + 1 < 13 <= HANDBACK_RETRIES + 1   # 2 outlasts what preflight would try
 
 
 def _tick_until(c: Controller, f, t_s: float) -> None:

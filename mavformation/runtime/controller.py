@@ -57,6 +57,10 @@ POSITION_TIMEOUT_S = 3.0    # vehicle seconds without a believed position: the v
 TARGET_STALE_WARN_S = 2.0   # no target report for this long: say the estimate is being held
 CONFIGURE_AT_ONCE = 25   # vehicles configured side by side at preflight
 PREFLIGHT_RETRIES = 9       # a command or parameter read is tried this often before "no answer"
+# the hand-back is the last word, and tried longer: at 30 % loss each way a try goes unanswered
+# half the time, and ten tries left about one vehicle in 800 unconfirmed (seen once in CI); thirty
+# leave one in 600 million
+HANDBACK_RETRIES = 29
 TIMESYNC_PERIOD_S = 5.0     # vehicle seconds between round-trip measurements (30 B each way)
 # ticks the recorder buffers before judging them: its metrics over 128 ticks of 250 vehicles were
 # 3-5 ms inside one tick; in blocks of 16 a tick carries an eighth of that (the report is the same)
@@ -463,29 +467,31 @@ class Controller:
                                                              HEARTBEAT_TIMEOUT_MIN_WALL_S)
 
     def disengage(self) -> dict[int, str]:
-        """Every vehicle to the exit mode; returns each one's outcome (retried, ACK checked)."""
-        outcome = {}
-        for vid, v in self.vehicles.items():
-            if vid not in self.own:
-                continue
-            if vid in self.taken:  # the pilot's now: no mode command, nothing at all
-                outcome[vid] = f"taken, left in {v.mode_name}"
-                continue
-            if vid in self.lost_at_s:
-                # a lost vehicle is left to its own failsafe unless it is back and still waits in GUIDED
-                if not self._heard(v):
-                    outcome[vid] = "lost, not heard"
-                    continue
-                if not v.in_control_mode():
-                    outcome[vid] = f"lost, left in {v.mode_name}"
-                    continue
-            result = v.set_mode(self.opt.exit_mode, retries=PREFLIGHT_RETRIES)
-            outcome[vid] = "ok" if result == mav.MAV_RESULT_ACCEPTED else (
-                "no answer" if result is None else f"refused ({_result_name(result)})")
-            self._restore_streams(vid)
+        """Every vehicle to the exit mode, side by side (at most ``CONFIGURE_AT_ONCE`` at a time:
+        one after another, a lossy radio's unanswered tries added up vehicle by vehicle); returns
+        each one's outcome (retried, ACK checked), in vehicle order."""
+        vids = [vid for vid in self.vehicles if vid in self.own]
+        with ThreadPoolExecutor(max_workers=max(1, min(len(vids), CONFIGURE_AT_ONCE))) as pool:
+            outcome = dict(zip(vids, pool.map(self._hand_back, vids)))
         self.log("disengaged to " + self.opt.exit_mode + ": " +
                  ", ".join(f"vehicle {vid} {o}" for vid, o in outcome.items()))
         return outcome
+
+    def _hand_back(self, vid: int) -> str:
+        """One vehicle to the exit mode, unless a pilot has it or it is lost and not in our mode."""
+        v = self.vehicles[vid]
+        if vid in self.taken:  # the pilot's now: no mode command, nothing at all
+            return f"taken, left in {v.mode_name}"
+        if vid in self.lost_at_s:
+            # a lost vehicle is left to its own failsafe unless it is back and still waits in GUIDED
+            if not self._heard(v):
+                return "lost, not heard"
+            if not v.in_control_mode():
+                return f"lost, left in {v.mode_name}"
+        result = v.set_mode(self.opt.exit_mode, retries=HANDBACK_RETRIES)
+        self._restore_streams(vid)
+        return "ok" if result == mav.MAV_RESULT_ACCEPTED else (
+            "no answer" if result is None else f"refused ({_result_name(result)})")
 
     # ----- the loop -------------------------------------------------------------
     def fly(self) -> dict:
