@@ -5,6 +5,11 @@ import os
 import signal
 import subprocess
 
+# MAVProxy 1.8 headless with its stdin a pipe does not exit on SIGTERM, nor on its own "exit": still
+# running 60 s after either (2026-12-22). Its main thread blocks reading stdin. A longer grace only
+# waits; what it logs is flushed as it goes when told "set flushlogs 1"
+MAVPROXY_GRACE_S = 1.0
+
 
 def stop_group(proc: subprocess.Popen, grace_s: float = 10.0) -> None:
     """End ``proc`` and every process of its group (it was started with ``start_new_session=True``):

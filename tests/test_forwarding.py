@@ -18,7 +18,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from mission_files import MISSIONS
-from process_group import stop_group
+from process_group import MAVPROXY_GRACE_S, stop_group
 from shim_client import close_world, handle, open_world
 from mavformation.mav.forward import Forwarder, Output, OutputError
 from stream_lines import Lines
@@ -53,12 +53,19 @@ def test_mavproxy_on_the_output_sees_every_vehicle_and_takes_vehicle_2(tmp_path)
     port = free_udp_port()
     proxy = subprocess.Popen(
         [sys.executable, "-m", "MAVProxy.mavproxy", f"--master=udpin:127.0.0.1:{port}", "--state-basedir",
-         str(tmp_path), "--logfile", str(tmp_path / "mavproxy.tlog")],
+         str(tmp_path), "--logfile", str(tmp_path / "mavproxy.tlog"),
+         "--cmd", "set flushlogs 1"],  # its log is read after the kill (process_group.MAVPROXY_GRACE_S)
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,
         env=dict(os.environ, MAVLINK20="1"), start_new_session=True)
     report, tlog = tmp_path / "r.json", tmp_path / "run.tlog"
+    # cut to 150 s: 2 is taken at about 28 s, and 1 and 3 were 180 deg apart again by 80 s (gap
+    # error 2.0 deg over the last 40 s of a 120 s flight, 2026-12-22); the rest is room for a slow machine
+    mission = tmp_path / "cyclic-three-150s.yaml"
+    text = open(CYCLIC).read()
+    assert "duration_s: 240\n" in text
+    mission.write_text(text.replace("duration_s: 240\n", "duration_s: 150\n", 1))
     run = subprocess.Popen(
-        [sys.executable, "-m", "mavformation", "run", CYCLIC, "--sitl", "--speedup", "5",
+        [sys.executable, "-m", "mavformation", "run", str(mission), "--sitl", "--speedup", "5",
          "--out", f"udpout:127.0.0.1:{port}", "--report", str(report), "--tlog", str(tlog), "--json-lines"],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     seen, said = Lines(proxy.stdout, "MAVProxy"), Lines(run.stderr, "the run")
@@ -80,7 +87,7 @@ def test_mavproxy_on_the_output_sees_every_vehicle_and_takes_vehicle_2(tmp_path)
                 run.wait(10)
             except subprocess.TimeoutExpired:
                 run.kill()
-        stop_group(proxy)  # MAVProxy and the processes it forked
+        stop_group(proxy, MAVPROXY_GRACE_S)  # MAVProxy and the processes it forked
     assert warning.endswith("(another ground station or its failsafe): no longer commanded; "
                             "the formation re-forms without it")
     rep = json.loads(report.read_text())
