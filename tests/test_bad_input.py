@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 
 from mission_files import MISSIONS
 from mavformation import cli
+from mavformation.compiled import unsupported
 
 CYCLIC = MISSIONS / "fixed-wing" / "cyclic-three.yaml"
 PAPER = MISSIONS / "paper" / "fig6-uniform-angle-two-orbits.yaml"
@@ -164,6 +165,10 @@ BASES = [CYCLIC, PAPER, MISSIONS / "paper" / "fig9-avoidance-on.yaml", MISSIONS 
 DOCS = [yaml.safe_load(p.read_text()) for p in BASES]
 
 
+NUMPY_FUZZ_AGENT_STEPS = 60_000       # about 1 s of the numpy engine
+COMPILED_FUZZ_AGENT_STEPS = 600_000   # about 0.5 s of the compiled one
+
+
 def mutate(doc, choice, value, delete: bool):
     doc = copy.deepcopy(doc)
     all_paths = [p for p in paths(doc) if p]
@@ -179,10 +184,15 @@ def mutate(doc, choice, value, delete: bool):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("compiled")  # on the worker that compiles the engine once (tests/test_compiled.py)
 @settings(max_examples=int(os.environ.get("FUZZ_EXAMPLES", 120)), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(base=st.integers(0, len(DOCS) - 1), choice=st.integers(0, 10_000), value=WEIRD, delete=st.booleans())
-def test_any_mutant_mission_is_accepted_and_flown_or_refused_in_one_line(base, choice, value, delete, tmp_path,
-                                                                            capsys):
+@given(base=st.integers(0, len(DOCS) - 1), choice=st.integers(0, 10_000), value=WEIRD, delete=st.booleans(),
+       engine=st.sampled_from(["numpy", "compiled"]))
+def test_any_mutant_mission_is_accepted_and_flown_or_refused_in_one_line(base, choice, value, delete, engine,
+                                                                            tmp_path, capsys):
+    """Each mutant that ``check`` accepts is flown, by the engine drawn where it can fly it, else
+    by the other: both must take whatever is accepted. The numpy engine's flights were most of
+    this test's 40 s; the compiled one flies them 10-18x faster."""
     doc = mutate(DOCS[base], choice, value, delete)
     try:
         text = yaml.safe_dump(doc, allow_unicode=True)
@@ -196,10 +206,18 @@ def test_any_mutant_mission_is_accepted_and_flown_or_refused_in_one_line(base, c
         return
     from mavformation.mission import load_mission
     m = load_mission(path)
-    if m.duration_s / m.step_s * len(m.vehicles) > 60_000:
-        return  # flyable, but long: the named cases hold the limits; this keeps the suite bounded
-    code, err = run_cli(capsys, "simulate", str(path), "--quiet")
-    assert code in (0, 1), (code, err)   # 1: flown, formation not reached
+    # flyable, but long: the named cases hold the limits; these bounds keep the suite short. The
+    # compiled engine flies all of fig8a's 108 000 agent-steps in about 0.1 s, not phases or several
+    # targets (an error says so, tested elsewhere)
+    agent_steps = m.duration_s / m.step_s * len(m.vehicles)
+    can = {"numpy": agent_steps <= NUMPY_FUZZ_AGENT_STEPS,
+           "compiled": agent_steps <= COMPILED_FUZZ_AGENT_STEPS and unsupported(m, outages=False) is None}
+    if not can[engine]:
+        engine = "numpy" if engine == "compiled" else "compiled"
+        if not can[engine]:
+            return
+    code, err = run_cli(capsys, "simulate", str(path), "--quiet", "--engine", engine)
+    assert code in (0, 1), (code, engine, err)   # 1: flown, formation not reached
     assert "Traceback" not in err
 
 
