@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .mavlink import datagrams, is_signed, mav
-from .wire import Packer, frame, frames
+from .wire import Packer, frame, frames, read_one
 
 PEER_TIMEOUT_S = 10.0       # wall seconds: a peer not heard for this long gets no telemetry
 MAX_DATAGRAMS_PER_WAKE = 200  # a flood cannot starve the simulation clock
@@ -99,11 +99,15 @@ class Endpoint:
 
     def receive(self) -> list:
         """Drain the socket (bounded); returns decoded messages for this system."""
-        out = []
+        out: list[Any] = []
         for data, addr in datagrams(self.sock, MAX_DATAGRAMS_PER_WAKE):
             self.counters.datagrams += 1
             peer = self._parser(addr)
             peer.last_heard_s = time.monotonic()
+            fast = None if self.key or peer.parser.buf_len() else read_one(data)  # a setpoint, most often
+            if fast is not None:
+                self._take(fast, out)
+                continue
             try:
                 msgs = peer.parser.parse_buffer(data) or []
             except mav.MAVError:
@@ -129,13 +133,16 @@ class Endpoint:
                         else:
                             self.counters.unsigned += 1
                     continue
-                target = getattr(msg, "target_system", 0)
-                if target not in (0, self.sysid):
-                    self.counters.other_sysid += 1
-                    continue
-                self.counters.messages += 1
-                out.append(msg)
+                self._take(msg, out)
         return out
+
+    def _take(self, msg: Any, out: list) -> None:
+        """``msg`` to ``out``, unless it is addressed to another system (counted, ignored)."""
+        if getattr(msg, "target_system", 0) not in (0, self.sysid):
+            self.counters.other_sysid += 1
+            return
+        self.counters.messages += 1
+        out.append(msg)
 
     def admit(self, msgs: list, now_s: float | None = None) -> list:
         """What arrives of ``msgs`` now, through the impairment; the delayed are held for :meth:`due`.

@@ -103,3 +103,52 @@ def payload_of(msg: Any) -> bytes:
     content never changes, packed once and framed many times."""
     buf = msg.pack(mav.MAVLink(None))
     return bytes(buf[10:10 + buf[1]])  # after the 10-byte MAVLink 2 header
+
+
+# ----- reading: the frames a controller sends at the tick rate ----------------------------
+MAVLINK2_OVERHEAD = 12   # 10-byte header, 2-byte CRC; unsigned
+# what arrives once a tick from every controlled vehicle's ground station; at 250 vehicles and
+# 50 Hz the parser's 30 us a frame was over a third of a core (docs/speed.md)
+READ_FAST = (mav.MAVLink_set_attitude_target_message,)
+
+
+def _slots(cls: Any) -> tuple[tuple[int, int], ...]:
+    """Where each field (in the definition's order) sits in the unpacked wire tuple, and how many
+    values it takes (arrays, such as a quaternion, take several)."""
+    return tuple((sum(cls.lengths[:order]), cls.lengths[order]) for order in cls.orders)
+
+
+_READ_FAST_BY_ID = {cls.id: (cls, _slots(cls), bytes((cls.crc_extra,))) for cls in READ_FAST}
+
+
+def read_one(data: bytes) -> Any | None:
+    """The message pymavlink's parser (robust parsing, no key, nothing held) makes of ``data``
+    when ``data`` is exactly one unsigned MAVLink 2 frame of a type in :data:`READ_FAST` with a
+    good CRC; None for anything else (the parser reads it then). The same object: its fields,
+    header, payload, CRC and buffer are what ``MAVLink.decode`` sets; ``tests/test_shim_wire.py``
+    compares the two on random streams."""
+    n = len(data)
+    if n < MAVLINK2_OVERHEAD or data[0] != MAVLINK2_STX or data[2] != 0 or n != data[1] + MAVLINK2_OVERHEAD:
+        return None
+    msg_id = data[7] | (data[8] << 8) | (data[9] << 16)
+    known = _READ_FAST_BY_ID.get(msg_id)
+    if known is None:
+        return None
+    cls, slots, crc_extra = known
+    crc = data[n - 2] | (data[n - 1] << 8)
+    if crc_mcrf4xx(data[1:n - 2] + crc_extra, 0xFFFF) != crc:
+        return None
+    size = cls.unpacker.size
+    payload = data[10:n - 2]
+    # MAVLink 2 trims the payload's zero tail; a longer one (a newer dialect's extensions) is cut
+    payload = payload[:size] if len(payload) >= size else payload + bytes(size - len(payload))
+    wire = cls.unpacker.unpack(payload)
+    # wire order (largest type first) back to the definition's
+    msg = cls(*[wire[at] if count == 1 else list(wire[at:at + count]) for at, count in slots])
+    msgbuf = bytearray(data)
+    msg._signed = False
+    msg._msgbuf = msgbuf
+    msg._payload = msgbuf[6:n - 2]   # as decode() sets it (6 is the MAVLink 1 header's length)
+    msg._crc = crc
+    msg._header = mav.MAVLink_header(msg_id, 0, data[3], data[1], data[4], data[5], data[6])
+    return msg

@@ -7,6 +7,8 @@ message: the same trimmed payload, sequence number, CRC and signature. Checked h
 pymavlink itself, over random field values and random fleet states, signed and not.
 """
 import math
+import socket
+import time
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -227,3 +229,115 @@ def test_sequence_numbers_rise_by_one_a_frame_and_across_a_dead_radio(signed):
     finally:
         for e in world.endpoints + [rv.ep for rv in world.rovers]:
             e.close()
+
+
+# ----- reading: the controller's setpoints, without pymavlink's parser ------------------------
+def setpoint_frame(data, sysid: int, compid: int, seq: int, target: int) -> bytes:
+    link = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    link.seq = seq
+    f = st.floats(width=32, allow_nan=True, allow_infinity=True)
+    q = [data.draw(f) for _ in range(4)]
+    rates = [data.draw(f) for _ in range(4)]
+    msg = link.set_attitude_target_encode(data.draw(st.integers(0, 2**32 - 1)), target, data.draw(st.integers(0, 255)),
+                                          data.draw(st.integers(0, 255)), q, *rates)
+    return bytes(msg.pack(link))
+
+
+def refit(frame: bytes, payload: bytes, crc_extra: int) -> bytes:
+    """``frame`` with another payload, its length and CRC made good again."""
+    head = bytes((frame[0], len(payload))) + frame[2:10]
+    body = head + payload
+    return body + wire.CRC.pack(wire.crc_mcrf4xx(body[1:] + bytes((crc_extra,)), 0xFFFF))
+
+
+def datagram(data) -> tuple[bytes, bool]:
+    """A setpoint as a ground station sends it, or damaged, grown, signed, doubled or another
+    message; and whether it is a single clean setpoint (the fast path must take those)."""
+    good = setpoint_frame(data, data.draw(st.integers(1, 255)), data.draw(st.integers(0, 255)),
+                          data.draw(st.integers(0, 255)), data.draw(st.sampled_from([0, 1, 2])))
+    cls = mav.MAVLink_set_attitude_target_message
+    kind = data.draw(st.sampled_from(["clean", "flip", "cut", "grown", "signed flag", "two", "garbage first",
+                                      "heartbeat", "v1"]))
+    if kind == "clean":
+        return good, True
+    if kind == "flip":
+        at = data.draw(st.integers(0, len(good) - 1))
+        return good[:at] + bytes((good[at] ^ data.draw(st.integers(1, 255)),)) + good[at + 1:], False
+    if kind == "cut":
+        return good[:data.draw(st.integers(0, len(good) - 1))], False
+    if kind == "grown":  # a newer dialect's extension (thrust_body): longer than this one reads
+        extra = data.draw(st.binary(min_size=1, max_size=12))
+        return refit(good, good[10:-2] + bytes(cls.unpacker.size - len(good[10:-2])) + extra, cls.crc_extra), True
+    if kind == "signed flag":
+        return good[:2] + bytes((good[2] | 1,)) + good[3:] + bytes(13), False
+    if kind == "two":
+        return good + good, False
+    if kind == "garbage first":
+        return data.draw(st.binary(min_size=1, max_size=5)) + good, False
+    if kind == "heartbeat":
+        link = mav.MAVLink(None, srcSystem=255, srcComponent=190)
+        return bytes(link.heartbeat_encode(6, 8, 0, 0, 4).pack(link)), False
+    link = mav.MAVLink(None, srcSystem=255, srcComponent=190)  # MAVLink 1
+    return bytes(link.set_attitude_target_encode(1, 1, 1, 0, [1, 0, 0, 0], 0, 0, 0, 0.5).pack(link, force_mavlink1=True)), False
+
+
+def as_read(msg) -> tuple:
+    """Everything of a message that MAVLink.decode sets (repr: NaN equals NaN)."""
+    h = msg._header
+    return (msg.get_type(), repr(msg.to_dict()), msg._signed, bytes(msg._msgbuf), bytes(msg._payload), msg._crc,
+            (h.msgId, h.incompat_flags, h.compat_flags, h.mlen, h.seq, h.srcSystem, h.srcComponent))
+
+
+@SETTINGS
+@given(st.data())
+def test_a_setpoint_is_read_as_pymavlink_reads_it(data):
+    """read_one gives what pymavlink's parser gives for the datagram, or None; and it takes every
+    single clean setpoint (the fast path is not skipped)."""
+    gram, clean = datagram(data)
+    parser = mav.MAVLink(None)
+    parser.robust_parsing = True
+    reference = parser.parse_buffer(gram) or []
+    fast = wire.read_one(gram)
+    if fast is not None:
+        assert [as_read(m) for m in reference] == [as_read(fast)]
+    assert (fast is not None) == clean
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.data(), st.integers(1, 12), st.booleans())
+def test_an_endpoint_reads_any_datagrams_as_its_parser_alone_would(data, count, keyed):
+    """Over a real socket, in order: a datagram the parser holds part of a frame from is not
+    read ahead of it, other systems' setpoints are counted and left out, and with a key every
+    datagram goes through the parser (that checks signatures)."""
+    from sitl_shim.network import Endpoint
+    key = KEY if keyed else None
+    ep = Endpoint(1, 1, 0, key)
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sent_grams = []
+        for _ in range(count):
+            gram, _ = datagram(data)
+            if data.draw(st.booleans()):   # half a frame: the parser holds it, to join the next
+                gram = gram[:len(gram) // 2]
+            sent_grams.append(gram)
+            sender.sendto(gram, ("127.0.0.1", ep.port))
+        got: list = []
+        deadline = time.monotonic() + 5.0
+        while ep.counters.datagrams < len(sent_grams) and time.monotonic() < deadline:
+            got += ep.receive()
+        parser = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+        parser.robust_parsing = True
+        if key:
+            parser.signing.secret_key = key
+        expected = []
+        for gram in sent_grams:
+            try:
+                msgs = parser.parse_buffer(gram) or []
+            except mav.MAVError:
+                parser.buf, parser.buf_index = bytearray(), 0
+                continue
+            expected += [m for m in msgs if m.get_type() != "BAD_DATA" and getattr(m, "target_system", 0) in (0, 1)]
+        assert [as_read(m) for m in got] == [as_read(m) for m in expected]
+    finally:
+        sender.close()
+        ep.close()
