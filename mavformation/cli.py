@@ -28,6 +28,7 @@ HistorySource: TypeAlias = "tuple[dict, PlotSpec, dict, bool]"  # arrays, plan, 
 
 
 INTERNAL_ERROR = 70  # EX_SOFTWARE: a fault of ours, not of the input
+MAX_ANSWER_TIMEOUT_S = 60.0  # --answer-timeout: a try longer than a minute is a typo, and the hand-back tries 30
 
 
 def _load(path: str) -> Mission:
@@ -261,6 +262,8 @@ def _run_sources_problem(args: argparse.Namespace, m: Mission) -> str | None:
                 "(or a links: section in the mission)")
     if args.speedup <= 0:
         return f"--speedup {args.speedup:g}: expected a number > 0"
+    if not 0 < args.answer_timeout <= MAX_ANSWER_TIMEOUT_S:  # NaN fails this too
+        return f"--answer-timeout {args.answer_timeout:g}: expected seconds > 0 and at most {MAX_ANSWER_TIMEOUT_S:g}"
     return None
 
 
@@ -327,7 +330,7 @@ def _run_options(args: argparse.Namespace, key: bytes | None, lockstep: tuple[st
     from .runtime.controller import RunOptions
     view: ViewStyle = "quiet" if args.quiet else ("json" if args.json_lines else "table")
     return RunOptions(speedup=args.speedup, key=key, tlog_path=args.tlog, companion=args.companion,
-                      view=view, preflight_timeout_s=args.preflight_timeout,
+                      view=view, preflight_timeout_s=args.preflight_timeout, answer_timeout_s=args.answer_timeout,
                       peer_policy=args.peer, require_signing=args.require_signing, lockstep=lockstep,
                       outputs=tuple(args.out))
 
@@ -624,6 +627,9 @@ def _add_run_links(r: argparse.ArgumentParser) -> None:
                         "(default), or follow its latest address")
     r.add_argument("--preflight-timeout", type=float, default=20.0, metavar="S",
                    help="wall seconds to wait for every vehicle and the target to be heard (default 20)")
+    r.add_argument("--answer-timeout", type=float, default=1.0, metavar="S",
+                   help="wall seconds a command or parameter read waits for its answer before it is sent "
+                        "again (default 1; a late answer still counts; preflight tries 10 times, the hand-back 30)")
     r.add_argument("--out", action="append", default=[], metavar="CONN",
                    help="another ground station (as MAVProxy's --out: udpout:/udp:/udpin:/tcpin:/tcp:HOST:PORT): "
                         "every vehicle's and the target's frames relayed to it, what it sends to the vehicle "

@@ -119,6 +119,9 @@ def test_a_zero_separation_angle_is_refused(tmp_path, capsys):
     (["--companion", "99", "--connect", "1=udpout:127.0.0.1:9", "2=udpout:127.0.0.1:9",
       "3=udpout:127.0.0.1:9", "--target", "udpout:127.0.0.1:9"], "--companion"),
     (["--sitl", "--speedup", "0"], "--speedup"),
+    (["--sitl", "--answer-timeout", "0"], "--answer-timeout"),
+    (["--sitl", "--answer-timeout", "nan"], "--answer-timeout"),
+    (["--sitl", "--answer-timeout", "61"], "--answer-timeout"),
     (["--connect", "1=tcp:127.0.0.1:9", "2=tcp:127.0.0.1:9", "3=tcp:127.0.0.1:9", "--target",
       "udpout:127.0.0.1:9"], "tcp:127.0.0.1:9"),
 ])
@@ -224,7 +227,7 @@ def test_any_mutant_mission_is_accepted_and_flown_or_refused_in_one_line(base, c
 OPTION_VALUES = st.one_of(st.text(max_size=30), st.sampled_from(
     ["1=udpout:127.0.0.1", "1=udpout:127.0.0.1:0", "1=tcp:", "=", "1=", "255=udpin:0.0.0.0:1", "1=/dev/null,abc",
      "0", "-1", "nan", "inf", "1e309", "99", "127.0.0.1:", "127.0.0.1:99999", "udp:", "COM", "1=COM0"]))
-OPTIONS = ["--connect", "--target", "--speedup", "--companion", "--lockstep", "--preflight-timeout", "--peer",
+OPTIONS = ["--connect", "--target", "--speedup", "--companion", "--lockstep", "--preflight-timeout", "--answer-timeout", "--peer",
            "--impair", "--link-loss", "--key"]
 
 

@@ -10,7 +10,6 @@ import pytest
 
 from mission_files import MISSIONS
 from mavformation.mission import load_mission
-from mavformation.mav import vehicle
 from mavformation.runtime.controller import (HANDBACK_RETRIES, PREFLIGHT_RETRIES, Controller, RunOptions,
                                              TargetLost)
 from scripted import GUIDED, LOITER, Scripted, ScriptedWorld
@@ -24,7 +23,7 @@ def fly():
     """``fly(**scripts)`` -> (controller, world, log); scripts by sysid (v1, v2, v3, target)."""
     made = []
 
-    def make(companion: int | None = None, **scripts):
+    def make(companion: int | None = None, answer_timeout_s: float = 1.0, **scripts):
         mission = load_mission(CYCLIC)
         systems = [scripts.get(f"v{v}") or Scripted(v) for v in mission.vehicle_ids]
         systems.append(scripts.get("target") or Scripted(mission.target.sysid))
@@ -32,7 +31,8 @@ def fly():
         links = world.links()
         log: list[str] = []
         c = Controller(mission, {v: links[v] for v in mission.vehicle_ids}, links[mission.target.sysid],
-                       RunOptions(lockstep=world.step_address, view="quiet", companion=companion), log=log.append)
+                       RunOptions(lockstep=world.step_address, view="quiet", companion=companion,
+                                  answer_timeout_s=answer_timeout_s), log=log.append)
         c.router.start()
         made.append((c, world))
         return c, world, log
@@ -135,12 +135,12 @@ def test_disengage_hands_back_what_it_can_and_says_why_not(fly):
     assert world.systems[3].mode == LOITER
 
 
-def test_the_hand_back_outlasts_a_lossy_radio_and_runs_side_by_side(fly, monkeypatch):
+def test_the_hand_back_outlasts_a_lossy_radio_and_runs_side_by_side(fly):
     """1 never answers: "no answer" after exactly HANDBACK_RETRIES + 1 tries; 2's first twelve mode
     commands are lost (more than preflight's ten tries): still handed back; 3 answers at once. The
     three are commanded side by side: 2 and 3 hear their first command before 1 its second."""
-    monkeypatch.setattr(vehicle, "ANSWER_TIMEOUT_S", 0.1)   # a try's wait: what is counted is tries
-    c, world, log = fly(v1=Scripted(1, mode=GUIDED, unanswered=math.inf),
+    # a try waits 0.1 s (--answer-timeout): what is counted is tries
+    c, world, log = fly(answer_timeout_s=0.1, v1=Scripted(1, mode=GUIDED, unanswered=math.inf),
                         v2=Scripted(2, mode=GUIDED, unanswered=12), v3=Scripted(3, mode=GUIDED))
     until(c, 2.0)
     outcome = c.disengage()

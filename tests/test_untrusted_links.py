@@ -146,7 +146,7 @@ class Flight:
     """The shim, a proxy per system, and the CLI flying through them."""
 
     def __init__(self, tmp_path, *shim_args: str, paths: dict | None = None, key: bool = False,
-                 lockstep: bool = False):
+                 lockstep: bool = False, run_args: tuple[str, ...] = ()):
         self.tmp = tmp_path
         self.key_args = []
         if key:
@@ -170,7 +170,7 @@ class Flight:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "mavformation", "run", mission, *timing, *self.key_args,
              "--connect", *(f"{v}={self.paths[v].connection_string}" for v in (1, 2, 3)),
-             "--target", self.paths[200].connection_string, "--report", str(self.report), "--quiet"],
+             "--target", self.paths[200].connection_string, "--report", str(self.report), "--quiet", *run_args],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
     def controller_port(self, sysid: int, timeout_s: float = 20.0) -> int:
@@ -264,10 +264,12 @@ def test_thirty_percent_loss_and_duplicates_from_the_start(tmp_path):
     """30 % of datagrams lost both ways on every link, 10 % duplicated: preflight retries what
     is not answered, duplicates are refused as not new, nobody is lost, the orbits hold to
     within a few metres of the tolerance, and the verdict says what was flown.
-    Lock-step: losses need no wall clock, and a busy machine then changes nothing."""
+    Lock-step: losses need no wall clock, and a busy machine then changes nothing. A lost command
+    is sent again after 0.2 s, not 1 s (--answer-timeout): the frozen shim answers within
+    milliseconds, and half the tries here go unanswered (16 s of the test's 30 were those waits)."""
     lossy = impair.Impairment(loss=0.3, duplicate=0.1)
     paths = {sysid: {"up": lossy, "down": lossy, "seed": sysid} for sysid in (1, 2, 3, 200)}
-    f = Flight(tmp_path, paths=paths, lockstep=True)
+    f = Flight(tmp_path, paths=paths, lockstep=True, run_args=("--answer-timeout", "0.2"))
     code, out, err, rep = f.finish()
     assert rep is not None, err
     # the ranges sit at the edge of the 8 m bound (tolerance + 2 noise_m): reached in most

@@ -28,7 +28,7 @@ MOTION_T_NAME = "MOTION_T"   # the shim's rover: seconds into the mission's targ
 AUTOPILOT_COMPID = 1   # MAV_COMP_ID_AUTOPILOT1: a camera or gimbal of the same system says nothing of its mode
 HDG_UNKNOWN = 65535    # GLOBAL_POSITION_INT.hdg (UINT16_MAX) from a vehicle that does not know its heading
 ANSWERS = frozenset({"COMMAND_ACK", "PARAM_VALUE"})   # what command() and read_param() wait for
-ANSWER_TIMEOUT_S = 1.0   # wall seconds a command or parameter read waits for its answer before it is sent again
+ANSWER_TIMEOUT_S = 1.0   # wall seconds a command or parameter read waits for its answer before it is sent again (run --answer-timeout)
 
 
 class Position(NamedTuple):  # a tuple: built 40 times a second a vehicle, 3x cheaper than a frozen dataclass
@@ -66,8 +66,9 @@ def decode_position(msg: MavMessage, t_s: float) -> Position:
 
 
 class Vehicle:
-    def __init__(self, sysid: int, router: Router):
+    def __init__(self, sysid: int, router: Router, answer_timeout_s: float = ANSWER_TIMEOUT_S):
         self.sysid, self.router = sysid, router
+        self.answer_timeout_s = answer_timeout_s   # a command's or parameter read's wait for its answer, a try
         self.clock = SystemClock()
         self.delay = LinkDelay()
         # the I/O thread takes the plain lock (entered in C); waiters wait on the condition over it
@@ -154,8 +155,9 @@ class Vehicle:
 
     def command(self, command: int, *params: float, retries: int = 3, timeout_s: float | None = None) -> int | None:
         """COMMAND_LONG, resent until ACKed (``retries`` more times, each after ``timeout_s``, by
-        default ANSWER_TIMEOUT_S); the result, or None: no answer. A late ACK answers a later try."""
-        timeout_s = ANSWER_TIMEOUT_S if timeout_s is None else timeout_s
+        default the vehicle's ``answer_timeout_s``); the result, or None: no answer. A late ACK
+        answers a later try."""
+        timeout_s = self.answer_timeout_s if timeout_s is None else timeout_s
         for attempt in range(retries + 1):
             with self._lock:
                 before = self._serial  # an ACK counted after this answers this send
@@ -199,7 +201,7 @@ class Vehicle:
             self.send_command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, interval)
 
     def read_param(self, name: str, timeout_s: float | None = None, retries: int = 3) -> float | None:
-        timeout_s = ANSWER_TIMEOUT_S if timeout_s is None else timeout_s
+        timeout_s = self.answer_timeout_s if timeout_s is None else timeout_s
         for _ in range(retries + 1):
             self.router.send(self.sysid, lambda enc: enc.param_request_read_encode(
                 self.sysid, AUTOPILOT_COMPID, name.encode(), -1))

@@ -32,7 +32,7 @@ from ..mav.clock import ControllerClock, LockstepClock
 from ..mav.forward import Forwarder
 from ..mav.links import Link, LinkError, MavMessage, PeerPolicy, Router, Signing, open_link
 from ..mav.tlog import TLog
-from ..mav.vehicle import TargetFeed, Vehicle, send_attitudes, send_timesync
+from ..mav.vehicle import ANSWER_TIMEOUT_S, TargetFeed, Vehicle, send_attitudes, send_timesync
 from ..mission import Mission, Telemetry
 from ..model import advance
 from ..lifecycle import FormationLife
@@ -123,6 +123,7 @@ class RunOptions:
     speedup: float = 1.0          # how fast the vehicles' clock runs (the shim's --speedup)
     exit_mode: str = "LOITER"
     preflight_timeout_s: float = 20.0
+    answer_timeout_s: float = ANSWER_TIMEOUT_S  # a command's wait for its ACK before it is sent again
     quiet: bool = False
     key: bytes | None = None
     tlog_path: str | None = None   # a .tlog of everything sent and received
@@ -152,7 +153,7 @@ class Controller:
         tlog = TLog(self.opt.tlog_path) if self.opt.tlog_path else None
         self.router = Router(self.links, self.assign, self._dispatch, tlog)
         self.forwarder = self._open_outputs()
-        self.vehicles = {vid: Vehicle(vid, self.router) for vid in mission.vehicle_ids}
+        self.vehicles = {vid: Vehicle(vid, self.router, self.opt.answer_timeout_s) for vid in mission.vehicle_ids}
         self.specs = {spec.id: spec for spec in mission.vehicles}
         # the vehicles this process commands: all of them from a ground station, one on a companion
         self.own = set(self.vehicles) if self.opt.companion is None else {self.opt.companion}
