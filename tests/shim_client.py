@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import socket
 import time
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -64,6 +65,43 @@ class Client:
 
     def close(self) -> None:
         self.conn.close()
+
+
+class Stepper:
+    """A lock-step shim's clock, driven by the test (``sitl_shim --lockstep``): time passes only
+    in :meth:`by`, so a wait of simulated time costs no wall time and a busy machine cannot stretch it."""
+
+    def __init__(self, address: tuple[str, int]):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.settimeout(30.0)
+        self.address, self.t_s = address, 0.0
+
+    def by(self, seconds: float) -> None:
+        """Step the world ``seconds`` on; what it sent meanwhile is queued on the clients' sockets
+        before its answer (loopback delivers a datagram as it is sent)."""
+        self.t_s = round(self.t_s + seconds, 6)
+        self.sock.sendto(b"STEP %.6f" % self.t_s, self.address)
+        while not self.sock.recv(64).startswith(b"AT "):
+            pass
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def following(c: Client, step: Stepper, kind: str, sysid: int, condition=None, dt_s: float = 0.02,
+              within_s: float = 5.0):
+    """:meth:`Client.latest` in lock-step: the first ``kind`` from ``sysid`` (meeting ``condition``)
+    sent after now, the world stepped ``dt_s`` at a time until it comes."""
+    while c.conn.recv_match(blocking=False) is not None:
+        pass
+    end_s = step.t_s + within_s
+    while step.t_s < end_s - 1e-9:
+        c.heartbeat()   # a peer not heard for 10 s of wall time is sent nothing
+        step.by(dt_s)
+        while (msg := c.conn.recv_match(blocking=False)) is not None:
+            if msg.get_type() == kind and msg.get_srcSystem() == sysid and (condition is None or condition(msg)):
+                return msg
+    raise TimeoutError(f"no {kind} from {sysid} within {within_s} s of simulated time")
 
 
 # ----- the shim's world stepped in-process, without its sockets' traffic -----------------------

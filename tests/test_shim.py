@@ -5,7 +5,7 @@ import time
 
 import pytest
 
-from shim_client import Client, Shim, mavutil
+from shim_client import Client, Shim, Stepper, following, mavutil
 
 mav = mavutil.mavlink
 MISSION = "missions/fixed-wing/shim-test.yaml"
@@ -140,74 +140,6 @@ def attitude_q(roll, pitch):
     return [cr * cp, sr * cp, cr * sp, -sr * sp]
 
 
-def stream_attitude(c, sysid, roll, pitch, thrust, wall_s):
-    """SET_ATTITUDE_TARGET at 10 Hz of wall time (2.5 Hz simulated at speedup 4: inside GUID_TIMEOUT)."""
-    for _ in range(int(wall_s * 10)):
-        c.mav.set_attitude_target_send(0, sysid, 1, 0, attitude_q(roll, pitch), 0, 0, 0, thrust)
-        time.sleep(0.1)
-
-
-def test_guided_attitude_bank_turn_rate_and_timeout(shim):
-    c = client(shim, 1)
-    assert c.command(1, mav.MAV_CMD_DO_SET_MODE, 1, 15) == 0
-    entry = c.latest("GLOBAL_POSITION_INT", 1)
-    roll = math.radians(30)
-    stream_attitude(c, 1, roll, math.radians(2), 0.5, 4.0)
-    att = c.latest("ATTITUDE", 1)
-    hud = c.latest("VFR_HUD", 1)
-    assert math.degrees(att.roll) == pytest.approx(30, abs=1)
-    # coordinated turn, heading rate g tan(phi) / V; the gyro's body z rate is that times cos(phi)
-    assert att.yawspeed == pytest.approx(G * math.tan(att.roll) / hud.airspeed * math.cos(att.roll), rel=0.05)
-    # stop sending: after GUID_TIMEOUT (3 s) it loiters around where GUIDED was entered
-    time.sleep(3.5 / 4 + 12 / 4)
-    pos = c.latest("GLOBAL_POSITION_INT", 1)
-    att = c.latest("ATTITUDE", 1)
-    hb = c.latest("HEARTBEAT", 1)
-    assert hb.custom_mode == 15
-    d = math.hypot((pos.lat - entry.lat) * 1.11e-2, (pos.lon - entry.lon) * 1.11e-2 * math.cos(math.radians(-35.36)))
-    assert d < 2.5 * 100  # orbiting the entry point (WP_LOITER_RAD is 100 m here), not flying away
-    assert c.command(1, mav.MAV_CMD_DO_SET_MODE, 1, 12) == 0
-    c.close()
-
-
-def test_pitch_zero_and_no_thrust_loses_airspeed(shim):
-    c = client(shim, 3)
-    assert c.command(3, mav.MAV_CMD_DO_SET_MODE, 1, 15) == 0
-    v0 = c.latest("VFR_HUD", 3).airspeed
-    stream_attitude(c, 3, 0.0, 0.0, 0.0, 2.5)
-    v1 = c.latest("VFR_HUD", 3).airspeed
-    assert v1 < v0 - 4
-    stream_attitude(c, 3, 0.0, 0.0, 0.6, 4.0)  # level, thrust above trim: the speed comes back
-    v2 = c.latest("VFR_HUD", 3).airspeed
-    assert v2 > v1 + 3
-    assert c.command(3, mav.MAV_CMD_DO_SET_MODE, 1, 12) == 0
-    c.close()
-
-
-def test_heading_path_speed_and_altitude(shim):
-    c = client(shim, 2)
-    assert c.command(2, mav.MAV_CMD_DO_SET_MODE, 1, 15) == 0
-    hdg = c.latest("VFR_HUD", 2).heading
-    target = (hdg + 90) % 360
-    accel = 3.0  # m/s^2: bank limit atan(3 / g) = 17 deg
-    assert c.command(2, mav.MAV_CMD_GUIDED_CHANGE_HEADING, 1, target, accel) == 0
-    banks = [abs(math.degrees(c.wait("ATTITUDE", condition=from_sys(2)).roll)) for _ in range(6)]
-    assert max(banks) <= math.degrees(math.atan(accel / G)) + 0.5
-    assert c.command(2, mav.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 99) == mav.MAV_RESULT_FAILED  # over AIRSPEED_MAX
-    assert c.command(2, mav.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 24) == 0
-    c.mav.command_int_send(2, 1, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_CMD_GUIDED_CHANGE_ALTITUDE,
-                           0, 0, 0, 0, 0, 0, 0, 0, 140.0)
-    assert c.wait("COMMAND_ACK", condition=lambda m: m.command == mav.MAV_CMD_GUIDED_CHANGE_ALTITUDE).result == 0
-    time.sleep(20 / 4)
-    hud = c.latest("VFR_HUD", 2)
-    pos = c.latest("GLOBAL_POSITION_INT", 2)
-    assert abs((hud.heading - target + 180) % 360 - 180) < 5
-    assert hud.airspeed == pytest.approx(24, abs=0.3) and pos.relative_alt / 1000 == pytest.approx(140, abs=1)
-    assert c.command(2, mav.MAV_CMD_DO_CHANGE_SPEED, 0, 20, -1) == 0
-    assert c.command(2, mav.MAV_CMD_DO_SET_MODE, 1, 12) == 0
-    c.close()
-
-
 def test_target_reports_position_only(shim):
     c = Client(shim.target[1])
     stamps = []
@@ -251,31 +183,6 @@ def test_garbage_other_sysids_and_a_flood(shim):
     c.close()
 
 
-def test_do_change_speed_only_in_guided_or_auto(shim):
-    """GCS_MAVLINK_Plane::handle_command_DO_CHANGE_SPEED(): FAILED unless the plane is in GUIDED
-    or AUTO (as measured on ArduPlane SITL); MAV_CMD_GUIDED_CHANGE_SPEED is GUIDED only
-    (handle_command_int_guided_slew_commands()). Both as COMMAND_LONG and as COMMAND_INT."""
-    c = client(shim, 3)
-    assert c.command(3, mav.MAV_CMD_DO_SET_MODE, 1, 12) == 0  # LOITER
-    assert c.command(3, mav.MAV_CMD_DO_CHANGE_SPEED, 0, 22, -1) == mav.MAV_RESULT_FAILED
-    assert c.command(3, mav.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 22) == mav.MAV_RESULT_FAILED
-    c.mav.command_int_send(3, 1, 0, mav.MAV_CMD_DO_CHANGE_SPEED, 0, 0, 0, 22, -1, 0, 0, 0, 0)
-    assert c.wait("COMMAND_ACK", condition=lambda m: m.command == mav.MAV_CMD_DO_CHANGE_SPEED).result == mav.MAV_RESULT_FAILED
-    assert c.command(3, mav.MAV_CMD_DO_SET_MODE, 1, 15) == 0  # GUIDED
-    ack_wait = lambda: c.wait("COMMAND_ACK", condition=lambda m: m.command == mav.MAV_CMD_DO_CHANGE_SPEED)
-    c.mav.command_long_send(3, 1, mav.MAV_CMD_DO_CHANGE_SPEED, 0, 0, 22, -1, 0, 0, 0, 0)
-    ack = ack_wait()
-    assert ack.result == mav.MAV_RESULT_ACCEPTED and (ack.target_system, ack.target_component) == (255, 190)
-    assert c.wait("STATUSTEXT", condition=lambda m: from_sys(3)(m) and m.text == "Set airspeed 22 m/s")
-    time.sleep(12 / 4)
-    assert c.latest("VFR_HUD", 3).airspeed == pytest.approx(22, abs=0.3)
-    assert c.command(3, mav.MAV_CMD_DO_CHANGE_SPEED, 0, 99, -1) == mav.MAV_RESULT_FAILED  # over AIRSPEED_MAX
-    assert c.command(3, mav.MAV_CMD_DO_SET_MODE, 1, 12) == 0
-    time.sleep(12 / 4)  # a mode change forgets the commanded speed: LOITER flies AIRSPEED_CRUISE (20)
-    assert c.latest("VFR_HUD", 3).airspeed == pytest.approx(20, abs=0.3)
-    c.close()
-
-
 def test_the_shims_counters_are_sent_only_when_asked_for(shim):
     """No NAMED_VALUE_INT (nor their STATUSTEXT) by default, even after garbage; REQUEST_MESSAGE
     sends them once, SET_MESSAGE_INTERVAL streams them."""
@@ -298,20 +205,138 @@ def test_the_shims_counters_are_sent_only_when_asked_for(shim):
     c.close()
 
 
-def test_a_ground_station_that_dies_mid_heading_leaves_the_plane_on_that_heading(shim):
+# ----- waits of simulated time, in lock-step --------------------------------------------------
+# These wait out GUID_TIMEOUT, a speed or a heading. At 4x real time they slept about 30 s of
+# wall time between them, and a busy machine could stretch a 2.5 Hz setpoint stream past
+# GUID_TIMEOUT; stepped, they wait no wall time and see the same world every run.
+
+@pytest.fixture(scope="module")
+def stepped():
+    s = Shim(MISSION, "--lockstep")
+    step = Stepper(s._shim.lockstep)
+    yield s, step
+    step.close()
+    assert s.stop() == 0
+
+
+def stepped_client(shim, step, sysid):
+    """A ground station on a lock-step shim: its heartbeat makes it a peer, sent to from the next step."""
+    c = Client(shim.vehicles[sysid])
+    following(c, step, "HEARTBEAT", sysid, dt_s=0.1)
+    return c
+
+
+def stream_attitude(c, step, sysid, roll, pitch, thrust, seconds):
+    """SET_ATTITUDE_TARGET at 2.5 Hz of simulated time (inside GUID_TIMEOUT's 3 s)."""
+    for _ in range(int(round(seconds / 0.4))):
+        c.mav.set_attitude_target_send(0, sysid, 1, 0, attitude_q(roll, pitch), 0, 0, 0, thrust)
+        step.by(0.4)
+
+
+def test_guided_attitude_bank_turn_rate_and_timeout(stepped):
+    shim, step = stepped
+    c = stepped_client(shim, step, 1)
+    entry = following(c, step, "GLOBAL_POSITION_INT", 1)
+    assert c.command(1, mav.MAV_CMD_DO_SET_MODE, 1, 15) == 0
+    roll = math.radians(30)
+    stream_attitude(c, step, 1, roll, math.radians(2), 0.5, 16.0)
+    att = following(c, step, "ATTITUDE", 1)
+    hud = following(c, step, "VFR_HUD", 1)
+    assert math.degrees(att.roll) == pytest.approx(30, abs=1)
+    # coordinated turn, heading rate g tan(phi) / V; the gyro's body z rate is that times cos(phi)
+    assert att.yawspeed == pytest.approx(G * math.tan(att.roll) / hud.airspeed * math.cos(att.roll), rel=0.05)
+    # stop sending: after GUID_TIMEOUT (3 s) it loiters around where GUIDED was entered
+    step.by(3.5 + 12.0)
+    pos = following(c, step, "GLOBAL_POSITION_INT", 1)
+    hb = following(c, step, "HEARTBEAT", 1)
+    assert hb.custom_mode == 15
+    d = math.hypot((pos.lat - entry.lat) * 1.11e-2, (pos.lon - entry.lon) * 1.11e-2 * math.cos(math.radians(-35.36)))
+    assert d < 2.5 * 100  # orbiting the entry point (WP_LOITER_RAD is 100 m here), not flying away
+    assert c.command(1, mav.MAV_CMD_DO_SET_MODE, 1, 12) == 0
+    c.close()
+
+
+def test_pitch_zero_and_no_thrust_loses_airspeed(stepped):
+    shim, step = stepped
+    c = stepped_client(shim, step, 3)
+    assert c.command(3, mav.MAV_CMD_DO_SET_MODE, 1, 15) == 0
+    v0 = following(c, step, "VFR_HUD", 3).airspeed
+    stream_attitude(c, step, 3, 0.0, 0.0, 0.0, 10.0)
+    v1 = following(c, step, "VFR_HUD", 3).airspeed
+    assert v1 < v0 - 4
+    stream_attitude(c, step, 3, 0.0, 0.0, 0.6, 16.0)  # level, thrust above trim: the speed comes back
+    v2 = following(c, step, "VFR_HUD", 3).airspeed
+    assert v2 > v1 + 3
+    assert c.command(3, mav.MAV_CMD_DO_SET_MODE, 1, 12) == 0
+    c.close()
+
+
+def test_heading_path_speed_and_altitude(stepped):
+    shim, step = stepped
+    c = stepped_client(shim, step, 2)
+    assert c.command(2, mav.MAV_CMD_DO_SET_MODE, 1, 15) == 0
+    hdg = following(c, step, "VFR_HUD", 2).heading
+    target = (hdg + 90) % 360
+    accel = 3.0  # m/s^2: bank limit atan(3 / g) = 17 deg
+    assert c.command(2, mav.MAV_CMD_GUIDED_CHANGE_HEADING, 1, target, accel) == 0
+    banks = [abs(math.degrees(following(c, step, "ATTITUDE", 2).roll)) for _ in range(6)]
+    assert max(banks) <= math.degrees(math.atan(accel / G)) + 0.5
+    assert c.command(2, mav.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 99) == mav.MAV_RESULT_FAILED  # over AIRSPEED_MAX
+    assert c.command(2, mav.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 24) == 0
+    c.mav.command_int_send(2, 1, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_CMD_GUIDED_CHANGE_ALTITUDE,
+                           0, 0, 0, 0, 0, 0, 0, 0, 140.0)
+    assert c.wait("COMMAND_ACK", condition=lambda m: m.command == mav.MAV_CMD_GUIDED_CHANGE_ALTITUDE).result == 0
+    step.by(20.0)
+    hud = following(c, step, "VFR_HUD", 2)
+    pos = following(c, step, "GLOBAL_POSITION_INT", 2)
+    assert abs((hud.heading - target + 180) % 360 - 180) < 5
+    assert hud.airspeed == pytest.approx(24, abs=0.3) and pos.relative_alt / 1000 == pytest.approx(140, abs=1)
+    assert c.command(2, mav.MAV_CMD_DO_CHANGE_SPEED, 0, 20, -1) == 0
+    assert c.command(2, mav.MAV_CMD_DO_SET_MODE, 1, 12) == 0
+    c.close()
+
+
+def test_do_change_speed_only_in_guided_or_auto(stepped):
+    """GCS_MAVLINK_Plane::handle_command_DO_CHANGE_SPEED(): FAILED unless the plane is in GUIDED
+    or AUTO (as measured on ArduPlane SITL); MAV_CMD_GUIDED_CHANGE_SPEED is GUIDED only
+    (handle_command_int_guided_slew_commands()). Both as COMMAND_LONG and as COMMAND_INT."""
+    shim, step = stepped
+    c = stepped_client(shim, step, 3)
+    assert c.command(3, mav.MAV_CMD_DO_SET_MODE, 1, 12) == 0  # LOITER
+    assert c.command(3, mav.MAV_CMD_DO_CHANGE_SPEED, 0, 22, -1) == mav.MAV_RESULT_FAILED
+    assert c.command(3, mav.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 22) == mav.MAV_RESULT_FAILED
+    c.mav.command_int_send(3, 1, 0, mav.MAV_CMD_DO_CHANGE_SPEED, 0, 0, 0, 22, -1, 0, 0, 0, 0)
+    assert c.wait("COMMAND_ACK", condition=lambda m: m.command == mav.MAV_CMD_DO_CHANGE_SPEED).result == mav.MAV_RESULT_FAILED
+    assert c.command(3, mav.MAV_CMD_DO_SET_MODE, 1, 15) == 0  # GUIDED
+    c.mav.command_long_send(3, 1, mav.MAV_CMD_DO_CHANGE_SPEED, 0, 0, 22, -1, 0, 0, 0, 0)
+    ack = c.wait("COMMAND_ACK", condition=lambda m: m.command == mav.MAV_CMD_DO_CHANGE_SPEED)
+    assert ack.result == mav.MAV_RESULT_ACCEPTED and (ack.target_system, ack.target_component) == (255, 190)
+    # a STATUSTEXT leaves with the world's next step
+    assert following(c, step, "STATUSTEXT", 3, condition=lambda m: m.text == "Set airspeed 22 m/s")
+    step.by(12.0)
+    assert following(c, step, "VFR_HUD", 3).airspeed == pytest.approx(22, abs=0.3)
+    assert c.command(3, mav.MAV_CMD_DO_CHANGE_SPEED, 0, 99, -1) == mav.MAV_RESULT_FAILED  # over AIRSPEED_MAX
+    assert c.command(3, mav.MAV_CMD_DO_SET_MODE, 1, 12) == 0
+    step.by(12.0)  # a mode change forgets the commanded speed: LOITER flies AIRSPEED_CRUISE (20)
+    assert following(c, step, "VFR_HUD", 3).airspeed == pytest.approx(20, abs=0.3)
+    c.close()
+
+
+def test_a_ground_station_that_dies_mid_heading_leaves_the_plane_on_that_heading(stepped):
     """ModeGuided::update(): no timeout on GUIDED_CHANGE_HEADING's target. After one command and
     silence (the client gone), another client finds the plane in GUIDED on that heading, wings
     level, flying straight."""
-    c = client(shim, 1)
+    shim, step = stepped
+    c = stepped_client(shim, step, 1)
     assert c.command(1, mav.MAV_CMD_DO_SET_MODE, 1, 15) == 0
-    target = (c.latest("VFR_HUD", 1).heading + 60) % 360
+    target = (following(c, step, "VFR_HUD", 1).heading + 60) % 360
     assert c.command(1, mav.MAV_CMD_GUIDED_CHANGE_HEADING, 1, target, 4.0) == 0
     c.close()  # the ground station dies
-    time.sleep(40 / 4)  # 40 s of simulated time
-    late = client(shim, 1)
-    hb = late.latest("HEARTBEAT", 1)
-    att = late.latest("ATTITUDE", 1)
-    hud = late.latest("VFR_HUD", 1)
+    step.by(40.0)
+    late = stepped_client(shim, step, 1)
+    hb = following(late, step, "HEARTBEAT", 1)
+    att = following(late, step, "ATTITUDE", 1)
+    hud = following(late, step, "VFR_HUD", 1)
     assert hb.custom_mode == 15
     assert abs((hud.heading - target + 180) % 360 - 180) <= 1
     assert abs(math.degrees(att.roll)) < 0.5 and abs(att.yawspeed) < 0.01
