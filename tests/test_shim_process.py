@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from shim_client import Client, Shim, mavutil
+from shim_client import Client, Shim, Stepper, following, mavutil
 
 mav = mavutil.mavlink
 MISSION = "missions/fixed-wing/shim-test.yaml"
@@ -79,29 +79,32 @@ def test_target_only_and_vehicles_without_a_mission():
 
 
 def test_loiter_orbit_radius_and_wind():
-    shim = Shim(MISSION, "--speedup", "10", "--wind", "5,0")
+    """Lock-step (the test steps the world): a minute to settle and a whole orbit cost no wall time."""
+    shim = Shim(MISSION, "--lockstep", "--wind", "5,0")
+    step = Stepper(shim._shim.lockstep)
     try:
         c = Client(shim.vehicles[1])
+        following(c, step, "HEARTBEAT", 1, dt_s=0.1)
         assert c.command(1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_VFR_HUD, 100_000) == 0
         assert c.command(1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 500_000) == 0
         c.mav.param_request_read_send(1, 1, b"WP_LOITER_RAD", -1)
         radius = c.wait("PARAM_VALUE", condition=lambda m: m.param_id == "WP_LOITER_RAD").param_value
-        time.sleep(6)  # a minute of simulated time: settled on the loiter
+        step.by(60.0)  # settled on the loiter
         centre_lat, centre_lon = -35.363262 + 400 / 111_132.9, 149.165237  # start point: 400 m north of home
         dists, ground, air = [], [], []
-        c.latest("GLOBAL_POSITION_INT", 1)  # what queued during the wait is the approach: drop it
         for _ in range(135):  # 2 Hz for 67 s of simulated time: one whole orbit
-            p = c.wait("GLOBAL_POSITION_INT", condition=from_sys(1))
+            p = following(c, step, "GLOBAL_POSITION_INT", 1)
             north = (p.lat / 1e7 - centre_lat) * 111_132.9
             east = (p.lon / 1e7 - centre_lon) * 111_132.9 * math.cos(math.radians(-35.36))
             dists.append(math.hypot(north, east))
-            h = c.wait("VFR_HUD", condition=from_sys(1))
+            h = following(c, step, "VFR_HUD", 1)
             ground.append(h.groundspeed)
             air.append(h.airspeed)
         assert sum(dists) / len(dists) == pytest.approx(radius, rel=0.02)  # wind-aware loiter
         assert max(air) - min(air) < 0.5 and max(ground) - min(ground) > 9  # 5 m/s wind: 15..25 m/s
         c.close()
     finally:
+        step.close()
         assert shim.stop() == 0
 
 
