@@ -28,7 +28,7 @@ HistorySource: TypeAlias = "tuple[dict, PlotSpec, dict, bool]"  # arrays, plan, 
 
 
 INTERNAL_ERROR = 70  # EX_SOFTWARE: a fault of ours, not of the input
-MAX_ANSWER_TIMEOUT_S = 60.0  # --answer-timeout: a try longer than a minute is a typo, and the hand-back tries 30
+MAX_ANSWER_TIMEOUT_S = 10.0  # --answer-timeout: the hand-back tries 30 times, a vehicle that never answers is 5 min
 
 
 def _load(path: str) -> Mission:
@@ -629,7 +629,7 @@ def _add_run_links(r: argparse.ArgumentParser) -> None:
                    help="wall seconds to wait for every vehicle and the target to be heard (default 20)")
     r.add_argument("--answer-timeout", type=float, default=1.0, metavar="S",
                    help="wall seconds a command or parameter read waits for its answer before it is sent "
-                        "again (default 1; a late answer still counts; preflight tries 10 times, the hand-back 30)")
+                        "again (default 1, at most 10; a late answer still counts)")
     r.add_argument("--out", action="append", default=[], metavar="CONN",
                    help="another ground station (as MAVProxy's --out: udpout:/udp:/udpin:/tcpin:/tcp:HOST:PORT): "
                         "every vehicle's and the target's frames relayed to it, what it sends to the vehicle "

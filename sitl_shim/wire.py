@@ -107,8 +107,8 @@ def payload_of(msg: Any) -> bytes:
 
 # ----- reading: the frames a controller sends at the tick rate ----------------------------
 MAVLINK2_OVERHEAD = 12   # 10-byte header, 2-byte CRC; unsigned
-# what arrives once a tick from every controlled vehicle's ground station; at 250 vehicles and
-# 50 Hz the parser's 30 us a frame was over a third of a core (docs/speed.md)
+# what arrives once a tick from every controlled vehicle's ground station: pymavlink's parsing of
+# them was 14 % of the shim's samples at 250 vehicles and 50 Hz (docs/speed.md)
 READ_FAST = (mav.MAVLink_set_attitude_target_message,)
 
 

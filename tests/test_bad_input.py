@@ -121,7 +121,7 @@ def test_a_zero_separation_angle_is_refused(tmp_path, capsys):
     (["--sitl", "--speedup", "0"], "--speedup"),
     (["--sitl", "--answer-timeout", "0"], "--answer-timeout"),
     (["--sitl", "--answer-timeout", "nan"], "--answer-timeout"),
-    (["--sitl", "--answer-timeout", "61"], "--answer-timeout"),
+    (["--sitl", "--answer-timeout", "11"], "--answer-timeout"),
     (["--connect", "1=tcp:127.0.0.1:9", "2=tcp:127.0.0.1:9", "3=tcp:127.0.0.1:9", "--target",
       "udpout:127.0.0.1:9"], "tcp:127.0.0.1:9"),
 ])
