@@ -283,8 +283,9 @@ def datagram(data) -> tuple[bytes, bool]:
 
 def as_read(msg) -> tuple:
     """Everything of a message that MAVLink.decode sets (repr: NaN equals NaN)."""
-    h = msg._header
-    return (msg.get_type(), repr(msg.to_dict()), msg._signed, bytes(msg._msgbuf), bytes(msg._payload), msg._crc,
+    h, payload = msg._header, msg._payload   # an unknown message id (a flipped byte) has no payload
+    return (msg.get_type(), repr(msg.to_dict()), msg._signed, bytes(msg._msgbuf),
+            None if payload is None else bytes(payload), msg._crc,
             (h.msgId, h.incompat_flags, h.compat_flags, h.mlen, h.seq, h.srcSystem, h.srcComponent))
 
 
