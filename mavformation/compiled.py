@@ -27,6 +27,7 @@ import hashlib
 import inspect
 import math
 import os
+import sys
 import types
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -63,6 +64,10 @@ def unsupported(mission: Mission, outages: bool) -> str | None:
 
 
 CHUNK_TICKS = 1024  # ticks flown at a go; the recorder's block, so that each chunk flushes it once
+# LLVM's optimisation level for the loop (numba's default is 3). At 1 the cold compile took 32 s
+# of CPU instead of 44, every paper mission's report was the same bit for bit, and the loop flew
+# as fast (alternating runs, docs/speed.md): no fast-math, so no level may reorder arithmetic
+LLVM_OPT_LEVEL = 1
 _compiled: dict[Callable[..., Any], Any] = {}
 
 
@@ -71,6 +76,8 @@ def jitted(fn: Callable[..., Any]) -> Any:
     calls compiled the same way (its globals rebound to the compiled copies)."""
     if fn in _compiled:
         return _compiled[fn]
+    if "numba" not in sys.modules:  # read once, when numba is imported; $NUMBA_OPT wins
+        os.environ.setdefault("NUMBA_OPT", str(LLVM_OPT_LEVEL))
     import numba  # the optional extra "fast"; asked for only by this engine
 
     if not _compiled:
