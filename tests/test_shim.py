@@ -226,6 +226,14 @@ def stepped_client(shim, step, sysid):
     return c
 
 
+def in_guided(stepped, sysid):
+    """A stepped client whose vehicle it has put in GUIDED; and the shim's clock."""
+    shim, step = stepped
+    c = stepped_client(shim, step, sysid)
+    assert c.command(sysid, mav.MAV_CMD_DO_SET_MODE, 1, 15) == 0
+    return c, step
+
+
 def stream_attitude(c, step, sysid, roll, pitch, thrust, seconds):
     """SET_ATTITUDE_TARGET at 2.5 Hz of simulated time (inside GUID_TIMEOUT's 3 s)."""
     for _ in range(int(round(seconds / 0.4))):
@@ -257,9 +265,7 @@ def test_guided_attitude_bank_turn_rate_and_timeout(stepped):
 
 
 def test_pitch_zero_and_no_thrust_loses_airspeed(stepped):
-    shim, step = stepped
-    c = stepped_client(shim, step, 3)
-    assert c.command(3, mav.MAV_CMD_DO_SET_MODE, 1, 15) == 0
+    c, step = in_guided(stepped, 3)
     v0 = following(c, step, "VFR_HUD", 3).airspeed
     stream_attitude(c, step, 3, 0.0, 0.0, 0.0, 10.0)
     v1 = following(c, step, "VFR_HUD", 3).airspeed
@@ -272,9 +278,7 @@ def test_pitch_zero_and_no_thrust_loses_airspeed(stepped):
 
 
 def test_heading_path_speed_and_altitude(stepped):
-    shim, step = stepped
-    c = stepped_client(shim, step, 2)
-    assert c.command(2, mav.MAV_CMD_DO_SET_MODE, 1, 15) == 0
+    c, step = in_guided(stepped, 2)
     hdg = following(c, step, "VFR_HUD", 2).heading
     target = (hdg + 90) % 360
     accel = 3.0  # m/s^2: bank limit atan(3 / g) = 17 deg
@@ -326,9 +330,8 @@ def test_a_ground_station_that_dies_mid_heading_leaves_the_plane_on_that_heading
     """ModeGuided::update(): no timeout on GUIDED_CHANGE_HEADING's target. After one command and
     silence (the client gone), another client finds the plane in GUIDED on that heading, wings
     level, flying straight."""
-    shim, step = stepped
-    c = stepped_client(shim, step, 1)
-    assert c.command(1, mav.MAV_CMD_DO_SET_MODE, 1, 15) == 0
+    shim, _ = stepped
+    c, step = in_guided(stepped, 1)
     target = (following(c, step, "VFR_HUD", 1).heading + 60) % 360
     assert c.command(1, mav.MAV_CMD_GUIDED_CHANGE_HEADING, 1, target, 4.0) == 0
     c.close()  # the ground station dies
