@@ -58,10 +58,20 @@ class Client:
             pass
         return self.wait(kind, timeout, lambda m: m.get_srcSystem() == sysid)
 
-    def command(self, sysid: int, command: int, *params: float, timeout: float = 5.0) -> int:
+    def command(self, sysid: int, command: int, *params: float, timeout: float = 5.0,
+                resend_s: float | None = None) -> int:
+        """The command's ACK result; sent again every ``resend_s`` (if given) until it comes, as a
+        ground station does: a receiver whose socket is full drops what arrives."""
         p = list(params) + [0.0] * (7 - len(params))
-        self.mav.command_long_send(sysid, 1, command, 0, *p)
-        return self.wait("COMMAND_ACK", timeout, lambda m: m.command == command).result
+        deadline = time.monotonic() + timeout
+        while True:
+            self.mav.command_long_send(sysid, 1, command, 0, *p)
+            wait_s = deadline - time.monotonic() if resend_s is None else min(resend_s, deadline - time.monotonic())
+            try:
+                return self.wait("COMMAND_ACK", max(0.01, wait_s), lambda m: m.command == command).result
+            except TimeoutError:
+                if time.monotonic() >= deadline:
+                    raise
 
     def close(self) -> None:
         self.conn.close()

@@ -170,9 +170,11 @@ def test_garbage_other_sysids_and_a_flood(shim):
     assert hb.custom_mode == 12 and hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED  # not disarmed by sysid 77
     # the shim's counters come only when asked for; the ACK queues behind the flood's 6000 answers,
     # which a loaded machine reads slowly: the wait is for robustness, not a speed claim (20 s was
-    # too short once, on a slow day beside two busy loops)
+    # too short once, on a slow day beside two busy loops). Sent again every 5 s, as a ground station
+    # would: once, beside the suite and two busy loops, no ACK came in 60 s (the cause was not
+    # recorded; a shim still behind the flood, its socket full, drops what arrives)
     assert c.command(3, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_NAMED_VALUE_INT, 1_000_000,
-                     timeout=60) == 0
+                     timeout=60, resend_s=5.0) == 0
     t0 = time.monotonic()
     counters = {}
     while set(counters) != {"rx_bad", "rx_other"} and time.monotonic() - t0 < 10:
