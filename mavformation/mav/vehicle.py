@@ -153,16 +153,14 @@ class Vehicle:
         """In the mode where it takes our setpoints (GUIDED, OFFBOARD), by its last heartbeat."""
         return self._in_control
 
-    def command(self, command: int, *params: float, retries: int = 3, timeout_s: float | None = None) -> int | None:
-        """COMMAND_LONG, resent until ACKed (``retries`` more times, each after ``timeout_s``, by
-        default the vehicle's ``answer_timeout_s``); the result, or None: no answer. A late ACK
-        answers a later try."""
-        timeout_s = self.answer_timeout_s if timeout_s is None else timeout_s
+    def command(self, command: int, *params: float, retries: int = 3) -> int | None:
+        """COMMAND_LONG, resent until ACKed (``retries`` more times, each after ``answer_timeout_s``);
+        the result, or None: no answer. A late ACK answers a later try."""
         for attempt in range(retries + 1):
             with self._lock:
                 before = self._serial  # an ACK counted after this answers this send
             self.send_command_long(command, attempt, *params)  # confirmation: which try this is
-            deadline = time.monotonic() + timeout_s
+            deadline = time.monotonic() + self.answer_timeout_s
             with self._lock:
                 while time.monotonic() < deadline:
                     ack = self._acks.get(command)
@@ -200,12 +198,11 @@ class Vehicle:
         for msg_id, interval in intervals_us.items():
             self.send_command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, interval)
 
-    def read_param(self, name: str, timeout_s: float | None = None, retries: int = 3) -> float | None:
-        timeout_s = self.answer_timeout_s if timeout_s is None else timeout_s
+    def read_param(self, name: str, retries: int = 3) -> float | None:
         for _ in range(retries + 1):
             self.router.send(self.sysid, lambda enc: enc.param_request_read_encode(
                 self.sysid, AUTOPILOT_COMPID, name.encode(), -1))
-            deadline = time.monotonic() + timeout_s
+            deadline = time.monotonic() + self.answer_timeout_s
             with self._lock:
                 while time.monotonic() < deadline:
                     if name in self.params:
