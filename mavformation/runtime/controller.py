@@ -20,7 +20,7 @@ import threading
 import time
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Any, Callable
+from typing import Any, Callable, TypeVar
 
 import numpy as np
 
@@ -72,6 +72,9 @@ QUIET_LISTEN_S = 2.5        # vehicle seconds heard before unread streams are st
 NEVER_STOPPED = frozenset({"HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD", "COMMAND_ACK",
                            "PARAM_VALUE", "STATUSTEXT", "MESSAGE_INTERVAL", "AUTOPILOT_VERSION",
                            "TIMESYNC", "HOME_POSITION", "COMMAND_LONG", "COMMAND_INT"})
+
+
+T = TypeVar("T")
 
 
 class Seen(IntEnum):
@@ -291,12 +294,15 @@ class Controller:
         answers at once starved the I/O thread of the GIL, and with the other core busy some
         parameter reads timed out (docs/speed.md). The first failure in vehicle order is the
         one reported."""
-        vids = sorted(self.own)
-        with ThreadPoolExecutor(max_workers=min(len(vids), CONFIGURE_AT_ONCE)) as pool:
-            outcomes = list(pool.map(self._configured, vids))
-        for failure in outcomes:
+        for failure in self._side_by_side(self._configured, sorted(self.own)):
             if failure is not None:
                 raise failure
+
+    @staticmethod
+    def _side_by_side(job: Callable[[int], T], vids: list[int]) -> list[T]:
+        """``job`` of each vehicle, ``CONFIGURE_AT_ONCE`` of them at a time; the results in order."""
+        with ThreadPoolExecutor(max_workers=max(1, min(len(vids), CONFIGURE_AT_ONCE))) as pool:
+            return list(pool.map(job, vids))
 
     def _configured(self, vid: int) -> PreflightError | None:
         try:
@@ -472,8 +478,7 @@ class Controller:
         one after another, a lossy radio's unanswered tries added up vehicle by vehicle); returns
         each one's outcome (retried, ACK checked), in vehicle order."""
         vids = [vid for vid in self.vehicles if vid in self.own]
-        with ThreadPoolExecutor(max_workers=max(1, min(len(vids), CONFIGURE_AT_ONCE))) as pool:
-            outcome = dict(zip(vids, pool.map(self._hand_back, vids)))
+        outcome = dict(zip(vids, self._side_by_side(self._hand_back, vids)))
         self.log("disengaged to " + self.opt.exit_mode + ": " +
                  ", ".join(f"vehicle {vid} {o}" for vid, o in outcome.items()))
         return outcome
