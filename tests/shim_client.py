@@ -2,11 +2,13 @@
 from __future__ import annotations
 
 import os
-import socket
 import time
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
+
+from mavformation.mav.clock import LockstepClock  # noqa: E402
+
 
 class Shim:
     """``python -m sitl_shim ARGS`` on free ports (the product's own launcher)."""
@@ -77,25 +79,14 @@ class Client:
         self.conn.close()
 
 
-class Stepper:
-    """A lock-step shim's clock, driven by the test (``sitl_shim --lockstep``): time passes only
-    in :meth:`by`, so a wait of simulated time costs no wall time and a busy machine cannot stretch it."""
-
-    def __init__(self, address: tuple[str, int]):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.settimeout(30.0)
-        self.address, self.t_s = address, 0.0
+class Stepper(LockstepClock):
+    """The controller's own lock-step clock, driven by a test (``sitl_shim --lockstep``): time
+    passes only in :meth:`by`, so a wait of simulated time costs no wall time and a busy machine
+    cannot stretch it. What the world sent meanwhile is queued on the clients' sockets before
+    its answer (loopback delivers a datagram as it is sent)."""
 
     def by(self, seconds: float) -> None:
-        """Step the world ``seconds`` on; what it sent meanwhile is queued on the clients' sockets
-        before its answer (loopback delivers a datagram as it is sent)."""
-        self.t_s = round(self.t_s + seconds, 6)
-        self.sock.sendto(b"STEP %.6f" % self.t_s, self.address)
-        while not self.sock.recv(64).startswith(b"AT "):
-            pass
-
-    def close(self) -> None:
-        self.sock.close()
+        self.advance_to(round(self.t_s + seconds, 6))
 
 
 def following(c: Client, step: Stepper, kind: str, sysid: int, condition=None, dt_s: float = 0.02,
