@@ -243,13 +243,6 @@ def setpoint_frame(data, sysid: int, compid: int, seq: int, target: int) -> byte
     return bytes(msg.pack(link))
 
 
-def refit(frame: bytes, payload: bytes, crc_extra: int) -> bytes:
-    """``frame`` with another payload, its length and CRC made good again."""
-    head = bytes((frame[0], len(payload))) + frame[2:10]
-    body = head + payload
-    return body + wire.CRC.pack(wire.crc_mcrf4xx(body[1:] + bytes((crc_extra,)), 0xFFFF))
-
-
 def datagram(data) -> tuple[bytes, bool]:
     """A setpoint as a ground station sends it, or damaged, grown, signed, doubled or another
     message; and whether it is a single clean setpoint (the fast path must take those)."""
@@ -266,8 +259,10 @@ def datagram(data) -> tuple[bytes, bool]:
     if kind == "cut":
         return good[:data.draw(st.integers(0, len(good) - 1))], False
     if kind == "grown":  # a newer dialect's extension (thrust_body): longer than this one reads
-        extra = data.draw(st.binary(min_size=1, max_size=12))
-        return refit(good, good[10:-2] + bytes(cls.unpacker.size - len(good[10:-2])) + extra, cls.crc_extra), True
+        link = mav.MAVLink(None, srcSystem=good[5], srcComponent=good[6])
+        link.seq = good[4]
+        grown = good[10:-2].ljust(cls.unpacker.size, b"\0") + data.draw(st.binary(min_size=1, max_size=12))
+        return wire.frame(link, cls.id, cls.crc_extra, grown), True
     if kind == "signed flag":
         return good[:2] + bytes((good[2] | 1,)) + good[3:] + bytes(13), False
     if kind == "two":
