@@ -208,7 +208,7 @@ def test_the_shims_counters_are_sent_only_when_asked_for(shim):
 
 
 # ----- waits of simulated time, in lock-step --------------------------------------------------
-# These wait out GUID_TIMEOUT, a speed or a heading. At 4x real time they slept about 30 s of
+# These wait out GUID_TIMEOUT, a speed or a heading. At 4x real time they slept about 40 s of
 # wall time between them, and a busy machine could stretch a 2.5 Hz setpoint stream past
 # GUID_TIMEOUT; stepped, they wait no wall time and see the same world every run.
 
