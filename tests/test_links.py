@@ -162,13 +162,14 @@ def test_router_delivers_a_system_only_from_its_own_link():
     assert router.heard_on[spec_a][2] == 1
 
 
-def _two_vehicle_router(a: socket.socket, b: socket.socket) -> tuple[Router, str, str]:
+def _two_vehicle_router(a: socket.socket, b: socket.socket,
+                        handler=lambda msg, wall: None) -> tuple[Router, str, str]:
     links = {spec: open_link(spec, Signing()) for spec in
              (f"udpout:127.0.0.1:{a.getsockname()[1]}", f"udpout:127.0.0.1:{b.getsockname()[1]}")}
     spec_a, spec_b = sorted(links)
     if links[spec_a].fixed_peer[1] != a.getsockname()[1]:
         spec_a, spec_b = spec_b, spec_a
-    return Router(links, {1: spec_a, 2: spec_b}, lambda msg, wall: None), spec_a, spec_b
+    return Router(links, {1: spec_a, 2: spec_b}, handler), spec_a, spec_b
 
 
 def _timesync(enc):
@@ -260,6 +261,36 @@ def test_a_frame_sent_at_once_during_a_batch_leaves_after_the_frames_held_before
     msgs = [parser.parse_buffer(f)[0] for f in got]
     assert [m.ts1 for m in msgs] == [7, 7, 9]
     assert [m.get_seq() for m in msgs] == sorted(m.get_seq() for m in msgs)
+
+
+def test_while_a_tick_runs_nothing_is_read_and_its_held_sends_leave_before_the_next_read():
+    """Inside router.aside() the I/O thread reads nothing: what vehicles send waits in the sockets.
+    When the tick ends, the sends it held leave before anything more is read, even with reads
+    already due: behind them, they were still waiting when the next tick wanted the send lock."""
+    import select
+    a, b = udp(), udp()
+    got = []   # (sysid, whether vehicle 2's setpoint had arrived when this one was read)
+    router, spec_a, spec_b = _two_vehicle_router(
+        a, b, lambda msg, wall: got.append((msg.get_srcSystem(), bool(select.select([b], [], [], 0)[0]))))
+    router.start()
+    try:
+        time.sleep(0.1)
+        timesyncs(b)   # the router's first heartbeat
+        with router.aside():
+            for data in frame(1, n=20):
+                a.sendto(data, router.links[spec_a].sock.getsockname())
+            b.sendto(frame(2)[0], router.links[spec_b].sock.getsockname())
+            time.sleep(0.3)
+            assert got == []   # the I/O thread has seen them ready, and stands aside
+            with router.batch():
+                router.send(2, _timesync)
+        deadline = time.monotonic() + 2.0
+        while len(got) < 21 and time.monotonic() < deadline:
+            time.sleep(0.01)
+    finally:
+        router.close()
+    assert sorted(sysid for sysid, _ in got) == [1] * 20 + [2]
+    assert got[0] == (1, True)   # the held setpoint was out before the first frame was read
 
 
 def test_an_undeferred_batch_sends_in_the_caller_before_it_returns():

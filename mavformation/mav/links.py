@@ -13,7 +13,8 @@ counted and dropped unread, so a flood from a thousand ports costs a counter, no
 a reply. Every link parses with :class:`Signing`'s parsers, which share one replay
 state per system across links and addresses. The :class:`Router` reads every link
 in one I/O thread, a bounded number of datagrams per link per wake, and delivers
-a system's messages only from the link that system was assigned to.
+a system's messages only from the link that system was assigned to. While a tick
+runs, that thread stands aside (:meth:`Router.aside`).
 """
 from __future__ import annotations
 
@@ -420,6 +421,8 @@ class Router:
         self._wake_r, self._wake_w = os.pipe()   # sync() wakes the I/O thread through this
         self._sel.register(self._wake_r, selectors.EVENT_READ, None)
         self._syncs: queue.SimpleQueue[threading.Event] = queue.SimpleQueue()
+        self._reading = threading.Event()   # cleared while a tick runs (aside)
+        self._reading.set()
         self._next_heartbeat = 0.0
         # a tick's sends, held by the tick, packed and sent by the I/O thread (see batch)
         self._outbox: collections.deque[tuple[str, Iterable[tuple[int, Callable[[], bytes]]]]] = collections.deque()
@@ -454,8 +457,15 @@ class Router:
             for key, _ in self._sel.select(0.05):
                 if key.data is None:
                     self._on_wake()
-                else:
-                    self._read(key.data)
+                    continue
+                if not self._reading.is_set():  # a tick is running: stand aside (see aside)
+                    self._reading.wait()
+                if self._outbox:
+                    # a tick's held sends before the next read: behind a backlog of reads they were
+                    # still waiting to go when the next tick came, and it waited on them
+                    self._flush_outbox()
+                self._read(key.data)
+            self._reading.wait()  # nor the heartbeat's send lock, while a tick runs
             self._heartbeat()
 
     def sync(self, timeout_s: float = 10.0) -> None:
@@ -466,6 +476,17 @@ class Router:
         os.write(self._wake_w, b"s")
         if not done.wait(timeout_s):
             raise RuntimeError("the MAVLink I/O thread did not catch up")
+
+    @contextlib.contextmanager
+    def aside(self) -> Iterator[None]:
+        """The I/O thread reads nothing inside the block (what arrives waits in its socket), so a tick
+        does not share the GIL with it: at 250 vehicles, the other core busy, tick p99 3.7-4.2 ms
+        against 4.6-5.6 reading on (docs/speed.md)."""
+        self._reading.clear()
+        try:
+            yield
+        finally:
+            self._reading.set()
 
     @contextlib.contextmanager
     def batch(self, defer: bool = True) -> Iterator[None]:

@@ -521,7 +521,7 @@ class Controller:
             # done (lock-step: here, before the world may step). Woken any sooner, that thread
             # takes the GIL for its 250 sends while the tick waits: 2.5 ms a tick at 250 vehicles
             self.router.raise_pack_failures()   # the last tick's: the run ends as a failed pack always ended it
-            with self.router.batch(defer=not self.clock.lockstep):
+            with self.router.aside(), self.router.batch(defer=not self.clock.lockstep):
                 self._tick(f, now)
             self.tick_wall_s.append(time.perf_counter() - wall0)
         if self.recorder is None:
