@@ -17,8 +17,8 @@ Three measurements, each bounded in time, each row kept as JSON:
 
 Run: python benchmarks/scaling.py [--sizes 10,50,100,250] [--rates 20,50] [--seconds 10]
      [--sim-sizes 5,10,50,250] [--no-busy] [--out docs/data/scaling-2026-12-20.json]
-     [--table-from ROWS.json] [--into docs/speed.md] [--smoke]
-     python benchmarks/scaling.py --cell 250 50 15 [--profile FILE] [--shim-processes N] [--lockstep]
+     [--table-from ROWS.json] [--into docs/speed.md] [--smoke] [--realtime]
+     python benchmarks/scaling.py --cell 250 50 15 [--profile FILE] [--shim-processes N] [--lockstep] [--realtime]
        (one cell; cProfile of its loop)
 """
 from __future__ import annotations
@@ -45,13 +45,14 @@ SHIM_SPLIT_FROM = 100   # vehicles: from here the shim column's lock-step shim i
 
 
 def fly_cell(n: int, rate_hz: float, seconds: float, profile: str | None = None,
-             shim_processes: str = "auto", lockstep: bool = False) -> dict:
+             shim_processes: str = "auto", lockstep: bool = False, realtime: bool = False) -> dict:
     """One controller flight against the shim, in this process; its tick figures (and, in
     lock-step, where the shim waits for each tick, how fast the flight went: ``flight_rtf``)."""
     import cProfile
 
     from bench_loop import mission_file
     from mavformation.mission import load_mission
+    from mavformation.runtime import realtime as rt
     from mavformation.runtime.controller import Controller, RunOptions
     from mavformation.runtime.sitl import start_shim
 
@@ -69,7 +70,8 @@ def fly_cell(n: int, rate_hz: float, seconds: float, profile: str | None = None,
                           timeout_s=60)
         try:
             ctl = Controller(m, shim.vehicles, shim.target[1],
-                             RunOptions(view="quiet", preflight_timeout_s=60, lockstep=shim.lockstep),
+                             RunOptions(view="quiet", preflight_timeout_s=60, lockstep=shim.lockstep,
+                                        realtime_priority=rt.PRIORITY if realtime else None),
                              log=lambda *a: None)
             fly, marks = ctl.fly, {}
             prof = cProfile.Profile() if profile else None
@@ -87,8 +89,11 @@ def fly_cell(n: int, rate_hz: float, seconds: float, profile: str | None = None,
                     read(spec)
                 ctl.router._read = profiled_read  # type: ignore[method-assign]
 
+            def heard() -> int:  # every message delivered so far, from every system
+                return sum(sum(c.values()) for c in ctl.router.heard_on.values())
+
             def timed_fly() -> dict:  # the loop alone: preflight and engage are not the question
-                marks["fly"] = time.monotonic()
+                marks["fly"], marks["heard"] = time.monotonic(), heard()
                 if prof is not None:
                     prof.enable()
                 try:
@@ -96,7 +101,7 @@ def fly_cell(n: int, rate_hz: float, seconds: float, profile: str | None = None,
                 finally:
                     if prof is not None:
                         prof.disable()
-                    marks["end"] = time.monotonic()
+                    marks["end"], marks["heard"] = time.monotonic(), heard() - marks["heard"]
             ctl.fly = timed_fly  # type: ignore[method-assign]
             rep = ctl.run()
         finally:
@@ -111,14 +116,24 @@ def fly_cell(n: int, rate_hz: float, seconds: float, profile: str | None = None,
             "p50_ms": round(float(np.percentile(ticks, 50)), 3), "p99_ms": round(float(np.percentile(ticks, 99)), 3),
             "max_ms": round(float(ticks.max()), 3), "budget_ms": round(1e3 / rate_hz, 3),
             "setup_s": round(marks["fly"] - t0, 1), "wall_s": round(marks["end"] - t0, 1),
+            # what the shim beside it kept up: the three streams are asked at these rates
+            "heard_per_s": round(marks["heard"] / (marks["end"] - marks["fly"])),
+            "streamed_per_s": round(sum(asked_hz(v.telemetry) for v in m.vehicles)),
             **({"lockstep": True, "flight_rtf": round(seconds / (marks["end"] - marks["fly"]), 2)} if lockstep else {})}
 
 
-def loop_row(n: int, rate_hz: float, seconds: float, busy: bool, limit_s: float) -> dict:
-    """fly_cell in a child process with a time limit; with a busy loop beside it if asked."""
+def asked_hz(rates) -> float:
+    """Messages a second one vehicle is asked to stream (GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD)."""
+    return rates.position_hz + rates.attitude_hz + rates.airspeed_hz
+
+
+def loop_row(n: int, rate_hz: float, seconds: float, busy: bool, limit_s: float, realtime: bool = False) -> dict:
+    """fly_cell in a child process with a time limit; with a busy loop beside it, and the tick
+    SCHED_FIFO (run --realtime), if asked."""
     hog = subprocess.Popen(["sh", "-c", "while :; do :; done"]) if busy else None
     try:
-        proc = subprocess.run([sys.executable, __file__, "--cell", str(n), str(rate_hz), str(seconds)],
+        proc = subprocess.run([sys.executable, __file__, "--cell", str(n), str(rate_hz), str(seconds),
+                               *(["--realtime"] if realtime else [])],
                               capture_output=True, text=True, timeout=limit_s)
         if proc.returncode == 0:
             row = json.loads(proc.stdout.strip().splitlines()[-1])
@@ -130,7 +145,7 @@ def loop_row(n: int, rate_hz: float, seconds: float, busy: bool, limit_s: float)
         if hog is not None:
             os.kill(hog.pid, signal.SIGKILL)
             hog.wait()
-    row["busy"] = busy
+    row["busy"], row["realtime"] = busy, realtime
     return row
 
 
@@ -175,14 +190,19 @@ def markdown(rows: list[dict]) -> str:
     loops = [r for r in rows if r["kind"] == "loop"]
     out = []
     if loops:
-        out += ["| vehicles | rate | budget | quiet: tick p50 / p99 / max, missed | other core busy: p50 / p99 / max, missed |",
-                "|---:|---:|---:|---|---|"]
+        modes = [m for m in ((False, False), (True, False), (False, True), (True, True))
+                 if any((r["busy"], r.get("realtime", False)) == m for r in loops)]
+        names = {(False, False): "quiet", (True, False): "other core busy", (False, True): "quiet, --realtime",
+                 (True, True): "busy, --realtime"}
+        out += ["| vehicles | rate | budget | " + " | ".join(f"{names[m]}: tick p50 / p99 / max, missed" for m in modes)
+                + " |", "|---:|---:|---:|" + "---|" * len(modes)]
         for rate in sorted({r["rate_hz"] for r in loops}):
             for n in sorted({r["vehicles"] for r in loops}):
-                cell = {r["busy"]: r for r in loops if r["vehicles"] == n and r["rate_hz"] == rate}
+                cell = {(r["busy"], r.get("realtime", False)): r for r in loops
+                        if r["vehicles"] == n and r["rate_hz"] == rate}
                 if cell:
                     out.append(f"| {n} | {rate:g} Hz | {1e3 / rate:g} ms | "
-                               + " | ".join(_tick(cell[b]) if b in cell else "" for b in (False, True)) + " |")
+                               + " | ".join(_tick(cell[m]) if m in cell else "" for m in modes) + " |")
     sims = {r["vehicles"]: r for r in rows if r["kind"] == "simulate"}
     shims = {r["vehicles"]: r for r in rows if r["kind"] == "shim"}
     if sims or shims:
@@ -219,6 +239,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--shim-processes", default="auto", help="with --cell: the shim's --processes")
     p.add_argument("--lockstep", action="store_true", help="with --cell: the shim in lock-step (flight_rtf: "
                    "simulated s per wall s)")
+    p.add_argument("--realtime", action="store_true", help="the tick's thread SCHED_FIFO, as run --realtime "
+                   "(with --cell; in the table, every loop cell flown again so)")
     p.add_argument("--profile", help="with --cell: cProfile the flight loop into this file (its tick) "
                    "and FILE.io (the MAVLink I/O thread)")
     args = p.parse_args(argv)
@@ -230,7 +252,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.cell:
         print(json.dumps(fly_cell(int(args.cell[0]), float(args.cell[1]), float(args.cell[2]), args.profile,
-                                  args.shim_processes, args.lockstep)))
+                                  args.shim_processes, args.lockstep, args.realtime)))
         return 0
     if args.smoke:
         sizes, rates, seconds, sim_sizes, shim_sizes = [3], [20.0], 2.0, [5], [3]
@@ -251,10 +273,11 @@ def main(argv: list[str] | None = None) -> int:
         keep(sim_row(n, 2.0 if args.smoke else (20.0 if n >= 100 else 60.0)))
     for n in shim_sizes:
         keep(shim_row(n, 0.5 if args.smoke else 2.0))
-    for busy in ((False,) if (args.no_busy or args.smoke) else (False, True)):
-        for rate in rates:
-            for n in sizes:  # setup (preflight, engage) is ~20 s at 250 vehicles; the limit leaves room
-                keep(loop_row(n, rate, seconds, busy, limit_s=60 + 3 * seconds + 0.4 * n))
+    for realtime in ((False, True) if args.realtime else (False,)):
+        for busy in ((False,) if (args.no_busy or args.smoke) else (False, True)):
+            for rate in rates:
+                for n in sizes:  # setup (preflight, engage) is ~20 s at 250 vehicles; the limit leaves room
+                    keep(loop_row(n, rate, seconds, busy, limit_s=60 + 3 * seconds + 0.4 * n, realtime=realtime))
     print(markdown(rows))
     if args.into:
         write_into(Path(args.into), rows, Path(args.out) if args.out else None)

@@ -256,7 +256,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def _run_sources_problem(args: argparse.Namespace, m: Mission) -> str | None:
-    """What is wrong with where the vehicles are to be found, or None (checked before the key is read)."""
+    """What is wrong with where the vehicles are to be found or how the run is to go, or None
+    (checked before the key is read)."""
     if not args.sitl and not args.connect and not m.links:
         return ("give --sitl, or --connect SYSID=CONNECTION for every vehicle and --target CONNECTION "
                 "(or a links: section in the mission)")
@@ -264,6 +265,9 @@ def _run_sources_problem(args: argparse.Namespace, m: Mission) -> str | None:
         return f"--speedup {args.speedup:g}: expected a number > 0"
     if not 0 < args.answer_timeout <= MAX_ANSWER_TIMEOUT_S:  # NaN fails this too
         return f"--answer-timeout {args.answer_timeout:g}: expected seconds > 0 and at most {MAX_ANSWER_TIMEOUT_S:g}"
+    if args.realtime:
+        from .runtime import realtime
+        return realtime.problem(realtime.PRIORITY)
     return None
 
 
@@ -332,7 +336,12 @@ def _run_options(args: argparse.Namespace, key: bytes | None, lockstep: tuple[st
     return RunOptions(speedup=args.speedup, key=key, tlog_path=args.tlog, companion=args.companion,
                       view=view, preflight_timeout_s=args.preflight_timeout, answer_timeout_s=args.answer_timeout,
                       peer_policy=args.peer, require_signing=args.require_signing, lockstep=lockstep,
-                      outputs=tuple(args.out))
+                      outputs=tuple(args.out), realtime_priority=_realtime_priority(args))
+
+
+def _realtime_priority(args: argparse.Namespace) -> int | None:
+    from .runtime import realtime
+    return realtime.PRIORITY if args.realtime else None
 
 
 def _run_log(args: argparse.Namespace) -> Callable[[str], None]:
@@ -630,6 +639,9 @@ def _add_run_links(r: argparse.ArgumentParser) -> None:
     r.add_argument("--answer-timeout", type=float, default=1.0, metavar="S",
                    help="wall seconds a command or parameter read waits for its answer before it is sent "
                         "again (default 1, at most 10; a late answer still counts)")
+    r.add_argument("--realtime", action="store_true",
+                   help="schedule the controller's threads SCHED_FIFO (Linux; needs root or CAP_SYS_NICE): "
+                        "another job on the machine then cannot delay a tick")
     r.add_argument("--out", action="append", default=[], metavar="CONN",
                    help="another ground station (as MAVProxy's --out: udpout:/udp:/udpin:/tcpin:/tcp:HOST:PORT): "
                         "every vehicle's and the target's frames relayed to it, what it sends to the vehicle "

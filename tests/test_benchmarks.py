@@ -20,7 +20,7 @@ SMOKE = {
                        "--duration", "50"],
     "neighbour_gaps.py": [],
     "fig9_separation.py": ["--seeds", "1", "--random", "0", "--jobs", "1"],
-    "scaling.py": ["--smoke"],
+    "scaling.py": ["--smoke", "--realtime"],
     "sweep_seeds.py": ["--smoke"],
 }
 

@@ -41,6 +41,7 @@ from ..prediction import ARC_HORIZON_S, seen
 from ..report import Recorder, initial_state, warm_up
 from ..step import Snapshot, YawRates, step
 from .setpoints import AttitudeLoops, attitude_setpoints, heading_setpoints
+from . import realtime
 from .mapfeed import MapSink, live_frame
 from .view import LiveView, ViewStyle
 
@@ -136,6 +137,7 @@ class RunOptions:
     require_signing: bool = False  # refuse to fly a vehicle whose frames are not signed with the key
     lockstep: tuple[str, int] | None = None  # the shim's STEP port: time moves only when we say
     outputs: tuple[str, ...] = ()  # --out: other ground stations, every vehicle's traffic relayed to each
+    realtime_priority: int | None = None  # --realtime: the tick's thread SCHED_FIFO at this priority
 
 
 class Controller:
@@ -874,6 +876,15 @@ class Controller:
             self.stop_requested.set()
         if threading.current_thread() is threading.main_thread():
             old = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            with realtime.scheduled(self.opt.realtime_priority):  # this thread ticks; those it starts stay ordinary
+                return self._run()
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+
+    def _run(self) -> dict:
+        """Preflight, engage, fly, and the hand-back, the run's threads started here."""
         self.router.start()
         if self.forwarder is not None:
             self.forwarder.start()
@@ -898,8 +909,6 @@ class Controller:
                 if engaged:
                     self.disengage_outcome = self.disengage()
             finally:
-                for s, h in old.items():
-                    signal.signal(s, h)
                 self.view.close()
                 if self.forwarder is not None:
                     self.forwarder.close()
