@@ -12,6 +12,7 @@ error), every vehicle is commanded to the exit mode and each command's ACK is ch
 """
 from __future__ import annotations
 
+import gc
 import math
 import signal
 from collections import Counter
@@ -504,6 +505,16 @@ class Controller:
     # ----- the loop -------------------------------------------------------------
     def fly(self) -> dict:
         """The tick loop: read the links, snapshot, step, setpoints, send, record, show."""
+        # what setup made stays: the collector no longer walks it on each of its passes, some of
+        # them in a tick (at 250 vehicles tick p99 0.2-0.6 ms lower, three alternating pairs)
+        gc.collect()
+        gc.freeze()
+        try:
+            return self._fly()
+        finally:
+            gc.unfreeze()
+
+    def _fly(self) -> dict:
         f = Flight(self.m, [self.vehicles[i] for i in self.m.vehicle_ids], self.own, self.limits, self.now_s())
         self._traffic_from = self._view_traffic = (f.t0, self.router.traffic_now())
         next_t, end_t = f.t0, f.t0 + self.m.duration_s
