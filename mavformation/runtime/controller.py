@@ -41,6 +41,7 @@ from ..plan import Plan
 from ..prediction import ARC_HORIZON_S, seen
 from ..report import Recorder, initial_state, warm_up
 from ..step import Snapshot, YawRates, step
+from .schedule import Staggered
 from .setpoints import AttitudeLoops, attitude_setpoints, heading_setpoints
 from . import realtime
 from .mapfeed import MapSink, live_frame
@@ -380,14 +381,19 @@ class Controller:
                 f"vehicle {vid} {', '.join(mav.mavlink_map[i].msgname for i in ids)}"
                 for vid, ids in sorted(self.stopped.items())))
 
-    def _timesync(self) -> None:
-        """A TIMESYNC request to each commanded vehicle and the target (see LinkDelay). Not in
-        lock-step: nothing passes in flight there, and an answer read a step late would look slow."""
+    def _timesync_ids(self) -> list[int]:
+        """Whose round trips are measured: each commanded vehicle and each target."""
+        return [*sorted(self.own), *(feed.sysid for feed in self.targets)]
+
+    def _timesync(self, sysids: list[int] | None = None) -> None:
+        """A TIMESYNC request to each of ``sysids``, by default every commanded vehicle and
+        target (see LinkDelay). Not in lock-step: nothing passes in flight there, and an answer
+        read a step late would look slow."""
         if self.clock.lockstep:
             return
         now = self.now_s()
         # in a tick, held with the tick's sends (fly); in preflight, each sent as it is made
-        for sysid in [*sorted(self.own), *(feed.sysid for feed in self.targets)]:
+        for sysid in self._timesync_ids() if sysids is None else sysids:
             send_timesync(self.router, sysid, now)
 
     def _restore_streams(self, vid: int) -> None:
@@ -515,7 +521,8 @@ class Controller:
             gc.unfreeze()
 
     def _fly(self) -> dict:
-        f = Flight(self.m, [self.vehicles[i] for i in self.m.vehicle_ids], self.own, self.limits, self.now_s())
+        f = Flight(self.m, [self.vehicles[i] for i in self.m.vehicle_ids], self.own, self.limits, self.now_s(),
+                   self._timesync_ids())
         self._traffic_from = self._view_traffic = (f.t0, self.router.traffic_now())
         next_t, end_t = f.t0, f.t0 + self.m.duration_s
         while not self.stop_requested.is_set():
@@ -542,9 +549,9 @@ class Controller:
         return self._report()
 
     def _tick(self, f: "Flight", now: float) -> None:
-        if now >= f.next_timesync_t:
-            f.next_timesync_t = now + TIMESYNC_PERIOD_S
-            self._timesync()
+        due = f.timesync.take(now)
+        if due:
+            self._timesync(due)
         reports = self._target_reports(f)
         self._check_target(now, f.t0)
         snap = self._sense(f, now)
@@ -953,7 +960,7 @@ class Flight:
     """One flight's state between ticks: who is commanded, the loops' memory, what is due when."""
 
     def __init__(self, mission: Mission, vehicles: list[Vehicle], own: set[int],
-                 limits: dict[int, dict[str, float]], t0: float):
+                 limits: dict[int, dict[str, float]], t0: float, timesync_ids: list[int] | None = None):
         n = len(vehicles)
         self.vs, self.t0 = vehicles, t0
         self.limits = FlightLimits.read(mission, limits)
@@ -970,7 +977,7 @@ class Flight:
         self.setpoint_period = np.array([1.0 / s.telemetry.setpoint_hz for s in mission.vehicles])
         self.next_setpoint_t = np.full(n, -np.inf)
         self.next_heading_t = -np.inf
-        self.next_timesync_t = t0 + TIMESYNC_PERIOD_S
+        self.timesync = Staggered(timesync_ids or [], t0, TIMESYNC_PERIOD_S)  # whose round trip is due when
         self.seen_before = np.full(n, Seen.REPORTED, dtype=int)  # only a vehicle stale at the first tick is said
 
     def setpoint_due(self, k: int, now: float) -> bool:
