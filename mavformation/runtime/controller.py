@@ -617,7 +617,7 @@ class Controller:
         seen_as = np.where(snap.age <= ARC_HORIZON_S, Seen.REPORTED,
                            np.where(snap.fresh, Seen.PREDICTED, Seen.DROPPED))
         for k in np.nonzero(seen_as != f.seen_before)[0]:
-            vid = self.m.vehicle_ids[k]
+            vid = f.vs[k].sysid
             if vid not in self.lost_at_s:  # lost: out of the plan; _check_links says when it is back
                 self._say_seen(vid, Seen(int(seen_as[k])), float(snap.age[k]), t_s)
         f.seen_before = seen_as
@@ -655,12 +655,12 @@ class Controller:
         assert f.life is not None
         # held, as every send of the tick is (fly); lost: its own failsafe has it; a returning one
         # is not taken back
-        flown = [k for k in f.owned if f.life.plan.active[k]]
-        due = [k for k in flown if not f.heading[k] and f.setpoint_due(k, now)]
-        if due:
+        flown = f.owned_idx[f.life.plan.active[f.owned_idx]]
+        due = f.setpoints_due(flown[~f.heading[flown]], now)
+        if len(due):
             send_attitudes(self.router, [f.vs[k] for k in due], bank[due], pitch[due], thrust[due], int(now * 1000))
-        for k in flown:
-            if f.heading[k] and send_heading:
+        if send_heading:
+            for k in flown[f.heading[flown]]:
                 f.vs[k].send_heading(float(hdg[k]), float(accel[k]))
         # the heading profile sends no bank: its vehicles are never on our roll limit
         return bank, np.where(f.heading, False, saturated)
@@ -967,6 +967,7 @@ class Flight:
         self.estimators = [TargetEstimator(t.accel_noise_mps2, t.measurement.noise_m) for t in mission.all_targets]
         self.life: FormationLife | None = None   # from the first tick's positions
         self.owned = [k for k, v in enumerate(vehicles) if v.sysid in own]
+        self.owned_idx = np.array(self.owned, dtype=np.intp)
         self.own_mask = np.array([v.sysid in own for v in vehicles])
         self.heading = np.array([s.profile == "heading" for s in mission.vehicles])
         self.turn_eff = np.array([s.airframe.turn_efficiency for s in mission.vehicles])
@@ -980,13 +981,18 @@ class Flight:
         self.timesync = Staggered(timesync_ids or [], t0, TIMESYNC_PERIOD_S)  # whose round trip is due when
         self.seen_before = np.full(n, Seen.REPORTED, dtype=int)  # only a vehicle stale at the first tick is said
 
+    def setpoints_due(self, ks: np.ndarray, now: float) -> np.ndarray:
+        """Those of vehicles ``ks`` (indices) whose setpoint is due: on each one's rate's own grid;
+        a late tick sends at once and restarts it. Over arrays: 250 calls a tick cost 0.2 ms."""
+        next_t = self.next_setpoint_t[ks]
+        due = ks[now >= next_t - 1e-6]
+        later = self.next_setpoint_t[due] + self.setpoint_period[due]
+        self.next_setpoint_t[due] = np.where(later > now + 1e-6, later, now + self.setpoint_period[due])
+        return due
+
     def setpoint_due(self, k: int, now: float) -> bool:
-        """Vehicle k's setpoint is due: on its rate's own grid; a late tick sends at once and restarts it."""
-        if now < self.next_setpoint_t[k] - 1e-6:
-            return False
-        later = self.next_setpoint_t[k] + self.setpoint_period[k]
-        self.next_setpoint_t[k] = later if later > now + 1e-6 else now + self.setpoint_period[k]
-        return True
+        """Vehicle k's setpoint is due (see setpoints_due)."""
+        return len(self.setpoints_due(np.array([k]), now)) == 1
 
 
 @dataclass(frozen=True)
