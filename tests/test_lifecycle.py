@@ -55,9 +55,11 @@ class _Quiet:
 def test_setpoints_keep_their_own_grid_and_a_late_tick_restarts_it():
     m = load_mission(CYCLIC)   # control 20 Hz, setpoints 4 Hz
     f = Flight(m, [_Quiet(v.id) for v in m.vehicles], {1, 2, 3}, {}, 0.0)
-    sent = [round(t, 2) for t in np.arange(0, 1.0, m.step_s) if f.setpoint_due(0, t)]
+    def due(t):  # vehicle 0's setpoint due at t
+        return f.setpoints_due(np.array([0]), t).tolist() == [0]
+    sent = [round(t, 2) for t in np.arange(0, 1.0, m.step_s) if due(t)]
     assert sent == [0.0, 0.25, 0.5, 0.75]
-    assert f.setpoint_due(0, 1.6) and not f.setpoint_due(0, 1.8) and f.setpoint_due(0, 1.85)
+    assert due(1.6) and not due(1.8) and due(1.85)
 
 
 def test_flight_limits_default_to_arduplanes_where_preflight_read_nothing():
@@ -65,4 +67,4 @@ def test_flight_limits_default_to_arduplanes_where_preflight_read_nothing():
     f = Flight(m, [_Quiet(v.id) for v in m.vehicles], {1}, {1: {"roll_limit_deg": 30.0, "trim_throttle": 0.5}}, 0.0)
     assert np.degrees(f.limits.roll_limit_rad).round(3).tolist() == [30.0, 45.0, 45.0]   # the smaller
     assert f.limits.trim_throttle.tolist() == [0.5, 0.45, 0.45]
-    assert f.owned == [0] and f.own_mask.tolist() == [True, False, False]
+    assert f.owned.tolist() == [0] and f.own_mask.tolist() == [True, False, False]

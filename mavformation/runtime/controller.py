@@ -41,7 +41,7 @@ from ..plan import Plan
 from ..prediction import ARC_HORIZON_S, seen
 from ..report import Recorder, initial_state, warm_up
 from ..step import Snapshot, YawRates, step
-from .schedule import Staggered
+from .schedule import Staggered, take_due
 from .setpoints import AttitudeLoops, attitude_setpoints, heading_setpoints
 from . import realtime
 from .mapfeed import MapSink, live_frame
@@ -627,7 +627,7 @@ class Controller:
         """step() on the state each setpoint will meet when it lands, one link delay from now."""
         lead = np.array([v.delay.one_way_s if v.sysid in self.own else 0.0 for v in f.vs])
         xl, yl, psil = advance(snap.x, snap.y, snap.psi, snap.ground_speed, snap.turn, lead)
-        ahead_s = float(lead[f.owned].mean()) if f.owned else 0.0
+        ahead_s = float(lead[f.owned].mean()) if len(f.owned) else 0.0
         assert f.life is not None  # made by the first _sense
         est = (agents_estimate(f.life.effective([e.estimate(now + ahead_s) for e in f.estimators]), f.life.plan.target_of)
                if ahead_s > 0 else snap.est)  # no delay measured: the same
@@ -655,7 +655,7 @@ class Controller:
         assert f.life is not None
         # held, as every send of the tick is (fly); lost: its own failsafe has it; a returning one
         # is not taken back
-        flown = f.owned_idx[f.life.plan.active[f.owned_idx]]
+        flown = f.owned[f.life.plan.active[f.owned]]
         due = f.setpoints_due(flown[~f.heading[flown]], now)
         if len(due):
             send_attitudes(self.router, [f.vs[k] for k in due], bank[due], pitch[due], thrust[due], int(now * 1000))
@@ -966,9 +966,8 @@ class Flight:
         self.limits = FlightLimits.read(mission, limits)
         self.estimators = [TargetEstimator(t.accel_noise_mps2, t.measurement.noise_m) for t in mission.all_targets]
         self.life: FormationLife | None = None   # from the first tick's positions
-        self.owned = [k for k, v in enumerate(vehicles) if v.sysid in own]
-        self.owned_idx = np.array(self.owned, dtype=np.intp)
-        self.own_mask = np.array([v.sysid in own for v in vehicles])
+        self.own_mask = np.array([v.sysid in own for v in vehicles], dtype=bool)
+        self.owned = np.flatnonzero(self.own_mask)   # their indices
         self.heading = np.array([s.profile == "heading" for s in mission.vehicles])
         self.turn_eff = np.array([s.airframe.turn_efficiency for s in mission.vehicles])
         self.airspeed_target = np.array([s.airspeed_mps for s in mission.vehicles])
@@ -984,15 +983,7 @@ class Flight:
     def setpoints_due(self, ks: np.ndarray, now: float) -> np.ndarray:
         """Those of vehicles ``ks`` (indices) whose setpoint is due: on each one's rate's own grid;
         a late tick sends at once and restarts it. Over arrays: 250 calls a tick cost 0.2 ms."""
-        next_t = self.next_setpoint_t[ks]
-        due = ks[now >= next_t - 1e-6]
-        later = self.next_setpoint_t[due] + self.setpoint_period[due]
-        self.next_setpoint_t[due] = np.where(later > now + 1e-6, later, now + self.setpoint_period[due])
-        return due
-
-    def setpoint_due(self, k: int, now: float) -> bool:
-        """Vehicle k's setpoint is due (see setpoints_due)."""
-        return len(self.setpoints_due(np.array([k]), now)) == 1
+        return take_due(self.next_setpoint_t, self.setpoint_period, ks, now)
 
 
 @dataclass(frozen=True)
