@@ -133,10 +133,19 @@ def _print_judged(judged: dict, indent: str, what: str) -> None:
         if link["check"] == "none":
             continue
         print(f"{indent}link {link['from']}->{link['to']} ({link['layer']}): angle {link['angle_deg']['mean']:.1f} deg "
-              f"(intended {link['intended_angle_deg']:.1f}), distance {link['distance_m']['mean']:.2f} m "
-              f"(intended {link['intended_distance_m']:.2f})")
+              f"(intended {link['intended_angle_deg']:.1f}, worst live {_off(link['worst_off_deg'], 1)} off), "
+              f"distance {link['distance_m']['mean']:.2f} m (intended {link['intended_distance_m']:.2f}, "
+              f"worst live {_off(link['worst_off_m'], 2)} off)")
     for layer in judged["balanced_layers"]:
-        print(f"{indent}layer {layer['name']}: gaps {', '.join(f'{g:.1f}' for g in layer['gaps_deg'])} deg")
+        live = layer["live_gaps_deg"]
+        print(f"{indent}layer {layer['name']}: mean gaps {', '.join(f'{g:.1f}' for g in layer['gaps_deg'])} deg; "
+              f"live gaps {_off(live['min'], 1)}-{_off(live['max'], 1)} deg, worst live "
+              f"{_off(layer['live_gap_error_deg'], 1)} off 360/{len(layer['members'])}")
+
+
+def _off(value: float | None, digits: int) -> str:
+    """A judged value as the summary prints it; "-" for none over the window."""
+    return "-" if value is None else f"{value:.{digits}f}"
 
 
 def _print_simulation(args: argparse.Namespace, m: Mission, rep: dict, seed: int,

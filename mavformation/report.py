@@ -473,30 +473,45 @@ class Recorder:
         return not formation_problems(self._judged(self._window.since(t_s - span_s)), self.mission)
 
     def _link_rows(self, w: "_Window") -> list[dict]:
-        """Each link's angle and distance over the window, beside its set-points."""
+        """Each link's angle and distance over the window, beside its set-points, and the worst
+        live value of each: the largest |wrap(angle - intended)| and |distance - intended| of a tick."""
         plan = self.plan
         win_angle = w.column("angle", np.zeros((1, len(plan.links))))
         win_dist = w.column("dist", np.zeros((1, len(plan.links))))
+        nan_if_none = lambda v: np.nan if v is None else float(v)
+        intended_angle = np.radians([nan_if_none(link.intended_angle_deg) for link in plan.links])
+        intended_dist = np.array([nan_if_none(link.intended_distance_m) for link in plan.links])
+        off_deg = np.degrees(np.abs(wrap_pi(win_angle - intended_angle)).max(axis=0, initial=0.0))
+        off_m = np.abs(win_dist - intended_dist).max(axis=0, initial=0.0)
         return [{"from": link.seeker_id, "to": link.sought_id, "layer": link.layer, "law": link.law,
                  "angle_deg": circular_stats_deg(win_angle[:, k]),
                  "distance_m": _stats(win_dist[:, k]),
                  "intended_angle_deg": _round(link.intended_angle_deg),
                  "intended_distance_m": _round(link.intended_distance_m),
+                 "worst_off_deg": _round(off_deg[k]), "worst_off_m": _round(off_m[k]),
                  "check": link.check}
                 for k, link in enumerate(plan.links)]
 
     def _layer_rows(self, w: "_Window") -> list[dict]:
-        """Each balanced layer's mean shape over the window: members in bearing order, gaps."""
+        """Each balanced layer's mean shape over the window (members in bearing order, gaps), and
+        its live gaps: each tick's members sorted by bearing, the gaps between them, their extremes
+        and their worst error off 360/n over the window's ticks."""
         plan = self.plan
         layers = []
         for k, chk in enumerate(plan.balanced):
-            rel = w.column(f"rel{k}", np.zeros((1, len(chk.members))))
+            n = len(chk.members)
+            rel = w.column(f"rel{k}", np.zeros((1, n)))  # bearings from the first member's, [0, 2 pi)
             mean_rel = np.angle(np.mean(np.exp(1j * rel), axis=0)) % TWO_PI  # the mean shape
             order = np.argsort(mean_rel)
             gaps = np.diff(np.append(mean_rel[order], TWO_PI))
+            live = np.sort(rel, axis=1)  # per tick: the first member at 0, the others around from it
+            live_gaps = np.diff(np.concatenate((live, np.full((len(live), 1), TWO_PI)), axis=1), axis=1)
             layers.append({"name": chk.layer, "members": [plan.ids[m] for m in chk.members[order]],
                            "gaps_deg": [_round(np.degrees(g)) for g in gaps],
-                           "gap_error_deg": _round(np.degrees(np.abs(gaps - TWO_PI / len(gaps)).max()))})
+                           "gap_error_deg": _round(np.degrees(np.abs(gaps - TWO_PI / n).max())),
+                           "live_gap_error_deg": _round(np.degrees(np.abs(live_gaps - TWO_PI / n).max())),
+                           "live_gaps_deg": {"min": _round(np.degrees(live_gaps.min())),
+                                             "max": _round(np.degrees(live_gaps.max()))}})
         return layers
 
     def _final_block(self) -> dict:
