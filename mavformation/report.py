@@ -19,7 +19,7 @@ from typing import Any, Final, Literal, SupportsFloat
 import numpy as np
 
 from .laws.geometry import TWO_PI, separation_angle_rad, wrap_pi
-from .mission import Mission
+from .mission import Mission, Tolerances
 from .plan import Plan
 from .step import YawRates
 
@@ -657,11 +657,15 @@ def _round(value: SupportsFloat | None, digits: int = 4) -> float | None:
 def formation_problems(report: dict, mission: Mission) -> list[str]:
     """What keeps a report's final window from the mission's intended geometry.
 
-    Empty when, over the final window, every range error, every link's mean angle
-    or distance and every balanced layer's mean gaps are within the mission's
-    tolerances. Means, because a moving target makes the geometry ripple around
-    its set-points with the orbit period (CONVENTIONS.md trap 5). Ranges are
-    judged on the series ``range_verdict`` names (see :func:`judged_ranges`).
+    Empty when, over the final window, every range error, every link's angle or
+    distance and every balanced layer's gaps are within the mission's tolerances at
+    every tick: each is judged by its worst live value (a link's ``worst_off_deg`` or
+    ``worst_off_m``, a layer's ``live_gap_error_deg``), not by the window's mean, so a
+    formation that swings about its set-points by more than the tolerance fails even
+    when the swing averages out. A moving target makes the geometry ripple with the
+    orbit period (CONVENTIONS.md trap 5): a mission's tolerances say how much it
+    holds. Ranges are judged on the series ``range_verdict`` names (see
+    :func:`judged_ranges`). One line per problem, with the worst value and the tolerance.
     """
     loitered = [f"target {name} lost at {t:g} s: its group circled its last estimate"
                 for name, t in (report.get("targets_loitered") or {}).items()]
@@ -670,29 +674,43 @@ def formation_problems(report: dict, mission: Mission) -> list[str]:
     if report.get("phases"):  # every phase on its own window (the top level repeats the last)
         return [f"phase {ph['name']}: {p}" for ph in report["phases"]
                 for p in formation_problems({**ph, "phases": None}, mission)]
-    tol = mission.tolerances
     problems = []
     errors, allowed_m, against = judged_ranges(report, mission)
     for vid, err in errors.items():
         if err["max"] is not None and err["max"] > allowed_m:
             problems.append(f"vehicle {vid}: range error up to {err['max']:.2f} m > {allowed_m:g} m{against}")
-    for link in report["links"]:
-        name = f"link {link['from']}->{link['to']} ({link['layer']})"
-        if link["check"] == "angle":
-            off = abs((link["angle_deg"]["mean"] - link["intended_angle_deg"] + 180.0) % 360.0 - 180.0)
-            if off > tol.angle_deg:
-                problems.append(f"{name}: angle {link['angle_deg']['mean']:.1f} deg, intended "
-                                f"{link['intended_angle_deg']:.1f} deg")
-        elif link["check"] == "distance":
-            off = abs(link["distance_m"]["mean"] - link["intended_distance_m"])
-            if off > tol.distance_m:
-                problems.append(f"{name}: distance {link['distance_m']['mean']:.2f} m, intended "
-                                f"{link['intended_distance_m']:.2f} m")
+    problems += [p for link in report["links"] if (p := _link_problem(link, mission.tolerances))]
+    tol_deg = mission.tolerances.angle_deg
     for layer in report["balanced_layers"]:
-        if layer["gap_error_deg"] > tol.angle_deg:
-            problems.append(f"layer {layer['name']}: mean gaps {layer['gaps_deg']} deg, off "
-                            f"360/{len(layer['members'])} by {layer['gap_error_deg']:.1f} deg")
+        worst = layer["live_gap_error_deg"]
+        if worst is None or worst > tol_deg:
+            live, n = layer["live_gaps_deg"], len(layer["members"])
+            problems.append(f"layer {layer['name']}: worst live gap {_or_none(worst, 1)} deg off 360/{n} "
+                            f"> {tol_deg:g} deg (live gaps {_or_none(live['min'], 1)}-{_or_none(live['max'], 1)} "
+                            f"deg; mean gaps off by {_or_none(layer['gap_error_deg'], 1)} deg)")
     return problems
+
+
+def _link_problem(link: dict, tol: Tolerances) -> str | None:
+    """A link's problem line if its worst live angle (distance) is off its set-point by more than
+    the tolerance, else None."""
+    name = f"link {link['from']}->{link['to']} ({link['layer']})"
+    if link["check"] == "angle":
+        worst = link["worst_off_deg"]
+        if worst is None or worst > tol.angle_deg:
+            return (f"{name}: worst live angle {_or_none(worst, 1)} deg off {link['intended_angle_deg']:.1f} deg "
+                    f"> {tol.angle_deg:g} deg (mean {_or_none(link['angle_deg']['mean'], 1)} deg)")
+    elif link["check"] == "distance":
+        worst = link["worst_off_m"]
+        if worst is None or worst > tol.distance_m:
+            return (f"{name}: worst live distance {_or_none(worst, 2)} m off {link['intended_distance_m']:.2f} m "
+                    f"> {tol.distance_m:g} m (mean {_or_none(link['distance_m']['mean'], 2)} m)")
+    return None
+
+
+def _or_none(value: float | None, digits: int) -> str:
+    """A judged value as the verdict prints it: none over the window says so."""
+    return "none" if value is None else f"{value:.{digits}f}"
 
 
 def judged_ranges(report: dict, mission: Mission) -> tuple[dict, float, str]:
