@@ -60,6 +60,12 @@ def unsupported(mission: Mission, outages: bool) -> str | None:
         return "several targets"
     if mission.phases:
         return "phases"
+    if mission.tracking.law != "paper":
+        return f"the {mission.tracking.law} range law"
+    if not mission.wind.calm:
+        return "wind"
+    if mission.target.model != "velocity":
+        return f"a target filter with {mission.target.model}"
     return None
 
 

@@ -9,6 +9,7 @@ rate and with gaps; between reports the estimate is predicted forward.
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Generic, TypeVar, Union, overload
@@ -25,6 +26,8 @@ class TargetEstimate:
     y_m: float
     vx_mps: float
     vy_mps: float
+    ax_mps2: float = 0.0  # its acceleration, where the filter estimates one (a manoeuvring target)
+    ay_mps2: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -213,3 +216,98 @@ class SeedEstimator:
         ax, ay = self._axes
         return SeedEstimates((ax.p + ax.v * dt)[:, None], (ay.p + ay.v * dt)[:, None],
                              ax.v[:, None].copy(), ay.v[:, None].copy())
+
+
+class ManoeuvreEstimator:
+    """A target that turns, speeds up and stops: a constant-acceleration Kalman filter per axis.
+
+    The state is (position, velocity, acceleration) on each axis, the process noise a white
+    jerk of standard deviation ``jerk_mps3`` (a car turning at 3 deg/s at 10 m/s changes its
+    acceleration at about 0.03 m/s^3; braking from 10 m/s in 3 s is a step of 3 m/s^2). The same
+    interface as :class:`TargetEstimator`; its estimate carries the acceleration, which the
+    standoff law feeds forward (the drift's rate).
+    """
+
+    def __init__(self, jerk_mps3: float = 0.5, noise_m: float = 1.0, initial_speed_sd_mps: float = 10.0):
+        self._q = jerk_mps3 ** 2
+        self._r = max(noise_m, 0.05) ** 2
+        self._p0 = np.diag([self._r, initial_speed_sd_mps ** 2, 4.0])  # up to 2 m/s^2 at first
+        self._t: float | None = None
+        self._x = np.zeros((3, 2))  # rows: position, velocity, acceleration; columns: east, north
+        self._p = self._p0.copy()   # one covariance serves both axes: the same noise on each
+        self.reports = 0
+
+    @property
+    def ready(self) -> bool:
+        return self._t is not None
+
+    def report(self, t_s: float, x_m: float, y_m: float) -> None:
+        """Take one reported position at time ``t_s`` (seconds, non-decreasing)."""
+        self.reports += 1
+        if self._t is None:
+            self._x[:] = 0.0
+            self._x[0] = (x_m, y_m)
+            self._t = t_s
+            return
+        dt = t_s - self._t
+        if dt < 0:
+            return
+        f = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+        g = np.array([dt ** 3 / 6.0, dt * dt / 2.0, dt])
+        self._x = f @ self._x
+        self._p = f @ self._p @ f.T + self._q * np.outer(g, g)
+        gain = self._p[:, 0] / (self._p[0, 0] + self._r)
+        self._x += np.outer(gain, np.array([x_m, y_m]) - self._x[0])
+        self._p -= np.outer(gain, self._p[0])
+        self._t = t_s
+
+    def estimate(self, t_s: float) -> TargetEstimate:
+        """Position, velocity and acceleration predicted to ``t_s``; state is not changed."""
+        if self._t is None:
+            raise RuntimeError("no target report received yet")
+        dt = max(t_s - self._t, 0.0)
+        p, v, a = self._x
+        return TargetEstimate(float(p[0] + v[0] * dt + 0.5 * a[0] * dt * dt),
+                              float(p[1] + v[1] * dt + 0.5 * a[1] * dt * dt),
+                              float(v[0] + a[0] * dt), float(v[1] + a[1] * dt), float(a[0]), float(a[1]))
+
+
+def target_estimator(model: str, accel_noise_mps2: float, noise_m: float) -> "TargetEstimator | ManoeuvreEstimator":
+    """The filter a target's ``model`` names: constant velocity (the paper's), or with acceleration
+    (its ``accel_noise_mps2`` read as the jerk's standard deviation)."""
+    if model == "acceleration":
+        return ManoeuvreEstimator(accel_noise_mps2, noise_m)
+    return TargetEstimator(accel_noise_mps2, noise_m)
+
+
+class WindEstimator:
+    """The wind from what the vehicles fly: ground velocity less air velocity (true airspeed along
+    the heading), averaged over the vehicles that said both, low-passed over ``tau_s``.
+
+    Where an autopilot streams its own estimate (ArduPilot's WIND, PX4's WIND_COV), the controller
+    takes that instead; this is the fallback, and what ``simulate`` flies by.
+    """
+
+    def __init__(self, tau_s: float = 3.0):
+        self.tau_s = tau_s
+        self.east_mps = 0.0
+        self.north_mps = 0.0
+        self._t: float | None = None
+
+    def update(self, t_s: float, ground_e_mps: np.ndarray, ground_n_mps: np.ndarray,
+               airspeed_mps: np.ndarray, heading_rad: np.ndarray) -> tuple[float, float]:
+        """One tick's samples (NaN where a vehicle said nothing); the estimate after them."""
+        we = ground_e_mps - airspeed_mps * np.sin(heading_rad)
+        wn = ground_n_mps - airspeed_mps * np.cos(heading_rad)
+        ok = np.isfinite(we) & np.isfinite(wn)
+        if not ok.any():
+            return self.east_mps, self.north_mps
+        me, mn = float(we[ok].mean()), float(wn[ok].mean())
+        if self._t is None:
+            self.east_mps, self.north_mps = me, mn
+        else:
+            a = 1.0 - math.exp(-max(t_s - self._t, 0.0) / self.tau_s)
+            self.east_mps += a * (me - self.east_mps)
+            self.north_mps += a * (mn - self.north_mps)
+        self._t = t_s
+        return self.east_mps, self.north_mps

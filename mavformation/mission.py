@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal, TypeVar, get_args
 
+import numpy as np
 import yaml
 
 from .connections import EXPECTED, known_kind
@@ -27,7 +28,11 @@ AvoidanceFilter = Literal["none", "safety"]     # "safety": the barrier filter o
 Profile = Literal["attitude", "heading"]        # how `run` steers a vehicle
 Autopilot = Literal["ardupilot", "px4"]         # what the SITL shim emulates on a vehicle (airframe.autopilot)
 PhaseStart = Literal["at", "settled"]
-TargetLostRule = Literal["join", "loiter"]      # a target gone silent: its group joins the nearest other, or holds           # a phase starts at a time, or once the one before has settled
+TargetLostRule = Literal["join", "loiter"]      # a target gone silent: its group joins the nearest other, or holds
+# the range law: the paper's (5), or standoff tracking in the target's frame with wind and
+# target motion fed forward (laws/standoff.py)
+TrackingLaw = Literal["paper", "standoff"]
+TargetModel = Literal["velocity", "acceleration"]  # the target filter: constant velocity, or manoeuvring
 
 LAWS: dict[LawName, str] = {
     "all_to_all": "(13) balanced circular, all-to-all",
@@ -46,6 +51,10 @@ AVOIDANCE_FILTERS: tuple[AvoidanceFilter, ...] = get_args(AvoidanceFilter)
 PROFILES: tuple[Profile, ...] = get_args(Profile)
 AUTOPILOTS: tuple[Autopilot, ...] = get_args(Autopilot)
 TARGET_LOST_RULES: tuple[TargetLostRule, ...] = get_args(TargetLostRule)
+TRACKING_LAWS: tuple[TrackingLaw, ...] = get_args(TrackingLaw)
+TARGET_MODELS: tuple[TargetModel, ...] = get_args(TargetModel)
+MAX_WIND_MPS = 60.0             # no small fixed-wing flies in more; a typo of 800 is caught here
+AIRSPEED_MARGIN_MPS = 2.0       # check: less margin than this between drift and slowest airspeed is a warning
 
 # Limits that keep every later step finite and within memory (issue: bad input never ends
 # in a traceback, a hang or an out-of-memory)
@@ -86,6 +95,8 @@ class Airframe:
     # for the shim only: true over indicated airspeed where it flies (ArduPilot's SITL plane
     # holding 20 m/s indicated at 700 m made 21.4 m/s over still ground: 1.07)
     eas2tas: float = 1.0
+    # simulate only: how fast the airspeed follows a command (a first-order lag; TECS is slower)
+    airspeed_tau_s: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -113,6 +124,48 @@ class Vehicle:
     profile: Profile = "attitude"  # how `run` steers it: SET_ATTITUDE_TARGET or GUIDED_CHANGE_HEADING
     airframe: Airframe = Airframe()
     telemetry: Telemetry = Telemetry()
+    # the airspeeds the formation may command (m/s, true), None: airspeed held at airspeed_mps
+    airspeed_band_mps: tuple[float, float] | None = None
+
+    @property
+    def slowest_mps(self) -> float:
+        return self.airspeed_band_mps[0] if self.airspeed_band_mps else self.airspeed_mps
+
+    @property
+    def fastest_mps(self) -> float:
+        return self.airspeed_band_mps[1] if self.airspeed_band_mps else self.airspeed_mps
+
+
+@dataclass(frozen=True)
+class Wind:
+    """The air's motion over the ground: steady east/north plus gusts, a first-order
+    Gauss-Markov process per axis (standard deviation ``gust_sd_mps``, correlation time
+    ``gust_tau_s``) drawn from ``seed``. The direction the air moves *to*: east 5 is a
+    westerly wind (ArduPilot's SIM_WIND_DIR 270)."""
+    east_mps: float = 0.0
+    north_mps: float = 0.0
+    gust_sd_mps: float = 0.0
+    gust_tau_s: float = 5.0
+    seed: int = 0
+
+    @property
+    def calm(self) -> bool:
+        return self.east_mps == 0.0 and self.north_mps == 0.0 and self.gust_sd_mps == 0.0
+
+    @property
+    def speed_mps(self) -> float:
+        return math.hypot(self.east_mps, self.north_mps)
+
+
+@dataclass(frozen=True)
+class Tracking:
+    """Which range law flies, and how the formation acts on airspeed where a band is given.
+
+    ``phase_gain``: the formation term u_c (rad/s), times this, is added to the vehicle's
+    rate around the target when it flies by airspeed (laws/standoff.py)."""
+    law: TrackingLaw = "paper"
+    phase_gain: float = 1.0
+    airspeed_tau_s: float = 2.0  # the autopilot's airspeed response: the command leads by it
 
 
 @dataclass(frozen=True)
@@ -162,6 +215,7 @@ class Target:
     # with several targets, what its group does once it is lost: "join" the nearest target
     # still reporting (same orbits), or "loiter" about its last estimate, held still
     on_lost: TargetLostRule = "join"
+    model: TargetModel = "velocity"  # the estimator: constant velocity (the paper's), or with acceleration
 
 
 @dataclass(frozen=True)
@@ -250,6 +304,9 @@ class Mission:
     predict_neighbours_s: float = 10.0
     phases: tuple[Phase, ...] = ()  # empty: one formation, ``layers``, from start to end
     targets: tuple[Target, ...] = ()  # every target, ``target`` first (parse_mission fills it)
+    wind: Wind = Wind()
+    tracking: Tracking = Tracking()
+    warnings: tuple[str, ...] = ()  # what `check` says of a mission that is flyable but thin on margin
 
     @property
     def all_targets(self) -> tuple[Target, ...]:
@@ -476,7 +533,8 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
     telemetry = _telemetry(root.child("telemetry", {}), Telemetry(*(
         [root.number("telemetry_hz", min(1.0 / step, 40.0), lo=0.1, hi=200.0)] * 3 + [1.0 / step])))
     spawn = _spawn(root.optional_child("spawn"))
-    vehicles = _vehicles(root, orbit_rate, spawn is not None, telemetry)
+    band = _band(root, "airspeed_band_mps", None)
+    vehicles = _vehicles(root, orbit_rate, spawn is not None, telemetry, band)
     targets = _targets(root, duration, vehicles)
     target = targets[0]
     names = tuple(t.name for t in targets)
@@ -500,10 +558,105 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
     # default home: ArduPilot SITL's (CMAC, Canberra)
     home = _home(root.child("home", {"lat_deg": -35.363262, "lon_deg": 149.165237, "alt_m": 584.0}))
     links = _links(root.optional_child("links"), targets, vehicles)
+    wind = _wind(root.child("wind", {}))
+    tracking = _tracking(root.child("tracking", {}))
     root.done()
+    warnings = _check_drift(root, wind, targets, vehicles, tracking)
     return Mission(name, source, duration, step, window, vehicles, spawn, target, gains,
                    layers, avoidance, tolerances, engage_within, home, links, may_lose, engage_separation,
-                   predict_neighbours, phases, targets if len(targets) > 1 else ())
+                   predict_neighbours, phases, targets if len(targets) > 1 else (), wind, tracking,
+                   tuple(warnings))
+
+
+def _wind(node: _Node) -> Wind:
+    w = Wind(node.number("east_mps", 0.0, lo=-MAX_WIND_MPS, hi=MAX_WIND_MPS),
+             node.number("north_mps", 0.0, lo=-MAX_WIND_MPS, hi=MAX_WIND_MPS),
+             node.number("gust_sd_mps", 0.0, lo=0, hi=MAX_WIND_MPS / 4),
+             node.number("gust_tau_s", 5.0, lo=0.1, hi=600.0),
+             node.integer("seed", 0, lo=0, hi=2**32 - 1))
+    node.done()
+    if w.speed_mps > MAX_WIND_MPS:
+        raise node.error("east_mps", f"a {w.speed_mps:.3g} m/s wind; at most {MAX_WIND_MPS:g} m/s")
+    return w
+
+
+def _tracking(node: _Node) -> Tracking:
+    t = Tracking(node.choice("law", TRACKING_LAWS, "paper"),
+                 node.number("phase_gain", 1.0, lo=0, hi=100.0),
+                 node.number("airspeed_tau_s", 2.0, lo=0, hi=30.0))
+    node.done()
+    return t
+
+
+def _band(node: _Node, key: str, default: tuple[float, float] | None) -> tuple[float, float] | None:
+    """An airspeed band ``[min, max]`` in m/s, or ``default`` where it is left out."""
+    if not node.has(key):
+        node.used.add(key)
+        return default
+    raw = node.raw(key)
+    if (not isinstance(raw, list) or len(raw) != 2
+            or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v) for v in raw)):
+        raise node.error(key, f"expected [min, max] in m/s, got {_short(raw)}")
+    lo, hi = float(raw[0]), float(raw[1])
+    if not 0 < lo < hi <= 200.0:
+        raise node.error(key, f"expected 0 < min < max <= 200 m/s, got [{lo:g}, {hi:g}]")
+    return lo, hi
+
+
+def worst_drift_mps(wind: Wind, targets: tuple[Target, ...]) -> float:
+    """The largest drift |w - v_t| the mission can meet: wind (with 3 sd of gusts) plus the fastest target."""
+    fastest = max(seg.speed_mps for t in targets for seg in t.segments)
+    return wind.speed_mps + 3.0 * wind.gust_sd_mps + fastest
+
+
+def _check_drift(root: _Node, wind: Wind, targets: tuple[Target, ...], vehicles: tuple[Vehicle, ...],
+                 tracking: Tracking) -> list[str]:
+    """Feasibility up front: every vehicle's slowest airspeed above the worst drift, and its orbit
+    flyable inside its roll limit at the worst ground speed; warnings where the margin is thin."""
+    drift = worst_drift_mps(wind, targets)
+    warnings: list[str] = []
+    for i, v in enumerate(vehicles):
+        where = f"vehicles[{i}].airspeed_band_mps" if v.airspeed_band_mps else f"vehicles[{i}].airspeed_mps"
+        if drift >= v.slowest_mps:
+            raise MissionError(root.source, "wind" if not wind.calm else where,
+                               f"wind plus target speed reach {drift:.3g} m/s, not less than vehicle {v.id}'s "
+                               f"slowest airspeed {v.slowest_mps:g} m/s: no heading holds an orbit")
+        if drift > v.slowest_mps - AIRSPEED_MARGIN_MPS:
+            warnings.append(f"vehicle {v.id}: wind plus target speed {drift:.3g} m/s leave less than "
+                            f"{AIRSPEED_MARGIN_MPS:g} m/s under its slowest airspeed {v.slowest_mps:g} m/s")
+        if drift == 0.0:
+            continue
+        bank = worst_bank_deg(v, drift, fixed=tracking.law == "paper" or v.airspeed_band_mps is None)
+        if bank >= v.roll_limit_deg:
+            raise MissionError(root.source, f"vehicles[{i}].roll_limit_deg",
+                               f"the {v.orbit_m:g} m orbit needs {bank:.1f} deg of bank at the worst ground speed "
+                               f"(drift {drift:.3g} m/s), more than roll_limit_deg {v.roll_limit_deg:g}")
+        if bank > v.roll_limit_deg - 5.0:
+            warnings.append(f"vehicle {v.id}: the orbit needs {bank:.1f} deg of bank at the worst ground speed, "
+                            f"within 5 deg of roll_limit_deg {v.roll_limit_deg:g}")
+    return warnings
+
+
+def worst_bank_deg(v: Vehicle, drift_mps: float, fixed: bool) -> float:
+    """The steepest bank a circle of ``v.orbit_m`` about the target needs in a drift of ``drift_mps``.
+
+    On the circle the relative velocity s n must equal V e(psi) + d, and the heading turns at
+    psi' = s^2 (s - d.n) / (rho V^2) (the field's turn, WIND.md); the bank is atan(V psi' / (g eff)).
+    ``fixed``: airspeed held (s varies with the drift); else s held at V_nominal with V from the band.
+    """
+    angles = np.linspace(0.0, 2.0 * np.pi, 361)
+    along = drift_mps * np.cos(angles)  # d.n over every direction of the circle
+    across2 = drift_mps ** 2 - along ** 2
+    if fixed:
+        airspeed = np.full_like(angles, v.airspeed_mps)
+        s = along + np.sqrt(np.maximum(airspeed ** 2 - across2, 0.0))
+    else:
+        s = np.full_like(angles, v.airspeed_mps)
+        lo, hi = v.airspeed_band_mps or (v.airspeed_mps, v.airspeed_mps)
+        airspeed = np.clip(np.sqrt(s ** 2 - 2 * s * along + drift_mps ** 2), lo, hi)
+        s = along + np.sqrt(np.maximum(airspeed ** 2 - across2, 0.0))
+    turn = s ** 2 * (s - along) / (v.orbit_m * airspeed ** 2)
+    return float(np.degrees(np.arctan(airspeed * turn / (G_MPS2 * v.airframe.turn_efficiency))).max())
 
 
 def _clock(root: _Node) -> tuple[float, float, float]:
@@ -601,7 +754,7 @@ def _telemetry(node: _Node, default: Telemetry) -> Telemetry:
 
 
 def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool,
-              telemetry: Telemetry) -> tuple[Vehicle, ...]:
+              telemetry: Telemetry, band: tuple[float, float] | None) -> tuple[Vehicle, ...]:
     out: list[Vehicle] = []
     ids: set[int] = set()
     listed = root.items("vehicles")
@@ -613,13 +766,14 @@ def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool,
         if vid in ids:
             raise node.error("id", f"{vid} is used by another vehicle; ids must be unique")
         ids.add(vid)
-        out.append(_vehicle(node, vid, orbit_rate, has_spawn, telemetry))
+        out.append(_vehicle(node, vid, orbit_rate, has_spawn, telemetry, band))
         node.done()
     _check_orbit_rates(root, out, orbit_rate)
     return tuple(out)
 
 
-def _vehicle(node: _Node, vid: int, orbit_rate: float | None, has_spawn: bool, telemetry: Telemetry) -> Vehicle:
+def _vehicle(node: _Node, vid: int, orbit_rate: float | None, has_spawn: bool, telemetry: Telemetry,
+             band: tuple[float, float] | None) -> Vehicle:
     """One vehicle's fields after its id; its orbit must be flyable inside its roll limit."""
     orbit = node.number("orbit_m", lo=0, lo_open=True)
     airspeed = _airspeed(node, orbit, orbit_rate)
@@ -631,9 +785,13 @@ def _vehicle(node: _Node, vid: int, orbit_rate: float | None, has_spawn: bool, t
         raise node.error("orbit_m", f"a {orbit:g} m orbit at {airspeed:g} m/s needs {needed:.1f} deg "
                          f"of bank (turn efficiency {airframe.turn_efficiency:g}), more than "
                          f"roll_limit_deg {roll_limit:g}")
+    band = _band(node, "airspeed_band_mps", band)
+    if band is not None and not band[0] <= airspeed <= band[1]:
+        raise node.error("airspeed_band_mps", f"[{band[0]:g}, {band[1]:g}] m/s does not hold the vehicle's "
+                         f"own airspeed {airspeed:g} m/s")
     return Vehicle(vid, orbit, airspeed, roll_limit, node.number("altitude_m", 100.0), start,
                    node.choice("profile", PROFILES, "attitude"), airframe,
-                   _telemetry(node.child("telemetry", {}), telemetry))
+                   _telemetry(node.child("telemetry", {}), telemetry), band)
 
 
 def _airspeed(node: _Node, orbit: float, orbit_rate: float | None) -> float:
@@ -668,7 +826,8 @@ def _airframe(af: _Node) -> Airframe:
                         af.number("trim_throttle_pct", 45.0, lo=1.0, hi=100.0),
                         af.choice("autopilot", AUTOPILOTS, "ardupilot"),
                         af.number("turn_efficiency", 1.0, lo=0.2, hi=1.0),
-                        af.number("eas2tas", 1.0, lo=0.5, hi=2.0))
+                        af.number("eas2tas", 1.0, lo=0.5, hi=2.0),
+                        af.number("airspeed_tau_s", 2.0, lo=0.0, hi=30.0))
     af.done()
     return airframe
 
@@ -737,8 +896,9 @@ def _target(node: _Node, duration: float, named: bool = False) -> Target:
     lost_after = node.number("lost_after_s", 10.0, lo=0, lo_open=True)
     name = node.string("name") if named else "target"
     on_lost = node.choice("on_lost", TARGET_LOST_RULES, "join") if named else "join"
+    model = node.choice("model", TARGET_MODELS, "velocity")
     node.done()
-    return Target(sysid, x0, y0, tuple(segments), measurement, accel, lost_after, name, on_lost)
+    return Target(sysid, x0, y0, tuple(segments), measurement, accel, lost_after, name, on_lost, model)
 
 
 def _layers(node: _Node, vehicles: dict[int, Vehicle], targets: tuple[str, ...] = ("target",)) -> tuple[Layer, ...]:

@@ -25,7 +25,7 @@ import numpy as np
 from .laws.formation import (beta0_from_distance_rad, cyclic_cos_beta0)
 from .laws.geometry import TWO_PI, compass_bearing_rad
 from .laws.safety import altitude_bands
-from .mission import BALANCED_LAWS, Avoidance, LawName, Layer, Mission
+from .mission import BALANCED_LAWS, Avoidance, LawName, Layer, Mission, Tracking
 from .model import max_yaw_rate_rps
 
 
@@ -106,6 +106,16 @@ class Plan:
     active: np.ndarray  # per agent: flying in this plan (False: lost, left out of every link and check)
     band: np.ndarray    # per agent: altitude band (laws/safety.py); pairs in different bands never conflict
     target_of: np.ndarray  # per agent: the target it tracks (an index into Mission.all_targets)
+    tracking: Tracking = Tracking()  # the range law, and how the formation acts on airspeed
+    # per agent, the airspeeds the standoff law may command (both the nominal where there is no band)
+    airspeed_lo_mps: np.ndarray | None = None
+    airspeed_hi_mps: np.ndarray | None = None
+
+    @property
+    def turn_accel_mps2(self) -> np.ndarray:
+        """The lateral acceleration of a turn at the roll limit: the yaw-rate limit is this / V."""
+        accel: np.ndarray = self.max_yaw_rate_rps * self.airspeed_mps
+        return accel
 
     @property
     def n(self) -> int:
@@ -223,7 +233,10 @@ def make_plan(mission: Mission, x_m: np.ndarray, y_m: np.ndarray,
                 np.array([vid not in without for vid in ids], dtype=bool),
                 altitude_bands(np.array([v.altitude_m for v in mission.vehicles]),
                                mission.avoidance.vertical_separation_m),
-                np.array(mission.target_of() if target_of is None else target_of, dtype=np.intp))
+                np.array(mission.target_of() if target_of is None else target_of, dtype=np.intp),
+                mission.tracking,
+                np.array([v.slowest_mps for v in mission.vehicles]),
+                np.array([v.fastest_mps for v in mission.vehicles]))
 
 
 # one link's row of its family: seeker, sought (indices), virtual, gain, set-point, cv

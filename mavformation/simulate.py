@@ -9,7 +9,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .estimation import Estimate, TargetEstimate, TargetEstimator, agents_estimate
+from .estimation import Estimate, TargetEstimate, TargetEstimator, WindEstimator, agents_estimate, target_estimator
 from .mission import Mission, Pose, Target
 from .model import advance
 from .prediction import seen
@@ -18,6 +18,7 @@ from .plan import Plan
 from .report import History, InitialState, Recorder, initial_state
 from .spawn import initial_poses
 from .step import Snapshot, YawRates, step
+from .wind import WindField
 from .target import per_agent, report_noise, target_seed, target_started_at, target_truth
 
 
@@ -125,10 +126,11 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
     max_rate, airspeed = plan.max_yaw_rate_rps, plan.airspeed_mps
     gaps = Gaps(mission, plan.ids, vehicle_gaps) if vehicle_gaps else None
     command = np.zeros(len(x))
+    air = _Air(mission, track.steps)
 
     bar = _progress(track.steps, mission.name) if progress else None
     if engine == "compiled":
-        _fly_compiled(mission, life, targets, x, y, psi, altitude_m, motion_offset_s, bar)
+        _fly_compiled(mission, life, targets, x, y, psi, altitude_m, motion_offset_s, bar, air)
     else:
         for k, t in enumerate(track.t):
             est = targets.estimate(k, t, life, x, y)
@@ -138,17 +140,24 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
                                                    first.x_m, first.y_m, motion_offset_s))
             life.next_phase(x, y, est, t)
             life.try_engage(x, y, est, t)
-            rates = life.rates(t, _step_through(gaps, x, y, psi, command, airspeed, est, t))
+            rates = life.rates(t, _step_through(gaps, x, y, psi, command, air.speed_mps, est, t, air.sensed(k, t, psi)))
+            if air.flies_airspeed:
+                max_rate = life.plan.turn_accel_mps2 / air.speed_mps  # the roll limit at the airspeed flown
             command = np.minimum(np.maximum(rates.total_rps, -max_rate), max_rate)
             truth_x, truth_y = per_agent(*targets.judged_at(k, life), life.plan.target_of)
             recorder.observe(t, x, y, psi, truth_x, truth_y, rates, command != rates.total_rps)
-            x, y, psi = advance(x, y, psi, airspeed, command, dt)
+            if air.calm:
+                x, y, psi = advance(x, y, psi, air.speed_mps, command, dt)
+            else:
+                x, y, psi = advance(x, y, psi, air.speed_mps, command, dt, air.east[k], air.north[k])
+            air.follow(rates.airspeed_cmd_mps, life.plan)
             if bar is not None and k % 500 == 0:
                 bar.update(min(500, track.steps - k))
     if bar is not None:
         bar.close()
     extra = _estimate_summary(seed, targets.pos_err, targets.vel_err, min(track.steps - 1, int(round(2.0 / dt))),
                               sum(e.reports for e in targets.estimators))
+    extra.update(air.summary(plan.ids, min(track.steps - 1, int(round(2.0 / dt)))))
     if targets.lost_at_s:
         extra["targets_lost"] = targets.lost_at_s
     if engine == "compiled":
@@ -172,14 +181,16 @@ def _check_compiled(mission: Mission, outages: bool) -> None:
 
 
 def _fly_compiled(mission: Mission, life: FormationLife, targets: "_Targets", x: np.ndarray, y: np.ndarray,
-                  psi: np.ndarray, altitude_m: np.ndarray, motion_offset_s: float, bar: Any) -> None:
+                  psi: np.ndarray, altitude_m: np.ndarray, motion_offset_s: float, bar: Any, air: "_Air") -> None:
     """The loop below as compiled.py flies it: one target, no gaps, no phases; the same
     records (the target estimate's errors, the initial state) kept on the way."""
     from .compiled import Estimates, cold, fly
     if bar is not None and cold():  # a minute without a word would look like a hang
         print("compiling the loop for this machine, once (about a minute)...", file=sys.stderr, flush=True)
     track = targets.tracks[0]
-    estimates = Estimates(track, targets.estimators[0])
+    estimator = targets.estimators[0]
+    assert isinstance(estimator, TargetEstimator)  # compiled.unsupported refuses the manoeuvre filter
+    estimates = Estimates(track, estimator)
     first = estimates.upto(1)[0]
     plan = life.plan
     life.recorder.set_initial(initial_state(plan.ids, x, y, psi, plan.airspeed_mps, altitude_m,
@@ -210,7 +221,8 @@ class _Targets:
         self.mission = mission
         self.tracks = [_TargetTrack.of(mission, t, target_seed(seed, j), motion_offset_s if j == 0 else 0.0)
                        for j, t in enumerate(mission.all_targets)]
-        self.estimators = [TargetEstimator(t.accel_noise_mps2, t.measurement.noise_m) for t in mission.all_targets]
+        self.estimators = [target_estimator(t.model, t.accel_noise_mps2, t.measurement.noise_m)
+                           for t in mission.all_targets]
         self.gaps = [[(t0, t1) for sysid, t0, t1 in gaps if sysid == t.sysid] for t in mission.all_targets]
         self.last_report_s = [0.0] * len(self.tracks)
         self.lost_at_s: dict[str, float] = {}
@@ -254,12 +266,74 @@ class _Targets:
 
 
 def _step_through(gaps: Gaps | None, x: np.ndarray, y: np.ndarray, psi: np.ndarray, command: np.ndarray,
-                  airspeed: np.ndarray, est: Estimate, t: float) -> Callable[[Plan], YawRates]:
-    """The control step of one tick for any plan: through the radio gaps if there are any."""
+                  airspeed: np.ndarray, est: Estimate, t: float,
+                  wind: tuple[float, float] | None = None) -> Callable[[Plan], YawRates]:
+    """The control step of one tick for any plan: through the radio gaps if there are any.
+    ``wind``: the wind as estimated, for the standoff law (None: it does not fly)."""
     def rates(plan: Plan) -> YawRates:
         through = gaps.rates(plan, x, y, psi, command, airspeed, est, t) if gaps else None
-        return step(plan, Snapshot(x, y, psi, est)) if through is None else through
+        if through is not None:
+            return through
+        if wind is None:
+            return step(plan, Snapshot(x, y, psi, est))
+        return step(plan, Snapshot(x, y, psi, est, airspeed_mps=airspeed, wind_e_mps=wind[0], wind_n_mps=wind[1]))
     return rates
+
+
+class _Air:
+    """The air a simulation flies in: the wind's truth each tick (wind.py), the airspeed each
+    vehicle flies (a first-order lag of ``airframe.airspeed_tau_s`` towards the standoff law's
+    command, inside its band), and the wind as the vehicles estimate it (ground less air velocity)."""
+
+    def __init__(self, mission: Mission, steps: int):
+        self.calm = mission.wind.calm
+        self.standoff = mission.tracking.law == "standoff"
+        self.flies_airspeed = self.standoff and any(v.airspeed_band_mps for v in mission.vehicles)
+        dt = mission.step_s
+        self.east, self.north = ([], []) if self.calm else (
+            a.tolist() for a in WindField(mission.wind, dt).series(steps))
+        self.speed_mps = np.array([v.airspeed_mps for v in mission.vehicles])
+        tau = np.array([v.airframe.airspeed_tau_s for v in mission.vehicles])
+        self._follow = 1.0 - np.exp(-dt / np.maximum(tau, 1e-9))
+        self._estimator = WindEstimator()
+        self.err: list[float] = []
+        self._low = self.speed_mps.copy()
+        self._high = self.speed_mps.copy()
+
+    def sensed(self, k: int, t: float, psi: np.ndarray) -> tuple[float, float] | None:
+        """The wind as estimated at tick ``k`` from each vehicle's ground and air velocity (None:
+        the paper's law flies, which knows no wind)."""
+        if not self.standoff:
+            return None
+        we, wn = (0.0, 0.0) if self.calm else (self.east[k], self.north[k])
+        v = self.speed_mps
+        est = self._estimator.update(t, v * np.sin(psi) + we, v * np.cos(psi) + wn, v, psi)
+        self.err.append(math.hypot(est[0] - we, est[1] - wn))
+        return est
+
+    def follow(self, command_mps: np.ndarray | None, plan: Plan) -> None:
+        """Each vehicle's airspeed one tick on towards ``command_mps`` (None: held)."""
+        if command_mps is None or not self.flies_airspeed:
+            return
+        lo = plan.airspeed_lo_mps if plan.airspeed_lo_mps is not None else plan.airspeed_mps
+        hi = plan.airspeed_hi_mps if plan.airspeed_hi_mps is not None else plan.airspeed_mps
+        self.speed_mps = np.clip(self.speed_mps + self._follow * (command_mps - self.speed_mps), lo, hi)
+        np.minimum(self._low, self.speed_mps, out=self._low)
+        np.maximum(self._high, self.speed_mps, out=self._high)
+
+    def summary(self, ids: tuple[int, ...], settle_from: int) -> dict[str, Any]:
+        """The report's wind (truth and the estimate's error) and each vehicle's airspeeds flown."""
+        out: dict[str, Any] = {}
+        if not self.calm:
+            out["wind_truth_mps"] = {"east": {"mean": round(float(np.mean(self.east)), 4)},
+                                     "north": {"mean": round(float(np.mean(self.north)), 4)}}
+        if self.err[settle_from:]:
+            err = np.array(self.err[settle_from:])
+            out["wind_estimate_error_mps"] = {"mean": round(float(err.mean()), 4), "max": round(float(err.max()), 4)}
+        if self.flies_airspeed:
+            out["airspeed_flown_mps"] = {str(vid): {"min": round(float(lo), 3), "max": round(float(hi), 3)}
+                                         for vid, lo, hi in zip(ids, self._low, self._high)}
+        return out
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ so the simulator and the controller agree by construction.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -17,6 +17,7 @@ from .laws.formation import (all_to_all_rps, cosine_coupling_rps, distance_coupl
                              phase_coupling_rps, sum_per_agent)
 from .laws.safety import safety_filter_rps
 from .laws.geometry import at, eta_rad, relative_bearing_rad, separation_angle_rad, target_speed_heading
+from .laws.standoff import relative_course_rad, standoff_rps
 from .laws.tracking import tracking_yaw_rate_rps
 from .plan import FamilyKind, LinkFamily, Plan
 
@@ -41,6 +42,11 @@ class Snapshot:
     target: Estimate | SeedEstimates  # one target's estimate, each agent's own (several), or one per seed
     fresh: np.ndarray | None = None
     speed_mps: np.ndarray | None = None
+    # the standoff law's inputs (laws/standoff.py): each vehicle's true airspeed now (None: the
+    # mission's) and the wind as estimated, east/north m/s (the air moving to)
+    airspeed_mps: np.ndarray | None = None
+    wind_e_mps: float | np.ndarray = 0.0
+    wind_n_mps: float | np.ndarray = 0.0
 
 
 @dataclass(frozen=True)
@@ -53,6 +59,7 @@ class YawRates:
     range_m: np.ndarray
     bearing_rad: np.ndarray
     safety_rps: np.ndarray | None = None  # the safety filter's change to the sum (None: no filter)
+    airspeed_cmd_mps: np.ndarray | None = None  # the standoff law's airspeed, true (None: the paper's, held)
 
 
 def close_pairs(x_m: np.ndarray, y_m: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -98,19 +105,50 @@ def step(plan: Plan, snap: Snapshot, formation_on: np.ndarray | None = None) -> 
     dx, dy = x - tgt.x_m, y - tgt.y_m
     range_m = np.maximum(np.hypot(dx, dy), 1e-6)
     bearing = np.arctan2(dx, dy)  # compass bearing from the target
-    vt, psi_t = target_speed_heading(tgt.vx_mps, tgt.vy_mps)
     speed = plan.airspeed_mps if snap.speed_mps is None else snap.speed_mps
-    u_t = tracking_yaw_rate_rps(range_m, eta_rad(psi, bearing), psi, speed,
-                                plan.orbit_m, vt, psi_t, plan.k1, plan.k2)
-    u_c = _formation_rps(plan, snap, bearing)
-    if formation_on is not None:  # exactly the zeros of a plan without links
-        u_c = np.where(formation_on[:, None], u_c, 0.0)
+    airspeed_cmd = None
+    if plan.tracking.law == "standoff":
+        u_t, u_c, airspeed_cmd = _standoff(plan, snap, bearing, formation_on)
+    else:
+        vt, psi_t = target_speed_heading(tgt.vx_mps, tgt.vy_mps)
+        u_t = tracking_yaw_rate_rps(range_m, eta_rad(psi, bearing), psi, speed,
+                                    plan.orbit_m, vt, psi_t, plan.k1, plan.k2)
+        u_c = _formation_on(_formation_rps(plan, snap, bearing), formation_on)
     u_a = _avoidance_rps(plan, snap)
     nominal = u_t + u_c + u_a
     if plan.avoidance.filter == "none":
-        return YawRates(u_t, u_c, u_a, nominal, range_m, bearing)
+        return YawRates(u_t, u_c, u_a, nominal, range_m, bearing, None, airspeed_cmd)
     total = _safety_filtered_rps(plan, snap, nominal, speed)
-    return YawRates(u_t, u_c, u_a, total, range_m, bearing, total - nominal)
+    return YawRates(u_t, u_c, u_a, total, range_m, bearing, total - nominal, airspeed_cmd)
+
+
+def _formation_on(u_c: np.ndarray, formation_on: np.ndarray | None) -> np.ndarray:
+    """u_c where the formation flies (batched: per seed); exactly the zeros of a plan without links elsewhere."""
+    return u_c if formation_on is None else np.where(formation_on[:, None], u_c, 0.0)
+
+
+def _standoff(plan: Plan, snap: Snapshot, bearing: np.ndarray,
+              formation_on: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(u_t, u_c, airspeed command) of the standoff law (laws/standoff.py).
+
+    The formation's cosine terms read bearings from the course relative to the target, not
+    the heading: in a drift the nose points off the motion by up to asin(|d|/V), and the
+    paper's relative bearing (12) would see that crab as a spacing error.
+    """
+    tgt = snap.target
+    airspeed = plan.airspeed_mps if snap.airspeed_mps is None else snap.airspeed_mps
+    course = relative_course_rad(snap.heading_rad, airspeed, tgt.vx_mps, tgt.vy_mps, snap.wind_e_mps,
+                                 snap.wind_n_mps)
+    u_c = _formation_on(_formation_rps(plan, replace(snap, heading_rad=course), bearing), formation_on)
+    lo = plan.airspeed_mps if plan.airspeed_lo_mps is None else plan.airspeed_lo_mps
+    hi = plan.airspeed_mps if plan.airspeed_hi_mps is None else plan.airspeed_hi_mps
+    tr = plan.tracking
+    u_t, command = standoff_rps(snap.x_m, snap.y_m, snap.heading_rad, airspeed, tgt.x_m, tgt.y_m,
+                                tgt.vx_mps, tgt.vy_mps, getattr(tgt, "ax_mps2", 0.0), getattr(tgt, "ay_mps2", 0.0),
+                                snap.wind_e_mps, snap.wind_n_mps, plan.orbit_m, plan.airspeed_mps / plan.orbit_m,
+                                lo, hi, u_c, tr.phase_gain, tr.airspeed_tau_s, plan.k1, plan.k2,
+                                np.broadcast_to(plan.active, snap.x_m.shape))
+    return u_t, u_c, command
 
 
 def _formation_rps(plan: Plan, snap: Snapshot, bearing: np.ndarray) -> np.ndarray:

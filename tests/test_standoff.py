@@ -1,0 +1,152 @@
+"""The standoff law (laws/standoff.py) in wind and around moving targets, and the wind's truth.
+
+Numbers here come from the geometry written out by hand (the wind triangle on a circle), or
+from flying the kinematic model and measuring what it flew, never from the law's own output.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mavformation.estimation import ManoeuvreEstimator, WindEstimator
+from mavformation.laws.standoff import standoff_rps
+from mavformation.mission import Wind
+from mavformation.model import advance
+from mavformation.wind import WindField, wind_from_deg, wind_towards
+
+RHO, V = 100.0, 20.0
+
+
+def _law(x, y, psi, airspeed, de, dn, lo, hi, u_c=None, tvx=0.0, tvy=0.0):
+    n = len(x)
+    return standoff_rps(np.asarray(x, float), np.asarray(y, float), np.asarray(psi, float), np.asarray(airspeed, float),
+                        0.0, 0.0, tvx, tvy, 0.0, 0.0, de + tvx, dn + tvy, np.full(n, RHO), np.full(n, V / RHO),
+                        np.full(n, lo), np.full(n, hi), np.zeros(n) if u_c is None else u_c, 1.0, 0.0, 0.1, 0.5,
+                        np.ones(n, dtype=bool))
+
+
+def _on_orbit(alpha, de, dn, airspeed=None, s=None):
+    """The wind triangle on the orbit by hand: at bearing ``alpha`` the clockwise tangent
+    n = (cos a, -sin a); flown at ``airspeed`` (s from |s n - d| = V) or at relative speed ``s``.
+    (heading, airspeed, s)."""
+    ne, nn = math.cos(alpha), -math.sin(alpha)
+    if s is None:
+        along = de * ne + dn * nn
+        s = along + math.sqrt(airspeed ** 2 - (de * de + dn * dn - along ** 2))
+    ae, an = s * ne - de, s * nn - dn
+    return math.atan2(ae, an), math.hypot(ae, an), s
+
+
+def test_on_the_orbit_in_a_crosswind_the_heading_and_turn_are_the_wind_triangles():
+    # north of the target the tangent points east; the air moves north at 8 m/s, airspeed fixed.
+    # The heading to hold is the wind triangle's; its rate is d(heading)/d(alpha) times alpha' = s / rho,
+    # differentiated numerically here from the triangle alone.
+    heading, _, s = _on_orbit(0.0, 0.0, 8.0, airspeed=V)
+    eps = 1e-5
+    turn = (_on_orbit(eps, 0.0, 8.0, airspeed=V)[0] - _on_orbit(-eps, 0.0, 8.0, airspeed=V)[0]) / (2 * eps) * s / RHO
+    rate, command = _law([0.0], [RHO], [heading], [V], 0.0, 8.0, V, V)
+    assert rate[0] == pytest.approx(turn, rel=1e-6)
+    assert command[0] == pytest.approx(V)
+
+
+def test_a_wrong_heading_is_turned_towards_the_wind_triangles_heading():
+    heading = _on_orbit(0.0, 0.0, 8.0, airspeed=V)[0]
+    right, _ = _law([0.0], [RHO], [heading - 0.1], [V], 0.0, 8.0, V, V)
+    left, _ = _law([0.0], [RHO], [heading + 0.1], [V], 0.0, 8.0, V, V)
+    on, _ = _law([0.0], [RHO], [heading], [V], 0.0, 8.0, V, V)
+    assert right[0] > on[0] > left[0]
+
+
+def _fly(drift_e, drift_n, band, seconds, bearings_deg, target_v=(0.0, 0.0), dt=0.05):
+    """Three vehicles started on the orbit at the given bearings, headed as the law wants; the
+    model flies them in wind w = d + v_t around a target moving at v_t; airspeed follows at once."""
+    n = len(bearings_deg)
+    b = np.radians(bearings_deg)
+    x, y = RHO * np.sin(b), RHO * np.cos(b)
+    tvx, tvy = target_v
+    we, wn = drift_e + tvx, drift_n + tvy
+    lo, hi = band
+    # started as the wind triangle says: at the orbit's rate V / rho where the band allows it
+    start = [_on_orbit(a, drift_e, drift_n, airspeed=V if lo == hi else None, s=None if lo == hi else V)
+             for a in b]
+    psi = np.array([h for h, _, _ in start])
+    speed = np.array([a for _, a, _ in start])
+    tx = ty = 0.0
+    worst_range, worst_gap, t = 0.0, 0.0, 0.0
+    for k in range(int(seconds / dt)):
+        rate, command = standoff_rps(x, y, psi, speed, tx, ty, tvx, tvy, 0.0, 0.0, we, wn, np.full(n, RHO),
+                                     np.full(n, V / RHO), np.full(n, lo), np.full(n, hi), np.zeros(n), 1.0, 0.0,
+                                     0.1, 0.5, np.ones(n, dtype=bool))
+        speed = command
+        x, y, psi = advance(x, y, psi, speed, rate, dt, we, wn)
+        tx, ty = tx + tvx * dt, ty + tvy * dt
+        t += dt
+        rng = np.hypot(x - tx, y - ty)
+        worst_range = max(worst_range, float(np.abs(rng - RHO).max()))
+        bb = np.sort(np.arctan2(x - tx, y - ty) % (2 * math.pi))
+        gaps = np.diff(np.append(bb, bb[0] + 2 * math.pi))
+        worst_gap = max(worst_gap, float(np.degrees(np.abs(gaps - 2 * math.pi / n)).max()))
+    return worst_range, worst_gap
+
+
+@pytest.mark.parametrize("towards_deg", [0, 135, 250])
+def test_in_a_steady_8_mps_wind_the_orbit_and_the_spacing_hold_exactly_with_an_airspeed_band(towards_deg):
+    de, dn = 8 * math.sin(math.radians(towards_deg)), 8 * math.cos(math.radians(towards_deg))
+    rng, gap = _fly(de, dn, (11.0, 29.0), 100.0, [0.0, 120.0, 240.0])
+    assert rng < 0.2
+    assert gap < 0.5  # the hold of each 0.05 s step; 0.02 s steps give under 0.3
+
+
+def test_at_a_fixed_airspeed_the_orbit_holds_but_the_spacing_ripples_with_the_drift():
+    # the physics the docs state: at fixed airspeed the rate around the target runs between
+    # (V - |d|)/rho and (V + |d|)/rho, so vehicles 120 deg apart cannot stay so
+    rng, gap = _fly(0.0, 8.0, (V, V), 100.0, [0.0, 120.0, 240.0])
+    assert rng < 0.5
+    assert gap > 10.0
+
+
+def test_a_moving_target_is_a_drift_like_the_wind():
+    # still air, target at 8 m/s east: the drift -v_t; the same exactness as in wind
+    rng, gap = _fly(-8.0, 0.0, (11.0, 29.0), 100.0, [0.0, 120.0, 240.0], target_v=(8.0, 0.0))
+    assert rng < 0.2 and gap < 0.5
+
+
+def test_the_wind_estimator_is_ground_less_air_velocity():
+    est = WindEstimator(tau_s=1.0)
+    psi = np.radians([0.0, 90.0, 200.0])
+    air = np.array([18.0, 20.0, 25.0])
+    for k in range(50):
+        e, n = est.update(0.1 * k, air * np.sin(psi) + 3.0, air * np.cos(psi) - 6.0, air, psi)
+    assert (e, n) == (pytest.approx(3.0), pytest.approx(-6.0))
+
+
+def test_the_manoeuvre_filter_finds_a_turning_cars_centripetal_acceleration():
+    # 10 m/s turning at 3 deg/s: |a| = v omega = 10 * 3 pi / 180 = 0.5236 m/s^2, towards the turn's centre
+    f = ManoeuvreEstimator(jerk_mps3=0.2, noise_m=0.05)
+    omega = math.radians(3.0)
+    for k in range(600):
+        t = 0.2 * k
+        f.report(t, (10 / omega) * (1 - math.cos(omega * t)), (10 / omega) * math.sin(omega * t))
+    e = f.estimate(t)
+    assert math.hypot(e.ax_mps2, e.ay_mps2) == pytest.approx(10 * omega, rel=0.05)
+    assert math.hypot(e.vx_mps, e.vy_mps) == pytest.approx(10.0, rel=0.01)
+
+
+def test_gusts_have_the_asked_spread_and_one_seed_gives_one_series():
+    w = Wind(5.0, -2.0, 1.5, 4.0, 7)
+    e1, n1 = WindField(w, 0.05).series(40_000)
+    e2, _ = WindField(w, 0.05).series(40_000)
+    assert np.array_equal(e1, e2)
+    assert e1.mean() == pytest.approx(5.0, abs=0.3) and n1.mean() == pytest.approx(-2.0, abs=0.3)
+    assert e1.std() == pytest.approx(1.5, rel=0.15)
+    lag = int(4.0 / 0.05)  # correlation at one tau: exp(-1)
+    g = e1 - e1.mean()
+    assert np.corrcoef(g[:-lag], g[lag:])[0, 1] == pytest.approx(math.exp(-1), abs=0.1)
+
+
+def test_wind_directions_follow_ardupilots_from_convention():
+    assert wind_towards(8.0, 270.0) == (pytest.approx(8.0), pytest.approx(0.0, abs=1e-12))  # from the west: east
+    assert wind_from_deg(0.0, -8.0) == pytest.approx(0.0)  # moving south: from the north
+    assert wind_from_deg(*wind_towards(6.0, 123.0)) == pytest.approx(123.0)
