@@ -86,6 +86,8 @@ class Vehicle:
         self.position: Position | None = None
         self.attitude: Attitude | None = None
         self.airspeed_mps: float | None = None
+        # the autopilot's own wind estimate (ArduPilot WIND, PX4 WIND_COV): (received s, east, north) m/s
+        self.wind: tuple[float, float, float] | None = None
         self.params: dict[str, float] = {}
         self._acks: dict[int, tuple[int, int]] = {}  # command -> (result, serial)
         self._serial = 0
@@ -127,6 +129,11 @@ class Vehicle:
                                          heading_rate_rps(msg.roll, msg.pitch, msg.pitchspeed, msg.yawspeed), t)
             elif kind == "VFR_HUD":
                 self.airspeed_mps = msg.airspeed
+            elif kind == "WIND":  # ardupilotmega: the direction it comes from, degrees
+                rad = math.radians(msg.direction)
+                self.wind = (received_s, -msg.speed * math.sin(rad), -msg.speed * math.cos(rad))
+            elif kind == "WIND_COV":  # common: wind_x north, wind_y east (the air moving to)
+                self.wind = (received_s, float(msg.wind_y), float(msg.wind_x))
             elif kind == "TIMESYNC":
                 on_timesync(msg, received_s, self.delay, self.clock)
             elif kind == "PARAM_VALUE":

@@ -25,7 +25,7 @@ from typing import Any, Callable, TypeVar
 
 import numpy as np
 
-from ..estimation import Estimate, TargetEstimate, TargetEstimator, agents_estimate
+from ..estimation import Estimate, TargetEstimate, agents_estimate, target_estimator
 from ..geo import LocalFrame
 from ..mav import mav
 from ..mav.autopilots import Flavour
@@ -44,6 +44,7 @@ from ..step import Snapshot, YawRates, step
 from .schedule import Staggered, take_due
 from .setpoints import AttitudeLoops, attitude_setpoints, heading_setpoints
 from . import realtime
+from .air import AirSense
 from .mapfeed import MapSink, live_frame
 from .view import LiveView, ViewStyle
 
@@ -72,6 +73,8 @@ STOP_BURSTS, STOP_BURST_GAP_S = 2, 0.2  # streams stopped twice over, 0.2 s of v
 VIEW_RATE_MIN_S = 0.5       # the live view's B/s over less vehicle time than this: not shown
 QUIET_LISTEN_S = 2.5        # vehicle seconds heard before unread streams are stopped (ArduPlane's slowest: 1 Hz)
 # what the controller reads or an autopilot sends only when asked or when something happens
+# the autopilot's own wind estimate, by flavour: ArduPilot's WIND (ardupilotmega), PX4's WIND_COV
+WIND_MESSAGE = {"ardupilot": mav.MAVLINK_MSG_ID_WIND, "px4": mav.MAVLINK_MSG_ID_WIND_COV}
 NEVER_STOPPED = frozenset({"HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD", "COMMAND_ACK",
                            "PARAM_VALUE", "STATUSTEXT", "MESSAGE_INTERVAL", "AUTOPILOT_VERSION",
                            "TIMESYNC", "HOME_POSITION", "COMMAND_LONG", "COMMAND_INT"})
@@ -176,6 +179,8 @@ class Controller:
         self.disengage_outcome: dict[int, str] = {}
         self.missed_ticks = 0
         self.stopped: dict[int, list[int]] = {}  # vehicle -> streams stopped at preflight
+        self.asked: dict[int, list[int]] = {}    # vehicle -> streams asked after that (the wind's)
+        self.air: AirSense | None = None
         self.tick_wall_s: list[float] = []
         self._traffic_from: tuple[float, dict] = (0.0, {})  # (controller time, Router.traffic) at the first tick
         self._view_traffic: tuple[float, dict] = (0.0, {})  # the same at the last live-view refresh
@@ -259,6 +264,8 @@ class Controller:
         self._check_separation()  # where they are when first heard: before any time passes (lock-step)
         self._configure_all()
         self._quiet_links()
+        if self.m.tracking.law == "standoff":
+            self._ask_wind()
         targets = "the target" if len(self.targets) == 1 else f"{len(self.targets)} targets"
         self.log(f"preflight: {len(self.vehicles)} vehicles and {targets} heard on their own links; "
                  "airspeeds within limits")
@@ -341,6 +348,11 @@ class Controller:
                      f"taking {DEFAULT_ROLL_TCONST_S:g} s")
         self.limits[vid] = limits
         lo, hi = limits["airspeed_min_mps"], limits["airspeed_max_mps"]
+        band = spec.airspeed_band_mps
+        if band is not None and self.m.tracking.law == "standoff" and not lo <= band[0] / spec.airframe.eas2tas <= band[1] / spec.airframe.eas2tas <= hi:
+            names = "..".join(flavour.params[k][0] for k in ("airspeed_min_mps", "airspeed_max_mps"))
+            raise PreflightError(f"vehicle {vid}: mission airspeed band {band[0]:g}..{band[1]:g} m/s (true) is outside "
+                                 f"its {names} {lo:g}..{hi:g}")
         if not lo <= spec.airspeed_mps <= hi:
             names = "..".join(flavour.params[k][0] for k in ("airspeed_min_mps", "airspeed_max_mps"))
             raise PreflightError(f"vehicle {vid}: mission airspeed {spec.airspeed_mps:g} m/s is outside "
@@ -381,6 +393,21 @@ class Controller:
                 f"vehicle {vid} {', '.join(mav.mavlink_map[i].msgname for i in ids)}"
                 for vid, ids in sorted(self.stopped.items())))
 
+    def _ask_wind(self) -> None:
+        """The autopilot's own wind estimate, for the standoff law: ArduPilot's WIND, PX4's WIND_COV
+        (which it does not stream unasked), at the position rate. A refusal is no failure: the
+        controller then estimates the wind itself (runtime/air.py)."""
+        for vid in sorted(self.own):
+            v, spec = self.vehicles[vid], self.specs[vid]
+            msg_id = WIND_MESSAGE.get(v.flavour.name if v.flavour else "", None)
+            if msg_id is None:
+                continue
+            result = v.set_message_rate(msg_id, spec.telemetry.position_hz, retries=PREFLIGHT_RETRIES)
+            if result != mav.MAV_RESULT_ACCEPTED:
+                self.log(f"vehicle {vid}: {mav.mavlink_map[msg_id].msgname} not streamed "
+                         f"({'no answer' if result is None else _result_name(result)}); the controller estimates the wind")
+            self.asked[vid] = [msg_id]
+
     def _timesync_ids(self) -> list[int]:
         """Whose round trips are measured: each commanded vehicle and each target."""
         return [*sorted(self.own), *(feed.sysid for feed in self.targets)]
@@ -399,7 +426,7 @@ class Controller:
     def _restore_streams(self, vid: int) -> None:
         """The streams stopped at preflight, and the ones asked, back to the autopilot's defaults
         (interval 0), in bursts as they were stopped."""
-        ids = self.stopped.get(vid, []) + list(telemetry_rates(self.specs[vid].telemetry))
+        ids = self.stopped.get(vid, []) + list(telemetry_rates(self.specs[vid].telemetry)) + self.asked.get(vid, [])
         for _ in range(STOP_BURSTS):
             self.vehicles[vid].send_intervals(dict.fromkeys(ids, 0))
 
@@ -523,6 +550,8 @@ class Controller:
     def _fly(self) -> dict:
         f = Flight(self.m, [self.vehicles[i] for i in self.m.vehicle_ids], self.own, self.limits, self.now_s(),
                    self._timesync_ids())
+        if self.m.tracking.law == "standoff":
+            f.air = self.air = AirSense(self.m, self.warn)
         self._traffic_from = self._view_traffic = (f.t0, self.router.traffic_now())
         next_t, end_t = f.t0, f.t0 + self.m.duration_s
         while not self.stop_requested.is_set():
@@ -634,16 +663,25 @@ class Controller:
         # the kinematic V is the speed over the ground; a wild GPS speed falls back to the airspeed
         kin_speed = np.where(np.abs(snap.ground_speed - f.airspeed_target) < 0.5 * f.airspeed_target,
                              snap.ground_speed, f.airspeed_target)
-        return f.life.rates(now - f.t0, lambda plan: step(plan, Snapshot(xl, yl, psil, est, snap.fresh, kin_speed)))
+        if f.air is None:
+            return f.life.rates(now - f.t0, lambda plan: step(plan, Snapshot(xl, yl, psil, est, snap.fresh, kin_speed)))
+        # the standoff law: the heading and true airspeed of the air velocity, ground less wind
+        we, wn, heading, true_mps = f.air.sense(f.vs, now, snap.ground_speed * np.sin(snap.psi),
+                                                snap.ground_speed * np.cos(snap.psi), snap.airspeed)
+        air_snap = Snapshot(xl, yl, heading + (psil - snap.psi), est, snap.fresh, kin_speed, true_mps, we, wn)
+        return f.life.rates(now - f.t0, lambda plan: step(plan, air_snap))
 
     def _command(self, f: "Flight", snap: "Sensed", rates: YawRates, now: float) -> tuple[np.ndarray, np.ndarray]:
         """Setpoints from the yaw rates, sent to each commanded vehicle at its own rate;
         (bank commanded, on the roll limit) per vehicle."""
         lim = f.limits
+        airspeed_target = f.airspeed_target
+        if rates.airspeed_cmd_mps is not None and f.air is not None:  # the standoff law's, true: as indicated
+            airspeed_target = rates.airspeed_cmd_mps / f.air.eas2tas
         bank, pitch, thrust, saturated = attitude_setpoints(
-            rates.total_rps, snap.yaw_rate, snap.airspeed, f.airspeed_target, snap.alt, f.alt_target,
+            rates.total_rps, snap.yaw_rate, snap.airspeed, airspeed_target, snap.alt, f.alt_target,
             lim.roll_limit_rad, (lim.pitch_min_rad, lim.pitch_max_rad), lim.trim_throttle, f.loops,
-            self.m.step_s, f.turn_eff)
+            self.m.step_s, f.turn_eff, None if f.air is None else airspeed_target / f.airspeed_target)
         send_heading = bool(f.heading.any()) and now >= f.next_heading_t
         if send_heading:
             f.next_heading_t = now + HEADING_PERIOD_S
@@ -684,6 +722,7 @@ class Controller:
             "warnings": self.warnings,
             "refused": self._refused_counts(),
             "link_bytes_per_s": self._link_rates(*self._traffic_from, by_message=True),
+            **(self.air.summary() if self.air is not None else {}),
         })
 
     def _link_rates(self, t_from: float, before: dict, by_message: bool = False) -> dict:
@@ -964,8 +1003,10 @@ class Flight:
         n = len(vehicles)
         self.vs, self.t0 = vehicles, t0
         self.limits = FlightLimits.read(mission, limits)
-        self.estimators = [TargetEstimator(t.accel_noise_mps2, t.measurement.noise_m) for t in mission.all_targets]
+        self.estimators = [target_estimator(t.model, t.accel_noise_mps2, t.measurement.noise_m)
+                           for t in mission.all_targets]
         self.life: FormationLife | None = None   # from the first tick's positions
+        self.air: AirSense | None = None         # the standoff law's wind and air velocities (runtime/air.py)
         self.own_mask = np.array([v.sysid in own for v in vehicles], dtype=bool)
         self.owned = np.flatnonzero(self.own_mask)   # their indices
         self.heading = np.array([s.profile == "heading" for s in mission.vehicles])

@@ -74,12 +74,14 @@ def attitude_setpoints(yaw_rate_rps: np.ndarray, measured_yaw_rate_rps: np.ndarr
                        airspeed_target_mps: np.ndarray, alt_m: np.ndarray, alt_target_m: np.ndarray,
                        roll_limit_rad: np.ndarray, pitch_limits_rad: tuple[np.ndarray, np.ndarray],
                        trim_throttle: np.ndarray, loops: AttitudeLoops, dt_s: float,
-                       turn_efficiency: float | np.ndarray = 1.0
+                       turn_efficiency: float | np.ndarray = 1.0, speed_ratio: np.ndarray | None = None
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Bank, pitch, thrust and a saturation flag for every vehicle; updates ``loops``.
 
     Bank phi = atan(V r / (g e)): an airframe that turns at e of the coordinated rate
-    (``turn_efficiency``) needs that much more bank for the same rate."""
+    (``turn_efficiency``) needs that much more bank for the same rate. ``speed_ratio``: the
+    airspeed asked over the trim's (the standoff law moves it); parasitic drag, and with it
+    the trim's thrust, grows about as its square."""
     r, gap = inner_loop(yaw_rate_rps, measured_yaw_rate_rps, loops, dt_s)
     bank = np.arctan(airspeed_mps * r / (G_MPS2 * turn_efficiency))
     saturated = np.abs(bank) > roll_limit_rad
@@ -92,6 +94,8 @@ def attitude_setpoints(yaw_rate_rps: np.ndarray, measured_yaw_rate_rps: np.ndarr
     # MAX_LOAD_FACTOR). How much more depends on the airframe, so the integral may take
     # back the whole throttle range; it stops only where the throttle itself is at a stop.
     feedforward = trim_throttle * np.minimum(1.0 / np.maximum(np.cos(bank), 1e-3), MAX_LOAD_FACTOR)
+    if speed_ratio is not None:
+        feedforward = feedforward * np.square(speed_ratio)
     fixed = feedforward + SPEED_KP * speed_err
     speed_i = np.clip(loops.speed_i + SPEED_KI * speed_err * dt_s, -1.0, 1.0)
     raw = fixed + speed_i

@@ -1,0 +1,36 @@
+# cyclic-three flown by the standoff law (laws/standoff.py) in wind: heading and airspeed
+# inside a band of true airspeed [13, 31] m/s, a target filter that
+# follows turns (docs/wind.md). The rest as cyclic-three:
+# Three aeroplanes in balanced cyclic pursuit (15) around a slow rover: 20 m/s on
+# 100 m orbits (0.2 rad/s). The airframe is ArduPilot SITL's `plane` model as measured:
+# it turns at 0.69 of the coordinated rate, so the orbit takes about 31 deg of bank, not
+# 22 (roll limit 45). The paper's gains are scaled to the orbit rate, as docs/conventions.md
+# records (0.2 rad/s: k1, k2, kappa divided by ten). Starts: loitering 250 m from the target.
+name: cyclic-three-wind
+duration_s: 240
+step_s: 0.05
+window_s: 40
+orbit_rate_rps: 0.2
+gains: {k1: 0.1, k2: 0.5}
+tracking: {law: standoff}
+airspeed_band_mps: [13, 31]   # true; 12.1..29 indicated at eas2tas 1.07: inside the shim's 12..30 and ArduPlane's 10..30
+wind: {east_mps: 8, north_mps: 0}   # from the west; sitl --wind / the autopilots' own override it
+# one SiK radio for the team: about 400 B/s down and 250 B/s up per vehicle, unsigned
+# (docs/radio.md); the controller dead-reckons between reports and across the link delay
+telemetry: {position_hz: 4, attitude_hz: 4, airspeed_hz: 1, setpoint_hz: 4}
+vehicles:
+  - {id: 1, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07}, altitude_m: 120, start: {x_m: 0, y_m: 250, heading_deg: 90}}
+  - {id: 2, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07}, altitude_m: 130, start: {x_m: 220, y_m: -120, heading_deg: 210}}
+  - {id: 3, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07}, altitude_m: 140, start: {x_m: -220, y_m: -120, heading_deg: 330}}
+target:
+  motion:
+    - {duration_s: 240, speed_mps: 1.5, heading_deg: 60}
+  measurement: {rate_hz: 5, noise_m: 1.0, dropout: 0.05}
+  accel_noise_mps2: 0.1
+  model: acceleration
+formation:
+  engage_within_m: 10
+  layers:
+    - {name: ring, law: cyclic, members: [1, 2, 3], kappa: 0.1}
+# Over MAVLink (0.25 s bank lag, telemetry at 4 Hz) the range error peaks near 5 m.
+tolerances: {range_m: 6.0, angle_deg: 8.0, distance_m: 10.0}
