@@ -46,7 +46,12 @@ def cmd_check(args: argparse.Namespace) -> int:
             continue
         laws = ", ".join(f"{l.name}: {l.law}{'' if l.variant == 'paper' else f' ({l.variant})'}"
                          for l in m.layers) or "tracking only"
-        print(f"ok: {path}: {len(m.vehicles)} vehicles, {m.duration_s:g} s at {1 / m.step_s:g} Hz; {laws}")
+        air = "" if m.tracking.law == "paper" else f"; range law {m.tracking.law}"
+        if not m.wind.calm:
+            air += f", wind {m.wind.speed_mps:.3g} m/s" + (f" gusting {m.wind.gust_sd_mps:g}" if m.wind.gust_sd_mps else "")
+        print(f"ok: {path}: {len(m.vehicles)} vehicles, {m.duration_s:g} s at {1 / m.step_s:g} Hz; {laws}{air}")
+        for text in m.warnings:  # flyable, but thin on margin (mission._check_drift)
+            print(f"warning: {path}: {text}", file=sys.stderr)
     return 2 if failed else 0   # bad input, as everywhere
 
 

@@ -22,6 +22,7 @@ SMOKE = {
     "fig9_separation.py": ["--seeds", "1", "--random", "0", "--jobs", "1"],
     "scaling.py": ["--smoke", "--realtime"],
     "sweep_seeds.py": ["--smoke"],
+    "wind_table.py": ["--smoke"],
 }
 
 

@@ -150,3 +150,41 @@ def test_wind_directions_follow_ardupilots_from_convention():
     assert wind_towards(8.0, 270.0) == (pytest.approx(8.0), pytest.approx(0.0, abs=1e-12))  # from the west: east
     assert wind_from_deg(0.0, -8.0) == pytest.approx(0.0)  # moving south: from the north
     assert wind_from_deg(*wind_towards(6.0, 123.0)) == pytest.approx(123.0)
+
+
+def _mission(**over):
+    from mavformation.mission import parse_mission
+    doc = {"name": "x", "duration_s": 60, "orbit_rate_rps": 0.2, "tracking": {"law": "standoff"},
+           "airspeed_band_mps": [13, 31],
+           "vehicles": [{"id": 1, "orbit_m": 100, "start": {"x_m": 0, "y_m": 200, "heading_deg": 90}}],
+           "target": {"motion": [{"duration_s": 60, "speed_mps": 1, "heading_deg": 0}]}}
+    doc.update(over)
+    return parse_mission(doc, "m.yaml")
+
+
+def test_check_refuses_a_drift_past_the_slowest_airspeed_naming_the_wind():
+    from mavformation.mission import MissionError
+    with pytest.raises(MissionError, match=r"^m.yaml: wind: wind plus target speed reach 13 m/s, not less than "
+                                           r"vehicle 1's slowest airspeed 13 m/s"):
+        _mission(wind={"east_mps": 12})
+
+
+def test_check_refuses_an_orbit_that_needs_more_bank_than_the_roll_limit_at_the_worst_ground_speed():
+    from mavformation.mission import MissionError
+    # fixed airspeed 20 m/s, drift 9 m/s: downwind the ground speed is 29 m/s and the turn
+    # needs tan(phi) = 29^2 / (100 g) = 0.857, 40.6 deg: a 35 deg limit refuses it
+    with pytest.raises(MissionError, match=r"vehicles\[0\].roll_limit_deg: the 100 m orbit needs 40.6 deg"):
+        _mission(airspeed_band_mps=None, wind={"east_mps": 8},
+                 vehicles=[{"id": 1, "orbit_m": 100, "roll_limit_deg": 35, "start": {"x_m": 0, "y_m": 200, "heading_deg": 90}}])
+
+
+def test_check_warns_where_the_margin_is_thin_and_names_bad_wind_fields():
+    from mavformation.mission import MissionError
+    assert any("less than 2 m/s under its slowest airspeed" in w for w in _mission(wind={"east_mps": 10.5}).warnings)
+    assert _mission().warnings == ()
+    for wind, field in (({"east_mps": "fast"}, "wind.east_mps"), ({"gust_sd_mps": -1}, "wind.gust_sd_mps"),
+                        ({"north_mps": 1e6}, "wind.north_mps")):
+        with pytest.raises(MissionError, match=rf"^m.yaml: {field}: expected a number"):
+            _mission(wind=wind)
+    with pytest.raises(MissionError, match=r"airspeed_band_mps: expected 0 < min < max"):
+        _mission(airspeed_band_mps=[31, 13])
