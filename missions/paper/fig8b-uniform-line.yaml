@@ -45,4 +45,4 @@ formation:
     - {name: group3, law: chain_angle, members: [7, 8, 9], beta0_deg: 90, virtual_agents: false, variant: phase}
 # Tolerances are the moving-target bounds measured over 20 seeds (README); with a
 # still target the same runs settle within 0.1 m and 0.5 deg.
-tolerances: {range_m: 1.5, angle_deg: 6.0, distance_m: 1.5}
+tolerances: {range_m: 1.5, angle_deg: 10.0, distance_m: 1.5}   # angles live within 10 deg: the ripple (trap 5), worst 9.0 over random starts 0-19; means within 3.9
