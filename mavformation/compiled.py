@@ -17,8 +17,9 @@ The recorder takes the ticks in blocks (``Recorder.observe_ticks``).
 Deterministic per seed, bit for bit, like the numpy engine; not bit-equal to it: numpy's
 vectorised atan2, hypot, asin and log (SIMD on AVX-512 machines) differ from the C
 library's in the last bit, which numba calls. The two engines' reports are compared in
-tests/test_compiled.py. Not flown here (an error says so): radio outages, several targets
-and phases.
+tests/test_compiled.py. Wind (steady and gusts) is flown as the numpy engine flies it, the same
+truth each tick (wind.py), under the paper's law. Not flown here (an error says so): radio
+outages, several targets, phases, the standoff range law and the acceleration target filter.
 """
 from __future__ import annotations
 
@@ -62,8 +63,6 @@ def unsupported(mission: Mission, outages: bool) -> str | None:
         return "phases"
     if mission.tracking.law != "paper":
         return f"the {mission.tracking.law} range law"
-    if not mission.wind.calm:
-        return "wind"
     if mission.target.model != "velocity":
         return f"a target filter with {mission.target.model}"
     return None
@@ -277,6 +276,7 @@ def _filtered(nominal: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.ndarray
 
 def _fly(k0: int, k_end: int, check_from: int, engaged: bool, within_m: float, dt: float,
          x: np.ndarray, y: np.ndarray, psi: np.ndarray, est: np.ndarray, avoid: np.ndarray,
+         wind_e: np.ndarray, wind_n: np.ndarray,
          out_x: np.ndarray, out_y: np.ndarray, out_psi: np.ndarray, out_c: np.ndarray, out_a: np.ndarray,
          out_total: np.ndarray, out_sat: np.ndarray,
          orbit: np.ndarray, airspeed: np.ndarray, max_rate: np.ndarray, active: np.ndarray,
@@ -286,7 +286,9 @@ def _fly(k0: int, k_end: int, check_from: int, engaged: bool, within_m: float, d
          members: np.ndarray, kappa: np.ndarray, grp_virtual: np.ndarray) -> int:
     """Ticks ``k0`` to ``k_end`` as simulate's loop flies them; the tick to stop at: ``k_end``, or
     the first (from ``check_from``, not engaged) where every vehicle is on its orbit. The state
-    (x, y, psi) is moved in place; each tick's record goes to the ``out_`` rows."""
+    (x, y, psi) is moved in place; each tick's record goes to the ``out_`` rows. ``wind_e``,
+    ``wind_n``: the wind's truth on every tick, m/s (zeros in calm air: x + 0.0 is x, so a calm
+    flight moves as it did when ``advance`` was called without wind)."""
     for k in range(k0, k_end):
         tx, ty, tvx, tvy = est[k, 0], est[k, 1], est[k, 2], est[k, 3]
         if not engaged and k >= check_from and on_orbits(x, y, tx, ty, orbit, within_m, active):
@@ -297,7 +299,7 @@ def _fly(k0: int, k_end: int, check_from: int, engaged: bool, within_m: float, d
         command = np.minimum(np.maximum(total, -max_rate), max_rate)
         out_x[k], out_y[k], out_psi[k] = x, y, psi
         out_c[k], out_a[k], out_total[k], out_sat[k] = u_c, u_a, total, command != total
-        nx, ny, npsi = advance(x, y, psi, airspeed, command, dt)
+        nx, ny, npsi = advance(x, y, psi, airspeed, command, dt, wind_e[k], wind_n[k])
         x[:], y[:], psi[:] = nx, ny, npsi
     return k_end
 
@@ -349,12 +351,18 @@ class Estimates:
 
 def fly(mission: Mission, life: FormationLife, x: np.ndarray, y: np.ndarray, psi: np.ndarray,
         times: np.ndarray, estimates: Estimates, truth_x: np.ndarray, truth_y: np.ndarray,
-        progress: Callable[[int], None] | None = None) -> None:
+        progress: Callable[[int], None] | None = None,
+        wind: tuple[np.ndarray, np.ndarray] | None = None) -> None:
     """Fly every tick, the loop compiled between the formation's events, in chunks on a thread of
     its own (it holds no GIL): the recorder takes each chunk, and the filter makes the next one's
-    target estimates, while this one flies."""
+    target estimates, while this one flies. ``wind``: (east, north) m/s on every tick, the truth
+    the numpy engine flies (simulate's ``_Air``); None: calm."""
     fly_ticks = jitted(_fly)
     ticks, n = len(times), len(x)
+    wind_e, wind_n = (np.zeros(ticks), np.zeros(ticks)) if wind is None else (
+        np.ascontiguousarray(w, dtype=np.float64) for w in wind)
+    if len(wind_e) != ticks or len(wind_n) != ticks:
+        raise ValueError(f"wind for {len(wind_e)}/{len(wind_n)} ticks, not {ticks}")
     rows = {name: np.empty((ticks, n)) for name in ("x", "y", "psi", "c", "a", "total")}
     sat = np.empty((ticks, n), dtype=np.bool_)
     avoid = _avoid_row(mission)
@@ -370,8 +378,8 @@ def fly(mission: Mission, life: FormationLife, x: np.ndarray, y: np.ndarray, psi
             end = min(k + CHUNK_TICKS, ticks)
             est = estimates.upto(end)
             flying = loop.submit(fly_ticks, k, end, check_from, life.engaged, mission.engage_within_m,
-                                 mission.step_s, x, y, psi, est, avoid, rows["x"], rows["y"], rows["psi"], rows["c"],
-                                 rows["a"], rows["total"], sat, *flat.args())
+                                 mission.step_s, x, y, psi, est, avoid, wind_e, wind_n, rows["x"], rows["y"],
+                                 rows["psi"], rows["c"], rows["a"], rows["total"], sat, *flat.args())
             feed(fed, k)  # the rows before k, while the loop writes those from k
             fed = k
             estimates.upto(end + CHUNK_TICKS)  # rows the loop does not read yet

@@ -182,8 +182,9 @@ def _check_compiled(mission: Mission, outages: bool) -> None:
 
 def _fly_compiled(mission: Mission, life: FormationLife, targets: "_Targets", x: np.ndarray, y: np.ndarray,
                   psi: np.ndarray, altitude_m: np.ndarray, motion_offset_s: float, bar: Any, air: "_Air") -> None:
-    """The loop below as compiled.py flies it: one target, no gaps, no phases; the same
-    records (the target estimate's errors, the initial state) kept on the way."""
+    """The loop below as compiled.py flies it: one target, no gaps, no phases, the paper's law;
+    the same records (the target estimate's errors, the initial state) kept on the way, and the
+    same wind on each tick (``air``'s truth)."""
     from .compiled import Estimates, cold, fly
     if bar is not None and cold():  # a minute without a word would look like a hang
         print("compiling the loop for this machine, once (about a minute)...", file=sys.stderr, flush=True)
@@ -195,8 +196,9 @@ def _fly_compiled(mission: Mission, life: FormationLife, targets: "_Targets", x:
     plan = life.plan
     life.recorder.set_initial(initial_state(plan.ids, x, y, psi, plan.airspeed_mps, altitude_m,
                                             float(first[0]), float(first[1]), motion_offset_s))
+    wind = None if air.calm else (np.asarray(air.east, dtype=float), np.asarray(air.north, dtype=float))
     fly(mission, life, x, y, psi, track.times_s, estimates, track.truth_x_m, track.truth_y_m,
-        None if bar is None else lambda k: bar.update(k - bar.n))
+        None if bar is None else lambda k: bar.update(k - bar.n), wind)
     err = estimates.rows - np.column_stack((track.x, track.y, track.vx, track.vy))
     targets.pos_err.extend(map(math.hypot, err[:, 0].tolist(), err[:, 1].tolist()))
     targets.vel_err.extend(map(math.hypot, err[:, 2].tolist(), err[:, 3].tolist()))

@@ -8,7 +8,9 @@ which round, field by field.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -16,13 +18,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mavformation.mission import load_mission
+from mavformation.mission import Tracking, Wind, load_mission
 from mavformation.simulate import EngineError, simulate
 
 pytest.importorskip("numba", reason="the compiled engine needs numba (pip install 'mavformation[fast]')")
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "missions" / "paper"
+FIG6 = PAPER / "fig6-uniform-angle-two-orbits.yaml"
+CYCLIC_THREE = ROOT / "missions" / "fixed-wing" / "cyclic-three.yaml"
+GUSTY = Wind(3.0, -2.0, 0.5, 5.0, 1)  # 3.6 m/s to the east-south-east, gusts of 0.5 m/s over 5 s
 # one compile (about a minute on this machine, then numba's cache): every test here on one worker
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("compiled")]
 
@@ -47,6 +52,47 @@ def test_the_compiled_engine_reports_what_the_numpy_engine_reports(name):
     assert len(a["t_s"]) == len(b["t_s"]) == int(round(mission.duration_s / 0.05))
     for field in ("x_m", "y_m", "total_rps", "avoidance_rps"):
         np.testing.assert_allclose(a[field], b[field], rtol=0, atol=1e-6, err_msg=field)
+
+
+@pytest.mark.parametrize("path", [FIG6, CYCLIC_THREE], ids=["fig6", "cyclic-three"])
+def test_wind_and_its_gusts_fly_the_same_in_both_engines(path):
+    """The same truth on every tick (wind.py, through simulate's ``_Air``): the reports equal field
+    for field, the trajectories to a micrometre, as in calm air."""
+    mission = dataclasses.replace(load_mission(path), wind=GUSTY)
+    fast, slow = simulate(mission, engine="compiled"), simulate(mission)
+    assert _without_engine(fast.report) == _without_engine(slow.report)
+    assert fast.report["wind_truth_mps"] == slow.report["wind_truth_mps"]
+    a, b = fast.history.arrays(fast.plan), slow.history.arrays(slow.plan)
+    for field in ("x_m", "y_m", "total_rps", "avoidance_rps"):
+        np.testing.assert_allclose(a[field], b[field], rtol=0, atol=1e-6, err_msg=field)
+
+
+@pytest.mark.parametrize("path, t_s, atol_m", [(FIG6, 0.1, 0.01), (CYCLIC_THREE, 0.5, 0.01)],
+                         ids=["fig6", "cyclic-three"])
+def test_the_wind_moves_the_compiled_flight_by_wind_times_time(path, t_s, atol_m):
+    """A steady 3 m/s east, 2 m/s south. Early on, before the two flights' commands part (at
+    first every turn is at its roll limit in both), each vehicle is displaced from its calm
+    flight by the wind times the time: (0.3, -0.2) m at 0.1 s, (1.5, -1.0) m at 0.5 s. Later the
+    paper's law pulls it back towards its orbit, so that over the flight the displacement is tens
+    of metres, not the wind's 320-870 m, but the flights stay apart."""
+    calm_m = load_mission(path)
+    calm = simulate(calm_m, engine="compiled")
+    windy = simulate(dataclasses.replace(calm_m, wind=Wind(3.0, -2.0)), engine="compiled")
+    a, c = windy.history.arrays(windy.plan), calm.history.arrays(calm.plan)
+    row = int(np.flatnonzero(np.isclose(a["t_s"], t_s))[0])
+    np.testing.assert_array_equal(a["x_m"][0], c["x_m"][0])  # the same start
+    np.testing.assert_allclose(a["x_m"][row] - c["x_m"][row], 3.0 * t_s, rtol=0, atol=atol_m)
+    np.testing.assert_allclose(a["y_m"][row] - c["y_m"][row], -2.0 * t_s, rtol=0, atol=atol_m)
+    moved = np.hypot(a["x_m"][-1] - c["x_m"][-1], a["y_m"][-1] - c["y_m"][-1])
+    assert np.all(moved > 0.1) and np.all(moved < math.hypot(3.0, -2.0) * calm_m.duration_s / 3)
+    assert windy.report["wind_truth_mps"] == {"east": {"mean": 3.0}, "north": {"mean": -2.0}}
+    assert "wind_truth_mps" not in calm.report
+
+
+def test_wind_under_the_standoff_law_is_still_refused():
+    mission = dataclasses.replace(load_mission(CYCLIC_THREE), wind=GUSTY, tracking=Tracking(law="standoff"))
+    with pytest.raises(EngineError, match="the standoff range law"):
+        simulate(mission, engine="compiled")
 
 
 @pytest.mark.parametrize("spawn_seed", [2, 7])
