@@ -2,11 +2,12 @@
 from __future__ import annotations
 
 import argparse
+import math
 import random
 import socket
 import sys
 
-from mavformation.mission import MissionError, load_mission
+from mavformation.mission import MAX_WIND_MPS, MissionError, load_mission
 
 from .mavlink import load_key
 from .network import Impairment
@@ -24,7 +25,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second")
     p.add_argument("--target-only", action="store_true", help="simulate only the target rover")
     p.add_argument("--key", help="MAVLink 2 signing key file (64 hex digits or a passphrase)")
-    p.add_argument("--wind", default="0,0", help="steady wind EAST,NORTH in m/s")
+    p.add_argument("--wind", metavar="EAST,NORTH",
+                   help="steady wind in m/s, the direction the air moves to (default: the mission's wind, "
+                        "whose gusts stay; calm without a mission)")
     p.add_argument("--seed", type=int, default=0, help="the target's noise and dropouts")
     p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
     p.add_argument("--lockstep", action="store_true",
@@ -59,6 +62,17 @@ def parse_boot_age(spec: str) -> tuple[int, float]:
         return int(sysid), float(seconds)
     except ValueError:
         raise ValueError(f"--boot-age {spec!r}: expected SYSID=SECONDS") from None
+
+
+def parse_wind(spec: str) -> tuple[float, float]:
+    """``5,-3``: (east, north) in m/s."""
+    try:
+        east, north = (float(v) for v in spec.split(","))
+    except ValueError:
+        raise ValueError(f"--wind {spec!r}: expected EAST,NORTH in m/s (e.g. 5,-3)") from None
+    if not (math.isfinite(east) and math.isfinite(north)) or math.hypot(east, north) > MAX_WIND_MPS:
+        raise ValueError(f"--wind {spec!r}: expected a finite wind of at most {MAX_WIND_MPS:g} m/s")
+    return east, north
 
 
 def lockstep_socket() -> socket.socket:
@@ -104,9 +118,9 @@ def main(argv: list[str] | None = None) -> int:
         home = tuple(float(v) for v in args.home.split(",")) if args.home else None
         if home is not None and len(home) == 2:
             home = home + (0.0,)
-        wind = tuple(float(v) for v in args.wind.split(","))
-        if len(wind) != 2 or args.speedup <= 0:
-            raise ValueError("--wind takes EAST,NORTH and --speedup must be > 0")
+        wind = parse_wind(args.wind) if args.wind is not None else None
+        if not args.speedup > 0:
+            raise ValueError(f"--speedup {args.speedup:g}: must be > 0")
         key = load_key(args.key) if args.key else None
         boot_ages = dict(parse_boot_age(spec) for spec in args.boot_age)
         world = build_world(mission, args.vehicles, home, args.base_port, key, args.target_only, wind, args.seed,

@@ -49,14 +49,17 @@ BACKGROUND_BY_STREAM = {
     mav.MAV_DATA_STREAM_POSITION: ("LOCAL_POSITION_NED",),
     mav.MAV_DATA_STREAM_RC_CHANNELS: ("SERVO_OUTPUT_RAW", "RC_CHANNELS"),
     mav.MAV_DATA_STREAM_EXTRA1: ("SIMSTATE", "AHRS2", "AOA_SSA", "ESC_TELEMETRY_1_TO_4"),
-    mav.MAV_DATA_STREAM_EXTRA3: ("AHRS", "WIND", "TERRAIN_REPORT", "TERRAIN_REQUEST", "BATTERY_STATUS",
+    mav.MAV_DATA_STREAM_EXTRA3: ("AHRS", "TERRAIN_REPORT", "TERRAIN_REQUEST", "BATTERY_STATUS",
                                  "EKF_STATUS_REPORT", "VIBRATION"),
 }
 BACKGROUND = {getattr(mav, f"MAVLINK_MSG_ID_{name}"): name
               for names in BACKGROUND_BY_STREAM.values() for name in names}
+# the autopilot's own wind estimate, filled by the world from the air it flies (sitl_shim/air.py):
+# ArduPilot's WIND (ardupilotmega, in EXTRA3 with the 1 Hz default of its stream), PX4's WIND_COV
+WIND, WIND_COV = mav.MAVLINK_MSG_ID_WIND, mav.MAVLINK_MSG_ID_WIND_COV
 # the shim's own receive counters (NAMED_VALUE_INT): not ArduPilot's, off until a client asks
 STATS = mav.MAVLINK_MSG_ID_NAMED_VALUE_INT
-SCHEDULABLE = set(TELEMETRY) | set(BACKGROUND) | {STATS}
+SCHEDULABLE = frozenset(TELEMETRY) | frozenset(BACKGROUND) | {WIND, STATS}
 REQUESTABLE = SCHEDULABLE | {mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION, mav.MAVLINK_MSG_ID_HOME_POSITION}
 # GCS_MAVLink_Parameters.cpp, STREAM_*_msgs[]
 STREAMS = {
@@ -64,15 +67,15 @@ STREAMS = {
     mav.MAV_DATA_STREAM_POSITION: (mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,),
     mav.MAV_DATA_STREAM_EXTRA1: (mav.MAVLINK_MSG_ID_ATTITUDE,),
     mav.MAV_DATA_STREAM_EXTRA2: (mav.MAVLINK_MSG_ID_VFR_HUD,),
-    mav.MAV_DATA_STREAM_EXTRA3: (mav.MAVLINK_MSG_ID_SYSTEM_TIME,),
+    mav.MAV_DATA_STREAM_EXTRA3: (WIND, mav.MAVLINK_MSG_ID_SYSTEM_TIME),
 }
 for _stream, _names in BACKGROUND_BY_STREAM.items():
     STREAMS[_stream] = STREAMS.get(_stream, ()) + tuple(getattr(mav, f"MAVLINK_MSG_ID_{n}") for n in _names)
 STREAMS[mav.MAV_DATA_STREAM_ALL] = tuple(m for ids in STREAMS.values() for m in ids)
 # ArduPlane's SRn_* defaults are 1 Hz for every stream (GCS_MAVLink_Parameters.cpp,
 # AP_MAV_DEFAULT_STREAM_RATE_* under APM_BUILD_ArduPlane)
-DEFAULT_INTERVALS_S: dict[int, float | None] = {**dict.fromkeys(TELEMETRY, 1.0), **dict.fromkeys(BACKGROUND, 1.0),
-                                                 STATS: None}
+DEFAULT_INTERVALS_S: dict[int, float | None] = {**dict.fromkeys(TELEMETRY, 1.0), WIND: 1.0,
+                                                 **dict.fromkeys(BACKGROUND, 1.0), STATS: None}
 
 
 def background_message(msg_id: int):
@@ -136,6 +139,8 @@ class Plane:
     """One ArduPlane, airborne and armed in LOITER around its start point."""
 
     DEFAULT_INTERVALS_S = DEFAULT_INTERVALS_S
+    SCHEDULABLE = SCHEDULABLE    # what SET_MESSAGE_INTERVAL may schedule
+    REQUESTABLE = REQUESTABLE    # what REQUEST_MESSAGE may ask for
     PARAM_INDEX_BY_NAME = False  # ArduPilot answers a read by name, and a set, with param_index -1
 
     def __init__(self, sysid: int, start_x_m: float, start_y_m: float, altitude_m: float,
@@ -284,7 +289,7 @@ class Plane:
         if kind == "REQUEST_DATA_STREAM":
             # GCS_MAVLINK::handle_request_data_stream(): start_stop 0 stops, 1 sets the rate
             if msg.start_stop in (0, 1):
-                for msg_id in STREAMS.get(msg.req_stream_id, ()):
+                for msg_id in (m for m in STREAMS.get(msg.req_stream_id, ()) if m in self.intervals_s):
                     self.intervals_s[msg_id] = (1.0 / msg.req_message_rate
                                                 if msg.start_stop and msg.req_message_rate > 0 else None)
             return []
@@ -521,7 +526,7 @@ class Plane:
         if p[2] != 0:
             return DENIED
         msg_id, interval_us = as_int(p[0]), as_int(p[1])
-        if msg_id not in SCHEDULABLE:
+        if msg_id not in self.SCHEDULABLE:
             return DENIED  # "No ap_message for mavlink id"
         if interval_us == 0:
             default = self.DEFAULT_INTERVALS_S[msg_id]
@@ -541,7 +546,7 @@ class Plane:
 
     def _get_message_interval(self, msg_id: int, link) -> tuple[list, int]:
         """GCS_MAVLINK::handle_command_get_message_interval(): MESSAGE_INTERVAL, then the ACK."""
-        if msg_id not in SCHEDULABLE:
+        if msg_id not in self.SCHEDULABLE:
             return [link.message_interval_encode(msg_id, 0)], FAILED  # not available
         interval = self.intervals_s.get(msg_id)
         return [link.message_interval_encode(msg_id, -1 if interval is None else int(round(interval * 1e6)))], ACCEPTED
@@ -551,7 +556,7 @@ class Plane:
         if msg_id == mav.MAVLINK_MSG_ID_MESSAGE_INTERVAL:
             before, result = self._get_message_interval(param2, link)
             return before, result, []
-        if msg_id not in REQUESTABLE:
+        if msg_id not in self.REQUESTABLE:
             return [], self._request_refused(), []
         if msg_id == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return [], ACCEPTED, [self._version(link)]

@@ -2,8 +2,8 @@
 
 Lateral: the bank follows its command as a first-order lag (RLL2SRV_TCONST, default
 0.2 s) with a roll-rate limit (SHIM_ROLL_RATE, default 120 deg/s); the yaw rate is the
-coordinated turn's g tan(phi) / V; the horizontal step is the core's exact arc, plus a
-steady wind (ground speed then differs from airspeed). Each step keeps the Euler-angle
+coordinated turn's g tan(phi) / V; the horizontal step is the core's exact arc, plus the
+step's wind (the world's, sitl_shim/air.py: ground speed then differs from airspeed). Each step keeps the Euler-angle
 rates it flew (bank, pitch, heading), from which :func:`body_rates` gives the gyro rates
 ATTITUDE reports.
 

@@ -22,8 +22,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from .autopilot import (ACCEPTED, BACKGROUND, DENIED, FAILED, GUIDED, INFO, LOITER, MANUAL, RTL, TEMP_REJECTED, UNSUPPORTED,
-                        Forced, Plane, Steering, _euler, as_int)
+from .autopilot import (ACCEPTED, BACKGROUND, DENIED, FAILED, GUIDED, INFO, LOITER, MANUAL, REQUESTABLE, RTL,
+                        SCHEDULABLE, TEMP_REJECTED, UNSUPPORTED, WIND, WIND_COV, Forced, Plane, Steering, _euler,
+                        as_int)
 from .mavlink import mav
 
 # PX4's custom_mode (src/modules/commander/px4_custom_mode.h): main mode in byte 2, sub mode in byte 3
@@ -65,10 +66,15 @@ class Px4Plane(Plane):
         "NAV_LOITER_RAD": ("WP_LOITER_RAD", 1.0), "COM_OF_LOSS_T": ("COM_OF_LOSS_T", 1.0),
         "MAV_SYS_ID": ("SYSID_THISMAV", 1.0),
     }
-    DEFAULT_INTERVALS_S = {**{k: v for k, v in Plane.DEFAULT_INTERVALS_S.items() if k not in BACKGROUND},
+    DEFAULT_INTERVALS_S = {**{k: v for k, v in Plane.DEFAULT_INTERVALS_S.items() if k not in BACKGROUND and k != WIND},
                            **dict.fromkeys(
         (mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_VFR_HUD,
-         mav.MAVLINK_MSG_ID_SYS_STATUS, mav.MAVLINK_MSG_ID_GPS_RAW_INT), 0.5)}  # the shim's choice
+         mav.MAVLINK_MSG_ID_SYS_STATUS, mav.MAVLINK_MSG_ID_GPS_RAW_INT), 0.5),  # the shim's choice
+                           # streams/WIND_COV.hpp, off until SET_MESSAGE_INTERVAL asks (PX4's NORMAL mode
+                           # would stream it at 0.5 Hz; the shim models none of PX4's default stream table)
+                           WIND_COV: None}
+    SCHEDULABLE = (SCHEDULABLE - {WIND}) | {WIND_COV}   # WIND is ardupilotmega's: PX4 has no stream of it
+    REQUESTABLE = (REQUESTABLE - {WIND}) | {WIND_COV}
     PARAM_INDEX_BY_NAME = True
     FIRMWARE = ((1, 15, 0), 0x26AC, 0x0011)
     FIRMWARE_TYPE = mav.FIRMWARE_VERSION_TYPE_OFFICIAL

@@ -17,12 +17,13 @@ from typing import Any
 
 from mavformation.laws.geometry import wrap_pi
 
-from .autopilot import TELEMETRY
+from .autopilot import TELEMETRY, WIND, WIND_COV
 from .flight import body_rates
 from .mavlink import mav
 from .wire import Packer
 
-PACKERS = {msg_id: Packer(mav.mavlink_map[msg_id]) for msg_id in TELEMETRY}
+# the six modelled messages, and the wind estimate (its fields in World._wind_fields, encode order = wire order)
+PACKERS = {msg_id: Packer(mav.mavlink_map[msg_id]) for msg_id in (*TELEMETRY, WIND, WIND_COV)}
 GLOBAL_POSITION_INT = PACKERS[mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT]
 ATTITUDE = PACKERS[mav.MAVLINK_MSG_ID_ATTITUDE]
 VFR_HUD = PACKERS[mav.MAVLINK_MSG_ID_VFR_HUD]

@@ -10,6 +10,7 @@ import struct
 import sys
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -17,12 +18,14 @@ import numpy as np
 from mavformation.geo import LocalFrame
 from mavformation.laws.geometry import eta_rad, wrap_pi
 from mavformation.laws.tracking import tracking_yaw_rate_rps
-from mavformation.mission import Airframe, Measurement, Mission, Target
+from mavformation.mission import Airframe, Measurement, Mission, Target, Wind
 from mavformation.model import G_MPS2
 from mavformation.spawn import initial_poses
 from mavformation.target import per_agent, report_every_ticks, report_noise, target_seed, target_truth
 
-from .autopilot import BACKGROUND, STATS, TELEMETRY, Plane, Steering, as_int, background_message, timesync_tc1_ns
+from .air import Air, as_wind
+from .autopilot import (BACKGROUND, STATS, WIND, WIND_COV, Plane, Steering, as_int, background_message,
+                        timesync_tc1_ns)
 from .px4 import Px4Plane
 from .flight import CLIMB_MAX_MPS, Fleet, body_rates
 from .mavlink import mav
@@ -95,10 +98,10 @@ class _Orphaned(Exception):
 
 class World:
     def __init__(self, planes: list[Plane], fleet: Fleet, frame: LocalFrame, endpoints: list[Endpoint],
-                 rovers: list[Rover], wind=(0.0, 0.0), utc_start_s: float | None = None):
+                 rovers: list[Rover], wind: Wind | tuple[float, float] = (0.0, 0.0),
+                 utc_start_s: float | None = None):
         self.planes, self.fleet, self.frame = planes, fleet, frame
         self.endpoints, self.rovers = endpoints, rovers  # every target a MAVLink system of its own
-        self.wind = wind
         self.t_s = 0.0
         # one simulated UTC for every system (SYSTEM_TIME, PX4's GPS time): the wall clock when the
         # shim started, then simulated time, as ArduPilot's SITL starts its GPS time
@@ -106,6 +109,8 @@ class World:
         # one step for the world: the fastest main loop any of its planes declares
         rates = [p.params["SCHED_LOOP_RATE"] for p in planes]
         self.dt_s = 1.0 / max(rates) if rates else PHYSICS_DT_S
+        # the wind, sampled on the physics step's grid of simulated time (air.py)
+        self.air = Air(as_wind(wind), self.dt_s)
         self.ticks = 0
         self.late_ticks = 0
         self._clock: Clock | None = None   # real time: what "now" is between steps (None: lock-step)
@@ -120,12 +125,18 @@ class World:
         self.link_losses: list[tuple[int, float, float]] = []  # (sysid, from s, until s) of simulated time
         self._velocity: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # the fleet's, until it moves
 
+    @property
+    def wind(self) -> tuple[float, float]:
+        """The wind now, (east, north) m/s: the truth the planes fly in."""
+        return self.air.truth
+
     # ----- simulation -----------------------------------------------------
     def step(self, dt_s: float | None = None) -> None:
         """One physics step of ``dt_s`` (default: the main loop's period)."""
         dt_s = self.dt_s if dt_s is None else dt_s
         f, t = self.fleet, self.t_s
         self._velocity = None
+        wind = self.air.at(t)   # over the step: the sample t falls in
         n = len(self.planes)
         orbit = np.zeros(n, dtype=bool)
         cx, cy, radius = np.zeros(n), np.zeros(n), np.ones(n)
@@ -138,9 +149,10 @@ class World:
                 cx[k], cy[k], radius[k] = s.centre_x_m, s.centre_y_m, s.radius_m
         if orbit.any():  # all orbiting planes at once: the tracking law around the point
             self._orbit_banks(np.nonzero(orbit)[0], cx, cy, radius)
-        f.step(dt_s, *self.wind)
+        f.step(dt_s, *wind)
         self._velocity = None
         self.t_s += dt_s
+        self.air.at(self.t_s)   # the wind the planes are in now, for telemetry
         self.ticks += 1
 
     def _commands(self, k: int, plane: Plane, s: Steering, t: float) -> None:
@@ -179,8 +191,9 @@ class World:
         eta = eta_rad(f.heading_rad[idx], np.arctan2(dx, dy))
         # in the air mass the fixed point drifts at minus the wind (the autopilot's wind
         # estimate): the paper's moving-target case
-        drift_speed = math.hypot(*self.wind)
-        drift_heading = math.atan2(-self.wind[0], -self.wind[1])
+        we, wn = self.air.estimate
+        drift_speed = math.hypot(we, wn)
+        drift_heading = math.atan2(-we, -wn)
         r = tracking_yaw_rate_rps(rng, eta, f.heading_rad[idx], f.airspeed_mps[idx], radius[idx],
                                   drift_speed, drift_heading, LOITER_K1, LOITER_K2)
         bank = np.arctan(f.airspeed_mps[idx] * r / G_MPS2)
@@ -346,6 +359,8 @@ class World:
             constant = self._constant_payloads[msg_id] = Constant(Packer(type(msg)), payload_of(msg))
         if constant is not None:
             return constant
+        if msg_id == WIND or msg_id == WIND_COV:
+            return telemetry.PACKERS[msg_id], telemetry.PACKERS[msg_id].payload(*self._wind_fields(k, plane, msg_id))
         if msg_id not in telemetry.PACKERS:
             return None
         if not state:
@@ -432,7 +447,27 @@ class World:
         if msg_id == mav.MAVLINK_MSG_ID_SYSTEM_TIME:
             # GCS_MAVLINK::send_system_time(): UTC from the RTC, and millis() since boot
             return link.system_time_encode(int(self.utc_s() * 1e6), boot_ms)
+        if msg_id == WIND:
+            return link.wind_encode(*self._wind_fields(k, plane, msg_id))
+        if msg_id == WIND_COV:
+            return link.wind_cov_encode(*self._wind_fields(k, plane, msg_id))
         raise ValueError(msg_id)
+
+    def _wind_fields(self, k: int, plane: Plane, msg_id: int) -> tuple:
+        """WIND's or WIND_COV's fields (encode order, which is also their wire order) from the
+        autopilot's estimate of the air (air.py): the shim's air has no vertical motion."""
+        east, north = self.air.estimate
+        if msg_id == WIND:
+            # GCS_MAVLINK_Plane::send_wind(): wind is AP_AHRS::wind_estimate(), NED; the direction
+            # it comes from, degrees(atan2f(-wind.y, -wind.x)): -180..180, not wrapped to 0..360;
+            # the speed is the vector's length; speed_z its down component
+            return math.degrees(math.atan2(-east, -north)), math.sqrt(east * east + north * north + 0.0), 0.0
+        # PX4 streams/WIND_COV.hpp: time_usec the estimate's timestamp (hrt, since boot); wind_x
+        # north, wind_y east, wind_z 0; var_horiz variance_north + variance_east; var_vert 0;
+        # wind_alt the vehicle's AMSL altitude; both accuracies 0
+        var = self.air.estimate_variance_m2s2()
+        return (int(plane.boot_s(self.t_s) * 1e6), north, east, 0.0, 2.0 * var, 0.0,
+                float(self.frame.alt_m + self.fleet.alt_m[k]), 0.0, 0.0)
 
     def utc_s(self) -> float:
         """The simulated UTC every system shares, in seconds since 1970."""
@@ -584,8 +619,9 @@ class World:
         planes = [self.planes[k] for k in index]
         endpoints = [self.endpoints[k] for k in index]
         part = World(planes, self.fleet.take(index), self.frame, endpoints, self.rovers if with_rovers else [],
-                     self.wind, self.utc_start_s)
+                     self.air.spec, self.utc_start_s)
         part.dt_s = self.dt_s
+        part.air = Air(self.air.spec, self.dt_s)   # the whole's series: the same seed on the same grid
         sysids = {ep.sysid for ep in endpoints + [rv.ep for rv in part.rovers]}
         part.link_losses = [loss for loss in self.link_losses if loss[0] in sysids]
         part.bind()
@@ -604,7 +640,7 @@ class World:
         plane = self.planes[k]
         ep.send(plane.heartbeat(ep.link))
         for msg_id, interval in plane.intervals_s.items():
-            if interval is not None and (msg_id in TELEMETRY or msg_id in BACKGROUND):
+            if interval is not None and msg_id != STATS:
                 ep.send(self._telemetry(k, msg_id, ep.link))
 
 
@@ -630,9 +666,12 @@ class PlaneSpec(NamedTuple):
 
 def build_world(mission: Mission | None, vehicles: int = 0, home: Sequence[float] | None = None,
                 base_port: int = 14560, key: bytes | None = None, target_only: bool = False,
-                wind: tuple[float, float] = (0.0, 0.0), seed: int = 0,
+                wind: Wind | tuple[float, float] | None = None, seed: int = 0,
                 boot_ages_s: dict[int, float] | None = None, utc_start_s: float | None = None) -> World:
     """Planes at the mission's starts (or ``vehicles`` around ``home``) plus the target rover.
+
+    ``wind``: None flies the mission's (steady and gusts; calm without a mission); (east, north)
+    replaces its steady part, the gusts kept (``--wind``); a :class:`Wind` is flown as it is.
 
     ``boot_ages_s``: sysid -> seconds that system booted before the shim started (the rest
     take their defaults, :func:`default_boot_age_s` and TARGET_BOOT_AGE_S)."""
@@ -652,9 +691,20 @@ def build_world(mission: Mission | None, vehicles: int = 0, home: Sequence[float
         plane.boot_age_s = boot_ages_s.get(plane.sysid, plane.boot_age_s)
     for rover in rovers:
         rover.boot_age_s = boot_ages_s.get(rover.ep.sysid, rover.boot_age_s)
-    world = World(planes, fleet, frame, endpoints, rovers, wind, utc_start_s)
+    world = World(planes, fleet, frame, endpoints, rovers, mission_wind(mission, wind), utc_start_s)
     world.bind()
     return world
+
+
+def mission_wind(mission: Mission | None, wind: Wind | tuple[float, float] | None = None) -> Wind:
+    """The wind to fly: the mission's, its steady part replaced by ``wind`` = (east, north) if given."""
+    base = mission.wind if mission is not None else Wind()
+    if wind is None:
+        return base
+    if isinstance(wind, Wind):
+        return wind
+    east, north = wind
+    return replace(base, east_mps=float(east), north_mps=float(north))
 
 
 def _rover(target: Target, j: int, base_port: int, planes: int, key: bytes | None, seed: int,
