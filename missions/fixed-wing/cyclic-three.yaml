@@ -26,4 +26,5 @@ formation:
   layers:
     - {name: ring, law: cyclic, members: [1, 2, 3], kappa: 0.1}
 # Over MAVLink (0.25 s bank lag, telemetry at 4 Hz) the range error peaks near 5 m.
-tolerances: {range_m: 6.0, angle_deg: 8.0, distance_m: 10.0}
+# judged live (the worst tick): at a fixed airspeed the paper law ripples about 10 deg (docs/wind.md)
+tolerances: {range_m: 6.0, angle_deg: 12.0, distance_m: 10.0}
