@@ -164,7 +164,9 @@ def test_fig9_avoidance_keeps_vehicles_apart():
         ons.append(on["min_separation_m"])
         printed.append(simulate(paper_m, seed=seed, engine="compiled").report["min_separation_m"])
         off_shape += bool(formation_problems(on, on_m))
-    assert off_shape <= 1  # measured: seed 6 ends with one link 1.55 m long (tolerance 1.5 m)
+    # judged live (worst tick): measured 1.3-3.4 m off 10 m over these seeds, inside the mission's 4 m
+    # (the window's means were within 1.55 m: seed 6 failed the old 1.5 m on its mean)
+    assert off_shape == 0
     assert max(offs) < 7.0 and min(offs) < 2.0
     assert sum(d >= 7.0 for d in ons) >= 5, ons  # not every seed: see README
     assert min(ons) > 6.0, ons
