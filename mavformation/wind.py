@@ -30,13 +30,12 @@ class WindField:
         north = np.full(steps, self.wind.north_mps)
         if self.wind.gust_sd_mps <= 0 or steps == 0:
             return east, north
+        from scipy.signal import lfilter  # the recursion in C: a Python loop took 50 ms for Fig. 6's 9000 ticks
         draws = self._rng.standard_normal((steps, 2)) * self._kick
-        g = np.empty((steps, 2))
-        cur = self._g
-        for k in range(steps):  # a recursion: steps are few per call (the shim) or once (simulate)
-            g[k] = cur
-            cur = self._a * cur + draws[k]
-        self._g = cur
+        # g[0] = g_now, g[k] = a g[k-1] + draws[k-1]: the filter over the draws, started at a * g_now
+        nxt = lfilter([1.0], [1.0, -self._a], draws, axis=0, zi=(self._a * self._g)[None, :])[0]
+        g = np.vstack((self._g[None, :], nxt[:-1]))
+        self._g = nxt[-1].copy()
         return east + g[:, 0], north + g[:, 1]
 
     def next(self) -> tuple[float, float]:
