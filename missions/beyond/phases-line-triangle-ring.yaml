@@ -55,4 +55,4 @@ phases:
 # apart in the plane at 37 s): each orbit flies at its own altitude, 15 m apart, and the
 # closest approach is counted within one altitude band only (docs/separation.md).
 avoidance: {enabled: false, vertical_separation_m: 10}
-tolerances: {range_m: 1.5, angle_deg: 16.0, distance_m: 2.0}   # live: leaders' gaps within 16 deg, sides within 2 m, as Fig. 8(a)/(c) (trap 5); worst 13.2 deg, 1.92 m in 4 flights
+tolerances: {range_m: 1.5, angle_deg: 16.0, distance_m: 2.0}   # live: leaders' gaps within 16 deg, sides within 2 m, as Fig. 8(a)/(c) hold them; a phase settles once inside (13.2 deg, 1.92 m at worst in 4 flights)
