@@ -42,7 +42,7 @@ from ..prediction import ARC_HORIZON_S, seen
 from ..report import Recorder, initial_state, warm_up
 from ..step import Snapshot, YawRates, step
 from .schedule import Staggered, take_due
-from .setpoints import AttitudeLoops, attitude_setpoints, heading_setpoints
+from .setpoints import SPEED_KP, SPEED_KP_MOVING, AttitudeLoops, attitude_setpoints, heading_setpoints
 from . import realtime
 from .air import AirSense
 from .mapfeed import MapSink, live_frame
@@ -681,7 +681,8 @@ class Controller:
         bank, pitch, thrust, saturated = attitude_setpoints(
             rates.total_rps, snap.yaw_rate, snap.airspeed, airspeed_target, snap.alt, f.alt_target,
             lim.roll_limit_rad, (lim.pitch_min_rad, lim.pitch_max_rad), lim.trim_throttle, f.loops,
-            self.m.step_s, f.turn_eff, None if f.air is None else airspeed_target / f.airspeed_target)
+            self.m.step_s, f.turn_eff, None if f.air is None else airspeed_target / f.airspeed_target,
+            SPEED_KP if f.air is None else SPEED_KP_MOVING)
         send_heading = bool(f.heading.any()) and now >= f.next_heading_t
         if send_heading:
             f.next_heading_t = now + HEADING_PERIOD_S

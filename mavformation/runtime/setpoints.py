@@ -22,6 +22,9 @@ INNER_KI = 0.5            # 1/s: how fast the yaw-rate gap is integrated
 INNER_LIMIT_RPS = 0.5     # the most the inner loop may add (ArduPlane turns ~0.7 of what it is asked)
 ALT_KP = 0.01             # rad of pitch per metre of altitude error
 SPEED_KP, SPEED_KI = 0.08, 0.02   # throttle per m/s of airspeed error (and per m/s s)
+# the standoff law moves the airspeed target by +-8 m/s an orbit: at 0.08 the thrust loop lagged it
+# by 1.4 m/s rms over the shim (live gaps 12-15 deg off); at 0.3 by 0.44 m/s (gaps 4 deg)
+SPEED_KP_MOVING = 0.3
 
 
 @dataclass
@@ -74,14 +77,14 @@ def attitude_setpoints(yaw_rate_rps: np.ndarray, measured_yaw_rate_rps: np.ndarr
                        airspeed_target_mps: np.ndarray, alt_m: np.ndarray, alt_target_m: np.ndarray,
                        roll_limit_rad: np.ndarray, pitch_limits_rad: tuple[np.ndarray, np.ndarray],
                        trim_throttle: np.ndarray, loops: AttitudeLoops, dt_s: float,
-                       turn_efficiency: float | np.ndarray = 1.0, speed_ratio: np.ndarray | None = None
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                       turn_efficiency: float | np.ndarray = 1.0, speed_ratio: np.ndarray | None = None,
+                       speed_kp: float = SPEED_KP) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Bank, pitch, thrust and a saturation flag for every vehicle; updates ``loops``.
 
     Bank phi = atan(V r / (g e)): an airframe that turns at e of the coordinated rate
     (``turn_efficiency``) needs that much more bank for the same rate. ``speed_ratio``: the
     airspeed asked over the trim's (the standoff law moves it); parasitic drag, and with it
-    the trim's thrust, grows about as its square."""
+    the trim's thrust, grows about as its square; ``speed_kp`` the thrust loop's gain."""
     r, gap = inner_loop(yaw_rate_rps, measured_yaw_rate_rps, loops, dt_s)
     bank = np.arctan(airspeed_mps * r / (G_MPS2 * turn_efficiency))
     saturated = np.abs(bank) > roll_limit_rad
@@ -96,7 +99,7 @@ def attitude_setpoints(yaw_rate_rps: np.ndarray, measured_yaw_rate_rps: np.ndarr
     feedforward = trim_throttle * np.minimum(1.0 / np.maximum(np.cos(bank), 1e-3), MAX_LOAD_FACTOR)
     if speed_ratio is not None:
         feedforward = feedforward * np.square(speed_ratio)
-    fixed = feedforward + SPEED_KP * speed_err
+    fixed = feedforward + speed_kp * speed_err
     speed_i = np.clip(loops.speed_i + SPEED_KI * speed_err * dt_s, -1.0, 1.0)
     raw = fixed + speed_i
     winding = ((raw > 1.0) & (speed_err > 0)) | ((raw < 0.0) & (speed_err < 0))

@@ -1,0 +1,39 @@
+"""cyclic-three-wind over MAVLink against the shim in lock-step, in the shim's own wind: the
+controller reads each vehicle's WIND, flies the standoff law and commands airspeed by thrust.
+
+Judged as the issue's SITL bar asks (8 m against the target's reports, live gaps within 5 deg),
+with every vehicle handed back; the shim streams the wind it flies (tests/test_shim_wind.py).
+"""
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mavformation.wind import wind_towards
+
+MISSION = Path("missions/fixed-wing/cyclic-three-wind.yaml")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("from_deg", [270, 0])
+def test_cyclic_three_wind_holds_in_an_8_mps_wind_over_mavlink(tmp_path, from_deg):
+    east, north = wind_towards(8.0, from_deg)
+    text = re.sub(r"wind: \{east_mps: 8, north_mps: 0\}", f"wind: {{east_mps: {east:.6f}, north_mps: {north:.6f}}}",
+                  MISSION.read_text())
+    assert text != MISSION.read_text() or from_deg == 270
+    mission = tmp_path / "m.yaml"
+    mission.write_text(text)
+    report = tmp_path / "r.json"
+    p = subprocess.run([sys.executable, "-m", "mavformation", "run", str(mission), "--sitl", "--lockstep",
+                        "--report", str(report), "--quiet"], capture_output=True, text=True, timeout=400)
+    assert p.returncode == 0, p.stderr[-1500:]
+    r = json.loads(report.read_text())
+    assert r["wind_estimate"]["source_ticks"] == {"autopilot": 4800}  # the shim's WIND, every tick
+    assert abs(r["wind_estimate"]["mean_east_mps"] - east) < 0.5 and abs(r["wind_estimate"]["mean_north_mps"] - north) < 0.5
+    assert max(v["max"] for v in r["range_error_vs_reports_m"].values()) <= 8.0
+    assert r["balanced_layers"][0]["live_gap_error_deg"] <= 5.0
