@@ -104,7 +104,8 @@ def arduplane_fleet(request, tmp_path):
     from mavformation.realsitl import arduplane
     count, name = request.param
     homes = arduplane.mission_homes(FIXED / f"{name}.yaml", count)
-    fleet = arduplane.start_fleet(Path(ARDUPLANE), count, homes, tmp_path / "sitl", ARDUPLANE_SPEEDUP)
+    wind = {"SIM_WIND_SPD": 8.0, "SIM_WIND_DIR": 270.0} if name.endswith("-wind") else None  # from the west
+    fleet = arduplane.start_fleet(Path(ARDUPLANE), count, homes, tmp_path / "sitl", ARDUPLANE_SPEEDUP, params=wind)
     try:
         errors = arduplane.takeoff_all(fleet, 80.0, 240.0)
         assert not errors, errors
@@ -161,3 +162,24 @@ def test_px4_sih_flies_cyclic_three_in_offboard_as_simulate_does(tmp_path):
     finally:
         fleet.stop()
     assert_like_simulate(p, run, sim, FIXED / "px4-sih-cyclic-three.yaml")
+
+
+def assert_holds_in_wind(p: subprocess.CompletedProcess, run: dict, range_m: float, gap_deg: float) -> None:
+    """The issue's bar in the autopilots' own wind: reached, true range within ``range_m`` of the
+    orbit against the target's reports, live gaps within ``gap_deg``, every vehicle handed back,
+    and the autopilot's own wind flown by."""
+    assert p.returncode == 0, (p.returncode, p.stdout[-2000:], p.stderr[-2000:])
+    assert max(v["max"] for v in run["range_error_vs_reports_m"].values()) <= range_m, run["range_error_vs_reports_m"]
+    assert run["balanced_layers"][0]["live_gap_error_deg"] <= gap_deg, run["balanced_layers"]
+    assert set(run["disengage"].values()) == {"ok"}
+    assert run["wind_estimate"]["source_ticks"].get("autopilot", 0) > 0.9 * sum(run["wind_estimate"]["source_ticks"].values())
+
+
+@needs_arduplane
+@pytest.mark.parametrize("arduplane_fleet", [(3, "cyclic-three-wind")], indirect=True, ids=["wind"])
+def test_arduplane_sitl_holds_cyclic_three_wind_in_its_own_8_mps_wind(arduplane_fleet, tmp_path):
+    """SIM_WIND_SPD 8 from SIM_WIND_DIR 270 (set at boot by the fleet fixture's params)."""
+    p, run, _ = fly(FIXED / "cyclic-three-wind.yaml", arduplane_fleet, ARDUPLANE_SPEEDUP, tmp_path)
+    wind = run["wind_estimate"]
+    assert abs(wind["mean_east_mps"] - 8.0) < 1.5 and abs(wind["mean_north_mps"]) < 1.5, wind  # ArduPlane's WIND
+    assert_holds_in_wind(p, run, 8.0, 5.0)

@@ -164,14 +164,21 @@ def wait_listening(proc: subprocess.Popen[bytes], workdir: Path, ports: list[int
 
 
 def start_fleet(binary: Path, count: int, homes: list[tuple[float, float, float]] | None, workdir: Path,
-                speedup: float = 1.0, defaults: Path | None = None, sysid_base: int = 1) -> ArduPlaneFleet:
-    """Start ``count`` ArduPlane instances (system ids ``sysid_base + i``); returns once all listen."""
+                speedup: float = 1.0, defaults: Path | None = None, sysid_base: int = 1,
+                params: dict[str, float] | None = None) -> ArduPlaneFleet:
+    """Start ``count`` ArduPlane instances (system ids ``sysid_base + i``); returns once all listen.
+    ``params``: set at boot after the defaults (e.g. SIM_WIND_SPD, SIM_WIND_DIR: the SITL's own wind)."""
     binary = Path(binary)
     if not binary.is_file():
         raise FileNotFoundError(f"no ArduPlane SITL binary at {binary}")
     defaults = Path(defaults) if defaults is not None else default_defaults(binary)
     if not defaults.is_file():
         raise FileNotFoundError(f"no defaults file at {defaults} (pass defaults=)")
+    if params:  # one defaults file: the model's, then these lines (a later line wins)
+        Path(workdir).mkdir(parents=True, exist_ok=True)
+        merged = Path(workdir) / "defaults.parm"
+        merged.write_text(defaults.read_text() + "\n" + "".join(f"{k} {v:g}\n" for k, v in params.items()))
+        defaults = merged
     homes = homes if homes is not None else default_homes(count)
     if len(homes) != count:
         raise ValueError(f"{count} instances but {len(homes)} homes")
@@ -391,7 +398,21 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--mission", type=Path, default=None,
                    help="put the homes at this mission's vehicle starts instead")
     p.add_argument("--timeout", type=float, default=180.0, help="take-off timeout per vehicle, wall s")
+    p.add_argument("--param", action="append", default=[], type=param_arg, metavar="NAME=VALUE",
+                   help="a parameter set at boot, e.g. SIM_WIND_SPD=8 SIM_WIND_DIR=270 (the SITL's wind); repeatable")
     return p.parse_args(argv)
+
+
+def param_arg(text: str) -> tuple[str, float]:
+    """NAME=VALUE of --param, the value a finite number."""
+    name, sep, value = text.partition("=")
+    try:
+        number = float(value)
+    except ValueError:
+        number = math.nan
+    if not sep or not name.isidentifier() or not math.isfinite(number):
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE with a number, got {text!r}")
+    return name.upper(), number
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -402,7 +423,8 @@ def main(argv: list[str] | None = None) -> int:
     start_s = time.monotonic()
     homes = (mission_homes(args.mission, args.count) if args.mission
              else default_homes(args.count, spacing_m=args.spacing))
-    fleet = start_fleet(args.binary, args.count, homes, args.workdir, args.speedup, args.defaults, args.sysid_base)
+    fleet = start_fleet(args.binary, args.count, homes, args.workdir, args.speedup, args.defaults, args.sysid_base,
+                        dict(args.param))
     try:
         errors = takeoff_all(fleet, args.altitude, args.timeout, args.altitude_step)
         if errors:

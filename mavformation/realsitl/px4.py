@@ -113,9 +113,12 @@ def home_of(instance: int, spacing_m: float = HOME_SPACING_M) -> tuple[float, fl
     return HOME_LAT_DEG, HOME_LON_DEG + dlon_deg
 
 
-def instance_env(sysid: int, lat_deg: float, lon_deg: float, speed_factor: float) -> dict[str, str]:
-    """The environment of one instance: airframe, simulator, identity, home, speed, thrust fix."""
+def instance_env(sysid: int, lat_deg: float, lon_deg: float, speed_factor: float,
+                 params: dict[str, float] | None = None) -> dict[str, str]:
+    """The environment of one instance: airframe, simulator, identity, home, speed, thrust fix, and
+    ``params`` (PX4_PARAM_*: e.g. SIH_WIND_N, SIH_WIND_E, the simulator's own wind)."""
     env = dict(os.environ)
+    env.update({f"PX4_PARAM_{k}": f"{v:g}" for k, v in (params or {}).items()})
     env.update({
         "PX4_SYS_AUTOSTART": str(AIRFRAME_SIH_PLANE),
         "PX4_SIMULATOR": "sihsim",
@@ -152,7 +155,7 @@ def start_instance(binary: Path, instance: int, workdir: Path, env: dict[str, st
 
 
 def start_fleet(binary: Path, count: int, workdir: Path, speed_factor: float = 1.0,
-                sysid_base: int = 1) -> Fleet:
+                sysid_base: int = 1, params: dict[str, float] | None = None) -> Fleet:
     """Start ``count`` SIH airplanes, instance i in ``workdir/px4-i``, homes 100 m apart."""
     if not 1 <= count <= MAX_INSTANCES:
         raise ValueError(f"count must be 1..{MAX_INSTANCES}: from instance 10 on PX4 sends every API link to one port")
@@ -167,7 +170,7 @@ def start_fleet(binary: Path, count: int, workdir: Path, speed_factor: float = 1
             lat, lon = home_of(i)
             sysid = sysid_base + i
             vdir = workdir / f"px4-{i}"
-            procs.append(start_instance(binary, i, vdir, instance_env(sysid, lat, lon, speed_factor)))
+            procs.append(start_instance(binary, i, vdir, instance_env(sysid, lat, lon, speed_factor, params)))
             vehicles.append(Vehicle(i, sysid, api_conn_str(i), vdir, lat, lon))
     except BaseException:
         Fleet(tuple(vehicles), tuple(procs), speed_factor).stop()

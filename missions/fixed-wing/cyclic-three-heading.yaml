@@ -22,4 +22,6 @@ formation:
   layers:
     - {name: ring, law: cyclic, members: [1, 2, 3], kappa: 0.1}
 # Over MAVLink (0.2 s bank lag, telemetry at 20 Hz) the range error peaks near 5.5 m.
-tolerances: {range_m: 6.0, angle_deg: 8.0, distance_m: 10.0}
+# judged live (the worst tick): the paper law at a fixed airspeed ripples 10.1-11.8 deg here
+# over noise seeds 0-19 (simulate), around a target at walking pace (docs/report.md)
+tolerances: {range_m: 6.0, angle_deg: 13.0, distance_m: 10.0}

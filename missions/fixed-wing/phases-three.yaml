@@ -42,4 +42,6 @@ phases:
     orbits_m: {1: 120, 2: 120, 3: 120}
     layers:
       - {name: ring, law: cyclic, members: [1, 2, 3], kappa: 0.1}
-tolerances: {range_m: 6.0, angle_deg: 8.0, distance_m: 10.0}
+# judged live (the worst tick): the paper law at a fixed airspeed ripples 12.8-15.2 deg here
+# over noise seeds 0-19 (simulate), around a target at walking pace (docs/report.md)
+tolerances: {range_m: 6.0, angle_deg: 17.0, distance_m: 10.0}

@@ -31,4 +31,6 @@ formation:
   engage_min_separation_m: 20
   layers:
     - {name: ring, law: cyclic, members: [1, 2, 3], kappa: 0.075}
-tolerances: {range_m: 6.0, angle_deg: 8.0, distance_m: 10.0}
+# judged live (the worst tick): the paper law at a fixed airspeed ripples 11.4-13.3 deg here
+# over noise seeds 0-19 (simulate), around a target at walking pace (docs/report.md)
+tolerances: {range_m: 6.0, angle_deg: 15.0, distance_m: 10.0}
