@@ -118,7 +118,6 @@ def instance_env(sysid: int, lat_deg: float, lon_deg: float, speed_factor: float
     """The environment of one instance: airframe, simulator, identity, home, speed, thrust fix, and
     ``params`` (PX4_PARAM_*: e.g. SIH_WIND_N, SIH_WIND_E, the simulator's own wind)."""
     env = dict(os.environ)
-    env.update({f"PX4_PARAM_{k}": f"{v:g}" for k, v in (params or {}).items()})
     env.update({
         "PX4_SYS_AUTOSTART": str(AIRFRAME_SIH_PLANE),
         "PX4_SIMULATOR": "sihsim",
@@ -132,6 +131,7 @@ def instance_env(sysid: int, lat_deg: float, lon_deg: float, speed_factor: float
         "PX4_HOME_LON": f"{lon_deg:.7f}",
         "PX4_HOME_ALT": f"{HOME_ALT_M:g}",
     })
+    env.update({f"PX4_PARAM_{k}": f"{v:g}" for k, v in (params or {}).items()})  # after: they win
     return env
 
 
