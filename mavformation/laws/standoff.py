@@ -35,6 +35,20 @@ def field_course_rad(range_m: np.ndarray, bearing_rad: np.ndarray, orbit_m: Valu
     return bearing_rad + np.pi / 2 + chi, chi
 
 
+def reach_m(range_m: np.ndarray, chi_rad: np.ndarray, orbit_m: Values) -> np.ndarray:
+    """(F3a): metres of relative motion along the field per radian around the target, r / cos chi.
+
+    Flying the field at s turns a vehicle around the target at s cos chi / r, so the same rate
+    for every vehicle needs s = rate r / cos chi: a vehicle a few metres outside its orbit, or
+    turning in towards it, then keeps its place in the ring instead of falling behind (at a
+    10 m/s target, 4 m of range error were 5-8 deg of gap ripple with s = rate rho). Bounded
+    to [0.8, 1.25] rho: far from the orbit, during the approach, a rate means nothing.
+    """
+    rho = np.asarray(orbit_m, dtype=float)
+    reach: np.ndarray = np.clip(range_m / np.cos(chi_rad), 0.8 * rho, 1.25 * rho)
+    return reach
+
+
 def relative_speed_bounds_mps(course_rad: np.ndarray, drift_e_mps: Values, drift_n_mps: Values,
                               lowest_mps: Values, highest_mps: Values) -> tuple[np.ndarray, np.ndarray]:
     """(F2) solved for s: the relative speeds along ``course_rad`` that airspeeds in
@@ -60,19 +74,20 @@ def bounds_rate_mps2(course_rate_rps: np.ndarray, course_rad: np.ndarray, drift_
     return course_rate_rps * across * (1.0 + along / root_lo), course_rate_rps * across * (1.0 + along / root_hi)
 
 
-def team_rate_rps(nominal_rps: Values, lo_mps: np.ndarray, hi_mps: np.ndarray, orbit_m: Values,
+def team_rate_rps(nominal_rps: Values, lo_mps: np.ndarray, hi_mps: np.ndarray, per_rad_m: Values,
                   active: np.ndarray, lo_rate: np.ndarray, hi_rate: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(F3): (rate, its rate of change): one rate around the target that every active vehicle's
-    band allows, the nominal V/rho of (10) clipped into the intersection of [s_lo/rho, s_hi/rho];
+    band allows, the nominal V/rho of (10) clipped into the intersection of [s_lo, s_hi] / (F3a)
+    (``per_rad_m``, :func:`reach_m`);
     where that is empty (a fixed airspeed, or a drift too strong for the band), its middle.
     Per seed: (..., 1). The change is the binding bound's (``lo_rate``, ``hi_rate``: theirs)."""
-    lo_all = np.where(active, lo_mps / orbit_m, -np.inf)
-    hi_all = np.where(active, hi_mps / orbit_m, np.inf)
+    lo_all = np.where(active, lo_mps / per_rad_m, -np.inf)
+    hi_all = np.where(active, hi_mps / per_rad_m, np.inf)
     k_lo = np.argmax(lo_all, axis=-1)[..., None]
     k_hi = np.argmin(hi_all, axis=-1)[..., None]
     lo = np.take_along_axis(lo_all, k_lo, axis=-1)
     hi = np.take_along_axis(hi_all, k_hi, axis=-1)
-    per = np.broadcast_to(np.asarray(orbit_m, dtype=float), np.shape(lo_mps))
+    per = np.broadcast_to(np.asarray(per_rad_m, dtype=float), np.shape(lo_mps))
     lo_dot = np.take_along_axis(np.broadcast_to(lo_rate, np.shape(lo_mps)) / per, k_lo, axis=-1)
     hi_dot = np.take_along_axis(np.broadcast_to(hi_rate, np.shape(lo_mps)) / per, k_hi, axis=-1)
     nominal = np.broadcast_to(np.asarray(nominal_rps, dtype=float), np.shape(lo_mps))
@@ -111,10 +126,11 @@ def standoff_rps(x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, airs
     course_dot = alpha_dot + k1 / s_ref * np.cos(chi) ** 2 * r_dot
     lo, hi = relative_speed_bounds_mps(course, de, dn, lowest_mps, highest_mps)
     lo_dot, hi_dot = bounds_rate_mps2(course_dot, course, de, dn, lowest_mps, highest_mps)
-    team, team_dot = team_rate_rps(rate_rps, lo, hi, orbit_m, active, lo_dot, hi_dot)
-    wanted = (team + phase_gain * formation_rps) * orbit_m
+    reach = reach_m(r, chi, orbit_m)
+    team, team_dot = team_rate_rps(rate_rps, lo, hi, reach, active, lo_dot, hi_dot)
+    wanted = (team + phase_gain * formation_rps) * reach
     s = np.clip(wanted, lo, hi)
-    s_dot = np.where(wanted < lo, lo_dot, np.where(wanted > hi, hi_dot, team_dot * orbit_m))
+    s_dot = np.where(wanted < lo, lo_dot, np.where(wanted > hi, hi_dot, team_dot * reach))
     ne, nn = np.sin(course), np.cos(course)
     ae, an = s * ne - de, s * nn - dn  # (F2): the air velocity wanted
     speed2 = np.maximum(ae * ae + an * an, 1e-6)
