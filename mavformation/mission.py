@@ -15,6 +15,7 @@ from typing import Any, Literal, TypeVar, get_args
 import numpy as np
 import yaml
 
+from .chain_angle import intended_angle_for_beta0
 from .connections import EXPECTED, known_kind
 from .model import G_MPS2
 
@@ -1022,7 +1023,6 @@ def _setpoints(ln: _Node, law: LawName, variant: Variant, seekers: tuple[int, ..
 def _check_beta0_reachable(ln: _Node, beta0_deg: float, orbits: list[float]) -> None:
     """Without virtual agents a seeker on another orbit sees its leader at beta0 only for some
     beta0: every pair of orbits the chain may link must have a separation angle for it."""
-    from .plan import intended_angle_for_beta0  # plan builds on this module
     for a in orbits:
         for b in orbits:
             if a == b:
