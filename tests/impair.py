@@ -18,12 +18,15 @@ in count and time. Nothing here will send to, or bind on, a non-loopback address
 from __future__ import annotations
 
 import heapq
+import json
 import ipaddress
 import math
 import os
 import random
 import selectors
 import socket
+import subprocess
+import sys
 import threading
 import time
 from dataclasses import dataclass, fields, replace
@@ -447,7 +450,8 @@ class Burst:
 
 
 def flood(target_port: int, datagrams: int = 1000, source_ports: int = 32, payload_bytes: int = 16, *,
-          seed: int = 0, listen_s: float = 0.3, max_s: float = 5.0, host: str = LOOPBACK) -> int:
+          seed: int = 0, listen_s: float = 0.3, max_s: float = 5.0, host: str = LOOPBACK,
+          rate_per_s: float | None = None) -> int:
     """Small random datagrams at ``host:target_port`` from ``source_ports`` sockets, round robin.
 
     Returns the bytes the victim sent back to those sockets (0: it answered none). Only the
@@ -455,6 +459,7 @@ def flood(target_port: int, datagrams: int = 1000, source_ports: int = 32, paylo
     still be sending to it for the socket that had it before (1629 bytes in one suite run, source not
     recorded: most likely a shim of a test beside this one, whose ground station had gone).
     Stops after ``datagrams`` or ``max_s``, then listens ``listen_s`` for late answers.
+    ``rate_per_s``: at most that many a second (None: as fast as this process can send).
     """
     target = loopback(host, target_port)
     _bounded(datagrams, MAX_BURST, "datagrams")
@@ -462,10 +467,13 @@ def flood(target_port: int, datagrams: int = 1000, source_ports: int = 32, paylo
     rng = random.Random(seed)
     socks = [udp_socket() for _ in range(source_ports)]
     try:
-        back, stop = 0, time.monotonic() + max_s
+        start = time.monotonic()
+        back, stop = 0, start + max_s
         for i in range(datagrams):
             if time.monotonic() > stop:
                 break
+            if rate_per_s is not None and i % 64 == 0 and (ahead := i / rate_per_s - (time.monotonic() - start)) > 0:
+                time.sleep(ahead)
             _send_quietly(socks[i % source_ports], rng.randbytes(payload_bytes), target)
             if i % 64 == 63:
                 back += _bytes_waiting(socks, target)  # keep our own queues from overflowing
@@ -473,6 +481,22 @@ def flood(target_port: int, datagrams: int = 1000, source_ports: int = 32, paylo
     finally:
         for s in socks:
             s.close()
+
+
+def flood_apart(target_port: int, **options: Any) -> int:
+    """:func:`flood` from a process of its own; returns the same count.
+
+    Flooding from the test's process would hold the interpreter lock the proxies' threads need
+    and starve the paths it is not aimed at: vehicles were then lost for want of a frame the
+    proxy had not forwarded, not for anything the controller did (the flood tests, 2-core CI).
+    """
+    here = os.path.dirname(os.path.abspath(__file__))
+    code = ("import json, sys; sys.path.insert(0, sys.argv[1]); import impair; "
+            "print(impair.flood(int(sys.argv[2]), **json.loads(sys.argv[3])))")
+    done = subprocess.run([sys.executable, "-c", code, here, str(target_port), json.dumps(options)],
+                          capture_output=True, text=True, check=True,
+                          timeout=float(options.get("max_s", 5.0)) + float(options.get("listen_s", 0.3)) + 60.0)
+    return int(done.stdout.split()[-1])
 
 
 def spoof(target_port: int, frames: Iterable[bytes], *, repeat: int = 1, gap_s: float = 0.0,
