@@ -188,3 +188,21 @@ def test_check_warns_where_the_margin_is_thin_and_names_bad_wind_fields():
             _mission(wind=wind)
     with pytest.raises(MissionError, match=r"airspeed_band_mps: expected 0 < min < max"):
         _mission(airspeed_band_mps=[31, 13])
+
+
+def test_two_vehicles_opposite_leave_the_bands_width_less_twice_the_drift():
+    # at the bearing where the drift lies along both courses, one flies with it and one against:
+    # the rates in common are [d + V_lo, -d + V_hi] / rho, V_hi - V_lo - 2 d wide
+    from mavformation.laws.standoff import common_rate_margin_rps
+    offsets, orbit = np.array([0.0, np.pi]), np.array([100.0, 100.0])
+    for drift in (0.0, 3.0, 5.0, 8.0):
+        got = common_rate_margin_rps(drift, offsets, orbit, np.array([13.0, 13.0]), np.array([31.0, 31.0]))
+        assert got * 100.0 == pytest.approx(18.0 - 2 * drift, abs=1e-6)
+
+
+def test_three_vehicles_in_a_13_to_31_band_have_a_common_rate_up_to_about_10_mps_of_drift():
+    from mavformation.laws.standoff import common_rate_margin_rps
+    offsets = np.radians([0.0, 120.0, 240.0])
+    margin = [common_rate_margin_rps(d, offsets, np.full(3, 100.0), np.full(3, 13.0), np.full(3, 31.0))
+              for d in (8.0, 10.0, 12.0)]
+    assert margin[0] > margin[1] > 0.0 > margin[2]

@@ -63,6 +63,19 @@ def relative_speed_bounds_mps(course_rad: np.ndarray, drift_e_mps: Values, drift
     return lo, hi
 
 
+def common_rate_margin_rps(drift_mps: float, offsets_rad: np.ndarray, orbit_m: np.ndarray,
+                           lowest_mps: np.ndarray, highest_mps: np.ndarray, samples: int = 720) -> float:
+    """(F3) up front: the least room, over every bearing of a ring, that the bands leave for one
+    rate around the target, min over theta of [min_i s_hi,i / rho_i - max_i s_lo,i / rho_i].
+
+    ``offsets_rad``: each vehicle's place in the ring. Negative: at some bearing no rate is
+    inside every band, and the spacing must ripple there, whatever the law does.
+    """
+    theta = np.linspace(0.0, 2.0 * np.pi, samples, endpoint=False)[:, None] + np.asarray(offsets_rad)
+    lo, hi = relative_speed_bounds_mps(theta + np.pi / 2, 0.0, drift_mps, lowest_mps, highest_mps)
+    return float(np.min(np.min(hi / orbit_m, axis=1) - np.max(lo / orbit_m, axis=1)))
+
+
 def bounds_rate_mps2(course_rate_rps: np.ndarray, course_rad: np.ndarray, drift_e_mps: Values,
                      drift_n_mps: Values, lowest_mps: Values, highest_mps: Values) -> tuple[np.ndarray, np.ndarray]:
     """How fast the bounds of :func:`relative_speed_bounds_mps` move as the course turns:
