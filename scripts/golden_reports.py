@@ -55,13 +55,23 @@ EXCLUDED: dict[str, dict[str, str]] = {"lockstep": {}, "simulate": {}}
 # - refused.links: keyed by the link's local UDP port (a free one each run), and its byte
 #   counts include the ground station's heartbeats, sent on the wall clock (the other
 #   counters are kept, in a list sorted without the port: see _scrub_links);
-# - link_bytes_per_s.*.up and .up_by_message.HEARTBEAT: the same wall-clock heartbeats.
+# - link_bytes_per_s.*.up and .up_by_message.HEARTBEAT: the same wall-clock heartbeats;
+# - link_bytes_per_s.*.down, .down_by_message.COMMAND_ACK and .up_by_message.COMMAND_LONG /
+#   COMMAND_INT: a command not answered within --answer-timeout (1 s of wall time) is sent
+#   again and answered again, which a loaded machine does now and then (seen once in 48
+#   flights: cyclic-three-heading, one ACK more, 0.1 B/s; the flight itself the same).
+#   The telemetry's own byte rates (ATTITUDE, GLOBAL_POSITION_INT, ...) are kept.
 VOLATILE: tuple[tuple[str, ...], ...] = (
     ("tick_latency_ms",),
     ("refused", "clock", "*", "stale"),
     ("link_bytes_per_s", "*", "up"),
     ("link_bytes_per_s", "*", "up_by_message", "HEARTBEAT"),
+    ("link_bytes_per_s", "*", "down"),
+    ("link_bytes_per_s", "*", "down_by_message", "COMMAND_ACK"),
+    ("link_bytes_per_s", "*", "up_by_message", "COMMAND_LONG"),
+    ("link_bytes_per_s", "*", "up_by_message", "COMMAND_INT"),
 )
+FRESH = Path(tempfile.gettempdir()) / "golden-fresh"  # a differing run's report, kept to be read
 
 
 @dataclass(frozen=True)
@@ -179,9 +189,15 @@ def one(kind: str, mission: Path, record: bool) -> Outcome:
         return Outcome(key, kind, True, f"recorded {kind} {key} ({took})")
     if not gold.exists():
         return Outcome(key, kind, False, f"FAIL {kind} {key}: nothing recorded ({gold.relative_to(ROOT)})")
-    diff = first_difference(json.loads(gold.read_text()), fresh)
+    recorded = scrub(json.loads(gold.read_text()))  # as VOLATILE says now
+    diff = first_difference(recorded, fresh)
     if diff:
-        return Outcome(key, kind, False, f"DIFF {kind} {key}: first at {diff} ({took})")
+        keys = [k for k in {**recorded, **fresh} if first_difference(recorded.get(k), fresh.get(k))]
+        kept = FRESH / kind / f"{key}.json"
+        kept.parent.mkdir(parents=True, exist_ok=True)
+        kept.write_text(json.dumps(fresh, indent=1) + "\n")
+        return Outcome(key, kind, False, f"DIFF {kind} {key}: first at {diff} ({took}); differing: "
+                       f"{', '.join(keys)}; this run's report: {kept}")
     return Outcome(key, kind, True, f"same {kind} {key} ({took})")
 
 

@@ -56,10 +56,11 @@ def test_scrub_drops_what_differs_run_to_run():
     report = {"tick_latency_ms": {"p50": 1.0}, "missed_ticks": 0,
               "refused": {"clock": {"1": {"accepted": 5, "stale": 2}},
                           "links": {"udpout:127.0.0.1:4000": {"bad_frames": 0, "bytes_in": 9, "bytes_out": 3}}},
-              "link_bytes_per_s": {"1": {"down": 8.0, "up": 5.0, "up_by_message": {"HEARTBEAT": 9.8, "X": 1.0}}}}
+              "link_bytes_per_s": {"1": {"down": 8.0, "up": 5.0, "down_by_message": {"COMMAND_ACK": 2.0, "ATTITUDE": 6.0},
+                                         "up_by_message": {"HEARTBEAT": 9.8, "COMMAND_LONG": 1.0, "X": 1.0}}}}
     assert golden.scrub(report) == {
         "missed_ticks": 0, "refused": {"clock": {"1": {"accepted": 5}}, "links": [{"bad_frames": 0}]},
-        "link_bytes_per_s": {"1": {"down": 8.0, "up_by_message": {"X": 1.0}}}}
+        "link_bytes_per_s": {"1": {"down_by_message": {"ATTITUDE": 6.0}, "up_by_message": {"X": 1.0}}}}
 
 
 def test_first_difference_names_the_field():
