@@ -7,16 +7,22 @@ Wind from the west (the air moving east), the target heading 060 as shipped: the
 |w - v_t| is near its largest for each pair. Range error against the true target over the
 judged window; gaps: the worst live gap error; saturation: the largest share of ticks on the
 roll limit. "refused": `check` would refuse the mission (no margin, or bank past the limit).
+"room": what the band leaves for one rate around the target at the ring's worst bearing
+(laws.standoff.common_rate_margin_rps, m/s along a 100 m orbit); under 0 the spacing must ripple.
 """
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import numpy as np  # noqa: E402
+
+from mavformation.laws.standoff import common_rate_margin_rps  # noqa: E402
 from mavformation.mission import MissionError, Segment, Wind, _check_drift, _Node, load_mission  # noqa: E402
 from mavformation.simulate import simulate  # noqa: E402
 
@@ -40,6 +46,17 @@ def cell(wind_mps: float, target_mps: float, band: bool, duration_s: float) -> s
     return f"{rng:.1f} m, {gap:.1f} deg, {100 * sat:.0f} %{refused}"
 
 
+def room_mps(wind_mps: float, target_mps: float) -> float:
+    """The band's room for one rate, at this cell's drift (west wind, target heading 060)."""
+    m = load_mission(MISSION)
+    drift = math.hypot(wind_mps - target_mps * math.sin(math.radians(60.0)), -target_mps * math.cos(math.radians(60.0)))
+    lo = np.array([v.airspeed_band_mps[0] for v in m.vehicles])
+    hi = np.array([v.airspeed_band_mps[1] for v in m.vehicles])
+    orbit = np.array([v.orbit_m for v in m.vehicles])
+    offsets = np.radians([0.0, 120.0, 240.0])
+    return 100.0 * common_rate_margin_rps(drift, offsets, orbit, lo, hi)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--smoke", action="store_true", help="one cell, a short flight (CI)")
@@ -47,12 +64,12 @@ def main() -> None:
     if a.smoke:
         print(cell(5.0, 1.5, True, 80.0))
         return
-    print("| wind m/s | target m/s | fixed 20 m/s: range, gaps, on roll limit | band 13-31: range, gaps, on roll limit |")
-    print("|---:|---:|---|---|")
+    print("| wind m/s | target m/s | fixed 20 m/s: range, gaps, on roll limit | band 13-31: range, gaps, on roll limit | room m/s |")
+    print("|---:|---:|---|---|---:|")
     for wind in (0.0, 5.0, 8.0):
         for target in (1.5, 5.0, 10.0):
-            print(f"| {wind:g} | {target:g} | {cell(wind, target, False, 240.0)} | {cell(wind, target, True, 240.0)} |",
-                  flush=True)
+            print(f"| {wind:g} | {target:g} | {cell(wind, target, False, 240.0)} | {cell(wind, target, True, 240.0)} "
+                  f"| {room_mps(wind, target):.1f} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -24,9 +24,10 @@ import pytest
 from mission_files import MISSIONS, paper
 from mavformation.simulate import simulate
 
-# slow: flights over MAVLink, left out by -m "not slow"; one worker flies them all, so that
-# the determinism test gets the agreement test's flight of fig6 instead of flying it again
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("agreement")]
+# slow: flights over MAVLink, left out by -m "not slow". Not one xdist group: the five flights
+# were 6-12 minutes on one worker; spread, they share the two. That the same lock-step flight
+# gives the same report run after run is tests/test_golden.py's (against a recorded set)
+pytestmark = pytest.mark.slow
 
 BAR = {"angle_deg": 2.0, "distance_m": 0.5, "range_m": 0.5}
 
@@ -57,23 +58,10 @@ def fly_lockstep(name: str, report) -> dict:
     return json.loads(report.read_text())
 
 
-@pytest.fixture(scope="module")
-def flown(tmp_path_factory):
-    """Each mission's first lock-step flight, flown once for the module: the determinism test
-    compares its second flight with the one the agreement test judged."""
-    reports: dict[str, dict] = {}
-
-    def get(name: str) -> dict:
-        if name not in reports:
-            reports[name] = fly_lockstep(name, tmp_path_factory.mktemp("flown") / f"{name}.json")
-        return reports[name]
-    return get
-
-
 @pytest.mark.parametrize("name", ["fig6-uniform-angle-two-orbits", "fig7-uniform-distance-two-orbits",
                                   "fig8a-balanced-line", "fig9-avoidance-on", "fig9-avoidance-safety"])
-def test_run_sitl_agrees_with_simulate(flown, name):
-    run = flown(name)
+def test_run_sitl_agrees_with_simulate(tmp_path, name):
+    run = fly_lockstep(name, tmp_path / f"{name}.json")
     sim = simulate(paper(name), seed=0).report
     for vid, err in run["range_error_m"].items():
         assert abs(err["max"] - sim["range_error_m"][vid]["max"]) <= BAR["range_m"], (vid, err, sim["range_error_m"][vid])
@@ -89,17 +77,3 @@ def test_run_sitl_agrees_with_simulate(flown, name):
     if name.startswith("fig9-avoidance"):  # avoidance (and the safety filter) hold over MAVLink as offline
         assert run["min_separation_m"] >= sim["min_separation_m"] - 0.5, (run["min_separation_m"], sim["min_separation_m"])
     assert run["disengage"] == {str(v): "ok" for v in paper(name).vehicle_ids}
-
-
-def test_lockstep_runs_are_the_same_run_after_run(flown, tmp_path):
-    """Two lock-step flights of one mission: every figure they report is the same."""
-    name = "fig6-uniform-angle-two-orbits"
-    reports = [flown(name), fly_lockstep(name, tmp_path / "again.json")]
-    # set by the wall clock: how long ticks took, GCS heartbeats (bytes on the links), and how
-    # often the frozen shim greeted the controller during preflight (its repeats are refused)
-    # the I/O thread sends the 1 Hz heartbeat when it wakes: link_bytes_per_s moves by a beat or so
-    wall = {"tick_latency_ms", "refused", "link_bytes_per_s"}
-    a, b = ({k: v for k, v in r.items() if k not in wall} for r in reports)
-    assert a == b
-    accepted = [{s: c["accepted"] for s, c in r["refused"]["clock"].items()} for r in reports]
-    assert accepted[0] == accepted[1]

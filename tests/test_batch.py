@@ -101,5 +101,6 @@ def test_missions_that_differ_in_more_than_starts_are_not_batched():
 
 @pytest.mark.slow
 def test_fig8a_whole_flight_batched_equals_serial():
-    """The whole 120 s of Fig. 8(a), 6 seeds (about 10 s)."""
-    same_as_serial(paper("fig8a-balanced-line"), list(range(6)))
+    """The whole 120 s of Fig. 8(a), 3 seeds: the serial flights are the cost (6 were 60-120 s
+    of one worker); the seed axis is as batched with 3 as with 6."""
+    same_as_serial(paper("fig8a-balanced-line"), list(range(3)))
