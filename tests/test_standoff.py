@@ -206,3 +206,18 @@ def test_three_vehicles_in_a_13_to_31_band_have_a_common_rate_up_to_about_10_mps
     margin = [common_rate_margin_rps(d, offsets, np.full(3, 100.0), np.full(3, 13.0), np.full(3, 31.0))
               for d in (8.0, 10.0, 12.0)]
     assert margin[0] > margin[1] > 0.0 > margin[2]
+
+
+def test_check_warns_of_a_ring_whose_bands_leave_no_common_rate_at_the_worst_drift():
+    ring = {"vehicles": [{"id": i, "orbit_m": 100, "roll_limit_deg": 60, "start": {"x_m": 200 * math.sin(a), "y_m": 200 * math.cos(a),
+                                                              "heading_deg": 90}}
+                         for i, a in ((1, 0.0), (2, 2.1), (3, 4.2))],
+            "formation": {"layers": [{"name": "ring", "law": "cyclic", "members": [1, 2, 3]}]}}
+    target = {"motion": [{"duration_s": 60, "speed_mps": 8, "heading_deg": 0}]}
+    # 4.5 + 8 = 12.5 m/s: past the ~10.5 at which three vehicles in [13, 31] lose their common rate
+    warned = _mission(**ring, target=target, wind={"east_mps": 4.5}).warnings
+    assert any("formation.layers[0] (ring)" in w and "12.5 m/s" in w and "ripple" in w for w in warned), warned
+    # 2 + 8 = 10 m/s: room left (0.7 m/s), no warning of it; nor with the paper's law, which flies no band
+    assert not any("ripple" in w for w in _mission(**ring, target=target, wind={"east_mps": 2}).warnings)
+    assert not any("ripple" in w for w in _mission(**ring, target=target, wind={"east_mps": 4.5},
+                                                   tracking={"law": "paper"}).warnings)

@@ -13,9 +13,12 @@ import math
 import numpy as np
 
 from ..chain_angle import intended_angle_for_beta0
+from ..laws.standoff import common_rate_margin_rps
 from ..model import G_MPS2
 from .node import _Node
 from .spec import (AIRSPEED_MARGIN_MPS, Layer, MissionError, Target, Tracking, Vehicle, Wind)
+
+BALANCED = ("all_to_all", "ring", "cyclic")  # layers spaced evenly around the target
 
 
 def worst_drift_mps(wind: Wind, targets: tuple[Target, ...]) -> float:
@@ -49,6 +52,31 @@ def _check_drift(root: _Node, wind: Wind, targets: tuple[Target, ...], vehicles:
         if bank > v.roll_limit_deg - 5.0:
             warnings.append(f"vehicle {v.id}: the orbit needs {bank:.1f} deg of bank at the worst ground speed, "
                             f"within 5 deg of roll_limit_deg {v.roll_limit_deg:g}")
+    return warnings
+
+
+def _check_ring_room(layers: tuple[Layer, ...], vehicles: tuple[Vehicle, ...], wind: Wind,
+                     targets: tuple[Target, ...], tracking: Tracking) -> list[str]:
+    """A balanced ring flown by airspeed: a warning where, at the worst drift, some bearing of the
+    ring leaves no rate around the target inside every member's band (F3 up front): its spacing
+    must ripple there, whatever the law does (laws.standoff.common_rate_margin_rps)."""
+    drift = worst_drift_mps(wind, targets)
+    if tracking.law != "standoff" or drift == 0.0:
+        return []
+    by_id = {v.id: v for v in vehicles}
+    warnings: list[str] = []
+    for k, layer in enumerate(layers):
+        members = [by_id[i] for i in layer.members if i in by_id]
+        if layer.law not in BALANCED or len(members) < 2 or any(v.airspeed_band_mps is None for v in members):
+            continue
+        offsets = 2.0 * np.pi * np.arange(len(members)) / len(members)
+        room = common_rate_margin_rps(drift, offsets, np.array([v.orbit_m for v in members]),
+                                      np.array([v.slowest_mps for v in members]),
+                                      np.array([v.fastest_mps for v in members]))
+        if room < 0.0:
+            warnings.append(f"formation.layers[{k}] ({layer.name}): at {drift:.3g} m/s of wind plus target speed "
+                            f"no rate around the target is inside every member's airspeed band at some bearing "
+                            f"of the ring; its spacing will ripple there (docs/wind.md)")
     return warnings
 
 
