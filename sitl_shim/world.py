@@ -1,4 +1,9 @@
-"""The shim's world: every plane and the target, their telemetry, the run loop."""
+"""The shim's world: every plane and the target, their telemetry, the run loop.
+
+:class:`World` is the physics (:mod:`sitl_shim.physics`) and the wire
+(:mod:`sitl_shim.world_wire`) run in real time or in lock-step, and cut into parts for a
+split shim; :func:`build_world` makes one from a mission (or a ring of planes).
+"""
 from __future__ import annotations
 
 import contextlib
@@ -11,38 +16,29 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
 from mavformation.geo import LocalFrame
-from mavformation.laws.geometry import eta_rad, wrap_pi
-from mavformation.laws.tracking import tracking_yaw_rate_rps
 from mavformation.mission import Airframe, Measurement, Mission, Target, Wind
 from mavformation.model import G_MPS2
 from mavformation.spawn import initial_poses
-from mavformation.target import per_agent, report_every_ticks, report_noise, target_seed, target_truth
+from mavformation.target import per_agent, target_seed
 
-from .air import Air, as_wind
-from .autopilot import (BACKGROUND, STATS, WIND, WIND_COV, Plane, Steering, as_int, background_message,
-                        timesync_tc1_ns)
+from .air import Air
+from .autopilot import Plane
 from .px4 import Px4Plane
-from .flight import CLIMB_MAX_MPS, Fleet, body_rates
-from .mavlink import mav
+from .flight import Fleet
 from .lockstep import StepBarrier, serve_asks
 from .network import Clock, Endpoint, make_selector
-from . import telemetry
-from .telemetry import FleetState
-from .wire import Constant, Packer, payload_of
+from .physics import PHYSICS_DT_S as PHYSICS_DT_S  # benchmarks/bench_shim.py
+from .rover import TARGET_BOOT_AGE_S as TARGET_BOOT_AGE_S
+from .rover import VEHICLE_BOOT_AGE_S, VEHICLE_BOOT_STEP_S, Rover
+from .world_wire import MOTION_T_NAME as MOTION_T_NAME
+from .world_wire import WorldWire
 
-MOTION_T_NAME = b"MOTION_T"  # NAMED_VALUE_FLOAT: the target's seconds into its motion (shim only)
-PHYSICS_DT_S = 0.02   # 50 Hz simulation step: ArduPlane's default main loop (SCHED_LOOP_RATE)
 GCS_COMPID = 1        # autopilots are component 1 (MAV_COMP_ID_AUTOPILOT1)
-LOITER_K1, LOITER_K2 = 0.5, 2.0  # the orbit guidance: the tracking law on a still point
-# Every system has its own boot: time_boot_ms, TIMESYNC and ArduPilot's GPS_RAW_INT.time_usec
-# count from it. By default vehicle k (mission order, from 0) booted 30 + 7.3 k s before the
-# shim started and the target 5 s before: younger than the aircraft, as in the field.
-VEHICLE_BOOT_AGE_S, VEHICLE_BOOT_STEP_S, TARGET_BOOT_AGE_S = 30.0, 7.3, 5.0
 MAX_BOOT_AGE_S = 4_000_000.0  # time_boot_ms is a uint32: about 49.7 days
 
 
@@ -57,447 +53,13 @@ def loiter_radius_m(airspeed_mps: float, roll_limit_deg: float, orbit_m: float) 
     return round(max(60.0, flyable, orbit_m), 1)
 
 
-class Rover:
-    """The target: a ground rover reporting its position, with noise and dropouts.
-
-    Velocity fields are sent as 0 and the heading as unknown: nothing tells the
-    controller the target's true velocity.
-    """
-
-    def __init__(self, target: Target, endpoint: Endpoint, seed: int | list[int] = 0, step_s: float | None = None,
-                 duration_s: float = 0.0):
-        self.target, self.ep = target, endpoint
-        self.rng = np.random.default_rng(seed)
-        self.period_s = 1.0 / target.measurement.rate_hz
-        # within the mission's duration, the noise and dropouts simulate draws for the same seed
-        self.step_s = step_s
-        self.schedule: tuple[np.ndarray, np.ndarray] | None = None  # simulate's (noise, sent) per tick
-        if step_s is not None and duration_s > 0:
-            self.period_s = report_every_ticks(target.measurement, step_s) * step_s  # on simulate's ticks
-            self.schedule = report_noise(target.measurement, seed, int(round(duration_s / step_s)), step_s)
-        self.next_s = 0.0
-        self.reports = 0   # reports due
-        self.sent = 0      # reports sent (the rest dropped)
-        self.last_sent_xy: tuple[float, float] | None = None
-        self.last_report = None   # the last GLOBAL_POSITION_INT sent (a frozen lock-step world repeats it)
-        self.boot_age_s = TARGET_BOOT_AGE_S
-        self.stats_interval_s: float | None = None  # the shim's counters: off until asked for
-        self.stats_last_s = -1e9
-
-    def boot_s(self, t_s: float) -> float:
-        return t_s + self.boot_age_s
-
-    def position(self, t_s: float) -> tuple[float, float]:
-        x, y, _, _ = target_truth(self.target, np.array([t_s]))
-        return float(x[0]), float(y[0])
-
-
 class _Orphaned(Exception):
     """The process that steps this part of a split shim is gone."""
 
 
-class World:
-    def __init__(self, planes: list[Plane], fleet: Fleet, frame: LocalFrame, endpoints: list[Endpoint],
-                 rovers: list[Rover], wind: Wind | tuple[float, float] = (0.0, 0.0),
-                 utc_start_s: float | None = None):
-        self.planes, self.fleet, self.frame = planes, fleet, frame
-        self.endpoints, self.rovers = endpoints, rovers  # every target a MAVLink system of its own
-        self.t_s = 0.0
-        # one simulated UTC for every system (SYSTEM_TIME, PX4's GPS time): the wall clock when the
-        # shim started, then simulated time, as ArduPilot's SITL starts its GPS time
-        self.utc_start_s = time.time() if utc_start_s is None else utc_start_s
-        # one step for the world: the fastest main loop any of its planes declares
-        rates = [p.params["SCHED_LOOP_RATE"] for p in planes]
-        self.dt_s = 1.0 / max(rates) if rates else PHYSICS_DT_S
-        # the wind, sampled on the physics step's grid of simulated time (air.py)
-        self.air = Air(as_wind(wind), self.dt_s)
-        self.ticks = 0
-        self.late_ticks = 0
-        self._clock: Clock | None = None   # real time: what "now" is between steps (None: lock-step)
-        # when each message last went out: a rate raised by SET_MESSAGE_INTERVAL applies at once,
-        # not after the old, longer interval has run out
-        self._last_sent = [dict.fromkeys(p.intervals_s, -1e9) for p in planes]
-        self._next_due = [-math.inf] * len(planes)   # nothing of plane k's is due before (see _emit_due)
-        self._intervals_seen: list[dict] = [{} for _ in planes]  # its intervals when that was worked out
-        self._constant_payloads: dict[int, Constant] = {}
-        self._next_heartbeat = 0.0
-        self._reported: dict[tuple[int, str], int] = {}
-        self.link_losses: list[tuple[int, float, float]] = []  # (sysid, from s, until s) of simulated time
-        self._velocity: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # the fleet's, until it moves
-
-    @property
-    def wind(self) -> tuple[float, float]:
-        """The wind now, (east, north) m/s: the truth the planes fly in."""
-        return self.air.truth
-
-    # ----- simulation -----------------------------------------------------
-    def step(self, dt_s: float | None = None) -> None:
-        """One physics step of ``dt_s`` (default: the main loop's period)."""
-        dt_s = self.dt_s if dt_s is None else dt_s
-        f, t = self.fleet, self.t_s
-        self._velocity = None
-        wind = self.air.at(t)   # over the step: the sample t falls in
-        n = len(self.planes)
-        orbit = np.zeros(n, dtype=bool)
-        cx, cy, radius = np.zeros(n), np.zeros(n), np.ones(n)
-        for k, plane in enumerate(self.planes):
-            plane.alt_m = float(f.alt_m[k])
-            s = plane.steering(t, f.x_m[k], f.y_m[k])
-            self._commands(k, plane, s, t)
-            if s.kind == "orbit":
-                orbit[k] = True
-                cx[k], cy[k], radius[k] = s.centre_x_m, s.centre_y_m, s.radius_m
-        if orbit.any():  # all orbiting planes at once: the tracking law around the point
-            self._orbit_banks(np.nonzero(orbit)[0], cx, cy, radius)
-        f.step(dt_s, *wind)
-        self._velocity = None
-        self.t_s += dt_s
-        self.air.at(self.t_s)   # the wind the planes are in now, for telemetry
-        self.ticks += 1
-
-    def _commands(self, k: int, plane: Plane, s: Steering, t: float) -> None:
-        """Plane ``k``'s limits and what its guidance asks, into the fleet (an orbit's bank
-        comes from :meth:`_orbit_banks`, for all orbiting planes at once)."""
-        f, lim = self.fleet, plane.params
-        f.airspeed_target_mps[k] = plane.airspeed_target(t)
-        f.alt_target_m[k] = plane.altitude_target_m
-        f.climb_max_mps[k] = min(CLIMB_MAX_MPS, plane.climb_rate_mps or CLIMB_MAX_MPS)
-        f.trim_throttle[k] = lim["TRIM_THROTTLE"] / 100.0
-        f.airspeed_min_mps[k] = lim["AIRSPEED_MIN"]
-        f.roll_tau_s[k] = lim["RLL2SRV_TCONST"]
-        f.roll_rate_max_rps[k] = math.radians(lim["SHIM_ROLL_RATE"])
-        f.turn_eff[k] = lim["SHIM_TURN_EFF"]
-        f.eas2tas[k] = lim["SHIM_EAS2TAS"]
-        f.pitch_direct[k] = s.pitch_rad is not None
-        f.throttle_direct[k] = s.throttle is not None
-        if s.pitch_rad is not None:  # ModeGuided::update(): within PTCH_LIM_MIN/MAX_DEG
-            f.pitch_cmd_rad[k] = min(max(s.pitch_rad, math.radians(lim["PTCH_LIM_MIN_DEG"])),
-                                     math.radians(lim["PTCH_LIM_MAX_DEG"]))
-        if s.throttle is not None:
-            f.throttle[k] = s.throttle
-        roll_limit = math.radians(lim["ROLL_LIMIT_DEG"])
-        if s.kind == "bank":
-            f.bank_cmd_rad[k] = min(max(s.bank_rad, -roll_limit), roll_limit)
-        elif s.kind == "heading":
-            f.bank_cmd_rad[k] = self._heading_bank_rad(k, s, roll_limit)
-        elif s.kind != "orbit":
-            f.bank_cmd_rad[k] = 0.0
-
-    def _orbit_banks(self, idx: np.ndarray, cx: np.ndarray, cy: np.ndarray, radius: np.ndarray) -> None:
-        """The banks of planes ``idx`` orbiting their points: the tracking law (5) about each."""
-        f = self.fleet
-        dx, dy = f.x_m[idx] - cx[idx], f.y_m[idx] - cy[idx]
-        rng = np.maximum(np.hypot(dx, dy), 1.0)
-        eta = eta_rad(f.heading_rad[idx], np.arctan2(dx, dy))
-        # in the air mass the fixed point drifts at minus the wind (the autopilot's wind
-        # estimate): the paper's moving-target case
-        we, wn = self.air.estimate
-        drift_speed = math.hypot(we, wn)
-        drift_heading = math.atan2(-we, -wn)
-        r = tracking_yaw_rate_rps(rng, eta, f.heading_rad[idx], f.airspeed_mps[idx], radius[idx],
-                                  drift_speed, drift_heading, LOITER_K1, LOITER_K2)
-        bank = np.arctan(f.airspeed_mps[idx] * r / G_MPS2)
-        limits = np.radians([self.planes[k].params["ROLL_LIMIT_DEG"] for k in idx])
-        f.bank_cmd_rad[idx] = np.clip(bank, -limits, limits)
-
-    def _heading_bank_rad(self, k: int, s: Steering, roll_limit_rad: float) -> float:
-        """ModeGuided::update(), heading path: bank = GUIDED_P (centidegrees per radian) times the
-        heading error (of the yaw, or of the ground course), within atan(accel / g) and the roll
-        limit (measured: 22.1 deg at 4 m/s^2). That the turn is then slower than asked (7.3 deg/s
-        where 11.4 was due) is the airframe's, SHIM_TURN_EFF, not the heading path's."""
-        f, plane = self.fleet, self.planes[k]
-        if s.course:
-            ve, vn, _ = self.ground_velocity_of(k)
-            now = math.atan2(ve, vn)
-        else:
-            now = float(f.heading_rad[k])
-        err = float(wrap_pi(s.heading_rad - now))
-        bank = math.radians(plane.params["GUIDED_P"] / 100.0 * err)
-        limit = min(math.atan(s.lat_accel_mps2 / G_MPS2), roll_limit_rad)
-        return min(max(bank, -limit), limit)
-
-    # ----- MAVLink ----------------------------------------------------------
-    def ground_velocity_of(self, k: int) -> tuple[float, float, float]:
-        """Plane ``k``'s (east, north, up) ground velocity, m/s. The whole fleet's is computed
-        once per state, not once per message: per message it made a telemetry round O(n^2),
-        28 % of the shim's time at 250 vehicles."""
-        ve, vn, vu = self._fleet_velocity()
-        return float(ve[k]), float(vn[k]), float(vu[k])
-
-    def _fleet_velocity(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if self._velocity is None:
-            ve, vn, vu = self.fleet.ground_velocity(*self.wind)
-            self._velocity = (np.asarray(ve), np.asarray(vn), np.asarray(vu))
-        return self._velocity
-
-    def handle(self, endpoint: Endpoint, msgs: list) -> None:
-        self._velocity = None   # a command may move a plane's state before the next step
-        if endpoint.muted:
-            return  # the radio is out: what was sent never arrived
-        self._handle_now(endpoint, endpoint.admit(msgs, None if self._clock is None else self._clock.now_s()))
-
-    @property
-    def rover(self) -> Rover | None:
-        """The first target (the one target of most missions)."""
-        return self.rovers[0] if self.rovers else None
-
-    def _rover_of(self, endpoint: Endpoint) -> Rover | None:
-        return next((rv for rv in self.rovers if endpoint is rv.ep), None)
-
-    def _handle_now(self, endpoint: Endpoint, msgs: list) -> None:
-        rv = self._rover_of(endpoint)
-        if rv is not None:
-            for msg in msgs:
-                self._handle_rover(rv, msg)
-            return
-        k = self._index[endpoint.sysid]
-        plane = self.planes[k]
-        for msg in msgs:
-            for reply in plane.handle(msg, self.t_s, self.fleet.x_m[k], self.fleet.y_m[k], endpoint.link):
-                if not isinstance(reply, int):
-                    endpoint.send(reply)
-                elif reply == mav.MAVLINK_MSG_ID_HOME_POSITION:
-                    endpoint.send(self._home(plane, endpoint.link))
-                elif reply == STATS:
-                    self._stats(endpoint, plane.boot_s(self.t_s))
-                else:  # REQUEST_MESSAGE for a telemetry message
-                    endpoint.send(self._telemetry(k, reply, endpoint.link))
-
-    def _handle_rover(self, rv: Rover, msg: Any) -> None:
-        ep = rv.ep
-        kind = msg.get_type()
-        if kind == "PARAM_REQUEST_LIST" or kind == "PARAM_REQUEST_READ":
-            # clients such as MAVProxy keep asking until a system has a parameter
-            ep.send(ep.link.param_value_encode(b"SYSID_THISMAV", float(ep.sysid), mav.MAV_PARAM_TYPE_REAL32, 1, 0))
-        elif kind in ("COMMAND_LONG", "COMMAND_INT"):
-            result, stats_now = mav.MAV_RESULT_UNSUPPORTED, False
-            if msg.command == mav.MAV_CMD_GET_HOME_POSITION:
-                result = mav.MAV_RESULT_ACCEPTED
-            elif msg.command == mav.MAV_CMD_REQUEST_MESSAGE:
-                result, stats_now = mav.MAV_RESULT_ACCEPTED, as_int(msg.param1) == STATS
-            elif msg.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL and as_int(msg.param1) == STATS:
-                rv.stats_interval_s = msg.param2 / 1e6 if msg.param2 > 0 else None
-                result = mav.MAV_RESULT_ACCEPTED
-            ep.send(ep.link.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
-            if stats_now:
-                self._stats(ep, rv.boot_s(self.t_s))
-        elif kind == "TIMESYNC" and msg.tc1 == 0:
-            ep.send(ep.link.timesync_encode(timesync_tc1_ns(rv.boot_s(self.t_s)), msg.ts1))
-
-    def emit(self) -> None:
-        """Send what is due at the current simulated time."""
-        t = self.t_s
-        for ep in self._all_eps:  # the impairment's held messages, both ways
-            held = ep.due(t)
-            if held:
-                self._handle_now(ep, held)
-        for sysid, start, end in self.link_losses:
-            ep = self._endpoint_of(sysid)
-            ep.muted = start <= t < end
-        beat = t >= self._next_heartbeat
-        if beat:
-            self._next_heartbeat = t + 1.0
-            for rover in self.rovers:
-                ep = rover.ep
-                ep.send(ep.link.heartbeat_encode(mav.MAV_TYPE_GROUND_ROVER, mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                                                 mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0, mav.MAV_STATE_ACTIVE))
-                # the shim's own word (no real target says it): how far into the mission's motion
-                # the target is, so a flight can be simulated again from the same moment
-                ep.send(ep.link.named_value_float_encode(int(rover.boot_s(t) * 1000) & 0xFFFFFFFF,
-                                                         MOTION_T_NAME, float(t)))
-        state: list[FleetState] = []  # the fleet read once, at the first telemetry message due
-        for k, plane in enumerate(self.planes):
-            ep = self.endpoints[k]
-            if beat or plane.heartbeat_now:  # a mode change is announced at once
-                plane.heartbeat_now = False
-                ep.send(plane.heartbeat(ep.link))
-            # most ticks nothing of a plane's is due: skip its 30-odd intervals unless one may be,
-            # or a client changed them (a raised rate applies at once)
-            if t >= self._next_due[k] or plane.intervals_s != self._intervals_seen[k]:
-                self._emit_due(k, plane, ep, t, state)
-            while plane.notes:
-                severity, text = plane.notes.pop(0)
-                ep.send(ep.link.statustext_encode(severity, text.encode()[:50]))
-        for rv in self.rovers:
-            while t >= rv.next_s - 1e-9:  # every report due, on its own time
-                self._rover_report(rv)
-            if rv.stats_interval_s is not None and t - rv.stats_last_s >= rv.stats_interval_s - 1e-9:
-                rv.stats_last_s = t
-                self._stats(rv.ep, rv.boot_s(t))
-
-    def _emit_due(self, k: int, plane: Plane, ep: Endpoint, t: float, state: list[FleetState]) -> None:
-        """Plane ``k``'s messages due at ``t``; then when the next may be."""
-        last = self._last_sent[k]
-        batch: list[tuple[Packer, bytes]] = []  # sent together (Endpoint.send_payloads)
-        for msg_id, interval in plane.intervals_s.items():
-            if interval is not None and t - last[msg_id] >= interval - 1e-9:
-                # keep the cadence (no drift), unless far behind it
-                last[msg_id] = last[msg_id] + interval if t - last[msg_id] < 2 * interval else t
-                packed = None if msg_id == STATS else self._packed(k, plane, msg_id, ep, state)
-                if packed is not None:
-                    batch.append(packed)
-                    continue
-                ep.send_payloads(batch)  # what was due before it goes first
-                batch = []
-                if msg_id == STATS:
-                    self._stats(ep, plane.boot_s(t))
-                else:
-                    ep.send(self._telemetry(k, msg_id, ep.link))
-        ep.send_payloads(batch)
-        # a bound 1 us early, well beyond the rounding of t - last: the exact test above decides
-        due = [last[msg_id] + interval for msg_id, interval in plane.intervals_s.items() if interval is not None]
-        self._next_due[k] = min(due) - 1e-6 if due else math.inf
-        self._intervals_seen[k] = dict(plane.intervals_s)
-
-    def _packed(self, k: int, plane: Plane, msg_id: int, ep: Endpoint,
-                state: list[FleetState]) -> tuple[Packer, bytes] | None:
-        """``self._telemetry(k, msg_id, ep.link)`` as its packer and payload, packed from the fleet's
-        values (:mod:`sitl_shim.telemetry`) without a pymavlink message; None: not packed here."""
-        constant = self._constant_payloads.get(msg_id)
-        if constant is None and msg_id in CONSTANT_TELEMETRY:  # the same content from every plane, always
-            msg = self._telemetry(k, msg_id, ep.link)
-            constant = self._constant_payloads[msg_id] = Constant(Packer(type(msg)), payload_of(msg))
-        if constant is not None:
-            return constant
-        if msg_id == WIND or msg_id == WIND_COV:
-            return telemetry.PACKERS[msg_id], telemetry.PACKERS[msg_id].payload(*self._wind_fields(k, plane, msg_id))
-        if msg_id not in telemetry.PACKERS:
-            return None
-        if not state:
-            state.append(FleetState(self, self._fleet_velocity()))
-        s, boot_s = state[0], plane.boot_s(self.t_s)
-        boot_ms = int(boot_s * 1000)
-        if msg_id == mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            payload = telemetry.global_position_int(s, k, boot_ms)
-        elif msg_id == mav.MAVLINK_MSG_ID_ATTITUDE:
-            payload = telemetry.attitude(s, k, boot_ms)
-        elif msg_id == mav.MAVLINK_MSG_ID_VFR_HUD:
-            payload = telemetry.vfr_hud(s, k, plane.params["TRIM_THROTTLE"])
-        elif msg_id == mav.MAVLINK_MSG_ID_GPS_RAW_INT:
-            payload = telemetry.gps_raw_int(s, k, plane.gps_time_usec(boot_s, self.utc_s()))
-        else:
-            payload = telemetry.system_time(self.utc_s(), boot_ms)
-        return telemetry.PACKERS[msg_id], payload
-
-    def _endpoint_of(self, sysid: int) -> Endpoint:
-        if sysid in self._index:
-            return self.endpoints[self._index[sysid]]
-        for rv in self.rovers:
-            if sysid == rv.ep.sysid:
-                return rv.ep
-        raise ValueError(f"no system with sysid {sysid}")
-
-    def _rover_report(self, rv: Rover) -> None:
-        t = rv.next_s  # the measurement's own time: physics ticks need not fall on it
-        rv.reports += 1
-        rv.next_s = rv.reports * rv.period_s
-        meas = rv.target.measurement
-        sched = rv.schedule
-        k = None if sched is None or rv.step_s is None else int(round(t / rv.step_s))
-        if sched is not None and k is not None and k < len(sched[1]):
-            keep, (nx, ny) = bool(sched[1][k]), sched[0][k]
-        else:
-            keep = rv.reports == 1 or rv.rng.random() >= meas.dropout
-            nx, ny = (rv.rng.normal(0, meas.noise_m, 2) if meas.noise_m > 0 else (0.0, 0.0))
-        if not keep:
-            return
-        x, y = rv.position(t)
-        x, y = x + nx, y + ny
-        lat, lon = self.frame.to_global(x, y)
-        alt_mm = int(self.frame.alt_m * 1000)
-        rv.last_report = rv.ep.link.global_position_int_encode(int(round(rv.boot_s(t) * 1000)), int(round(lat * 1e7)),
-                                                               int(round(lon * 1e7)), alt_mm, 0, 0, 0, 0, 65535)
-        rv.ep.send(rv.last_report)
-        rv.sent += 1
-        rv.last_sent_xy = (x, y)
-
-    def _telemetry(self, k: int, msg_id: int, link):
-        if msg_id in BACKGROUND:
-            return background_message(msg_id)
-        f, plane = self.fleet, self.planes[k]
-        boot_s = plane.boot_s(self.t_s)
-        boot_ms = int(boot_s * 1000)
-        lat, lon = self.frame.to_global(f.x_m[k], f.y_m[k])
-        lat_e7, lon_e7 = int(round(lat * 1e7)), int(round(lon * 1e7))
-        alt_amsl_mm = int((self.frame.alt_m + f.alt_m[k]) * 1000)
-        ve, vn, vu = self.ground_velocity_of(k)
-        heading_deg = math.degrees(f.heading_rad[k]) % 360.0
-        if msg_id == mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            return link.global_position_int_encode(boot_ms, lat_e7, lon_e7, alt_amsl_mm, int(f.alt_m[k] * 1000),
-                                                   int(vn * 100), int(ve * 100), int(-vu * 100),
-                                                   int(heading_deg * 100) % 36000)
-        if msg_id == mav.MAVLINK_MSG_ID_ATTITUDE:
-            roll, pitch = float(f.bank_rad[k]), float(f.pitch_rad[k])
-            p, q, r = body_rates(roll, pitch, float(f.bank_rate_rps[k]), float(f.pitch_rate_rps[k]),
-                                 float(f.yaw_rate_rps[k]))
-            return link.attitude_encode(boot_ms, roll, pitch, float(wrap_pi(f.heading_rad[k])),
-                                        float(p), float(q), float(r))
-        if msg_id == mav.MAVLINK_MSG_ID_VFR_HUD:
-            ground = math.hypot(ve, vn)
-            throttle = int(100 * (f.throttle[k] if f.throttle_direct[k] else plane.params["TRIM_THROTTLE"] / 100))
-            return link.vfr_hud_encode(float(f.airspeed_mps[k]), ground, int(heading_deg), throttle,
-                                       float(self.frame.alt_m + f.alt_m[k]), vu)
-        if msg_id == mav.MAVLINK_MSG_ID_SYS_STATUS:
-            sensors = SENSORS_ALL
-            return link.sys_status_encode(sensors, sensors, sensors, 200, 12600, 500, 90, 0, 0, 0, 0, 0, 0)
-        if msg_id == mav.MAVLINK_MSG_ID_GPS_RAW_INT:
-            cog = int(math.degrees(math.atan2(ve, vn)) % 360 * 100)
-            return link.gps_raw_int_encode(plane.gps_time_usec(boot_s, self.utc_s()), mav.GPS_FIX_TYPE_3D_FIX,
-                                           lat_e7, lon_e7, alt_amsl_mm, 80, 120, int(math.hypot(ve, vn) * 100), cog, 14)
-        if msg_id == mav.MAVLINK_MSG_ID_SYSTEM_TIME:
-            # GCS_MAVLINK::send_system_time(): UTC from the RTC, and millis() since boot
-            return link.system_time_encode(int(self.utc_s() * 1e6), boot_ms)
-        if msg_id == WIND:
-            return link.wind_encode(*self._wind_fields(k, plane, msg_id))
-        if msg_id == WIND_COV:
-            return link.wind_cov_encode(*self._wind_fields(k, plane, msg_id))
-        raise ValueError(msg_id)
-
-    def _wind_fields(self, k: int, plane: Plane, msg_id: int) -> tuple:
-        """WIND's or WIND_COV's fields (encode order, which is also their wire order) from the
-        autopilot's estimate of the air (air.py): the shim's air has no vertical motion."""
-        east, north = self.air.estimate
-        if msg_id == WIND:
-            # GCS_MAVLINK_Plane::send_wind(): wind is AP_AHRS::wind_estimate(), NED; the direction
-            # it comes from, degrees(atan2f(-wind.y, -wind.x)): -180..180, not wrapped to 0..360;
-            # the speed is the vector's length; speed_z its down component
-            return math.degrees(math.atan2(-east, -north)), math.sqrt(east * east + north * north + 0.0), 0.0
-        # PX4 streams/WIND_COV.hpp: time_usec the estimate's timestamp (hrt, since boot); wind_x
-        # north, wind_y east, wind_z 0; var_horiz variance_north + variance_east; var_vert 0;
-        # wind_alt the vehicle's AMSL altitude; both accuracies 0
-        var = self.air.estimate_variance_m2s2()
-        return (int(plane.boot_s(self.t_s) * 1e6), north, east, 0.0, 2.0 * var, 0.0,
-                float(self.frame.alt_m + self.fleet.alt_m[k]), 0.0, 0.0)
-
-    def utc_s(self) -> float:
-        """The simulated UTC every system shares, in seconds since 1970."""
-        return self.utc_start_s + self.t_s
-
-    def _home(self, plane: Plane, link):
-        lat, lon = self.frame.to_global(*plane.home)
-        # GCS_MAVLINK::send_home_position(): time_usec is micros64(), time since boot
-        return link.home_position_encode(int(lat * 1e7), int(lon * 1e7), int(self.frame.alt_m * 1000),
-                                         0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
-                                         int(plane.boot_s(self.t_s) * 1e6))
-
-    def _stats(self, ep: Endpoint, boot_s: float) -> None:
-        """The shim's receive counters as NAMED_VALUE_INT, and a STATUSTEXT for each that grew.
-        Sent only when a client asks (SET_MESSAGE_INTERVAL or REQUEST_MESSAGE of NAMED_VALUE_INT):
-        a real radio budget has no room for them."""
-        c = ep.counters
-        for name, value in (("rx_bad", c.bad_data), ("rx_other", c.other_sysid),
-                            ("rx_unsign", c.unsigned), ("rx_badsig", c.bad_signature),
-                            ("rx_msgs", c.messages)):
-            ep.send(ep.link.named_value_int_encode(int(boot_s * 1000), name.encode(), value))
-            key = (ep.sysid, name)
-            if name != "rx_msgs" and value > self._reported.get(key, 0):
-                self._reported[key] = value
-                ep.send(ep.link.statustext_encode(mav.MAV_SEVERITY_WARNING, f"shim: {name} {value}".encode()))
-
-    # ----- loop ---------------------------------------------------------------
-    def bind(self) -> None:
-        self._index = {ep.sysid: k for k, ep in enumerate(self.endpoints)}
-        self._all_eps = self.endpoints + [rv.ep for rv in self.rovers]
+class World(WorldWire):
+    """The whole shim: the world's physics and wire (:class:`WorldWire`), run in real time or in
+    lock-step, and cut into parts for a split shim."""
 
     @contextlib.contextmanager
     def _serving(self):
@@ -627,29 +189,6 @@ class World:
         part.bind()
         return part
 
-    def _greet(self, ep: Endpoint) -> None:
-        """A frozen world's first words to a new peer: heartbeat, and one of everything it streams."""
-        rv = self._rover_of(ep)
-        if rv is not None:
-            if rv.reports == 0:
-                self._rover_report(rv)
-            elif rv.last_report is not None:
-                ep.send(rv.last_report)
-            return
-        k = self._index[ep.sysid]
-        plane = self.planes[k]
-        ep.send(plane.heartbeat(ep.link))
-        for msg_id, interval in plane.intervals_s.items():
-            if interval is not None and msg_id != STATS:
-                ep.send(self._telemetry(k, msg_id, ep.link))
-
-
-# what _telemetry sends the same, whatever the plane and its state: packed once
-CONSTANT_TELEMETRY = frozenset(BACKGROUND) | {mav.MAVLINK_MSG_ID_SYS_STATUS}
-SENSORS_ALL = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-               | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | mav.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
-               | mav.MAV_SYS_STATUS_SENSOR_GPS | mav.MAV_SYS_STATUS_GEOFENCE)
-
 
 class PlaneSpec(NamedTuple):
     """One plane to build: where it starts and what it is."""
@@ -778,4 +317,3 @@ def print_connections(world: World, out=sys.stdout) -> None:
     for rover in world.rovers:
         print(f"target sysid {rover.ep.sysid}: {rover.ep.connection_string}", file=out)
     out.flush()
-
