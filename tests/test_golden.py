@@ -3,7 +3,7 @@
 ``scripts/golden_reports.py`` flies every shipped mission (lock-step over the bundled shim,
 and ``simulate``) and compares the reports, scrubbed of what differs run to run, with the
 set recorded by ``--record``. Here: one ArduPlane mission and one PX4 mission in lock-step,
-and every mission's offline ``simulate``. A mission whose behaviour changes on purpose is
+and four missions' offline ``simulate``. A mission whose behaviour changes on purpose is
 re-recorded (``python scripts/golden_reports.py --record MISSION``) in the commit that
 changes it.
 """
@@ -24,7 +24,11 @@ sys.modules["golden_reports"] = golden  # its dataclass looks its module up
 _spec.loader.exec_module(golden)
 
 LOCKSTEP = ["fixed-wing/cyclic-three", "fixed-wing/px4-sih-cyclic-three"]  # ArduPlane; PX4 (OFFBOARD)
-SIMULATE = [golden.mission_key(m) for m in golden.mission_files([])]
+ALL = [golden.mission_key(m) for m in golden.mission_files([])]
+# in CI a few offline ones beside the two flights (all 27 were 2-4 min of one worker); the
+# script compares every shipped mission both ways when run by hand, as each split was
+SIMULATE = ["paper/balanced-ring", "paper/fig9-avoidance-safety", "fixed-wing/cyclic-three-wind",
+            "beyond/two-targets"]
 
 
 def _same(kind: str, key: str) -> None:
@@ -47,7 +51,7 @@ def test_simulate_report_as_recorded(key):
 
 
 def test_every_shipped_mission_is_recorded():
-    missing = [f"{kind} {key}" for kind in golden.KINDS for key in SIMULATE
+    missing = [f"{kind} {key}" for kind in golden.KINDS for key in ALL
                if key not in golden.EXCLUDED[kind] and not golden.golden_path(kind, key).exists()]
     assert not missing, f"not in tests/golden/ (scripts/golden_reports.py --record): {missing}"
 
