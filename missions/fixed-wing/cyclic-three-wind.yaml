@@ -12,17 +12,20 @@ step_s: 0.05
 window_s: 40
 orbit_rate_rps: 0.2
 gains: {k1: 0.1, k2: 0.5}
-# airspeed_tau_s: the thrust loop's response as measured over the shim (0.44 m/s rms behind the command)
-tracking: {law: standoff, airspeed_tau_s: 0.8}
+# airspeed_tau_s: how far the airspeed command leads (and simulate's airspeed lag). Flown on
+# 3 ArduPlane SITL in 8 m/s (2026-12-24, one run each, live gaps): 1.6 s 13.4 deg, 0.8 s 6.97,
+# 0.6 s 5.54, 0.5 s 5.11, 0.4 s 3.79. Offline a 10 m/s car that stops and starts holds its
+# bar down to 0.6 s, not at 0.5 (docs/wind.md)
+tracking: {law: standoff, airspeed_tau_s: 0.6}
 airspeed_band_mps: [13, 31]   # true; 12.1..29 indicated at eas2tas 1.07: inside the shim's 12..30 and ArduPlane's 10..30
 wind: {east_mps: 8, north_mps: 0}   # from the west; sitl --wind / the autopilots' own override it
 # one SiK radio for the team: about 400 B/s down and 250 B/s up per vehicle, unsigned
 # (docs/radio.md); the controller dead-reckons between reports and across the link delay
 telemetry: {position_hz: 10, attitude_hz: 10, airspeed_hz: 10, setpoint_hz: 10}   # a moving airspeed needs it read often
 vehicles:
-  - {id: 1, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07, airspeed_tau_s: 0.8}, altitude_m: 120, start: {x_m: 0, y_m: 250, heading_deg: 90}}
-  - {id: 2, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07, airspeed_tau_s: 0.8}, altitude_m: 130, start: {x_m: 220, y_m: -120, heading_deg: 210}}
-  - {id: 3, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07, airspeed_tau_s: 0.8}, altitude_m: 140, start: {x_m: -220, y_m: -120, heading_deg: 330}}
+  - {id: 1, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07, airspeed_tau_s: 0.6}, altitude_m: 120, start: {x_m: 0, y_m: 250, heading_deg: 90}}
+  - {id: 2, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07, airspeed_tau_s: 0.6}, altitude_m: 130, start: {x_m: 220, y_m: -120, heading_deg: 210}}
+  - {id: 3, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07, airspeed_tau_s: 0.6}, altitude_m: 140, start: {x_m: -220, y_m: -120, heading_deg: 330}}
 target:
   motion:
     - {duration_s: 240, speed_mps: 1.5, heading_deg: 60}
