@@ -44,7 +44,8 @@ class WindField:
 
 
 def wind_from_deg(east_mps: float, north_mps: float) -> float:
-    """The direction the wind comes *from*, compass degrees in [0, 360) (ArduPilot's WIND.direction)."""
+    """The direction the wind comes *from*, compass degrees in [0, 360), as ArduPilot's WIND.direction
+    means it (ArduPlane sends it in [-180, 180]: the same bearing; :func:`wind_towards` takes either)."""
     return math.degrees(math.atan2(-east_mps, -north_mps)) % 360.0
 
 
