@@ -41,8 +41,10 @@ def test_latency_is_simulated_time_both_ways():
         answered, trips = round_trips(client, 1, 20)
         assert answered == 20
         # 2 x 0.5 simulated s at 5x: 0.2 wall s, never sooner, and a physics step (20 ms) or so
-        # later; 1 ms for the clocks' granularity (0.188 was seen when held from the last step)
-        assert 0.199 <= min(trips) and sorted(trips)[10] < 0.3, trips
+        # later; 1 ms for the clocks' granularity (0.188 was seen when held from the last step).
+        # The median under 0.39: the latency held twice (0.4, never sooner) still fails it, and a
+        # machine loaded past its cores (median 0.3+, seen once beside the suite) does not
+        assert 0.199 <= min(trips) and sorted(trips)[10] < 0.39, trips
     finally:
         shim.stop()
 
