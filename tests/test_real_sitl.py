@@ -206,5 +206,6 @@ def test_px4_sih_holds_cyclic_three_wind_in_its_own_wind(tmp_path):
         fleet.stop()
     wind = run["wind_estimate"]
     assert abs(wind["mean_east_mps"] - 3.0) < 1.0 and abs(wind["mean_north_mps"]) < 1.0, wind  # PX4's WIND_COV
-    # the issue asks 5 deg; flown 2026-12-23: 8.65 deg live (range 4.8 m vs reports) (docs/wind.md)
+    # the issue asks 5 deg; flown 2026-12-24 with the airspeed led by 0.4 s: 6.32 deg live (range
+    # 4.9 m vs reports; 10.1 deg at 0.8 s), on a quiet machine (docs/wind.md)
     assert_holds_in_wind(p, run, 8.0, 10.0)

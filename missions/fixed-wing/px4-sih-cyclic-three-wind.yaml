@@ -15,17 +15,19 @@ step_s: 0.05
 window_s: 40
 orbit_rate_rps: 0.15
 gains: {k1: 0.075, k2: 0.375}
-tracking: {law: standoff, airspeed_tau_s: 0.8}
+# the airspeed led by 0.4 s (and simulate's lag): on 3 PX4 SIH in SIH_WIND_E -3, one run each,
+# 2026-12-24: 0.8 s 10.1 deg live, 0.4 s 6.3 deg (docs/wind.md)
+tracking: {law: standoff, airspeed_tau_s: 0.4}
 airspeed_band_mps: [10.5, 17]
 wind: {east_mps: 3, north_mps: 0}   # SIH_WIND_E -3: SIH's parameter says where it comes from
 telemetry: {position_hz: 10, attitude_hz: 10, airspeed_hz: 10, setpoint_hz: 10}
 home: {lat_deg: 47.397742, lon_deg: 8.545594, alt_m: 0}
 vehicles:
-  - {id: 1, orbit_m: 80, roll_limit_deg: 45, altitude_m: 60, airframe: {autopilot: px4, roll_tau_s: 0.4, trim_throttle_pct: 60, airspeed_tau_s: 0.8},
+  - {id: 1, orbit_m: 80, roll_limit_deg: 45, altitude_m: 60, airframe: {autopilot: px4, roll_tau_s: 0.4, trim_throttle_pct: 60, airspeed_tau_s: 0.4},
      start: {x_m: 0, y_m: 80, heading_deg: 90}}
-  - {id: 2, orbit_m: 80, roll_limit_deg: 45, altitude_m: 75, airframe: {autopilot: px4, roll_tau_s: 0.4, trim_throttle_pct: 60, airspeed_tau_s: 0.8},
+  - {id: 2, orbit_m: 80, roll_limit_deg: 45, altitude_m: 75, airframe: {autopilot: px4, roll_tau_s: 0.4, trim_throttle_pct: 60, airspeed_tau_s: 0.4},
      start: {x_m: 300, y_m: 80, heading_deg: 90}}
-  - {id: 3, orbit_m: 80, roll_limit_deg: 45, altitude_m: 90, airframe: {autopilot: px4, roll_tau_s: 0.4, trim_throttle_pct: 60, airspeed_tau_s: 0.8},
+  - {id: 3, orbit_m: 80, roll_limit_deg: 45, altitude_m: 90, airframe: {autopilot: px4, roll_tau_s: 0.4, trim_throttle_pct: 60, airspeed_tau_s: 0.4},
      start: {x_m: 600, y_m: 80, heading_deg: 90}}
 target:
   start: {x_m: 300, y_m: -150}
