@@ -80,9 +80,10 @@ def test_two_of_three_lost_is_no_success(tmp_path):
 
 
 # ----- flights through impaired and hostile paths -------------------------------------------
-# The shim runs at 10x: an impairment of X wall seconds is 10 X seconds of vehicle time.
+# Lock-step: the shim's time moves with the controller's tick, so a machine short of CPU changes
+# how long a flight takes, not what is judged (at 10x wall clock two loaded cores lost vehicles).
+# Impairments (latency, jitter) and floods are in wall time.
 
-SPEEDUP = 10.0
 KEY_TEXT = "mavformation untrusted-links test key"
 FLIGHT_TIMEOUT_S = 200.0  # wall seconds finish() waits for a flight
 
@@ -150,17 +151,15 @@ class Flight:
     """The shim, a proxy per system, and the CLI flying through them."""
 
     def __init__(self, tmp_path, *shim_args: str, paths: dict | None = None, key: bool = False,
-                 lockstep: bool = False, run_args: tuple[str, ...] = ()):
+                 run_args: tuple[str, ...] = ()):
         self.tmp = tmp_path
         self.key_args = []
         if key:
             (tmp_path / "key").write_text(KEY_TEXT)
             self.key_args = ["--key", str(tmp_path / "key")]
-        timing = ["--lockstep"] if lockstep else ["--speedup", str(SPEEDUP)]
         mission = str(fast_telemetry(tmp_path))
-        self.shim = Shim(mission, *timing, *self.key_args, *shim_args)
-        if lockstep:
-            timing = ["--lockstep", "%s:%d" % self.shim._shim.lockstep]
+        self.shim = Shim(mission, "--lockstep", *self.key_args, *shim_args)
+        timing = ["--lockstep", "%s:%d" % self.shim._shim.lockstep]
         ports = {**{vid: int(c.rsplit(":", 1)[1]) for vid, c in self.shim.vehicles.items()},
                  200: int(self.shim.target[1].rsplit(":", 1)[1])}
         opts = paths or {}
@@ -213,7 +212,7 @@ def test_forged_times_a_flood_and_jitter_change_nothing(tmp_path):
     v1_hook = Hook(1, restamped(offset_ms=1_000_000), from_boot_s=60.0, count=30)  # 1.5 s at 20 Hz
     jitter = impair.Impairment(latency_s=0.02, jitter_s=0.005)
     paths = {200: {"rewrite": target_hook}, 1: {"rewrite": v1_hook}, 2: {"down": jitter}}
-    f = Flight(tmp_path, paths=paths, lockstep=True)
+    f = Flight(tmp_path, paths=paths)
     port = f.controller_port(3)
     time.sleep(2.0)
     back = sum(impair.flood_apart(port, datagrams=50_000, source_ports=500, seed=seed, max_s=30.0,
@@ -225,10 +224,10 @@ def test_forged_times_a_flood_and_jitter_change_nothing(tmp_path):
     assert target_hook.changed == 1 and v1_hook.changed == 30
     clocks, links = rep["refused"]["clock"], rep["refused"]["links"]
     assert clocks["target 200"]["ahead"] == 1          # the forged stamp refused, the estimate kept
-    # none of the 1000 s jumps believed, each refused as ahead. On a machine loaded past its cores
-    # (the suite beside two busy loops), a starved reader can also make a few genuine reports look
-    # early at 10x, and refuse them (seen once: 103 for 50), and a shim that stalls and skips ahead
-    # is re-learned (seen once: one resync). Neither is a jump of 1000 s believed
+    # none of the 1000 s jumps believed, each refused as ahead. When this flew at 10x wall clock, a
+    # starved reader also made a few genuine reports look early and refused them (seen once: 103
+    # for 50), and a shim that stalled and skipped ahead was re-learned (seen once: one resync);
+    # the bounds allow both. Neither is a jump of 1000 s believed
     assert clocks["1"]["ahead"] >= 30 and clocks["1"]["largest_resync_s"] < 100.0, clocks["1"]
     assert clocks["2"]["stale"] > 50                   # jitter reorders: the older of each pair refused
     flooded = next(c for spec, c in links.items() if spec == f.paths[3].connection_string)
@@ -247,7 +246,7 @@ def test_signed_links_refuse_relayed_and_replayed_frames(tmp_path):
     relay = Hook(1, impair.PositionOffset(1, 300.0)._frame, from_boot_s=100.0)
     in_path = Appender()
     f_paths = {1: {"rewrite": relay}, 3: {"capture": True, "rewrite": in_path}}
-    f = Flight(tmp_path, paths=f_paths, key=True, lockstep=True)
+    f = Flight(tmp_path, paths=f_paths, key=True)
     port2, port3 = f.controller_port(2), f.controller_port(3)
     time.sleep(3.0)
     captured = list(f.paths[3].captured[:1201])
@@ -282,7 +281,7 @@ def test_thirty_percent_loss_and_duplicates_from_the_start(tmp_path):
     milliseconds, and half the tries here go unanswered (16 s of the test's 30 were those waits)."""
     lossy = impair.Impairment(loss=0.3, duplicate=0.1)
     paths = {sysid: {"up": lossy, "down": lossy, "seed": sysid} for sysid in (1, 2, 3, 200)}
-    f = Flight(tmp_path, paths=paths, lockstep=True, run_args=("--answer-timeout", "0.2"))
+    f = Flight(tmp_path, paths=paths, run_args=("--answer-timeout", "0.2"))
     code, out, err, rep = f.finish()
     assert rep is not None, err
     # the ranges sit at the edge of the 8 m bound (tolerance + 2 noise_m): reached in most
