@@ -8,7 +8,7 @@ Wind from the west (the air moving east), the target heading 060 as shipped: the
 judged window; gaps: the worst live gap error; saturation: the largest share of ticks on the
 roll limit. "refused": `check` would refuse the mission (no margin, or bank past the limit).
 "room": what the band leaves for one rate around the target at the ring's worst bearing
-(laws.standoff.common_rate_margin_rps, m/s along a 100 m orbit); under 0 the spacing must ripple.
+(mission.ring_room_rps, the check's own, in m/s along the 100 m orbit); under 0 the spacing must ripple.
 """
 from __future__ import annotations
 
@@ -20,10 +20,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
-
-from mavformation.laws.standoff import common_rate_margin_rps  # noqa: E402
-from mavformation.mission import MissionError, Segment, Wind, _check_drift, _Node, load_mission  # noqa: E402
+from mavformation.mission import (MissionError, Segment, Wind, _check_drift, _Node, load_mission,  # noqa: E402
+                                  ring_room_rps)
 from mavformation.simulate import simulate  # noqa: E402
 
 MISSION = Path(__file__).resolve().parents[1] / "missions/fixed-wing/cyclic-three-wind.yaml"
@@ -50,11 +48,7 @@ def room_mps(wind_mps: float, target_mps: float) -> float:
     """The band's room for one rate, at this cell's drift (west wind, target heading 060)."""
     m = load_mission(MISSION)
     drift = math.hypot(wind_mps - target_mps * math.sin(math.radians(60.0)), -target_mps * math.cos(math.radians(60.0)))
-    lo = np.array([v.airspeed_band_mps[0] for v in m.vehicles])
-    hi = np.array([v.airspeed_band_mps[1] for v in m.vehicles])
-    orbit = np.array([v.orbit_m for v in m.vehicles])
-    offsets = np.radians([0.0, 120.0, 240.0])
-    return 100.0 * common_rate_margin_rps(drift, offsets, orbit, lo, hi)
+    return m.vehicles[0].orbit_m * ring_room_rps(list(m.vehicles), drift)
 
 
 def main() -> None:

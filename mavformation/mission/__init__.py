@@ -13,7 +13,7 @@ import X`` is the way in.
 from __future__ import annotations
 
 from .checks import _check_drift as _check_drift  # benchmarks/wind_table.py
-from .checks import worst_bank_deg, worst_drift_mps
+from .checks import ring_room_rps, worst_bank_deg, worst_drift_mps
 from .node import _Node as _Node  # benchmarks/wind_table.py
 from .reader import load_mission, parse_mission
 from .spec import (AIRSPEED_MARGIN_MPS, AUTOPILOTS, AVOIDANCE_FILTERS, BALANCED_LAWS, CHAIN_LAWS, LAW_NAMES, LAWS,
@@ -31,5 +31,5 @@ __all__ = [
     "Autopilot", "Avoidance", "AvoidanceFilter", "AvoidanceVariant", "Gains", "Home", "LawName", "Layer",
     "Measurement", "Mission", "MissionError", "Order", "Phase", "PhaseStart", "Pose", "Profile", "Segment", "Spawn",
     "Target", "TargetLostRule", "TargetModel", "Telemetry", "Tolerances", "Tracking", "TrackingLaw", "Variant",
-    "Vehicle", "Wind", "load_mission", "parse_mission", "worst_bank_deg", "worst_drift_mps",
+    "Vehicle", "Wind", "load_mission", "parse_mission", "ring_room_rps", "worst_bank_deg", "worst_drift_mps",
 ]

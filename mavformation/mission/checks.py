@@ -16,9 +16,7 @@ from ..chain_angle import intended_angle_for_beta0
 from ..laws.standoff import common_rate_margin_rps
 from ..model import G_MPS2
 from .node import _Node
-from .spec import (AIRSPEED_MARGIN_MPS, Layer, MissionError, Target, Tracking, Vehicle, Wind)
-
-BALANCED = ("all_to_all", "ring", "cyclic")  # layers spaced evenly around the target
+from .spec import (AIRSPEED_MARGIN_MPS, BALANCED_LAWS, Layer, MissionError, Target, Tracking, Vehicle, Wind)
 
 
 def worst_drift_mps(wind: Wind, targets: tuple[Target, ...]) -> float:
@@ -55,11 +53,20 @@ def _check_drift(root: _Node, wind: Wind, targets: tuple[Target, ...], vehicles:
     return warnings
 
 
+def ring_room_rps(members: list[Vehicle], drift_mps: float) -> float:
+    """The room the members' airspeed bands leave for one rate around the target, evenly spaced
+    in a ring at ``drift_mps`` (laws.standoff.common_rate_margin_rps); under 0: none at some bearing."""
+    offsets = 2.0 * np.pi * np.arange(len(members)) / len(members)
+    return common_rate_margin_rps(drift_mps, offsets, np.array([v.orbit_m for v in members]),
+                                  np.array([v.slowest_mps for v in members]),
+                                  np.array([v.fastest_mps for v in members]))
+
+
 def _check_ring_room(layers: tuple[Layer, ...], vehicles: tuple[Vehicle, ...], wind: Wind,
                      targets: tuple[Target, ...], tracking: Tracking) -> list[str]:
     """A balanced ring flown by airspeed: a warning where, at the worst drift, some bearing of the
     ring leaves no rate around the target inside every member's band (F3 up front): its spacing
-    must ripple there, whatever the law does (laws.standoff.common_rate_margin_rps)."""
+    must ripple there, whatever the law does (:func:`ring_room_rps`)."""
     drift = worst_drift_mps(wind, targets)
     if tracking.law != "standoff" or drift == 0.0:
         return []
@@ -67,13 +74,9 @@ def _check_ring_room(layers: tuple[Layer, ...], vehicles: tuple[Vehicle, ...], w
     warnings: list[str] = []
     for k, layer in enumerate(layers):
         members = [by_id[i] for i in layer.members if i in by_id]
-        if layer.law not in BALANCED or len(members) < 2 or any(v.airspeed_band_mps is None for v in members):
+        if layer.law not in BALANCED_LAWS or len(members) < 2 or any(v.airspeed_band_mps is None for v in members):
             continue
-        offsets = 2.0 * np.pi * np.arange(len(members)) / len(members)
-        room = common_rate_margin_rps(drift, offsets, np.array([v.orbit_m for v in members]),
-                                      np.array([v.slowest_mps for v in members]),
-                                      np.array([v.fastest_mps for v in members]))
-        if room < 0.0:
+        if ring_room_rps(members, drift) < 0.0:
             warnings.append(f"formation.layers[{k}] ({layer.name}): at {drift:.3g} m/s of wind plus target speed "
                             f"no rate around the target is inside every member's airspeed band at some bearing "
                             f"of the ring; its spacing will ripple there (docs/wind.md)")
