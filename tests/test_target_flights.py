@@ -16,7 +16,7 @@ from mavformation.mission import Segment, Wind, load_mission
 from mavformation.report import formation_problems
 from mavformation.simulate import simulate
 
-MISSION = "missions/fixed-wing/cyclic-three-wind.yaml"
+from test_wind_flights import MISSION, worst_live
 
 CARS = {
     "turning": (Segment(240.0, 10.0, 60.0, 3.0),),
@@ -33,16 +33,11 @@ def _flown(segments: tuple[Segment, ...], wind: Wind = Wind(0.0, 0.0)) -> tuple[
     return simulate(m).report, m
 
 
-def _worst(report: dict) -> tuple[float, float]:
-    rng = max(v["max"] for v in report["range_error_vs_reports_m"].values())
-    return rng, report["balanced_layers"][0]["live_gap_error_deg"]
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("car", sorted(CARS))
 def test_a_10_mps_car_in_still_air_holds_range_and_gaps_live(car):
     rep, m = _flown(CARS[car])
-    rng, gap = _worst(rep)
+    rng, gap = worst_live(rep)
     assert rng <= 6.0 and gap <= 3.0, (rng, gap)
     assert rep["min_separation_m"] >= m.avoidance.d_min_m
     assert formation_problems(rep, m) == []
@@ -56,6 +51,6 @@ def test_a_5_mps_wind_and_an_8_mps_car_hold_where_the_band_allows_one_rate(relat
     (test_standoff), and docs/wind.md gives what it flies."""
     towards = math.radians(60.0 + relative_deg)
     rep, m = _flown((Segment(240.0, 8.0, 60.0, 0.0),), Wind(5.0 * math.sin(towards), 5.0 * math.cos(towards)))
-    rng, gap = _worst(rep)
+    rng, gap = worst_live(rep)
     assert rng <= 8.0 and gap <= 5.0, (rng, gap)
     assert rep["min_separation_m"] >= m.avoidance.d_min_m
