@@ -15,12 +15,9 @@ ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("mavformation", "sitl_shim")
 
 # Circles known and owned elsewhere. Each is to be fixed by whoever owns those modules,
-# who then removes it here (test_known_cycles_still_exist says when).
-# - runtime/controller <-> runtime/mapfeed: the map feed takes Controller, Flight and
-#   Sensed (under TYPE_CHECKING); issue 28 has it depend on a small snapshot type instead.
-KNOWN_CYCLES: set[frozenset[str]] = {
-    frozenset({"mavformation.runtime.controller", "mavformation.runtime.mapfeed"}),
-}
+# who then removes it here (test_known_cycles_still_exist says when). None is left: the
+# last, runtime/controller <-> runtime/mapfeed, went when the map feed took a LiveMoment.
+KNOWN_CYCLES: set[frozenset[str]] = set()
 
 
 def module_files() -> dict[str, Path]:

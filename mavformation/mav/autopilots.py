@@ -63,11 +63,8 @@ class Flavour:
         return self.modes[name]
 
     def set_mode_params(self, name: str) -> tuple[float, float, float]:
-        """MAV_CMD_DO_SET_MODE param1..3 for a mode."""
-        mode = self.custom_mode(name)
-        if self.name == "px4":
-            return (mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, *px4_main_sub(mode))
-        return (mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode, 0)
+        """MAV_CMD_DO_SET_MODE param1..3 for a mode: ArduPilot takes its custom_mode whole."""
+        return (mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, self.custom_mode(name), 0)
 
     def mode_name(self, custom_mode: int | None) -> str:
         if custom_mode is None:
@@ -88,7 +85,14 @@ ARDUPILOT = Flavour(
     frozenset({"roll_time_constant_s"}), False,
     mav.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE | mav.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
 
-PX4 = Flavour(
+@dataclass(frozen=True)
+class Px4Flavour(Flavour):
+    def set_mode_params(self, name: str) -> tuple[float, float, float]:
+        """PX4 takes its main and sub mode apart (param2, param3)."""
+        return (mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, *px4_main_sub(self.custom_mode(name)))
+
+
+PX4 = Px4Flavour(
     "px4", "OFFBOARD",
     {"HOLD": px4_custom_mode(PX4_MAIN["AUTO"], PX4_AUTO_SUB["LOITER"]),  # first: AUTO.LOITER is shown as HOLD
      **{name: px4_custom_mode(main, sub) for name, (_base, main, sub) in mavutil.px4_map.items()}},

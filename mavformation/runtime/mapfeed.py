@@ -3,8 +3,9 @@
 A frame is what the page draws: each vehicle (position, heading, orbit, range error,
 mode), the target's last report and its estimate, the formation's links with their
 errors, the formation's state, warnings and lost vehicles (docs/map.md). The live
-frame is made from what the controller's tick already holds; the replay frames from
-a report's history (or a .tlog's), by the same functions, so both pages read alike.
+frame is made from a :class:`LiveMoment`, what the controller's tick already holds (this
+module knows nothing of the controller); the replay frames from a report's history (or a
+.tlog's), by the same functions, so both pages read alike.
 """
 from __future__ import annotations
 
@@ -17,9 +18,7 @@ from ..mission import Tolerances
 from ..plan import Link
 
 if TYPE_CHECKING:
-    from ..lifecycle import FormationLife
     from ..plot import PlotSpec
-    from .controller import Controller, Flight, Sensed
 
 MAP_PERIOD_S = 0.2          # a live frame at most every 0.2 s of wall time (5 Hz)
 REPLAY_PERIOD_S = 0.2       # replay frames 0.2 s of mission time apart
@@ -99,20 +98,40 @@ def frame(s: Scene, mission: str, state: str, tolerances: Tolerances, warnings: 
             "warnings": warnings[-WARNINGS_SHOWN:], "lost": {str(k): v for k, v in sorted(lost.items())}}
 
 
-def live_frame(ctl: Controller, f: Flight, snap: Sensed, life: FormationLife, t_s: float) -> dict[str, Any]:
-    """The frame of this tick, from the controller's own snapshot and plan (nothing recomputed
-    that the tick flies by)."""
-    first = snap.targets[0]  # the map draws the first target (several: docs/phases.md)
-    est = (float(first.x_m), float(first.y_m))
-    last = life.recorder.last_target_report()
-    modes = [ctl.mode_label(v) for v in f.vs]
-    scene = Scene(t_s, life.plan.ids, snap.x, snap.y, np.degrees(snap.psi), life.plan.orbit_m, est, est,
-                  None if last is None else (last[1], last[2]), modes, life.plan.links, life.plan.active)
-    state = life.with_phase(ENGAGED if life.engaged else TRACKING)
-    if ctl.lost_at_s:
-        state += f", {len(ctl.lost_at_s)} lost"
-    lost = {vid: round(t, 2) for vid, t in ctl.lost_at_s.items()}
-    return frame(scene, ctl.m.name, state, ctl.m.tolerances, ctl.warnings, lost)
+@dataclass(frozen=True)
+class LiveMoment:
+    """What the map draws of one tick of a flight, as the tick flew it (nothing recomputed)."""
+    t_s: float                       # mission time
+    ids: tuple[int, ...]
+    x_m: np.ndarray
+    y_m: np.ndarray
+    psi_rad: np.ndarray              # course, from north
+    orbit_m: np.ndarray
+    estimate: tuple[float, float]    # the first target's estimate (several: docs/phases.md)
+    reported: tuple[float, float] | None  # its newest own report
+    modes: list[str]                 # as the live view shows them (LOST (mode), TAKEN (mode))
+    links: tuple[Link, ...]
+    active: np.ndarray
+    phase_label: str                 # the phase flying, "" for none
+    engaged: bool
+    lost: dict[int, float]           # vehicle -> mission time it was lost
+    mission: str
+    tolerances: Tolerances
+    warnings: list[str]
+
+
+def live_frame(moment: LiveMoment) -> dict[str, Any]:
+    """The frame of one tick."""
+    m = moment
+    scene = Scene(m.t_s, m.ids, m.x_m, m.y_m, np.degrees(m.psi_rad), m.orbit_m, m.estimate, m.estimate,
+                  m.reported, m.modes, m.links, m.active)
+    state = ENGAGED if m.engaged else TRACKING
+    if m.phase_label:
+        state = f"{m.phase_label}: {state}"
+    if m.lost:
+        state += f", {len(m.lost)} lost"
+    lost = {vid: round(t, 2) for vid, t in m.lost.items()}
+    return frame(scene, m.mission, state, m.tolerances, m.warnings, lost)
 
 
 def _headings_deg(t_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
