@@ -123,46 +123,64 @@ def simulate(mission: Mission, seed: int = 0, progress: bool = False,
     for j, tr in enumerate(targets.tracks):  # judge ranges on the truth too
         recorder.observe_target_track(tr.times_s, tr.truth_x_m, tr.truth_y_m, target=j)
     altitude_m = np.array([v.altitude_m for v in mission.vehicles])
-    max_rate, airspeed = plan.max_yaw_rate_rps, plan.airspeed_mps
     gaps = Gaps(mission, plan.ids, vehicle_gaps) if vehicle_gaps else None
-    command = np.zeros(len(x))
     air = _Air(mission, track.steps)
 
     bar = _progress(track.steps, mission.name) if progress else None
     if engine == "compiled":
         _fly_compiled(mission, life, targets, x, y, psi, altitude_m, motion_offset_s, bar, air)
     else:
-        for k, t in enumerate(track.t):
-            est = targets.estimate(k, t, life, x, y)
-            if k == 0:
-                first = targets.estimators[0].estimate(t)
-                recorder.set_initial(initial_state(plan.ids, x, y, psi, airspeed, altitude_m,
-                                                   first.x_m, first.y_m, motion_offset_s))
-            life.next_phase(x, y, est, t)
-            life.try_engage(x, y, est, t)
-            rates = life.rates(t, _step_through(gaps, x, y, psi, command, air.speed_mps, est, t, air.sensed(k, t, psi)))
-            if air.flies_airspeed:
-                max_rate = life.plan.turn_accel_mps2 / air.speed_mps  # the roll limit at the airspeed flown
-            command = np.minimum(np.maximum(rates.total_rps, -max_rate), max_rate)
-            truth_x, truth_y = per_agent(*targets.judged_at(k, life), life.plan.target_of)
-            recorder.observe(t, x, y, psi, truth_x, truth_y, rates, command != rates.total_rps)
-            if air.calm:
-                x, y, psi = advance(x, y, psi, air.speed_mps, command, dt)
-            else:
-                x, y, psi = advance(x, y, psi, air.speed_mps, command, dt, air.east[k], air.north[k])
-            air.follow(rates.airspeed_cmd_mps, life.plan)
-            if bar is not None and k % 500 == 0:
-                bar.update(min(500, track.steps - k))
+        _fly_numpy(mission, life, targets, gaps, air, x, y, psi, altitude_m, motion_offset_s, bar)
     if bar is not None:
         bar.close()
-    extra = _estimate_summary(seed, targets.pos_err, targets.vel_err, min(track.steps - 1, int(round(2.0 / dt))),
-                              sum(e.reports for e in targets.estimators))
-    extra.update(air.summary(plan.ids, min(track.steps - 1, int(round(2.0 / dt)))))
-    if targets.lost_at_s:
-        extra["targets_lost"] = targets.lost_at_s
+    extra = _summary(seed, targets, air, plan.ids, track.steps, dt)
     if engine == "compiled":
         extra["engine"] = "compiled"
     return SimResult(recorder.report("simulate", extra), recorder.history, life.plan)
+
+
+def _fly_numpy(mission: Mission, life: FormationLife, targets: "_Targets", gaps: Gaps | None, air: "_Air",
+               x: np.ndarray, y: np.ndarray, psi: np.ndarray, altitude_m: np.ndarray, motion_offset_s: float,
+               bar: Any) -> None:
+    """The offline loop, a tick a step: estimate, the formation's life, step (19), the roll limit,
+    record, and every vehicle advanced by the exact-arc model (in the wind, if any)."""
+    plan, recorder, dt = life.plan, life.recorder, mission.step_s
+    max_rate, airspeed = plan.max_yaw_rate_rps, plan.airspeed_mps
+    command = np.zeros(len(x))
+    track = targets.tracks[0]
+    for k, t in enumerate(track.t):
+        est = targets.estimate(k, t, life, x, y)
+        if k == 0:
+            first = targets.estimators[0].estimate(t)
+            recorder.set_initial(initial_state(plan.ids, x, y, psi, airspeed, altitude_m,
+                                               first.x_m, first.y_m, motion_offset_s))
+        life.next_phase(x, y, est, t)
+        life.try_engage(x, y, est, t)
+        rates = life.rates(t, _step_through(gaps, x, y, psi, command, air.speed_mps, est, t, air.sensed(k, t, psi)))
+        if air.flies_airspeed:
+            max_rate = life.plan.turn_accel_mps2 / air.speed_mps  # the roll limit at the airspeed flown
+        command = np.minimum(np.maximum(rates.total_rps, -max_rate), max_rate)
+        truth_x, truth_y = per_agent(*targets.judged_at(k, life), life.plan.target_of)
+        recorder.observe(t, x, y, psi, truth_x, truth_y, rates, command != rates.total_rps)
+        if air.calm:
+            x, y, psi = advance(x, y, psi, air.speed_mps, command, dt)
+        else:
+            x, y, psi = advance(x, y, psi, air.speed_mps, command, dt, air.east[k], air.north[k])
+        air.follow(rates.airspeed_cmd_mps, life.plan)
+        if bar is not None and k % 500 == 0:
+            bar.update(min(500, track.steps - k))
+
+
+def _summary(seed: int, targets: "_Targets", air: "_Air", ids: tuple[int, ...], steps: int, dt: float) -> dict:
+    """What simulate reports beside the recorder's judgement: the estimate's errors after its
+    first 2 s, the air's, and the targets lost."""
+    settled = min(steps - 1, int(round(2.0 / dt)))
+    extra = _estimate_summary(seed, targets.pos_err, targets.vel_err, settled,
+                              sum(e.reports for e in targets.estimators))
+    extra.update(air.summary(ids, settled))
+    if targets.lost_at_s:
+        extra["targets_lost"] = targets.lost_at_s
+    return extra
 
 
 class EngineError(ValueError):
