@@ -215,7 +215,7 @@ def _id_list(node: _Node, key: str, ids: dict[int, Vehicle]) -> frozenset[int]:
 def _telemetry(node: _Node, default: Telemetry) -> Telemetry:
     """A telemetry block: each rate in Hz, defaulting to ``default``'s."""
     rates = Telemetry(*(node.number(name, getattr(default, name), lo=0.1, hi=200.0)
-                        for name in ("position_hz", "attitude_hz", "airspeed_hz", "setpoint_hz")))
+                        for name in ("position_hz", "attitude_hz", "airspeed_hz", "setpoint_hz", "wind_hz")))
     node.done()
     return rates
 

@@ -103,6 +103,7 @@ class Telemetry:
     attitude_hz: float = 20.0   # ATTITUDE: the turn rate the bank loop feeds back
     airspeed_hz: float = 20.0   # VFR_HUD: the airspeed the thrust loop holds
     setpoint_hz: float = 20.0   # SET_ATTITUDE_TARGET (the heading profile sends at its own 4 Hz)
+    wind_hz: float = 1.0        # WIND / WIND_COV, asked by the standoff law: the EKF's wind moves slowly
 
 
 @dataclass(frozen=True)

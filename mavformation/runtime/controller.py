@@ -395,14 +395,14 @@ class Controller:
 
     def _ask_wind(self) -> None:
         """The autopilot's own wind estimate, for the standoff law: ArduPilot's WIND, PX4's WIND_COV
-        (which it does not stream unasked), at the position rate. A refusal is no failure: the
+        (which it does not stream unasked), at ``telemetry.wind_hz``. A refusal is no failure: the
         controller then estimates the wind itself (runtime/air.py)."""
         for vid in sorted(self.own):
             v, spec = self.vehicles[vid], self.specs[vid]
             msg_id = WIND_MESSAGE.get(v.flavour.name if v.flavour else "", None)
             if msg_id is None:
                 continue
-            result = v.set_message_rate(msg_id, spec.telemetry.position_hz, retries=PREFLIGHT_RETRIES)
+            result = v.set_message_rate(msg_id, spec.telemetry.wind_hz, retries=PREFLIGHT_RETRIES)
             if result != mav.MAV_RESULT_ACCEPTED:
                 self.log(f"vehicle {vid}: {mav.mavlink_map[msg_id].msgname} not streamed "
                          f"({'no answer' if result is None else _result_name(result)}); the controller estimates the wind")
