@@ -1,4 +1,4 @@
-"""The wind-by-target-speed table of docs/wind.md: cyclic-three-wind offline, fixed airspeed
+"""The wind-by-target-speed table of docs/wind.md: cyclic-three offline, fixed airspeed
 against the airspeed band, each cell one simulate (seed 0) judged on its worst live values.
 
     python benchmarks/wind_table.py [--smoke]
@@ -24,7 +24,7 @@ from mavformation.mission import (MissionError, Segment, Wind, _check_drift, _No
                                   ring_room_rps)
 from mavformation.simulate import simulate  # noqa: E402
 
-MISSION = Path(__file__).resolve().parents[1] / "missions/fixed-wing/cyclic-three-wind.yaml"
+MISSION = Path(__file__).resolve().parents[1] / "missions/fixed-wing/cyclic-three.yaml"
 
 
 def cell(wind_mps: float, target_mps: float, band: bool, duration_s: float) -> str:

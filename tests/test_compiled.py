@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mavformation.mission import Tracking, Wind, load_mission
+from mavformation.mission import Mission, Tracking, Wind, load_mission
 from mavformation.simulate import EngineError, simulate
 
 pytest.importorskip("numba", reason="the compiled engine needs numba (pip install 'mavformation[fast]')")
@@ -30,6 +30,17 @@ CYCLIC_THREE = ROOT / "missions" / "fixed-wing" / "cyclic-three.yaml"
 GUSTY = Wind(3.0, -2.0, 0.5, 5.0, 1)  # 3.6 m/s to the east-south-east, gusts of 0.5 m/s over 5 s
 # one compile (about a minute on this machine, then numba's cache): every test here on one worker
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("compiled")]
+
+
+def _mission(path: Path) -> Mission:
+    """The mission as the compiled engine flies it: cyclic-three as shipped flies the standoff law
+    in a band with a target filter that follows turns (numpy only), so here by the paper's (5) at its
+    fixed 20 m/s with the constant-velocity filter, as it was shipped before."""
+    m = load_mission(path)
+    if m.tracking.law == "standoff":
+        m = dataclasses.replace(m, tracking=Tracking(law="paper"), target=dataclasses.replace(m.target, model="velocity"),
+                                vehicles=tuple(dataclasses.replace(v, airspeed_band_mps=None) for v in m.vehicles))
+    return m
 
 
 def _without_engine(report: dict) -> str:
@@ -58,7 +69,7 @@ def test_the_compiled_engine_reports_what_the_numpy_engine_reports(name):
 def test_wind_and_its_gusts_fly_the_same_in_both_engines(path):
     """The same truth on every tick (wind.py, through simulate's ``_Air``): the reports equal field
     for field, the trajectories to a micrometre, as in calm air."""
-    mission = dataclasses.replace(load_mission(path), wind=GUSTY)
+    mission = dataclasses.replace(_mission(path), wind=GUSTY)
     fast, slow = simulate(mission, engine="compiled"), simulate(mission)
     assert _without_engine(fast.report) == _without_engine(slow.report)
     assert fast.report["wind_truth_mps"] == slow.report["wind_truth_mps"]
@@ -75,7 +86,7 @@ def test_the_wind_moves_the_compiled_flight_by_wind_times_time(path, t_s, atol_m
     flight by the wind times the time: (0.3, -0.2) m at 0.1 s, (1.5, -1.0) m at 0.5 s. Later the
     paper's law pulls it back towards its orbit, so that over the flight the displacement is tens
     of metres, not the wind's 320-870 m, but the flights stay apart."""
-    calm_m = load_mission(path)
+    calm_m = _mission(path)
     calm = simulate(calm_m, engine="compiled")
     windy = simulate(dataclasses.replace(calm_m, wind=Wind(3.0, -2.0)), engine="compiled")
     a, c = windy.history.arrays(windy.plan), calm.history.arrays(calm.plan)
@@ -90,7 +101,8 @@ def test_the_wind_moves_the_compiled_flight_by_wind_times_time(path, t_s, atol_m
 
 
 def test_wind_under_the_standoff_law_is_still_refused():
-    mission = dataclasses.replace(load_mission(CYCLIC_THREE), wind=GUSTY, tracking=Tracking(law="standoff"))
+    mission = dataclasses.replace(load_mission(CYCLIC_THREE), wind=GUSTY)
+    assert mission.tracking.law == "standoff"  # as shipped
     with pytest.raises(EngineError, match="the standoff range law"):
         simulate(mission, engine="compiled")
 

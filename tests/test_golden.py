@@ -27,7 +27,7 @@ LOCKSTEP = ["fixed-wing/cyclic-three", "fixed-wing/px4-sih-cyclic-three"]  # Ard
 ALL = [golden.mission_key(m) for m in golden.mission_files([])]
 # in CI a few offline ones beside the two flights (all 27 were 2-4 min of one worker); the
 # script compares every shipped mission both ways when run by hand, as each split was
-SIMULATE = ["paper/balanced-ring", "paper/fig9-avoidance-safety", "fixed-wing/cyclic-three-wind",
+SIMULATE = ["paper/balanced-ring", "paper/fig9-avoidance-safety", "fixed-wing/px4-sih-cyclic-three-wind",
             "beyond/two-targets"]
 
 

@@ -102,10 +102,10 @@ def assert_like_simulate(p: subprocess.CompletedProcess, run: dict, sim: dict, m
 def arduplane_fleet(request, tmp_path):
     """Instances whose homes are the mission's starts: they take off and loiter there."""
     from mavformation.realsitl import arduplane
-    count, name = request.param
+    count, name, *wind = request.param  # (count, mission[, SIM_WIND_* at boot])
     homes = arduplane.mission_homes(FIXED / f"{name}.yaml", count)
-    wind = {"SIM_WIND_SPD": 8.0, "SIM_WIND_DIR": 270.0} if name.endswith("-wind") else None  # from the west
-    fleet = arduplane.start_fleet(Path(ARDUPLANE), count, homes, tmp_path / "sitl", ARDUPLANE_SPEEDUP, params=wind)
+    fleet = arduplane.start_fleet(Path(ARDUPLANE), count, homes, tmp_path / "sitl", ARDUPLANE_SPEEDUP,
+                                  params=wind[0] if wind else None)
     try:
         errors = arduplane.takeoff_all(fleet, 80.0, 240.0)
         assert not errors, errors
@@ -176,10 +176,11 @@ def assert_holds_in_wind(p: subprocess.CompletedProcess, run: dict, range_m: flo
 
 
 @needs_arduplane
-@pytest.mark.parametrize("arduplane_fleet", [(3, "cyclic-three-wind")], indirect=True, ids=["wind"])
-def test_arduplane_sitl_holds_cyclic_three_wind_in_its_own_8_mps_wind(arduplane_fleet, tmp_path):
-    """SIM_WIND_SPD 8 from SIM_WIND_DIR 270 (set at boot by the fleet fixture's params)."""
-    p, run, _ = fly(FIXED / "cyclic-three-wind.yaml", arduplane_fleet, ARDUPLANE_SPEEDUP, tmp_path)
+@pytest.mark.parametrize("arduplane_fleet", [(3, "cyclic-three", {"SIM_WIND_SPD": 8.0, "SIM_WIND_DIR": 270.0})],
+                         indirect=True, ids=["wind"])
+def test_arduplane_sitl_holds_cyclic_three_in_its_own_8_mps_wind(arduplane_fleet, tmp_path):
+    """SIM_WIND_SPD 8 from SIM_WIND_DIR 270, from the west (set at boot by the fleet fixture's params)."""
+    p, run, _ = fly(FIXED / "cyclic-three.yaml", arduplane_fleet, ARDUPLANE_SPEEDUP, tmp_path)
     wind = run["wind_estimate"]
     assert abs(wind["mean_east_mps"] - 8.0) < 1.5 and abs(wind["mean_north_mps"]) < 1.5, wind  # ArduPlane's WIND
     # the issue asks 5 deg; flown 2026-12-24 with the airspeed led by 0.6 s: 5.54 deg live (range

@@ -139,7 +139,11 @@ def test_losing_every_vehicle_aborts_and_keeps_the_report(tmp_path):
     assert "error: run aborted: vehicle(s) [1, 2, 3]: all lost" in p.stderr
     rep = json.loads(report.read_text())  # what was flown up to the loss is not thrown away
     assert rep["aborted"].startswith("vehicle(s) [1, 2, 3]: all lost") and 40.0 < rep["duration_s"] < 60.0
-    assert rep["disengage"] == {"1": "lost, not heard", "2": "lost, not heard", "3": "lost, not heard"}
+    # lost: 3 s without a position; the airspeed (6 Hz) may have been heard a tick later than the
+    # last position (4 Hz), and then the hand-back is tried and goes unanswered: either way no
+    # vehicle is confirmed in a safe mode, which is what exit 6 says
+    assert set(rep["disengage"]) == {"1", "2", "3"}
+    assert set(rep["disengage"].values()) <= {"lost, not heard", "no answer"}, rep["disengage"]
 
 
 def test_preflight_fails_cleanly_without_a_target(tmp_path):

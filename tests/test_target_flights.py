@@ -1,4 +1,4 @@
-"""The issue's bar around a moving target, offline: cyclic-three-wind (the standoff law, airspeed
+"""The issue's bar around a moving target, offline: cyclic-three as shipped (the standoff law, airspeed
 band [13, 31] m/s true) around a car, judged on its worst live values over the judged window.
 
 The cars are the issue's: 10 m/s turning at 3 deg/s; straight, a turn, straight again; one that

@@ -140,7 +140,7 @@ def fast_telemetry(tmp_path):
     reordering, forged runs and replays have frames to work on (at 4 Hz, 50 forged positions
     would be 12.5 s without one believed, and the vehicle lost)."""
     text = open(CYCLIC).read()
-    radio = "telemetry: {position_hz: 4, attitude_hz: 4, airspeed_hz: 1, setpoint_hz: 4}"
+    radio = "telemetry: {position_hz: 4, attitude_hz: 2, airspeed_hz: 6, setpoint_hz: 4, wind_hz: 1}"
     assert radio in text
     path = tmp_path / "cyclic-three-20hz.yaml"
     path.write_text(text.replace(radio, "telemetry_hz: 20"))

@@ -1,4 +1,4 @@
-"""The issue's bar offline: cyclic-three-wind (the standoff law, airspeed band [13, 31] m/s true)
+"""The issue's bar offline: cyclic-three as shipped (the standoff law, airspeed band [13, 31] m/s true)
 in an 8 m/s wind from each of eight directions, judged on its worst live values.
 
 simulate's range error "vs reports" is measured from the target's true track; the gaps are the
@@ -16,7 +16,7 @@ from mavformation.report import formation_problems
 from mavformation.simulate import simulate
 from mavformation.wind import wind_towards
 
-MISSION = "missions/fixed-wing/cyclic-three-wind.yaml"
+MISSION = "missions/fixed-wing/cyclic-three.yaml"
 
 
 def worst_live(report: dict) -> tuple[float, float]:

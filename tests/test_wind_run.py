@@ -1,4 +1,4 @@
-"""cyclic-three-wind over MAVLink against the shim in lock-step, in the shim's own wind: the
+"""cyclic-three as shipped over MAVLink against the shim in lock-step, in the shim's own wind: the
 controller reads each vehicle's WIND, flies the standoff law and commands airspeed by thrust.
 
 Judged as the issue's SITL bar asks (8 m against the target's reports, live gaps within 5 deg),
@@ -16,16 +16,15 @@ import pytest
 
 from mavformation.wind import wind_towards
 
-MISSION = Path("missions/fixed-wing/cyclic-three-wind.yaml")
+MISSION = Path("missions/fixed-wing/cyclic-three.yaml")
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("from_deg", [270, 0])
 def test_cyclic_three_wind_holds_in_an_8_mps_wind_over_mavlink(tmp_path, from_deg):
     east, north = wind_towards(8.0, from_deg)
-    text = re.sub(r"wind: \{east_mps: 8, north_mps: 0\}", f"wind: {{east_mps: {east:.6f}, north_mps: {north:.6f}}}",
-                  MISSION.read_text())
-    assert text != MISSION.read_text() or from_deg == 270
+    assert "\nwind:" not in MISSION.read_text()  # shipped for still air: the shim's wind is the mission's
+    text = MISSION.read_text() + f"wind: {{east_mps: {east:.6f}, north_mps: {north:.6f}}}\n"
     mission = tmp_path / "m.yaml"
     mission.write_text(text)
     report = tmp_path / "r.json"
