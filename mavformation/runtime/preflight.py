@@ -203,7 +203,7 @@ class Preflight:
 
     def _ask_wind(self) -> None:
         """The autopilot's own wind estimate, for the standoff law (its driver's ``wind_message``), at
-        the position rate. A refusal is no failure: the controller then estimates the wind itself
+        ``telemetry.wind_hz``. A refusal is no failure: the controller then estimates the wind itself
         (runtime/air.py)."""
         st = self.st
         for vid in sorted(st.own):
@@ -211,7 +211,7 @@ class Preflight:
             msg_id = st.driver(vid).wind_message
             if msg_id is None:
                 continue
-            result = v.set_message_rate(msg_id, spec.telemetry.position_hz, retries=PREFLIGHT_RETRIES)
+            result = v.set_message_rate(msg_id, spec.telemetry.wind_hz, retries=PREFLIGHT_RETRIES)
             if result != mav.MAV_RESULT_ACCEPTED:
                 st.log(f"vehicle {vid}: {mav.mavlink_map[msg_id].msgname} not streamed "
                        f"({'no answer' if result is None else result_name(result)}); the controller estimates the wind")
