@@ -1,7 +1,8 @@
 """The degradation table: cyclic-three flown against the shim over an emulated radio.
 
 Each cell is one `mavformation run --sitl` of missions/fixed-wing/cyclic-three.yaml with
-its telemetry (positions, attitude and setpoints) at R Hz, the airspeed at 1 Hz, and
+its telemetry at R Hz in the shipped mission's proportions (positions and setpoints at R,
+attitude at R/2, the airspeed at 1.5 R: the standoff law's thrust loop reads it), WIND at 1 Hz, and
 the shim's ``--impair LOSS,LATENCY`` on every system's radio, both ways, in simulated
 time. Real time at ``--speedup`` (lock-step cannot delay a reply: its world is frozen
 between steps). Prints a Markdown table: the verdict, the worst range error against the
@@ -34,8 +35,8 @@ def cell(rate_hz: float, loss_pct: float, latency_ms: float, speedup: float, wor
     doc = yaml.safe_load(MISSION.read_text())
     if duration_s is not None:  # a shorter flight (the smoke run): too short to judge, enough to run
         doc["duration_s"] = duration_s
-    doc["telemetry"] = {"position_hz": rate_hz, "attitude_hz": rate_hz, "airspeed_hz": 1.0,
-                        "setpoint_hz": rate_hz}
+    doc["telemetry"] = {"position_hz": rate_hz, "attitude_hz": rate_hz / 2, "airspeed_hz": 1.5 * rate_hz,
+                        "setpoint_hz": rate_hz, "wind_hz": 1.0}
     name = f"r{rate_hz:g}-l{loss_pct:g}-d{latency_ms:g}"
     mission, report = workdir / f"{name}.yaml", workdir / f"{name}.json"
     mission.write_text(yaml.safe_dump(doc))

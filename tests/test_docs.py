@@ -43,8 +43,8 @@ def test_ci_runs_the_readmes_test_command():
 
 
 def test_the_degradation_table_is_the_scripts_not_hand_edited():
-    """The README's and docs/radio.md's degradation tables are what benchmarks/degradation.py
-    prints from the rows it measured (docs/data/), every row of them."""
+    """docs/radio.md's degradation table is what benchmarks/degradation.py prints from the rows it
+    measured (docs/data/), every row of them (the README links to it)."""
     import json
     import sys
     sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -55,5 +55,4 @@ def test_the_degradation_table_is_the_scripts_not_hand_edited():
     rows = json.loads((ROOT / "docs" / "data" / "degradation-2026-12-16.json").read_text(encoding="utf-8"))
     table = degradation.markdown(rows)
     assert len(table.splitlines()) == 2 + 4 * 3    # 20/10/5/2 Hz x 0/10/30 % loss
-    for page in ("README.md", "docs/radio.md"):
-        assert table in (ROOT / page).read_text(encoding="utf-8"), page
+    assert table in (ROOT / "docs" / "radio.md").read_text(encoding="utf-8")
