@@ -1,4 +1,4 @@
-"""The ``mavformation`` command: check, simulate and sweep missions."""
+"""The mavformation command: the parser of every subcommand, and main."""
 from __future__ import annotations
 
 import argparse
@@ -30,9 +30,36 @@ def cmd_sitl(args: argparse.Namespace) -> int:
     return shim_main([args.mission, *args.shim_args])
 
 
+DESCRIPTION = ("Fly a team of fixed-wing UAVs in concentric formations around a moving target,\n"
+               "offline or over MAVLink (ArduPlane in GUIDED, PX4 in OFFBOARD, or the bundled SITL shim).")
+# one example a command, shown under its own --help and listed under the top-level one
+EXAMPLES = {
+    "check": "mavformation check missions/fixed-wing/cyclic-three.yaml",
+    "simulate": "mavformation simulate missions/paper/fig6-uniform-angle-two-orbits.yaml --plot fig6.png",
+    "sweep": "mavformation sweep missions/paper/fig8a-balanced-line.yaml --seeds 20",
+    "run": "mavformation run missions/fixed-wing/cyclic-three.yaml --sitl --lockstep --report out/run.json",
+    "plot": "mavformation plot out/run.json -o out/run.png",
+    "view": "mavformation view out/run.json",
+    "sitl": "mavformation sitl missions/fixed-wing/cyclic-three.yaml --speedup 1",
+}
+
+
+def version() -> str:
+    """The installed distribution's version (the package's own where it is not installed)."""
+    from importlib.metadata import PackageNotFoundError, version as dist_version
+    try:
+        return dist_version("mavformation")
+    except PackageNotFoundError:
+        from . import __version__
+        return __version__
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="mavformation", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
+    p = argparse.ArgumentParser(prog="mavformation", description=DESCRIPTION,
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="examples:\n" + "\n".join(f"  {e}" for e in EXAMPLES.values()))
+    p.add_argument("--version", action="version", version=f"mavformation {version()}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     c = sub.add_parser("check", help="validate mission files")
     c.add_argument("missions", nargs="+")
     c.set_defaults(func=cmd_check)
@@ -54,6 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("mission")
     t.add_argument("shim_args", nargs=argparse.REMAINDER, help="--speedup K, --base-port P, --key F, ...")
     t.set_defaults(func=cmd_sitl)
+    for name, cmd in sub.choices.items():
+        cmd.epilog = f"example:\n  {EXAMPLES[name]}"
+        cmd.formatter_class = argparse.RawDescriptionHelpFormatter
     return p
 
 
