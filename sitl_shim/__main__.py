@@ -11,8 +11,10 @@ from mavformation.mission import MAX_WIND_MPS, MissionError, load_mission
 
 from .mavlink import load_key
 from .network import Impairment
+from .parent import watch_parent
 from .split import auto_parts, run_split, run_split_lockstep
 from .world import build_world, print_connections
+
 
 
 def parser() -> argparse.ArgumentParser:
@@ -110,6 +112,7 @@ def parse_impair(spec: str, seed: int) -> Impairment:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    watch_parent()
     try:
         mission = load_mission(args.mission) if args.mission else None
         if mission is None and args.vehicles <= 0 and not args.target_only:

@@ -32,8 +32,8 @@ pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("real-sitl")]
 ARDUPLANE = os.environ.get("MAVFORMATION_ARDUPLANE")
 PX4 = os.environ.get("MAVFORMATION_PX4")
 FIXED = MISSIONS / "fixed-wing"
-ARDUPLANE_SPEEDUP = 3.0    # three or four instances and the controller on 2 cores
-PX4_SPEED_FACTOR = 2.0
+ARDUPLANE_SPEEDUP = float(os.environ.get("MAVFORMATION_ARDUPLANE_SPEEDUP", 3.0))  # 3-4 instances and the controller on 2 cores
+PX4_SPEED_FACTOR = float(os.environ.get("MAVFORMATION_PX4_SPEED_FACTOR", 2.0))  # 1: a machine with less to spare
 GAP_BAR_DEG, RANGE_RATIO = 5.0, 1.5
 
 needs_arduplane = pytest.mark.skipif(

@@ -1,11 +1,15 @@
 """Start the bundled SITL shim as a child process and read its connection strings."""
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
 import time
 from dataclasses import dataclass
+
+PARENT_ENV = "MAVFORMATION_SHIM_PARENT"   # sitl_shim/parent.py watches for this process's death
+PR_SET_PDEATHSIG = 1
 
 LINE = re.compile(r"^(vehicle|target) sysid (\d+): (\S+)$")
 LOCKSTEP = re.compile(r"^lockstep: ([\d.]+):(\d+)$")
@@ -29,11 +33,24 @@ class ShimProcess:
             return self.proc.wait()
 
 
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM when the launching thread dies (Linux). Best effort: the
+    shim's own watch (sitl_shim/parent.py) is the portable way, this one is immediate."""
+    import ctypes
+    import signal
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
 def start_shim(mission_path: str | None, *args: str, timeout_s: float = 20.0, targets: int = 1) -> ShimProcess:
     """``python -m sitl_shim MISSION --base-port 0 ARGS``; returns once it printed its systems
     (its ``targets`` target lines come last)."""
     cmd = [sys.executable, "-m", "sitl_shim"] + ([mission_path] if mission_path else []) + ["--base-port", "0", *args]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, PARENT_ENV: str(os.getpid())},
+                            preexec_fn=_die_with_parent if sys.platform == "linux" else None)
     assert proc.stdout is not None and proc.stderr is not None  # both asked for as pipes
     vehicles: dict[int, str] = {}
     found: dict[int, str] = {}

@@ -1,0 +1,99 @@
+"""A shim started by ``run --sitl`` dies with the run, even a run killed by SIGKILL (which no
+handler of the run's can see): by the kernel's parent-death signal on Linux, and by the shim's own
+watch for its parent (sitl_shim/parent.py) wherever it runs. Real processes, real signals."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from mission_files import MISSIONS
+
+CYCLIC = str(MISSIONS / "fixed-wing" / "cyclic-three.yaml")
+pytestmark = pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads children from /proc")
+
+
+def children(pid: int) -> list[int]:
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(entry.name))
+    return out
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def wait_for(what, timeout_s: float) -> object:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        got = what()
+        if got:
+            return got
+        time.sleep(0.1)
+    return what()
+
+
+def shim_child(pid: int) -> int | None:
+    for c in children(pid):
+        try:
+            if b"sitl_shim" in Path(f"/proc/{c}/cmdline").read_bytes():
+                return c
+        except OSError:
+            pass
+    return None
+
+
+def test_a_run_killed_by_sigkill_takes_its_shim_with_it(tmp_path):
+    run = subprocess.Popen([sys.executable, "-m", "mavformation", "run", CYCLIC, "--sitl", "--speedup", "1",
+                            "--quiet", "--report", str(tmp_path / "r.json")],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        shim = wait_for(lambda: shim_child(run.pid), 30.0)
+        assert shim, "the run started no shim"
+        time.sleep(3.0)  # preflight under way: the shim is serving links
+        assert alive(shim)
+        run.send_signal(signal.SIGKILL)
+        run.wait(10)
+        assert wait_for(lambda: not alive(shim), 5.0), "the shim outlived its run"
+    finally:
+        if run.poll() is None:
+            run.kill()
+
+
+def test_the_shims_own_watch_stops_it_where_the_kernel_is_not_asked(tmp_path):
+    # a launcher that names itself but sets no parent-death signal: the shim's watch alone
+    launcher = (
+        "import os, subprocess, sys, time\n"
+        "env = {**os.environ, 'MAVFORMATION_SHIM_PARENT': str(os.getpid())}\n"
+        f"p = subprocess.Popen([sys.executable, '-m', 'sitl_shim', {CYCLIC!r}, '--base-port', '0'], env=env,\n"
+        "                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)\n"
+        "print(p.pid, flush=True)\n"
+        "time.sleep(600)\n")
+    parent = subprocess.Popen([sys.executable, "-c", launcher], stdout=subprocess.PIPE, text=True)
+    try:
+        assert parent.stdout is not None
+        shim = int(parent.stdout.readline())
+        time.sleep(2.0)
+        assert alive(shim)
+        os.kill(parent.pid, signal.SIGKILL)
+        parent.wait(10)
+        assert wait_for(lambda: not alive(shim), 5.0), "the shim outlived its launcher"
+    finally:
+        if parent.poll() is None:
+            parent.kill()
