@@ -55,8 +55,17 @@ def history_path(report_path: str | Path) -> Path:
 
 
 def save_history(path: str | Path, history: History, plan: Plan) -> None:
-    arrays: dict[str, Any] = history.arrays(plan)  # Any: numpy's stub would take one for allow_pickle
-    np.savez_compressed(path, spec=np.array(PlotSpec.from_plan(plan).to_json()), **arrays)
+    save_arrays(path, history.arrays(plan), PlotSpec.from_plan(plan))
+
+
+def save_arrays(path: str | Path, arrays: dict[str, np.ndarray], spec: PlotSpec) -> None:
+    """Written atomically, as the report is: a run killed while writing keeps the last whole one."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    kept: dict[str, Any] = dict(arrays)  # Any: numpy's stub would take one for allow_pickle
+    with open(tmp, "wb") as f:  # a file object: savez would add .npz to a name without it
+        np.savez_compressed(f, spec=np.array(spec.to_json()), **kept)
+    tmp.replace(path)
 
 
 def load_history(path: str | Path) -> tuple[dict[str, np.ndarray], PlotSpec]:

@@ -58,6 +58,7 @@ def test_run_sitl_reaches_the_simulated_formation_and_hands_back(tmp_path, missi
     assert replot.read_bytes()[:4] == b"\x89PNG"
     rep = json.loads(report.read_text())
     assert rep["mode"] == "sitl" and rep["duration_s"] >= 239
+    assert "checkpoint" not in rep and not rep["interrupted"]  # the run's end replaced what it wrote flying
     assert rep["disengage"] == {"1": "ok", "2": "ok", "3": "ok"}  # all back in LOITER, ACKed
     assert rep["missed_ticks"] < 0.01 * 240 / 0.05
     (layer,) = rep["balanced_layers"]

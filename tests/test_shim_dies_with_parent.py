@@ -1,8 +1,10 @@
-"""A shim started by ``run --sitl`` dies with the run, even a run killed by SIGKILL (which no
-handler of the run's can see): by the kernel's parent-death signal on Linux, and by the shim's own
-watch for its parent (sitl_shim/parent.py) wherever it runs. Real processes, real signals."""
+"""A run killed by SIGKILL (which no handler of the run's can see) takes its shim with it, by
+the kernel's parent-death signal on Linux and by the shim's own watch for its parent
+(sitl_shim/parent.py) wherever it runs, and leaves the report and history it wrote while flying.
+Real processes, real signals."""
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -97,3 +99,34 @@ def test_the_shims_own_watch_stops_it_where_the_kernel_is_not_asked(tmp_path):
     finally:
         if parent.poll() is None:
             parent.kill()
+
+
+def test_a_run_killed_by_sigkill_leaves_its_report_so_far_and_plot_reads_it(tmp_path):
+    report = tmp_path / "r.json"
+    run = subprocess.Popen([sys.executable, "-m", "mavformation", "run", CYCLIC, "--sitl", "--lockstep",
+                            "--quiet", "--report", str(report)],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        assert wait_for(report.exists, 90.0), "no report written while flying"
+        first = json.loads(report.read_text())["duration_s"]
+        # a later one: the report follows the flight, not only its first seconds
+        assert wait_for(lambda: json.loads(report.read_text())["duration_s"] > first + 5.0, 30.0)
+        run.send_signal(signal.SIGKILL)
+        run.wait(10)
+    finally:
+        if run.poll() is None:
+            run.kill()
+    rep = json.loads(report.read_text())
+    assert rep["interrupted"] and not rep["formation_reached"]
+    assert "interrupted before the mission's end" in rep["verdict_problems"]
+    assert set(rep["disengage"].values()) == {"unknown: written while flying"}
+    assert first + 5.0 < rep["duration_s"] < 240.0
+    from mavformation.plot import history_path, load_history
+    arrays, _ = load_history(history_path(report))
+    # the history reaches the report's own end (one recorded sample a tick or a few)
+    assert rep["duration_s"] - 2.0 <= arrays["t_s"][-1] <= rep["duration_s"]
+    png = tmp_path / "r.png"
+    p = subprocess.run([sys.executable, "-m", "mavformation", "plot", str(report), "-o", str(png)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert png.read_bytes()[:4] == b"\x89PNG"

@@ -11,6 +11,7 @@ from ..mission import Mission
 from .common import load, start_map
 
 if TYPE_CHECKING:  # the run's modules load only when a run is asked for
+    from ..plot import PlotSpec
     from ..runtime.controller import Controller, RunOptions
     from ..runtime.sitl import ShimProcess
     from ..runtime.view import ViewStyle
@@ -67,7 +68,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         else:
             vehicle_links, target_link = _connected_links(args, m)
         ctl = Controller(m, vehicle_links, target_link,
-                         _run_options(args, key, shim.lockstep if shim is not None else external_step),
+                         _run_options(args, m, key, shim.lockstep if shim is not None else external_step),
                          _run_log(args))
         ctl.map = mapper
         flown = _fly(ctl)
@@ -159,13 +160,38 @@ def _target_links(given: list[str] | None, m: Mission) -> dict[int, str]:
     return links
 
 
-def _run_options(args: argparse.Namespace, key: bytes | None, lockstep: tuple[str, int] | None) -> RunOptions:
+def _run_options(args: argparse.Namespace, m: Mission, key: bytes | None,
+                 lockstep: tuple[str, int] | None) -> RunOptions:
     from ..runtime.controller import RunOptions
     view: ViewStyle = "quiet" if args.quiet else ("json" if args.json_lines else "table")
     return RunOptions(speedup=args.speedup, key=key, tlog_path=args.tlog, companion=args.companion,
                       view=view, preflight_timeout_s=args.preflight_timeout, answer_timeout_s=args.answer_timeout,
                       peer_policy=args.peer, require_signing=args.require_signing, lockstep=lockstep,
-                      outputs=tuple(args.out), realtime_priority=_realtime_priority(args))
+                      outputs=tuple(args.out), realtime_priority=_realtime_priority(args),
+                      checkpoint=_checkpoint_writer(args.report, m) if args.report else None)
+
+
+def _checkpoint_writer(report_path: str, m: Mission) -> Callable[[dict, dict, PlotSpec], None]:
+    """What a run hands over while flying, written where its report goes: the history first, then
+    the report (judged: interrupted, no vehicle confirmed handed back); the run's end replaces both."""
+    from ..plot import history_path, save_arrays
+    from ..report import write_report
+    from ..verdict import verdict_problems
+    warned: list[OSError] = []
+
+    def write(report: dict, arrays: dict, spec: PlotSpec) -> None:
+        report["disengage"] = {str(vid): "unknown: written while flying" for vid in m.vehicle_ids}
+        problems = verdict_problems(report, m)
+        report.update(formation_reached=False, verdict_problems=problems)
+        try:
+            save_arrays(history_path(report_path), arrays, spec)
+            write_report(report, report_path)
+        except OSError as exc:  # the flight goes on; its end tries again and says so
+            if not warned:
+                warned.append(exc)
+                print(f"warning: --report {report_path}: could not write while flying: {exc}",
+                      file=sys.stderr, flush=True)
+    return write
 
 
 def _realtime_priority(args: argparse.Namespace) -> int | None:

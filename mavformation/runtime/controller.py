@@ -152,6 +152,8 @@ class Controller:
             with self.router.aside(), self.router.batch(defer=not self.clock.lockstep):
                 self.tick(f, now)
             self.outputs.tick_wall_s.append(time.perf_counter() - wall0)
+            if self.recorder is not None:
+                self.outputs.checkpoint(self.recorder)
         if self.recorder is None:
             raise RuntimeError("the run ended before its first tick")
         return self._report()

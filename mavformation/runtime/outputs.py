@@ -2,6 +2,8 @@
 every vehicle's traffic forwarded to other ground stations (``--out``)."""
 from __future__ import annotations
 
+import threading
+import time
 from collections import Counter
 from typing import Any
 
@@ -21,6 +23,8 @@ from .station import Station
 from .view import LiveView
 
 VIEW_RATE_MIN_S = 0.5       # the live view's B/s over less vehicle time than this: not shown
+CHECKPOINT_EVERY_S = 2.0    # wall seconds between the reports handed over while flying (run --report)
+CHECKPOINT_SHARE = 0.05     # the tick's thread spends at most this share of its time making them
 
 
 class Outputs:
@@ -36,6 +40,8 @@ class Outputs:
         self.tick_wall_s: list[float] = []
         self._traffic_from: tuple[float, dict] = (0.0, {})  # (controller time, Router.traffic) at the first tick
         self._view_traffic: tuple[float, dict] = (0.0, {})  # the same at the last live-view refresh
+        self._next_checkpoint = 0.0   # perf_counter() of the next report handed over while flying
+        self._writer: threading.Thread | None = None  # the last checkpoint's write, off the tick's thread
 
     # ----- forwarding -------------------------------------------------------------
     def _open_forwarder(self) -> Forwarder | None:
@@ -64,6 +70,8 @@ class Outputs:
 
     def close(self) -> None:
         self.view.close()
+        if self._writer is not None:  # the run's own report is written after this: never under it
+            self._writer.join()
         if self.forwarder is not None:
             self.forwarder.close()
 
@@ -71,6 +79,26 @@ class Outputs:
     def flight_began(self, t0: float) -> None:
         """Traffic is counted from here: the report's rates and the live view's."""
         self._traffic_from = self._view_traffic = (t0, self.st.router.traffic_now())
+        self._next_checkpoint = time.perf_counter() + CHECKPOINT_EVERY_S
+
+    def checkpoint(self, recorder: Recorder) -> None:
+        """When due, the report so far marked interrupted, with its history, to the run's writer
+        (``RunOptions.checkpoint``) in a thread of its own: a run killed outright (SIGKILL, a
+        power cut) leaves what it flew up to a few seconds before. The run's end replaces it."""
+        sink = self.st.opt.checkpoint
+        if sink is None or time.perf_counter() < self._next_checkpoint:
+            return
+        if self._writer is not None and self._writer.is_alive():
+            return  # the last one is still being written: the next tick asks again
+        from ..plot import PlotSpec
+        wall0 = time.perf_counter()
+        report = dict(self.report(recorder), interrupted=True,
+                      checkpoint="written while flying: the run did not end here (killed, or still flying)")
+        arrays, spec = recorder.history.arrays(recorder.plan), PlotSpec.from_plan(recorder.plan)
+        self._writer = threading.Thread(target=sink, args=(report, arrays, spec), name="checkpoint", daemon=True)
+        self._writer.start()
+        cost = time.perf_counter() - wall0
+        self._next_checkpoint = wall0 + max(CHECKPOINT_EVERY_S, cost / CHECKPOINT_SHARE)
 
     def after_tick(self, t_s: float, f: Flight, snap: Sensed, life: FormationLife, rates: YawRates,
                    bank: np.ndarray) -> None:
@@ -88,7 +116,8 @@ class Outputs:
                           (float(first.x_m), float(first.y_m)), None if last is None else (last[1], last[2]),
                           [self.health.mode_label(v) for v in f.vs], life.plan.links, life.plan.active,
                           life.phase_label, life.engaged, self.health.lost_at_s, self.st.m.name,
-                          self.st.m.tolerances, self.st.warnings)
+                          self.st.m.tolerances, self.st.warnings, (float(first.vx_mps), float(first.vy_mps)),
+                          None if f.air is None else f.air.latest)
 
     def _show(self, t_s: float, vs: list[Vehicle], life: FormationLife, rates: YawRates, est: Estimate,
               bank_deg: np.ndarray, age: np.ndarray) -> None:

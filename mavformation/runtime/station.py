@@ -12,7 +12,7 @@ import math
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Callable, TypeVar
+from typing import TYPE_CHECKING, Callable, TypeVar
 
 import numpy as np
 
@@ -25,6 +25,9 @@ from ..mission import Mission
 from ..report import warm_up
 from .drivers import AutopilotDriver, driver_for
 from .view import ViewStyle
+
+if TYPE_CHECKING:
+    from ..plot import PlotSpec
 
 HEARTBEAT_TIMEOUT_S = 3.0   # vehicle seconds without a heartbeat: the vehicle is lost
 HEARTBEAT_TIMEOUT_MIN_WALL_S = 1.0  # a faster shim clock never makes it shorter than this
@@ -49,6 +52,9 @@ class RunOptions:
     lockstep: tuple[str, int] | None = None  # the shim's STEP port: time moves only when we say
     outputs: tuple[str, ...] = ()  # --out: other ground stations, every vehicle's traffic relayed to each
     realtime_priority: int | None = None  # --realtime: the tick's thread SCHED_FIFO at this priority
+    # run --report: the report so far (marked interrupted), its history arrays and plot spec, handed
+    # over every few seconds while flying, so that a run killed outright leaves what it flew
+    checkpoint: Callable[[dict, dict, PlotSpec], None] | None = None
 
 
 class Station:
