@@ -22,6 +22,7 @@ HOLD_PERIOD_S = 0.05        # the hold stream's period (vehicle time): well abov
 # half the time, and ten tries left about one vehicle in 800 unconfirmed (seen once in CI); thirty
 # leave one in 600 million
 HANDBACK_RETRIES = 29
+HANDBACK_HEARD_S = 2.0      # vehicle seconds to hear each handed-back vehicle say its exit mode (heartbeats: 1 Hz)
 
 
 class HoldStream:
@@ -100,9 +101,19 @@ class HandOver:
         st = self.st
         vids = [vid for vid in st.vehicles if vid in st.own]
         outcome = dict(zip(vids, side_by_side(self._hand_back, vids)))
+        self._hear_exit_modes([vid for vid, o in outcome.items() if o == "ok"])
         st.log("disengaged to " + st.opt.exit_mode + ": " +
                ", ".join(f"vehicle {vid} {o}" for vid, o in outcome.items()))
         return outcome
+
+    def _hear_exit_modes(self, vids: list[int]) -> None:
+        """After the ACKs, each vehicle's next heartbeat, in its exit mode (``HANDBACK_HEARD_S`` of
+        vehicle time at most): the ground stations on ``--out`` are relayed it before the run
+        closes them, and so see the mode each vehicle was left in (lock-step: the world steps)."""
+        st = self.st
+        end = st.now_s() + HANDBACK_HEARD_S
+        while any(st.vehicles[vid].in_control_mode() for vid in vids) and st.now_s() < end:
+            st.pass_until(min(st.now_s() + 0.1, end))
 
     def _hand_back(self, vid: int) -> str:
         """One vehicle to the exit mode, unless a pilot has it or it is lost and not in our mode."""
