@@ -3,9 +3,11 @@
 A lock-step flight with ``run --map 0`` must show every vehicle, the target and a time
 that moves; its report replayed by ``view`` must move when the slider does. Skipped,
 saying why, without playwright or chromium. ``MAVFORMATION_MAP_SCREENSHOT=PATH`` keeps a
-screenshot of the live page (docs/img/map.png was taken so).
+screenshot of the live page (docs/img/map.png was taken so), ``MAVFORMATION_MAP_CONTROLS_SCREENSHOT``
+one of the replay after its zoom, pan and follow (docs/img/map-replay.png).
 """
 import json
+import math
 import os
 import shutil
 import signal
@@ -25,6 +27,10 @@ from mission_files import MISSIONS
 
 CHROMIUM = os.environ.get("MAVFORMATION_CHROMIUM") or shutil.which("chromium")
 CYCLIC = str(MISSIONS / "fixed-wing" / "cyclic-three.yaml")
+WIND_E_MPS = 5.0   # the flight's wind, the air moving east
+# cyclic-three's target: 1.5 m/s on heading 060, east and north
+TARGET_V = (1.5 * math.sin(math.radians(60)), 1.5 * math.cos(math.radians(60)))
+WIND_PX_PER_MPS = 6  # map.js draws the wind arrow so (its legend says how)
 
 
 class Process:
@@ -79,11 +85,13 @@ def browser():
 def flight(browser, tmp_path_factory):
     """The lock-step flight with its map, started once the browser is up: cyclic-three flown for
     600 s, not 240, so that it still moves (some 30 s of wall time) when a page that is slow to
-    first open (a fresh browser profile, a busy machine) is ready; its 240 s were over once."""
+    first open (a fresh browser profile, a busy machine) is ready; its 240 s were over once.
+    In a wind of WIND_E_MPS from the west, that the map shows the wind the law flies by."""
     folder = tmp_path_factory.mktemp("map")
     report = folder / "r.json"
     data = yaml.safe_load(Path(CYCLIC).read_text())
     data["duration_s"] = data["target"]["motion"][0]["duration_s"] = 600
+    data["wind"] = {"east_mps": WIND_E_MPS, "north_mps": 0.0}
     mission = folder / "cyclic-three-600s.yaml"
     mission.write_text(yaml.safe_dump(data))
     run = Process("run", str(mission), "--sitl", "--lockstep", "--map", "0", "--quiet", "--report", str(report),
@@ -116,6 +124,14 @@ def test_live_map_shows_every_vehicle_the_target_and_moves(browser, flight):
     assert inked > 2000, inked  # grid, orbits, links, vehicles drawn
     state = json.loads(urllib.request.urlopen(url + "state.json", timeout=5).read())
     assert [v["id"] for v in state["vehicles"]] == [1, 2, 3] and state["target"]["estimate"] is not None
+    # the wind the law flies by (the shim's WIND, as ArduPilot streams it) and the target's velocity
+    page.wait_for_function("document.getElementById('wind').dataset.eastMps !== ''", timeout=30_000)
+    assert "autopilot" in page.inner_text("#wind")
+    assert near(page, "#wind", (WIND_E_MPS, 0.0), 1.0)
+    assert near(page, "#target-velocity", TARGET_V, 0.5)
+    x0, y0, x1, y1 = arrow_of(page, "windArrow")
+    assert abs(x1 - x0 - WIND_E_MPS * WIND_PX_PER_MPS) < 7 and abs(y1 - y0) < 7  # east: to the right
+    assert inked_like(page, (x0, y0, x1, y1), (0x00, 0x88, 0xcc))
     shot = os.environ.get("MAVFORMATION_MAP_SCREENSHOT")
     if shot:
         page.wait_for_function("document.getElementById('state').dataset.state.startsWith('engaged')",
@@ -155,6 +171,111 @@ def test_live_map_says_the_phase(browser, tmp_path):
         assert run.wait() == 0
     finally:
         run.stop()
+
+
+def near(page, selector: str, want: tuple[float, float], tol: float) -> bool:
+    got = (float(page.get_attribute(selector, "data-east-mps")), float(page.get_attribute(selector, "data-north-mps")))
+    return math.hypot(got[0] - want[0], got[1] - want[1]) <= tol or pytest.fail(f"{selector}: {got}, wanted {want}")
+
+
+def arrow_of(page, key: str) -> tuple[float, ...]:
+    """An arrow as drawn, canvas pixels (x0, y0, x1, y1), from the canvas's own record of it."""
+    text = page.evaluate(f"document.getElementById('map').dataset.{key}")
+    assert text, f"no {key} drawn"
+    return tuple(float(v) for v in text.split(","))
+
+
+def inked_like(page, line: tuple[float, ...], rgb: tuple[int, int, int]) -> bool:
+    """Whether the canvas's own pixels along the line's shaft are the arrow's colour, at most
+    points: the arrow was drawn there, not only recorded."""
+    x0, y0, x1, y1 = line
+    pts = [(x0 + (x1 - x0) * f, y0 + (y1 - y0) * f) for f in (0.3, 0.45, 0.6, 0.75)]
+    pixels = page.evaluate("""pts => { const c = document.getElementById('map').getContext('2d');
+        return pts.map(([x, y]) => Array.from(c.getImageData(Math.round(x), Math.round(y), 1, 1).data)); }""", pts)
+    return sum(max(abs(p[i] - rgb[i]) for i in range(3)) < 40 for p in pixels) >= 3 or pytest.fail(
+        f"arrow {line} not drawn in {rgb}: {pixels}")
+
+
+def canvas_view(page) -> dict:
+    return page.evaluate("""() => { const c = document.getElementById('map'), r = c.getBoundingClientRect();
+        return {follow: c.dataset.follow === 'true', zoom: Number(c.dataset.zoom), px_per_m: Number(c.dataset.pxPerM),
+                centre: [Number(c.dataset.centreXM), Number(c.dataset.centreYM)], css_per_px: r.width / c.width,
+                left: r.left, top: r.top, width: r.width, height: r.height}; }""")
+
+
+def estimate_of(page) -> tuple[float, float]:
+    return tuple(float(v) for v in page.inner_text("#target-estimate").replace(" E", "").replace(" N", "").split(","))
+
+
+def slide_to(page, index: int) -> None:
+    page.eval_on_selector("#slider", f"s => {{ s.value = '{index}'; s.dispatchEvent(new Event('input')); }}")
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("map")
+def test_zoom_pan_follow_and_the_targets_arrow(browser, flight):
+    """On the flight's replay (its frames fixed, the slider picks them): the view follows the target
+    estimate, zooms by the buttons and the wheel, pans by a drag (which stops following), keeps
+    its place while the target moves on, and follows again when asked; the target's velocity is
+    an arrow along its course."""
+    assert flight.wait() == 0, "".join(flight.lines)[-2000:]
+    view = Process("view", str(flight.report), "--port", "0")
+    try:
+        page = browser.new_page(viewport={"width": 1260, "height": 760})
+        page.goto(view.url())
+        page.wait_for_selector('#vehicles tr[data-id="1"]', timeout=30_000)
+        top = int(page.get_attribute("#slider", "max"))
+        slide_to(page, top // 2)
+        v = canvas_view(page)
+        est = estimate_of(page)
+        assert v["follow"] and math.hypot(v["centre"][0] - est[0], v["centre"][1] - est[1]) < 0.2, (v, est)
+        # the target's arrow: along its course (060), drawn
+        x0, y0, x1, y1 = arrow_of(page, "targetArrow")
+        course = math.degrees(math.atan2(x1 - x0, -(y1 - y0))) % 360
+        assert abs(course - 60) < 15, course
+        assert inked_like(page, (x0, y0, x1, y1), (0xcc, 0x00, 0xcc))
+        assert near(page, "#target-velocity", TARGET_V, 0.3)
+        assert near(page, "#wind", (WIND_E_MPS, 0.0), 1.0)  # the report's mean wind flown by
+        # zoom: the buttons step it by 1.25, the wheel too; following, about the target
+        page.click("#zoom-in")
+        z = canvas_view(page)
+        assert z["zoom"] == pytest.approx(1.25) and z["px_per_m"] == pytest.approx(1.25 * v["px_per_m"], rel=0.03)
+        page.mouse.move(z["left"] + z["width"] * 0.3, z["top"] + z["height"] * 0.3)
+        page.mouse.wheel(0, -100)
+        page.wait_for_function("Number(document.getElementById('map').dataset.zoom) > 1.5", timeout=5_000)
+        assert canvas_view(page)["follow"]
+        page.click("#zoom-out")
+        z = canvas_view(page)
+        assert z["zoom"] == pytest.approx(1.25) and z["follow"]
+        # pan: a drag of (120, 80) CSS px moves the view's centre the other way, that many metres
+        cx, cy = z["left"] + z["width"] / 2, z["top"] + z["height"] / 2
+        page.mouse.move(cx, cy)
+        page.mouse.down()
+        page.mouse.move(cx + 60, cy + 40, steps=4)
+        page.mouse.move(cx + 120, cy + 80, steps=4)
+        page.mouse.up()
+        p = canvas_view(page)
+        css_per_m = p["px_per_m"] * p["css_per_px"]
+        assert not p["follow"] and not page.is_checked("#follow")
+        assert p["centre"][0] == pytest.approx(z["centre"][0] - 120 / css_per_m, abs=0.5)
+        assert p["centre"][1] == pytest.approx(z["centre"][1] + 80 / css_per_m, abs=0.5)
+        # not following: the target moves on (60 s later), the view stays where it was put
+        slide_to(page, min(top, top // 2 + 300))
+        later, moved = canvas_view(page), estimate_of(page)
+        assert math.hypot(moved[0] - est[0], moved[1] - est[1]) > 50  # 1.5 m/s for 60 s
+        assert later["centre"] == p["centre"]
+        # follow again: on the target at once
+        page.check("#follow")
+        f = canvas_view(page)
+        assert f["follow"] and math.hypot(f["centre"][0] - moved[0], f["centre"][1] - moved[1]) < 0.2
+        shot = os.environ.get("MAVFORMATION_MAP_CONTROLS_SCREENSHOT")
+        if shot:
+            page.screenshot(path=shot)
+        page.close()
+        view.proc.send_signal(signal.SIGTERM)
+        assert view.wait(15) == 0
+    finally:
+        view.stop()
 
 
 def test_replay_moves_with_the_slider(browser, flight):

@@ -38,6 +38,7 @@ class AirSense:
         self.warn = warn
         self._said: set[int] = set()
         self._sum = np.zeros(2)
+        self.latest: tuple[float, float, str] | None = None  # this tick's wind (east, north) and source
 
     def sense(self, vs: Sequence[Vehicle], now_s: float, ground_e: np.ndarray, ground_n: np.ndarray,
               indicated_mps: np.ndarray) -> tuple[float, float, np.ndarray, np.ndarray]:
@@ -49,10 +50,12 @@ class AirSense:
         winds = [w for w in reported if w is not None]
         if winds:
             we, wn = (float(c) for c in np.mean(winds, axis=0))
-            self.sources[AUTOPILOT] += 1
+            source = AUTOPILOT
         else:
             we, wn = own
-            self.sources[OWN] += 1
+            source = OWN
+        self.sources[source] += 1
+        self.latest = (float(we), float(wn), source)
         self._sum += (we, wn)
         air_e, air_n = ground_e - we, ground_n - wn
         return we, wn, np.arctan2(air_e, air_n), np.hypot(air_e, air_n)

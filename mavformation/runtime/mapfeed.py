@@ -49,6 +49,8 @@ class Scene:
     modes: list[str]
     links: tuple[Link, ...]
     active: np.ndarray
+    target_velocity: tuple[float, float] | None = None  # the estimate's, east/north m/s
+    wind: tuple[float, float, str] | None = None  # what the law flies by: east/north m/s (to), its source
 
 
 def _r(value: float, digits: int = 1) -> float:
@@ -90,10 +92,19 @@ def frame(s: Scene, mission: str, state: str, tolerances: Tolerances, warnings: 
     """The frame the page draws (its fields: docs/map.md)."""
     def point(p: tuple[float, float] | None) -> dict[str, float] | None:
         return None if p is None else {"x_m": _r(p[0]), "y_m": _r(p[1])}
+
+    def velocity(v: tuple[float, ...] | None) -> dict[str, float] | None:
+        if v is None or not (np.isfinite(v[0]) and np.isfinite(v[1])):  # none yet: JSON has no NaN
+            return None
+        return {"east_mps": _r(v[0], 2), "north_mps": _r(v[1], 2)}
+    air = None if s.wind is None else velocity(s.wind[:2])
+    wind = None if s.wind is None or air is None else {**air, "source": s.wind[2]}
     return {"t_s": _r(s.t_s, 2), "mission": mission, "formation": state,
             "tolerances": {"range_m": tolerances.range_m, "angle_deg": tolerances.angle_deg,
                            "distance_m": tolerances.distance_m},
-            "target": {"estimate": point(s.estimate), "reported": point(s.reported)},
+            "target": {"estimate": point(s.estimate), "reported": point(s.reported),
+                       "velocity": velocity(s.target_velocity)},
+            "wind": wind,
             "vehicles": vehicle_rows(s, lost), "links": link_rows(s),
             "warnings": warnings[-WARNINGS_SHOWN:], "lost": {str(k): v for k, v in sorted(lost.items())}}
 
@@ -118,13 +129,15 @@ class LiveMoment:
     mission: str
     tolerances: Tolerances
     warnings: list[str]
+    target_velocity: tuple[float, float]  # the first target's estimated velocity, east/north m/s
+    wind: tuple[float, float, str] | None  # the wind the standoff law flies by and its source; None: (5)
 
 
 def live_frame(moment: LiveMoment) -> dict[str, Any]:
     """The frame of one tick."""
     m = moment
     scene = Scene(m.t_s, m.ids, m.x_m, m.y_m, np.degrees(m.psi_rad), m.orbit_m, m.estimate, m.estimate,
-                  m.reported, m.modes, m.links, m.active)
+                  m.reported, m.modes, m.links, m.active, m.target_velocity, m.wind)
     state = ENGAGED if m.engaged else TRACKING
     if m.phase_label:
         state = f"{m.phase_label}: {state}"
@@ -150,6 +163,8 @@ def replay_frames(h: dict[str, np.ndarray], spec: PlotSpec, report: dict[str, An
     n = len(spec.ids)
     x, y = h["x_m"].reshape(-1, n), h["y_m"].reshape(-1, n)
     heading = _headings_deg(t, x, y)
+    target_v = _target_velocity(t, np.asarray(h["target_x_m"], float), np.asarray(h["target_y_m"], float))
+    wind = _flown_wind(report)
     lost = {int(k): float(v) for k, v in (report.get("lost") or {}).items()}
     engaged_at = report.get("engaged_at_s")
     stride = max(1, int(round(REPLAY_PERIOD_S / float(np.median(np.diff(t)))))) if len(t) > 1 else 1
@@ -161,8 +176,29 @@ def replay_frames(h: dict[str, np.ndarray], spec: PlotSpec, report: dict[str, An
         active = np.array([vid not in gone for vid in spec.ids])
         scene = Scene(now, spec.ids, x[k], y[k], heading[k], spec.orbit_m, centre,
                       None if target_reported else centre, centre if target_reported else None,
-                      modes, spec.links, active)
+                      modes, spec.links, active, (float(target_v[k, 0]), float(target_v[k, 1])), wind)
         state = "replay" if engaged_at is None else (ENGAGED if now >= engaged_at else TRACKING)
         out.append(frame(scene, str(report.get("mission", "")), state, tolerances,
                          list(report.get("warnings") or []), gone))
     return out
+
+
+def _target_velocity(t_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, span_s: float = 2.0) -> np.ndarray:
+    """(samples, 2): the history's target velocity, east/north, over ``span_s`` either side (a
+    history keeps the estimate's track, not its velocity; a report's noise is smoothed out)."""
+    out = np.zeros((len(t_s), 2))
+    if len(t_s) < 2:
+        return out
+    lo = np.searchsorted(t_s, t_s - span_s)
+    hi = np.minimum(np.searchsorted(t_s, t_s + span_s, side="right") - 1, len(t_s) - 1)
+    dt = np.maximum(t_s[hi] - t_s[lo], 1e-9)
+    out[:, 0], out[:, 1] = (x_m[hi] - x_m[lo]) / dt, (y_m[hi] - y_m[lo]) / dt
+    return out
+
+
+def _flown_wind(report: dict[str, Any]) -> tuple[float, float, str] | None:
+    """The wind the flight's law flew by, on average (the report's ``wind_estimate``), or None."""
+    w = report.get("wind_estimate")
+    if not isinstance(w, dict) or "mean_east_mps" not in w:
+        return None
+    return float(w["mean_east_mps"]), float(w["mean_north_mps"]), "the flight's mean (report)"

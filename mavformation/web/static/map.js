@@ -9,6 +9,11 @@ const ctx = canvas.getContext("2d");
 const $ = id => document.getElementById(id);
 let trails = new Map();    // vehicle id -> [[t_s, x_m, y_m], ...]
 let extent = null;         // half the view's width in metres, smoothed so the map does not jump
+// the operator's view: zoom (1: the fit), and where it looks when not following the target
+const view = { zoom: 1, follow: true, centre: null, drag: null };
+const ZOOM_STEP = 1.25, ZOOM_MIN = 0.05, ZOOM_MAX = 40;
+const LEAD_S = 10;         // the target's arrow: where it will be in this many seconds at its estimate's velocity
+let lastFrame = null;
 
 function colourOf(id, ids) { return COLOURS[ids.indexOf(id) % COLOURS.length]; }
 
@@ -107,17 +112,94 @@ function target(f, X, Y) {
   }
 }
 
+function arrow(x0, y0, x1, y1, colour, width) {
+  const ang = Math.atan2(y1 - y0, x1 - x0);
+  ctx.strokeStyle = ctx.fillStyle = colour; ctx.lineWidth = width;
+  ctx.beginPath(); ctx.moveTo(x0, y0); ctx.lineTo(x1, y1); ctx.stroke();
+  ctx.beginPath(); ctx.moveTo(x1, y1);
+  ctx.lineTo(x1 - 10 * Math.cos(ang - 0.45), y1 - 10 * Math.sin(ang - 0.45));
+  ctx.lineTo(x1 - 10 * Math.cos(ang + 0.45), y1 - 10 * Math.sin(ang + 0.45)); ctx.closePath(); ctx.fill();
+  return [x0, y0, x1, y1].map(v => v.toFixed(1)).join(",");
+}
+
+function targetArrow(f, s, X, Y) {
+  // the estimate's velocity, drawn from the estimate to where it will be in LEAD_S
+  const e = f.target.estimate || f.target.reported, v = f.target.velocity;
+  if (!e || !v || Math.hypot(v.east_mps, v.north_mps) * LEAD_S * s < 3) { canvas.dataset.targetArrow = ""; return; }
+  canvas.dataset.targetArrow = arrow(X(e.x_m), Y(e.y_m), X(e.x_m + v.east_mps * LEAD_S), Y(e.y_m + v.north_mps * LEAD_S),
+                                     "#c0c", 3);
+}
+
+function windArrow(f, W) {
+  // the wind the law flies by, in a corner: the air moving this way, 6 px per m/s
+  const w = f.wind, cx = 60, cy = 60;
+  ctx.fillStyle = "#555"; ctx.font = "11px sans-serif";
+  if (!w) { ctx.fillText("no wind estimate", 10, 20); canvas.dataset.windArrow = ""; return; }
+  const k = 6, x1 = cx + w.east_mps * k, y1 = cy - w.north_mps * k;
+  ctx.strokeStyle = "#ccc"; ctx.lineWidth = 1; ctx.beginPath(); ctx.arc(cx, cy, 5 * k, 0, 2 * Math.PI); ctx.stroke();
+  canvas.dataset.windArrow = Math.hypot(w.east_mps, w.north_mps) * k < 3 ? "" : arrow(cx, cy, x1, y1, "#08c", 3);
+  ctx.fillStyle = "#555"; ctx.fillText(`wind ${Math.hypot(w.east_mps, w.north_mps).toFixed(1)} m/s (circle: 5 m/s)`, 10, 2 * cy + 14);
+}
+
 function draw(f) {
   const W = canvas.width, H = canvas.height, ids = f.vehicles.map(v => v.id);
-  const c = centreOf(f), s = Math.min(W, H) / (2 * fit(f, c));  // pixels per metre
+  const fitted = fit(f, centreOf(f));
+  if (view.follow || view.centre === null) view.centre = centreOf(f);
+  const c = view.centre, s = Math.min(W, H) / (2 * fitted) * view.zoom;  // pixels per metre
   const X = x => W / 2 + (x - c[0]) * s, Y = y => H / 2 - (y - c[1]) * s;
+  Object.assign(canvas.dataset, { centreXM: c[0].toFixed(2), centreYM: c[1].toFixed(2), pxPerM: s.toFixed(5),
+                                  follow: String(view.follow), zoom: view.zoom.toFixed(4) });
   ctx.clearRect(0, 0, W, H);
   grid(c, s, W, H, X, Y);
-  orbits(f, c, s, X, Y, ids);
+  orbits(f, centreOf(f), s, X, Y, ids);
   links(f, X, Y);
   vehicles(f, X, Y, ids);
   target(f, X, Y);
+  targetArrow(f, s, X, Y);
+  windArrow(f, W);
 }
+
+// ----- zoom, pan, follow: the operator's, kept across frames -------------------------------
+function canvasScale() { return canvas.width / canvas.getBoundingClientRect().width; }  // canvas px per CSS px
+function redraw() { if (lastFrame) draw(lastFrame); $("follow").checked = view.follow; }
+
+function zoomBy(factor, px, py) {
+  // about the canvas point (px, py): the metre under it stays under it
+  const z = Math.min(ZOOM_MAX, Math.max(ZOOM_MIN, view.zoom * factor));
+  if (lastFrame && view.centre && px !== undefined && !view.follow) {  // following: about the target
+    const s = Number(canvas.dataset.pxPerM), s2 = s * z / view.zoom, W = canvas.width, H = canvas.height;
+    const mx = view.centre[0] + (px - W / 2) / s, my = view.centre[1] - (py - H / 2) / s;
+    view.centre = [mx - (px - W / 2) / s2, my + (py - H / 2) / s2];
+  }
+  view.zoom = z; redraw();
+}
+
+canvas.addEventListener("wheel", ev => {
+  ev.preventDefault();
+  const r = canvas.getBoundingClientRect(), k = canvasScale();
+  zoomBy(ev.deltaY < 0 ? ZOOM_STEP : 1 / ZOOM_STEP, (ev.clientX - r.left) * k, (ev.clientY - r.top) * k);
+}, { passive: false });
+canvas.addEventListener("pointerdown", ev => {
+  if (!view.centre) return;
+  view.drag = { x: ev.clientX, y: ev.clientY, centre: view.centre.slice() };
+  canvas.setPointerCapture(ev.pointerId);
+});
+canvas.addEventListener("pointermove", ev => {
+  if (!view.drag) return;
+  const s = Number(canvas.dataset.pxPerM) / canvasScale();  // CSS px per metre
+  const dx = ev.clientX - view.drag.x, dy = ev.clientY - view.drag.y;
+  if (view.follow && Math.hypot(dx, dy) < 3) return;  // a click, not a drag
+  view.follow = false;
+  view.centre = [view.drag.centre[0] - dx / s, view.drag.centre[1] + dy / s];
+  redraw();
+});
+canvas.addEventListener("pointerup", () => { view.drag = null; });
+$("zoom-in").addEventListener("click", () => zoomBy(ZOOM_STEP));
+$("zoom-out").addEventListener("click", () => zoomBy(1 / ZOOM_STEP));
+$("follow").addEventListener("change", () => {
+  view.follow = $("follow").checked;
+  redraw();
+});
 
 function cell(tr, text) { const td = document.createElement("td"); td.textContent = text; tr.appendChild(td); return td; }
 function xy(p) { return p ? `${p.x_m.toFixed(1)} E, ${p.y_m.toFixed(1)} N` : "-"; }
@@ -150,12 +232,28 @@ function tables(f) {
   $("warnings").replaceChildren(...f.warnings.map(w => { const li = document.createElement("li"); li.textContent = w; return li; }));
 }
 
+function speed(v) {
+  if (!v) return "-";
+  const to = (Math.atan2(v.east_mps, v.north_mps) * 180 / Math.PI + 360) % 360;
+  return `${Math.hypot(v.east_mps, v.north_mps).toFixed(1)} m/s to ${to.toFixed(0)}°`;
+}
+
+function airRows(f) {
+  const w = f.wind, tv = f.target.velocity;
+  $("wind").textContent = w ? `${speed(w)} (${w.source})` : "none (the paper's law flies without one)";
+  $("wind").dataset.eastMps = w ? w.east_mps : ""; $("wind").dataset.northMps = w ? w.north_mps : "";
+  $("target-velocity").textContent = speed(tv);
+  $("target-velocity").dataset.eastMps = tv ? tv.east_mps : ""; $("target-velocity").dataset.northMps = tv ? tv.north_mps : "";
+}
+
 function render(f) {
+  lastFrame = f;
   $("mission").textContent = f.mission;
   $("time").textContent = `t ${f.t_s.toFixed(1)} s`; $("time").dataset.tS = f.t_s;
   $("state").textContent = `formation: ${f.formation}`; $("state").dataset.state = f.formation;
   draw(f);
   tables(f);
+  airRows(f);
 }
 
 function addTrail(t_s, points) {
