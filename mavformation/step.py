@@ -17,11 +17,14 @@ from .laws.formation import (all_to_all_rps, cosine_coupling_rps, distance_coupl
                              phase_coupling_rps, sum_per_agent)
 from .laws.safety import safety_filter_rps
 from .laws.geometry import at, eta_rad, relative_bearing_rad, separation_angle_rad, target_speed_heading
-from .laws.standoff import relative_course_rad, standoff_rps
+from .laws.standoff import relative_course_rad, standoff_rps, turnable_speed_mps
 from .laws.tracking import tracking_yaw_rate_rps
 from .plan import FamilyKind, LinkFamily, Plan
 
 DENSE_PAIRS_MAX = 400  # above this many agents, close pairs come from a k-d tree
+# (F3b) the share of the roll limit's turnable speed the standoff law may fly on the orbit: 0.9 of
+# the speed is 0.81 of the bank's lateral acceleration, the rest left to the heading loop
+TURNABLE_MARGIN = 0.9
 
 
 @dataclass(frozen=True)
@@ -147,7 +150,8 @@ def _standoff(plan: Plan, snap: Snapshot, bearing: np.ndarray,
                                 tgt.vx_mps, tgt.vy_mps, getattr(tgt, "ax_mps2", 0.0), getattr(tgt, "ay_mps2", 0.0),
                                 snap.wind_e_mps, snap.wind_n_mps, plan.orbit_m, plan.airspeed_mps / plan.orbit_m,
                                 lo, hi, u_c, tr.phase_gain, tr.airspeed_tau_s, plan.k1, plan.k2,
-                                np.broadcast_to(plan.active, snap.x_m.shape))
+                                np.broadcast_to(plan.active, snap.x_m.shape),
+                                turnable_speed_mps(plan.turn_accel_mps2, plan.orbit_m, TURNABLE_MARGIN))
     return u_t, u_c, command
 
 

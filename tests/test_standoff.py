@@ -221,3 +221,27 @@ def test_check_warns_of_a_ring_whose_bands_leave_no_common_rate_at_the_worst_dri
     assert not any("ripple" in w for w in _mission(**ring, target=target, wind={"east_mps": 2}).warnings)
     assert not any("ripple" in w for w in _mission(**ring, target=target, wind={"east_mps": 4.5},
                                                    tracking={"law": "paper"}).warnings)
+
+
+def test_the_phase_term_speeds_a_vehicle_up_only_to_what_its_roll_limit_turns_on_the_orbit():
+    """(F3b): on its orbit in still air a vehicle far behind in the ring (a large u_c) is asked
+    for no more relative speed than 0.9 sqrt(a rho), a the lateral acceleration of a turn at its
+    roll limit: 45 deg at 0.69 of the coordinated rate (ArduPilot's `plane`) on 100 m is 26.0 m/s,
+    so 23.4 m/s. Without the cap the band's top, 31 m/s, and a bank the airframe has not got."""
+    from mavformation.laws.standoff import turnable_speed_mps
+    accel = 0.69 * 9.80665 * np.tan(np.radians(45))
+    cap = 0.9 * math.sqrt(accel * RHO)
+    assert float(turnable_speed_mps(accel, RHO, 0.9)) == pytest.approx(cap)
+    alpha = np.radians([0.0, 120.0, 240.0])
+    x, y = RHO * np.sin(alpha), RHO * np.cos(alpha)
+    psi = alpha + np.pi / 2  # on the clockwise tangent
+    args = (x, y, psi, np.full(3, V), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.full(3, RHO), np.full(3, V / RHO),
+            np.full(3, 13.0), np.full(3, 31.0), np.array([1.0, 0.0, 0.0]), 1.0, 0.0, 0.1, 0.5, np.ones(3, dtype=bool))
+    _, free = standoff_rps(*args)
+    _, capped = standoff_rps(*args, turnable_mps=np.full(3, cap))
+    assert free[0] == pytest.approx(31.0)       # the band's top: the phase term alone would ask it
+    assert capped[0] == pytest.approx(cap, rel=1e-6)
+    assert capped[1:] == pytest.approx(free[1:])  # the others, at the nominal, unchanged
+    # never under the band's slowest: a cap below it leaves the slowest
+    _, low = standoff_rps(*args, turnable_mps=np.full(3, 10.0))
+    assert low[0] == pytest.approx(13.0, rel=1e-6)

@@ -87,6 +87,20 @@ def bounds_rate_mps2(course_rate_rps: np.ndarray, course_rad: np.ndarray, drift_
     return course_rate_rps * across * (1.0 + along / root_lo), course_rate_rps * across * (1.0 + along / root_hi)
 
 
+def turnable_speed_mps(turn_accel_mps2: Values, orbit_m: Values, margin: float) -> np.ndarray:
+    """(F3b): the fastest relative speed s whose orbit the roll limit still turns, margin sqrt(a rho).
+
+    Flying the field at s about the target, the bank asked is s^2 / (g rho) whatever the drift:
+    where the air velocity is longest (into the drift) the yaw rate the circle asks is shortest,
+    |a| psi' = s^2 (s - d.n) / (rho |a|) <= s^2 / rho. So the phase term may speed a vehicle up
+    only to what its roll limit turns on the orbit: beyond it the vehicle leaves the orbit (three
+    ArduPlane SITL, still air, band [13, 31]: vehicles on 29 m/s and 45 deg of bank for tens of
+    seconds, range errors of 90 m, where 26 m/s was all a 45 deg turn gives on 100 m).
+    """
+    speed: np.ndarray = margin * np.sqrt(np.asarray(turn_accel_mps2) * np.asarray(orbit_m))
+    return speed
+
+
 def team_rate_rps(nominal_rps: Values, lo_mps: np.ndarray, hi_mps: np.ndarray, per_rad_m: Values,
                   active: np.ndarray, lo_rate: np.ndarray, hi_rate: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(F3): (rate, its rate of change): one rate around the target that every active vehicle's
@@ -118,13 +132,15 @@ def standoff_rps(x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, airs
                  target_ax_mps2: Values, target_ay_mps2: Values, wind_e_mps: Values, wind_n_mps: Values,
                  orbit_m: Values, rate_rps: Values, lowest_mps: Values, highest_mps: Values,
                  formation_rps: np.ndarray, phase_gain: float, airspeed_lead_s: float,
-                 k1: float, k2: float, active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                 k1: float, k2: float, active: np.ndarray,
+                 turnable_mps: Values = np.inf) -> tuple[np.ndarray, np.ndarray]:
     """(F1)-(F4): (yaw rate u_t in rad/s, airspeed command in m/s, true) for every agent.
 
     ``airspeed_mps`` is each vehicle's true airspeed now; ``rate_rps`` its nominal V/rho (10);
     ``formation_rps`` the formation term u_c, which moves the vehicle's rate around the target
     by ``phase_gain`` u_c inside its band; ``airspeed_lead_s`` leads the airspeed command by the
-    autopilot's response time (V + tau V').
+    autopilot's response time (V + tau V'); ``turnable_mps`` caps the relative speed by what the
+    roll limit turns on the orbit (:func:`turnable_speed_mps`; never under the band's slowest).
     """
     dx, dy = x_m - target_x_m, y_m - target_y_m
     r = np.maximum(np.hypot(dx, dy), 1e-6)
@@ -139,6 +155,9 @@ def standoff_rps(x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, airs
     course_dot = alpha_dot + k1 / s_ref * np.cos(chi) ** 2 * r_dot
     lo, hi = relative_speed_bounds_mps(course, de, dn, lowest_mps, highest_mps)
     lo_dot, hi_dot = bounds_rate_mps2(course_dot, course, de, dn, lowest_mps, highest_mps)
+    turned = hi > turnable_mps  # (F3b): where the roll limit, not the band, bounds the speed
+    hi = np.where(turned, np.maximum(turnable_mps, lo), hi)
+    hi_dot = np.where(turned, 0.0, hi_dot)
     reach = reach_m(r, chi, orbit_m)
     team, team_dot = team_rate_rps(rate_rps, lo, hi, reach, active, lo_dot, hi_dot)
     wanted = (team + phase_gain * formation_rps) * reach
