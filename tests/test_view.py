@@ -29,9 +29,10 @@ def test_into_a_pipe_every_refresh_is_a_block():
     out = io.StringIO()
     view = LiveView("table", period_s=0.0, out=out)
     for t in (1.0, 2.0):
-        view.show(t, [ROW], "tracking")
+        view.show(t, [ROW], "tracking", duration_s=240.0)
     view.close()
     assert out.getvalue().count("range err m") == 2
+    assert " of " not in out.getvalue() and "%" not in out.getvalue()  # the bar is the terminal's only
 
 
 @pytest.mark.slow
@@ -56,6 +57,10 @@ def test_on_a_terminal_one_table_is_redrawn_in_place(tmp_path):
     finally:
         subprocess.run(["tmux", "kill-session", "-t", session], capture_output=True)
     assert screen.count("range err m") == 1, screen       # one table, redrawn: not a block a second
+    # under it the mission's progress: a bar, and the last refresh's time of the mission's 240 s
+    bar = [line for line in screen.splitlines() if " of 240 s " in line]
+    assert len(bar) == 1 and "\u2501" in bar[0], screen   # rich's bar glyph; one line, redrawn too
+    assert int(bar[0].rsplit("%", 1)[0].split()[-1]) >= 90, bar
     assert "formation: engaged" in screen
     lines = screen.splitlines()
     table_at = next(k for k, line in enumerate(lines) if "range err m" in line)

@@ -148,7 +148,7 @@ class Outputs:
         settle = life.recorder.settle_time_s()
         if settle is not None:
             state += f", settled since {settle:.1f} s"
-        self.view.show(t_s, rows, state)
+        self.view.show(t_s, rows, state, self.st.m.duration_s)
 
     # ----- the report ---------------------------------------------------------------
     def report(self, recorder: Recorder) -> dict:

@@ -1,8 +1,10 @@
 """The live view: once a second, each vehicle's state as the controller sees it.
 
 On a terminal one table is redrawn in place (rich), with the log's lines printed above
-it; into a file or a pipe each refresh is a block of plain lines, which reads back in
-order; ``json`` writes one object a line to stdout; ``quiet`` nothing.
+it and a progress bar of the mission's time under it (a lock-step flight runs many times
+faster than real time: how far it is, and how long it has left); into a file or a pipe
+each refresh is a block of plain lines, which reads back in order, and no bar; ``json``
+writes one object a line to stdout; ``quiet`` nothing.
 """
 from __future__ import annotations
 
@@ -37,6 +39,17 @@ def in_place_possible(out: TextIO) -> bool:
     return out.isatty() and os.environ.get("TERM", "") not in ("", "dumb")
 
 
+def progress_line(t_s: float, duration_s: float) -> Any:
+    """The mission's time as a bar (rich's): ``t 120.0 of 240 s  50 %``."""
+    from rich.progress_bar import ProgressBar
+    from rich.table import Table
+    done = min(max(t_s, 0.0), duration_s)
+    line = Table.grid(padding=(0, 1))
+    line.add_row(ProgressBar(total=duration_s, completed=done, width=40),
+                 f"t {t_s:.1f} of {duration_s:g} s  {100.0 * done / duration_s:3.0f} %")
+    return line
+
+
 class WallTicker:
     """True once every ``period_s`` of wall time (the controller's clock may run 16x)."""
 
@@ -63,18 +76,19 @@ class LiveView:
     def due(self) -> bool:
         return self.style != "quiet" and self._ticker.due()
 
-    def show(self, t_s: float, rows: list[dict[str, Any]], state: str) -> None:
+    def show(self, t_s: float, rows: list[dict[str, Any]], state: str, duration_s: float | None = None) -> None:
+        """One refresh; ``duration_s``: the mission's, for the terminal's progress bar."""
         if self.style == "json":
             self.out.write(json.dumps({"t_s": round(t_s, 2), "formation": state, "vehicles": rows}) + "\n")
         elif in_place_possible(self.out):
-            self._redraw(t_s, rows, state)
+            self._redraw(t_s, rows, state, duration_s)
             return
         else:
             self.out.write(plain(t_s, rows, state))
         self.out.flush()
 
-    def _redraw(self, t_s: float, rows: list[dict[str, Any]], state: str) -> None:
-        from rich.console import Console
+    def _redraw(self, t_s: float, rows: list[dict[str, Any]], state: str, duration_s: float | None) -> None:
+        from rich.console import Console, Group, RenderableType
         from rich.live import Live
         from rich.table import Table
         table = Table(title=f"t {t_s:.1f} s   formation: {state}", title_justify="left")
@@ -82,12 +96,13 @@ class LiveView:
             table.add_column(c, justify="left" if c == "mode" else "right")
         for r in rows:
             table.add_row(*cells(r), style="bold red" if r["mode"].startswith("LOST") else None)
+        shown: RenderableType = table if duration_s is None else Group(table, progress_line(t_s, duration_s))
         if self._live is None:
             # the log's lines (warnings, engagement) go above the table, not through it
-            self._live = Live(table, console=Console(file=self.out), auto_refresh=False,
+            self._live = Live(shown, console=Console(file=self.out), auto_refresh=False,
                               redirect_stdout=False, redirect_stderr=self.out is sys.stderr)
             self._live.start()
-        self._live.update(table, refresh=True)
+        self._live.update(shown, refresh=True)
 
     def close(self) -> None:
         """Leave the last table on the screen and give the terminal back."""
