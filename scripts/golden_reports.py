@@ -9,8 +9,9 @@ Every mission under ``missions/`` is flown two ways:
 - ``simulate``: ``mavformation simulate MISSION --report OUT.json --quiet`` (offline, numpy
   engine, its default seed): deterministic as it is.
 
-Each kind's report JSON, scrubbed, plus a SHA-256 of every array of the ``.history.npz``
-written beside it (the decimated history, bit for bit), is kept in
+Each kind's report JSON, scrubbed, plus statistics of every array of the ``.history.npz``
+written beside it (the decimated history: per column its sum, sum of squares, least and
+greatest, compared within HISTORY_REL_TOL, as another CPU's last bits differ), is kept in
 ``tests/golden/<kind>/<mission>.json``.
 
     python scripts/golden_reports.py --record            # record the set at this commit
@@ -26,6 +27,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import math
 import os
 import subprocess
 import sys
@@ -71,6 +73,11 @@ VOLATILE: tuple[tuple[str, ...], ...] = (
     ("link_bytes_per_s", "*", "up_by_message", "COMMAND_LONG"),
     ("link_bytes_per_s", "*", "up_by_message", "COMMAND_INT"),
 )
+# A history's statistics agree within these, not bit for bit: the recorded set, flown again here with
+# numpy's AVX-512 paths switched off (NPY_DISABLE_CPU_FEATURES=X86_V4, as on the machine that
+# recorded it) was the same to the bit; with them on, positions moved by up to 1.5e-12 m
+HISTORY_REL_TOL = 1e-9
+HISTORY_ABS_TOL = 1e-6
 FRESH = Path(tempfile.gettempdir()) / "golden-fresh"  # a differing run's report, kept to be read
 
 
@@ -132,10 +139,28 @@ def scrub(report: dict[str, Any]) -> dict[str, Any]:
     return report
 
 
-def history_digest(npz: Path) -> dict[str, str]:
-    """Each history array's dtype, shape and SHA-256 of its bytes."""
+def history_stats(npz: Path) -> dict[str, Any]:
+    """Each history array's dtype and shape, and per column its sum, sum of squares, least and
+    greatest (NaN left out): compared within HISTORY_REL_TOL, not bit for bit. The same code
+    gives other last bits on another CPU or C library (glibc picks its libm by the CPU): the
+    set recorded on one machine differed here in every SHA-256 of its histories, reports equal."""
+    out: dict[str, Any] = {}
     with np.load(npz) as h:
-        return {k: f"{h[k].dtype}{list(h[k].shape)} {hashlib.sha256(h[k].tobytes()).hexdigest()}" for k in h.files}
+        for k in h.files:
+            a = h[k]
+            entry: dict[str, Any] = {"dtype": str(a.dtype), "shape": list(a.shape)}
+            if a.dtype.kind == "f" and a.size:
+                cols = a.reshape(len(a), -1)
+                finite = np.isfinite(cols)
+                entry.update(sum=[float(v) for v in np.where(finite, cols, 0.0).sum(axis=0)],
+                             sumsq=[float(v) for v in np.where(finite, cols * cols, 0.0).sum(axis=0)],
+                             min=[float(v) for v in np.where(finite, cols, np.inf).min(axis=0)],
+                             max=[float(v) for v in np.where(finite, cols, -np.inf).max(axis=0)],
+                             finite=[int(v) for v in finite.sum(axis=0)])
+            elif a.dtype.kind != "f":
+                entry["sha256"] = hashlib.sha256(a.tobytes()).hexdigest()  # text, integers: exact
+            out[k] = entry
+    return out
 
 
 def fly(kind: str, mission: Path) -> tuple[dict[str, Any] | None, str]:
@@ -150,8 +175,15 @@ def fly(kind: str, mission: Path) -> tuple[dict[str, Any] | None, str]:
         out = scrub(json.loads(report.read_text()))
         out["cli_exit_code"] = done.returncode
         npz = Path(tmp) / "report.history.npz"
-        out["history_sha256"] = history_digest(npz) if npz.exists() else None
+        out["history_stats"] = history_stats(npz) if npz.exists() else None
         return out, ""
+
+
+def _close(old: Any, new: Any, path: str) -> bool:
+    """Numbers of a history's statistics: within HISTORY_REL_TOL (the rest: exactly)."""
+    if not path.startswith(".history_stats") or not all(isinstance(v, float) for v in (old, new)):
+        return False
+    return math.isclose(old, new, rel_tol=HISTORY_REL_TOL, abs_tol=HISTORY_ABS_TOL) or old == new
 
 
 def first_difference(old: Any, new: Any, path: str = "") -> str | None:
@@ -170,7 +202,7 @@ def first_difference(old: Any, new: Any, path: str = "") -> str | None:
             if found:
                 return found
         return None if len(old) == len(new) else f"{path}: {len(old)} items recorded, {len(new)} now"
-    if old == new and type(old) is type(new):
+    if (old == new and type(old) is type(new)) or _close(old, new, path):
         return None
     return f"{path or '.'}: recorded {json.dumps(old)[:80]}, now {json.dumps(new)[:80]}"
 

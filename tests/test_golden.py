@@ -75,3 +75,19 @@ def test_first_difference_names_the_field():
     assert "missing" in golden.first_difference(old, {"a": 1, "links": old["links"]})
     assert "1 items recorded, 2 now" in golden.first_difference({"b": [1]}, {"b": [1, 2]})
     assert "recorded 1, now 1.0" in golden.first_difference({"a": 1}, {"a": 1.0})  # int vs float is a change
+
+
+def test_history_statistics_allow_another_cpus_last_bits_and_nothing_more(tmp_path):
+    """A history flown on another CPU differs in its last bits (1e-12 m measured): within the
+    tolerance. A change of behaviour moves a column's sum by far more: a difference, named."""
+    import numpy as np
+    rng = np.random.default_rng(0)
+    x = rng.normal(200.0, 80.0, size=(1800, 3))
+    np.savez(tmp_path / "a.npz", x_m=x, t_s=np.arange(1800) * 0.05, spec=np.array("{}"))
+    np.savez(tmp_path / "b.npz", x_m=x + 1.5e-12, t_s=np.arange(1800) * 0.05, spec=np.array("{}"))
+    np.savez(tmp_path / "c.npz", x_m=x + np.where(np.arange(1800)[:, None] == 900, 0.01, 0.0),
+             t_s=np.arange(1800) * 0.05, spec=np.array("{}"))
+    a, b, c = (json.loads(json.dumps({"history_stats": golden.history_stats(tmp_path / f"{k}.npz")})) for k in "abc")
+    assert golden.first_difference(a, b) is None
+    assert golden.first_difference(a, c).startswith(".history_stats.x_m.sum[")  # 1 cm at one sample
+    assert a["history_stats"]["spec"]["sha256"]  # text is compared exactly
