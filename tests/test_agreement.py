@@ -25,7 +25,7 @@ from mission_files import MISSIONS, paper
 from mavformation.simulate import simulate
 
 # slow: flights over MAVLink, left out by -m "not slow". Not one xdist group: the five flights
-# were 6-12 minutes on one worker; spread, they share the two. That the same lock-step flight
+# were 6-12 minutes on one worker; spread, they share the two (CI flies two of them). That the same lock-step flight
 # gives the same report run after run is tests/test_golden.py's (against a recorded set)
 pytestmark = pytest.mark.slow
 
@@ -58,8 +58,13 @@ def fly_lockstep(name: str, report) -> dict:
     return json.loads(report.read_text())
 
 
-@pytest.mark.parametrize("name", ["fig6-uniform-angle-two-orbits", "fig7-uniform-distance-two-orbits",
-                                  "fig8a-balanced-line", "fig9-avoidance-on", "fig9-avoidance-safety"])
+# CI: two orbits through virtual agents (6), and avoidance with its safety filter (9); the other
+# three (by distance, the balanced line, avoidance alone) with MAVFORMATION_EXHAUSTIVE=1
+@pytest.mark.parametrize("name", ["fig6-uniform-angle-two-orbits",
+                                  pytest.param("fig7-uniform-distance-two-orbits", marks=pytest.mark.exhaustive),
+                                  pytest.param("fig8a-balanced-line", marks=pytest.mark.exhaustive),
+                                  pytest.param("fig9-avoidance-on", marks=pytest.mark.exhaustive),
+                                  "fig9-avoidance-safety"])
 def test_run_sitl_agrees_with_simulate(tmp_path, name):
     run = fly_lockstep(name, tmp_path / f"{name}.json")
     sim = simulate(paper(name), seed=0).report

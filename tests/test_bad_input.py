@@ -168,7 +168,7 @@ BASES = [CYCLIC, PAPER, MISSIONS / "paper" / "fig9-avoidance-on.yaml", MISSIONS 
 DOCS = [yaml.safe_load(p.read_text()) for p in BASES]
 
 
-NUMPY_FUZZ_AGENT_STEPS = 60_000       # about 1 s of the numpy engine
+NUMPY_FUZZ_AGENT_STEPS = 30_000       # about 0.5 s of the numpy engine
 COMPILED_FUZZ_AGENT_STEPS = 600_000   # about 0.5 s of the compiled one
 
 
@@ -188,15 +188,15 @@ def mutate(doc, choice, value, delete: bool):
 
 @pytest.mark.slow
 @pytest.mark.xdist_group("compiled")  # on the worker that compiles the engine once (tests/test_compiled.py)
-@settings(max_examples=int(os.environ.get("FUZZ_EXAMPLES", 60)), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=int(os.environ.get("FUZZ_EXAMPLES", 30)), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(base=st.integers(0, len(DOCS) - 1), choice=st.integers(0, 10_000), value=WEIRD, delete=st.booleans(),
        engine=st.sampled_from(["numpy", "compiled"]))
 def test_any_mutant_mission_is_accepted_and_flown_or_refused_in_one_line(base, choice, value, delete, engine,
                                                                             tmp_path, capsys):
     """Each mutant that ``check`` accepts is flown, by the engine drawn where it can fly it, else
     by the other: both must take whatever is accepted. The numpy engine's flights were most of
-    this test's 40 s; the compiled one flies them 10-18x faster. 60 examples in CI (120 were
-    100-200 s of one worker); FUZZ_EXAMPLES=1000 for a deeper run."""
+    this test's 40 s; the compiled one flies them 10-18x faster. 30 examples in CI (60 were
+    345 s of one worker on a loaded machine, 2026-12-24); FUZZ_EXAMPLES=1000 for a deeper run."""
     doc = mutate(DOCS[base], choice, value, delete)
     try:
         text = yaml.safe_dump(doc, allow_unicode=True)
