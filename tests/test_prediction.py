@@ -76,13 +76,15 @@ def largest_move_m(a, b) -> float:
 
 
 def test_a_ten_second_outage_predicted_barely_moves_the_formation_dropped_it_does(flights):
-    """cyclic-three (the standoff law, airspeed in its band), vehicle 2 silent 150-160 s: 3.3 m
-    predicted, 33 m dropped (simulate, 2026-12-24; under the paper's law at a fixed airspeed it was
-    0.45 and 5.15 m, benchmarks/neighbour_gaps.py). Dropped, the team's rate around the target loses
-    a member's band and the ring re-spaces for two; predicted, it barely notices."""
+    """cyclic-three (the standoff law, airspeed in its band), vehicle 2 silent 150-160 s: 4.3 m
+    predicted, 13.7 m dropped (simulate, 2026-12-24, with the turn cap F3b; 3.3 and 33 m before it,
+    which let the phase term race a vehicle past what it could turn; under the paper's law at a
+    fixed airspeed 0.45 and 5.15 m, benchmarks/neighbour_gaps.py). Dropped, the team's rate around
+    the target loses a member's band and the ring re-spaces for two; predicted, it barely notices."""
     base, runs = flights
-    assert largest_move_m(base, runs[10.0]) < 6.0
-    assert largest_move_m(base, runs[0.0]) > 15.0
+    predicted, dropped = largest_move_m(base, runs[10.0]), largest_move_m(base, runs[0.0])
+    assert predicted < 6.0
+    assert dropped > 10.0 and dropped > 2.5 * predicted, (predicted, dropped)
 
 
 def test_no_outage_is_the_flight_without_gaps():

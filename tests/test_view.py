@@ -60,7 +60,9 @@ def test_on_a_terminal_one_table_is_redrawn_in_place(tmp_path):
     # under it the mission's progress: a bar, and the last refresh's time of the mission's 240 s
     bar = [line for line in screen.splitlines() if " of 240 s " in line]
     assert len(bar) == 1 and "\u2501" in bar[0], screen   # rich's bar glyph; one line, redrawn too
-    assert int(bar[0].rsplit("%", 1)[0].split()[-1]) >= 90, bar
+    # the last refresh's (once a second of wall time: 89 % once on a loaded machine), as its time says
+    t_s, pct = float(bar[0].split(" t ")[1].split()[0]), int(bar[0].rsplit("%", 1)[0].split()[-1])
+    assert t_s >= 120 and pct == round(100 * t_s / 240), bar
     assert "formation: engaged" in screen
     lines = screen.splitlines()
     table_at = next(k for k, line in enumerate(lines) if "range err m" in line)
