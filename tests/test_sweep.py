@@ -1,8 +1,15 @@
 """CONVENTIONS.md traps handled, not dodged by lucky seeds: each Fig. 8 pattern
-reaches its shape from random starts in 20 seeds (about 1 s of simulation each)."""
+reaches its shape from random starts in 20 seeds (about 1 s of simulation each); the
+sweep's progress bar on a real terminal (tmux), and none into a pipe."""
+import shutil
+import subprocess
+import sys
+import time
+import uuid
+
 import pytest
 
-from mission_files import paper
+from mission_files import MISSIONS, paper
 from mavformation.sweep import sweep
 
 PATTERNS = ["fig8a-balanced-line", "fig8b-uniform-line", "fig8c-balanced-triangle", "fig8d-uniform-triangle"]
@@ -60,3 +67,34 @@ def test_a_sweep_on_a_ray_cluster_finds_what_the_serial_one_does():
     on_ray = list(sweep_on_ray(m, seeds, "local"))
     assert on_ray == list(sweep(m, seeds, jobs=1, batched=False))
     assert [s for s, _ in on_ray] == list(seeds)
+
+
+SWEPT = MISSIONS / "paper" / "fig8c-balanced-triangle.yaml"
+
+
+def test_into_a_pipe_a_sweep_shows_no_bar():
+    p = subprocess.run([sys.executable, "-m", "mavformation", "sweep", str(SWEPT), "--seeds", "3", "--jobs", "1"],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert "3 seeds" in p.stdout or "/3 seeds" in p.stdout, p.stdout
+    assert "seed/s" not in p.stderr and "s/seed" not in p.stderr and "\r" not in p.stderr, p.stderr
+
+
+@pytest.mark.skipif(shutil.which("tmux") is None, reason="needs tmux for a real terminal")
+def test_on_a_terminal_a_sweep_shows_its_seeds_as_a_bar(tmp_path):
+    session, done = f"mf-{uuid.uuid4().hex[:8]}", tmp_path / "done"
+    cmd = (f"{sys.executable} -m mavformation sweep {SWEPT} --seeds 3 --jobs 1; echo $? > {done}; sleep 60")
+    subprocess.run(["tmux", "new-session", "-d", "-s", session, "-x", "160", "-y", "40", cmd], check=True,
+                   env={"TERM": "xterm-256color", "PATH": "/usr/bin:/bin"})
+    try:
+        deadline = time.monotonic() + 240
+        while not done.exists() and time.monotonic() < deadline:
+            time.sleep(0.5)
+        screen = subprocess.run(["tmux", "capture-pane", "-p", "-S", "-", "-t", session],
+                                capture_output=True, text=True).stdout
+    finally:
+        subprocess.run(["tmux", "kill-session", "-t", session], capture_output=True)
+    assert done.exists() and done.read_text().strip() == "0", screen
+    # tqdm's bar, full, left on the screen: "NAME: 100%|████| 3/3 [00:02<00:00, 1.30seed/s]"
+    bar = [line for line in screen.splitlines() if "| 3/3 [" in line]
+    assert bar and "100%|" in bar[-1] and ("seed/s" in bar[-1] or "s/seed" in bar[-1]), screen

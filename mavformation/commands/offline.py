@@ -173,8 +173,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         print("error: --ray spreads the batches over the cluster's CPUs: not with --serial or --jobs", file=sys.stderr)
         return 2
     flown = sweep_on_ray(m, seeds, args.ray) if args.ray else sweep(m, seeds, args.jobs, batched=not args.serial)
+    # a bar on a terminal (left there at its end: how many seeds, how long); into a pipe or a file
+    # nothing (disable=None: tqdm asks the stream), the summary line says it all
     for s, problems in tqdm(flown, total=len(seeds), desc=m.name, unit="seed",
-                            file=sys.stderr, disable=args.quiet, leave=False):
+                            file=sys.stderr, disable=True if args.quiet else None, leave=True):
         rows.append((s, problems))
         if problems and not args.quiet:
             tqdm.write(f"  seed {s}: {problems[0]}" + (f" (+{len(problems) - 1} more)" if len(problems) > 1 else ""),
