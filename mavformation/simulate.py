@@ -398,5 +398,5 @@ def _estimate_summary(seed: int, pos_err: list[float], vel_err: list[float], set
 
 
 def _progress(total: int, name: str) -> Any:
-    from tqdm import tqdm  # shown only on runs long enough to need it (delay)
-    return tqdm(total=total, desc=name, unit="step", delay=1.0, file=sys.stderr, leave=False)
+    from tqdm import tqdm  # shown only on runs long enough to need it (delay), on a terminal (disable=None)
+    return tqdm(total=total, desc=name, unit="step", delay=1.0, file=sys.stderr, leave=False, disable=None)
