@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+import urllib.request
 from pathlib import Path
 
 import pytest
@@ -101,7 +102,7 @@ def test_the_shims_own_watch_stops_it_where_the_kernel_is_not_asked(tmp_path):
             parent.kill()
 
 
-def test_a_run_killed_by_sigkill_leaves_its_report_so_far_and_plot_reads_it(tmp_path):
+def test_a_run_killed_by_sigkill_leaves_its_report_so_far_and_plot_and_view_read_it(tmp_path):
     report = tmp_path / "r.json"
     run = subprocess.Popen([sys.executable, "-m", "mavformation", "run", CYCLIC, "--sitl", "--lockstep",
                             "--quiet", "--report", str(report)],
@@ -130,3 +131,17 @@ def test_a_run_killed_by_sigkill_leaves_its_report_so_far_and_plot_reads_it(tmp_
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     assert png.read_bytes()[:4] == b"\x89PNG"
+    # and view serves it: the last frame at the report's own end
+    view = subprocess.Popen([sys.executable, "-m", "mavformation", "view", str(report), "--port", "0"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        assert view.stderr is not None
+        url = next(line.split()[1] for line in view.stderr if line.startswith("map: http://127.0.0.1:"))
+        last = json.loads(urllib.request.urlopen(url + "state.json", timeout=10).read())
+        assert [v["id"] for v in last["vehicles"]] == [1, 2, 3]
+        assert rep["duration_s"] - 2.0 <= last["t_s"] <= rep["duration_s"]
+        view.send_signal(signal.SIGTERM)
+        assert view.wait(15) == 0
+    finally:
+        if view.poll() is None:
+            view.kill()
