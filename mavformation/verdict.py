@@ -29,6 +29,8 @@ SAFE_OUTCOMES = ("ok",)   # a disengage outcome that confirms the exit mode by i
 LEFT_AS_FOUND = ("lost, left in ", "taken, left in ")
 
 
+INTERRUPTED_PROBLEM = "interrupted before the mission's end"
+
 def verdict_problems(report: dict, mission: Mission) -> list[str]:
     """Why the flight is not a success; empty when the formation was reached with everyone."""
     problems = formation_problems(report, mission)
@@ -43,7 +45,7 @@ def verdict_problems(report: dict, mission: Mission) -> list[str]:
     if report.get("aborted"):
         problems.append(f"aborted: {report['aborted']}")
     if report.get("interrupted"):
-        problems.append("interrupted before the mission's end")
+        problems.append(INTERRUPTED_PROBLEM)
     return problems
 
 

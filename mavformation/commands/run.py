@@ -173,16 +173,15 @@ def _run_options(args: argparse.Namespace, m: Mission, key: bytes | None,
 
 def _checkpoint_writer(report_path: str, m: Mission) -> Callable[[dict, dict, PlotSpec], None]:
     """What a run hands over while flying, written where its report goes: the history first, then
-    the report (judged: interrupted, no vehicle confirmed handed back); the run's end replaces both."""
+    the report (interrupted, not judged, no vehicle confirmed handed back); the run's end replaces both."""
     from ..plot import history_path, save_arrays
     from ..report import write_report
-    from ..verdict import verdict_problems
+    from ..verdict import INTERRUPTED_PROBLEM
     warned: list[OSError] = []
 
     def write(report: dict, arrays: dict, spec: PlotSpec) -> None:
         report["disengage"] = {str(vid): "unknown: written while flying" for vid in m.vehicle_ids}
-        problems = verdict_problems(report, m)
-        report.update(formation_reached=False, verdict_problems=problems)
+        report.update(formation_reached=False, verdict_problems=[INTERRUPTED_PROBLEM, "not judged: written while flying"])
         try:
             save_arrays(history_path(report_path), arrays, spec)
             write_report(report, report_path)

@@ -284,6 +284,12 @@ class Recorder:
         h.range_m.extend(b.rng[rows])
         h.min_separation_m.extend(b.sep[rows].tolist())
 
+    def flush(self) -> float | None:
+        """Every tick observed so far into the metrics and the history now (a report written while
+        flying reads them); the end of the last one (its time plus a step), None before the first."""
+        self._flush()
+        return None if self.ticks == 0 else round(self._final[0] + self.mission.step_s, 6)
+
     def settle_time_s(self) -> float | None:
         self._flush()
         if not self._ever_ok or not self._last_ok:

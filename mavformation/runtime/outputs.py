@@ -5,7 +5,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import Counter
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -13,7 +13,8 @@ from ..estimation import Estimate
 from ..lifecycle import FormationLife
 from ..mav.forward import Forwarder
 from ..mav.vehicle import Vehicle
-from ..report import Recorder
+from ..plan import Plan
+from ..report import REPORT_VERSION, History, Recorder
 from ..step import YawRates
 from .air import AirSense
 from .flight import Flight, Sensed
@@ -25,6 +26,13 @@ from .view import LiveView
 VIEW_RATE_MIN_S = 0.5       # the live view's B/s over less vehicle time than this: not shown
 CHECKPOINT_EVERY_S = 2.0    # wall seconds between the reports handed over while flying (run --report)
 CHECKPOINT_SHARE = 0.05     # the tick's thread spends at most this share of its time making them
+
+
+def _write_checkpoint(sink: Callable[[dict, dict, Any], None], report: dict, rows: dict[str, list],
+                      plan: Plan) -> None:
+    """The checkpoint's arrays and files, off the tick's thread."""
+    from ..plot import PlotSpec
+    sink(report, History(**rows).arrays(plan), PlotSpec.from_plan(plan))
 
 
 class Outputs:
@@ -82,23 +90,41 @@ class Outputs:
         self._next_checkpoint = time.perf_counter() + CHECKPOINT_EVERY_S
 
     def checkpoint(self, recorder: Recorder) -> None:
-        """When due, the report so far marked interrupted, with its history, to the run's writer
-        (``RunOptions.checkpoint``) in a thread of its own: a run killed outright (SIGKILL, a
-        power cut) leaves what it flew up to a few seconds before. The run's end replaces it."""
+        """When due, what was flown so far to the run's writer (``RunOptions.checkpoint``): a short
+        report marked interrupted and the history, so that a run killed outright (SIGKILL, a power
+        cut) leaves what it flew up to a few seconds before. The run's end replaces it.
+
+        The tick's thread only flushes the recorder and copies the history's lists (their rows are
+        never written again); the arrays, the JSON and the files are made in a thread of its own.
+        The full report is not made here: at 250 vehicles it took 1.3 s, 60 ticks at 50 Hz."""
         sink = self.st.opt.checkpoint
         if sink is None or time.perf_counter() < self._next_checkpoint:
             return
         if self._writer is not None and self._writer.is_alive():
             return  # the last one is still being written: the next tick asks again
-        from ..plot import PlotSpec
         wall0 = time.perf_counter()
-        report = dict(self.report(recorder), interrupted=True,
-                      checkpoint="written while flying: the run did not end here (killed, or still flying)")
-        arrays, spec = recorder.history.arrays(recorder.plan), PlotSpec.from_plan(recorder.plan)
-        self._writer = threading.Thread(target=sink, args=(report, arrays, spec), name="checkpoint", daemon=True)
+        end_s = recorder.flush()
+        rows = {k: list(v) for k, v in vars(recorder.history).items()}
+        report = self._checkpoint_report(end_s, recorder.engaged_at_s)
+        self._writer = threading.Thread(target=_write_checkpoint, args=(sink, report, rows, recorder.plan),
+                                        name="checkpoint", daemon=True)
         self._writer.start()
         cost = time.perf_counter() - wall0
         self._next_checkpoint = wall0 + max(CHECKPOINT_EVERY_S, cost / CHECKPOINT_SHARE)
+
+    def _checkpoint_report(self, end_s: float | None, engaged_at_s: float | None) -> dict:
+        """What a report written while flying says: how far the flight got and what happened in it,
+        not its judgement (the run's end makes that)."""
+        st, health = self.st, self.health
+        return {"version": REPORT_VERSION, "mission": st.m.name,
+                "mode": "sitl" if st.opt.companion is None else "companion", "duration_s": end_s,
+                "interrupted": True,
+                "checkpoint": "written while flying: the run did not end here (killed, or still flying); not judged",
+                "engaged_at_s": engaged_at_s, "missed_ticks": self.missed_ticks,
+                "lost": {str(vid): round(t, 2) for vid, t in health.lost_at_s.items()},
+                "taken": {str(vid): {"at_s": round(t, 2), "mode": mode} for vid, (t, mode) in health.taken.items()},
+                "target_lost_at_s": health.target_lost_at_s, "warnings": list(st.warnings),
+                **(self.air.summary() if self.air is not None else {})}
 
     def after_tick(self, t_s: float, f: Flight, snap: Sensed, life: FormationLife, rates: YawRates,
                    bank: np.ndarray) -> None:
