@@ -4,12 +4,11 @@ sweep's progress bar on a real terminal (tmux), and none into a pipe."""
 import shutil
 import subprocess
 import sys
-import time
-import uuid
 
 import pytest
 
 from mission_files import MISSIONS, paper
+from terminal import in_tmux
 from mavformation.sweep import sweep
 
 PATTERNS = ["fig8a-balanced-line", "fig8b-uniform-line", "fig8c-balanced-triangle", "fig8d-uniform-triangle"]
@@ -82,19 +81,8 @@ def test_into_a_pipe_a_sweep_shows_no_bar():
 
 @pytest.mark.skipif(shutil.which("tmux") is None, reason="needs tmux for a real terminal")
 def test_on_a_terminal_a_sweep_shows_its_seeds_as_a_bar(tmp_path):
-    session, done = f"mf-{uuid.uuid4().hex[:8]}", tmp_path / "done"
-    cmd = (f"{sys.executable} -m mavformation sweep {SWEPT} --seeds 3 --jobs 1; echo $? > {done}; sleep 60")
-    subprocess.run(["tmux", "new-session", "-d", "-s", session, "-x", "160", "-y", "40", cmd], check=True,
-                   env={"TERM": "xterm-256color", "PATH": "/usr/bin:/bin"})
-    try:
-        deadline = time.monotonic() + 240
-        while not done.exists() and time.monotonic() < deadline:
-            time.sleep(0.5)
-        screen = subprocess.run(["tmux", "capture-pane", "-p", "-S", "-", "-t", session],
-                                capture_output=True, text=True).stdout
-    finally:
-        subprocess.run(["tmux", "kill-session", "-t", session], capture_output=True)
-    assert done.exists() and done.read_text().strip() == "0", screen
+    status, screen = in_tmux(f"{sys.executable} -m mavformation sweep {SWEPT} --seeds 3 --jobs 1", tmp_path)
+    assert status == "0", screen
     # tqdm's bar, full, left on the screen: "NAME: 100%|████| 3/3 [00:02<00:00, 1.30seed/s]"
     bar = [line for line in screen.splitlines() if "| 3/3 [" in line]
     assert bar and "100%|" in bar[-1] and ("seed/s" in bar[-1] or "s/seed" in bar[-1]), screen

@@ -3,14 +3,12 @@ from __future__ import annotations
 
 import io
 import shutil
-import subprocess
 import sys
-import time
-import uuid
 
 import pytest
 
 from mission_files import MISSIONS
+from terminal import in_tmux
 from mavformation.runtime.view import COLUMNS, LiveView, plain
 
 ROW = {"id": 2, "mode": "GUIDED", "range_error_m": -1.234, "setpoint_error": 2.46, "setpoint_unit": "deg",
@@ -40,22 +38,9 @@ def test_into_a_pipe_every_refresh_is_a_block():
 def test_on_a_terminal_one_table_is_redrawn_in_place(tmp_path):
     """A lock-step flight in a tmux pane: its whole scrollback holds one table, the last one,
     with the log's lines above it."""
-    session = f"mf-{uuid.uuid4().hex[:8]}"
-    done = tmp_path / "done"
-    cmd = (f"{sys.executable} -m mavformation run {MISSIONS / 'fixed-wing' / 'cyclic-three.yaml'} --sitl --lockstep "
-           f"--report {tmp_path / 'r.json'}; echo $? > {done}; sleep 60")  # the pane stays to be read
-    subprocess.run(["tmux", "new-session", "-d", "-s", session, "-x", "160", "-y", "40", cmd], check=True,
-                   env={"TERM": "xterm-256color", "PATH": "/usr/bin:/bin"})
-    try:
-        deadline = time.monotonic() + 240
-        while not done.exists() and time.monotonic() < deadline:
-            time.sleep(0.5)
-        screen = subprocess.run(["tmux", "capture-pane", "-p", "-S", "-", "-t", session],
-                                capture_output=True, text=True).stdout
-        assert done.exists(), screen
-        assert done.read_text().strip() == "0", screen
-    finally:
-        subprocess.run(["tmux", "kill-session", "-t", session], capture_output=True)
+    status, screen = in_tmux(f"{sys.executable} -m mavformation run {MISSIONS / 'fixed-wing' / 'cyclic-three.yaml'} "
+                             f"--sitl --lockstep --report {tmp_path / 'r.json'}", tmp_path)
+    assert status == "0", screen
     assert screen.count("range err m") == 1, screen       # one table, redrawn: not a block a second
     # under it the mission's progress: a bar, and the last refresh's time of the mission's 240 s
     bar = [line for line in screen.splitlines() if " of 240 s " in line]
