@@ -128,7 +128,12 @@ def test_live_map_shows_every_vehicle_the_target_and_moves(browser, flight):
     page.wait_for_function("document.getElementById('wind').dataset.eastMps !== ''", timeout=30_000)
     assert "autopilot" in page.inner_text("#wind")
     assert near(page, "#wind", (WIND_E_MPS, 0.0), 1.0)
-    assert near(page, "#target-velocity", TARGET_V, 0.5)
+    # the target's estimated velocity: a filter's, off by 0.5 m/s at times in the first minute
+    # (noise 1 m, 5 % dropouts; once 0.53 in CI), so the page must show it on the truth within
+    # 0.5 m/s at some refresh of the flight, not at the first one read
+    page.wait_for_function(f"""() => {{ const d = document.getElementById('target-velocity').dataset;
+        return d.eastMps !== '' && Math.hypot(d.eastMps - {TARGET_V[0]}, d.northMps - {TARGET_V[1]}) <= 0.5; }}""",
+                           timeout=30_000)
     x0, y0, x1, y1 = arrow_of(page, "windArrow")
     assert abs(x1 - x0 - WIND_E_MPS * WIND_PX_PER_MPS) < 7 and abs(y1 - y0) < 7  # east: to the right
     assert inked_like(page, (x0, y0, x1, y1), (0x00, 0x88, 0xcc))
