@@ -31,6 +31,7 @@ LEFT_AS_FOUND = ("lost, left in ", "taken, left in ")
 
 INTERRUPTED_PROBLEM = "interrupted before the mission's end"
 
+
 def verdict_problems(report: dict, mission: Mission) -> list[str]:
     """Why the flight is not a success; empty when the formation was reached with everyone."""
     problems = formation_problems(report, mission)

@@ -183,7 +183,7 @@ def _close(old: Any, new: Any, path: str) -> bool:
     """Numbers of a history's statistics: within HISTORY_REL_TOL (the rest: exactly)."""
     if not path.startswith(".history_stats") or not all(isinstance(v, float) for v in (old, new)):
         return False
-    return math.isclose(old, new, rel_tol=HISTORY_REL_TOL, abs_tol=HISTORY_ABS_TOL) or old == new
+    return math.isclose(old, new, rel_tol=HISTORY_REL_TOL, abs_tol=HISTORY_ABS_TOL)
 
 
 def first_difference(old: Any, new: Any, path: str = "") -> str | None:

@@ -16,7 +16,6 @@ from .split import auto_parts, run_split, run_split_lockstep
 from .world import build_world, print_connections
 
 
-
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sitl_shim", description=__doc__)
     p.add_argument("mission", nargs="?", help="mission file: its vehicles, starts and target")

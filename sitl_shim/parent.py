@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import signal
 import threading
+import time
 
 ENV = "MAVFORMATION_SHIM_PARENT"
 POLL_S = 0.5
@@ -25,10 +26,9 @@ def watch_parent() -> threading.Thread | None:
     if os.getppid() != parent:  # gone already, between fork and here
         os.kill(os.getpid(), signal.SIGTERM)
         return None
-    stop = threading.Event()
-
     def watch() -> None:
-        while not stop.wait(POLL_S):
+        while True:
+            time.sleep(POLL_S)
             if os.getppid() != parent:
                 os.kill(os.getpid(), signal.SIGTERM)
                 return

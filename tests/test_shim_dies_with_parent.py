@@ -4,6 +4,7 @@ the kernel's parent-death signal on Linux and by the shim's own watch for its pa
 Real processes, real signals."""
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -12,6 +13,7 @@ import sys
 import time
 import urllib.request
 from pathlib import Path
+from typing import Iterator
 
 import pytest
 
@@ -62,21 +64,33 @@ def shim_child(pid: int) -> int | None:
     return None
 
 
+@contextlib.contextmanager
+def reaped(proc: subprocess.Popen) -> Iterator[subprocess.Popen]:
+    """The process, killed at the end of the block if it still runs (a failed assertion included)."""
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def assert_shim_dies_with(launcher: subprocess.Popen, shim: int, what: str) -> None:
+    """SIGKILL the launcher (no handler of its own sees it); its shim must be gone within 5 s."""
+    assert alive(shim)
+    launcher.send_signal(signal.SIGKILL)
+    launcher.wait(10)
+    assert wait_for(lambda: not alive(shim), 5.0), f"the shim outlived its {what}"
+
+
 def test_a_run_killed_by_sigkill_takes_its_shim_with_it(tmp_path):
     run = subprocess.Popen([sys.executable, "-m", "mavformation", "run", CYCLIC, "--sitl", "--speedup", "1",
                             "--quiet", "--report", str(tmp_path / "r.json")],
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    try:
+    with reaped(run):
         shim = wait_for(lambda: shim_child(run.pid), 30.0)
         assert shim, "the run started no shim"
         time.sleep(3.0)  # preflight under way: the shim is serving links
-        assert alive(shim)
-        run.send_signal(signal.SIGKILL)
-        run.wait(10)
-        assert wait_for(lambda: not alive(shim), 5.0), "the shim outlived its run"
-    finally:
-        if run.poll() is None:
-            run.kill()
+        assert_shim_dies_with(run, shim, "run")
 
 
 def test_the_shims_own_watch_stops_it_where_the_kernel_is_not_asked(tmp_path):
@@ -89,17 +103,11 @@ def test_the_shims_own_watch_stops_it_where_the_kernel_is_not_asked(tmp_path):
         "print(p.pid, flush=True)\n"
         "time.sleep(600)\n")
     parent = subprocess.Popen([sys.executable, "-c", launcher], stdout=subprocess.PIPE, text=True)
-    try:
+    with reaped(parent):
         assert parent.stdout is not None
         shim = int(parent.stdout.readline())
         time.sleep(2.0)
-        assert alive(shim)
-        os.kill(parent.pid, signal.SIGKILL)
-        parent.wait(10)
-        assert wait_for(lambda: not alive(shim), 5.0), "the shim outlived its launcher"
-    finally:
-        if parent.poll() is None:
-            parent.kill()
+        assert_shim_dies_with(parent, shim, "launcher")
 
 
 def test_a_run_killed_by_sigkill_leaves_its_report_so_far_and_plot_and_view_read_it(tmp_path):
@@ -107,16 +115,13 @@ def test_a_run_killed_by_sigkill_leaves_its_report_so_far_and_plot_and_view_read
     run = subprocess.Popen([sys.executable, "-m", "mavformation", "run", CYCLIC, "--sitl", "--lockstep",
                             "--quiet", "--report", str(report)],
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    try:
+    with reaped(run):
         assert wait_for(report.exists, 90.0), "no report written while flying"
         first = json.loads(report.read_text())["duration_s"]
         # a later one: the report follows the flight, not only its first seconds
         assert wait_for(lambda: json.loads(report.read_text())["duration_s"] > first + 5.0, 30.0)
         run.send_signal(signal.SIGKILL)
         run.wait(10)
-    finally:
-        if run.poll() is None:
-            run.kill()
     rep = json.loads(report.read_text())
     assert rep["interrupted"] and not rep["formation_reached"]
     assert "interrupted before the mission's end" in rep["verdict_problems"]
@@ -134,7 +139,7 @@ def test_a_run_killed_by_sigkill_leaves_its_report_so_far_and_plot_and_view_read
     # and view serves it: the last frame at the report's own end
     view = subprocess.Popen([sys.executable, "-m", "mavformation", "view", str(report), "--port", "0"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    try:
+    with reaped(view):
         assert view.stderr is not None
         url = next(line.split()[1] for line in view.stderr if line.startswith("map: http://127.0.0.1:"))
         last = json.loads(urllib.request.urlopen(url + "state.json", timeout=10).read())
@@ -142,6 +147,3 @@ def test_a_run_killed_by_sigkill_leaves_its_report_so_far_and_plot_and_view_read
         assert rep["duration_s"] - 2.0 <= last["t_s"] <= rep["duration_s"]
         view.send_signal(signal.SIGTERM)
         assert view.wait(15) == 0
-    finally:
-        if view.poll() is None:
-            view.kill()

@@ -14,7 +14,7 @@ from ..lifecycle import FormationLife
 from ..mav.forward import Forwarder
 from ..mav.vehicle import Vehicle
 from ..plan import Plan
-from ..report import REPORT_VERSION, History, Recorder
+from ..report import REPORT_VERSION, History, Recorder, ReportMode
 from ..step import YawRates
 from .air import AirSense
 from .flight import Flight, Sensed
@@ -116,15 +116,21 @@ class Outputs:
         """What a report written while flying says: how far the flight got and what happened in it,
         not its judgement (the run's end makes that)."""
         st, health = self.st, self.health
-        return {"version": REPORT_VERSION, "mission": st.m.name,
-                "mode": "sitl" if st.opt.companion is None else "companion", "duration_s": end_s,
+        return {"version": REPORT_VERSION, "mission": st.m.name, "mode": self._mode(), "duration_s": end_s,
                 "interrupted": True,
                 "checkpoint": "written while flying: the run did not end here (killed, or still flying); not judged",
-                "engaged_at_s": engaged_at_s, "missed_ticks": self.missed_ticks,
-                "lost": {str(vid): round(t, 2) for vid, t in health.lost_at_s.items()},
-                "taken": {str(vid): {"at_s": round(t, 2), "mode": mode} for vid, (t, mode) in health.taken.items()},
+                "engaged_at_s": engaged_at_s, "missed_ticks": self.missed_ticks, **self._lost_and_taken(),
                 "target_lost_at_s": health.target_lost_at_s, "warnings": list(st.warnings),
                 **(self.air.summary() if self.air is not None else {})}
+
+    def _mode(self) -> ReportMode:
+        return "sitl" if self.st.opt.companion is None else "companion"
+
+    def _lost_and_taken(self) -> dict:
+        """The report's ``lost`` and ``taken``: who left the formation, when, and (taken) in what mode."""
+        health = self.health
+        return {"lost": {str(vid): round(t, 2) for vid, t in health.lost_at_s.items()},
+                "taken": {str(vid): {"at_s": round(t, 2), "mode": mode} for vid, (t, mode) in health.taken.items()}}
 
     def after_tick(self, t_s: float, f: Flight, snap: Sensed, life: FormationLife, rates: YawRates,
                    bank: np.ndarray) -> None:
@@ -181,7 +187,7 @@ class Outputs:
         """The run's report: the recorder's judgement and what the run measured beside it."""
         st, health = self.st, self.health
         ticks = np.array(self.tick_wall_s) if self.tick_wall_s else np.zeros(1)
-        return recorder.report("sitl" if st.opt.companion is None else "companion", {
+        return recorder.report(self._mode(), {
             "controls": sorted(st.own),
             "missed_ticks": self.missed_ticks,
             "tick_latency_ms": {"p50": round(float(np.percentile(ticks, 50)) * 1e3, 3),
@@ -192,8 +198,7 @@ class Outputs:
                                      "lost_at_s": health.targets_lost.get(t.name), "on_lost": t.on_lost}
                             for t, feed in zip(st.m.all_targets, st.targets)}}
                if len(st.targets) > 1 else {}),
-            "lost": {str(vid): round(t, 2) for vid, t in health.lost_at_s.items()},
-            "taken": {str(vid): {"at_s": round(t, 2), "mode": mode} for vid, (t, mode) in health.taken.items()},
+            **self._lost_and_taken(),
             "forwarding": self.forwarder.counts() if self.forwarder is not None else {},
             "warnings": st.warnings,
             "refused": self._refused_counts(),

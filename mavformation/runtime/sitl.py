@@ -8,7 +8,8 @@ import sys
 import time
 from dataclasses import dataclass
 
-PARENT_ENV = "MAVFORMATION_SHIM_PARENT"   # sitl_shim/parent.py watches for this process's death
+from sitl_shim.parent import ENV as PARENT_ENV  # the shim watches for this process's death
+
 PR_SET_PDEATHSIG = 1
 
 LINE = re.compile(r"^(vehicle|target) sysid (\d+): (\S+)$")

@@ -130,7 +130,7 @@ function targetArrow(f, s, X, Y) {
                                      "#c0c", 3);
 }
 
-function windArrow(f, W) {
+function windArrow(f) {
   // the wind the law flies by, in a corner: the air moving this way, 6 px per m/s
   const w = f.wind, cx = 60, cy = 60;
   ctx.fillStyle = "#555"; ctx.font = "11px sans-serif";
@@ -143,20 +143,20 @@ function windArrow(f, W) {
 
 function draw(f) {
   const W = canvas.width, H = canvas.height, ids = f.vehicles.map(v => v.id);
-  const fitted = fit(f, centreOf(f));
-  if (view.follow || view.centre === null) view.centre = centreOf(f);
+  const aim = centreOf(f), fitted = fit(f, aim);
+  if (view.follow || view.centre === null) view.centre = aim;
   const c = view.centre, s = Math.min(W, H) / (2 * fitted) * view.zoom;  // pixels per metre
   const X = x => W / 2 + (x - c[0]) * s, Y = y => H / 2 - (y - c[1]) * s;
   Object.assign(canvas.dataset, { centreXM: c[0].toFixed(2), centreYM: c[1].toFixed(2), pxPerM: s.toFixed(5),
                                   follow: String(view.follow), zoom: view.zoom.toFixed(4) });
   ctx.clearRect(0, 0, W, H);
   grid(c, s, W, H, X, Y);
-  orbits(f, centreOf(f), s, X, Y, ids);
+  orbits(f, aim, s, X, Y, ids);
   links(f, X, Y);
   vehicles(f, X, Y, ids);
   target(f, X, Y);
   targetArrow(f, s, X, Y);
-  windArrow(f, W);
+  windArrow(f);
 }
 
 // ----- zoom, pan, follow: the operator's, kept across frames -------------------------------
