@@ -100,8 +100,12 @@ class HandOver:
         each one's outcome (retried, ACK checked), in vehicle order."""
         st = self.st
         vids = [vid for vid in st.vehicles if vid in st.own]
-        outcome = dict(zip(vids, side_by_side(self._hand_back, vids)))
+        commanded: list[int] = []  # sent the exit mode: their streams go back as they were, last
+        outcome = dict(zip(vids, side_by_side(lambda vid: self._hand_back(vid, commanded), vids)))
+        # heard at the radio's budget: the streams put back first made the wait cost the radio
+        # (cyclic-three's whole .tlog then went 500.3 B/s down, over its 500)
         self._hear_exit_modes([vid for vid, o in outcome.items() if o == "ok"])
+        side_by_side(self.preflight.restore_streams, sorted(commanded))
         st.log("disengaged to " + st.opt.exit_mode + ": " +
                ", ".join(f"vehicle {vid} {o}" for vid, o in outcome.items()))
         return outcome
@@ -115,8 +119,9 @@ class HandOver:
         while any(st.vehicles[vid].in_control_mode() for vid in vids) and st.now_s() < end:
             st.pass_until(min(st.now_s() + 0.1, end))
 
-    def _hand_back(self, vid: int) -> str:
-        """One vehicle to the exit mode, unless a pilot has it or it is lost and not in our mode."""
+    def _hand_back(self, vid: int, commanded: list[int]) -> str:
+        """One vehicle to the exit mode, unless a pilot has it or it is lost and not in our mode
+        (``commanded``: it is added there when the exit mode is sent)."""
         v = self.st.vehicles[vid]
         if vid in self.health.taken:  # the pilot's now: no mode command, nothing at all
             return f"taken, left in {v.mode_name}"
@@ -126,7 +131,7 @@ class HandOver:
                 return "lost, not heard"
             if not v.in_control_mode():
                 return f"lost, left in {v.mode_name}"
+        commanded.append(vid)  # list.append: one at a time under the GIL, from side_by_side's threads
         result = v.set_mode(self.st.opt.exit_mode, retries=HANDBACK_RETRIES)
-        self.preflight.restore_streams(vid)
         return "ok" if result == mav.MAV_RESULT_ACCEPTED else (
             "no answer" if result is None else f"refused ({result_name(result)})")
