@@ -41,10 +41,14 @@ def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
     return _PAIRS[n]
 
 
-# above this many vehicles a tick's closest pair comes from a k-d tree: at 250, 0.15 ms a tick
-# where all 31,125 pairs took 2.3 ms (the same distances, measured); and the recorder finds it
-# as each tick comes, not for a whole block at once (a 0.3 s stall every block)
+# above this many vehicles a tick's closest pair comes from a sweep over the vehicles sorted
+# along the wider axis (:func:`_swept_rows`), every row of a block at once; below it all pairs
+# are cheaper. At 250 vehicles all 31,125 pairs took 2.3 ms a tick, scipy's k-d tree 0.15 ms (most
+# of it the call), the sweep about 0.01 ms a tick over a block of 16 (benchmarks/bench_separation.py)
 SEPARATION_TREE_FROM = 64
+# a sweep that has compared each vehicle with this many of its sorted successors and still may
+# not be done (vehicles bunched across the sorted axis) hands its rows to the k-d tree
+SWEEP_MAX_OFFSET = 32
 
 
 def _min_separation_rows(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
@@ -55,11 +59,40 @@ def _min_separation_rows(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
     if n <= SEPARATION_TREE_FROM:
         i, j = _pairs(n)
         return np.sqrt(((x_m[:, i] - x_m[:, j]) ** 2 + (y_m[:, i] - y_m[:, j]) ** 2).min(axis=1))
-    return np.array([_nearest_pair_m(x_m[r], y_m[r]) for r in range(ticks)])
+    return _swept_rows(x_m, y_m)
+
+
+def _swept_rows(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+    """Each row's closest pair by a sweep: O(n log n) to sort plus n per offset compared.
+
+    Each row is sorted along its wider axis (u, the other v). The pairs k apart in that order are
+    compared for k = 1, 2, ...; a row is done once every pair k apart is at least its best
+    distance apart in u alone, since pairs further apart in the order are further apart in u. The
+    distance is the dense formula's (sqrt(du^2 + dv^2), and + commutes exactly), so it is the
+    same to the bit. Rows not done within SWEEP_MAX_OFFSET go to the k-d tree (its distance, squared
+    and rooted again: equal within a rounding)."""
+    ticks, n = x_m.shape
+    wide_y = np.ptp(y_m, axis=1) > np.ptp(x_m, axis=1)
+    u = np.where(wide_y[:, None], y_m, x_m)
+    v = np.where(wide_y[:, None], x_m, y_m)
+    order = np.argsort(u, axis=1)
+    u, v = np.take_along_axis(u, order, axis=1), np.take_along_axis(v, order, axis=1)
+    best2 = np.full(ticks, np.inf)
+    rows = np.arange(ticks)
+    for k in range(1, n):
+        du, dv = u[rows, k:] - u[rows, :-k], v[rows, k:] - v[rows, :-k]
+        best2[rows] = np.minimum(best2[rows], (du * du + dv * dv).min(axis=1))
+        rows = rows[~(du * du >= best2[rows, None]).all(axis=1)]
+        if not len(rows):
+            break
+        if k == SWEEP_MAX_OFFSET:
+            best2[rows] = [_nearest_pair_m(x_m[r], y_m[r]) ** 2 for r in rows]
+            break
+    return np.sqrt(best2)
 
 
 def warm_up(vehicles: int) -> None:
-    """Import what a recorder of this many vehicles will need, before the flight: scipy's
+    """Import what a recorder of this many vehicles may need, before the flight: scipy's
     import takes 1-2 s, a stall no tick should meet."""
     if vehicles > SEPARATION_TREE_FROM:
         import scipy.spatial  # noqa: F401
