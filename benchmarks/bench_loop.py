@@ -27,7 +27,10 @@ def mission_file(n: int, rate_hz: float, seconds: float, folder: Path) -> Path:
         vehicles.append({"id": k + 1, "orbit_m": 600, "roll_limit_deg": 35, "altitude_m": 100 + 3 * k,
                          "start": {"x_m": round(800 * math.sin(a), 1), "y_m": round(800 * math.cos(a), 1),
                                    "heading_deg": round(math.degrees(a) + 90, 1) % 360}})
+    # every stream at the control rate (at most 40 Hz) and setpoints at it, as every table in
+    # docs/speed.md was flown: not the radio default (4 Hz), which would measure a lighter load
     doc = {"name": f"loop-{n}-{rate_hz:g}hz", "duration_s": seconds, "step_s": 1.0 / rate_hz, "window_s": seconds / 2,
+           "telemetry_hz": min(rate_hz, 40.0),
            "orbit_rate_rps": 20 / 600, "gains": {"k1": 0.02, "k2": 0.1}, "vehicles": vehicles,
            "target": {"sysid": 254, "motion": [{"duration_s": seconds, "speed_mps": 1, "heading_deg": 0}],
                       "measurement": {"rate_hz": 5, "noise_m": 1.0}},

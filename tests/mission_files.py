@@ -16,3 +16,12 @@ def perfect_sensing(m: Mission) -> Mission:
     """Noise-free, gap-free target reports: the case where the laws converge exactly."""
     meas = replace(m.target.measurement, noise_m=0.0, dropout=0.0)
     return replace(m, target=replace(m.target, measurement=meas))
+
+
+def without_keys(path: Path, *keys: str) -> dict:
+    """A mission file's YAML document with these top-level keys taken out."""
+    import yaml
+    doc = yaml.safe_load(Path(path).read_text())
+    for key in keys:
+        doc.pop(key, None)
+    return doc

@@ -106,17 +106,21 @@ def test_links_section(tmp_mission):
     assert "links.1: expected a connection string" in error_of(tmp_mission, BASE + "links: {1: 'http://x'}\n")
 
 
-def test_telemetry_rates_default_to_the_control_rate_and_are_set_per_mission_and_vehicle(tmp_mission):
+def test_telemetry_rates_default_to_a_radio_share_and_are_set_per_mission_and_vehicle(tmp_mission):
     m = load_mission(tmp_mission(BASE.replace("name: t\n", "name: t\nstep_s: 0.05\n")))
     assert {(t.position_hz, t.attitude_hz, t.airspeed_hz, t.setpoint_hz) for t in (v.telemetry for v in m.vehicles)} \
-        == {(20.0, 20.0, 20.0, 20.0)}
-    text = BASE.replace("name: t\n", "name: t\ntelemetry: {position_hz: 4, airspeed_hz: 1}\n")
+        == {(4.0, 2.0, 4.0, 4.0)}
+    text = BASE.replace("name: t\n", "name: t\ntelemetry: {position_hz: 5, airspeed_hz: 1}\n")
     text = text.replace("{id: 2, orbit_m: 100,", "{id: 2, telemetry: {setpoint_hz: 2, attitude_hz: 8}, orbit_m: 100,")
     m = load_mission(tmp_mission(text))
     one, two = m.vehicles[0].telemetry, m.vehicles[1].telemetry
-    # step 0.01: setpoints at the control rate, telemetry at most 40 Hz (ArduPlane at 50 Hz refuses more)
-    assert (one.position_hz, one.attitude_hz, one.airspeed_hz, one.setpoint_hz) == (4, 40, 1, 100)
-    assert (two.position_hz, two.attitude_hz, two.airspeed_hz, two.setpoint_hz) == (4, 8, 1, 2)
+    # what the block leaves out comes from the radio default
+    assert (one.position_hz, one.attitude_hz, one.airspeed_hz, one.setpoint_hz) == (5, 2, 1, 4)
+    assert (two.position_hz, two.attitude_hz, two.airspeed_hz, two.setpoint_hz) == (5, 8, 1, 2)
+    # telemetry_hz: the three streams at it, setpoints at the control rate (step 0.01), as before the default
+    m = load_mission(tmp_mission(BASE.replace("name: t\n", "name: t\ntelemetry_hz: 30\n")))
+    assert {(t.position_hz, t.attitude_hz, t.airspeed_hz, t.setpoint_hz) for t in (v.telemetry for v in m.vehicles)} \
+        == {(30.0, 30.0, 30.0, 100.0)}
 
 
 @pytest.mark.parametrize("block, field", [

@@ -215,3 +215,53 @@ def test_px4_sih_holds_cyclic_three_wind_in_its_own_wind(tmp_path):
     # the issue asks 5 deg; flown 2026-12-24 with the airspeed led by 0.4 s: 6.32 deg live (range
     # 4.9 m vs reports; 10.1 deg at 0.8 s), on a quiet machine (docs/wind.md)
     assert_holds_in_wind(p, run, 8.0, 10.0)
+
+
+def radio_default(path: Path, tmp: Path) -> Path:
+    """The mission with its telemetry rates taken out: flown at the radio default."""
+    import yaml
+
+    from mission_files import without_keys
+    out = tmp / f"{path.stem}-radio-default.yaml"
+    out.write_text(yaml.safe_dump(without_keys(path, "telemetry", "telemetry_hz")))
+    return out
+
+
+def assert_default_budget(run: dict, tlog: Path, vehicles: set[int]) -> None:
+    """The radio default's promise: at most BUDGET_BPS each way per vehicle, counted from the .tlog
+    and by the report while flying; every vehicle handed back."""
+    traffic = tlog_traffic(tlog)
+    assert set(traffic) == vehicles
+    for vid, t in traffic.items():
+        assert t.down_Bps <= BUDGET_BPS and t.up_Bps <= BUDGET_BPS, (vid, t)
+        mine = run["link_bytes_per_s"][str(vid)]
+        assert mine["down"] <= BUDGET_BPS and mine["up"] <= BUDGET_BPS, (vid, mine)
+    assert set(run["disengage"].values()) == {"ok"}
+
+
+@needs_arduplane
+@pytest.mark.parametrize("arduplane_fleet", [(3, "cyclic-three")], indirect=True, ids=["radio-default"])
+def test_arduplane_sitl_flies_the_radio_default_within_its_budget(arduplane_fleet, tmp_path):
+    path = radio_default(FIXED / "cyclic-three.yaml", tmp_path)
+    p, run, _ = fly(path, arduplane_fleet, ARDUPLANE_SPEEDUP, tmp_path)
+    assert p.returncode in (0, 5), (p.returncode, p.stderr[-2000:])
+    assert_default_budget(run, tmp_path / "run.tlog", {1, 2, 3})
+
+
+@needs_px4
+def test_px4_sih_flies_the_radio_default_within_its_budget(tmp_path):
+    """px4-sih-cyclic-three asks 20 Hz of everything (2.5 kB/s down a vehicle); without its rates,
+    PX4's own TIMESYNC requests (a 10 Hz stream of its onboard link) stopped too."""
+    from mavformation.realsitl import px4
+    path = radio_default(FIXED / "px4-sih-cyclic-three.yaml", tmp_path)
+    fleet = px4.start_fleet(Path(PX4), 3, tmp_path / "sitl", PX4_SPEED_FACTOR)
+    try:
+        errors = px4.takeoff_all(fleet, 300.0)
+        assert not errors, errors
+        p, run, _ = fly(path, fleet.conn_strs(), PX4_SPEED_FACTOR, tmp_path)
+    finally:
+        fleet.stop()
+    assert p.returncode in (0, 5), (p.returncode, p.stderr[-2000:])
+    assert_default_budget(run, tmp_path / "run.tlog", {1, 2, 3})
+    for vid in ("1", "2", "3"):  # only the answers to the controller's own, one in 5 s (PX4's were 249 B/s)
+        assert run["link_bytes_per_s"][vid]["down_by_message"].get("TIMESYNC", 0) < 10, run["link_bytes_per_s"][vid]

@@ -10,6 +10,7 @@ from dataclasses import replace
 from typing import TYPE_CHECKING
 
 from ..mission import Mission, MissionError, Variant
+from ..mission.budget import budget_line, over_budget
 from .common import load
 
 if TYPE_CHECKING:
@@ -33,7 +34,8 @@ def cmd_check(args: argparse.Namespace) -> int:
         if not m.wind.calm:
             air += f", wind {m.wind.speed_mps:.3g} m/s" + (f" gusting {m.wind.gust_sd_mps:g}" if m.wind.gust_sd_mps else "")
         print(f"ok: {path}: {len(m.vehicles)} vehicles, {m.duration_s:g} s at {1 / m.step_s:g} Hz; {laws}{air}")
-        for text in m.warnings:  # flyable, but thin on margin (mission._check_drift)
+        print(f"   {budget_line(m)}")
+        for text in (*m.warnings, *filter(None, [over_budget(m)])):  # flyable, but thin on margin or radio
             print(f"warning: {path}: {text}", file=sys.stderr)
     return 2 if failed else 0   # bad input, as everywhere
 

@@ -94,6 +94,7 @@ class Vehicle:
         self._watching = 0   # threads in wait(): woken by any message, the rest by an answer
         self.statustext: deque[str] = deque(maxlen=50)
         self.kinds_heard: Counter[str] = Counter()  # messages from its autopilot, by type
+        self.asks_timesync = False  # it sent TIMESYNC requests of its own (PX4 streams them at 10 Hz)
 
     # ----- from the I/O thread ---------------------------------------------
     def on_message(self, msg: MavMessage, received_s: float, wall_s: float) -> None:
@@ -135,6 +136,7 @@ class Vehicle:
             elif kind == "WIND_COV":  # common: wind_x north, wind_y east (the air moving to)
                 self.wind = (received_s, float(msg.wind_y), float(msg.wind_x))
             elif kind == "TIMESYNC":
+                self.asks_timesync |= msg.tc1 == 0
                 on_timesync(msg, received_s, self.delay, self.clock)
             elif kind == "PARAM_VALUE":
                 self.params[msg.param_id] = msg.param_value

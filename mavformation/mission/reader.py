@@ -20,7 +20,7 @@ from .checks import _check_drift, _check_orbit_rates, _check_ring_room, _check_t
 from .layers import _layers, _phases
 from .node import _finite, _Node, _short, _UniqueKeyLoader
 from .spec import (AUTOPILOTS, AVOIDANCE_FILTERS, MAX_FILE_BYTES, MAX_TICKS, MAX_VEHICLES, MAX_WIND_MPS,
-                   PROFILES, TARGET_LOST_RULES, TARGET_MODELS, TRACKING_LAWS, VARIANTS_AVOIDANCE, Airframe,
+                   PROFILES, RADIO_TELEMETRY, TARGET_LOST_RULES, TARGET_MODELS, TRACKING_LAWS, VARIANTS_AVOIDANCE, Airframe,
                    Avoidance, Gains, Home, Measurement, Mission, MissionError, Pose, Segment, Spawn, Target,
                    Telemetry, Tolerances, Tracking, Vehicle, Wind)
 
@@ -62,8 +62,7 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
     name = root.string("name", Path(source).stem)
     duration, step, window = _clock(root)
     orbit_rate = root.optional_number("orbit_rate_rps", lo=0, lo_open=True)
-    telemetry = _telemetry(root.child("telemetry", {}), Telemetry(*(
-        [root.number("telemetry_hz", min(1.0 / step, 40.0), lo=0.1, hi=200.0)] * 3 + [1.0 / step])))
+    telemetry = _telemetry(root.child("telemetry", {}), _default_telemetry(root, step))
     spawn = _spawn(root.optional_child("spawn"))
     band = _band(root, "airspeed_band_mps", None)
     vehicles = _vehicles(root, orbit_rate, spawn is not None, telemetry, band)
@@ -210,6 +209,18 @@ def _id_list(node: _Node, key: str, ids: dict[int, Vehicle]) -> frozenset[int]:
     if not isinstance(raw, list) or any(isinstance(i, bool) or not isinstance(i, int) or i not in ids for i in raw):
         raise node.error(key, f"expected a list of vehicle ids (of {sorted(ids)}), got {raw!r}")
     return frozenset(raw)
+
+
+def _default_telemetry(root: _Node, step_s: float) -> Telemetry:
+    """The rates a telemetry block starts from: ``telemetry_hz`` for the three streams, with
+    setpoints at the control rate, as before the radio default; without it, RADIO_TELEMETRY
+    (none faster than the control rate)."""
+    if root.has("telemetry_hz"):
+        hz = root.number("telemetry_hz", 20.0, lo=0.1, hi=200.0)
+        return Telemetry(hz, hz, hz, 1.0 / step_s)
+    r, fastest = RADIO_TELEMETRY, 1.0 / step_s
+    return Telemetry(min(r.position_hz, fastest), min(r.attitude_hz, fastest), min(r.airspeed_hz, fastest),
+                     min(r.setpoint_hz, fastest), r.wind_hz)
 
 
 def _telemetry(node: _Node, default: Telemetry) -> Telemetry:

@@ -106,6 +106,12 @@ class Telemetry:
     wind_hz: float = 1.0        # WIND / WIND_COV, asked by the standoff law: the EKF's wind moves slowly
 
 
+# a mission without telemetry rates: what a vehicle's share of a telemetry radio carries, under
+# 500 B/s each way (mission/budget.py: 411 down with the wind estimate, 231 up); 4 Hz of position and setpoints held
+# cyclic-three's ring over ArduPlane's SITL (docs/radio.md). 2 Hz is both autopilots' floor
+RADIO_TELEMETRY = Telemetry(position_hz=4.0, attitude_hz=2.0, airspeed_hz=4.0, setpoint_hz=4.0, wind_hz=1.0)
+
+
 @dataclass(frozen=True)
 class Vehicle:
     id: int

@@ -185,6 +185,8 @@ class Preflight:
         for vid in sorted(st.own):
             names = sorted(set(st.vehicles[vid].kinds_heard) - NEVER_STOPPED)
             ids = [i for i in (getattr(mav, f"MAVLINK_MSG_ID_{n}", None) for n in names) if i is not None]
+            if st.vehicles[vid].asks_timesync:  # its own round trips, unread: answers to ours still come
+                ids.append(mav.MAVLINK_MSG_ID_TIMESYNC)
             if ids:
                 self.stopped[vid] = ids
         # in bursts, not one ACK at a time: thirty commands waiting out a lossy radio's timeouts

@@ -8,6 +8,7 @@
 name: fig6-two-orbits-arduplane
 duration_s: 300
 step_s: 0.05
+telemetry_hz: 20   # streams and setpoints at the control rate, as flown since written (about 2.5 kB/s a vehicle; the radio default is 4 Hz: docs/radio.md)
 window_s: 40
 orbit_rate_rps: 0.2
 gains: {k1: 0.1, k2: 0.5}

@@ -9,6 +9,7 @@
 name: px4-sih-cyclic-three
 duration_s: 240
 step_s: 0.05
+telemetry_hz: 20   # streams and setpoints at the control rate, as flown since written (about 2.5 kB/s a vehicle; the radio default is 4 Hz: docs/radio.md)
 window_s: 40
 orbit_rate_rps: 0.15
 gains: {k1: 0.075, k2: 0.375}

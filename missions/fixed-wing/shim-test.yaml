@@ -2,6 +2,7 @@
 # 200 m orbits (bank atan(V^2 / (g rho)) = 11.5 deg), the target at 5 Hz.
 name: shim-test
 duration_s: 120
+telemetry_hz: 40   # streams at 40 Hz and setpoints at the control rate, as flown since written (the radio default is 4 Hz: docs/radio.md)
 orbit_rate_rps: 0.1
 vehicles:
   - {id: 1, orbit_m: 200, roll_limit_deg: 35, altitude_m: 120, start: {x_m: 0, y_m: 400, heading_deg: 90}}

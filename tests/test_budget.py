@@ -1,0 +1,121 @@
+"""The radio default and check's budget: a mission without telemetry rates fits a radio's share.
+
+Frame sizes are checked against frames pymavlink packs with flight-like fields; the whole
+figure against a lock-step flight over the shim, counted from its .tlog (tlog_stats), not from
+the code that makes the figure.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as apm
+
+from mavformation.mission import load_mission, parse_mission
+from mavformation.mission.budget import FRAME_B, SIGNATURE_B, link_budget
+from mission_files import MISSIONS, without_keys
+from tlog_stats import BUDGET_BPS, tlog_traffic
+
+CYCLIC = MISSIONS / "fixed-wing" / "cyclic-three.yaml"
+
+
+def _frame(msg) -> int:
+    mav = apm.MAVLink(None, srcSystem=1, srcComponent=1)
+    return len(msg.pack(mav))
+
+
+FLIGHT_LIKE = {  # fields as a flying vehicle fills them (none zero, so no tail is trimmed)
+    "GLOBAL_POSITION_INT": apm.MAVLink_global_position_int_message(123456, 473977420, 85455940, 120000, 120000,
+                                                                   1500, -1200, 30, 9000),
+    "ATTITUDE": apm.MAVLink_attitude_message(123456, 0.3, 0.05, 1.2, 0.01, 0.02, 0.2),
+    "VFR_HUD": apm.MAVLink_vfr_hud_message(20.5, 21.0, 90, 50, 120.0, 0.3),
+    "HEARTBEAT": apm.MAVLink_heartbeat_message(1, 3, 217, 15, 4, 3),
+    # the thrust_body extension is left zero: pymavlink trims it off the wire
+    "SET_ATTITUDE_TARGET": apm.MAVLink_set_attitude_target_message(123456, 1, 1, 7, [0.9, 0.1, 0.05, 0.4],
+                                                                   0.1, 0.2, 0.3, 0.5),
+    # confirmation 0, the last byte on the wire: trimmed as when the heading profile sends it
+    "COMMAND_LONG": apm.MAVLink_command_long_message(1, 1, 43000, 0, 1, 90, 20, 0.5, 0.5, 0.5, 0.5),
+    "TIMESYNC": apm.MAVLink_timesync_message(2**62, 2**62 + 1),  # the most: small stamps lose zero top bytes
+    "WIND": apm.MAVLink_wind_message(270.0, 7.5, 0.0),
+    "WIND_COV": apm.MAVLink_wind_cov_message(123456, 1.0, 2.0, 0.1, 0.5, 0.5, 120.0, 1.0, 1.0),
+}
+
+
+@pytest.mark.parametrize("name", sorted(FRAME_B))
+def test_frame_sizes_are_pymavlinks(name):
+    assert FRAME_B[name] == _frame(FLIGHT_LIKE[name])
+
+
+def test_a_signature_is_13_bytes():
+    mav = apm.MAVLink(None, srcSystem=1, srcComponent=1)
+    mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.link_id = bytes(32), True, 0
+    assert len(FLIGHT_LIKE["ATTITUDE"].pack(mav)) == FRAME_B["ATTITUDE"] + SIGNATURE_B
+
+
+def _mission_without_rates(path):
+    return parse_mission(without_keys(path, "telemetry", "telemetry_hz"), str(path))
+
+
+def test_without_rates_a_mission_fits_a_radio_share():
+    m = _mission_without_rates(CYCLIC)
+    for v in m.vehicles:
+        b = link_budget(m, v)
+        assert b.down_Bps <= BUDGET_BPS and b.up_Bps <= BUDGET_BPS, b
+        assert (v.telemetry.position_hz, v.telemetry.setpoint_hz) == (4.0, 4.0)
+
+
+def test_telemetry_hz_keeps_setpoints_at_the_control_rate():
+    """The paper missions name only telemetry_hz: their setpoints stay at the control rate, as recorded."""
+    m = load_mission(MISSIONS / "paper" / "fig6-uniform-angle-two-orbits.yaml")
+    t = m.vehicles[0].telemetry
+    assert (t.position_hz, t.attitude_hz, t.airspeed_hz) == (75.0, 75.0, 75.0)
+    assert t.setpoint_hz == pytest.approx(1 / m.step_s)
+
+
+def test_the_radio_default_is_no_faster_than_the_control_rate(tmp_path):
+    doc = without_keys(CYCLIC, "telemetry", "telemetry_hz")
+    doc["step_s"] = 0.5
+    m = parse_mission(doc, "<slow>")
+    assert m.vehicles[0].telemetry.position_hz == 2.0 and m.vehicles[0].telemetry.setpoint_hz == 2.0
+
+
+def test_check_prints_the_budget_and_warns_over_it():
+    proc = subprocess.run([sys.executable, "-m", "mavformation", "check", str(CYCLIC),
+                           str(MISSIONS / "fixed-wing" / "px4-sih-cyclic-three.yaml")],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    lines = [line.strip() for line in proc.stdout.splitlines() if "radio:" in line]
+    # cyclic-three: 4 x 40 + 2 x 40 + 6 x 31 + 21 + 28 / 5 + 1 x 20 (WIND) down; 4 x 51 + 21 + 28 / 5 up
+    assert lines[0].startswith("radio: each vehicle 473 B/s down, 231 B/s up"), lines
+    # px4-sih-cyclic-three: 20 Hz of everything, no WIND (the paper's range law)
+    assert "2247 B/s down, 1047 B/s up" in lines[1]
+    assert "px4-sih-cyclic-three.yaml: telemetry: each vehicle needs 2247 B/s" in proc.stderr
+    assert "cyclic-three.yaml: telemetry" not in proc.stderr.replace("px4-sih-cyclic-three.yaml: telemetry", "")
+
+
+def test_a_mission_without_rates_flies_within_the_budget_over_the_shim(tmp_path):
+    """Lock-step over the shim, counted from the .tlog and by the report: under 500 B/s each way,
+    and near check's figure (the lock-step run has almost no wall time for the 1 Hz heartbeats)."""
+    doc = without_keys(CYCLIC, "telemetry", "telemetry_hz")
+    doc["duration_s"], doc["window_s"] = 90, 20
+    mission = tmp_path / "default-rates.yaml"
+    mission.write_text(json.dumps(doc))
+    report, tlog = tmp_path / "r.json", tmp_path / "r.tlog"
+    proc = subprocess.run([sys.executable, "-m", "mavformation", "run", str(mission), "--sitl", "--lockstep",
+                           "--report", str(report), "--tlog", str(tlog), "--quiet"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode in (0, 5), proc.stderr   # the rates are the point here, not the verdict
+    m = parse_mission(doc, str(mission))
+    expected = link_budget(m, m.vehicles[0])
+    traffic = tlog_traffic(tlog)
+    rates = json.loads(report.read_text())["link_bytes_per_s"]
+    assert sorted(traffic) == [1, 2, 3]
+    for vid, t in traffic.items():
+        assert t.down_Bps <= BUDGET_BPS and t.up_Bps <= BUDGET_BPS, (vid, t)
+        # what check counts less the round trips, which lock-step does not measure
+        lockstep = expected.down_Bps - expected.down_by_message["TIMESYNC"]
+        assert abs(t.flight_down_Bps - lockstep) < 0.05 * lockstep, (vid, t, expected)
+        assert abs(rates[str(vid)]["down"] - t.flight_down_Bps) < 0.05 * t.flight_down_Bps, (vid, rates[str(vid)], t)
+        assert rates[str(vid)]["down_by_message"]["GLOBAL_POSITION_INT"] == pytest.approx(160.0, abs=1)  # 4 Hz x 40 B
