@@ -43,7 +43,10 @@ FLIGHT_LIKE = {  # fields as a flying vehicle fills them (none zero, so no tail 
 }
 
 
-@pytest.mark.parametrize("name", sorted(FRAME_B))
+PX4_OWN = {"MISSION_CURRENT", "HOME_POSITION"}  # PX4's longer frames, counted in its SIH's .tlog
+
+
+@pytest.mark.parametrize("name", sorted(set(FRAME_B) - PX4_OWN))
 def test_frame_sizes_are_pymavlinks(name):
     assert FRAME_B[name] == _frame(FLIGHT_LIKE[name])
 
@@ -58,12 +61,27 @@ def _mission_without_rates(path):
     return parse_mission(without_keys(path, "telemetry", "telemetry_hz"), str(path))
 
 
-def test_without_rates_a_mission_fits_a_radio_share():
-    m = _mission_without_rates(CYCLIC)
+@pytest.mark.parametrize("path", [CYCLIC, MISSIONS / "fixed-wing" / "px4-sih-cyclic-three.yaml"],
+                         ids=["standoff-ardupilot", "paper-px4"])
+def test_without_rates_a_mission_fits_a_radio_share(path):
+    m = _mission_without_rates(path)
     for v in m.vehicles:
         b = link_budget(m, v)
         assert b.down_Bps <= BUDGET_BPS and b.up_Bps <= BUDGET_BPS, b
         assert (v.telemetry.position_hz, v.telemetry.setpoint_hz) == (4.0, 4.0)
+
+
+def test_px4_counts_its_own_messages_and_its_larger_wind():
+    """cyclic-three's standoff law on PX4 at the radio default: over the share by its own 51 B/s and
+    WIND_COV's 52 B against WIND's 20. check warns; docs/radio.md says so."""
+    doc = without_keys(CYCLIC, "telemetry", "telemetry_hz")
+    for v in doc["vehicles"]:
+        v["airframe"]["autopilot"] = "px4"
+    m = parse_mission(doc, "<px4 standoff>")
+    b = link_budget(m, m.vehicles[0])
+    # 4 x 40 + 2 x 40 + 6 x 31 + 21 + 28 / 5 + 52 + 18 + 0.5 x 66
+    assert b.down_Bps == pytest.approx(160 + 80 + 186 + 21 + 5.6 + 52 + 18 + 33)
+    assert b.down_Bps > BUDGET_BPS
 
 
 def test_telemetry_hz_keeps_setpoints_at_the_control_rate():
@@ -89,17 +107,16 @@ def test_check_prints_the_budget_and_warns_over_it():
     lines = [line.strip() for line in proc.stdout.splitlines() if "radio:" in line]
     # cyclic-three: 4 x 40 + 2 x 40 + 6 x 31 + 21 + 28 / 5 + 1 x 20 (WIND) down; 4 x 51 + 21 + 28 / 5 up
     assert lines[0].startswith("radio: each vehicle 473 B/s down, 231 B/s up"), lines
-    # px4-sih-cyclic-three: 20 Hz of everything, no WIND (the paper's range law)
-    assert "2247 B/s down, 1047 B/s up" in lines[1]
-    assert "px4-sih-cyclic-three.yaml: telemetry: each vehicle needs 2247 B/s" in proc.stderr
+    # px4-sih-cyclic-three: 20 Hz of everything, no wind (the paper's range law), and PX4's own 18 + 33
+    assert "2298 B/s down, 1047 B/s up" in lines[1]
+    assert "px4-sih-cyclic-three.yaml: telemetry: each vehicle needs 2298 B/s" in proc.stderr
     assert "cyclic-three.yaml: telemetry" not in proc.stderr.replace("px4-sih-cyclic-three.yaml: telemetry", "")
 
 
 def test_a_mission_without_rates_flies_within_the_budget_over_the_shim(tmp_path):
     """Lock-step over the shim, counted from the .tlog and by the report: under 500 B/s each way,
     and near check's figure (the lock-step run has almost no wall time for the 1 Hz heartbeats)."""
-    doc = without_keys(CYCLIC, "telemetry", "telemetry_hz")
-    doc["duration_s"], doc["window_s"] = 90, 20
+    doc = without_keys(CYCLIC, "telemetry", "telemetry_hz")   # flown as shipped, 240 s
     mission = tmp_path / "default-rates.yaml"
     mission.write_text(json.dumps(doc))
     report, tlog = tmp_path / "r.json", tmp_path / "r.tlog"

@@ -109,14 +109,18 @@ def test_links_section(tmp_mission):
 def test_telemetry_rates_default_to_a_radio_share_and_are_set_per_mission_and_vehicle(tmp_mission):
     m = load_mission(tmp_mission(BASE.replace("name: t\n", "name: t\nstep_s: 0.05\n")))
     assert {(t.position_hz, t.attitude_hz, t.airspeed_hz, t.setpoint_hz) for t in (v.telemetry for v in m.vehicles)} \
-        == {(4.0, 2.0, 4.0, 4.0)}
-    text = BASE.replace("name: t\n", "name: t\ntelemetry: {position_hz: 5, airspeed_hz: 1}\n")
+        == {(4.0, 4.0, 1.0, 4.0)}
+    m = load_mission(tmp_mission(BASE.replace("name: t\n", "name: t\nstep_s: 0.05\ntracking: {law: standoff}\n")))
+    # the standoff law's thrust loop reads the airspeed: 6 Hz, and the wind estimate 1 Hz
+    assert {(t.position_hz, t.attitude_hz, t.airspeed_hz, t.setpoint_hz, t.wind_hz)
+            for t in (v.telemetry for v in m.vehicles)} == {(4.0, 2.0, 6.0, 4.0, 1.0)}
+    text = BASE.replace("name: t\n", "name: t\ntelemetry: {position_hz: 5, airspeed_hz: 2}\n")
     text = text.replace("{id: 2, orbit_m: 100,", "{id: 2, telemetry: {setpoint_hz: 2, attitude_hz: 8}, orbit_m: 100,")
     m = load_mission(tmp_mission(text))
     one, two = m.vehicles[0].telemetry, m.vehicles[1].telemetry
     # what the block leaves out comes from the radio default
-    assert (one.position_hz, one.attitude_hz, one.airspeed_hz, one.setpoint_hz) == (5, 2, 1, 4)
-    assert (two.position_hz, two.attitude_hz, two.airspeed_hz, two.setpoint_hz) == (5, 8, 1, 2)
+    assert (one.position_hz, one.attitude_hz, one.airspeed_hz, one.setpoint_hz) == (5, 4, 2, 4)
+    assert (two.position_hz, two.attitude_hz, two.airspeed_hz, two.setpoint_hz) == (5, 8, 2, 2)
     # telemetry_hz: the three streams at it, setpoints at the control rate (step 0.01), as before the default
     m = load_mission(tmp_mission(BASE.replace("name: t\n", "name: t\ntelemetry_hz: 30\n")))
     assert {(t.position_hz, t.attitude_hz, t.airspeed_hz, t.setpoint_hz) for t in (v.telemetry for v in m.vehicles)} \

@@ -228,12 +228,14 @@ def radio_default(path: Path, tmp: Path) -> Path:
 
 
 def assert_default_budget(run: dict, tlog: Path, vehicles: set[int]) -> None:
-    """The radio default's promise: at most BUDGET_BPS each way per vehicle, counted from the .tlog
-    and by the report while flying; every vehicle handed back."""
+    """The radio default's promise: at most BUDGET_BPS each way per vehicle while flying, counted
+    from the .tlog (first setpoint to last) and by the report; every vehicle handed back. The
+    whole log also holds what the autopilot streamed before preflight stopped it: PX4's onboard
+    link sends about 26 kB/s until then (whole log 548 B/s down, flight 488, 2026-12-24)."""
     traffic = tlog_traffic(tlog)
     assert set(traffic) == vehicles
     for vid, t in traffic.items():
-        assert t.down_Bps <= BUDGET_BPS and t.up_Bps <= BUDGET_BPS, (vid, t)
+        assert t.flight_down_Bps <= BUDGET_BPS and t.flight_up_Bps <= BUDGET_BPS, (vid, t)
         mine = run["link_bytes_per_s"][str(vid)]
         assert mine["down"] <= BUDGET_BPS and mine["up"] <= BUDGET_BPS, (vid, mine)
     assert set(run["disengage"].values()) == {"ok"}
@@ -263,5 +265,13 @@ def test_px4_sih_flies_the_radio_default_within_its_budget(tmp_path):
         fleet.stop()
     assert p.returncode in (0, 5), (p.returncode, p.stderr[-2000:])
     assert_default_budget(run, tmp_path / "run.tlog", {1, 2, 3})
-    for vid in ("1", "2", "3"):  # only the answers to the controller's own, one in 5 s (PX4's were 249 B/s)
-        assert run["link_bytes_per_s"][vid]["down_by_message"].get("TIMESYNC", 0) < 10, run["link_bytes_per_s"][vid]
+    # besides what is read, only what PX4 sends whatever its streams (MISSION_CURRENT at 1 Hz, still sent
+    # after its stop; HOME_POSITION, kept as an event): BATTERY_STATUS and VIBRATION, which it begins
+    # after preflight listened, are stopped as they come
+    read = {"HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD", "TIMESYNC", "COMMAND_ACK", "STATUSTEXT",
+            "MISSION_CURRENT", "HOME_POSITION"}
+    for vid in ("1", "2", "3"):
+        heard = run["link_bytes_per_s"][vid]["down_by_message"]
+        late = {k: v for k, v in heard.items() if k not in read and v >= 1.0}  # one or two frames before the stop
+        assert not late, (vid, heard)
+        assert heard.get("TIMESYNC", 0) < 10, heard  # the answers to ours, one in 5 s (PX4's own were 249 B/s)

@@ -17,7 +17,9 @@ from .spec import Mission, Vehicle
 # with the fields a flying vehicle sends (VFR_HUD's throttle under 256, WIND's vertical speed 0 and
 # COMMAND_LONG's confirmation 0 lose their zero top bytes; TIMESYNC's stamps may lose more)
 FRAME_B: Final = {"GLOBAL_POSITION_INT": 40, "ATTITUDE": 40, "VFR_HUD": 31, "HEARTBEAT": 21,
-                  "SET_ATTITUDE_TARGET": 51, "COMMAND_LONG": 44, "TIMESYNC": 28, "WIND": 20, "WIND_COV": 52}
+                  "SET_ATTITUDE_TARGET": 51, "COMMAND_LONG": 44, "TIMESYNC": 28, "WIND": 20, "WIND_COV": 52,
+                  # as PX4 sends them, with fields this pymavlink's dialect lacks (counted in its .tlog)
+                  "MISSION_CURRENT": 18, "HOME_POSITION": 66}
 SIGNATURE_B: Final = 13
 RADIO_BUDGET_BPS: Final = 500.0     # a vehicle's share each way of a 57.6 kbit/s radio, several vehicles to it
 HEARTBEAT_HZ: Final = 1.0           # both ways: the autopilot's and the ground station's
@@ -46,20 +48,29 @@ class LinkBudget:
         return LinkBudget(more(self.down_by_message), more(self.up_by_message))
 
 
+# what PX4 sends on its onboard link whatever its streams, B/s, as its SIH's .tlog counted them
+# (docs/radio.md): MISSION_CURRENT at 1 Hz, still sent after its stop; HOME_POSITION at 0.5 Hz, kept
+# (an event to the controller)
+PX4_OWN_BPS: Final = {"MISSION_CURRENT": 1.0 * FRAME_B["MISSION_CURRENT"], "HOME_POSITION": 0.5 * FRAME_B["HOME_POSITION"]}
+
+
 def link_budget(mission: Mission, vehicle: Vehicle) -> LinkBudget:
     """What `run` asks of ``vehicle`` and sends it while flying, B/s, unsigned.
 
-    The wind estimate is ArduPilot's WIND (PX4 streams the larger WIND_COV), asked only by the
-    standoff law. Not counted: commands (engage, hand-back), a PX4's own HOME_POSITION and
-    MISSION_CURRENT (about 50 B/s, docs/radio.md), ArduPilot's TIMESYNC every 10 s (3 B/s)."""
-    t = vehicle.telemetry
+    The wind estimate, asked only by the standoff law, is ArduPilot's WIND or PX4's larger
+    WIND_COV, by the vehicle's ``airframe.autopilot``; on PX4, PX4_OWN_BPS too. Not counted:
+    commands (engage, hand-back), ArduPilot's own TIMESYNC every 10 s (3 B/s)."""
+    t, px4 = vehicle.telemetry, vehicle.airframe.autopilot == "px4"
     down = {"GLOBAL_POSITION_INT": t.position_hz * FRAME_B["GLOBAL_POSITION_INT"],
             "ATTITUDE": t.attitude_hz * FRAME_B["ATTITUDE"],
             "VFR_HUD": t.airspeed_hz * FRAME_B["VFR_HUD"],
             "HEARTBEAT": HEARTBEAT_HZ * FRAME_B["HEARTBEAT"],
             "TIMESYNC": FRAME_B["TIMESYNC"] / TIMESYNC_EVERY_S}
     if mission.tracking.law == "standoff":
-        down["WIND"] = t.wind_hz * FRAME_B["WIND"]
+        wind = "WIND_COV" if px4 else "WIND"
+        down[wind] = t.wind_hz * FRAME_B[wind]
+    if px4:
+        down.update(PX4_OWN_BPS)
     setpoints = (("COMMAND_LONG", HEADING_HZ) if vehicle.profile == "heading"
                  else ("SET_ATTITUDE_TARGET", min(t.setpoint_hz, 1.0 / mission.step_s)))
     up = {setpoints[0]: setpoints[1] * FRAME_B[setpoints[0]],

@@ -20,7 +20,7 @@ from .checks import _check_drift, _check_orbit_rates, _check_ring_room, _check_t
 from .layers import _layers, _phases
 from .node import _finite, _Node, _short, _UniqueKeyLoader
 from .spec import (AUTOPILOTS, AVOIDANCE_FILTERS, MAX_FILE_BYTES, MAX_TICKS, MAX_VEHICLES, MAX_WIND_MPS,
-                   PROFILES, RADIO_TELEMETRY, TARGET_LOST_RULES, TARGET_MODELS, TRACKING_LAWS, VARIANTS_AVOIDANCE, Airframe,
+                   PROFILES, RADIO_TELEMETRY, RADIO_TELEMETRY_STANDOFF, TARGET_LOST_RULES, TARGET_MODELS, TRACKING_LAWS, VARIANTS_AVOIDANCE, Airframe,
                    Avoidance, Gains, Home, Measurement, Mission, MissionError, Pose, Segment, Spawn, Target,
                    Telemetry, Tolerances, Tracking, Vehicle, Wind)
 
@@ -213,12 +213,15 @@ def _id_list(node: _Node, key: str, ids: dict[int, Vehicle]) -> frozenset[int]:
 
 def _default_telemetry(root: _Node, step_s: float) -> Telemetry:
     """The rates a telemetry block starts from: ``telemetry_hz`` for the three streams, with
-    setpoints at the control rate, as before the radio default; without it, RADIO_TELEMETRY
-    (none faster than the control rate)."""
+    setpoints at the control rate, as before the radio default; without it, the radio default of
+    the mission's range law (none faster than the control rate). The law is read ahead, raw: the
+    tracking section is checked later, in its turn."""
     if root.has("telemetry_hz"):
         hz = root.number("telemetry_hz", 20.0, lo=0.1, hi=200.0)
         return Telemetry(hz, hz, hz, 1.0 / step_s)
-    r, fastest = RADIO_TELEMETRY, 1.0 / step_s
+    tracking = root.data.get("tracking")
+    standoff = isinstance(tracking, dict) and tracking.get("law") == "standoff"
+    r, fastest = RADIO_TELEMETRY_STANDOFF if standoff else RADIO_TELEMETRY, 1.0 / step_s
     return Telemetry(min(r.position_hz, fastest), min(r.attitude_hz, fastest), min(r.airspeed_hz, fastest),
                      min(r.setpoint_hz, fastest), r.wind_hz)
 

@@ -106,10 +106,13 @@ class Telemetry:
     wind_hz: float = 1.0        # WIND / WIND_COV, asked by the standoff law: the EKF's wind moves slowly
 
 
-# a mission without telemetry rates: what a vehicle's share of a telemetry radio carries, under
-# 500 B/s each way (mission/budget.py: 411 down with the wind estimate, 231 up); 4 Hz of position and setpoints held
-# cyclic-three's ring over ArduPlane's SITL (docs/radio.md). 2 Hz is both autopilots' floor
-RADIO_TELEMETRY = Telemetry(position_hz=4.0, attitude_hz=2.0, airspeed_hz=4.0, setpoint_hz=4.0, wind_hz=1.0)
+# a mission without telemetry rates: a vehicle's share of a telemetry radio, under 500 B/s each way
+# (mission/budget.py; PX4 adds about 50 B/s of its own). Each is a block measured on ArduPlane's SITL
+# (docs/radio.md): cyclic-three flew the paper's law at 4/4/1/4 Hz (378 B/s down), and flies the
+# standoff law at 4/2/6/4 with the wind at 1 Hz (473 B/s down): its thrust loop reads VFR_HUD, at
+# 4 Hz the ring missed its 8 m by 0.6 m. Setpoints at 2 Hz are both autopilots' floor
+RADIO_TELEMETRY = Telemetry(position_hz=4.0, attitude_hz=4.0, airspeed_hz=1.0, setpoint_hz=4.0, wind_hz=1.0)
+RADIO_TELEMETRY_STANDOFF = Telemetry(position_hz=4.0, attitude_hz=2.0, airspeed_hz=6.0, setpoint_hz=4.0, wind_hz=1.0)
 
 
 @dataclass(frozen=True)

@@ -183,10 +183,7 @@ class Preflight:
                 self.timesync()
                 st.pass_until(first + QUIET_LISTEN_S * (k + 1) / 3)
         for vid in sorted(st.own):
-            names = sorted(set(st.vehicles[vid].kinds_heard) - NEVER_STOPPED)
-            ids = [i for i in (getattr(mav, f"MAVLINK_MSG_ID_{n}", None) for n in names) if i is not None]
-            if st.vehicles[vid].asks_timesync:  # its own round trips, unread: answers to ours still come
-                ids.append(mav.MAVLINK_MSG_ID_TIMESYNC)
+            ids = self._unread(vid)
             if ids:
                 self.stopped[vid] = ids
         # in bursts, not one ACK at a time: thirty commands waiting out a lossy radio's timeouts
@@ -202,6 +199,28 @@ class Preflight:
             st.log("telemetry: stopped what the controller does not read: " + "; ".join(
                 f"vehicle {vid} {', '.join(mav.mavlink_map[i].msgname for i in ids)}"
                 for vid, ids in sorted(self.stopped.items())))
+
+    def _unread(self, vid: int) -> list[int]:
+        """The ids of what ``vid`` was heard sending that the controller does not read, not yet stopped."""
+        v = self.st.vehicles[vid]
+        names = sorted(set(v.kinds_heard) - NEVER_STOPPED)
+        ids = [i for i in (getattr(mav, f"MAVLINK_MSG_ID_{n}", None) for n in names) if i is not None]
+        if v.asks_timesync:  # its own round trips, unread: answers to ours still come
+            ids.append(mav.MAVLINK_MSG_ID_TIMESYNC)
+        done = (*self.stopped.get(vid, ()), *self.asked.get(vid, ()))  # asked: the wind estimate
+        return [i for i in ids if i not in done]
+
+    def quiet_late(self, sysids: list[int]) -> None:
+        """Streams a vehicle began after preflight listened, stopped once each when first seen (PX4
+        SIH began BATTERY_STATUS and VIBRATION a second after its link was up: 42 B/s through a whole
+        flight). Called as each vehicle's round trip comes due, every few seconds."""
+        for vid in sysids:
+            ids = self._unread(vid) if vid in self.st.own else []
+            if ids:
+                self.stopped.setdefault(vid, []).extend(ids)
+                self.st.vehicles[vid].send_intervals({i: -1 for i in ids})
+                self.st.log(f"telemetry: vehicle {vid} began sending "
+                            f"{', '.join(mav.mavlink_map[i].msgname for i in ids)}; stopped")
 
     def _ask_wind(self) -> None:
         """The autopilot's own wind estimate, for the standoff law (its driver's ``wind_message``), at

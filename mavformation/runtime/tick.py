@@ -47,6 +47,7 @@ class Tick:
         due = f.timesync.take(now)
         if due:
             self.preflight.timesync(due)
+            self.preflight.quiet_late(due)
         reports = self._target_reports(f)
         self.health.check_target(now, f.t0)
         snap = self._sense(f, now)
