@@ -180,10 +180,24 @@ def shim_row(n: int, sim_s: float) -> dict:
             "processes": parts, "process_rtf": round(lockstep_speedup(n, parts, 2 * sim_s), 1)}
 
 
-def _tick(r: dict) -> str:
-    if "error" in r:
-        return f"failed: {r['error'].splitlines()[-1][:60]}"
-    return f"{r['p50_ms']:.2f} / {r['p99_ms']:.2f} / {r['max_ms']:.0f} ms, {r['missed']} missed"
+def _tick(runs: list[dict]) -> str:
+    """One cell: its flight, or each of its flights (p50 and p99 as their range, the worst max,
+    the missed ticks of each); failed flights said so."""
+    failed = [r for r in runs if "error" in r]
+    ok = [r for r in runs if "error" not in r]
+    bad = f"{len(failed)} of {len(runs)} failed: {failed[0]['error'].splitlines()[-1][:60]}" if failed else ""
+    if not ok:
+        return bad or "failed"
+    if len(ok) == 1:
+        r = ok[0]
+        text = f"{r['p50_ms']:.2f} / {r['p99_ms']:.2f} / {r['max_ms']:.0f} ms, {r['missed']} missed"
+    else:
+        def span(key: str) -> str:
+            lo, hi = min(r[key] for r in ok), max(r[key] for r in ok)
+            return f"{lo:.2f}-{hi:.2f}"
+        text = (f"{span('p50_ms')} / {span('p99_ms')} / {max(r['max_ms'] for r in ok):.0f} ms, "
+                f"missed {', '.join(str(r['missed']) for r in ok)}")
+    return text + (f"; {bad}" if bad else "")
 
 
 def markdown(rows: list[dict]) -> str:
@@ -198,8 +212,10 @@ def markdown(rows: list[dict]) -> str:
                 + " |", "|---:|---:|---:|" + "---|" * len(modes)]
         for rate in sorted({r["rate_hz"] for r in loops}):
             for n in sorted({r["vehicles"] for r in loops}):
-                cell = {(r["busy"], r.get("realtime", False)): r for r in loops
-                        if r["vehicles"] == n and r["rate_hz"] == rate}
+                cell: dict[tuple[bool, bool], list[dict]] = {}
+                for r in loops:
+                    if r["vehicles"] == n and r["rate_hz"] == rate:
+                        cell.setdefault((r["busy"], r.get("realtime", False)), []).append(r)
                 if cell:
                     out.append(f"| {n} | {rate:g} Hz | {1e3 / rate:g} ms | "
                                + " | ".join(_tick(cell[m]) if m in cell else "" for m in modes) + " |")
@@ -229,6 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sim-sizes", default="5,10,50,250")
     p.add_argument("--shim-sizes", default="5,10,50,100,250")
     p.add_argument("--no-busy", action="store_true", help="skip the loop cells with the other core busy")
+    p.add_argument("--repeats", type=int, default=1, help="flights of each loop cell (the table gives their spread)")
     p.add_argument("--smoke", action="store_true", help="seconds, not minutes: tiny teams, short flights (CI)")
     p.add_argument("--out", help=f"write the rows as JSON here (the dated run: {OUT.relative_to(HERE.parent)})")
     p.add_argument("--table-from", metavar="ROWS.json", help="print the table of rows written by --out; run nothing")
@@ -277,7 +294,8 @@ def main(argv: list[str] | None = None) -> int:
         for busy in ((False,) if (args.no_busy or args.smoke) else (False, True)):
             for rate in rates:
                 for n in sizes:  # setup (preflight, engage) is ~20 s at 250 vehicles; the limit leaves room
-                    keep(loop_row(n, rate, seconds, busy, limit_s=60 + 3 * seconds + 0.4 * n, realtime=realtime))
+                    for _ in range(args.repeats):
+                        keep(loop_row(n, rate, seconds, busy, limit_s=60 + 3 * seconds + 0.4 * n, realtime=realtime))
     print(markdown(rows))
     if args.into:
         write_into(Path(args.into), rows, Path(args.out) if args.out else None)
@@ -297,8 +315,12 @@ def write_into(doc: Path, rows: list[dict], source: Path | None) -> None:
     _, tail = rest.split(END, 1)
     kept = f" [the rows]({os.path.relpath(source, doc.parent)});" if source is not None else ""
     when = time.strftime("%Y-%m-%d", time.localtime(source.stat().st_mtime if source else time.time()))
+    loops = [r for r in rows if r["kind"] == "loop"]
+    flights = max((sum(1 for q in loops if (q["vehicles"], q["rate_hz"], q["busy"], q.get("realtime")) ==
+                       (r["vehicles"], r["rate_hz"], r["busy"], r.get("realtime"))) for r in loops), default=1)
+    times = "once" if flights == 1 else f"{flights} times (p50 and p99 as their range, the worst max, each flight's missed ticks)"
     body = (f"\nWritten by `benchmarks/scaling.py --into` from the run of {when};{kept} each cell flown "
-            f"once, on this machine.\n\n{markdown(rows)}\n")
+            f"{times}, on this machine.\n\n{markdown(rows)}\n")
     doc.write_text(head + BEGIN + body + END + tail)
 
 

@@ -13,6 +13,7 @@ BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
 SMOKE = {
     "bench_core.py": ["--smoke"],
     "bench_engines.py": ["--smoke"],
+    "bench_separation.py": ["--smoke"],
     "bench_shim.py": ["--smoke"],
     "bench_wire.py": ["--smoke"],
     "bench_loop.py": ["--sizes", "3", "--rates", "20", "--seconds", "2"],
