@@ -154,18 +154,23 @@ def assert_within_radio_budget(tlog: Path, vehicles: set[int]) -> None:
         assert set(t.flying) <= read, (vid, set(t.flying) - read)
 
 
-@needs_px4
-def test_px4_sih_flies_cyclic_three_in_offboard_as_simulate_does(tmp_path):
+def fly_px4(path: Path, tmp: Path, params: dict | None = None) -> tuple[subprocess.CompletedProcess, dict, dict]:
+    """Three PX4 SIH planes, taken off to their loiters (with SIH ``params`` at boot), flown by ``fly``."""
     from mavformation.realsitl import px4
-    fleet = px4.start_fleet(Path(PX4), 3, tmp_path / "sitl", PX4_SPEED_FACTOR)
+    fleet = px4.start_fleet(Path(PX4), 3, tmp / "sitl", PX4_SPEED_FACTOR, params=params)
     try:
         errors = px4.takeoff_all(fleet, 300.0)
         assert not errors, errors
         # PX4's simulated time runs at 0.97 of its speed factor here (measured): the controller's
         # clock is the nominal one, each vehicle's own clock is mapped onto it
-        p, run, sim = fly(FIXED / "px4-sih-cyclic-three.yaml", fleet.conn_strs(), PX4_SPEED_FACTOR, tmp_path)
+        return fly(path, fleet.conn_strs(), PX4_SPEED_FACTOR, tmp)
     finally:
         fleet.stop()
+
+
+@needs_px4
+def test_px4_sih_flies_cyclic_three_in_offboard_as_simulate_does(tmp_path):
+    p, run, sim = fly_px4(FIXED / "px4-sih-cyclic-three.yaml", tmp_path)
     assert_like_simulate(p, run, sim, FIXED / "px4-sih-cyclic-three.yaml")
 
 
@@ -200,16 +205,8 @@ def test_px4_sih_holds_cyclic_three_wind_in_its_own_wind(tmp_path):
     air-relative one, v_apparent = v + wind: the parameter is where the wind comes from, as measured
     by PX4's own WIND_COV); SIH_F_T_MAX 12 N, twice the launcher's 6, so that the band's 17 m/s is
     within reach (the default airframe tops out near 12.5 m/s)."""
-    from mavformation.realsitl import px4
-    path = FIXED / "px4-sih-cyclic-three-wind.yaml"
-    fleet = px4.start_fleet(Path(PX4), 3, tmp_path / "sitl", PX4_SPEED_FACTOR,
-                            params={"SIH_WIND_E": -3.0, "SIH_WIND_N": 0.0, "SIH_F_T_MAX": 12.0})
-    try:
-        errors = px4.takeoff_all(fleet, 300.0)
-        assert not errors, errors
-        p, run, _ = fly(path, fleet.conn_strs(), PX4_SPEED_FACTOR, tmp_path)
-    finally:
-        fleet.stop()
+    p, run, _ = fly_px4(FIXED / "px4-sih-cyclic-three-wind.yaml", tmp_path,
+                        {"SIH_WIND_E": -3.0, "SIH_WIND_N": 0.0, "SIH_F_T_MAX": 12.0})
     wind = run["wind_estimate"]
     assert abs(wind["mean_east_mps"] - 3.0) < 1.0 and abs(wind["mean_north_mps"]) < 1.0, wind  # PX4's WIND_COV
     # the issue asks 5 deg; flown 2026-12-24 with the airspeed led by 0.4 s: 6.32 deg live (range
@@ -254,15 +251,7 @@ def test_arduplane_sitl_flies_the_radio_default_within_its_budget(arduplane_flee
 def test_px4_sih_flies_the_radio_default_within_its_budget(tmp_path):
     """px4-sih-cyclic-three asks 20 Hz of everything (2.5 kB/s down a vehicle); without its rates,
     PX4's own TIMESYNC requests (a 10 Hz stream of its onboard link) stopped too."""
-    from mavformation.realsitl import px4
-    path = radio_default(FIXED / "px4-sih-cyclic-three.yaml", tmp_path)
-    fleet = px4.start_fleet(Path(PX4), 3, tmp_path / "sitl", PX4_SPEED_FACTOR)
-    try:
-        errors = px4.takeoff_all(fleet, 300.0)
-        assert not errors, errors
-        p, run, _ = fly(path, fleet.conn_strs(), PX4_SPEED_FACTOR, tmp_path)
-    finally:
-        fleet.stop()
+    p, run, _ = fly_px4(radio_default(FIXED / "px4-sih-cyclic-three.yaml", tmp_path), tmp_path)
     assert p.returncode in (0, 5), (p.returncode, p.stderr[-2000:])
     assert_default_budget(run, tmp_path / "run.tlog", {1, 2, 3})
     # besides what is read, only what PX4 sends whatever its streams (MISSION_CURRENT at 1 Hz, still sent
