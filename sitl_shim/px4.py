@@ -27,6 +27,8 @@ from .autopilot import (ACCEPTED, BACKGROUND, DENIED, FAILED, GUIDED, INFO, LOIT
                         as_int)
 from .mavlink import mav
 
+TIMESYNC = mav.MAVLINK_MSG_ID_TIMESYNC
+
 # PX4's custom_mode (src/modules/commander/px4_custom_mode.h): main mode in byte 2, sub mode in byte 3
 PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}
 PX4_AUTO_SUB = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6}
@@ -72,8 +74,12 @@ class Px4Plane(Plane):
          mav.MAVLINK_MSG_ID_SYS_STATUS, mav.MAVLINK_MSG_ID_GPS_RAW_INT), 0.5),  # the shim's choice
                            # streams/WIND_COV.hpp, off until SET_MESSAGE_INTERVAL asks (PX4's NORMAL mode
                            # would stream it at 0.5 Hz; the shim models none of PX4's default stream table)
-                           WIND_COV: None}
-    SCHEDULABLE = (SCHEDULABLE - {WIND}) | {WIND_COV}   # WIND is ardupilotmega's: PX4 has no stream of it
+                           WIND_COV: None,
+                           # streams/TIMESYNC.hpp: its own round-trip requests (tc1 0, ts1 its boot
+                           # time in ns), configured at 10 Hz on every link mode (mavlink_main.cpp);
+                           # 249 B/s on SIH's onboard link, measured
+                           TIMESYNC: 0.1}
+    SCHEDULABLE = (SCHEDULABLE - {WIND}) | {WIND_COV, TIMESYNC}   # WIND is ardupilotmega's: PX4 has no stream of it
     REQUESTABLE = (REQUESTABLE - {WIND}) | {WIND_COV}
     PARAM_INDEX_BY_NAME = True
     FIRMWARE = ((1, 15, 0), 0x26AC, 0x0011)

@@ -113,10 +113,14 @@ def test_check_prints_the_budget_and_warns_over_it():
     assert "cyclic-three.yaml: telemetry" not in proc.stderr.replace("px4-sih-cyclic-three.yaml: telemetry", "")
 
 
-def test_a_mission_without_rates_flies_within_the_budget_over_the_shim(tmp_path):
+@pytest.mark.parametrize("path", [CYCLIC, MISSIONS / "fixed-wing" / "px4-sih-cyclic-three.yaml"],
+                         ids=["standoff-ardupilot", "paper-px4"])
+def test_a_mission_without_rates_flies_within_the_budget_over_the_shim(tmp_path, path):
     """Lock-step over the shim, counted from the .tlog and by the report: under 500 B/s each way,
-    and near check's figure (the lock-step run has almost no wall time for the 1 Hz heartbeats)."""
-    doc = without_keys(CYCLIC, "telemetry", "telemetry_hz")   # flown as shipped, 240 s
+    and near check's figure (less what lock-step does not send: round trips, and PX4's own
+    MISSION_CURRENT and HOME_POSITION, which the shim does not model). The shim's PX4 streams its
+    own TIMESYNC requests at 10 Hz, as PX4 does: none may reach the flight."""
+    doc = without_keys(path, "telemetry", "telemetry_hz")   # flown as shipped, 240 s
     mission = tmp_path / "default-rates.yaml"
     mission.write_text(json.dumps(doc))
     report, tlog = tmp_path / "r.json", tmp_path / "r.tlog"
@@ -126,13 +130,14 @@ def test_a_mission_without_rates_flies_within_the_budget_over_the_shim(tmp_path)
     assert proc.returncode in (0, 5), proc.stderr   # the rates are the point here, not the verdict
     m = parse_mission(doc, str(mission))
     expected = link_budget(m, m.vehicles[0])
+    unsent = ("TIMESYNC", "MISSION_CURRENT", "HOME_POSITION")
+    lockstep = expected.down_Bps - sum(expected.down_by_message.get(k, 0.0) for k in unsent)
     traffic = tlog_traffic(tlog)
     rates = json.loads(report.read_text())["link_bytes_per_s"]
     assert sorted(traffic) == [1, 2, 3]
     for vid, t in traffic.items():
         assert t.down_Bps <= BUDGET_BPS and t.up_Bps <= BUDGET_BPS, (vid, t)
-        # what check counts less the round trips, which lock-step does not measure
-        lockstep = expected.down_Bps - expected.down_by_message["TIMESYNC"]
         assert abs(t.flight_down_Bps - lockstep) < 0.05 * lockstep, (vid, t, expected)
         assert abs(rates[str(vid)]["down"] - t.flight_down_Bps) < 0.05 * t.flight_down_Bps, (vid, rates[str(vid)], t)
         assert rates[str(vid)]["down_by_message"]["GLOBAL_POSITION_INT"] == pytest.approx(160.0, abs=1)  # 4 Hz x 40 B
+        assert "TIMESYNC" not in t.flying, (vid, t.flying)

@@ -115,3 +115,15 @@ def test_px4_command_results(world):
     # ArduPlane, by contrast, refuses DO_CHANGE_SPEED outside GUIDED/AUTO and a 200 Hz rate at a 50 Hz loop
     assert command(world, 0, mav.MAV_CMD_DO_CHANGE_SPEED, 0, 23, -1) == mav.MAV_RESULT_FAILED
     assert command(world, 0, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_ATTITUDE, 5_000) == mav.MAV_RESULT_DENIED
+
+
+def test_px4_streams_its_own_timesync_requests_at_10_hz_until_told(world):
+    """PX4 configures its TIMESYNC stream at 10 Hz on every link mode (mavlink_main.cpp); its SIH sent
+    249 B/s of them on our link. SET_MESSAGE_INTERVAL stops it (-1) and puts it back (0)."""
+    plane = world.planes[2]
+    assert plane.intervals_s[mav.MAVLINK_MSG_ID_TIMESYNC] == pytest.approx(0.1)
+    assert mav.MAVLINK_MSG_ID_TIMESYNC not in world.planes[0].intervals_s  # ArduPilot's are no stream
+    assert command(world, 2, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_TIMESYNC, -1) == mav.MAV_RESULT_ACCEPTED
+    assert plane.intervals_s[mav.MAVLINK_MSG_ID_TIMESYNC] is None
+    assert command(world, 2, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_TIMESYNC, 0) == mav.MAV_RESULT_ACCEPTED
+    assert plane.intervals_s[mav.MAVLINK_MSG_ID_TIMESYNC] == pytest.approx(0.1)
