@@ -51,7 +51,8 @@ class LinkBudget:
 # what PX4 sends on its onboard link whatever its streams, B/s, as its SIH's .tlog counted them
 # (docs/radio.md): MISSION_CURRENT at 1 Hz, still sent after its stop; HOME_POSITION at 0.5 Hz, kept
 # (an event to the controller)
-PX4_OWN_BPS: Final = {"MISSION_CURRENT": 1.0 * FRAME_B["MISSION_CURRENT"], "HOME_POSITION": 0.5 * FRAME_B["HOME_POSITION"]}
+PX4_OWN_BPS: Final = {"MISSION_CURRENT": 1.0 * FRAME_B["MISSION_CURRENT"],
+                      "HOME_POSITION": 0.5 * FRAME_B["HOME_POSITION"]}
 
 
 def link_budget(mission: Mission, vehicle: Vehicle) -> LinkBudget:

@@ -20,9 +20,9 @@ from .checks import _check_drift, _check_orbit_rates, _check_ring_room, _check_t
 from .layers import _layers, _phases
 from .node import _finite, _Node, _short, _UniqueKeyLoader
 from .spec import (AUTOPILOTS, AVOIDANCE_FILTERS, MAX_FILE_BYTES, MAX_TICKS, MAX_VEHICLES, MAX_WIND_MPS,
-                   PROFILES, RADIO_TELEMETRY, RADIO_TELEMETRY_STANDOFF, TARGET_LOST_RULES, TARGET_MODELS, TRACKING_LAWS, VARIANTS_AVOIDANCE, Airframe,
-                   Avoidance, Gains, Home, Measurement, Mission, MissionError, Pose, Segment, Spawn, Target,
-                   Telemetry, Tolerances, Tracking, Vehicle, Wind)
+                   PROFILES, RADIO_TELEMETRY, RADIO_TELEMETRY_STANDOFF, TARGET_LOST_RULES, TARGET_MODELS,
+                   TRACKING_LAWS, VARIANTS_AVOIDANCE, Airframe, Avoidance, Gains, Home, Measurement, Mission,
+                   MissionError, Pose, Segment, Spawn, Target, Telemetry, Tolerances, Tracking, Vehicle, Wind)
 
 
 def load_mission(path: str | Path) -> Mission:
