@@ -72,16 +72,29 @@ def test_without_rates_a_mission_fits_a_radio_share(path):
 
 
 def test_px4_counts_its_own_messages_and_its_larger_wind():
-    """cyclic-three's standoff law on PX4 at the radio default: over the share by its own 51 B/s and
-    WIND_COV's 52 B against WIND's 20. check warns; docs/radio.md says so."""
+    """cyclic-three's standoff law on PX4 at the radio default: PX4's own 51 B/s and WIND_COV's 52 B
+    (WIND's 20) would put ArduPilot's default over the share; PX4's reads the airspeed at 5 Hz and
+    the wind at 0.5 Hz instead."""
     doc = without_keys(CYCLIC, "telemetry", "telemetry_hz")
     for v in doc["vehicles"]:
         v["airframe"]["autopilot"] = "px4"
     m = parse_mission(doc, "<px4 standoff>")
+    t = m.vehicles[0].telemetry
+    assert (t.airspeed_hz, t.wind_hz) == (5.0, 0.5)
     b = link_budget(m, m.vehicles[0])
-    # 4 x 40 + 2 x 40 + 6 x 31 + 21 + 28 / 5 + 52 + 18 + 0.5 x 66
-    assert b.down_Bps == pytest.approx(160 + 80 + 186 + 21 + 5.6 + 52 + 18 + 33)
-    assert b.down_Bps > BUDGET_BPS
+    # 4 x 40 + 2 x 40 + 5 x 31 + 21 + 28 / 5 + 0.5 x 52 + 18 + 0.5 x 66
+    assert b.down_Bps == pytest.approx(160 + 80 + 155 + 21 + 5.6 + 26 + 18 + 33)
+    assert b.down_Bps <= BUDGET_BPS
+    # ArduPilot's default on PX4 would be over: 6 x 31 and 1 x 52
+    assert b.down_Bps + 31 + 26 > BUDGET_BPS
+
+
+def test_a_telemetry_block_is_not_replaced_by_px4s_default():
+    doc = without_keys(CYCLIC, "telemetry_hz")   # cyclic-three's own block stays
+    for v in doc["vehicles"]:
+        v["airframe"]["autopilot"] = "px4"
+    t = parse_mission(doc, "<px4 with a block>").vehicles[0].telemetry
+    assert (t.airspeed_hz, t.wind_hz) == (6.0, 1.0)
 
 
 def test_telemetry_hz_keeps_setpoints_at_the_control_rate():

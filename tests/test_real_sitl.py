@@ -264,3 +264,14 @@ def test_px4_sih_flies_the_radio_default_within_its_budget(tmp_path):
         late = {k: v for k, v in heard.items() if k not in read and v >= 1.0}  # one or two frames before the stop
         assert not late, (vid, heard)
         assert heard.get("TIMESYNC", 0) < 10, heard  # the answers to ours, one in 5 s (PX4's own were 249 B/s)
+
+
+@needs_px4
+def test_px4_sih_flies_the_standoff_radio_default_in_its_wind_within_its_budget(tmp_path):
+    """px4-sih-cyclic-three-wind without its rates: the standoff law's PX4 default (airspeed 5 Hz,
+    WIND_COV 0.5 Hz), in SIH_WIND_E -3 as test_px4_sih_holds_cyclic_three_wind_in_its_own_wind flies it."""
+    path = radio_default(FIXED / "px4-sih-cyclic-three-wind.yaml", tmp_path)
+    p, run, _ = fly_px4(path, tmp_path, {"SIH_WIND_E": -3.0, "SIH_WIND_N": 0.0, "SIH_F_T_MAX": 12.0})
+    assert p.returncode in (0, 5), (p.returncode, p.stderr[-2000:])
+    assert_default_budget(run, tmp_path / "run.tlog", {1, 2, 3})
+    assert run["wind_estimate"]["source_ticks"].get("autopilot", 0) > 0.9 * sum(run["wind_estimate"]["source_ticks"].values())

@@ -20,8 +20,9 @@ from .checks import _check_drift, _check_orbit_rates, _check_ring_room, _check_t
 from .layers import _layers, _phases
 from .node import _finite, _Node, _short, _UniqueKeyLoader
 from .spec import (AUTOPILOTS, AVOIDANCE_FILTERS, MAX_FILE_BYTES, MAX_TICKS, MAX_VEHICLES, MAX_WIND_MPS,
-                   PROFILES, RADIO_TELEMETRY, RADIO_TELEMETRY_STANDOFF, TARGET_LOST_RULES, TARGET_MODELS,
-                   TRACKING_LAWS, VARIANTS_AVOIDANCE, Airframe, Avoidance, Gains, Home, Measurement, Mission,
+                   PROFILES, RADIO_TELEMETRY, RADIO_TELEMETRY_STANDOFF, RADIO_TELEMETRY_STANDOFF_PX4,
+                   TARGET_LOST_RULES, TARGET_MODELS, TRACKING_LAWS, VARIANTS_AVOIDANCE, Airframe, Avoidance, Gains,
+                   Home, Measurement, Mission,
                    MissionError, Pose, Segment, Spawn, Target, Telemetry, Tolerances, Tracking, Vehicle, Wind)
 
 
@@ -62,10 +63,12 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
     name = root.string("name", Path(source).stem)
     duration, step, window = _clock(root)
     orbit_rate = root.optional_number("orbit_rate_rps", lo=0, lo_open=True)
-    telemetry = _telemetry(root.child("telemetry", {}), _default_telemetry(root, step))
+    default, px4_default = _default_telemetry(root, step)
+    telemetry = _telemetry(root.child("telemetry", {}), default)
     spawn = _spawn(root.optional_child("spawn"))
     band = _band(root, "airspeed_band_mps", None)
-    vehicles = _vehicles(root, orbit_rate, spawn is not None, telemetry, band)
+    px4_telemetry = None if px4_default is None or root.has("telemetry") else px4_default
+    vehicles = _vehicles(root, orbit_rate, spawn is not None, telemetry, band, px4_telemetry)
     targets = _targets(root, duration, vehicles)
     target = targets[0]
     names = tuple(t.name for t in targets)
@@ -211,19 +214,24 @@ def _id_list(node: _Node, key: str, ids: dict[int, Vehicle]) -> frozenset[int]:
     return frozenset(raw)
 
 
-def _default_telemetry(root: _Node, step_s: float) -> Telemetry:
-    """The rates a telemetry block starts from: ``telemetry_hz`` for the three streams, with
-    setpoints at the control rate, as before the radio default; without it, the radio default of
-    the mission's range law (none faster than the control rate). The law is read ahead, raw: the
-    tracking section is checked later, in its turn."""
+def _default_telemetry(root: _Node, step_s: float) -> tuple[Telemetry, Telemetry | None]:
+    """The rates a telemetry block starts from, and those of a PX4 vehicle where they differ:
+    ``telemetry_hz`` for the three streams, with setpoints at the control rate, as before the radio
+    default; without it, the radio default of the mission's range law (none faster than the control
+    rate). The law is read ahead, raw: the tracking section is checked later, in its turn."""
     if root.has("telemetry_hz"):
         hz = root.number("telemetry_hz", 20.0, lo=0.1, hi=200.0)
-        return Telemetry(hz, hz, hz, 1.0 / step_s)
+        return Telemetry(hz, hz, hz, 1.0 / step_s), None
     tracking = root.data.get("tracking")
     standoff = isinstance(tracking, dict) and tracking.get("law") == "standoff"
-    r, fastest = RADIO_TELEMETRY_STANDOFF if standoff else RADIO_TELEMETRY, 1.0 / step_s
-    return Telemetry(min(r.position_hz, fastest), min(r.attitude_hz, fastest), min(r.airspeed_hz, fastest),
-                     min(r.setpoint_hz, fastest), r.wind_hz)
+    fastest = 1.0 / step_s
+
+    def capped(r: Telemetry) -> Telemetry:
+        return Telemetry(min(r.position_hz, fastest), min(r.attitude_hz, fastest), min(r.airspeed_hz, fastest),
+                         min(r.setpoint_hz, fastest), r.wind_hz)
+    if standoff:
+        return capped(RADIO_TELEMETRY_STANDOFF), capped(RADIO_TELEMETRY_STANDOFF_PX4)
+    return capped(RADIO_TELEMETRY), None
 
 
 def _telemetry(node: _Node, default: Telemetry) -> Telemetry:
@@ -234,8 +242,8 @@ def _telemetry(node: _Node, default: Telemetry) -> Telemetry:
     return rates
 
 
-def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool,
-              telemetry: Telemetry, band: tuple[float, float] | None) -> tuple[Vehicle, ...]:
+def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool, telemetry: Telemetry,
+              band: tuple[float, float] | None, px4_telemetry: Telemetry | None = None) -> tuple[Vehicle, ...]:
     out: list[Vehicle] = []
     ids: set[int] = set()
     listed = root.items("vehicles")
@@ -247,15 +255,16 @@ def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool,
         if vid in ids:
             raise node.error("id", f"{vid} is used by another vehicle; ids must be unique")
         ids.add(vid)
-        out.append(_vehicle(node, vid, orbit_rate, has_spawn, telemetry, band))
+        out.append(_vehicle(node, vid, orbit_rate, has_spawn, telemetry, band, px4_telemetry))
         node.done()
     _check_orbit_rates(root, out, orbit_rate)
     return tuple(out)
 
 
 def _vehicle(node: _Node, vid: int, orbit_rate: float | None, has_spawn: bool, telemetry: Telemetry,
-             band: tuple[float, float] | None) -> Vehicle:
-    """One vehicle's fields after its id; its orbit must be flyable inside its roll limit."""
+             band: tuple[float, float] | None, px4_telemetry: Telemetry | None = None) -> Vehicle:
+    """One vehicle's fields after its id; its orbit must be flyable inside its roll limit.
+    ``px4_telemetry``: the radio default of a vehicle whose airframe says px4, where it differs."""
     orbit = node.number("orbit_m", lo=0, lo_open=True)
     airspeed = _airspeed(node, orbit, orbit_rate)
     roll_limit = node.number("roll_limit_deg", 45.0, lo=1, hi=89.5)
@@ -272,7 +281,8 @@ def _vehicle(node: _Node, vid: int, orbit_rate: float | None, has_spawn: bool, t
                          f"own airspeed {airspeed:g} m/s")
     return Vehicle(vid, orbit, airspeed, roll_limit, node.number("altitude_m", 100.0), start,
                    node.choice("profile", PROFILES, "attitude"), airframe,
-                   _telemetry(node.child("telemetry", {}), telemetry), band)
+                   _telemetry(node.child("telemetry", {}),
+                              px4_telemetry if px4_telemetry and airframe.autopilot == "px4" else telemetry), band)
 
 
 def _airspeed(node: _Node, orbit: float, orbit_rate: float | None) -> float:

@@ -113,6 +113,10 @@ class Telemetry:
 # 4 Hz the ring missed its 8 m by 0.6 m. Setpoints at 2 Hz are both autopilots' floor
 RADIO_TELEMETRY = Telemetry(position_hz=4.0, attitude_hz=4.0, airspeed_hz=1.0, setpoint_hz=4.0, wind_hz=1.0)
 RADIO_TELEMETRY_STANDOFF = Telemetry(position_hz=4.0, attitude_hz=2.0, airspeed_hz=6.0, setpoint_hz=4.0, wind_hz=1.0)
+# on PX4 (a vehicle whose airframe says px4) the same law at 5 Hz of airspeed and its WIND_COV at 0.5 Hz:
+# WIND_COV is 52 B where WIND is 20, and PX4 sends about 51 B/s of its own (budget.py): 499 B/s down
+RADIO_TELEMETRY_STANDOFF_PX4 = Telemetry(position_hz=4.0, attitude_hz=2.0, airspeed_hz=5.0, setpoint_hz=4.0,
+                                         wind_hz=0.5)
 
 
 @dataclass(frozen=True)
