@@ -73,7 +73,8 @@ class Px4Plane(Plane):
         (mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_VFR_HUD,
          mav.MAVLINK_MSG_ID_SYS_STATUS, mav.MAVLINK_MSG_ID_GPS_RAW_INT), 0.5),  # the shim's choice
                            # streams/WIND_COV.hpp, off until SET_MESSAGE_INTERVAL asks (PX4's NORMAL mode
-                           # would stream it at 0.5 Hz; the shim models none of PX4's default stream table)
+                           # would stream it at 0.5 Hz; of PX4's default stream table the shim models
+                           # only TIMESYNC, below)
                            WIND_COV: None,
                            # streams/TIMESYNC.hpp: its own round-trip requests (tc1 0, ts1 its boot
                            # time in ns), configured at 10 Hz on every link mode (mavlink_main.cpp);

@@ -222,7 +222,7 @@ class WorldWire(WorldPhysics):
         f, plane = self.fleet, self.planes[k]
         boot_s = plane.boot_s(self.t_s)
         if msg_id == mav.MAVLINK_MSG_ID_TIMESYNC:  # PX4's own request: tc1 0, ts1 its boot time in ns
-            return link.timesync_encode(0, int(boot_s * 1e6) * 1000)
+            return link.timesync_encode(0, timesync_tc1_ns(boot_s))
         boot_ms = int(boot_s * 1000)
         lat, lon = self.frame.to_global(f.x_m[k], f.y_m[k])
         lat_e7, lon_e7 = int(round(lat * 1e7)), int(round(lon * 1e7))

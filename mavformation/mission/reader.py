@@ -22,8 +22,8 @@ from .node import _finite, _Node, _short, _UniqueKeyLoader
 from .spec import (AUTOPILOTS, AVOIDANCE_FILTERS, MAX_FILE_BYTES, MAX_TICKS, MAX_VEHICLES, MAX_WIND_MPS,
                    PROFILES, RADIO_TELEMETRY, RADIO_TELEMETRY_STANDOFF, RADIO_TELEMETRY_STANDOFF_PX4,
                    TARGET_LOST_RULES, TARGET_MODELS, TRACKING_LAWS, VARIANTS_AVOIDANCE, Airframe, Avoidance, Gains,
-                   Home, Measurement, Mission,
-                   MissionError, Pose, Segment, Spawn, Target, Telemetry, Tolerances, Tracking, Vehicle, Wind)
+                   Home, Measurement, Mission, MissionError, Pose, Segment, Spawn, Target, Telemetry, Tolerances,
+                   Tracking, Vehicle, Wind)
 
 
 def load_mission(path: str | Path) -> Mission:
@@ -67,8 +67,7 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
     telemetry = _telemetry(root.child("telemetry", {}), default)
     spawn = _spawn(root.optional_child("spawn"))
     band = _band(root, "airspeed_band_mps", None)
-    px4_telemetry = None if px4_default is None or root.has("telemetry") else px4_default
-    vehicles = _vehicles(root, orbit_rate, spawn is not None, telemetry, band, px4_telemetry)
+    vehicles = _vehicles(root, orbit_rate, spawn is not None, telemetry, band, px4_default)
     targets = _targets(root, duration, vehicles)
     target = targets[0]
     names = tuple(t.name for t in targets)
@@ -218,7 +217,8 @@ def _default_telemetry(root: _Node, step_s: float) -> tuple[Telemetry, Telemetry
     """The rates a telemetry block starts from, and those of a PX4 vehicle where they differ:
     ``telemetry_hz`` for the three streams, with setpoints at the control rate, as before the radio
     default; without it, the radio default of the mission's range law (none faster than the control
-    rate). The law is read ahead, raw: the tracking section is checked later, in its turn."""
+    rate), PX4's only where the mission has no telemetry block of its own. The law is read ahead,
+    raw: the tracking section is checked later, in its turn."""
     if root.has("telemetry_hz"):
         hz = root.number("telemetry_hz", 20.0, lo=0.1, hi=200.0)
         return Telemetry(hz, hz, hz, 1.0 / step_s), None
@@ -230,7 +230,8 @@ def _default_telemetry(root: _Node, step_s: float) -> tuple[Telemetry, Telemetry
         return Telemetry(min(r.position_hz, fastest), min(r.attitude_hz, fastest), min(r.airspeed_hz, fastest),
                          min(r.setpoint_hz, fastest), r.wind_hz)
     if standoff:
-        return capped(RADIO_TELEMETRY_STANDOFF), capped(RADIO_TELEMETRY_STANDOFF_PX4)
+        px4 = None if root.has("telemetry") else capped(RADIO_TELEMETRY_STANDOFF_PX4)
+        return capped(RADIO_TELEMETRY_STANDOFF), px4
     return capped(RADIO_TELEMETRY), None
 
 
