@@ -31,6 +31,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import Counter
 from dataclasses import replace
 from importlib.util import find_spec
 from pathlib import Path
@@ -315,9 +316,8 @@ def write_into(doc: Path, rows: list[dict], source: Path | None) -> None:
     _, tail = rest.split(END, 1)
     kept = f" [the rows]({os.path.relpath(source, doc.parent)});" if source is not None else ""
     when = time.strftime("%Y-%m-%d", time.localtime(source.stat().st_mtime if source else time.time()))
-    loops = [r for r in rows if r["kind"] == "loop"]
-    flights = max((sum(1 for q in loops if (q["vehicles"], q["rate_hz"], q["busy"], q.get("realtime")) ==
-                       (r["vehicles"], r["rate_hz"], r["busy"], r.get("realtime"))) for r in loops), default=1)
+    flights = max(Counter((r["vehicles"], r["rate_hz"], r["busy"], r.get("realtime"))
+                          for r in rows if r["kind"] == "loop").values(), default=1)
     times = "once" if flights == 1 else f"{flights} times (p50 and p99 as their range, the worst max, each flight's missed ticks)"
     body = (f"\nWritten by `benchmarks/scaling.py --into` from the run of {when};{kept} each cell flown "
             f"{times}, on this machine.\n\n{markdown(rows)}\n")

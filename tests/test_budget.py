@@ -19,6 +19,9 @@ from mission_files import MISSIONS, without_keys
 from tlog_stats import BUDGET_BPS, tlog_traffic
 
 CYCLIC = MISSIONS / "fixed-wing" / "cyclic-three.yaml"
+# a mission of each radio default: the standoff law's on ArduPilot, the paper law's on PX4
+DEFAULTS = pytest.mark.parametrize("path", [CYCLIC, MISSIONS / "fixed-wing" / "px4-sih-cyclic-three.yaml"],
+                                   ids=["standoff-ardupilot", "paper-px4"])
 
 
 def _frame(msg) -> int:
@@ -26,7 +29,7 @@ def _frame(msg) -> int:
     return len(msg.pack(mav))
 
 
-FLIGHT_LIKE = {  # fields as a flying vehicle fills them (none zero, so no tail is trimmed)
+FLIGHT_LIKE = {  # fields as a flying vehicle fills them; those zero in flight left zero (their bytes trimmed)
     "GLOBAL_POSITION_INT": apm.MAVLink_global_position_int_message(123456, 473977420, 85455940, 120000, 120000,
                                                                    1500, -1200, 30, 9000),
     "ATTITUDE": apm.MAVLink_attitude_message(123456, 0.3, 0.05, 1.2, 0.01, 0.02, 0.2),
@@ -61,8 +64,7 @@ def _mission_without_rates(path):
     return parse_mission(without_keys(path, "telemetry", "telemetry_hz"), str(path))
 
 
-@pytest.mark.parametrize("path", [CYCLIC, MISSIONS / "fixed-wing" / "px4-sih-cyclic-three.yaml"],
-                         ids=["standoff-ardupilot", "paper-px4"])
+@DEFAULTS
 def test_without_rates_a_mission_fits_a_radio_share(path):
     m = _mission_without_rates(path)
     for v in m.vehicles:
@@ -126,8 +128,7 @@ def test_check_prints_the_budget_and_warns_over_it():
     assert "cyclic-three.yaml: telemetry" not in proc.stderr.replace("px4-sih-cyclic-three.yaml: telemetry", "")
 
 
-@pytest.mark.parametrize("path", [CYCLIC, MISSIONS / "fixed-wing" / "px4-sih-cyclic-three.yaml"],
-                         ids=["standoff-ardupilot", "paper-px4"])
+@DEFAULTS
 def test_a_mission_without_rates_flies_within_the_budget_over_the_shim(tmp_path, path):
     """Lock-step over the shim, counted from the .tlog and by the report: under 500 B/s each way,
     and near check's figure (less what lock-step does not send: round trips, and PX4's own

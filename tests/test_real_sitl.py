@@ -35,6 +35,8 @@ FIXED = MISSIONS / "fixed-wing"
 ARDUPLANE_SPEEDUP = float(os.environ.get("MAVFORMATION_ARDUPLANE_SPEEDUP", 3.0))  # 3-4 instances and the controller on 2 cores
 PX4_SPEED_FACTOR = float(os.environ.get("MAVFORMATION_PX4_SPEED_FACTOR", 2.0))  # 1: a machine with less to spare
 GAP_BAR_DEG, RANGE_RATIO = 5.0, 1.5
+# PX4 SIH's own wind for the wind tests: the air moving east at 3 m/s, and the thrust the band needs
+PX4_SIH_WIND = {"SIH_WIND_E": -3.0, "SIH_WIND_N": 0.0, "SIH_F_T_MAX": 12.0}
 
 needs_arduplane = pytest.mark.skipif(
     not ARDUPLANE or not Path(ARDUPLANE).is_file(),
@@ -174,6 +176,11 @@ def test_px4_sih_flies_cyclic_three_in_offboard_as_simulate_does(tmp_path):
     assert_like_simulate(p, run, sim, FIXED / "px4-sih-cyclic-three.yaml")
 
 
+def assert_flown_on_the_autopilots_wind(run: dict) -> None:
+    ticks = run["wind_estimate"]["source_ticks"]
+    assert ticks.get("autopilot", 0) > 0.9 * sum(ticks.values()), ticks
+
+
 def assert_holds_in_wind(p: subprocess.CompletedProcess, run: dict, range_m: float, gap_deg: float) -> None:
     """The issue's bar in the autopilots' own wind: reached, true range within ``range_m`` of the
     orbit against the target's reports, live gaps within ``gap_deg``, every vehicle handed back,
@@ -182,7 +189,7 @@ def assert_holds_in_wind(p: subprocess.CompletedProcess, run: dict, range_m: flo
     assert max(v["max"] for v in run["range_error_vs_reports_m"].values()) <= range_m, run["range_error_vs_reports_m"]
     assert run["balanced_layers"][0]["live_gap_error_deg"] <= gap_deg, run["balanced_layers"]
     assert set(run["disengage"].values()) == {"ok"}
-    assert run["wind_estimate"]["source_ticks"].get("autopilot", 0) > 0.9 * sum(run["wind_estimate"]["source_ticks"].values())
+    assert_flown_on_the_autopilots_wind(run)
 
 
 @needs_arduplane
@@ -205,8 +212,7 @@ def test_px4_sih_holds_cyclic_three_wind_in_its_own_wind(tmp_path):
     air-relative one, v_apparent = v + wind: the parameter is where the wind comes from, as measured
     by PX4's own WIND_COV); SIH_F_T_MAX 12 N, twice the launcher's 6, so that the band's 17 m/s is
     within reach (the default airframe tops out near 12.5 m/s)."""
-    p, run, _ = fly_px4(FIXED / "px4-sih-cyclic-three-wind.yaml", tmp_path,
-                        {"SIH_WIND_E": -3.0, "SIH_WIND_N": 0.0, "SIH_F_T_MAX": 12.0})
+    p, run, _ = fly_px4(FIXED / "px4-sih-cyclic-three-wind.yaml", tmp_path, PX4_SIH_WIND)
     wind = run["wind_estimate"]
     assert abs(wind["mean_east_mps"] - 3.0) < 1.0 and abs(wind["mean_north_mps"]) < 1.0, wind  # PX4's WIND_COV
     # the issue asks 5 deg; flown 2026-12-24 with the airspeed led by 0.4 s: 6.32 deg live (range
@@ -271,7 +277,7 @@ def test_px4_sih_flies_the_standoff_radio_default_in_its_wind_within_its_budget(
     """px4-sih-cyclic-three-wind without its rates: the standoff law's PX4 default (airspeed 5 Hz,
     WIND_COV 0.5 Hz), in SIH_WIND_E -3 as test_px4_sih_holds_cyclic_three_wind_in_its_own_wind flies it."""
     path = radio_default(FIXED / "px4-sih-cyclic-three-wind.yaml", tmp_path)
-    p, run, _ = fly_px4(path, tmp_path, {"SIH_WIND_E": -3.0, "SIH_WIND_N": 0.0, "SIH_F_T_MAX": 12.0})
+    p, run, _ = fly_px4(path, tmp_path, PX4_SIH_WIND)
     assert p.returncode in (0, 5), (p.returncode, p.stderr[-2000:])
     assert_default_budget(run, tmp_path / "run.tlog", {1, 2, 3})
-    assert run["wind_estimate"]["source_ticks"].get("autopilot", 0) > 0.9 * sum(run["wind_estimate"]["source_ticks"].values())
+    assert_flown_on_the_autopilots_wind(run)
