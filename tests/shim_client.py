@@ -54,10 +54,14 @@ class Client:
                 return msg
         raise TimeoutError(f"no {kind} within {timeout} s")
 
-    def latest(self, kind: str, sysid: int, timeout: float = 5.0):
-        """The first ``kind`` from ``sysid`` sent after now: drops what already queued."""
+    def drain(self) -> None:
+        """Drop every message already queued."""
         while self.conn.recv_match(blocking=False) is not None:
             pass
+
+    def latest(self, kind: str, sysid: int, timeout: float = 5.0):
+        """The first ``kind`` from ``sysid`` sent after now: drops what already queued."""
+        self.drain()
         return self.wait(kind, timeout, lambda m: m.get_srcSystem() == sysid)
 
     def command(self, sysid: int, command: int, *params: float, timeout: float = 5.0,
@@ -65,6 +69,9 @@ class Client:
         """The command's ACK result; sent again every ``resend_s`` (if given) until it comes, as a
         ground station does: a receiver whose socket is full drops what arrives."""
         p = list(params) + [0.0] * (7 - len(params))
+        # What queued before the command is read through (and dropped) while waiting for the ACK
+        # anyway; dropping it first keeps a full socket from dropping the ACK itself.
+        self.drain()
         deadline = time.monotonic() + timeout
         while True:
             self.mav.command_long_send(sysid, 1, command, 0, *p)
@@ -93,8 +100,7 @@ def following(c: Client, step: Stepper, kind: str, sysid: int, condition=None, d
               within_s: float = 5.0):
     """:meth:`Client.latest` in lock-step: the first ``kind`` from ``sysid`` (meeting ``condition``)
     sent after now, the world stepped ``dt_s`` at a time until it comes."""
-    while c.conn.recv_match(blocking=False) is not None:
-        pass
+    c.drain()
     end_s = step.t_s + within_s
     while step.t_s < end_s - 1e-9:
         c.heartbeat()   # a peer not heard for 10 s of wall time is sent nothing

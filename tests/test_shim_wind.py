@@ -276,15 +276,10 @@ def from_sys(sysid):
     return lambda m: m.get_srcSystem() == sysid
 
 
-def drain(c):
-    while c.conn.recv_match(blocking=False) is not None:
-        pass
-
-
 def collect(clients, step, kind, seconds, dt_s=0.02):
     """Every ``kind`` each client's vehicle sent while the world stepped ``seconds``, by sysid."""
     for c in clients.values():
-        drain(c)
+        c.drain()
     got: dict[int, list] = {sysid: [] for sysid in clients}
     for _ in range(int(round(seconds / dt_s))):
         step.by(dt_s)
@@ -303,7 +298,7 @@ def requested(c, sysid, kind):
 
 
 def eas2tas(c, sysid):
-    drain(c)
+    c.drain()
     c.mav.param_request_read_send(sysid, 1, b"SHIM_EAS2TAS", -1)
     return c.wait("PARAM_VALUE", condition=lambda m: m.param_id == "SHIM_EAS2TAS").param_value
 
