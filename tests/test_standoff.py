@@ -245,3 +245,13 @@ def test_the_phase_term_speeds_a_vehicle_up_only_to_what_its_roll_limit_turns_on
     # never under the band's slowest: a cap below it leaves the slowest
     _, low = standoff_rps(*args, turnable_mps=np.full(3, 10.0))
     assert low[0] == pytest.approx(13.0, rel=1e-6)
+
+
+def test_check_warns_that_the_heading_profile_does_not_fly_the_band():
+    """The heading profile leaves the airspeed to the autopilot: a band there is not flown."""
+    vehicles = [{"id": 1, "orbit_m": 100, "profile": "heading", "start": {"x_m": 0, "y_m": 200, "heading_deg": 90}},
+                {"id": 2, "orbit_m": 100, "start": {"x_m": 0, "y_m": -200, "heading_deg": 270}}]
+    warned = [w for w in _mission(vehicles=vehicles).warnings if "band" in w]
+    assert warned == ["vehicle 1: profile heading leaves the airspeed to the autopilot, so its airspeed band is not "
+                      "flown and its spacing ripples as at a fixed airspeed (docs/wind.md)"]
+    assert not any("band" in w for w in _mission(vehicles=vehicles, tracking={"law": "paper"}).warnings)

@@ -83,6 +83,16 @@ def _check_ring_room(layers: tuple[Layer, ...], vehicles: tuple[Vehicle, ...], w
     return warnings
 
 
+def _check_band_flown(vehicles: tuple[Vehicle, ...], tracking: Tracking) -> list[str]:
+    """The standoff law moves the airspeed only through the attitude profile's thrust: a vehicle on
+    the heading profile holds its autopilot's own airspeed, so its band is not flown."""
+    if tracking.law != "standoff":
+        return []
+    return [f"vehicle {v.id}: profile heading leaves the airspeed to the autopilot, so its airspeed band "
+            f"is not flown and its spacing ripples as at a fixed airspeed (docs/wind.md)"
+            for v in vehicles if v.profile == "heading" and v.airspeed_band_mps is not None]
+
+
 def worst_bank_deg(v: Vehicle, drift_mps: float, fixed: bool) -> float:
     """The steepest bank a circle of ``v.orbit_m`` about the target needs in a drift of ``drift_mps``.
 

@@ -16,7 +16,7 @@ import yaml
 
 from ..connections import EXPECTED, known_kind
 from ..model import G_MPS2
-from .checks import _check_drift, _check_orbit_rates, _check_ring_room, _check_target_slower
+from .checks import _check_band_flown, _check_drift, _check_orbit_rates, _check_ring_room, _check_target_slower
 from .layers import _layers, _phases
 from .node import _finite, _Node, _short, _UniqueKeyLoader
 from .spec import (AUTOPILOTS, AVOIDANCE_FILTERS, MAX_FILE_BYTES, MAX_TICKS, MAX_VEHICLES, MAX_WIND_MPS,
@@ -95,7 +95,7 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
     tracking = _tracking(root.child("tracking", {}))
     root.done()
     warnings = _check_drift(root, wind, targets, vehicles, tracking) + _check_ring_room(
-        layers, vehicles, wind, targets, tracking)
+        layers, vehicles, wind, targets, tracking) + _check_band_flown(vehicles, tracking)
     return Mission(name, source, duration, step, window, vehicles, spawn, target, gains,
                    layers, avoidance, tolerances, engage_within, home, links, may_lose, engage_separation,
                    predict_neighbours, phases, targets if len(targets) > 1 else (), wind, tracking,

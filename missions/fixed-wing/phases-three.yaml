@@ -8,17 +8,21 @@
 #    for all three, eq. (10)).
 # Each switch is blended over 8 s, so the bank commanded moves at most a few deg/s
 # faster than the formation itself asks (docs/phases.md).
+# Flown by the standoff law (laws/standoff.py), as cyclic-three is: heading and airspeed inside
+# a band of true airspeed [13, 31] m/s, the airspeed command led by 0.6 s; at the radio
+# default for it (position 4 Hz, attitude 2, airspeed 6, setpoints 4, WIND 1: docs/radio.md).
 name: phases-three
 duration_s: 480
 step_s: 0.05
 window_s: 40
 orbit_rate_rps: 0.2
 gains: {k1: 0.1, k2: 0.5}
-telemetry: {position_hz: 4, attitude_hz: 4, airspeed_hz: 1, setpoint_hz: 4}
+tracking: {law: standoff, airspeed_tau_s: 0.6}
+airspeed_band_mps: [13, 31]   # true; inside the shim's and ArduPlane's indicated limits at eas2tas 1.07
 vehicles:
-  - {id: 1, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07}, altitude_m: 120, start: {x_m: 0, y_m: 250, heading_deg: 90}}
-  - {id: 2, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07}, altitude_m: 130, start: {x_m: 220, y_m: -120, heading_deg: 210}}
-  - {id: 3, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07}, altitude_m: 140, start: {x_m: -220, y_m: -120, heading_deg: 330}}
+  - {id: 1, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07, airspeed_tau_s: 0.6}, altitude_m: 120, start: {x_m: 0, y_m: 250, heading_deg: 90}}
+  - {id: 2, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07, airspeed_tau_s: 0.6}, altitude_m: 130, start: {x_m: 220, y_m: -120, heading_deg: 210}}
+  - {id: 3, orbit_m: 100, roll_limit_deg: 45, airframe: {roll_tau_s: 0.25, trim_throttle_pct: 50, turn_efficiency: 0.69, eas2tas: 1.07, airspeed_tau_s: 0.6}, altitude_m: 140, start: {x_m: -220, y_m: -120, heading_deg: 330}}
 target:
   motion:
     - {duration_s: 480, speed_mps: 1.5, heading_deg: 60}
@@ -42,6 +46,9 @@ phases:
     orbits_m: {1: 120, 2: 120, 3: 120}
     layers:
       - {name: ring, law: cyclic, members: [1, 2, 3], kappa: 0.1}
-# judged live (the worst tick): the paper law at a fixed airspeed ripples 12.8-15.2 deg here
-# over noise seeds 0-19 (simulate), around a target at walking pace (docs/report.md)
+# judged live (the worst tick), each phase on its own window. The paper law at a fixed airspeed
+# rippled 12.8-15.2 deg here (simulate, seeds 0-19). The standoff law on 3 ArduPlane SITL
+# (2026-12-24): ring 15.8 deg, wide
+# ring 1.8 deg; offline 5.9 and 0.7. The ring phase ends once it has held 30 s, so its window
+# holds the settling
 tolerances: {range_m: 6.0, angle_deg: 17.0, distance_m: 10.0}
