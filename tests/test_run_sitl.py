@@ -1,5 +1,6 @@
 """``mavformation run --sitl``: the controller flies the shim over real UDP sockets."""
 import json
+import re
 import signal
 from pathlib import Path
 import subprocess
@@ -118,7 +119,9 @@ def test_a_lost_vehicle_is_left_out_and_the_rest_re_form(tmp_path):
     rep = json.loads(report.read_text())
     assert rep["formation_reached"] is True
     assert 80.0 < rep["lost"]["4"] < 95.0, rep["lost"]  # 3 s of vehicle time without a position or heartbeat
-    assert "WARNING vehicle 4: nothing heard for 3 s" in p.stderr and "vehicle 4: heard again in GUIDED" in p.stderr
+    # silent for 3 s: whichever the controller counts first, the heartbeat's or the position's
+    assert re.search(r"WARNING vehicle 4: (nothing heard for 3 s|no position believed for 3\.0 s)", p.stderr), p.stderr
+    assert "vehicle 4: heard again in GUIDED" in p.stderr
     (layer,) = rep["balanced_layers"]
     assert sorted(layer["members"]) == [1, 2, 3]
     assert all(abs(g - 120.0) < 8.0 for g in layer["gaps_deg"]), layer  # three left: 360/3
