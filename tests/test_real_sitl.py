@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 
 from mission_files import MISSIONS
-from tlog_stats import BUDGET_BPS, tlog_traffic
+from tlog_stats import BUDGET_BPS, thrust_at_stops, tlog_traffic
 
 # slow; and one worker flies them all: the SITL fleets listen on fixed ports (5760 + 10 k)
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("real-sitl")]
@@ -129,6 +129,7 @@ def test_arduplane_sitl_flies_the_fixed_wing_missions_as_simulate_does(arduplane
     name = request.node.callspec.params["arduplane_fleet"][1]
     p, run, sim = fly(FIXED / f"{name}.yaml", arduplane_fleet, ARDUPLANE_SPEEDUP, tmp_path)
     assert_like_simulate(p, run, sim, FIXED / f"{name}.yaml")
+    assert_thrust_off_its_stops(tmp_path / "run.tlog")
     if name == "cyclic-three":  # the radio budget, from the .tlog: ArduPlane streams 1.17 kB/s by default
         assert_within_radio_budget(tmp_path / "run.tlog", {1, 2, 3})
 
@@ -143,6 +144,19 @@ def test_arduplane_sitl_flies_phases_as_simulate_does(arduplane_fleet, tmp_path)
     assert [ph["ended_by"] for ph in run["phases"]] == ["settled", "at 300 s", "mission end"]
     assert run["phases"][1]["to_s"] == pytest.approx(300.0, abs=0.5)
     assert_like_simulate(p, run, sim, path)
+    # the arc is a chain: a thrust loop cycling between its stops held it 5 deg short of its 40
+    # (SPEED_KP_MOVING 0.3), where a ring's symmetry hid it
+    arc = [link for link in run["phases"][1]["links"] if link["check"] == "angle"]
+    assert arc and all(abs(link["angle_deg"]["mean"] - link["intended_angle_deg"]) <= 2.0 for link in arc), arc
+    assert_thrust_off_its_stops(tmp_path / "run.tlog")
+
+
+def assert_thrust_off_its_stops(tlog: Path, share: float = 0.05) -> None:
+    """In still air the airspeed command moves slowly: a vehicle whose thrust sits at idle or full
+    for more than ``share`` of its setpoints is in a limit cycle of the thrust loop (at
+    SPEED_KP_MOVING 0.3, phases-three's followers: 20 %, airspeed +-3 m/s every 3 s; at 0.2, 1 %)."""
+    stops = thrust_at_stops(tlog)
+    assert all(s <= share for s in stops.values()), stops
 
 
 def assert_within_radio_budget(tlog: Path, vehicles: set[int]) -> None:

@@ -55,3 +55,17 @@ def tlog_traffic(path) -> dict[int, Traffic]:
                            (sum(r[3] for r in in_flight if r[2] == "up") + flight_beats) / flight_span,
                            Counter(r[4] for r in in_flight if r[2] == "down"))
     return out
+
+
+def thrust_at_stops(path, skip_share: float = 0.2) -> dict[int, float]:
+    """Per commanded vehicle, the share of its SET_ATTITUDE_TARGETs whose thrust sits at idle or
+    full, leaving out the first ``skip_share`` of them (the approach and the engagement)."""
+    log = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+    thrust: dict[int, list[float]] = defaultdict(list)
+    for msg in iter(lambda: log.recv_match(type="SET_ATTITUDE_TARGET"), None):
+        thrust[msg.target_system].append(msg.thrust)
+    out = {}
+    for sysid, values in thrust.items():
+        kept = values[int(len(values) * skip_share):]
+        out[sysid] = sum(1 for t in kept if t <= 0.001 or t >= 0.999) / max(len(kept), 1)
+    return out

@@ -23,8 +23,10 @@ INNER_LIMIT_RPS = 0.5     # the most the inner loop may add (ArduPlane turns ~0.
 ALT_KP = 0.01             # rad of pitch per metre of altitude error
 SPEED_KP, SPEED_KI = 0.08, 0.02   # throttle per m/s of airspeed error (and per m/s s)
 # the standoff law moves the airspeed target by +-8 m/s an orbit: at 0.08 the thrust loop lagged it
-# by 1.4 m/s rms over the shim (live gaps 12-15 deg off); at 0.3 by 0.44 m/s (gaps 4 deg)
-SPEED_KP_MOVING = 0.3
+# by 1.4 m/s rms over the shim (live gaps 12-15 deg off); at 0.3 by 0.44 m/s (gaps 4 deg), but on
+# ArduPlane SITL 0.3 cycled between idle and full every 3 s in still air (airspeed +-3 m/s; a chain
+# held 5 deg short); 0.2 does not (0.14 m/s rms) and holds an 8 m/s wind about as well
+SPEED_KP_MOVING = 0.2
 
 
 @dataclass
