@@ -45,7 +45,7 @@ def test_run_sitl_reaches_the_simulated_formation_and_hands_back(tmp_path, missi
         seen[key] = seen.get(key, 0) + 1
     assert seen[("GLOBAL_POSITION_INT", 200)] > 500       # the target's reports, received
     if mission == CYCLIC_PX4:
-        assert seen[("SET_ATTITUDE_TARGET", 255)] > 3 * 3000  # our setpoints, sent
+        assert seen[("SET_ATTITUDE_TARGET", 255)] > 0.95 * 3 * 240 * 4  # our setpoints, sent (the radio default's 4 Hz)
         # the live view names each autopilot's own mode
         assert "OFFBOARD" in views_of(p.stderr, 3) and "GUIDED" in views_of(p.stderr, 1)
         assert "engaged: vehicle(s) [1, 2, 3] in GUIDED/OFFBOARD" in p.stderr
