@@ -45,7 +45,8 @@ def test_run_sitl_reaches_the_simulated_formation_and_hands_back(tmp_path, missi
         seen[key] = seen.get(key, 0) + 1
     assert seen[("GLOBAL_POSITION_INT", 200)] > 500       # the target's reports, received
     if mission == CYCLIC_PX4:
-        assert seen[("SET_ATTITUDE_TARGET", 255)] > 0.95 * 3 * 240 * 4  # our setpoints, sent (the radio default's 4 Hz)
+        setpoint_hz = load_mission(mission).vehicles[0].telemetry.setpoint_hz   # the radio default's, 4 Hz
+        assert seen[("SET_ATTITUDE_TARGET", 255)] > 0.95 * 3 * 240 * setpoint_hz  # our setpoints, sent
         # the live view names each autopilot's own mode
         assert "OFFBOARD" in views_of(p.stderr, 3) and "GUIDED" in views_of(p.stderr, 1)
         assert "engaged: vehicle(s) [1, 2, 3] in GUIDED/OFFBOARD" in p.stderr
