@@ -12,9 +12,6 @@ from numpy.typing import ArrayLike
 from .laws.geometry import Values
 
 G_MPS2 = 9.80665
-# Past this load factor (78 deg of bank) a turn's drag stops growing as 1/cos(phi) in the
-# shim's energy model, and the controller's throttle feed-forward caps at the same value.
-MAX_LOAD_FACTOR = 5.0
 
 
 def max_yaw_rate_rps(airspeed_mps: ArrayLike, roll_limit_rad: ArrayLike) -> np.ndarray:

@@ -13,10 +13,12 @@ to TECS):
 - neither forced (LOITER, RTL, heading-path GUIDED, ...): as TECS does, airspeed and
   altitude go to their targets, first-order (SPEED_TAU, ALT_TAU) with a climb-rate limit.
 - both forced: a point-mass energy model. Thrust per unit mass throttle * THRUST_MAX,
-  drag DRAG_K V^2 / cos(phi) (a turn costs lift), flight-path angle = commanded pitch:
-  V' = T - D - g sin(pitch), h' = V sin(pitch). DRAG_K is set so that trim throttle
-  holds cruise airspeed in level flight; with pitch 0 and no thrust the aeroplane
-  slows, as ArduPlane does.
+  drag DRAG_K V^2, flight-path angle = commanded pitch: V' = T - D - g sin(pitch),
+  h' = V sin(pitch). DRAG_K is set so that trim throttle holds cruise airspeed in level
+  flight; with pitch 0 and no thrust the aeroplane slows, as ArduPlane does. Measured on
+  ArduPlane SITL's `plane` (docs/shim.md): its trim throttle holds AIRSPEED_CRUISE, full
+  throttle sqrt(2) of it, the same at 30 deg of bank as level (no drag for the turn's
+  lift), and THRUST_MAX fitted to its accelerations.
 - pitch forced only: the climb follows the pitch, the airspeed is held (TECS throttle).
 - throttle forced only: the altitude is held (TECS pitch), the airspeed follows the
   energy model at that flight-path angle.
@@ -28,14 +30,14 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from mavformation.model import G_MPS2, MAX_LOAD_FACTOR, advance
+from mavformation.model import G_MPS2, advance
 
 ROLL_TAU_S = 0.2
 ROLL_RATE_MAX_RPS = np.radians(120.0)
 SPEED_TAU_S = 2.0
 ALT_TAU_S = 3.0
 CLIMB_MAX_MPS = 5.0
-THRUST_MAX_MPS2 = 6.0        # full throttle, per unit mass
+THRUST_MAX_MPS2 = 8.3        # full throttle, per unit mass (ArduPlane SITL's plane, fitted: docs/shim.md)
 STALL_FRACTION = 0.5         # below this share of AIRSPEED_MIN the model holds the speed up
 
 
@@ -118,8 +120,7 @@ class Fleet:
                          np.arcsin(np.clip(climb / np.maximum(tas, 1.0), -1, 1)))
         drag_k = self.trim_throttle * THRUST_MAX_MPS2 / np.maximum(self.cruise_mps, 1.0) ** 2
         thrust = np.clip(self.throttle, 0.0, 1.0) * THRUST_MAX_MPS2
-        load = np.minimum(1.0 / np.maximum(np.cos(self.bank_rad), 1e-3), MAX_LOAD_FACTOR)
-        dv_energy = thrust - drag_k * v * v * load - G_MPS2 * np.sin(pitch)
+        dv_energy = thrust - drag_k * v * v - G_MPS2 * np.sin(pitch)
         dv = np.where(self.throttle_direct, dv_energy, (self.airspeed_target_mps - v) / SPEED_TAU_S)
         self.pitch_rad = pitch
 

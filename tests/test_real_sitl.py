@@ -195,6 +195,31 @@ def assert_flown_on_the_autopilots_wind(run: dict) -> None:
     assert ticks.get("autopilot", 0) > 0.9 * sum(ticks.values()), ticks
 
 
+@needs_arduplane
+def test_arduplane_plane_settles_at_a_fixed_thrust_where_the_shims_does(tmp_path):
+    """The shim's longitudinal model against the real thing: its steady airspeed at a thrust is
+    cruise sqrt(thrust / trim) (drag k V^2 with the trim throttle holding cruise, no term for the
+    bank; sitl_shim/flight.py). ArduPlane's `plane`, flown at a fixed thrust, level and at 30 deg,
+    settles within 0.8 m/s of it at AIRSPEED_CRUISE and TRIM_THROTTLE as the autopilot says
+    (2026-12-24: 16.4-31.3 m/s, at most 0.6 off; tests/test_shim_airframe.py holds the shim)."""
+    import math
+
+    from fixed_thrust import FixedThrust
+    from mavformation.realsitl import arduplane
+    fleet = arduplane.start_fleet(Path(ARDUPLANE), 1, None, tmp_path / "sitl", ARDUPLANE_SPEEDUP)
+    try:
+        assert not arduplane.takeoff_all(fleet, 150.0, 240.0)
+        probe = FixedThrust(fleet.controller_links[0], fleet.sysids[0], ARDUPLANE_SPEEDUP)
+        cruise, trim = probe.param("AIRSPEED_CRUISE"), probe.param("TRIM_THROTTLE") / 100.0
+        settled = {(thrust, bank): probe.settle(thrust, bank, 30.0, 5.0)
+                   for bank in (0.0, 30.0) for thrust in (0.5, 0.75, 1.0, 0.3)}
+        probe.close()
+    finally:
+        fleet.stop()
+    for (thrust, bank), v in settled.items():
+        assert abs(v - cruise * math.sqrt(thrust / trim)) < 0.8, (thrust, bank, v, cruise, trim, settled)
+
+
 def assert_holds_in_wind(p: subprocess.CompletedProcess, run: dict, range_m: float, gap_deg: float) -> None:
     """The issue's bar in the autopilots' own wind: reached, true range within ``range_m`` of the
     orbit against the target's reports, live gaps within ``gap_deg``, every vehicle handed back,

@@ -36,18 +36,43 @@ def test_inner_loop_does_not_wind_up_on_the_lag_of_a_quick_reversal():
     assert np.abs(raw).max() <= INNER_LIMIT_RPS
 
 
-def test_airspeed_hold_takes_back_a_steep_turns_feed_forward():
-    """At 84 deg of bank the feed-forward overshoots what this airframe needs; the integral
-    must be allowed to take the excess back (it was capped at 0.3 of throttle)."""
-    n, dt = 1, 0.01
+def hold_airspeed(trim_throttle, trim_airspeed_mps, drag_k, thrust_max, wanted_mps, bank_rate_rps, steps=20000,
+                  dt=0.01):
+    """A point-mass airframe, V' = throttle thrust_max - drag_k V^2 / cos(bank), held at
+    ``wanted_mps`` by the airspeed loop; returns the airspeed it settles at and the thrust."""
+    n = 1
     loops = AttitudeLoops.zeros(n, 0.03)
-    v = np.array([50.0])
-    trim, thrust_max, drag_k = 0.12, 6.0, 0.12 * 6.0 / 50.0 ** 2
-    r = np.array([2.0])  # 2 rad/s at 50 m/s: 84.5 deg
-    for _ in range(20000):
-        bank, _, thrust, _ = attitude_setpoints(r, r, v, np.array([50.0]), np.zeros(n), np.zeros(n),
+    v = np.array([wanted_mps])
+    r = np.array([bank_rate_rps])
+    for _ in range(steps):
+        bank, _, thrust, _ = attitude_setpoints(r, r, v, np.array([wanted_mps]), np.zeros(n), np.zeros(n),
                                                 np.radians([88.0]), (np.radians([-25.0]), np.radians([20.0])),
-                                                np.array([trim]), loops, dt)
-        # an airframe whose drag hardly grows in the turn: the feed-forward (5x trim) is 0.48 too much
-        v = v + (thrust * thrust_max - drag_k * v * v) * dt
-    assert abs(float(v[0]) - 50.0) < 0.05
+                                                np.array([trim_throttle]), loops, dt,
+                                                trim_airspeed_mps=np.array([trim_airspeed_mps]))
+        v = v + (thrust * thrust_max - drag_k * v * v / np.cos(bank)) * dt
+    return float(v[0]), float(thrust[0])
+
+
+def test_the_thrust_feed_forward_scales_the_trim_from_the_trim_airspeed():
+    """ArduPlane SITL's plane: TRIM_THROTTLE 50 holds AIRSPEED_CRUISE 22 m/s. At 28 m/s, level or
+    in a 30 deg turn, its thrust is 0.5 (28/22)^2 = 0.81 from the first setpoint (no error yet
+    for the loop to act on), and the plane stays at 28."""
+    drag_k = 0.5 * 8.3 / 22.0 ** 2
+    for bank_deg in (0.0, 30.0):
+        rate = G * np.tan(np.radians(bank_deg)) / 28.0
+        _, first = hold_airspeed(0.5, 22.0, 0.0, 0.0, 28.0, rate, steps=1)
+        assert abs(first - 0.5 * (28.0 / 22.0) ** 2) < 1e-9
+    v, _ = hold_airspeed(0.5, 22.0, drag_k, 8.3, 28.0, 0.0, steps=3000)
+    assert abs(v - 28.0) < 0.01
+
+
+def test_airspeed_hold_makes_up_a_steep_turns_drag():
+    """An airframe whose drag grows as 1/cos(bank) in a 70 deg turn (ArduPlane's plane shows none
+    at 30 deg, so the feed-forward has no such term): the integral must be allowed to add what
+    the turn costs, about twice the trim (it was once capped at 0.3 of throttle)."""
+    trim, thrust_max = 0.2, 6.0
+    drag_k = trim * thrust_max / 50.0 ** 2
+    rate = G * np.tan(np.radians(70.0)) / 50.0
+    v, thrust = hold_airspeed(trim, 50.0, drag_k, thrust_max, 50.0, rate)
+    assert abs(v - 50.0) < 0.05
+    assert abs(thrust - trim / np.cos(np.radians(70.0))) < 0.01

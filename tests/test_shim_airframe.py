@@ -6,7 +6,10 @@ airspeed that is indicated, not true. Each number below was measured on ArduPlan
   it turns at 0.69 of g tan(phi) / V (SHIM_TURN_EFF, the mission's airframe.turn_efficiency);
 - holding 20 m/s indicated at 700 m it made 21.4 m/s over still ground (SHIM_EAS2TAS 1.07),
   and a controller that took the indicated 20 for the unicycle's V flew every 100 m orbit
-  5-6 m wide (real SITL: range error mean 4.8-6.2 m; the shim now: 4.9-6.0 m).
+  5-6 m wide (real SITL: range error mean 4.8-6.2 m; the shim now: 4.9-6.0 m);
+- flown at a fixed thrust in GUIDED (SET_ATTITUDE_TARGET, pitch holding 150 m), 30 s a setting,
+  its airspeed settled where ARDUPLANE_AIRSPEED_AT_THRUST says, at 30 deg of bank as level:
+  trim throttle (TRIM_THROTTLE 50) holds AIRSPEED_CRUISE (22 m/s) and drag grows as V^2 alone.
 """
 import json
 import math
@@ -20,6 +23,10 @@ from mavformation.mission import load_mission
 from sitl_shim.world import build_world
 
 G = 9.80665
+# ArduPlane SITL 4.7.0-dev, `plane`, AIRSPEED_CRUISE 22, TRIM_THROTTLE 50 (2026-12-24, one run at
+# speedup 3; the mean of the last 5 s of 30): thrust -> (airspeed level, airspeed at 30 deg), m/s
+ARDUPLANE_CRUISE_MPS = 22.0
+ARDUPLANE_AIRSPEED_AT_THRUST = {0.3: (16.43, 16.43), 0.5: (21.42, 21.65), 0.75: (26.99, 26.93), 1.0: (31.33, 31.28)}
 CYCLIC = MISSIONS / "fixed-wing" / "cyclic-three.yaml"   # airframe: turn_efficiency 0.69, eas2tas 1.07
 
 
@@ -66,3 +73,26 @@ def test_the_orbits_hold_their_radius_when_the_ground_speed_is_not_the_airspeed(
     rep = json.loads(report.read_text())
     assert all(e["mean"] < 3.0 and e["max"] < 6.5 for e in rep["range_error_vs_reports_m"].values()), rep[
         "range_error_vs_reports_m"]
+
+
+def settled_airspeed(world, thrust, bank_deg, seconds=60.0):
+    """The shim's plane 0 at a fixed thrust and bank, pitch 0 (level: the energy model's climb is
+    the pitch), after ``seconds``."""
+    f = world.fleet
+    world.step()
+    f.throttle_direct[:] = f.pitch_direct[:] = True
+    f.throttle[:] = thrust
+    f.pitch_cmd_rad[:] = 0.0
+    f.bank_cmd_rad[:] = f.bank_rad[:] = math.radians(bank_deg)
+    for _ in range(int(seconds / 0.02)):
+        f.step(0.02)
+    return float(f.airspeed_mps[0]), float(f.cruise_mps[0])
+
+
+@pytest.mark.parametrize("thrust", sorted(ARDUPLANE_AIRSPEED_AT_THRUST))
+def test_at_a_fixed_thrust_the_airspeed_settles_where_arduplanes_did(world, thrust):
+    """As a share of the cruise airspeed (the shim's is the mission's 20 m/s, ArduPlane's 22),
+    within 0.035 (0.8 m/s at 22) of ArduPlane's, level and at 30 deg of bank."""
+    for bank_deg, measured in zip((0.0, 30.0), ARDUPLANE_AIRSPEED_AT_THRUST[thrust]):
+        v, cruise = settled_airspeed(world, thrust, bank_deg)
+        assert abs(v / cruise - measured / ARDUPLANE_CRUISE_MPS) < 0.035, (thrust, bank_deg, v, cruise)

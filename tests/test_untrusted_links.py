@@ -325,3 +325,24 @@ def test_a_vehicle_that_does_not_sign_fails_preflight_by_name(shim, tmp_path):
     assert p.returncode == 3, p.stderr
     assert "vehicle 1" in p.stderr and "unsigned" in p.stderr
     assert not sent_by_us(tlog) & COMMANDS
+
+
+def test_an_absurd_trim_airspeed_is_dropped_with_a_warning(shim, tmp_path):
+    """AIRSPEED_CRUISE scales the thrust's feed-forward: a vehicle that says 500 m/s (outside its own
+    AIRSPEED_MIN..MAX) is flown from the mission's airspeed instead, and the report says so."""
+    from pymavlink import mavutil
+
+    from shim_client import Client
+    c = Client(shim.vehicles[2])
+    c.mav.param_set_send(2, 1, b"AIRSPEED_CRUISE", 500.0, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+    c.wait("PARAM_VALUE", condition=lambda m: m.param_id == "AIRSPEED_CRUISE" and m.param_value == 500.0)
+    c.close()
+    mission = tmp_path / "short.yaml"
+    mission.write_text(open(CYCLIC).read().replace("duration_s: 240", "duration_s: 50"))
+    report = tmp_path / "r.json"
+    p = run(str(mission), "--connect", *(f"{v}={shim.vehicles[v]}" for v in (1, 2, 3)), "--target", shim.target[1],
+            "--speedup", "10", "--report", str(report), "--quiet", timeout=120)
+    assert p.returncode in (0, 5), p.stderr
+    warnings = json.loads(report.read_text())["warnings"]
+    assert any("vehicle 2: AIRSPEED_CRUISE 500 is outside its airspeed limits" in w for w in warnings), warnings
+    assert not any("vehicle 1: AIRSPEED_CRUISE" in w or "vehicle 3: AIRSPEED_CRUISE" in w for w in warnings), warnings

@@ -29,7 +29,7 @@ PX4_AUTO_SUB = {name: getattr(mavutil, f"PX4_CUSTOM_SUB_MODE_AUTO_{name}")
 
 # what the controller needs to know of a vehicle, by meaning
 LIMITS = ("roll_limit_deg", "airspeed_min_mps", "airspeed_max_mps", "trim_throttle",
-          "pitch_max_deg", "pitch_min_deg", "roll_time_constant_s")
+          "pitch_max_deg", "pitch_min_deg", "roll_time_constant_s", "trim_airspeed_mps")
 
 
 def px4_custom_mode(main: int, sub: int = 0) -> int:
@@ -81,8 +81,9 @@ ARDUPILOT = Flavour(
     {"roll_limit_deg": ("ROLL_LIMIT_DEG", 1.0), "airspeed_min_mps": ("AIRSPEED_MIN", 1.0),
      "airspeed_max_mps": ("AIRSPEED_MAX", 1.0), "trim_throttle": ("TRIM_THROTTLE", 0.01),
      "pitch_max_deg": ("PTCH_LIM_MAX_DEG", 1.0), "pitch_min_deg": ("PTCH_LIM_MIN_DEG", 1.0),
-     "roll_time_constant_s": ("RLL2SRV_TCONST", 1.0)},
-    frozenset({"roll_time_constant_s"}), False,
+     "roll_time_constant_s": ("RLL2SRV_TCONST", 1.0),
+     "trim_airspeed_mps": ("AIRSPEED_CRUISE", 1.0)},  # TRIM_ARSPD_CM before 4.5: then the mission's airspeed
+    frozenset({"roll_time_constant_s", "trim_airspeed_mps"}), False,
     mav.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE | mav.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
 
 @dataclass(frozen=True)
@@ -99,8 +100,8 @@ PX4 = Px4Flavour(
     {"roll_limit_deg": ("FW_R_LIM", 1.0), "airspeed_min_mps": ("FW_AIRSPD_MIN", 1.0),
      "airspeed_max_mps": ("FW_AIRSPD_MAX", 1.0), "trim_throttle": ("FW_THR_TRIM", 1.0),
      "pitch_max_deg": ("FW_P_LIM_MAX", 1.0), "pitch_min_deg": ("FW_P_LIM_MIN", 1.0),
-     "roll_time_constant_s": ("FW_R_TC", 1.0)},
-    frozenset({"roll_time_constant_s"}), True,
+     "roll_time_constant_s": ("FW_R_TC", 1.0), "trim_airspeed_mps": ("FW_AIRSPD_TRIM", 1.0)},
+    frozenset({"roll_time_constant_s", "trim_airspeed_mps"}), True,
     mav.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE | mav.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
     | mav.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
 

@@ -137,8 +137,21 @@ class Preflight:
         if "roll_time_constant_s" not in limits:  # tuning only: a default will do
             self.st.log(f"vehicle {vid}: {driver.param_name('roll_time_constant_s')} not readable; "
                         f"taking {DEFAULT_ROLL_TCONST_S:g} s")
+        self._check_trim_airspeed(vid, limits)
         self.limits[vid] = limits
         self._check_airspeeds(vid, limits)
+
+    def _check_trim_airspeed(self, vid: int, limits: dict[str, float]) -> None:
+        """The thrust's feed-forward scales from the trim airspeed: one outside the vehicle's own
+        airspeed limits (or unreadable) is dropped, and the mission's airspeed taken instead."""
+        trim = limits.get("trim_airspeed_mps")
+        name = self.st.driver(vid).param_name("trim_airspeed_mps")
+        if trim is None:
+            self.st.log(f"vehicle {vid}: {name} not readable; the thrust scales from the mission's airspeed")
+        elif not (math.isfinite(trim) and limits["airspeed_min_mps"] <= trim <= limits["airspeed_max_mps"]):
+            del limits["trim_airspeed_mps"]
+            self.st.warn(f"vehicle {vid}: {name} {trim:g} is outside its airspeed limits; "
+                         f"the thrust scales from the mission's airspeed")
 
     def _set_rates(self, vid: int) -> None:
         """The messages the controller reads, at the mission's rates, each accepted."""
@@ -271,6 +284,7 @@ class FlightLimits:
     pitch_min_rad: np.ndarray
     pitch_max_rad: np.ndarray
     trim_throttle: np.ndarray     # 0..1
+    trim_airspeed_mps: np.ndarray  # what the trim throttle holds level (AIRSPEED_CRUISE, FW_AIRSPD_TRIM)
 
     @classmethod
     def read(cls, mission: Mission, limits: dict[int, dict[str, float]]) -> "FlightLimits":
@@ -280,7 +294,9 @@ class FlightLimits:
                                for d, v in zip(rows, mission.vehicles)]),
                    np.radians([d.get("pitch_min_deg", DEFAULT_PITCH_MIN_DEG) for d in rows]),
                    np.radians([d.get("pitch_max_deg", DEFAULT_PITCH_MAX_DEG) for d in rows]),
-                   np.array([d.get("trim_throttle", DEFAULT_TRIM_THROTTLE) for d in rows]))
+                   np.array([d.get("trim_throttle", DEFAULT_TRIM_THROTTLE) for d in rows]),
+                   # not read (an older ArduPlane, a neighbour): the mission's airspeed, as before
+                   np.array([d.get("trim_airspeed_mps", v.airspeed_mps) for d, v in zip(rows, mission.vehicles)]))
 
 
 def telemetry_rates(rates: Telemetry) -> dict[int, float]:

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model import G_MPS2, MAX_LOAD_FACTOR
+from ..model import G_MPS2
 
 INNER_KI = 0.5            # 1/s: how fast the yaw-rate gap is integrated
 INNER_LIMIT_RPS = 0.5     # the most the inner loop may add (ArduPlane turns ~0.7 of what it is asked)
@@ -79,14 +79,15 @@ def attitude_setpoints(yaw_rate_rps: np.ndarray, measured_yaw_rate_rps: np.ndarr
                        airspeed_target_mps: np.ndarray, alt_m: np.ndarray, alt_target_m: np.ndarray,
                        roll_limit_rad: np.ndarray, pitch_limits_rad: tuple[np.ndarray, np.ndarray],
                        trim_throttle: np.ndarray, loops: AttitudeLoops, dt_s: float,
-                       turn_efficiency: float | np.ndarray = 1.0, speed_ratio: np.ndarray | None = None,
+                       turn_efficiency: float | np.ndarray = 1.0, trim_airspeed_mps: np.ndarray | None = None,
                        speed_kp: float = SPEED_KP) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Bank, pitch, thrust and a saturation flag for every vehicle; updates ``loops``.
 
     Bank phi = atan(V r / (g e)): an airframe that turns at e of the coordinated rate
-    (``turn_efficiency``) needs that much more bank for the same rate. ``speed_ratio``: the
-    airspeed asked over the trim's (the standoff law moves it); parasitic drag, and with it
-    the trim's thrust, grows about as its square; ``speed_kp`` the thrust loop's gain."""
+    (``turn_efficiency``) needs that much more bank for the same rate. The thrust's feed-forward
+    is the trim throttle times (airspeed asked / ``trim_airspeed_mps``)^2, the airspeed the trim
+    throttle holds level (AIRSPEED_CRUISE, FW_AIRSPD_TRIM; None: the airspeed asked): drag grows
+    about as its square; ``speed_kp`` the thrust loop's gain."""
     r, gap = inner_loop(yaw_rate_rps, measured_yaw_rate_rps, loops, dt_s)
     bank = np.arctan(airspeed_mps * r / (G_MPS2 * turn_efficiency))
     saturated = np.abs(bank) > roll_limit_rad
@@ -95,12 +96,15 @@ def attitude_setpoints(yaw_rate_rps: np.ndarray, measured_yaw_rate_rps: np.ndarr
         loops.yaw_rate_i = np.where(saturated, loops.yaw_rate_i - INNER_KI * gap * dt_s, loops.yaw_rate_i)
     pitch = np.clip(ALT_KP * (alt_target_m - alt_m), pitch_limits_rad[0], pitch_limits_rad[1])
     speed_err = airspeed_target_mps - airspeed_mps
-    # a turn needs lift 1/cos(phi) times the weight: more drag, more thrust (capped at
-    # MAX_LOAD_FACTOR). How much more depends on the airframe, so the integral may take
-    # back the whole throttle range; it stops only where the throttle itself is at a stop.
-    feedforward = trim_throttle * np.minimum(1.0 / np.maximum(np.cos(bank), 1e-3), MAX_LOAD_FACTOR)
-    if speed_ratio is not None:
-        feedforward = feedforward * np.square(speed_ratio)
+    # ArduPlane SITL's plane holds the same airspeed at a fixed throttle level and in 30 deg of
+    # bank, and its trim throttle holds AIRSPEED_CRUISE (22 m/s), not the mission's airspeed
+    # (docs/shim.md): a feed-forward that grew with the load factor and scaled from the mission's
+    # airspeed asked 30 % too much thrust at the band's top and too much at its bottom. What a
+    # turn does cost on another airframe is the integral's: it may take the whole throttle range
+    # and stops only where the throttle itself is at a stop.
+    feedforward = trim_throttle * np.ones_like(bank)
+    if trim_airspeed_mps is not None:
+        feedforward = feedforward * np.square(airspeed_target_mps / trim_airspeed_mps)
     fixed = feedforward + speed_kp * speed_err
     speed_i = np.clip(loops.speed_i + SPEED_KI * speed_err * dt_s, -1.0, 1.0)
     raw = fixed + speed_i

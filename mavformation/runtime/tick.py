@@ -151,8 +151,7 @@ class Tick:
         bank, pitch, thrust, saturated = attitude_setpoints(
             rates.total_rps, snap.yaw_rate, snap.airspeed, airspeed_target, snap.alt, f.alt_target,
             lim.roll_limit_rad, (lim.pitch_min_rad, lim.pitch_max_rad), lim.trim_throttle, f.loops,
-            self.st.m.step_s, f.turn_eff, None if f.air is None else airspeed_target / f.airspeed_target,
-            SPEED_KP if f.air is None else SPEED_KP_MOVING)
+            self.st.m.step_s, f.turn_eff, lim.trim_airspeed_mps, SPEED_KP if f.air is None else SPEED_KP_MOVING)
         send_heading = bool(f.heading.any()) and now >= f.next_heading_t
         if send_heading:
             f.next_heading_t = now + HEADING_PERIOD_S
