@@ -33,7 +33,9 @@ ARDUPLANE = os.environ.get("MAVFORMATION_ARDUPLANE")
 PX4 = os.environ.get("MAVFORMATION_PX4")
 FIXED = MISSIONS / "fixed-wing"
 ARDUPLANE_SPEEDUP = float(os.environ.get("MAVFORMATION_ARDUPLANE_SPEEDUP", 3.0))  # 3-4 instances and the controller on 2 cores
-PX4_SPEED_FACTOR = float(os.environ.get("MAVFORMATION_PX4_SPEED_FACTOR", 2.0))  # 1: a machine with less to spare
+# 1: at 2x three SIH instances and the controller missed ticks by the hundred on 2 cores and the
+# wind flight's gaps swung 7.6-14.2 deg run to run (5.5 at 1x); a faster machine may take 2
+PX4_SPEED_FACTOR = float(os.environ.get("MAVFORMATION_PX4_SPEED_FACTOR", 1.0))
 GAP_BAR_DEG, RANGE_RATIO = 5.0, 1.5
 # PX4 SIH's own wind for the wind tests: the air moving east at 3 m/s, and the thrust the band needs
 PX4_SIH_WIND = {"SIH_WIND_E": -3.0, "SIH_WIND_N": 0.0, "SIH_F_T_MAX": 12.0}
@@ -160,13 +162,16 @@ def assert_thrust_off_its_stops(tlog: Path, share: float = 0.05) -> None:
 
 
 def assert_within_radio_budget(tlog: Path, vehicles: set[int]) -> None:
-    """At most BUDGET_BPS each way per vehicle, and only what the controller reads while it flies."""
+    """At most BUDGET_BPS each way per vehicle while it flies (first setpoint to last, as the radio
+    default's test counts it), and only what the controller reads meanwhile. The whole log also
+    holds ArduPlane's default streams until preflight stops them: 502 B/s down for vehicle 1 of a
+    240 s flight at 478 B/s (2026-12-24), so it is no measure of the budget."""
     traffic = tlog_traffic(tlog)
     assert set(traffic) == vehicles
     read = {"HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD", "WIND", "TIMESYNC", "COMMAND_ACK", "STATUSTEXT",
             "PARAM_VALUE", "MISSION_ITEM_REACHED", "HOME_POSITION", "GPS_GLOBAL_ORIGIN"}  # events, not streams
     for vid, t in traffic.items():
-        assert t.down_Bps <= BUDGET_BPS and t.up_Bps <= BUDGET_BPS, (vid, t)
+        assert t.flight_down_Bps <= BUDGET_BPS and t.flight_up_Bps <= BUDGET_BPS, (vid, t)
         assert set(t.flying) <= read, (vid, set(t.flying) - read)
 
 
@@ -239,10 +244,10 @@ def test_arduplane_sitl_holds_cyclic_three_in_its_own_8_mps_wind(arduplane_fleet
     p, run, _ = fly(FIXED / "cyclic-three.yaml", arduplane_fleet, ARDUPLANE_SPEEDUP, tmp_path)
     wind = run["wind_estimate"]
     assert abs(wind["mean_east_mps"] - 8.0) < 1.5 and abs(wind["mean_north_mps"]) < 1.5, wind  # ArduPlane's WIND
-    # the issue asks 5 deg; flown 2026-12-24 as shipped (lead 0.6 s, the radio-sized rates), quiet:
-    # 6.11 and 6.03 deg live (5.3-5.6 m vs reports), the plane's thrust at 0 or full a fifth of the
-    # judged window, so the mission's own 8 deg is the bar held here (docs/wind.md)
-    assert_holds_in_wind(p, run, 8.0, 8.0)
+    # the issue's bar. Flown 2026-12-24 as shipped, quiet: 4.82 and 4.49 deg live (5.9 and 5.4 m vs
+    # reports), thrust at a stop 1 %; before the thrust's feed-forward took ArduPlane's trim airspeed
+    # and dropped its turn term, 6.03-6.24 deg with the thrust at a stop a fifth of the time (docs/wind.md)
+    assert_holds_in_wind(p, run, 8.0, 5.0)
 
 
 @needs_px4
@@ -254,9 +259,10 @@ def test_px4_sih_holds_cyclic_three_wind_in_its_own_wind(tmp_path):
     p, run, _ = fly_px4(FIXED / "px4-sih-cyclic-three-wind.yaml", tmp_path, PX4_SIH_WIND)
     wind = run["wind_estimate"]
     assert abs(wind["mean_east_mps"] - 3.0) < 1.0 and abs(wind["mean_north_mps"]) < 1.0, wind  # PX4's WIND_COV
-    # the issue asks 5 deg; flown 2026-12-24 with the airspeed led by 0.4 s: 6.32 deg live (range
-    # 4.9 m vs reports; 10.1 deg at 0.8 s), on a quiet machine (docs/wind.md)
-    assert_holds_in_wind(p, run, 8.0, 10.0)
+    # the issue asks 5 deg. Flown 2026-12-24 at 1x, quiet, two runs: 3.82 and 6.21 deg live (4.9 and
+    # 4.5 m vs reports); before the thrust's feed-forward took FW_AIRSPD_TRIM and dropped its turn
+    # term, 5.5-6.3 deg. Not yet reliably 5, so 8 is the bar held here (docs/wind.md)
+    assert_holds_in_wind(p, run, 8.0, 8.0)
 
 
 def radio_default(path: Path, tmp: Path) -> Path:
