@@ -76,14 +76,18 @@ def cmd_view(args: argparse.Namespace) -> int:
     arrays, spec, report, reported = source
     tolerances = load(args.mission).tolerances if args.mission else Tolerances()
     frames = replay_frames(arrays, spec, report, tolerances, target_reported=reported)
+    # before the server says its address: a SIGTERM sent as soon as the page answers (a supervisor,
+    # a test on a busy machine) must end it cleanly, not kill it
+    done = threading.Event()
+    old = {s: signal.signal(s, lambda *_: done.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         server = start_map(args.port, "--port", {"mission": report.get("mission"), "source": args.source,
                                                   "frames": frames})
     except ValueError as exc:
+        for s, h in old.items():
+            signal.signal(s, h)
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    done = threading.Event()
-    old = {s: signal.signal(s, lambda *_: done.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     print(f"view: {len(frames)} frames of {report.get('mission')}, {frames[-1]['t_s'] if frames else 0:g} s; "
           "Ctrl+C ends it", file=sys.stderr, flush=True)
     try:
