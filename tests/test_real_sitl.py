@@ -259,8 +259,8 @@ def test_px4_sih_holds_cyclic_three_wind_in_its_own_wind(tmp_path):
     p, run, _ = fly_px4(FIXED / "px4-sih-cyclic-three-wind.yaml", tmp_path, PX4_SIH_WIND)
     wind = run["wind_estimate"]
     assert abs(wind["mean_east_mps"] - 3.0) < 1.0 and abs(wind["mean_north_mps"]) < 1.0, wind  # PX4's WIND_COV
-    # the issue asks 5 deg. Flown 2026-12-24 at 1x, quiet, two runs: 3.82 and 6.21 deg live (4.9 and
-    # 4.5 m vs reports); before the thrust's feed-forward took FW_AIRSPD_TRIM and dropped its turn
+    # the issue asks 5 deg. Flown 2026-12-24 at 1x, quiet, three runs: 3.82, 6.21 and 5.18 deg live
+    # (4.9, 4.5 and 5.0 m vs reports); before the thrust's feed-forward took FW_AIRSPD_TRIM and dropped its turn
     # term, 5.5-6.3 deg. Not yet reliably 5, so 8 is the bar held here (docs/wind.md)
     assert_holds_in_wind(p, run, 8.0, 8.0)
 
