@@ -1,25 +1,25 @@
-"""Fly one real autopilot at a fixed thrust in its control mode and read the airspeed it settles at.
+"""Fly one real ArduPlane at a fixed thrust in GUIDED and read the airspeed it settles at.
 
 A test-side probe, not the controller: SET_ATTITUDE_TARGET with a bank, a pitch that holds the
 height it started at, and a fixed thrust, each setting for a span of vehicle time; the mean
 VFR_HUD airspeed of the span's last seconds is what that thrust holds. Used to check the shim's
-longitudinal model against ArduPlane SITL's `plane` (tests/test_real_sitl.py).
+longitudinal model against ArduPlane SITL's `plane` (tests/test_real_sitl.py). The conversation
+(our heartbeat, the vehicle's messages, modes confirmed by its HEARTBEAT) is the take-off
+launcher's own ``TakeoffLink``.
 """
 from __future__ import annotations
 
 import math
-import os
 import time
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink import mavutil  # noqa: E402
+from mavformation.mav.autopilots import ARDUPILOT_MODES
+from mavformation.mav.vehicle import AUTOPILOT_COMPID
+from mavformation.realsitl.arduplane import TakeoffLink, mavlink  # it sets MAVLINK20 before pymavlink loads
 
-mav = mavutil.mavlink
-GUIDED = 15
-LOITER = 12
 HEIGHT_KP, CLIMB_KD, PITCH_LIMIT = 0.01, 0.05, 0.3   # rad per m, rad per m/s, rad
 SEND_PERIOD_S = 0.1                                  # vehicle seconds between setpoints
 IGNORE_RATES = 0b00000111                            # roll, pitch, yaw rates ignored: the quaternion and thrust flown
+ANSWER_S = 30.0                                      # wall seconds for a mode, a parameter, the first messages
 
 
 def quaternion(roll_rad: float, pitch_rad: float) -> list[float]:
@@ -31,36 +31,38 @@ class FixedThrust:
     """One vehicle on ``conn``, in GUIDED, held level by pitch; ``speedup``: the SITL's."""
 
     def __init__(self, conn: str, sysid: int, speedup: float):
-        self.link = mavutil.mavlink_connection(conn, source_system=255, source_component=190)
-        self.link.wait_heartbeat(timeout=30)
-        self.sysid, self.speedup, self.last = sysid, speedup, {}
-        for msg_id, hz in ((mav.MAVLINK_MSG_ID_VFR_HUD, 10), (mav.MAVLINK_MSG_ID_ATTITUDE, 10),
-                           (mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 5)):
-            self.link.mav.command_long_send(sysid, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / hz,
-                                            0, 0, 0, 0, 0)
-        self._read(1.0)
-        self.height_m = self.last["GLOBAL_POSITION_INT"].relative_alt / 1000.0
-        self.set_mode(GUIDED)
+        self.link = TakeoffLink(conn, sysid, time.monotonic() + ANSWER_S, ANSWER_S)
+        self.speedup, self.last = speedup, {}
+        self.link.wait_heartbeat()
+        for msg_id, hz in ((mavlink.MAVLINK_MSG_ID_VFR_HUD, 10), (mavlink.MAVLINK_MSG_ID_ATTITUDE, 10),
+                           (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 5)):
+            self.link.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)
+        self.link.wait_position()
+        self.height_m = self.link.position.relative_alt / 1000.0
+        self._set_mode("GUIDED")
 
-    def param(self, name: str, wall_s: float = 10.0) -> float:
-        end = time.monotonic() + wall_s
-        while time.monotonic() < end:
-            self.link.mav.param_request_read_send(self.sysid, 1, name.encode(), -1)
-            msg = self.link.recv_match(type="PARAM_VALUE", blocking=True, timeout=1.0)
-            if msg is not None and msg.param_id == name:
+    def _set_mode(self, name: str) -> None:
+        self.link.deadline = time.monotonic() + ANSWER_S
+        self.link.set_mode(ARDUPILOT_MODES[name])
+
+    def param(self, name: str) -> float:
+        self.link.deadline = time.monotonic() + ANSWER_S
+        sent_s = -math.inf
+        while not self.link.expired():
+            if time.monotonic() - sent_s > 1.0:
+                self.link.conn.mav.param_request_read_send(self.link.sysid, AUTOPILOT_COMPID, name.encode(), -1)
+                sent_s = time.monotonic()
+            msg = self.link.poll()
+            if msg is not None and msg.get_type() == "PARAM_VALUE" and msg.param_id == name:
                 return float(msg.param_value)
-        raise TimeoutError(f"no PARAM_VALUE for {name}")
-
-    def set_mode(self, mode: int) -> None:
-        self.link.mav.command_long_send(self.sysid, 1, mav.MAV_CMD_DO_SET_MODE, 0,
-                                        mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode, 0, 0, 0, 0, 0)
+        raise self.link.fail(f"no PARAM_VALUE for {name}")
 
     def _read(self, wall_s: float) -> list[tuple[float, float]]:
         """Messages for ``wall_s``; (vehicle seconds, airspeed) of each VFR_HUD."""
         out, end = [], time.monotonic() + wall_s
         while time.monotonic() < end:
-            msg = self.link.recv_match(blocking=True, timeout=0.02)
-            if msg is None or msg.get_srcSystem() != self.sysid:
+            msg = self.link.poll(0.02)
+            if msg is None:
                 continue
             self.last[msg.get_type()] = msg
             if msg.get_type() == "VFR_HUD" and "ATTITUDE" in self.last:
@@ -72,12 +74,12 @@ class FixedThrust:
         rows: list[tuple[float, float]] = []
         start = None
         while start is None or rows[-1][0] - start < span_s:
-            gpi, hud = self.last.get("GLOBAL_POSITION_INT"), self.last.get("VFR_HUD")
-            height = gpi.relative_alt / 1000.0 if gpi else self.height_m
+            gpi, hud = self.link.position, self.last.get("VFR_HUD")
             climb = hud.climb if hud else 0.0
-            pitch = max(-PITCH_LIMIT, min(PITCH_LIMIT, HEIGHT_KP * (self.height_m - height) - CLIMB_KD * climb))
-            self.link.mav.set_attitude_target_send(0, self.sysid, 1, IGNORE_RATES,
-                                                   quaternion(math.radians(bank_deg), pitch), 0, 0, 0, thrust)
+            pitch = max(-PITCH_LIMIT, min(PITCH_LIMIT, HEIGHT_KP * (self.height_m - gpi.relative_alt / 1000.0)
+                                          - CLIMB_KD * climb))
+            self.link.conn.mav.set_attitude_target_send(0, self.link.sysid, AUTOPILOT_COMPID, IGNORE_RATES,
+                                                        quaternion(math.radians(bank_deg), pitch), 0, 0, 0, thrust)
             rows += self._read(SEND_PERIOD_S / self.speedup)
             if rows and start is None:
                 start = rows[0][0]
@@ -85,5 +87,5 @@ class FixedThrust:
         return sum(tail) / len(tail)
 
     def close(self) -> None:
-        self.set_mode(LOITER)
+        self._set_mode("LOITER")
         self.link.close()
