@@ -81,6 +81,47 @@ class Fade:
         return a * a * (3.0 - 2.0 * a)
 
 
+class PhaseTrim:
+    """The standoff law's phase channel made proportional-integral (``tracking.phase_trim_s``).
+
+    Flown by airspeed, the formation term u_c is a proportional phase loop: a vehicle that flies
+    1 % faster or slower than asked holds its place only where u_c makes up the 1 %, so a chain
+    settles that far from its set-point. On four ArduPlane SITL (fig6-two-orbits-arduplane,
+    2026-12-24) each aircraft flew 0.1-0.8 % off its commanded true airspeed (its EAS2TAS grows
+    with its altitude, the mission's is one number) and the chain sat 0.9-2.1 deg wide of 38.9.
+    Each vehicle's u_c, integrated over ``phase_trim_s``, becomes a trim of its rate around the
+    target. It is bounded by ``TRIM_LIMIT`` of the nominal rate, and held while the vehicle's
+    airspeed command is on its band's edge or its u_c is beyond that bound: a reform's large terms
+    (engagement, a phase's switch) are the proportional loop's work, and integrating them left
+    phases-three's last ring 2.2 deg off where it had flown 0.6 (simulate).
+    """
+
+    TRIM_LIMIT = 0.02
+
+    def __init__(self, mission: Mission, n: int):
+        self.tau_s = mission.tracking.phase_trim_s if mission.tracking.law == "standoff" else 0.0
+        self.rps = np.zeros(n)
+        self._t_s: float | None = None
+
+    def flown(self, plan: Plan) -> Plan:
+        """``plan`` with the trim in it (itself where there is none)."""
+        return plan if self.tau_s <= 0.0 else replace(plan, phase_trim_rps=self.rps)
+
+    def update(self, t_s: float, plan: Plan, out: YawRates) -> None:
+        """Integrate this tick's u_c where the airspeed command is free to move."""
+        dt = 0.0 if self._t_s is None else t_s - self._t_s
+        self._t_s = t_s
+        if self.tau_s <= 0.0 or dt <= 0.0 or out.airspeed_cmd_mps is None:
+            return
+        cmd = out.airspeed_cmd_mps
+        lo = plan.airspeed_mps if plan.airspeed_lo_mps is None else plan.airspeed_lo_mps
+        hi = plan.airspeed_mps if plan.airspeed_hi_mps is None else plan.airspeed_hi_mps
+        limit = self.TRIM_LIMIT * plan.airspeed_mps / plan.orbit_m
+        free = (cmd > lo + 1e-6) & (cmd < hi - 1e-6) & plan.active & (np.abs(out.formation_rps) < limit)
+        grown = self.rps + out.formation_rps * (dt / self.tau_s)
+        self.rps = np.where(free, np.clip(grown, -limit, limit), self.rps)
+
+
 def blended(old: YawRates, new: YawRates, w: float) -> YawRates:
     """``old`` and ``new`` mixed, ``w`` of the new (ranges and bearings are the same in both)."""
     def mix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -117,6 +158,7 @@ class FormationLife:
         self.plan: Plan = make_plan(self.flying, x_m, y_m, target_x_m, target_y_m)
         self.recorder = Recorder(mission, self.plan, record_every=record_every, block=record_block)
         self.active: Plan = self.engagement.before(self.plan)
+        self.trim = PhaseTrim(mission, len(x_m))
         if self.engagement.engaged:  # no formation layers: tracking alone, engaged from the start
             self.recorder.set_plan(self.plan, 0.0)
 
@@ -252,9 +294,12 @@ class FormationLife:
         if done:  # faded in: what it faded from no longer counts
             self._faded_from = self.fades[done[-1]].plan
             self.fades = self.fades[done[-1] + 1:]
+        fly = self.trim.flown
         if not self.fades or self._faded_from is None:
-            return compute(self.active)
-        out = compute(self._faded_from)
-        for f in self.fades:
-            out = blended(out, compute(f.plan), f.weight(t_s))
+            out = compute(fly(self.active))
+        else:
+            out = compute(fly(self._faded_from))
+            for f in self.fades:
+                out = blended(out, compute(fly(f.plan)), f.weight(t_s))
+        self.trim.update(t_s, self.active, out)
         return out

@@ -110,6 +110,9 @@ class Plan:
     # per agent, the airspeeds the standoff law may command (both the nominal where there is no band)
     airspeed_lo_mps: np.ndarray | None = None
     airspeed_hi_mps: np.ndarray | None = None
+    # per agent, the phase channel's integral (tracking.phase_trim_s; lifecycle.PhaseTrim): flown,
+    # not planned, so the formation's life puts it in each tick
+    phase_trim_rps: np.ndarray | None = None
 
     @property
     def turn_accel_mps2(self) -> np.ndarray:

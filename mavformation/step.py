@@ -111,7 +111,7 @@ def step(plan: Plan, snap: Snapshot, formation_on: np.ndarray | None = None) -> 
     speed = plan.airspeed_mps if snap.speed_mps is None else snap.speed_mps
     airspeed_cmd = None
     if plan.tracking.law == "standoff":
-        u_t, u_c, airspeed_cmd = _standoff(plan, snap, bearing, formation_on)
+        u_t, u_c, airspeed_cmd = _standoff(plan, snap, bearing, range_m, formation_on)
     else:
         vt, psi_t = target_speed_heading(tgt.vx_mps, tgt.vy_mps)
         u_t = tracking_yaw_rate_rps(range_m, eta_rad(psi, bearing), psi, speed,
@@ -130,19 +130,20 @@ def _formation_on(u_c: np.ndarray, formation_on: np.ndarray | None) -> np.ndarra
     return u_c if formation_on is None else np.where(formation_on[:, None], u_c, 0.0)
 
 
-def _standoff(plan: Plan, snap: Snapshot, bearing: np.ndarray,
+def _standoff(plan: Plan, snap: Snapshot, bearing: np.ndarray, range_m: np.ndarray,
               formation_on: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(u_t, u_c, airspeed command) of the standoff law (laws/standoff.py).
 
     The formation's cosine terms read bearings from the course relative to the target, not
     the heading: in a drift the nose points off the motion by up to asin(|d|/V), and the
-    paper's relative bearing (12) would see that crab as a spacing error.
+    paper's relative bearing (12) would see that crab as a spacing error. And they see each
+    virtual agent at the seeker's own range (:func:`_seen_at_range`), not on its orbit.
     """
     tgt = snap.target
     airspeed = plan.airspeed_mps if snap.airspeed_mps is None else snap.airspeed_mps
     course = relative_course_rad(snap.heading_rad, airspeed, tgt.vx_mps, tgt.vy_mps, snap.wind_e_mps,
                                  snap.wind_n_mps)
-    u_c = _formation_on(_formation_rps(plan, replace(snap, heading_rad=course), bearing), formation_on)
+    u_c = _formation_on(_formation_rps(plan, replace(snap, heading_rad=course), bearing, range_m), formation_on)
     lo = plan.airspeed_mps if plan.airspeed_lo_mps is None else plan.airspeed_lo_mps
     hi = plan.airspeed_mps if plan.airspeed_hi_mps is None else plan.airspeed_hi_mps
     tr = plan.tracking
@@ -151,22 +152,28 @@ def _standoff(plan: Plan, snap: Snapshot, bearing: np.ndarray,
                                 snap.wind_e_mps, snap.wind_n_mps, plan.orbit_m, plan.airspeed_mps / plan.orbit_m,
                                 lo, hi, u_c, tr.phase_gain, tr.airspeed_tau_s, plan.k1, plan.k2,
                                 np.broadcast_to(plan.active, snap.x_m.shape),
-                                turnable_speed_mps(plan.turn_accel_mps2, plan.orbit_m, TURNABLE_MARGIN))
+                                turnable_speed_mps(plan.turn_accel_mps2, plan.orbit_m, TURNABLE_MARGIN),
+                                0.0 if plan.phase_trim_rps is None else plan.phase_trim_rps)
     return u_t, u_c, command
 
 
-def _formation_rps(plan: Plan, snap: Snapshot, bearing: np.ndarray) -> np.ndarray:
-    """u_c: every link family's terms summed per seeker, then the dense all-to-all groups."""
+def _formation_rps(plan: Plan, snap: Snapshot, bearing: np.ndarray,
+                   seen_at_range_m: np.ndarray | None = None) -> np.ndarray:
+    """u_c: every link family's terms summed per seeker, then the dense all-to-all groups.
+
+    ``seen_at_range_m`` (the standoff law's): every agent's range; each virtual agent is seen at
+    its seeker's (:func:`_seen_at_range`). None: as the paper's (11)-(12) see them."""
     x, y, psi, tgt = snap.x_m, snap.y_m, snap.heading_rad, snap.target
     u_c = np.zeros(x.shape)
     for fam in plan.families:
-        u_c += sum_per_agent(fam.seeker, _family_terms(fam, snap, bearing), plan.n)
+        u_c += sum_per_agent(fam.seeker, _family_terms(fam, snap, bearing, seen_at_range_m), plan.n)
     for grp in plan.all_to_all:
         m = grp.members
         orbit = plan.orbit_m[m] if m.ndim == 1 else at(np.broadcast_to(plan.orbit_m, x.shape), m)
         tx, ty = _target_at(tgt, m[0])  # one layer, one target
         terms = all_to_all_rps(at(x, m), at(y, m), at(psi, m), orbit, tx, ty, grp.kappa,
-                               grp.virtual, None if snap.fresh is None else at(snap.fresh, m).astype(float))
+                               grp.virtual, None if snap.fresh is None else at(snap.fresh, m).astype(float),
+                               at_own_range=seen_at_range_m is not None and grp.virtual)
         if m.ndim == 1:
             u_c[..., m] += terms
         else:  # members per seed, flat: each seed's row at its own members
@@ -174,13 +181,17 @@ def _formation_rps(plan: Plan, snap: Snapshot, bearing: np.ndarray) -> np.ndarra
     return u_c
 
 
-def _family_terms(fam: LinkFamily, snap: Snapshot, bearing: np.ndarray) -> np.ndarray:
-    """One family's per-link terms; a stale sought agent's are 0."""
+def _family_terms(fam: LinkFamily, snap: Snapshot, bearing: np.ndarray,
+                  seen_at_range_m: np.ndarray | None = None) -> np.ndarray:
+    """One family's per-link terms; a stale sought agent's are 0. ``seen_at_range_m``: the
+    cosine terms see each virtual agent at its seeker's range (:func:`_seen_at_range`)."""
     x, y, psi = snap.x_m, snap.y_m, snap.heading_rad
     i, j = fam.seeker, fam.sought
     if fam.kind == FamilyKind.COSINE or fam.kind == FamilyKind.DISTANCE:
         xi, yi, xj, yj = at(x, i), at(y, i), at(x, j), at(y, j)
         sx, sy = _sought_as_seen(fam, snap.target, xj, yj)
+        if seen_at_range_m is not None and fam.kind == FamilyKind.COSINE and fam.virtual_scale is not None:
+            sx, sy = _seen_at_range(snap.target, fam.seeker, sx, sy, at(seen_at_range_m, i))
         beta = relative_bearing_rad(xi, yi, at(psi, i), sx, sy)
         if fam.kind == FamilyKind.COSINE:
             terms = cosine_coupling_rps(beta, fam.setpoint, fam.gain)
@@ -210,6 +221,24 @@ def _sought_as_seen(fam: LinkFamily, tgt: Estimate | SeedEstimates, xj: np.ndarr
     if unscaled.any():
         px, py = np.where(unscaled, xj, px), np.where(unscaled, yj, py)
     return px, py
+
+
+def _seen_at_range(tgt: Estimate | SeedEstimates, seeker: np.ndarray, sx_m: np.ndarray, sy_m: np.ndarray,
+                   range_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The sought point moved along its bearing from the seeker's target to the seeker's own range.
+
+    The cosine terms' equilibria are angles at the target only for agents on one circle: seen
+    from a seeker 2.4 m inside its orbit, a virtual agent 38.9 deg ahead on the orbit sits at the
+    relative bearing of one 42.5 deg ahead, and the chain settles there (four ArduPlane SITL,
+    fig6-two-orbits-arduplane, 2026-12-24: links 40.6, 41.3, 42.5 deg, the vehicles 0.3-2.4 m
+    inside). On the seeker's own circle the bearing is half the angle at the target, whatever
+    its range. Virtual agents only: seen so, a ring's actual neighbours around a 10 m/s car missed
+    the car's bars offline (tests/test_target_flights.py), where the chord's own geometry helps.
+    """
+    tx, ty = _target_at(tgt, seeker)
+    dx, dy = sx_m - tx, sy_m - ty
+    scale = range_m / np.maximum(np.hypot(dx, dy), 1e-9)
+    return tx + scale * dx, ty + scale * dy
 
 
 def _target_at(tgt: Estimate | SeedEstimates, index: Any) -> tuple[Any, Any]:

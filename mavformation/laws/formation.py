@@ -77,13 +77,16 @@ def sum_per_agent(seeker_idx: np.ndarray, link_terms: np.ndarray, n_agents: int)
 
 def all_to_all_rps(x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, orbit_m: np.ndarray,
                    target_x_m: Values, target_y_m: Values, kappa: float, virtual: bool,
-                   weight: np.ndarray | None = None, chunk: int = 512) -> np.ndarray:
+                   weight: np.ndarray | None = None, chunk: int = 512, at_own_range: bool = False) -> np.ndarray:
     """Eq. (13): -kappa sum_{j != i} cos(beta~_ij) for every member, summed densely.
 
     cos(beta_ij) = cos(gamma_ij) cos(theta_i) + sin(gamma_ij) sin(theta_i), with
     gamma_ij the direction from i to (virtual) j, so the sum needs only the sums of
     unit vectors. O(n^2) work in row chunks of ``chunk``: memory O(chunk n), no
     link list of n (n - 1) entries. ``weight`` (0/1 per j) drops stale neighbours.
+    ``at_own_range`` (not in the paper; the standoff law's, with ``virtual``): j seen at i's own
+    range along its bearing from the target, so the equilibrium is an angle at the target
+    wherever i flies.
     Members may carry a leading seed axis (S, n), the target then (S, 1): a batched run.
     """
     n = x_m.shape[-1]
@@ -93,7 +96,12 @@ def all_to_all_rps(x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, or
     rel_x, rel_y = x_m - target_x_m, y_m - target_y_m
     for a in range(0, n, chunk):
         b = min(a + chunk, n)
-        if virtual:  # eq. (11): j seen on i's orbit
+        if at_own_range:
+            r = np.maximum(np.hypot(rel_x, rel_y), 1e-9)
+            scale = r[..., a:b, None] / r[..., None, :]
+            dx = scale * rel_x[..., None, :] - rel_x[..., a:b, None]
+            dy = scale * rel_y[..., None, :] - rel_y[..., a:b, None]
+        elif virtual:  # eq. (11): j seen on i's orbit
             scale = orbit_m[..., a:b, None] / orbit_m[..., None, :]
             dx = scale * rel_x[..., None, :] - rel_x[..., a:b, None]
             dy = scale * rel_y[..., None, :] - rel_y[..., a:b, None]

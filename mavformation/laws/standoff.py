@@ -133,14 +133,15 @@ def standoff_rps(x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, airs
                  orbit_m: Values, rate_rps: Values, lowest_mps: Values, highest_mps: Values,
                  formation_rps: np.ndarray, phase_gain: float, airspeed_lead_s: float,
                  k1: float, k2: float, active: np.ndarray,
-                 turnable_mps: Values = np.inf) -> tuple[np.ndarray, np.ndarray]:
+                 turnable_mps: Values = np.inf, phase_trim_rps: Values = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """(F1)-(F4): (yaw rate u_t in rad/s, airspeed command in m/s, true) for every agent.
 
     ``airspeed_mps`` is each vehicle's true airspeed now; ``rate_rps`` its nominal V/rho (10);
     ``formation_rps`` the formation term u_c, which moves the vehicle's rate around the target
     by ``phase_gain`` u_c inside its band; ``airspeed_lead_s`` leads the airspeed command by the
     autopilot's response time (V + tau V'); ``turnable_mps`` caps the relative speed by what the
-    roll limit turns on the orbit (:func:`turnable_speed_mps`; never under the band's slowest).
+    roll limit turns on the orbit (:func:`turnable_speed_mps`; never under the band's slowest);
+    ``phase_trim_rps`` the formation term's integral, added to u_c on the airspeed's side only.
     """
     dx, dy = x_m - target_x_m, y_m - target_y_m
     r = np.maximum(np.hypot(dx, dy), 1e-6)
@@ -160,7 +161,7 @@ def standoff_rps(x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, airs
     hi_dot = np.where(turned, 0.0, hi_dot)
     reach = reach_m(r, chi, orbit_m)
     team, team_dot = team_rate_rps(rate_rps, lo, hi, reach, active, lo_dot, hi_dot)
-    wanted = (team + phase_gain * formation_rps) * reach
+    wanted = (team + phase_gain * (formation_rps + phase_trim_rps)) * reach
     s = np.clip(wanted, lo, hi)
     s_dot = np.where(wanted < lo, lo_dot, np.where(wanted > hi, hi_dot, team_dot * reach))
     ne, nn = np.sin(course), np.cos(course)

@@ -168,10 +168,13 @@ class Tracking:
     """Which range law flies, and how the formation acts on airspeed where a band is given.
 
     ``phase_gain``: the formation term u_c (rad/s), times this, is added to the vehicle's
-    rate around the target when it flies by airspeed (laws/standoff.py)."""
+    rate around the target when it flies by airspeed (laws/standoff.py). ``phase_trim_s``: u_c
+    integrated over this many seconds into a trim of that rate, per vehicle (0: none), so a
+    vehicle that flies a little faster or slower than asked leaves no steady spacing error."""
     law: TrackingLaw = "paper"
     phase_gain: float = 1.0
     airspeed_tau_s: float = 2.0  # the autopilot's airspeed response: the command leads by it
+    phase_trim_s: float = 0.0
 
 
 @dataclass(frozen=True)

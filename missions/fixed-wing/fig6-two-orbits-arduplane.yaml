@@ -14,7 +14,10 @@ step_s: 0.05
 window_s: 40
 orbit_rate_rps: 0.2
 gains: {k1: 0.1, k2: 0.5}
-tracking: {law: standoff, airspeed_tau_s: 0.6}
+# phase_trim_s: the phase loop's integral. Each ArduPlane flies 0.1-0.8 % off its commanded
+# true airspeed (its EAS2TAS grows with its altitude); without it the chain sat 40.6, 41.3,
+# 42.5 deg on four ArduPlane SITL, with it 39.1, 38.9, 39.1 (2026-12-24, docs/wind.md)
+tracking: {law: standoff, airspeed_tau_s: 0.6, phase_trim_s: 30}
 airspeed_band_mps: [13, 31]   # true; inside the shim's and ArduPlane's indicated limits at eas2tas 1.07
 # vehicles 3 and 4 cruise at 24 m/s: the shim's AIRSPEED_MIN for them is 0.6 x 24 = 14.4 indicated (15.4 true)
 vehicles:
