@@ -131,7 +131,9 @@ def test_telemetry_rates_default_to_a_radio_share_and_are_set_per_mission_and_ve
     ("telemetry: {position_hz: 0}", "telemetry.position_hz"),
     ("telemetry: {positon_hz: 4}", "telemetry.positon_hz"),
     ("telemetry: 4", "telemetry"),
+    ("tracking: {law: standoff, phase_trim_s: -5}", "tracking.phase_trim_s"),
+    ("tracking: {law: standoff, phase_trim_s: .nan}", "tracking.phase_trim_s"),
 ])
-def test_bad_telemetry_is_one_line_naming_the_field(tmp_mission, block, field):
+def test_bad_telemetry_or_tracking_is_one_line_naming_the_field(tmp_mission, block, field):
     msg = error_of(tmp_mission, BASE.replace("name: t\n", "name: t\n" + block + "\n"))
     assert field in msg and "\n" not in msg
