@@ -17,7 +17,7 @@ from .laws.formation import (all_to_all_rps, cosine_coupling_rps, distance_coupl
                              phase_coupling_rps, sum_per_agent)
 from .laws.safety import safety_filter_rps
 from .laws.geometry import at, eta_rad, relative_bearing_rad, separation_angle_rad, target_speed_heading
-from .laws.standoff import relative_course_rad, standoff_rps, turnable_speed_mps
+from .laws.standoff import relative_course_rad, standoff_parts, turnable_speed_mps
 from .laws.tracking import tracking_yaw_rate_rps
 from .plan import FamilyKind, LinkFamily, Plan
 
@@ -63,6 +63,9 @@ class YawRates:
     bearing_rad: np.ndarray
     safety_rps: np.ndarray | None = None  # the safety filter's change to the sum (None: no filter)
     airspeed_cmd_mps: np.ndarray | None = None  # the standoff law's airspeed, true (None: the paper's, held)
+    # the command's parts: the airspeed wanted now and its rate (true), before the lead
+    airspeed_wanted_mps: np.ndarray | None = None
+    airspeed_rate_mps2: np.ndarray | None = None
 
 
 def close_pairs(x_m: np.ndarray, y_m: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -109,9 +112,9 @@ def step(plan: Plan, snap: Snapshot, formation_on: np.ndarray | None = None) -> 
     range_m = np.maximum(np.hypot(dx, dy), 1e-6)
     bearing = np.arctan2(dx, dy)  # compass bearing from the target
     speed = plan.airspeed_mps if snap.speed_mps is None else snap.speed_mps
-    airspeed_cmd = None
+    airspeed_cmd = wanted = wanted_rate = None
     if plan.tracking.law == "standoff":
-        u_t, u_c, airspeed_cmd = _standoff(plan, snap, bearing, range_m, formation_on)
+        u_t, u_c, airspeed_cmd, wanted, wanted_rate = _standoff(plan, snap, bearing, range_m, formation_on)
     else:
         vt, psi_t = target_speed_heading(tgt.vx_mps, tgt.vy_mps)
         u_t = tracking_yaw_rate_rps(range_m, eta_rad(psi, bearing), psi, speed,
@@ -120,9 +123,9 @@ def step(plan: Plan, snap: Snapshot, formation_on: np.ndarray | None = None) -> 
     u_a = _avoidance_rps(plan, snap)
     nominal = u_t + u_c + u_a
     if plan.avoidance.filter == "none":
-        return YawRates(u_t, u_c, u_a, nominal, range_m, bearing, None, airspeed_cmd)
+        return YawRates(u_t, u_c, u_a, nominal, range_m, bearing, None, airspeed_cmd, wanted, wanted_rate)
     total = _safety_filtered_rps(plan, snap, nominal, speed)
-    return YawRates(u_t, u_c, u_a, total, range_m, bearing, total - nominal, airspeed_cmd)
+    return YawRates(u_t, u_c, u_a, total, range_m, bearing, total - nominal, airspeed_cmd, wanted, wanted_rate)
 
 
 def _formation_on(u_c: np.ndarray, formation_on: np.ndarray | None) -> np.ndarray:
@@ -131,8 +134,8 @@ def _formation_on(u_c: np.ndarray, formation_on: np.ndarray | None) -> np.ndarra
 
 
 def _standoff(plan: Plan, snap: Snapshot, bearing: np.ndarray, range_m: np.ndarray,
-              formation_on: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(u_t, u_c, airspeed command) of the standoff law (laws/standoff.py).
+              formation_on: np.ndarray | None) -> tuple[np.ndarray, ...]:
+    """(u_t, u_c, airspeed command, airspeed wanted, its rate) of the standoff law (laws/standoff.py).
 
     The formation's cosine terms read bearings from the course relative to the target, not
     the heading: in a drift the nose points off the motion by up to asin(|d|/V), and the
@@ -147,14 +150,13 @@ def _standoff(plan: Plan, snap: Snapshot, bearing: np.ndarray, range_m: np.ndarr
     lo = plan.airspeed_mps if plan.airspeed_lo_mps is None else plan.airspeed_lo_mps
     hi = plan.airspeed_mps if plan.airspeed_hi_mps is None else plan.airspeed_hi_mps
     tr = plan.tracking
-    u_t, command = standoff_rps(snap.x_m, snap.y_m, snap.heading_rad, airspeed, tgt.x_m, tgt.y_m,
-                                tgt.vx_mps, tgt.vy_mps, getattr(tgt, "ax_mps2", 0.0), getattr(tgt, "ay_mps2", 0.0),
-                                snap.wind_e_mps, snap.wind_n_mps, plan.orbit_m, plan.airspeed_mps / plan.orbit_m,
-                                lo, hi, u_c, tr.phase_gain, tr.airspeed_tau_s, plan.k1, plan.k2,
-                                np.broadcast_to(plan.active, snap.x_m.shape),
-                                turnable_speed_mps(plan.turn_accel_mps2, plan.orbit_m, TURNABLE_MARGIN),
-                                0.0 if plan.phase_trim_rps is None else plan.phase_trim_rps)
-    return u_t, u_c, command
+    u_t, command, wanted, wanted_rate = standoff_parts(
+        snap.x_m, snap.y_m, snap.heading_rad, airspeed, tgt.x_m, tgt.y_m, tgt.vx_mps, tgt.vy_mps,
+        getattr(tgt, "ax_mps2", 0.0), getattr(tgt, "ay_mps2", 0.0), snap.wind_e_mps, snap.wind_n_mps, plan.orbit_m,
+        plan.airspeed_mps / plan.orbit_m, lo, hi, u_c, tr.phase_gain, tr.airspeed_tau_s, plan.k1, plan.k2,
+        np.broadcast_to(plan.active, snap.x_m.shape), turnable_speed_mps(plan.turn_accel_mps2, plan.orbit_m, TURNABLE_MARGIN),
+        0.0 if plan.phase_trim_rps is None else plan.phase_trim_rps)
+    return u_t, u_c, command, wanted, wanted_rate
 
 
 def _formation_rps(plan: Plan, snap: Snapshot, bearing: np.ndarray,

@@ -1,10 +1,11 @@
 """cyclic-three as shipped over MAVLink against the shim in lock-step, in the shim's own wind: the
 controller reads each vehicle's WIND, flies the standoff law and commands airspeed by thrust.
 
-Judged as the issue's SITL bar asks (8 m against the target's reports, live gaps within 5 deg),
-with every vehicle handed back; the shim streams the wind it flies (tests/test_shim_wind.py).
-Flown 2026-12-24 from the eight directions: 3.30-4.55 deg, 4.2-5.9 m (docs/wind.md); offline the
-same mission holds the issue's 3 deg (tests/test_wind_flights.py), over MAVLink not yet.
+Judged against the issue's SITL bar (8 m against the target's reports, live gaps within 5 deg),
+held here at 4 deg, with every vehicle handed back; the shim streams the wind it flies
+(tests/test_shim_wind.py). Flown 2026-12-24 from the eight directions: 3.30-4.55 deg, 4.2-5.9 m
+at the fixed 0.6 s lead; 2.86-3.65 deg, 3.7-5.7 m with the lead learned (docs/wind.md). Offline
+the same mission holds the issue's 3 deg (tests/test_wind_flights.py), over the shim not yet.
 """
 from __future__ import annotations
 
@@ -37,7 +38,9 @@ def test_cyclic_three_wind_holds_in_an_8_mps_wind_over_mavlink(tmp_path, from_de
     assert r["wind_estimate"]["source_ticks"] == {"autopilot": 4800}  # the shim's WIND, every tick
     assert abs(r["wind_estimate"]["mean_east_mps"] - east) < 0.5 and abs(r["wind_estimate"]["mean_north_mps"] - north) < 0.5
     assert max(v["max"] for v in r["range_error_vs_reports_m"].values()) <= 8.0
-    assert r["balanced_layers"][0]["live_gap_error_deg"] <= 5.0
+    assert r["balanced_layers"][0]["live_gap_error_deg"] <= 4.0
+    # each vehicle's lead learned from its reports: the shim's thrust answers in 0.4-0.5 s, not 0.6
+    assert set(r["airspeed_lead_s"]) == {"1", "2", "3"} and all(0.3 < t < 0.6 for t in r["airspeed_lead_s"].values())
 
 
 @pytest.mark.slow
@@ -45,8 +48,8 @@ def test_cyclic_three_holds_its_tolerances_around_a_turning_10_mps_car_over_mavl
     """Still air, the target a car at 10 m/s turning 3 deg/s throughout. The issue asks 6 m and 3 deg;
     offline the mission holds 4.1 m and 2.6 deg (tests/test_target_flights.py). Over the shim it was
     12.3 deg (exit 5) until the thrust's feed-forward took the trim airspeed and lost its turn term:
-    5.99 deg, 7.7 m against the reports (2026-12-24). Held here to the mission's own tolerances:
-    exit 0."""
+    5.99 deg, 7.7 m against the reports (2026-12-24); 5.88 deg, 7.0 m with the lead learned.
+    Held here to the mission's own tolerances: exit 0."""
     text = MISSION.read_text()
     shipped = "    - {duration_s: 240, speed_mps: 1.5, heading_deg: 60}\n"
     assert shipped in text

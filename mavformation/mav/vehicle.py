@@ -86,6 +86,7 @@ class Vehicle:
         self.position: Position | None = None
         self.attitude: Attitude | None = None
         self.airspeed_mps: float | None = None
+        self.airspeed_t_s = -math.inf  # when the last airspeed was received (controller's clock)
         # the autopilot's own wind estimate (ArduPilot WIND, PX4 WIND_COV): (received s, east, north) m/s
         self.wind: tuple[float, float, float] | None = None
         self.params: dict[str, float] = {}
@@ -130,6 +131,7 @@ class Vehicle:
                                          heading_rate_rps(msg.roll, msg.pitch, msg.pitchspeed, msg.yawspeed), t)
             elif kind == "VFR_HUD":
                 self.airspeed_mps = msg.airspeed
+                self.airspeed_t_s = received_s
             elif kind == "WIND":  # ardupilotmega: the direction it comes from, degrees
                 rad = math.radians(msg.direction)
                 self.wind = (received_s, -msg.speed * math.sin(rad), -msg.speed * math.cos(rad))

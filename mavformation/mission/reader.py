@@ -118,7 +118,8 @@ def _tracking(node: _Node) -> Tracking:
     t = Tracking(node.choice("law", TRACKING_LAWS, "paper"),
                  node.number("phase_gain", 1.0, lo=0, hi=100.0),
                  node.number("airspeed_tau_s", 2.0, lo=0, hi=30.0),
-                 node.number("phase_trim_s", 0.0, lo=0, hi=3600.0))
+                 node.number("phase_trim_s", 0.0, lo=0, hi=3600.0),
+                 node.number("lead_learn_s", 0.0, lo=0, hi=3600.0))
     node.done()
     return t
 

@@ -170,11 +170,14 @@ class Tracking:
     ``phase_gain``: the formation term u_c (rad/s), times this, is added to the vehicle's
     rate around the target when it flies by airspeed (laws/standoff.py). ``phase_trim_s``: u_c
     integrated over this many seconds into a trim of that rate, per vehicle (0: none), so a
-    vehicle that flies a little faster or slower than asked leaves no steady spacing error."""
+    vehicle that flies a little faster or slower than asked leaves no steady spacing error.
+    ``lead_learn_s``: over MAVLink, each vehicle's lead (``airspeed_tau_s`` to start with) is
+    learned from its airspeed reports at this time constant (0: fixed; runtime/lead.py)."""
     law: TrackingLaw = "paper"
     phase_gain: float = 1.0
     airspeed_tau_s: float = 2.0  # the autopilot's airspeed response: the command leads by it
     phase_trim_s: float = 0.0
+    lead_learn_s: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ import numpy as np
 from ..estimation import WindEstimator
 from ..mav.vehicle import Vehicle
 from ..mission import Mission
+from .lead import AirspeedLead
 
 WIND_STALE_S = 5.0   # ArduPilot streams WIND at 1-4 Hz; five seconds without one is a gap
 AUTOPILOT, OWN = "autopilot", "own estimate"
@@ -33,6 +34,8 @@ class AirSense:
 
     def __init__(self, mission: Mission, warn: Callable[[str], None]):
         self.eas2tas = np.array([v.airframe.eas2tas for v in mission.vehicles])
+        self.ids = mission.vehicle_ids
+        self.lead = AirspeedLead(len(mission.vehicles), mission.tracking.airspeed_tau_s, mission.tracking.lead_learn_s)
         self.own = WindEstimator()
         self.sources: Counter[str] = Counter()
         self.warn = warn
@@ -82,10 +85,14 @@ class AirSense:
         return None
 
     def summary(self) -> dict:
-        """The report's ``wind_estimate``: which source flew how many ticks, and the mean wind flown by."""
+        """The report's ``wind_estimate`` (which source flew how many ticks, and the mean wind flown
+        by) and, where it was learned, each vehicle's ``airspeed_lead_s`` at the end."""
         ticks = sum(self.sources.values())
         if not ticks:
             return {}
         mean = self._sum / ticks
+        lead = ({"airspeed_lead_s": {str(vid): round(float(t), 3) for vid, t in zip(self.ids, self.lead.lead_s)}}
+                if self.lead.learn_s > 0 else {})
         return {"wind_estimate": {"source_ticks": dict(self.sources),
-                                  "mean_east_mps": round(float(mean[0]), 3), "mean_north_mps": round(float(mean[1]), 3)}}
+                                  "mean_east_mps": round(float(mean[0]), 3), "mean_north_mps": round(float(mean[1]), 3)},
+                **lead}

@@ -141,13 +141,29 @@ class Tick:
         air_snap = Snapshot(xl, yl, heading + (psil - snap.psi), est, snap.fresh, kin_speed, true_mps, we, wn)
         return f.life.rates(now - f.t0, lambda plan: step(plan, air_snap))
 
+    def _airspeed_asked(self, f: Flight, snap: Sensed, rates: YawRates, now: float) -> np.ndarray:
+        """The standoff law's airspeed (true), led by each vehicle's own lead (runtime/lead.py)."""
+        assert rates.airspeed_cmd_mps is not None and f.air is not None and f.life is not None
+        wanted, rate = rates.airspeed_wanted_mps, rates.airspeed_rate_mps2
+        lead = f.air.lead
+        if lead.learn_s <= 0.0 or wanted is None or rate is None:
+            return rates.airspeed_cmd_mps
+        plan = f.life.plan
+        lo = plan.airspeed_mps if plan.airspeed_lo_mps is None else plan.airspeed_lo_mps
+        hi = plan.airspeed_mps if plan.airspeed_hi_mps is None else plan.airspeed_hi_mps
+        asked = lead.command(wanted, rate, lo, hi)
+        free = (asked > lo + 1e-6) & (asked < hi - 1e-6)
+        flown_t = np.array([v.airspeed_t_s for v in f.vs])
+        lead.learn(now, self.st.m.step_s, wanted, rate, free, snap.airspeed * f.air.eas2tas, flown_t)
+        return asked
+
     def _command(self, f: Flight, snap: Sensed, rates: YawRates, now: float) -> tuple[np.ndarray, np.ndarray]:
         """Setpoints from the yaw rates, sent to each commanded vehicle at its own rate;
         (bank commanded, on the roll limit) per vehicle."""
         lim = f.limits
         airspeed_target = f.airspeed_target
         if rates.airspeed_cmd_mps is not None and f.air is not None:  # the standoff law's, true: as indicated
-            airspeed_target = rates.airspeed_cmd_mps / f.air.eas2tas
+            airspeed_target = self._airspeed_asked(f, snap, rates, now) / f.air.eas2tas
         bank, pitch, thrust, saturated = attitude_setpoints(
             rates.total_rps, snap.yaw_rate, snap.airspeed, airspeed_target, snap.alt, f.alt_target,
             lim.roll_limit_rad, (lim.pitch_min_rad, lim.pitch_max_rad), lim.trim_throttle, f.loops,

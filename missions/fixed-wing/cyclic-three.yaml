@@ -16,7 +16,10 @@ gains: {k1: 0.1, k2: 0.5}
 # 3 ArduPlane SITL in 8 m/s (2026-12-24, one run each, live gaps): 1.6 s 13.4 deg, 0.8 s 6.97,
 # 0.6 s 5.54, 0.5 s 5.11, 0.4 s 3.79. Offline a 10 m/s car that stops and starts holds its
 # bar down to 0.6 s, not at 0.5 (docs/wind.md)
-tracking: {law: standoff, airspeed_tau_s: 0.6}
+# lead_learn_s: over MAVLink each vehicle's lead is learned from its airspeed reports at this
+# time constant (runtime/lead.py): over the shim in 8 m/s from eight directions, live gaps
+# 2.86-3.65 deg learned against 3.30-4.55 at the fixed 0.6 s (2026-12-24, docs/wind.md)
+tracking: {law: standoff, airspeed_tau_s: 0.6, lead_learn_s: 30}
 airspeed_band_mps: [13, 31]   # true; 12.1..29 indicated at eas2tas 1.07: inside the shim's 12..30 and ArduPlane's 10..30
 # one SiK radio for the team: under 500 B/s each way per vehicle (docs/radio.md). The
 # airspeed is read most often: the thrust loop holds a moving airspeed command on it

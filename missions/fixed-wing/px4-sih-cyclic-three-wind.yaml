@@ -17,7 +17,8 @@ orbit_rate_rps: 0.15
 gains: {k1: 0.075, k2: 0.375}
 # the airspeed led by 0.4 s (and simulate's lag): on 3 PX4 SIH in SIH_WIND_E -3, one run each,
 # 2026-12-24: 0.8 s 10.1 deg live, 0.4 s 6.3 deg (docs/wind.md)
-tracking: {law: standoff, airspeed_tau_s: 0.4}
+# and learned in flight from there (lead_learn_s, runtime/lead.py)
+tracking: {law: standoff, airspeed_tau_s: 0.4, lead_learn_s: 30}
 airspeed_band_mps: [10.5, 17]
 wind: {east_mps: 3, north_mps: 0}   # SIH_WIND_E -3: SIH's parameter says where it comes from
 telemetry: {position_hz: 10, attitude_hz: 10, airspeed_hz: 10, setpoint_hz: 10}
