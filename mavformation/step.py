@@ -17,7 +17,7 @@ from .laws.formation import (all_to_all_rps, cosine_coupling_rps, distance_coupl
                              phase_coupling_rps, sum_per_agent)
 from .laws.safety import safety_filter_rps
 from .laws.geometry import at, eta_rad, relative_bearing_rad, separation_angle_rad, target_speed_heading
-from .laws.standoff import relative_course_rad, standoff_parts, turnable_speed_mps
+from .laws.standoff import relative_course_rad, standoff_rps, turnable_speed_mps
 from .laws.tracking import tracking_yaw_rate_rps
 from .plan import FamilyKind, LinkFamily, Plan
 
@@ -150,7 +150,7 @@ def _standoff(plan: Plan, snap: Snapshot, bearing: np.ndarray, range_m: np.ndarr
     lo = plan.airspeed_mps if plan.airspeed_lo_mps is None else plan.airspeed_lo_mps
     hi = plan.airspeed_mps if plan.airspeed_hi_mps is None else plan.airspeed_hi_mps
     tr = plan.tracking
-    u_t, command, wanted, wanted_rate = standoff_parts(
+    u_t, command, wanted, wanted_rate = standoff_rps(
         snap.x_m, snap.y_m, snap.heading_rad, airspeed, tgt.x_m, tgt.y_m, tgt.vx_mps, tgt.vy_mps,
         getattr(tgt, "ax_mps2", 0.0), getattr(tgt, "ay_mps2", 0.0), snap.wind_e_mps, snap.wind_n_mps, plan.orbit_m,
         plan.airspeed_mps / plan.orbit_m, lo, hi, u_c, tr.phase_gain, tr.airspeed_tau_s, plan.k1, plan.k2,

@@ -24,7 +24,7 @@ def _law(x, y, psi, airspeed, de, dn, lo, hi, u_c=None, tvx=0.0, tvy=0.0):
     return standoff_rps(np.asarray(x, float), np.asarray(y, float), np.asarray(psi, float), np.asarray(airspeed, float),
                         0.0, 0.0, tvx, tvy, 0.0, 0.0, de + tvx, dn + tvy, np.full(n, RHO), np.full(n, V / RHO),
                         np.full(n, lo), np.full(n, hi), np.zeros(n) if u_c is None else u_c, 1.0, 0.0, 0.1, 0.5,
-                        np.ones(n, dtype=bool))
+                        np.ones(n, dtype=bool))[:2]
 
 
 def _on_orbit(alpha, de, dn, airspeed=None, s=None):
@@ -76,7 +76,7 @@ def _fly(drift_e, drift_n, band, seconds, bearings_deg, target_v=(0.0, 0.0), dt=
     tx = ty = 0.0
     worst_range, worst_gap, t = 0.0, 0.0, 0.0
     for k in range(int(seconds / dt)):
-        rate, command = standoff_rps(x, y, psi, speed, tx, ty, tvx, tvy, 0.0, 0.0, we, wn, np.full(n, RHO),
+        rate, command, _, _ = standoff_rps(x, y, psi, speed, tx, ty, tvx, tvy, 0.0, 0.0, we, wn, np.full(n, RHO),
                                      np.full(n, V / RHO), np.full(n, lo), np.full(n, hi), np.zeros(n), 1.0, 0.0,
                                      0.1, 0.5, np.ones(n, dtype=bool))
         speed = command
@@ -237,13 +237,13 @@ def test_the_phase_term_speeds_a_vehicle_up_only_to_what_its_roll_limit_turns_on
     psi = alpha + np.pi / 2  # on the clockwise tangent
     args = (x, y, psi, np.full(3, V), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.full(3, RHO), np.full(3, V / RHO),
             np.full(3, 13.0), np.full(3, 31.0), np.array([1.0, 0.0, 0.0]), 1.0, 0.0, 0.1, 0.5, np.ones(3, dtype=bool))
-    _, free = standoff_rps(*args)
-    _, capped = standoff_rps(*args, turnable_mps=np.full(3, cap))
+    _, free, _, _ = standoff_rps(*args)
+    _, capped, _, _ = standoff_rps(*args, turnable_mps=np.full(3, cap))
     assert free[0] == pytest.approx(31.0)       # the band's top: the phase term alone would ask it
     assert capped[0] == pytest.approx(cap, rel=1e-6)
     assert capped[1:] == pytest.approx(free[1:])  # the others, at the nominal, unchanged
     # never under the band's slowest: a cap below it leaves the slowest
-    _, low = standoff_rps(*args, turnable_mps=np.full(3, 10.0))
+    _, low, _, _ = standoff_rps(*args, turnable_mps=np.full(3, 10.0))
     assert low[0] == pytest.approx(13.0, rel=1e-6)
 
 

@@ -132,24 +132,8 @@ def standoff_rps(x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, airs
                  target_ax_mps2: Values, target_ay_mps2: Values, wind_e_mps: Values, wind_n_mps: Values,
                  orbit_m: Values, rate_rps: Values, lowest_mps: Values, highest_mps: Values,
                  formation_rps: np.ndarray, phase_gain: float, airspeed_lead_s: float,
-                 k1: float, k2: float, active: np.ndarray,
-                 turnable_mps: Values = np.inf, phase_trim_rps: Values = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """(F1)-(F4): (yaw rate u_t in rad/s, airspeed command in m/s, true) for every agent;
-    :func:`standoff_parts` with the airspeed command's parts."""
-    yaw_rate, command, _, _ = standoff_parts(
-        x_m, y_m, heading_rad, airspeed_mps, target_x_m, target_y_m, target_vx_mps, target_vy_mps, target_ax_mps2,
-        target_ay_mps2, wind_e_mps, wind_n_mps, orbit_m, rate_rps, lowest_mps, highest_mps, formation_rps,
-        phase_gain, airspeed_lead_s, k1, k2, active, turnable_mps, phase_trim_rps)
-    return yaw_rate, command
-
-
-def standoff_parts(x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, airspeed_mps: Values,
-                   target_x_m: Values, target_y_m: Values, target_vx_mps: Values, target_vy_mps: Values,
-                   target_ax_mps2: Values, target_ay_mps2: Values, wind_e_mps: Values, wind_n_mps: Values,
-                   orbit_m: Values, rate_rps: Values, lowest_mps: Values, highest_mps: Values,
-                   formation_rps: np.ndarray, phase_gain: float, airspeed_lead_s: float,
-                   k1: float, k2: float, active: np.ndarray, turnable_mps: Values = np.inf,
-                   phase_trim_rps: Values = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                 k1: float, k2: float, active: np.ndarray, turnable_mps: Values = np.inf,
+                 phase_trim_rps: Values = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(F1)-(F4): (yaw rate u_t, airspeed command, the airspeed wanted now and its rate, all true)
     for every agent; the command is the wanted airspeed led, clip(V + tau V', lowest, highest).
 
