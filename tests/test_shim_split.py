@@ -77,10 +77,12 @@ def fly(mission, parts, report):
     assert p.returncode in (0, 5), p.stderr   # 5: 40 s is too short to settle; the flight is what counts
     rep = json.loads(report.read_text())
     # what is paced by the wall clock, not the flight: ports and the frozen world's repeated
-    # greetings, the controller's tick time, its 1 Hz GCS heartbeat
+    # greetings, the controller's tick time, its 1 Hz GCS heartbeat (a lock-step flight of a few
+    # wall seconds may send none on a link after the flight began: the CI of 2026-12-24 saw one)
     del rep["refused"], rep["tick_latency_ms"]
     for link in rep["link_bytes_per_s"].values():
-        del link["up"], link["up_by_message"]["HEARTBEAT"]
+        del link["up"]
+        link["up_by_message"].pop("HEARTBEAT", None)
     return rep
 
 
