@@ -113,11 +113,8 @@ class PhaseTrim:
         self._t_s = t_s
         if self.tau_s <= 0.0 or dt <= 0.0 or out.airspeed_cmd_mps is None:
             return
-        cmd = out.airspeed_cmd_mps
-        lo = plan.airspeed_mps if plan.airspeed_lo_mps is None else plan.airspeed_lo_mps
-        hi = plan.airspeed_mps if plan.airspeed_hi_mps is None else plan.airspeed_hi_mps
         limit = self.TRIM_LIMIT * plan.airspeed_mps / plan.orbit_m
-        free = (cmd > lo + 1e-6) & (cmd < hi - 1e-6) & plan.active & (np.abs(out.formation_rps) < limit)
+        free = plan.inside_band(out.airspeed_cmd_mps) & plan.active & (np.abs(out.formation_rps) < limit)
         grown = self.rps + out.formation_rps * (dt / self.tau_s)
         self.rps = np.where(free, np.clip(grown, -limit, limit), self.rps)
 

@@ -115,6 +115,21 @@ class Plan:
     phase_trim_rps: np.ndarray | None = None
 
     @property
+    def airspeed_band_mps(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per agent, (lowest, highest) airspeed the standoff law may command: the nominal where
+        there is no band."""
+        lo = self.airspeed_mps if self.airspeed_lo_mps is None else self.airspeed_lo_mps
+        hi = self.airspeed_mps if self.airspeed_hi_mps is None else self.airspeed_hi_mps
+        return lo, hi
+
+    def inside_band(self, airspeed_mps: np.ndarray) -> np.ndarray:
+        """Per agent, whether an airspeed command is off both edges of its band: free to move
+        either way (on an edge it is the band's, not the law's)."""
+        lo, hi = self.airspeed_band_mps
+        inside: np.ndarray = (airspeed_mps > lo + 1e-6) & (airspeed_mps < hi - 1e-6)
+        return inside
+
+    @property
     def turn_accel_mps2(self) -> np.ndarray:
         """The lateral acceleration of a turn at the roll limit: the yaw-rate limit is this / V."""
         accel: np.ndarray = self.max_yaw_rate_rps * self.airspeed_mps

@@ -147,8 +147,7 @@ def _standoff(plan: Plan, snap: Snapshot, bearing: np.ndarray, range_m: np.ndarr
     course = relative_course_rad(snap.heading_rad, airspeed, tgt.vx_mps, tgt.vy_mps, snap.wind_e_mps,
                                  snap.wind_n_mps)
     u_c = _formation_on(_formation_rps(plan, replace(snap, heading_rad=course), bearing, range_m), formation_on)
-    lo = plan.airspeed_mps if plan.airspeed_lo_mps is None else plan.airspeed_lo_mps
-    hi = plan.airspeed_mps if plan.airspeed_hi_mps is None else plan.airspeed_hi_mps
+    lo, hi = plan.airspeed_band_mps
     tr = plan.tracking
     u_t, command, wanted, wanted_rate = standoff_rps(
         snap.x_m, snap.y_m, snap.heading_rad, airspeed, tgt.x_m, tgt.y_m, tgt.vx_mps, tgt.vy_mps,

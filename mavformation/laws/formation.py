@@ -94,15 +94,13 @@ def all_to_all_rps(x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, or
     cos_t, sin_t = np.cos(theta), np.sin(theta)
     out = np.empty(x_m.shape)
     rel_x, rel_y = x_m - target_x_m, y_m - target_y_m
+    # j's offset from the target scaled by radius_i / radius_j: their ranges (at_own_range: j at
+    # i's range) or their orbits (eq. (11): j on i's orbit)
+    radius = np.maximum(np.hypot(rel_x, rel_y), 1e-9) if at_own_range else orbit_m if virtual else None
     for a in range(0, n, chunk):
         b = min(a + chunk, n)
-        if at_own_range:
-            r = np.maximum(np.hypot(rel_x, rel_y), 1e-9)
-            scale = r[..., a:b, None] / r[..., None, :]
-            dx = scale * rel_x[..., None, :] - rel_x[..., a:b, None]
-            dy = scale * rel_y[..., None, :] - rel_y[..., a:b, None]
-        elif virtual:  # eq. (11): j seen on i's orbit
-            scale = orbit_m[..., a:b, None] / orbit_m[..., None, :]
+        if radius is not None:
+            scale = radius[..., a:b, None] / radius[..., None, :]
             dx = scale * rel_x[..., None, :] - rel_x[..., a:b, None]
             dy = scale * rel_y[..., None, :] - rel_y[..., a:b, None]
         else:

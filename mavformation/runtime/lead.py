@@ -52,23 +52,18 @@ class AirspeedLead:
         new = np.isfinite(flown_t_s) & (flown_t_s > self._last_report_t) & np.isfinite(flown_mps)
         previous = self._last_report_t.copy()
         self._last_report_t = np.where(new, flown_t_s, self._last_report_t)
-        moving = self._power > RATE_FLOOR_MPS2 ** 2
-        for k in np.nonzero(new & moving & free)[0]:
-            seen = self._at(float(flown_t_s[k]), int(k))
-            if seen is None:
-                continue
-            wanted, rate = seen
-            error = flown_mps[k] - wanted  # about (tau - L) V'
-            # each report moves tau by the share of a second it stands for
-            period = min(max(float(flown_t_s[k] - previous[k]), dt_s), 1.0) if np.isfinite(previous[k]) else dt_s
-            step = error * rate / self._power[k] * period / self.learn_s
-            self.lead_s[k] = float(np.clip(self.lead_s[k] - step, LEAD_MIN_S, LEAD_MAX_S))
-
-    def _at(self, t_s: float, k: int) -> tuple[float, float] | None:
-        """Vehicle ``k``'s wanted airspeed and its rate at the last tick at or before ``t_s``."""
-        best = None
-        for t, wanted, rate in self._history:
-            if t > t_s + 1e-9:
-                break
-            best = (float(wanted[k]), float(rate[k]))
-        return best
+        ks = np.nonzero(new & (self._power > RATE_FLOOR_MPS2 ** 2) & free)[0]
+        if not len(ks):
+            return
+        # each report against the last tick at or before it (one search for all of them)
+        times = np.fromiter((t for t, _, _ in self._history), float, len(self._history))
+        rows = np.searchsorted(times, flown_t_s[ks] + 1e-9, side="right") - 1
+        ks, rows = ks[rows >= 0], rows[rows >= 0]
+        wanted = np.array([self._history[r][1][k] for r, k in zip(rows, ks)])
+        rate = np.array([self._history[r][2][k] for r, k in zip(rows, ks)])
+        error = flown_mps[ks] - wanted  # about (tau - L) V'
+        # each report moves tau by the share of a second it stands for
+        gap = flown_t_s[ks] - previous[ks]
+        period = np.where(np.isfinite(gap), np.minimum(np.maximum(gap, dt_s), 1.0), dt_s)
+        step = error * rate / self._power[ks] * period / self.learn_s
+        self.lead_s[ks] = np.clip(self.lead_s[ks] - step, LEAD_MIN_S, LEAD_MAX_S)

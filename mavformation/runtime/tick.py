@@ -149,12 +149,9 @@ class Tick:
         if lead.learn_s <= 0.0 or wanted is None or rate is None:
             return rates.airspeed_cmd_mps
         plan = f.life.plan
-        lo = plan.airspeed_mps if plan.airspeed_lo_mps is None else plan.airspeed_lo_mps
-        hi = plan.airspeed_mps if plan.airspeed_hi_mps is None else plan.airspeed_hi_mps
-        asked = lead.command(wanted, rate, lo, hi)
-        free = (asked > lo + 1e-6) & (asked < hi - 1e-6)
+        asked = lead.command(wanted, rate, *plan.airspeed_band_mps)
         flown_t = np.array([v.airspeed_t_s for v in f.vs])
-        lead.learn(now, self.st.m.step_s, wanted, rate, free, snap.airspeed * f.air.eas2tas, flown_t)
+        lead.learn(now, self.st.m.step_s, wanted, rate, plan.inside_band(asked), snap.airspeed * f.air.eas2tas, flown_t)
         return asked
 
     def _command(self, f: Flight, snap: Sensed, rates: YawRates, now: float) -> tuple[np.ndarray, np.ndarray]:
