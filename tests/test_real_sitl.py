@@ -230,8 +230,11 @@ def assert_holds_in_wind(p: subprocess.CompletedProcess, run: dict, range_m: flo
     orbit against the target's reports, live gaps within ``gap_deg``, every vehicle handed back,
     and the autopilot's own wind flown by."""
     assert p.returncode == 0, (p.returncode, p.stdout[-2000:], p.stderr[-2000:])
-    assert max(v["max"] for v in run["range_error_vs_reports_m"].values()) <= range_m, run["range_error_vs_reports_m"]
-    assert run["balanced_layers"][0]["live_gap_error_deg"] <= gap_deg, run["balanced_layers"]
+    # a machine too busy for the 20 Hz tick flies worse than the law does: say so beside a miss
+    missed = {"missed_ticks": run["missed_ticks"]}
+    assert max(v["max"] for v in run["range_error_vs_reports_m"].values()) <= range_m, (
+        run["range_error_vs_reports_m"], missed)
+    assert run["balanced_layers"][0]["live_gap_error_deg"] <= gap_deg, (run["balanced_layers"], missed)
     assert set(run["disengage"].values()) == {"ok"}
     assert_flown_on_the_autopilots_wind(run)
 
@@ -244,9 +247,9 @@ def test_arduplane_sitl_holds_cyclic_three_in_its_own_8_mps_wind(arduplane_fleet
     p, run, _ = fly(FIXED / "cyclic-three.yaml", arduplane_fleet, ARDUPLANE_SPEEDUP, tmp_path)
     wind = run["wind_estimate"]
     assert abs(wind["mean_east_mps"] - 8.0) < 1.5 and abs(wind["mean_north_mps"]) < 1.5, wind  # ArduPlane's WIND
-    # the issue's bar. Flown 2026-12-24 as shipped, quiet: 4.82 and 4.49 deg live (5.9 and 5.4 m vs
-    # reports), thrust at a stop 1 %; before the thrust's feed-forward took ArduPlane's trim airspeed
-    # and dropped its turn term, 6.03-6.24 deg with the thrust at a stop a fifth of the time (docs/wind.md)
+    # the issue's bar. Flown 2026-12-24 as shipped, quiet: learned leads 2.72, 2.67 and 2.94 deg live
+    # (6.0-6.2 m vs reports); at the fixed lead 4.82 and 4.49 deg; before the thrust's feed-forward took
+    # ArduPlane's trim airspeed and dropped its turn term, 6.03-6.24 deg (docs/wind.md)
     assert_holds_in_wind(p, run, 8.0, 5.0)
 
 
@@ -259,10 +262,10 @@ def test_px4_sih_holds_cyclic_three_wind_in_its_own_wind(tmp_path):
     p, run, _ = fly_px4(FIXED / "px4-sih-cyclic-three-wind.yaml", tmp_path, PX4_SIH_WIND)
     wind = run["wind_estimate"]
     assert abs(wind["mean_east_mps"] - 3.0) < 1.0 and abs(wind["mean_north_mps"]) < 1.0, wind  # PX4's WIND_COV
-    # the issue asks 5 deg. Flown 2026-12-24 at 1x, quiet, three runs: 3.82, 6.21 and 5.18 deg live
-    # (4.9, 4.5 and 5.0 m vs reports); before the thrust's feed-forward took FW_AIRSPD_TRIM and dropped its turn
-    # term, 5.5-6.3 deg. Not yet reliably 5, so 8 is the bar held here (docs/wind.md)
-    assert_holds_in_wind(p, run, 8.0, 8.0)
+    # the issue's bar. With each vehicle's airspeed lead learned (lead_learn_s), quiet, at 1x:
+    # 3.31, 3.24 and 3.32 deg live, 4.1-5.4 m vs reports, no tick missed (2026-12-24, evening); at the
+    # fixed lead 3.82-6.21 deg. Beside the other real-SITL flights, 18 ticks missed, 14.6 (docs/wind.md)
+    assert_holds_in_wind(p, run, 8.0, 5.0)
 
 
 def radio_default(path: Path, tmp: Path) -> Path:
