@@ -6,7 +6,10 @@ arrays, and each seed's own plan, engagement and recorder. This holds because nu
 elementwise results do not depend on an array's shape, every sum is added in the single
 run's order (laws/formation.py ``sum_per_agent``), and where numpy and Python's ``math``
 differ in the last bit (hypot, atan2, power) the batched path calls ``math`` per element.
-Not batched: radio outages and ``--starts-from`` (``simulate`` flies those alone).
+The wind (steady and gusts, the same truth each tick as simulate's) is flown under the paper's
+law. Not batched: radio outages and ``--starts-from`` (``simulate`` flies those alone), phases,
+several targets, the standoff law (its airspeed, the wind as estimated) and the manoeuvre
+target filter: :class:`NotBatchable` says so, and ``sweep`` flies those seed by seed.
 """
 from __future__ import annotations
 
@@ -22,7 +25,7 @@ from .mission import Mission
 from .model import advance
 from .plan import LinkFamily, Plan
 from .report import initial_state
-from .simulate import SimResult, _estimate_summary
+from .simulate import SimResult, _Air, _estimate_summary
 from .spawn import initial_poses
 from .step import Snapshot, YawRates, step
 from .target import report_noise, target_truth
@@ -191,6 +194,10 @@ class _Flight:
             raise NotBatchable("the missions differ in more than their vehicles' starts")
         if mission.phases or len(mission.all_targets) > 1:  # the batched tick flies one formation about one target
             raise NotBatchable("a mission with phases or several targets flies seed by seed")
+        if mission.tracking.law != "paper":  # its airspeeds and wind estimate are simulate's alone
+            raise NotBatchable(f"the {mission.tracking.law} range law flies seed by seed")
+        if mission.target.model != "velocity":  # SeedEstimator is the constant-velocity filter
+            raise NotBatchable(f"a target filter with {mission.target.model} flies seed by seed")
         self.seeds = [s for _, s in runs]
         self.track = tr = _Tracks.of(mission, self.seeds)
         tx0, ty0 = float(tr.x[0]), float(tr.y[0])
@@ -205,6 +212,7 @@ class _Flight:
         self.estimator = SeedEstimator(len(runs), mission.target.accel_noise_mps2, mission.target.measurement.noise_m)
         self.ticks = _Ticks(self.lives, len(mission.vehicles))
         self.est_err = np.zeros((4, len(runs), len(tr.t)))  # est - truth: x, y, vx, vy; a seed's row contiguous
+        self.air = _Air(mission, len(tr.t))  # the wind's truth: the mission's own seed, every run's the same
 
     def start(self, est: SeedEstimates) -> None:
         """The first tick's state into every report's ``initial`` block."""
@@ -244,7 +252,12 @@ class _Flight:
         command = np.minimum(np.maximum(rates.total_rps, -rate_max), rate_max)
         self.ticks.add(t, float(tr.x[k]), float(tr.y[k]), self.x, self.y, self.psi, rates,
                        command != rates.total_rps)
-        self.x, self.y, self.psi = advance(self.x, self.y, self.psi, plan.airspeed_mps, command, self.mission.step_s)
+        air, dt = self.air, self.mission.step_s
+        if air.calm:
+            self.x, self.y, self.psi = advance(self.x, self.y, self.psi, plan.airspeed_mps, command, dt)
+        else:
+            self.x, self.y, self.psi = advance(self.x, self.y, self.psi, plan.airspeed_mps, command, dt,
+                                               air.east[k], air.north[k])
 
     def results(self) -> list[SimResult]:
         """Each seed's report, history and final plan, as its own ``simulate`` returns them."""
@@ -256,6 +269,7 @@ class _Flight:
             ex, ey, evx, evy = (self.est_err[c, s].tolist() for c in range(4))
             pos, vel = list(map(math.hypot, ex, ey)), list(map(math.hypot, evx, evy))  # math's, as simulate's
             extra = _estimate_summary(seed, pos, vel, settle, int(self.estimator.reports[s]))
+            extra.update(self.air.summary(self.lives[s].plan.ids, settle))
             out.append(SimResult(life.recorder.report("simulate", extra), life.recorder.history, life.plan))
         return out
 

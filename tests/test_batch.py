@@ -9,10 +9,12 @@ import pytest
 from mission_files import paper
 from mavformation.batch import NotBatchable, simulate_batch, simulate_seeds, stack_plans
 from mavformation.estimation import SeedEstimates, TargetEstimate
+from mavformation.mission import Wind
 from mavformation.plan import make_plan
 from mavformation.simulate import simulate
 from mavformation.spawn import initial_poses
 from mavformation.step import Snapshot, step
+from mavformation.sweep import seed_problems, sweep
 
 
 def same_as_serial(mission, seeds, record_dt_s=0.05):
@@ -43,6 +45,30 @@ def test_avoidance_batched_equals_serial(name):
 def test_virtual_agents_batched_equals_serial(name):
     """Eq. (11)'s projections with per-seed pursuit orders (who is projected onto whom)."""
     same_as_serial(shortened(name, 30.0), [0, 1, 2])
+
+
+def test_the_wind_and_its_gusts_batched_equal_serial():
+    """Under the paper's law the wind moves every seed as it moves each one alone (the gusts drawn
+    from the wind's own seed); the report's wind truth is each seed's too. Flown without the wind,
+    the same seeds report other ranges: the batch did fly it."""
+    m = replace(shortened("fig6-uniform-angle-two-orbits", 30.0), wind=Wind(3.0, -2.0, 0.8, 4.0, 7))
+    same_as_serial(m, [0, 4])
+    windy, calm = simulate_seeds(m, [4])[0].report, simulate_seeds(replace(m, wind=Wind(0.0, 0.0)), [4])[0].report
+    assert windy["wind_truth_mps"]["east"]["mean"] != 0.0 and "wind_truth_mps" not in calm
+    assert windy["range_error_m"] != calm["range_error_m"]
+
+
+@pytest.mark.parametrize("field", ["law", "model"])
+def test_what_the_batch_cannot_fly_is_refused_and_swept_seed_by_seed(field):
+    """The standoff law (its airspeeds, the wind as estimated) and the manoeuvre filter are
+    simulate's alone: refused here, so that sweep flies them seed by seed, not without them."""
+    m = shortened("balanced-ring", 5.0)
+    m = (replace(m, tracking=replace(m.tracking, law="standoff")) if field == "law"
+         else replace(m, target=replace(m.target, model="acceleration")))
+    with pytest.raises(NotBatchable, match="seed by seed"):
+        simulate_seeds(m, [0, 1])
+    swept = list(sweep(m, range(2), jobs=1))
+    assert swept == [seed_problems(m, s) for s in range(2)]
 
 
 def test_one_seed_is_a_batch_too():
