@@ -3,7 +3,8 @@ an outage does to the formation, dropped (predict_neighbours_s 0) or predicted (
 
 1. From a simulated flight of the mission (no outage): every 5 s from 100 s to 220 s, each
    vehicle's state is taken as its last report and carried 2 s and 10 s by each predictor
-   (its last position; along its arc; flown on by (5), as the controller does); the table
+   (its last position; along its arc; flown on by (5), as the controller does under the
+   paper's law; on the standoff field, as it does under the standoff law); the table
    gives the distance from where it truly was then, mean and max.
 2. Vehicle 2's radio out at 150 s for 2 s and 10 s (simulate's outages: it hears nobody,
    nobody hears it), each way: the largest distance of any vehicle from where it flew
@@ -22,7 +23,7 @@ import numpy as np
 
 from mavformation.mission import load_mission
 from mavformation.model import advance
-from mavformation.prediction import by_tracking_law
+from mavformation.prediction import by_tracking_law, on_the_field
 from mavformation.simulate import simulate
 from mavformation.estimation import TargetEstimate
 
@@ -49,7 +50,8 @@ def prediction_errors(mission, res) -> dict:
     tv = np.gradient(tx, dt), np.gradient(ty, dt)
     out: dict = {}
     for gap in (2.0, 10.0):
-        errs: dict[str, list] = {"last position": [], "its arc": [], "flown on by (5)": []}
+        errs: dict[str, list] = {"last position": [], "its arc": [], "flown on by (5)": [],
+                                 "on the standoff field": []}
         for k0 in range(int(100 / dt), int(220 / dt), int(5 / dt)):
             kg = k0 + int(round(gap / dt))
             vx, vy = (x[k0 + 1] - x[k0 - 1]) / (2 * dt), (y[k0 + 1] - y[k0 - 1]) / (2 * dt)
@@ -61,8 +63,10 @@ def prediction_errors(mission, res) -> dict:
             est = TargetEstimate(tx[kg], ty[kg], tv[0][kg], tv[1][kg])
             lx, ly, _ = by_tracking_law(x[k0], y[k0], psi, speed, np.full(len(psi), gap), est,
                                         res.plan.orbit_m, res.plan.k1, res.plan.k2, res.plan.max_yaw_rate_rps)
+            fx, fy, _ = on_the_field(x[k0], y[k0], np.full(len(psi), gap), est, res.plan.orbit_m,
+                                     res.plan.airspeed_mps / res.plan.orbit_m, res.plan.k1)
             for name, (px, py) in (("last position", (x[k0], y[k0])), ("its arc", (ax, ay)),
-                                   ("flown on by (5)", (lx, ly))):
+                                   ("flown on by (5)", (lx, ly)), ("on the standoff field", (fx, fy))):
                 errs[name] += list(np.hypot(px - truth[0], py - truth[1]))
         out[gap] = {k: (float(np.mean(v)), float(np.max(v))) for k, v in errs.items()}
     return out

@@ -66,8 +66,9 @@ class Gaps:
         return [k for k, t0, t1 in self.outages if t0 <= t < t1]
 
     def rates(self, plan: Plan, x: np.ndarray, y: np.ndarray, psi: np.ndarray, rate: np.ndarray,
-              speed: np.ndarray, est: Estimate, t: float) -> YawRates | None:
-        """The yaw rates through the gaps at ``t``: None if nobody is silent."""
+              speed: np.ndarray, est: Estimate, t: float, wind: tuple[float, float] | None = None) -> YawRates | None:
+        """The yaw rates through the gaps at ``t``: None if nobody is silent. ``wind``: as estimated,
+        for the standoff law (None: the paper's, which knows none); it carries the arcs too."""
         quiet = self.silent(t)
         hx, hy, hpsi, hr, ht = self.heard
         loud = np.ones(len(x), dtype=bool)
@@ -81,19 +82,23 @@ class Gaps:
             self.frozen.setdefault(k, [a.copy() for a in (x, y, psi, rate)] + [np.full(len(x), t)])
         if not quiet:
             return None
-        out = self._one_view(plan, hx, hy, hpsi, hr, t - ht, speed, est)
+        out = self._one_view(plan, hx, hy, hpsi, hr, t - ht, speed, est, wind)
         for k in quiet:  # what a silent vehicle believes of the others; itself, as it is
             fx, fy, fpsi, fr, ft = (a.copy() for a in self.frozen[k])
             fx[k], fy[k], fpsi[k], fr[k], ft[k] = x[k], y[k], psi[k], rate[k], t
-            own = self._one_view(plan, fx, fy, fpsi, fr, t - ft, speed, est)
+            own = self._one_view(plan, fx, fy, fpsi, fr, t - ft, speed, est, wind)
             for field in ("tracking_rps", "formation_rps", "avoidance_rps", "total_rps"):
                 getattr(out, field)[k] = getattr(own, field)[k]
         return out
 
     def _one_view(self, plan: Plan, x: np.ndarray, y: np.ndarray, psi: np.ndarray, rate: np.ndarray,
-                  age: np.ndarray, speed: np.ndarray, est: Estimate) -> YawRates:
-        bx, by, bpsi, fresh = seen(plan, x, y, psi, speed, rate, age, est, self.predict_s)
-        return step(plan, Snapshot(bx, by, bpsi, est, fresh))
+                  age: np.ndarray, speed: np.ndarray, est: Estimate, wind: tuple[float, float] | None) -> YawRates:
+        bx, by, bpsi, fresh = seen(plan, x, y, psi, speed, rate, age, est, self.predict_s,
+                                   (0.0, 0.0) if wind is None else wind)
+        if wind is None:
+            return step(plan, Snapshot(bx, by, bpsi, est, fresh))
+        return step(plan, Snapshot(bx, by, bpsi, est, fresh, airspeed_mps=speed, wind_e_mps=wind[0],
+                                   wind_n_mps=wind[1]))
 
 
 def simulate(mission: Mission, seed: int = 0, progress: bool = False,
@@ -291,7 +296,7 @@ def _step_through(gaps: Gaps | None, x: np.ndarray, y: np.ndarray, psi: np.ndarr
     """The control step of one tick for any plan: through the radio gaps if there are any.
     ``wind``: the wind as estimated, for the standoff law (None: it does not fly)."""
     def rates(plan: Plan) -> YawRates:
-        through = gaps.rates(plan, x, y, psi, command, airspeed, est, t) if gaps else None
+        through = gaps.rates(plan, x, y, psi, command, airspeed, est, t, wind) if gaps else None
         if through is not None:
             return through
         if wind is None:

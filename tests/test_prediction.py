@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from mission_files import MISSIONS
-from mavformation.mission import load_mission
+from mavformation.mission import Wind, load_mission
 from mavformation.plan import make_plan
-from mavformation.prediction import ARC_HORIZON_S, by_tracking_law, seen
+from mavformation.prediction import ARC_HORIZON_S, by_tracking_law, on_the_field, seen
 from mavformation.simulate import simulate
 from mavformation.estimation import TargetEstimate
 
@@ -60,6 +60,55 @@ def test_seen_carries_young_reports_along_the_arc_and_drops_or_predicts_old_ones
     assert list(dropped) == [True, False, False]
 
 
+def test_on_the_standoff_field_an_orbiting_vehicle_circles_the_moving_target_at_its_rate():
+    """On its 100 m orbit about a target going east at 8 m/s, at the north point: 10 s on at
+    0.2 rad/s it is 2 rad further round the target, which has moved 80 m; 30 m out, it has closed
+    to 30 exp(-k1 10 s) = 11 m out (k1 0.1)."""
+    est = TargetEstimate(80.0, 0.0, 8.0, 0.0)  # the target now, 10 s after the report at (0, 0)
+    x, y = on_circle(0.0, 100.0)
+    px, py, course = on_the_field(np.array([x, x]), np.array([y, y + 30.0]), np.array([10.0, 10.0]), est,
+                                  np.array([100.0, 100.0]), np.array([0.2, 0.2]), 0.1)
+    ex, ey = on_circle(2.0, 100.0, 80.0, 0.0)
+    assert np.hypot(px[0] - ex, py[0] - ey) < 1e-9
+    assert abs(np.hypot(px[1] - 80.0, py[1]) - (100.0 + 30.0 * np.exp(-1.0))) < 1e-9
+    assert abs(course[0] - (2.0 + np.pi / 2 - 2 * np.pi)) < 1e-9
+
+
+@pytest.fixture(scope="module")
+def windy():
+    """cyclic-three in 8 m/s from the west, flown without outage and with vehicle 2 silent 150-160 s."""
+    m = replace(load_mission(CYCLIC), wind=Wind(8.0, 0.0))
+    return m, simulate(m), simulate(m, outages=[(2, 150.0, 160.0)])
+
+
+def test_in_wind_the_standoff_field_predicts_a_stale_neighbour_where_5_cannot(windy):
+    """Each vehicle's state at 150 s taken as its last report, its position 10 s on against the
+    flight's own truth: on the field within 3 m; flown on by (5), which knows no wind, not
+    (simulate, 2026-12-24: 0.77 m mean against 9.8, benchmarks/neighbour_gaps.py)."""
+    m, base, _ = windy
+    h, n = base.history.arrays(base.plan), base.plan.n
+    t, x, y = h["t_s"], h["x_m"].reshape(-1, n), h["y_m"].reshape(-1, n)
+    tx, ty = h["target_x_m"], h["target_y_m"]
+    k0, k1 = int(np.searchsorted(t, 150.0)), int(np.searchsorted(t, 160.0))
+    dt = t[k1] - t[k1 - 1]
+    est = TargetEstimate(tx[k1], ty[k1], (tx[k1] - tx[k1 - 1]) / dt, (ty[k1] - ty[k1 - 1]) / dt)
+    age = np.full(n, t[k1] - t[k0])
+    plan = base.plan
+    fx, fy, _ = on_the_field(x[k0], y[k0], age, est, plan.orbit_m, plan.airspeed_mps / plan.orbit_m, plan.k1)
+    vx, vy = (x[k0 + 1] - x[k0 - 1]) / (2 * dt), (y[k0 + 1] - y[k0 - 1]) / (2 * dt)
+    lx, ly, _ = by_tracking_law(x[k0], y[k0], np.arctan2(vx, vy), np.hypot(vx, vy), age, est, plan.orbit_m,
+                                plan.k1, plan.k2, plan.max_yaw_rate_rps)
+    field, by5 = np.hypot(fx - x[k1], fy - y[k1]), np.hypot(lx - x[k1], ly - y[k1])
+    assert field.max() < 3.0 and by5.max() > 2.0 * field.max(), (field, by5)
+
+
+def test_in_wind_an_outage_is_flown_with_the_wind_known(windy):
+    """A radio gap does not take the wind away from anyone: before, simulate's gaps flew the whole
+    team as in still air (a 10 s gap moved the ring 104 m, its gaps 105 deg off). Now 8.2 m."""
+    _, base, gap = windy
+    assert largest_move_m(base, gap) < 15.0
+
+
 @pytest.fixture(scope="module")
 def flights():
     m = load_mission(CYCLIC)
@@ -76,8 +125,9 @@ def largest_move_m(a, b) -> float:
 
 
 def test_a_ten_second_outage_predicted_barely_moves_the_formation_dropped_it_does(flights):
-    """cyclic-three (the standoff law, airspeed in its band), vehicle 2 silent 150-160 s: 4.3 m
-    predicted, 13.7 m dropped (simulate, 2026-12-24, with the turn cap F3b; 3.3 and 33 m before it,
+    """cyclic-three (the standoff law, airspeed in its band), vehicle 2 silent 150-160 s: 4.2 m
+    predicted on the standoff field, 16.9 m dropped (simulate, 2026-12-24, late; by (5) 4.3 and 13.7
+    m, with the turn cap F3b; 3.3 and 33 m before it,
     which let the phase term race a vehicle past what it could turn; under the paper's law at a
     fixed airspeed 0.45 and 5.15 m, benchmarks/neighbour_gaps.py). Dropped, the team's rate around
     the target loses a member's band and the ring re-spaces for two; predicted, it barely notices."""
