@@ -252,12 +252,8 @@ class _Flight:
         command = np.minimum(np.maximum(rates.total_rps, -rate_max), rate_max)
         self.ticks.add(t, float(tr.x[k]), float(tr.y[k]), self.x, self.y, self.psi, rates,
                        command != rates.total_rps)
-        air, dt = self.air, self.mission.step_s
-        if air.calm:
-            self.x, self.y, self.psi = advance(self.x, self.y, self.psi, plan.airspeed_mps, command, dt)
-        else:
-            self.x, self.y, self.psi = advance(self.x, self.y, self.psi, plan.airspeed_mps, command, dt,
-                                               air.east[k], air.north[k])
+        self.x, self.y, self.psi = advance(self.x, self.y, self.psi, plan.airspeed_mps, command, self.mission.step_s,
+                                           *self.air.at(k))
 
     def results(self) -> list[SimResult]:
         """Each seed's report, history and final plan, as its own ``simulate`` returns them."""

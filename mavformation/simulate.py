@@ -167,10 +167,7 @@ def _fly_numpy(mission: Mission, life: FormationLife, targets: "_Targets", gaps:
         command = np.minimum(np.maximum(rates.total_rps, -max_rate), max_rate)
         truth_x, truth_y = per_agent(*targets.judged_at(k, life), life.plan.target_of)
         recorder.observe(t, x, y, psi, truth_x, truth_y, rates, command != rates.total_rps)
-        if air.calm:
-            x, y, psi = advance(x, y, psi, air.speed_mps, command, dt)
-        else:
-            x, y, psi = advance(x, y, psi, air.speed_mps, command, dt, air.east[k], air.north[k])
+        x, y, psi = advance(x, y, psi, air.speed_mps, command, dt, *air.at(k))
         air.follow(rates.airspeed_cmd_mps, life.plan)
         if bar is not None and k % 500 == 0:
             bar.update(min(500, track.steps - k))
@@ -325,12 +322,16 @@ class _Air:
         self._low = self.speed_mps.copy()
         self._high = self.speed_mps.copy()
 
+    def at(self, k: int) -> tuple[float, float]:
+        """The wind's truth at tick ``k``, east and north m/s (0, 0 in calm air: advance's own default)."""
+        return (0.0, 0.0) if self.calm else (self.east[k], self.north[k])
+
     def sensed(self, k: int, t: float, psi: np.ndarray) -> tuple[float, float] | None:
         """The wind as estimated at tick ``k`` from each vehicle's ground and air velocity (None:
         the paper's law flies, which knows no wind)."""
         if not self.standoff:
             return None
-        we, wn = (0.0, 0.0) if self.calm else (self.east[k], self.north[k])
+        we, wn = self.at(k)
         v = self.speed_mps
         est = self._estimator.update(t, v * np.sin(psi) + we, v * np.cos(psi) + wn, v, psi)
         self.err.append(math.hypot(est[0] - we, est[1] - wn))

@@ -43,12 +43,12 @@ class AirspeedLead:
               free: np.ndarray, flown_mps: np.ndarray, flown_t_s: np.ndarray) -> None:
         """One tick: remember what is wanted now; for each new airspeed report (true, received at
         ``flown_t_s``) of a vehicle whose command is ``free`` (off its band's edges), move its tau."""
+        if self.learn_s <= 0.0:  # a fixed lead: nothing to remember
+            return
         self._history.append((now_s, wanted_mps.copy(), rate_mps2.copy()))
         while self._history and self._history[0][0] < now_s - HISTORY_S:
             self._history.popleft()
         self._power += (np.square(rate_mps2) - self._power) * min(1.0, dt_s / POWER_TAU_S)
-        if self.learn_s <= 0.0:
-            return
         new = np.isfinite(flown_t_s) & (flown_t_s > self._last_report_t) & np.isfinite(flown_mps)
         previous = self._last_report_t.copy()
         self._last_report_t = np.where(new, flown_t_s, self._last_report_t)
