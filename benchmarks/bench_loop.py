@@ -19,23 +19,29 @@ from mavformation.mission import load_mission
 from mavformation.runtime.controller import Controller, RunOptions
 from mavformation.runtime.sitl import start_shim
 
+NETWORK = 250   # vehicles on the first network (system ids 1..250; the target is 254)
 
-def mission_file(n: int, rate_hz: float, seconds: float, folder: Path) -> Path:
+
+def mission_file(n: int, rate_hz: float, seconds: float, folder: Path, streams: str = "control") -> Path:
+    """N vehicles on one cyclic ring. ``streams``: ``control``, every stream and the setpoints at the
+    control rate (at most 40 Hz); ``radio``, no rates given, so the mission's radio default."""
     vehicles = []
     for k in range(n):
         a = 2 * math.pi * k / n
         vehicles.append({"id": k + 1, "orbit_m": 600, "roll_limit_deg": 35, "altitude_m": 100 + 3 * k,
                          "start": {"x_m": round(800 * math.sin(a), 1), "y_m": round(800 * math.cos(a), 1),
                                    "heading_deg": round(math.degrees(a) + 90, 1) % 360}})
+        if k >= NETWORK:   # past one network's ids: a second, numbered 1.. again (each plane is a link)
+            vehicles[-1].update({"id": 1001 + k - NETWORK, "sysid": 1 + k - NETWORK})
     # every stream at the control rate (at most 40 Hz) and setpoints at it, as every table in
     # docs/speed.md was flown: not the radio default (4 Hz), which would measure a lighter load
     doc = {"name": f"loop-{n}-{rate_hz:g}hz", "duration_s": seconds, "step_s": 1.0 / rate_hz, "window_s": seconds / 2,
-           "telemetry_hz": min(rate_hz, 40.0),
+           **({"telemetry_hz": min(rate_hz, 40.0)} if streams == "control" else {}),
            "orbit_rate_rps": 20 / 600, "gains": {"k1": 0.02, "k2": 0.1}, "vehicles": vehicles,
            "target": {"sysid": 254, "motion": [{"duration_s": seconds, "speed_mps": 1, "heading_deg": 0}],
                       "measurement": {"rate_hz": 5, "noise_m": 1.0}},
            "formation": {"engage_within_m": 1e6,
-                         "layers": [{"name": "ring", "law": "cyclic", "members": list(range(1, n + 1)),
+                         "layers": [{"name": "ring", "law": "cyclic", "members": [v["id"] for v in vehicles],
                                      "kappa": 0.02}]}}
     path = folder / f"loop-{n}-{rate_hz:g}.yaml"
     path.write_text(yaml.safe_dump(doc))

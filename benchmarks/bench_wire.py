@@ -116,8 +116,8 @@ def read_path_us(n: int, rounds: int) -> tuple[float, float]:
     assign = {k + 1: spec for k, spec in enumerate(opened)}
     clock, vehicles = ControllerClock(), dict[int, Vehicle]()
 
-    def dispatch(msg: object, wall_s: float) -> None:   # as the controller's
-        vehicles[msg.get_srcSystem()].on_message(msg, clock.at_wall_s(wall_s), wall_s)  # type: ignore[attr-defined]
+    def dispatch(msg: object, wall_s: float, sysid: int) -> None:   # as the controller's
+        vehicles[sysid].on_message(msg, clock.at_wall_s(wall_s), wall_s)
     router = Router(dict(opened), assign, dispatch)
     encoders = []
     for sysid, spec in assign.items():

@@ -27,6 +27,7 @@ def replay_tlog(path: str, mission: Mission, rate_hz: float = 20.0):
             break
         tracks.setdefault(msg.get_srcSystem(), []).append(
             (msg.time_boot_ms / 1000.0, msg.lat / 1e7, msg.lon / 1e7, msg.vx / 100.0, msg.vy / 100.0))
+    tracks = _by_mission_id(path, mission, tracks)
     missing = [s for s in (*mission.vehicle_ids, mission.target.sysid) if len(tracks.get(s, ())) < 2]
     if missing:
         raise ValueError(f"{path}: no positions from system(s) {missing} of mission {mission.name}")
@@ -62,3 +63,17 @@ def replay_tlog(path: str, mission: Mission, rate_hz: float = 20.0):
         rec.observe(float(t[k] - t0), x[:, k], y[:, k], np.arctan2(ve[:, k], vn[:, k]),
                     float(tx[k]), float(ty[k]), rates, no)
     return rec, plan
+
+
+def _by_mission_id(path: str, mission: Mission, tracks: dict[int, list]) -> dict[int, list]:
+    """The tracks by the mission's ids, where a vehicle flew with a sysid of its own. A .tlog does
+    not say which link a frame came by: two vehicles with one system id cannot be told apart."""
+    if all(v.sysid is None for v in mission.vehicles):
+        return tracks
+    ids: dict[int, int] = {mission.target.sysid: mission.target.sysid}
+    for v in mission.vehicles:
+        other = ids.setdefault(v.system_id, v.id)
+        if other != v.id:
+            raise ValueError(f"{path}: vehicles {other} and {v.id} both flew as system id {v.system_id}; "
+                             "a .tlog does not say which link a frame came by")
+    return {ids[s]: rows for s, rows in tracks.items() if s in ids}

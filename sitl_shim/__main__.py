@@ -127,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
         boot_ages = dict(parse_boot_age(spec) for spec in args.boot_age)
         world = build_world(mission, args.vehicles, home, args.base_port, key, args.target_only, wind, args.seed,
                             boot_ages)
-        sysids = {ep.sysid for ep in world.endpoints} | {rv.ep.sysid for rv in world.rovers}
+        sysids = {ep.name for ep in world.endpoints} | {rv.ep.name for rv in world.rovers}
         world.link_losses = [parse_link_loss(spec, sysids) for spec in args.link_loss]
         if args.lockstep_clients < 1 or (args.lockstep_clients > 1 and not args.lockstep):
             raise ValueError("--lockstep-clients N: N >= 1, and only with --lockstep")
@@ -137,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
         parts = parse_processes(args.processes, len(world.planes), None if args.lockstep else args.speedup)
         if args.impair:
             for ep in world.endpoints + [rv.ep for rv in world.rovers]:
-                ep.impair = parse_impair(args.impair, args.seed * 1000 + ep.sysid)  # its own draws
+                ep.impair = parse_impair(args.impair, args.seed * 1000 + ep.name)  # its own draws
     except MissionError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

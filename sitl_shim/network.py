@@ -59,8 +59,9 @@ class Peer:
 class Endpoint:
     """A MAVLink system's socket: decode per peer, encode with the system's ids."""
 
-    def __init__(self, sysid: int, compid: int, port: int, key: bytes | None = None):
+    def __init__(self, sysid: int, compid: int, port: int, key: bytes | None = None, name: int | None = None):
         self.sysid, self.compid, self.key = sysid, compid, key
+        self.name = sysid if name is None else name   # the mission's id for it (its sysid unless it gives one)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.sock.bind(("127.0.0.1", port))

@@ -184,7 +184,7 @@ class World(WorldWire):
                      self.air.spec, self.utc_start_s)
         part.dt_s = self.dt_s
         part.air = Air(self.air.spec, self.dt_s)   # the whole's series: the same seed on the same grid
-        sysids = {ep.sysid for ep in endpoints + [rv.ep for rv in part.rovers]}
+        sysids = {ep.name for ep in endpoints + [rv.ep for rv in part.rovers]}
         part.link_losses = [loss for loss in self.link_losses if loss[0] in sysids]
         part.bind()
         return part
@@ -201,6 +201,7 @@ class PlaneSpec(NamedTuple):
     roll_limit_deg: float
     orbit_m: float
     airframe: Airframe
+    wire: int | None = None   # its system id where it is not sysid (the mission's id: links, boot ages)
 
 
 def build_world(mission: Mission | None, vehicles: int = 0, home: Sequence[float] | None = None,
@@ -222,12 +223,13 @@ def build_world(mission: Mission | None, vehicles: int = 0, home: Sequence[float
     endpoints: list[Endpoint] = []
     for k, spec in enumerate(specs):
         planes.append(_plane(spec, frame, default_boot_age_s(k)))
-        endpoints.append(Endpoint(spec.sysid, 1, 0 if base_port == 0 else base_port + 1 + k, key))
+        endpoints.append(Endpoint(spec.wire or spec.sysid, 1, 0 if base_port == 0 else base_port + 1 + k, key,
+                                  spec.sysid))
     fleet = Fleet.at([s.x_m for s in specs], [s.y_m for s in specs], [s.alt_m for s in specs],
                      [s.heading_rad for s in specs], [s.airspeed_mps for s in specs])
     rovers = [_rover(t, j, base_port, len(specs), key, seed, mission) for j, t in enumerate(targets)]
-    for plane in planes:
-        plane.boot_age_s = boot_ages_s.get(plane.sysid, plane.boot_age_s)
+    for spec, plane in zip(specs, planes):
+        plane.boot_age_s = boot_ages_s.get(spec.sysid, plane.boot_age_s)
     for rover in rovers:
         rover.boot_age_s = boot_ages_s.get(rover.ep.sysid, rover.boot_age_s)
     world = World(planes, fleet, frame, endpoints, rovers, mission_wind(mission, wind), utc_start_s)
@@ -262,10 +264,11 @@ def _mission_specs(mission: Mission) -> tuple[LocalFrame, list[PlaneSpec], tuple
     x0, y0, psi0 = initial_poses(mission, *per_agent([t.start_x_m for t in targets], [t.start_y_m for t in targets],
                                                      np.array(mission.target_of())))
     specs = [PlaneSpec(v.id, x0[k], y0[k], psi0[k], v.altitude_m, v.airspeed_mps, v.roll_limit_deg, v.orbit_m,
-                       v.airframe) for k, v in enumerate(mission.vehicles)]
-    for v in mission.vehicles:
-        if not 1 <= v.id <= 250:
-            raise ValueError(f"{mission.source}: vehicle id {v.id}: MAVLink system ids run from 1 to 250")
+                       v.airframe, v.sysid) for k, v in enumerate(mission.vehicles)]
+    for v in mission.vehicles:   # each plane has a port (a link) of its own: ids may repeat across them
+        if not 1 <= v.system_id <= 254:
+            raise ValueError(f"{mission.source}: vehicle {v.id}: system id {v.system_id} is past MAVLink's 1..254; "
+                             "give it a sysid")
     return frame, specs, mission.all_targets
 
 
@@ -299,7 +302,7 @@ def _plane(spec: PlaneSpec, frame: LocalFrame, boot_age_s: float) -> Plane:
     """An ArduPlane (or a PX4 plane, as its airframe says) with the airframe's parameters."""
     kind = Px4Plane if spec.airframe.autopilot == "px4" else Plane
     v, roll, af = spec.airspeed_mps, spec.roll_limit_deg, spec.airframe
-    plane = kind(spec.sysid, spec.x_m, spec.y_m, spec.alt_m, v, roll, loiter_radius_m(v, roll, spec.orbit_m))
+    plane = kind(spec.wire or spec.sysid, spec.x_m, spec.y_m, spec.alt_m, v, roll, loiter_radius_m(v, roll, spec.orbit_m))
     plane.params["RLL2SRV_TCONST"] = float(af.roll_tau_s)
     plane.params["SHIM_ROLL_RATE"] = float(af.roll_rate_max_dps)
     plane.params["SHIM_TURN_EFF"] = float(af.turn_efficiency)
@@ -312,8 +315,9 @@ def _plane(spec: PlaneSpec, frame: LocalFrame, boot_age_s: float) -> Plane:
 
 
 def print_connections(world: World, out=sys.stdout) -> None:
-    for ep in world.endpoints:
-        print(f"vehicle sysid {ep.sysid}: {ep.connection_string}", file=out)
+    for ep in world.endpoints:   # by the mission's id, and the system id where that differs
+        named = f"vehicle sysid {ep.sysid}" if ep.name == ep.sysid else f"vehicle {ep.name} sysid {ep.sysid}"
+        print(f"{named}: {ep.connection_string}", file=out)
     for rover in world.rovers:
         print(f"target sysid {rover.ep.sysid}: {rover.ep.connection_string}", file=out)
     out.flush()

@@ -55,7 +55,7 @@ class WorldWire(WorldPhysics):
             for msg in msgs:
                 self._handle_rover(rv, msg)
             return
-        k = self._index[endpoint.sysid]
+        k = self._index[endpoint.name]
         plane = self.planes[k]
         for msg in msgs:
             for reply in plane.handle(msg, self.t_s, self.fleet.x_m[k], self.fleet.y_m[k], endpoint.link):
@@ -185,10 +185,11 @@ class WorldWire(WorldPhysics):
         return telemetry.PACKERS[msg_id], payload
 
     def _endpoint_of(self, sysid: int) -> Endpoint:
+        """A system by the mission's id (its sysid unless it gives one)."""
         if sysid in self._index:
             return self.endpoints[self._index[sysid]]
         for rv in self.rovers:
-            if sysid == rv.ep.sysid:
+            if sysid == rv.ep.name:
                 return rv.ep
         raise ValueError(f"no system with sysid {sysid}")
 
@@ -296,14 +297,14 @@ class WorldWire(WorldPhysics):
                             ("rx_unsign", c.unsigned), ("rx_badsig", c.bad_signature),
                             ("rx_msgs", c.messages)):
             ep.send(ep.link.named_value_int_encode(int(boot_s * 1000), name.encode(), value))
-            key = (ep.sysid, name)
+            key = (ep.name, name)
             if name != "rx_msgs" and value > self._reported.get(key, 0):
                 self._reported[key] = value
                 ep.send(ep.link.statustext_encode(mav.MAV_SEVERITY_WARNING, f"shim: {name} {value}".encode()))
 
     # ----- every system by sysid, and a frozen world's greeting -----------------------
     def bind(self) -> None:
-        self._index = {ep.sysid: k for k, ep in enumerate(self.endpoints)}
+        self._index = {ep.name: k for k, ep in enumerate(self.endpoints)}   # the mission's ids
         self._all_eps = self.endpoints + [rv.ep for rv in self.rovers]
 
     def _greet(self, ep: Endpoint) -> None:
@@ -315,7 +316,7 @@ class WorldWire(WorldPhysics):
             elif rv.last_report is not None:
                 ep.send(rv.last_report)
             return
-        k = self._index[ep.sysid]
+        k = self._index[ep.name]
         plane = self.planes[k]
         ep.send(plane.heartbeat(ep.link))
         for msg_id, interval in plane.intervals_s.items():

@@ -146,7 +146,7 @@ def test_router_delivers_a_system_only_from_its_own_link():
     if links[spec_a].fixed_peer[1] != a.getsockname()[1]:
         spec_a, spec_b = spec_b, spec_a
     got = []
-    router = Router(links, {1: spec_a, 2: spec_b}, lambda msg, wall: got.append(msg.get_srcSystem()))
+    router = Router(links, {1: spec_a, 2: spec_b}, lambda msg, wall, sysid: got.append(msg.get_srcSystem()))
     router.start()
     try:
         a.sendto(frame(1)[0], links[spec_a].sock.getsockname())
@@ -163,7 +163,7 @@ def test_router_delivers_a_system_only_from_its_own_link():
 
 
 def _two_vehicle_router(a: socket.socket, b: socket.socket,
-                        handler=lambda msg, wall: None) -> tuple[Router, str, str]:
+                        handler=lambda msg, wall, sysid: None) -> tuple[Router, str, str]:
     links = {spec: open_link(spec, Signing()) for spec in
              (f"udpout:127.0.0.1:{a.getsockname()[1]}", f"udpout:127.0.0.1:{b.getsockname()[1]}")}
     spec_a, spec_b = sorted(links)
@@ -271,7 +271,7 @@ def test_while_a_tick_runs_nothing_is_read_and_its_held_sends_leave_before_the_n
     a, b = udp(), udp()
     got = []   # (sysid, whether vehicle 2's setpoint had arrived when this one was read)
     router, spec_a, spec_b = _two_vehicle_router(
-        a, b, lambda msg, wall: got.append((msg.get_srcSystem(), bool(select.select([b], [], [], 0)[0]))))
+        a, b, lambda msg, wall, sysid: got.append((msg.get_srcSystem(), bool(select.select([b], [], [], 0)[0]))))
     router.start()
     try:
         time.sleep(0.1)

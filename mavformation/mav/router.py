@@ -30,18 +30,24 @@ class RouteCounts:
 
 
 class Router:
-    """Reads every link in one thread; hands each message to the handler of its sysid.
+    """Reads every link in one thread; hands each message to the handler of its system.
 
-    ``assign`` names, for every system the controller knows (vehicles and target),
-    the one link it is flown on. A message is delivered only if it came from its
-    system's link; replies go back on that link only. Also sends the ground
-    station's HEARTBEAT on every link at 1 Hz (of wall time).
+    ``assign`` names, for every system the controller knows (vehicles and target, by the
+    mission's id), the one link it is flown on; ``wire`` the system id it has on that link
+    where the two differ (a link is a MAVLink network of its own: 500 vehicles are two
+    networks of ids 1..250). A message is delivered only if it came from its system's link;
+    replies go back on that link only. Also sends the ground station's HEARTBEAT on every
+    link at 1 Hz (of wall time).
     """
 
     def __init__(self, links: dict[str, Link], assign: dict[int, str],
-                 handler: Callable[[MavMessage, float], None], tlog: Any = None):
+                 handler: Callable[[MavMessage, float, int], None], tlog: Any = None,
+                 wire: dict[int, int] | None = None):
         self.links, self.assign = links, assign
         self.handler, self.tlog = handler, tlog
+        self.wire = {sysid: (wire or {}).get(sysid, sysid) for sysid in assign}   # id -> system id on its link
+        self._system_of = {(spec, self.wire[sysid]): sysid for sysid, spec in assign.items()}
+        self._wire_ids = set(self.wire.values())
         self.relay: Callable[[bytes], None] | None = None  # --out: every accepted frame, as it arrived
         self.counts = RouteCounts()
         self.heard_on: dict[str, Counter] = {spec: Counter() for spec in links}  # spec -> sysids heard
@@ -180,23 +186,23 @@ class Router:
             self._syncs.get().set()
 
     def _read(self, spec: str) -> None:
+        """What ``spec`` holds, each message to its system's handler (by the system's id on that
+        link); counted by the id it came with (``heard_on``, ``counts``)."""
         received = time.monotonic()
-        heard, assign, traffic, handler = self.heard_on[spec], self.assign, self.traffic, self.handler
+        heard, system_of, traffic, handler = self.heard_on[spec], self._system_of, self.traffic, self.handler
         for msg in self.links[spec].read():
-            sysid = msg.get_srcSystem()
-            heard[sysid] += 1
-            own = assign.get(sysid)
-            if own is None:
-                self.counts.unexpected[sysid] += 1
-            elif own != spec:
-                self.counts.misrouted[sysid] += 1
+            wire = msg.get_srcSystem()
+            heard[wire] += 1
+            sysid = system_of.get((spec, wire))
+            if sysid is None:
+                (self.counts.misrouted if wire in self._wire_ids else self.counts.unexpected)[wire] += 1
             else:
                 packet = msg.get_msgbuf()
                 self._log(packet)
                 traffic[sysid]["down", msg.get_type()] += len(packet)
                 if self.relay is not None:
                     self.relay(bytes(packet))
-                handler(msg, received)
+                handler(msg, received, sysid)
 
     def send(self, sysid: int, build: Callable[[Encoder], MavMessage]) -> bool:
         """Send ``build(encoder)`` to ``sysid`` on its own link; False if it has none."""
@@ -233,7 +239,7 @@ class Router:
             spec, packet = self.assign[sysid], pack()
             self._log(packet)
             self.traffic[sysid][("up", kind)] += len(packet)
-            self.links[spec].send_raw(packet, sysid)
+            self.links[spec].send_raw(packet, self.wire[sysid])
 
     def send_forwarded(self, frame: bytes, sysids: list[int], kind: str) -> bool:
         """Another ground station's frame, as it arrived, to each of ``sysids`` on its own link (once
@@ -244,7 +250,7 @@ class Router:
             if sysid in self.assign:
                 by_spec.setdefault(self.assign[sysid], []).append(sysid)
         for spec, shared in sorted(by_spec.items()):
-            self.links[spec].send_raw(frame, shared[0] if len(shared) == 1 else None)
+            self.links[spec].send_raw(frame, self.wire[shared[0]] if len(shared) == 1 else None)
             self._log(frame)
             for sysid in shared:  # sent once: each system its share, as for the heartbeat
                 self.traffic[sysid][("up", f"{kind} (forwarded)")] += len(frame) / len(shared)  # type: ignore[assignment]

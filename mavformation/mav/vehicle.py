@@ -67,7 +67,9 @@ def decode_position(msg: MavMessage, t_s: float) -> Position:
 
 class Vehicle:
     def __init__(self, sysid: int, router: Router, answer_timeout_s: float = ANSWER_TIMEOUT_S):
-        self.sysid, self.router = sysid, router
+        self.sysid, self.router = sysid, router   # the mission's id, by which the router knows it
+        # what its autopilot is addressed as on its link (target_system): the id, or its sysid
+        self.wire_sysid: int = router.wire.get(sysid, sysid) if router is not None else sysid
         self.answer_timeout_s = answer_timeout_s   # a command's or parameter read's wait for its answer, a try
         self.clock = SystemClock()
         self.delay = LinkDelay()
@@ -212,7 +214,7 @@ class Vehicle:
     def read_param(self, name: str, retries: int = 3) -> float | None:
         for _ in range(retries + 1):
             self.router.send(self.sysid, lambda enc: enc.param_request_read_encode(
-                self.sysid, AUTOPILOT_COMPID, name.encode(), -1))
+                self.wire_sysid, AUTOPILOT_COMPID, name.encode(), -1))
             deadline = time.monotonic() + self.answer_timeout_s
             with self._lock:
                 while time.monotonic() < deadline:
@@ -235,7 +237,7 @@ class Vehicle:
         """COMMAND_LONG to its autopilot, params 1..7 (the rest 0); not waiting for an ACK."""
         p = list(params) + [0.0] * (7 - len(params))
         self.router.send(self.sysid, lambda enc: enc.command_long_encode(
-            self.sysid, AUTOPILOT_COMPID, command, confirmation, *p))
+            self.wire_sysid, AUTOPILOT_COMPID, command, confirmation, *p))
 
     def send_command_int(self, frame: int, command: int, *params: float, x: int = 0, y: int = 0,
                          z: float = 0.0) -> None:
@@ -243,7 +245,7 @@ class Vehicle:
         not waiting for an ACK."""
         p = list(params) + [0.0] * (4 - len(params))
         self.router.send(self.sysid, lambda enc: enc.command_int_encode(
-            self.sysid, AUTOPILOT_COMPID, frame, command, 0, 0, *p, x, y, z))
+            self.wire_sysid, AUTOPILOT_COMPID, frame, command, 0, 0, *p, x, y, z))
 
     def wait(self, predicate: Callable[["Vehicle"], bool], timeout_s: float) -> bool:
         """Block until ``predicate(self)`` holds (re-checked on every message), or time out."""
@@ -277,10 +279,9 @@ def send_attitudes(router: Router, vehicles: Sequence[Vehicle], roll_rad: np.nda
                    thrust: np.ndarray, time_ms: int) -> None:
     """SET_ATTITUDE_TARGET to each vehicle, framed in one pass: at 250 vehicles a message object
     each was most of a tick (docs/speed.md)."""
-    sysids = [v.sysid for v in vehicles]
     masks = [(v.flavour or ARDUPILOT).attitude_type_mask for v in vehicles]
-    rows = attitude_target_payloads(sysids, masks, roll_rad, pitch_rad, thrust, time_ms)
-    router.send_payloads(SET_ATTITUDE_TARGET, zip(sysids, rows))
+    rows = attitude_target_payloads([v.wire_sysid for v in vehicles], masks, roll_rad, pitch_rad, thrust, time_ms)
+    router.send_payloads(SET_ATTITUDE_TARGET, zip([v.sysid for v in vehicles], rows))
 
 
 def for_us(ack: MavMessage) -> bool:

@@ -171,3 +171,21 @@ def _check_phase_rates(node: _Node, vehicles: list[Vehicle]) -> None:
             raise node.error(f"orbits_m.{v.id}", f"breaks eq. (10): V/rho {v.airspeed_mps:g}/{v.orbit_m:g} = "
                              f"{rate:.4f} rad/s but vehicle {vehicles[0].id} has {rates[0]:.4f} rad/s (airspeeds "
                              f"stay; use {v.airspeed_mps / rates[0]:.4g} m)")
+
+
+def _check_system_ids(vehicles: tuple[Vehicle, ...], links: dict[int, str]) -> list[str]:
+    """What `run` would refuse of the vehicles' MAVLink ids: a system id past one byte, two of one
+    id on one of the mission's own links (docs/networks.md). Simulate flies them all."""
+    out = []
+    past = [v.id for v in vehicles if v.system_id > 254]
+    if past:
+        shown = ", ".join(map(str, past[:5])) + (f" and {len(past) - 5} more" if len(past) > 5 else "")
+        out.append(f"vehicle(s) {shown}: system id past MAVLink's 1..254; `run` needs a sysid for each")
+    seen: dict[tuple[str, int], int] = {}
+    for v in vehicles:
+        if v.id in links:
+            other = seen.setdefault((links[v.id], v.system_id), v.id)
+            if other != v.id:
+                out.append(f"vehicles {other} and {v.id} both fly as system id {v.system_id} on "
+                           f"{links[v.id]}; `run` refuses two of one id on a link")
+    return out

@@ -16,7 +16,8 @@ import yaml
 
 from ..connections import EXPECTED, known_kind
 from ..model import G_MPS2
-from .checks import _check_band_flown, _check_drift, _check_orbit_rates, _check_ring_room, _check_target_slower
+from .checks import (_check_band_flown, _check_drift, _check_orbit_rates, _check_ring_room, _check_system_ids,
+                     _check_target_slower)
 from .layers import _layers, _phases
 from .node import _finite, _Node, _short, _UniqueKeyLoader
 from .spec import (AUTOPILOTS, AVOIDANCE_FILTERS, MAX_FILE_BYTES, MAX_TICKS, MAX_VEHICLES, MAX_WIND_MPS,
@@ -95,7 +96,8 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
     tracking = _tracking(root.child("tracking", {}))
     root.done()
     warnings = _check_drift(root, wind, targets, vehicles, tracking) + _check_ring_room(
-        layers, vehicles, wind, targets, tracking) + _check_band_flown(vehicles, tracking)
+        layers, vehicles, wind, targets, tracking) + _check_band_flown(vehicles, tracking) + _check_system_ids(
+        vehicles, links)
     return Mission(name, source, duration, step, window, vehicles, spawn, target, gains,
                    layers, avoidance, tolerances, engage_within, home, links, may_lose, engage_separation,
                    predict_neighbours, phases, targets if len(targets) > 1 else (), wind, tracking,
@@ -254,7 +256,7 @@ def _vehicles(root: _Node, orbit_rate: float | None, has_spawn: bool, telemetry:
         raise root.error("vehicles", f"{len(listed)} vehicles; at most {MAX_VEHICLES:,}")
     for path, item in listed:
         node = _Node(root.source, path, item)
-        vid = node.integer("id", lo=1, hi=1_000_000)  # MAVLink flights need 1..250 (checked there)
+        vid = node.integer("id", lo=1, hi=1_000_000)  # `run` needs a system id 1..254: this or sysid
         if vid in ids:
             raise node.error("id", f"{vid} is used by another vehicle; ids must be unique")
         ids.add(vid)
@@ -285,7 +287,8 @@ def _vehicle(node: _Node, vid: int, orbit_rate: float | None, has_spawn: bool, t
     return Vehicle(vid, orbit, airspeed, roll_limit, node.number("altitude_m", 100.0), start,
                    node.choice("profile", PROFILES, "attitude"), airframe,
                    _telemetry(node.child("telemetry", {}),
-                              px4_telemetry if px4_telemetry and airframe.autopilot == "px4" else telemetry), band)
+                              px4_telemetry if px4_telemetry and airframe.autopilot == "px4" else telemetry), band,
+                   node.integer("sysid", None, lo=1, hi=254) if node.has("sysid") else None)
 
 
 def _airspeed(node: _Node, orbit: float, orbit_rate: float | None) -> float:

@@ -53,7 +53,7 @@ AIRSPEED_MARGIN_MPS = 2.0       # check: less margin than this between drift and
 MAX_FILE_BYTES = 1 << 20        # a mission is a few kB; a 10 MB file is not one
 MAX_MAGNITUDE = 1e9             # no quantity here is larger (m, s, Hz, gains): squares stay finite
 MAX_TICKS = 2_000_000           # duration_s / step_s: about 200 MB of simulation arrays
-MAX_VEHICLES = 10_000           # simulate; `run` allows 250 (MAVLink system ids)
+MAX_VEHICLES = 10_000           # simulate; `run` flies system ids 1..254, one of each on a link
 
 
 class MissionError(ValueError):
@@ -132,6 +132,14 @@ class Vehicle:
     telemetry: Telemetry = Telemetry()
     # the airspeeds the formation may command (m/s, true), None: airspeed held at airspeed_mps
     airspeed_band_mps: tuple[float, float] | None = None
+    # its MAVLink system id where it is not its id: past 254 vehicles, or two radios (links) each
+    # with its own numbering; None: the id is the system id
+    sysid: int | None = None
+
+    @property
+    def system_id(self) -> int:
+        """The system id its autopilot sends and is addressed by (SYSID_THISMAV, MAV_SYS_ID)."""
+        return self.id if self.sysid is None else self.sysid
 
     @property
     def slowest_mps(self) -> float:

@@ -59,7 +59,8 @@ class Outputs:
         if not st.opt.outputs:
             return None
         try:
-            forwarder = Forwarder(st.opt.outputs, self._forward_up, self.health.flown)
+            _one_network(st.router.wire)
+            forwarder = Forwarder(st.opt.outputs, self._forward_up, self._flown)
         except ValueError:
             for link in st.links.values():
                 link.close()
@@ -68,9 +69,22 @@ class Outputs:
         return forwarder
 
     def _forward_up(self, frame: bytes, target_sysid: int, kind: str) -> bool:
-        """A ground station's frame to the system it addresses; 0: to every vehicle."""
-        sysids = [target_sysid] if target_sysid else list(self.st.m.vehicle_ids)
-        return self.st.router.send_forwarded(frame, sysids, kind)
+        """A ground station's frame to the system it addresses (by the system id it sees); 0: to
+        every vehicle."""
+        if not target_sysid:
+            return self.st.router.send_forwarded(frame, list(self.st.m.vehicle_ids), kind)
+        sysid = self._system(target_sysid)
+        return sysid is not None and self.st.router.send_forwarded(frame, [sysid], kind)
+
+    def _flown(self, target_sysid: int) -> bool:
+        if not target_sysid:
+            return self.health.flown(0)
+        sysid = self._system(target_sysid)
+        return sysid is not None and self.health.flown(sysid)
+
+    def _system(self, wire_sysid: int) -> int | None:
+        """The mission's id of the system a ground station knows as ``wire_sysid``, if any."""
+        return next((sysid for sysid, wire in self.st.router.wire.items() if wire == wire_sysid), None)
 
     def start(self) -> None:
         if self.forwarder is not None:
@@ -234,3 +248,14 @@ class Outputs:
                  for spec, link in st.links.items()}
         route = {"misrouted": dict(st.router.counts.misrouted), "unexpected": dict(st.router.counts.unexpected)}
         return {"clock": clocks, "links": links, "routing": route}
+
+
+def _one_network(wire: dict[int, int]) -> None:
+    """A ground station behind --out sees every link as one MAVLink network: refuse two systems
+    that fly with one system id (on different links)."""
+    seen: dict[int, int] = {}
+    for sysid, wire_id in sorted(wire.items()):
+        if wire_id in seen:
+            raise ValueError(f"--out: systems {seen[wire_id]} and {sysid} both fly as system id {wire_id} "
+                             "(on different links); a ground station behind --out sees one network")
+        seen[wire_id] = sysid

@@ -62,7 +62,7 @@ class Preflight:
             if not v.wait(lambda s: s.autopilot is not None and s.position is not None,
                           max(0.1, deadline - time.monotonic())):
                 raise PreflightError(self._unheard(vid, "no heartbeat and position"))
-            if st.opt.require_signing and st.links[st.assign[vid]].counts.unsigned_by_sysid[vid]:
+            if st.opt.require_signing and st.links[st.assign[vid]].counts.unsigned_by_sysid[st.wire[vid]]:
                 raise PreflightError(f"vehicle {vid}: sends unsigned frames; --require-signing refuses it")
         for feed in st.targets:
             while feed.reports == 0:
@@ -73,14 +73,15 @@ class Preflight:
     def _unheard(self, sysid: int, what: str, noun: str = "vehicle") -> str:
         """Why a system was not heard: silence, another system on its link, or unsigned frames."""
         st = self.st
-        spec = st.assign[sysid]
-        heard = sorted(s for s in st.router.heard_on[spec] if s != sysid)
+        spec, wire = st.assign[sysid], st.wire[sysid]   # heard and counted by its id on the link
+        heard = sorted(s for s in st.router.heard_on[spec] if s != wire)
         link = st.links[spec]
-        why = f"{noun} {sysid}: {what} within {st.opt.preflight_timeout_s:g} s on {spec}"
-        if link.counts.unsigned_by_sysid[sysid]:
+        named = f"{noun} {sysid}" + (f" (system id {wire})" if wire != sysid else "")
+        why = f"{named}: {what} within {st.opt.preflight_timeout_s:g} s on {spec}"
+        if link.counts.unsigned_by_sysid[wire]:
             return why + f" (its frames arrive unsigned: refused, the link has a key)"
-        if st.router.counts.misrouted[sysid]:
-            return why + f" (it is heard on {', '.join(s for s, c in st.router.heard_on.items() if c[sysid])})"
+        if st.router.counts.misrouted[wire]:
+            return why + f" (it is heard on {', '.join(s for s, c in st.router.heard_on.items() if c[wire])})"
         if heard:
             return why + f" (that link carries system(s) {', '.join(map(str, heard))} instead)"
         return why

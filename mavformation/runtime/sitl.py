@@ -12,7 +12,7 @@ from sitl_shim.parent import ENV as PARENT_ENV  # the shim watches for this proc
 
 PR_SET_PDEATHSIG = 1
 
-LINE = re.compile(r"^(vehicle|target) sysid (\d+): (\S+)$")
+LINE = re.compile(r"^(vehicle|target) (?:(\d+) )?sysid (\d+): (\S+)$")   # the mission's id where it is not the sysid
 LOCKSTEP = re.compile(r"^lockstep: ([\d.]+):(\d+)$")
 
 
@@ -66,9 +66,9 @@ def start_shim(mission_path: str | None, *args: str, timeout_s: float = 20.0, ta
         if step:
             lockstep = (step.group(1), int(step.group(2)))
         elif m and m.group(1) == "vehicle":
-            vehicles[int(m.group(2))] = m.group(3)
+            vehicles[int(m.group(2) or m.group(3))] = m.group(4)
         elif m:
-            found[int(m.group(2))] = m.group(3)
+            found[int(m.group(3))] = m.group(4)
             if len(found) == targets:
                 first = next(iter(found.items()))
                 return ShimProcess(proc, vehicles, first, lockstep, found)

@@ -73,10 +73,13 @@ class Station:
             LockstepClock(self.opt.lockstep) if self.opt.lockstep else ControllerClock(self.opt.speedup))
         # every system the controller knows, and the one link it is flown on
         self.assign = {**{vid: vehicle_links[vid] for vid in mission.vehicle_ids}, **_target_links(mission, target_link)}
+        # and the system id it has on that link (a vehicle's sysid, where it gives one)
+        self.wire = {**{v.id: v.system_id for v in mission.vehicles}, **{t.sysid: t.sysid for t in mission.all_targets}}
+        _check_system_ids(self.assign, self.wire)
         self.signing = Signing(self.opt.key)
         self.links = self._open_links()
         tlog = TLog(self.opt.tlog_path) if self.opt.tlog_path else None
-        self.router = Router(self.links, self.assign, self._dispatch, tlog)
+        self.router = Router(self.links, self.assign, self._dispatch, tlog, self.wire)
         self.vehicles = {vid: Vehicle(vid, self.router, self.opt.answer_timeout_s) for vid in mission.vehicle_ids}
         self.specs = {spec.id: spec for spec in mission.vehicles}
         # the vehicles this process commands: all of them from a ground station, one on a companion
@@ -92,7 +95,7 @@ class Station:
         (LinkError) those already open are closed again."""
         expected: dict[str, set[int]] = {}
         for sysid, spec in self.assign.items():
-            expected.setdefault(spec, set()).add(sysid)
+            expected.setdefault(spec, set()).add(self.wire[sysid])
         links: dict[str, Link] = {}
         try:
             for spec in sorted(expected):
@@ -103,8 +106,7 @@ class Station:
             raise
         return links
 
-    def _dispatch(self, msg: MavMessage, wall_s: float) -> None:
-        sysid = msg.get_srcSystem()
+    def _dispatch(self, msg: MavMessage, wall_s: float, sysid: int) -> None:
         received_s = self.clock.at_wall_s(wall_s)
         feed = self._feeds.get(sysid)
         if feed is not None:
@@ -160,6 +162,21 @@ def side_by_side(job: Callable[[int], T], vids: list[int]) -> list[T]:
     """``job`` of each vehicle, ``CONFIGURE_AT_ONCE`` of them at a time; the results in order."""
     with ThreadPoolExecutor(max_workers=max(1, min(len(vids), CONFIGURE_AT_ONCE))) as pool:
         return list(pool.map(job, vids))
+
+
+def _check_system_ids(assign: dict[int, str], wire: dict[int, int]) -> None:
+    """Every system id a MAVLink byte can carry (1..254: 255 is the ground station), and one
+    system of each id on a link; ValueError names the first that is not."""
+    on_link: dict[tuple[str, int], int] = {}
+    for sysid, spec in sorted(assign.items()):
+        wire_id = wire[sysid]
+        if not 1 <= wire_id <= 254:
+            raise ValueError(f"vehicle {sysid}: system id {wire_id} is past MAVLink's 1..254; "
+                             "give it a sysid in the mission (each link numbers its own systems)")
+        other = on_link.setdefault((spec, wire_id), sysid)
+        if other != sysid:
+            raise ValueError(f"systems {other} and {sysid} both fly as system id {wire_id} on {spec}; "
+                             "one link carries one system of an id")
 
 
 def _target_links(mission: Mission, given: str | dict[int, str]) -> dict[int, str]:
