@@ -46,7 +46,8 @@ SHIM_SPLIT_FROM = 100   # vehicles: from here the shim column's lock-step shim i
 
 
 def fly_cell(n: int, rate_hz: float, seconds: float, profile: str | None = None,
-             shim_processes: str = "auto", lockstep: bool = False, realtime: bool = False) -> dict:
+             shim_processes: str = "auto", lockstep: bool = False, realtime: bool = False,
+             streams: str = "control") -> dict:
     """One controller flight against the shim, in this process; its tick figures (and, in
     lock-step, where the shim waits for each tick, how fast the flight went: ``flight_rtf``)."""
     import cProfile
@@ -58,7 +59,7 @@ def fly_cell(n: int, rate_hz: float, seconds: float, profile: str | None = None,
     from mavformation.runtime.sitl import start_shim
 
     with tempfile.TemporaryDirectory() as tmp:
-        path = mission_file(n, rate_hz, seconds, Path(tmp))
+        path = mission_file(n, rate_hz, seconds, Path(tmp), streams)
         doc = yaml.safe_load(path.read_text())
         # bench_loop's ring puts neighbours 3 m apart in altitude: at 250 vehicles two of them can
         # loiter within preflight's 10 m before engage (a slow setup, the other core busy). What is
@@ -120,6 +121,7 @@ def fly_cell(n: int, rate_hz: float, seconds: float, profile: str | None = None,
             # what the shim beside it kept up: the three streams are asked at these rates
             "heard_per_s": round(marks["heard"] / (marks["end"] - marks["fly"])),
             "streamed_per_s": round(sum(asked_hz(v.telemetry) for v in m.vehicles)),
+            **({"streams": streams} if streams != "control" else {}),
             **({"lockstep": True, "flight_rtf": round(seconds / (marks["end"] - marks["fly"]), 2)} if lockstep else {})}
 
 
@@ -128,13 +130,14 @@ def asked_hz(rates) -> float:
     return rates.position_hz + rates.attitude_hz + rates.airspeed_hz
 
 
-def loop_row(n: int, rate_hz: float, seconds: float, busy: bool, limit_s: float, realtime: bool = False) -> dict:
+def loop_row(n: int, rate_hz: float, seconds: float, busy: bool, limit_s: float, realtime: bool = False,
+             streams: str = "control") -> dict:
     """fly_cell in a child process with a time limit; with a busy loop beside it, and the tick
     SCHED_FIFO (run --realtime), if asked."""
     hog = subprocess.Popen(["sh", "-c", "while :; do :; done"]) if busy else None
     try:
         proc = subprocess.run([sys.executable, __file__, "--cell", str(n), str(rate_hz), str(seconds),
-                               *(["--realtime"] if realtime else [])],
+                               *(["--realtime"] if realtime else []), "--streams", streams],
                               capture_output=True, text=True, timeout=limit_s)
         if proc.returncode == 0:
             row = json.loads(proc.stdout.strip().splitlines()[-1])
@@ -212,13 +215,14 @@ def markdown(rows: list[dict]) -> str:
         out += ["| vehicles | rate | budget | " + " | ".join(f"{names[m]}: tick p50 / p99 / max, missed" for m in modes)
                 + " |", "|---:|---:|---:|" + "---|" * len(modes)]
         for rate in sorted({r["rate_hz"] for r in loops}):
-            for n in sorted({r["vehicles"] for r in loops}):
+            for n, streams in sorted({(r["vehicles"], r.get("streams", "control")) for r in loops}):
                 cell: dict[tuple[bool, bool], list[dict]] = {}
                 for r in loops:
-                    if r["vehicles"] == n and r["rate_hz"] == rate:
+                    if (r["vehicles"], r.get("streams", "control"), r["rate_hz"]) == (n, streams, rate):
                         cell.setdefault((r["busy"], r.get("realtime", False)), []).append(r)
                 if cell:
-                    out.append(f"| {n} | {rate:g} Hz | {1e3 / rate:g} ms | "
+                    name = f"{n}" if streams == "control" else f"{n} ({streams} streams)"
+                    out.append(f"| {name} | {rate:g} Hz | {1e3 / rate:g} ms | "
                                + " | ".join(_tick(cell[m]) if m in cell else "" for m in modes) + " |")
     sims = {r["vehicles"]: r for r in rows if r["kind"] == "simulate"}
     shims = {r["vehicles"]: r for r in rows if r["kind"] == "shim"}
@@ -259,6 +263,9 @@ def main(argv: list[str] | None = None) -> int:
                    "simulated s per wall s)")
     p.add_argument("--realtime", action="store_true", help="the tick's thread SCHED_FIFO, as run --realtime "
                    "(with --cell; in the table, every loop cell flown again so)")
+    p.add_argument("--streams", choices=("control", "radio"), default="control",
+                   help="the vehicles' streams: every one at the control rate (the tables' load), or the "
+                   "radio default a mission without telemetry rates flies")
     p.add_argument("--profile", help="with --cell: cProfile the flight loop into this file (its tick) "
                    "and FILE.io (the MAVLink I/O thread)")
     args = p.parse_args(argv)
@@ -270,7 +277,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.cell:
         print(json.dumps(fly_cell(int(args.cell[0]), float(args.cell[1]), float(args.cell[2]), args.profile,
-                                  args.shim_processes, args.lockstep, args.realtime)))
+                                  args.shim_processes, args.lockstep, args.realtime, args.streams)))
         return 0
     if args.smoke:
         sizes, rates, seconds, sim_sizes, shim_sizes = [3], [20.0], 2.0, [5], [3]
@@ -296,7 +303,8 @@ def main(argv: list[str] | None = None) -> int:
             for rate in rates:
                 for n in sizes:  # setup (preflight, engage) is ~20 s at 250 vehicles; the limit leaves room
                     for _ in range(args.repeats):
-                        keep(loop_row(n, rate, seconds, busy, limit_s=60 + 3 * seconds + 0.4 * n, realtime=realtime))
+                        keep(loop_row(n, rate, seconds, busy, limit_s=60 + 3 * seconds + 0.4 * n, realtime=realtime,
+                                      streams=args.streams))
     print(markdown(rows))
     if args.into:
         write_into(Path(args.into), rows, Path(args.out) if args.out else None)
