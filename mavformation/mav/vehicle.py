@@ -65,6 +65,23 @@ def decode_position(msg: MavMessage, t_s: float) -> Position:
                     None if msg.hdg == HDG_UNKNOWN else msg.hdg / 100.0, t_s)
 
 
+REPORT_COLUMNS = ("t_s", "lat_deg", "lon_deg", "ve_mps", "vn_mps", "heading_deg", "rel_alt_m", "airspeed_mps",
+                  "heading_rate_rps")
+
+
+def report_rows(vehicles: Sequence["Vehicle"]) -> np.ndarray:
+    """One row a vehicle (:data:`REPORT_COLUMNS`), each kept by its vehicle as its reports arrive:
+    the tick takes the fleet's last reports in one copy, where a Python loop over 250 vehicles
+    took 0.7 ms of a 2.8 ms tick (docs/speed.md). Not yet heard: NaN (a position with no heading
+    has 0)."""
+    rows = np.empty((len(vehicles), len(REPORT_COLUMNS)))
+    for k, v in enumerate(vehicles):
+        with v._mutex:   # the I/O thread writes a row under it: none lost between the copy and the move
+            rows[k] = v.row
+            v.row = rows[k]   # a view: what the vehicle writes from now on, the fleet's array holds
+    return rows
+
+
 class Vehicle:
     def __init__(self, sysid: int, router: Router, answer_timeout_s: float = ANSWER_TIMEOUT_S):
         self.sysid, self.router = sysid, router   # the mission's id, by which the router knows it
@@ -89,6 +106,7 @@ class Vehicle:
         self.attitude: Attitude | None = None
         self.airspeed_mps: float | None = None
         self.airspeed_t_s = -math.inf  # when the last airspeed was received (controller's clock)
+        self.row = np.full(len(REPORT_COLUMNS), math.nan)   # its last reports as numbers (report_rows)
         # the autopilot's own wind estimate (ArduPilot WIND, PX4 WIND_COV): (received s, east, north) m/s
         self.wind: tuple[float, float, float] | None = None
         self.params: dict[str, float] = {}
@@ -124,16 +142,19 @@ class Vehicle:
                 t = self.clock.accept(kind, msg.time_boot_ms / 1000.0, received_s)
                 if t is None:
                     return
-                self.position = decode_position(msg, t)
+                p = self.position = decode_position(msg, t)
+                self.row[:7] = (p.t_s, p.lat_deg, p.lon_deg, p.ve_mps, p.vn_mps, p.heading_deg or 0.0, p.rel_alt_m)
             elif kind == "ATTITUDE":
                 t = self.clock.accept(kind, msg.time_boot_ms / 1000.0, received_s)
                 if t is None:
                     return
                 self.attitude = Attitude(msg.roll, msg.pitch, msg.yaw,
                                          heading_rate_rps(msg.roll, msg.pitch, msg.pitchspeed, msg.yawspeed), t)
+                self.row[8] = self.attitude.heading_rate_rps
             elif kind == "VFR_HUD":
                 self.airspeed_mps = msg.airspeed
                 self.airspeed_t_s = received_s
+                self.row[7] = msg.airspeed
             elif kind == "WIND":  # ardupilotmega: the direction it comes from, degrees
                 rad = math.radians(msg.direction)
                 self.wind = (received_s, -msg.speed * math.sin(rad), -msg.speed * math.cos(rad))

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..estimation import Estimate, TargetEstimate, target_estimator
 from ..lifecycle import FormationLife
-from ..mav.vehicle import Vehicle
+from ..mav.vehicle import Vehicle, report_rows
 from ..mission import Mission
 from .air import AirSense
 from .preflight import FlightLimits
@@ -34,6 +34,7 @@ class Flight:
                  limits: dict[int, dict[str, float]], t0: float, timesync_ids: list[int] | None = None):
         n = len(vehicles)
         self.vs, self.t0 = vehicles, t0
+        self.reports = report_rows(vehicles)   # each vehicle's last reports, kept by its vehicle
         self.limits = FlightLimits.read(mission, limits)
         self.estimators = [target_estimator(t.model, t.accel_noise_mps2, t.measurement.noise_m)
                            for t in mission.all_targets]

@@ -9,9 +9,6 @@ own rate); then the recorder, the live view and the map's frame (:class:`Outputs
 """
 from __future__ import annotations
 
-import math
-from typing import Any
-
 import numpy as np
 
 from ..estimation import agents_estimate
@@ -73,7 +70,7 @@ class Tick:
     def _sense(self, f: Flight, now: float) -> Sensed:
         """Every vehicle's last report brought to now (predicted if stale), and the target estimate."""
         m = self.st.m
-        x0, y0, psi0, age, alt, airspeed, yaw_rate, ground_speed = self._reports(f.vs, now)
+        x0, y0, psi0, age, alt, airspeed, yaw_rate, ground_speed = self._reports(f, now)
         targets = [e.estimate(now) for e in f.estimators]
         turn = np.where(np.isfinite(yaw_rate), yaw_rate, 0.0)
         if f.life is None:  # the first tick: the plan comes from these positions
@@ -184,15 +181,10 @@ class Tick:
         # the heading profile sends no bank: its vehicles are never on our roll limit
         return bank, np.where(f.heading, False, saturated)
 
-    def _reports(self, vs: list[Vehicle], now: float) -> tuple[np.ndarray, ...]:
-        """Each vehicle's last report in the local frame, its course, and its age (not moved on);
-        one row of plain numbers a vehicle, then whole arrays (a per-vehicle loop of numpy
-        scalars cost 2 ms a tick at 250 vehicles)."""
-        nan = math.nan
-        rows = np.array([(p.t_s, p.lat_deg, p.lon_deg, p.ve_mps, p.vn_mps, p.heading_deg or 0.0, p.rel_alt_m,
-                          nan if v.airspeed_mps is None else v.airspeed_mps,
-                          nan if v.attitude is None else v.attitude.heading_rate_rps)
-                         for v in vs for p in (_position(v),)], dtype=float).reshape(len(vs), 9)
+    def _reports(self, f: Flight, now: float) -> tuple[np.ndarray, ...]:
+        """Each vehicle's last report in the local frame, its course, and its age (not moved on),
+        from the rows its vehicles keep (every one has a position: preflight waited for it)."""
+        rows = f.reports.copy()   # one copy: the I/O thread writes each vehicle's row as its reports come
         t, lat, lon, ve, vn, heading_deg, alt, airspeed, yaw_rate = rows.T
         age = np.maximum(0.0, now - t)
         x, y = self.st.frame.to_local(lat, lon)
@@ -201,8 +193,3 @@ class Tick:
         airspeed = np.where(np.isnan(airspeed), speed, airspeed)
         return x, y, psi, age, alt, airspeed, yaw_rate, speed
 
-
-def _position(v: Vehicle) -> Any:
-    p = v.position
-    assert p is not None  # preflight waited for every vehicle's position; it is never unset
-    return p
