@@ -155,8 +155,9 @@ def _add_run(sub: Subparsers) -> None:
 
 def _add_run_links(r: argparse.ArgumentParser) -> None:
     """run's options for real links: where each system is, the key, whom to trust, how long to wait."""
-    r.add_argument("--connect", nargs="*", default=[], metavar="SYSID=CONN",
-                   help="per-vehicle pymavlink connection strings (udpout:, udpin:, tcp:, serial)")
+    r.add_argument("--connect", nargs="*", default=[], metavar="ID=CONN",
+                   help="per-vehicle pymavlink connection strings (udpout:, udpin:, tcp:, serial), by the "
+                        "mission's vehicle id (its system id unless it gives a sysid)")
     r.add_argument("--target", action="append",
                    help="connection on which the target's GLOBAL_POSITION_INT arrives; with several "
                         "targets, NAME=CONNECTION, once for each")

@@ -20,12 +20,13 @@ MAX_ANSWER_TIMEOUT_S = 10.0  # --answer-timeout: the hand-back tries 30 times, a
 
 
 def _parse_connect(items: list[str], vehicle_ids: tuple[int, ...]) -> dict[int, str]:
-    """``--connect SYSID=CONN ...`` as {sysid: connection}; ValueError names the bad entry."""
+    """``--connect ID=CONN ...`` as {vehicle id: connection}; ValueError names the bad entry."""
     out: dict[int, str] = {}
     for item in items:
         sysid, sep, conn = item.partition("=")
         if not sep or not sysid.strip().isdigit() or not conn:
-            raise ValueError(f"--connect {item!r}: expected SYSID=CONNECTION, e.g. 1=tcp:127.0.0.1:5762")
+            raise ValueError(f"--connect {item!r}: expected ID=CONNECTION (the mission's vehicle id), "
+                             "e.g. 1=tcp:127.0.0.1:5762")
         if int(sysid) not in vehicle_ids:
             raise ValueError(f"--connect {item!r}: {sysid} is not a vehicle of the mission "
                              f"(vehicles: {', '.join(map(str, vehicle_ids))})")
@@ -89,7 +90,7 @@ def _run_sources_problem(args: argparse.Namespace, m: Mission) -> str | None:
     """What is wrong with where the vehicles are to be found or how the run is to go, or None
     (checked before the key is read)."""
     if not args.sitl and not args.connect and not m.links:
-        return ("give --sitl, or --connect SYSID=CONNECTION for every vehicle and --target CONNECTION "
+        return ("give --sitl, or --connect ID=CONNECTION for every vehicle and --target CONNECTION "
                 "(or a links: section in the mission)")
     if args.speedup <= 0:
         return f"--speedup {args.speedup:g}: expected a number > 0"
