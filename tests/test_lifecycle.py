@@ -8,6 +8,7 @@ from mission_files import MISSIONS
 from mavformation.lifecycle import FormationLife
 from mavformation.mission import load_mission
 from mavformation.runtime.controller import Flight
+from mavformation.mav.vehicle import Vehicle
 from mavformation.estimation import TargetEstimate
 
 CYCLIC = MISSIONS / "fixed-wing" / "cyclic-three.yaml"
@@ -46,15 +47,14 @@ def test_a_lost_vehicle_is_planned_out_and_the_others_keep_their_state():
     assert pairs and all(2 not in p for p in pairs)
 
 
-class _Quiet:
-    """A stand-in for a Vehicle: only its sysid is read when a Flight is built."""
-    def __init__(self, sysid):
-        self.sysid = sysid
+def _quiet(sysid):
+    """A vehicle nothing was heard from, with no router: a Flight is built from such."""
+    return Vehicle(sysid, None)  # type: ignore[arg-type]
 
 
 def test_setpoints_keep_their_own_grid_and_a_late_tick_restarts_it():
     m = load_mission(CYCLIC)   # control 20 Hz, setpoints 4 Hz
-    f = Flight(m, [_Quiet(v.id) for v in m.vehicles], {1, 2, 3}, {}, 0.0)
+    f = Flight(m, [_quiet(v.id) for v in m.vehicles], {1, 2, 3}, {}, 0.0)
     def due(t):  # vehicle 0's setpoint due at t
         return f.setpoints_due(np.array([0]), t).tolist() == [0]
     sent = [round(t, 2) for t in np.arange(0, 1.0, m.step_s) if due(t)]
@@ -64,7 +64,7 @@ def test_setpoints_keep_their_own_grid_and_a_late_tick_restarts_it():
 
 def test_flight_limits_default_to_arduplanes_where_preflight_read_nothing():
     m = load_mission(CYCLIC)
-    f = Flight(m, [_Quiet(v.id) for v in m.vehicles], {1}, {1: {"roll_limit_deg": 30.0, "trim_throttle": 0.5}}, 0.0)
+    f = Flight(m, [_quiet(v.id) for v in m.vehicles], {1}, {1: {"roll_limit_deg": 30.0, "trim_throttle": 0.5}}, 0.0)
     assert np.degrees(f.limits.roll_limit_rad).round(3).tolist() == [30.0, 45.0, 45.0]   # the smaller
     assert f.limits.trim_throttle.tolist() == [0.5, 0.45, 0.45]
     assert f.owned.tolist() == [0] and f.own_mask.tolist() == [True, False, False]
