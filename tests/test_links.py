@@ -293,6 +293,40 @@ def test_while_a_tick_runs_nothing_is_read_and_its_held_sends_leave_before_the_n
     assert got[0] == (1, True)   # the held setpoint was out before the first frame was read
 
 
+def test_from_just_before_a_tick_is_due_nothing_is_read_until_it_has_run():
+    """router.ahead_of(T): from AHEAD_S before T the I/O thread reads nothing until the tick has
+    ended (its aside() block), so a tick that wakes finds the GIL free; then it reads on. A tick
+    that never comes holds it up for TICK_WAIT_S at most."""
+    from mavformation.mav.router import AHEAD_S, TICK_WAIT_S
+    a, b = udp(), udp()
+    got = []
+    router, spec_a, _ = _two_vehicle_router(a, b, lambda msg, wall, sysid: got.append(time.monotonic()))
+    router.start()
+    try:
+        time.sleep(0.1)
+        router.ahead_of(time.monotonic() + AHEAD_S)   # due now, less than nothing ahead
+        sent = time.monotonic()
+        a.sendto(frame(1)[0], router.links[spec_a].sock.getsockname())
+        time.sleep(0.3 * TICK_WAIT_S)
+        assert got == []   # standing aside: the tick is due and has not run
+        with router.aside():
+            pass   # the tick
+        deadline = time.monotonic() + 2.0
+        while not got and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert len(got) == 1 and got[0] - sent >= 0.3 * TICK_WAIT_S
+        got.clear()
+        router.ahead_of(time.monotonic())   # a tick due that never runs
+        sent = time.monotonic()
+        a.sendto(frame(1)[0], router.links[spec_a].sock.getsockname())
+        deadline = time.monotonic() + 2.0
+        while not got and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert len(got) == 1 and 0.5 * TICK_WAIT_S <= got[0] - sent < 10 * TICK_WAIT_S
+    finally:
+        router.close()
+
+
 def test_an_undeferred_batch_sends_in_the_caller_before_it_returns():
     """Lock-step: the world may step as soon as the tick returns, so its setpoints leave first."""
     a, b = udp(), udp()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import functools
+import math
 import os
 import queue
 import select
@@ -19,6 +20,8 @@ from . import mav
 from .transports import Encoder, Link, MavMessage
 from .wire import Layout
 
+AHEAD_S = 0.002        # the I/O thread stands aside this long before a tick is due (ahead_of)
+TICK_WAIT_S = 0.1      # and waits at most this long for it to end
 GCS_HEARTBEAT_PERIOD_S = 1.0   # wall time: a signed run lost every vehicle when it was sent by vehicle time
 
 
@@ -64,6 +67,10 @@ class Router:
         self._syncs: queue.SimpleQueue[threading.Event] = queue.SimpleQueue()
         self._reading = threading.Event()   # cleared while a tick runs (aside)
         self._reading.set()
+        # from this time.monotonic() on, the I/O thread waits for the coming tick to end (ahead_of)
+        self._ahead_from = math.inf
+        self._ticks_ended = 0
+        self._tick_ended = threading.Condition()
         self._next_heartbeat = 0.0
         # a tick's sends, held by the tick, packed and sent by the I/O thread (see batch)
         self._outbox: collections.deque[tuple[str, Iterable[tuple[int, Callable[[], bytes]]]]] = collections.deque()
@@ -99,6 +106,8 @@ class Router:
                 if key.data is None:
                     self._on_wake()
                     continue
+                if time.monotonic() >= self._ahead_from:  # a tick is due: stand aside before it (ahead_of)
+                    self._wait_for_tick()
                 if not self._reading.is_set():  # a tick is running: stand aside (see aside)
                     self._reading.wait()
                 if self._outbox:
@@ -118,6 +127,18 @@ class Router:
         if not done.wait(timeout_s):
             raise RuntimeError("the MAVLink I/O thread did not catch up")
 
+    def ahead_of(self, wall_s: float) -> None:
+        """The next tick is due at ``wall_s`` (time.monotonic): from a little before it the I/O thread
+        reads nothing until that tick has ended. A tick that woke while the I/O thread held the GIL
+        waited for it; on a busy machine that thread, holding it, waits for a core itself."""
+        self._ahead_from = wall_s - AHEAD_S
+
+    def _wait_for_tick(self) -> None:
+        with self._tick_ended:
+            ended = self._ticks_ended
+            self._tick_ended.wait_for(lambda: self._ticks_ended != ended or self._stop.is_set(), TICK_WAIT_S)
+        self._ahead_from = math.inf   # one stand-aside a tick: a tick that never came is not waited for again
+
     @contextlib.contextmanager
     def aside(self) -> Iterator[None]:
         """The I/O thread reads nothing inside the block (what arrives waits in its socket), so a tick
@@ -127,6 +148,10 @@ class Router:
         try:
             yield
         finally:
+            with self._tick_ended:
+                self._ticks_ended += 1
+                self._ahead_from = math.inf
+                self._tick_ended.notify_all()
             self._reading.set()
 
     @contextlib.contextmanager

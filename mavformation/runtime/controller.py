@@ -152,6 +152,8 @@ class Controller:
             with self.router.aside(), self.router.batch(defer=not self.clock.lockstep):
                 self.tick(f, now)
             self.outputs.tick_wall_s.append(time.perf_counter() - wall0)
+            if not self.clock.lockstep:   # lock-step: the I/O thread serves the step's sync instead
+                self.router.ahead_of(time.monotonic() + self.clock.wall_wait_s(next_t - self.now_s()))
             if self.recorder is not None:
                 self.outputs.checkpoint(self.recorder)
         if self.recorder is None:
