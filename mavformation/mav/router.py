@@ -131,13 +131,16 @@ class Router:
         """The next tick is due at ``wall_s`` (time.monotonic): from a little before it the I/O thread
         reads nothing until that tick has ended. A tick that woke while the I/O thread held the GIL
         waited for it; on a busy machine that thread, holding it, waits for a core itself."""
-        self._ahead_from = wall_s - AHEAD_S
+        with self._tick_ended:   # set and cleared under one lock: see _wait_for_tick
+            self._ahead_from = wall_s - AHEAD_S
 
     def _wait_for_tick(self) -> None:
         with self._tick_ended:
             ended = self._ticks_ended
-            self._tick_ended.wait_for(lambda: self._ticks_ended != ended or self._stop.is_set(), TICK_WAIT_S)
-        self._ahead_from = math.inf   # one stand-aside a tick: a tick that never came is not waited for again
+            if not self._tick_ended.wait_for(lambda: self._ticks_ended != ended or self._stop.is_set(), TICK_WAIT_S):
+                # a tick that never came is not waited for again; one that came cleared it itself, and
+                # the next tick's time, set since, is kept
+                self._ahead_from = math.inf
 
     @contextlib.contextmanager
     def aside(self) -> Iterator[None]:
