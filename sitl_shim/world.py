@@ -203,6 +203,11 @@ class PlaneSpec(NamedTuple):
     airframe: Airframe
     wire: int | None = None   # its system id where it is not sysid (the mission's id: links, boot ages)
 
+    @property
+    def system_id(self) -> int:
+        """What its autopilot calls itself on its port."""
+        return self.sysid if self.wire is None else self.wire
+
 
 def build_world(mission: Mission | None, vehicles: int = 0, home: Sequence[float] | None = None,
                 base_port: int = 14560, key: bytes | None = None, target_only: bool = False,
@@ -223,7 +228,7 @@ def build_world(mission: Mission | None, vehicles: int = 0, home: Sequence[float
     endpoints: list[Endpoint] = []
     for k, spec in enumerate(specs):
         planes.append(_plane(spec, frame, default_boot_age_s(k)))
-        endpoints.append(Endpoint(spec.wire or spec.sysid, 1, 0 if base_port == 0 else base_port + 1 + k, key,
+        endpoints.append(Endpoint(spec.system_id, 1, 0 if base_port == 0 else base_port + 1 + k, key,
                                   spec.sysid))
     fleet = Fleet.at([s.x_m for s in specs], [s.y_m for s in specs], [s.alt_m for s in specs],
                      [s.heading_rad for s in specs], [s.airspeed_mps for s in specs])
@@ -302,7 +307,7 @@ def _plane(spec: PlaneSpec, frame: LocalFrame, boot_age_s: float) -> Plane:
     """An ArduPlane (or a PX4 plane, as its airframe says) with the airframe's parameters."""
     kind = Px4Plane if spec.airframe.autopilot == "px4" else Plane
     v, roll, af = spec.airspeed_mps, spec.roll_limit_deg, spec.airframe
-    plane = kind(spec.wire or spec.sysid, spec.x_m, spec.y_m, spec.alt_m, v, roll, loiter_radius_m(v, roll, spec.orbit_m))
+    plane = kind(spec.system_id, spec.x_m, spec.y_m, spec.alt_m, v, roll, loiter_radius_m(v, roll, spec.orbit_m))
     plane.params["RLL2SRV_TCONST"] = float(af.roll_tau_s)
     plane.params["SHIM_ROLL_RATE"] = float(af.roll_rate_max_dps)
     plane.params["SHIM_TURN_EFF"] = float(af.turn_efficiency)

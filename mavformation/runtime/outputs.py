@@ -40,6 +40,7 @@ class Outputs:
 
     def __init__(self, station: Station, health: Health):
         self.st, self.health = station, health
+        self._system_of: dict[int, int] = {}   # --out: system id -> the mission's id (_one_network)
         self.forwarder = self._open_forwarder()
         self.view = LiveView(station.opt.view)
         self.map: MapSink | None = None  # the live map page (run --map), given by the CLI
@@ -59,7 +60,7 @@ class Outputs:
         if not st.opt.outputs:
             return None
         try:
-            _one_network(st.router.wire)
+            self._system_of = _one_network(st.router.wire)
             forwarder = Forwarder(st.opt.outputs, self._forward_up, self._flown)
         except ValueError:
             for link in st.links.values():
@@ -84,7 +85,7 @@ class Outputs:
 
     def _system(self, wire_sysid: int) -> int | None:
         """The mission's id of the system a ground station knows as ``wire_sysid``, if any."""
-        return next((sysid for sysid, wire in self.st.router.wire.items() if wire == wire_sysid), None)
+        return self._system_of.get(wire_sysid)
 
     def start(self) -> None:
         if self.forwarder is not None:
@@ -250,12 +251,13 @@ class Outputs:
         return {"clock": clocks, "links": links, "routing": route}
 
 
-def _one_network(wire: dict[int, int]) -> None:
+def _one_network(wire: dict[int, int]) -> dict[int, int]:
     """A ground station behind --out sees every link as one MAVLink network: refuse two systems
-    that fly with one system id (on different links)."""
+    that fly with one system id (on different links); else each system id's system."""
     seen: dict[int, int] = {}
     for sysid, wire_id in sorted(wire.items()):
         if wire_id in seen:
             raise ValueError(f"--out: systems {seen[wire_id]} and {sysid} both fly as system id {wire_id} "
                              "(on different links); a ground station behind --out sees one network")
         seen[wire_id] = sysid
+    return seen
