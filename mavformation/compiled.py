@@ -87,13 +87,18 @@ def jitted(fn: Callable[..., Any]) -> Any:
 
     if not _compiled:
         numba.config.CACHE_DIR = _loop_cache_dir()  # type: ignore[attr-defined]  # read when caching starts
+    from . import vecmath  # imports numba too
+
     scope = dict(fn.__globals__)  # type: ignore[attr-defined]
     copy = types.FunctionType(fn.__code__, scope, fn.__name__, fn.__defaults__, fn.__closure__)  # type: ignore[attr-defined]
     # error_model "numpy": a division by zero gives inf or nan, as in the numpy engine, not an exception
     _compiled[fn] = compiled = numba.njit(cache=True, nogil=True, error_model="numpy")(copy)
+    twins = vecmath.twins()
     for name in fn.__code__.co_names:  # type: ignore[attr-defined]
         callee = scope.get(name)
-        if _ours(callee):
+        if id(callee) in twins:  # numpy, wrap_pi: their vectorised twins (vecmath.py)
+            scope[name] = twins[id(callee)]
+        elif _ours(callee):
             scope[name] = jitted(callee)
     return compiled
 
@@ -136,9 +141,12 @@ def _cache_dir(functions: list[Callable[..., Any]]) -> str:
     would be flown from the old machine code; a new source is a new folder. Under
     $NUMBA_CACHE_DIR if set, else ~/.cache/mavformation.
     """
+    from . import vecmath
+
     digest = hashlib.sha256()
     for f in sorted(functions, key=lambda f: (f.__module__, f.__qualname__)):
         digest.update(f"{f.__module__}.{f.__qualname__}\n{inspect.getsource(f)}".encode())
+    digest.update(inspect.getsource(vecmath).encode())  # the twins the laws' numpy calls become
     base = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "mavformation")
     return os.path.join(base, "compiled-" + digest.hexdigest()[:16])
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .laws.geometry import Values
+from .laws.geometry import Values, wrap_pi
 
 G_MPS2 = 9.80665
 
@@ -52,7 +52,7 @@ def advance(x_m: Values, y_m: Values, heading_rad: Values, airspeed_mps: Values,
     half = 0.5 * np.asarray(yaw_rate_rps) * dt_s
     mid = heading_rad + half
     chord = airspeed_mps * dt_s * _sinc(half)
-    new_heading = (mid + half + np.pi) % (2.0 * np.pi) - np.pi
+    new_heading = wrap_pi(mid + half)
     return (x_m + chord * np.sin(mid) + wind_east_mps * dt_s,
             y_m + chord * np.cos(mid) + wind_north_mps * dt_s,
             new_heading)
