@@ -311,7 +311,7 @@ def _libm_wrap(a: float) -> float:
 
 
 # error_model "numpy": a division needs no zero check, which would keep the loop from vectorising
-_OPTIONS = {"error_model": "numpy"}
+_OPTIONS: Any = {"error_model": "numpy"}
 overload(sin, jit_options=_OPTIONS)(_unary(_sin1, _fits_turn, _libm_sin))
 overload(cos, jit_options=_OPTIONS)(_unary(_cos1, _fits_turn, _libm_cos))
 overload(arcsin, jit_options=_OPTIONS)(_unary(_asin1, _fits_unit, _libm_asin))
