@@ -183,3 +183,35 @@ def test_a_distance_link_is_judged_on_its_worst_live_distance():
     assert formation_problems(r, m) == [
         f"link 2->1 (chain): worst live distance {chord(52.0) - chord(40.0):.2f} m off {chord(40.0):.2f} m "
         f"> 1 m (mean {mean_m:.2f} m)"]
+
+
+
+def test_the_report_s_column_statistics_are_each_series_own_to_the_bit():
+    """The report's per-vehicle and per-link statistics are taken for all columns at once; each
+    must be what one series alone gives (written out here, with its sums in a single series' order)."""
+    from mavformation.report.metrics import _circular_columns_deg, _stats_columns, nan_stats_columns
+    rng = np.random.default_rng(7)
+    for n, k in [(1, 1), (7, 3), (200, 250), (513, 17)]:
+        angle = rng.normal(rng.uniform(0, 2 * np.pi), 0.2, (n, k)) % (2 * np.pi)
+        value = rng.normal(50.0, 20.0, (n, k))
+        value[rng.integers(0, n), rng.integers(0, k)] = np.nan  # a lost vehicle's sample
+        if k > 1:
+            value[:, k - 1] = np.nan  # one lost before the window
+        assert _circular_columns_deg(angle) == [_circular_one(angle[:, c]) for c in range(k)]
+        assert _stats_columns(value) == [{"mean": _r(v.mean()), "min": _r(v.min()), "max": _r(v.max())}
+                                         for v in value.T.copy()]
+        assert nan_stats_columns(value) == [{"max": _r(v[np.isfinite(v)].max()) if np.isfinite(v).any() else None,
+                                             "mean": _r(v[np.isfinite(v)].mean()) if np.isfinite(v).any() else None}
+                                            for v in value.T.copy()]
+
+
+def _circular_one(a):
+    """One series' circular mean, min and max around its mean direction, in [0, 360)."""
+    centre = float(np.angle(np.mean(np.exp(1j * a))))
+    rel = (a - centre + np.pi) % (2 * np.pi) - np.pi
+    return {key: _r(np.degrees(v) % 360.0) for key, v in
+            (("mean", centre + rel.mean()), ("min", centre + rel.min()), ("max", centre + rel.max()))}
+
+
+def _r(v):
+    return round(float(v), 4) if math.isfinite(v) else None

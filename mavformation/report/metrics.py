@@ -10,6 +10,8 @@ plan and the laws' geometry.
 """
 from __future__ import annotations
 
+import math
+
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Final, Literal, SupportsFloat
@@ -210,20 +212,52 @@ def circular_stats_deg(angle_rad: np.ndarray) -> dict:
     Taken around the circular mean, so a set-point of 0 deg (a radial line) does
     not average 359 and 1 into 180.
     """
-    centre = float(np.angle(np.mean(np.exp(1j * angle_rad))))
-    rel = wrap_pi(angle_rad - centre)
-    as_deg = lambda a: _round(np.degrees(a) % 360.0)
-    return {"mean": as_deg(centre + rel.mean()), "min": as_deg(centre + rel.min()),
-            "max": as_deg(centre + rel.max())}
+    return _circular_columns_deg(angle_rad[:, None])[0]
+
+
+def _circular_columns_deg(angle_rad: np.ndarray) -> list[dict]:
+    """:func:`circular_stats_deg` of each column of (samples, k) at once, the same to the bit: each
+    column made a contiguous row, so that its sums are added in the order of a single series."""
+    rows = np.ascontiguousarray(angle_rad.T)
+    centre = np.angle(np.mean(np.exp(1j * rows), axis=1))
+    rel = wrap_pi(rows - centre[:, None])
+    as_deg = lambda a: _rounded(np.degrees(a) % 360.0)
+    return [{"mean": mean, "min": lo, "max": hi} for mean, lo, hi in zip(
+        as_deg(centre + rel.mean(axis=1)), as_deg(centre + rel.min(axis=1, initial=np.inf)),
+        as_deg(centre + rel.max(axis=1, initial=-np.inf)))]
 
 
 def _stats(values: np.ndarray) -> dict:
     return {"mean": _round(values.mean()), "min": _round(values.min()), "max": _round(values.max())}
 
 
+def _stats_columns(values: np.ndarray) -> list[dict]:
+    """:func:`_stats` of each column of (samples, k), the same to the bit (as _circular_columns_deg)."""
+    rows = np.ascontiguousarray(values.T)
+    return [{"mean": mean, "min": lo, "max": hi} for mean, lo, hi in zip(
+        _rounded(rows.mean(axis=1)), _rounded(rows.min(axis=1, initial=np.inf)),
+        _rounded(rows.max(axis=1, initial=-np.inf)))]
+
+
 def _nan_stat(f: Callable[[np.ndarray], Any], values: np.ndarray) -> float | None:
     finite = values[np.isfinite(values)]
     return _round(f(finite)) if len(finite) else None
+
+
+def nan_stats_columns(values: np.ndarray) -> list[dict[str, float | None]]:
+    """{"max", "mean"} of each column's finite values, None where it has none: :func:`_nan_stat`'s
+    of each column, the same to the bit; the columns that are all finite at once."""
+    rows = np.ascontiguousarray(values.T)
+    whole = np.isfinite(rows).all(axis=1)
+    maxes, means = _rounded(rows.max(axis=1, initial=-np.inf)), _rounded(rows.mean(axis=1))
+    return [{"max": maxes[k], "mean": means[k]} if whole[k] else
+            {"max": _nan_stat(np.nanmax, rows[k]), "mean": _nan_stat(np.nanmean, rows[k])}
+            for k in range(len(rows))]
+
+
+def _rounded(values: np.ndarray, digits: int = 4) -> list[float | None]:
+    """:func:`_round` of each value."""
+    return [round(v, digits) if math.isfinite(v) else None for v in values.tolist()]
 
 
 def _round(value: SupportsFloat | None, digits: int = 4) -> float | None:
@@ -333,8 +367,7 @@ def ranges_vs_reports(plan: Plan, tracks: list[_Track], loitering: dict[int, flo
         err = np.abs(np.hypot(x - rx[:, None], y - ry[:, None]) - orbit[covered][:, cols])
         # the estimate of target k, as its first vehicle flew by it
         est_parts.append(np.hypot(wtx[covered][:, cols[0]] - rx, wty[covered][:, cols[0]] - ry))
-        for c, col in enumerate(cols.tolist()):
-            per_vehicle[col] = {"max": _nan_stat(np.nanmax, err[:, c]), "mean": _nan_stat(np.nanmean, err[:, c])}
+        per_vehicle.update(zip(cols.tolist(), nan_stats_columns(err)))
     if not est_parts:
         return None, None, VERDICT_ESTIMATE
     est = np.concatenate(est_parts)
@@ -353,9 +386,10 @@ def link_rows(plan: Plan, w: _Window) -> list[dict]:
     intended_dist = np.array([nan_if_none(link.intended_distance_m) for link in plan.links])
     off_deg = np.degrees(np.abs(wrap_pi(win_angle - intended_angle)).max(axis=0, initial=0.0))
     off_m = np.abs(win_dist - intended_dist).max(axis=0, initial=0.0)
+    angle_stats, dist_stats = _circular_columns_deg(win_angle), _stats_columns(win_dist)
     return [{"from": link.seeker_id, "to": link.sought_id, "layer": link.layer, "law": link.law,
-             "angle_deg": circular_stats_deg(win_angle[:, k]),
-             "distance_m": _stats(win_dist[:, k]),
+             "angle_deg": angle_stats[k],
+             "distance_m": dist_stats[k],
              "intended_angle_deg": _round(link.intended_angle_deg),
              "intended_distance_m": _round(link.intended_distance_m),
              "worst_off_deg": _round(off_deg[k]), "worst_off_m": _round(off_m[k]),

@@ -20,7 +20,7 @@ from ..mission import Mission
 from ..plan import Plan
 from ..step import YawRates
 from .metrics import (SEPARATION_TREE_FROM, _Block, _min_separation_rows, _nan_stat, _round, _Track, _Window,
-                      final_block, formation_problems, layer_rows, link_rows, ranges_vs_reports)
+                      final_block, formation_problems, layer_rows, link_rows, nan_stats_columns, ranges_vs_reports)
 from .writer import REPORT_VERSION, ReportMode
 
 
@@ -348,9 +348,7 @@ class Recorder:
         win_range = w.column("range", np.zeros((1, plan.n)))
         return {
             # None for a vehicle lost before the final window
-            "range_error_m": {str(vid): {"max": _nan_stat(np.nanmax, win_range[:, k]),
-                                         "mean": _nan_stat(np.nanmean, win_range[:, k])}
-                              for k, vid in enumerate(plan.ids)},
+            "range_error_m": dict(zip(map(str, plan.ids), nan_stats_columns(win_range))),
             # the same, with rho measured from the target's own reports (simulate: its true track)
             "range_error_vs_reports_m": vs_reports,
             "target_estimate_vs_reports_m": estimate_vs_reports,
