@@ -68,7 +68,17 @@ def unsupported(mission: Mission, outages: bool) -> str | None:
     return None
 
 
-CHUNK_TICKS = 1024  # ticks flown at a go; the recorder's block, so that each chunk flushes it once
+CHUNK_TICKS = 1024  # ticks flown at a go, at most; the recorder's block, so that each chunk flushes it once
+# The recorder takes the last chunk alone, after the loop is done. A chunk of about 64k vehicle-ticks
+# keeps that tail short for a large team and the handoffs few for a small one: 250 vehicles went
+# 180-205x at 1024 ticks, 285-340x at 256, 225-245x at 128; Fig. 6 (4) 1230x at 256, 1460x at 1024
+CHUNK_VEHICLE_TICKS = 65536
+
+
+def chunk_ticks(vehicles: int) -> int:
+    """Ticks a chunk flies for a team of ``vehicles``: a power of two from 256 to CHUNK_TICKS."""
+    fit = CHUNK_VEHICLE_TICKS // max(vehicles, 1)
+    return max(256, min(CHUNK_TICKS, 1 << max(fit, 1).bit_length() - 1))
 # LLVM's optimisation level for the loop (numba's default is 3). At 1 the cold compile took 32 s
 # of CPU instead of 44, every paper mission's report was the same bit for bit, and the loop flew
 # as fast (alternating runs, docs/speed.md): no fast-math, so no level may reorder arithmetic
@@ -380,17 +390,17 @@ def fly(mission: Mission, life: FormationLife, x: np.ndarray, y: np.ndarray, psi
         life.recorder.observe_ticks(times[a:b], rows["x"][a:b], rows["y"][a:b], rows["psi"][a:b], truth_x[a:b],
                                     truth_y[a:b], rows["c"][a:b], rows["a"][a:b], rows["total"][a:b], sat[a:b])
     k, check_from, fed = 0, 0, 0
-    flat = Flat.of(life.active)
+    flat, chunk = Flat.of(life.active), chunk_ticks(n)
     with ThreadPoolExecutor(1, thread_name_prefix="compiled-loop") as loop:
         while k < ticks:
-            end = min(k + CHUNK_TICKS, ticks)
+            end = min(k + chunk, ticks)
             est = estimates.upto(end)
             flying = loop.submit(fly_ticks, k, end, check_from, life.engaged, mission.engage_within_m,
                                  mission.step_s, x, y, psi, est, avoid, wind_e, wind_n, rows["x"], rows["y"],
                                  rows["psi"], rows["c"], rows["a"], rows["total"], sat, *flat.args())
             feed(fed, k)  # the rows before k, while the loop writes those from k
             fed = k
-            estimates.upto(end + CHUNK_TICKS)  # rows the loop does not read yet
+            estimates.upto(end + chunk)  # rows the loop does not read yet
             k = flying.result()
             if progress is not None:
                 progress(k)

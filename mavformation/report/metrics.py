@@ -386,15 +386,15 @@ def link_rows(plan: Plan, w: _Window) -> list[dict]:
     intended_dist = np.array([nan_if_none(link.intended_distance_m) for link in plan.links])
     off_deg = np.degrees(np.abs(wrap_pi(win_angle - intended_angle)).max(axis=0, initial=0.0))
     off_m = np.abs(win_dist - intended_dist).max(axis=0, initial=0.0)
-    angle_stats, dist_stats = _circular_columns_deg(win_angle), _stats_columns(win_dist)
+    columns = zip(plan.links, _circular_columns_deg(win_angle), _stats_columns(win_dist), _rounded(off_deg),
+                  _rounded(off_m))
     return [{"from": link.seeker_id, "to": link.sought_id, "layer": link.layer, "law": link.law,
-             "angle_deg": angle_stats[k],
-             "distance_m": dist_stats[k],
+             "angle_deg": angle, "distance_m": dist,
              "intended_angle_deg": _round(link.intended_angle_deg),
              "intended_distance_m": _round(link.intended_distance_m),
-             "worst_off_deg": _round(off_deg[k]), "worst_off_m": _round(off_m[k]),
+             "worst_off_deg": worst_deg, "worst_off_m": worst_m,
              "check": link.check}
-            for k, link in enumerate(plan.links)]
+            for link, angle, dist, worst_deg, worst_m in columns]
 
 
 def layer_rows(plan: Plan, w: _Window) -> list[dict]:
@@ -422,11 +422,10 @@ def layer_rows(plan: Plan, w: _Window) -> list[dict]:
 def final_block(ids: tuple[int, ...], final: tuple) -> dict:
     """Where the target and every vehicle were at the last tick."""
     _, x, y, psi, tx, ty, rng, bearing = final
+    columns = zip(ids, _rounded(x), _rounded(y), _rounded(np.degrees(psi) % 360.0), _rounded(rng),
+                  _rounded(np.degrees(bearing) % 360.0))
     return {
         "target": {"x_m": _round(tx), "y_m": _round(ty)},
-        "vehicles": [{"id": vid, "x_m": _round(x[k]), "y_m": _round(y[k]),
-                      "heading_deg": _round(np.degrees(psi[k]) % 360.0),
-                      "range_m": _round(rng[k]),
-                      "bearing_deg": _round(np.degrees(bearing[k]) % 360.0)}
-                     for k, vid in enumerate(ids)],
+        "vehicles": [{"id": vid, "x_m": xk, "y_m": yk, "heading_deg": hk, "range_m": rk, "bearing_deg": bk}
+                     for vid, xk, yk, hk, rk, bk in columns],
     }
