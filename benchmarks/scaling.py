@@ -153,7 +153,7 @@ def loop_row(n: int, rate_hz: float, seconds: float, busy: bool, limit_s: float,
     return row
 
 
-def sim_row(n: int, duration_s: float) -> dict:
+def sim_row(n: int, duration_s: float, repeats: int = 1) -> dict:
     from bench_core import team
     from mavformation.mission import parse_mission
     from mavformation.simulate import simulate
@@ -166,10 +166,13 @@ def sim_row(n: int, duration_s: float) -> dict:
            "wall_s": round(wall, 3), "rtf": round(duration_s / wall, 1)}
     if find_spec("numba") is not None:  # the compiled engine, its first flight (cache load, or compile) apart
         simulate(replace(m, duration_s=0.1, window_s=0.1), engine="compiled")
-        t0 = time.perf_counter()
-        simulate(m, engine="compiled")
-        wall = time.perf_counter() - t0
-        row.update(compiled_wall_s=round(wall, 3), compiled_rtf=round(duration_s / wall, 1))
+        walls = []
+        for _ in range(repeats):  # each flight its own: the spread is the machine's as much as the code's
+            t0 = time.perf_counter()
+            simulate(m, engine="compiled")
+            walls.append(time.perf_counter() - t0)
+        rtfs = [round(duration_s / w, 1) for w in walls]
+        row.update(compiled_wall_s=round(walls[0], 3), compiled_rtf=rtfs[0], compiled_rtfs=rtfs)
     return row
 
 
@@ -234,7 +237,8 @@ def markdown(rows: list[dict]) -> str:
         for n in sorted(set(sims) | set(shims)):
             s = f"{sims[n]['rtf']:g}x" if n in sims else ""
             if "compiled_rtf" in sims.get(n, {}):
-                s += f" / {sims[n]['compiled_rtf']:g}x"
+                rtfs = sims[n].get("compiled_rtfs", [sims[n]["compiled_rtf"]])
+                s += f" / {min(rtfs):g}x" if len(rtfs) == 1 else f" / {min(rtfs):g}-{max(rtfs):g}x"
             h = f"{shims[n]['rtf']:g}x" if n in shims else ""
             procs = (f"{shims[n]['process_rtf']:g}x ({shims[n]['processes']} process"
                      f"{'es' if shims[n]['processes'] > 1 else ''})") if "process_rtf" in shims.get(n, {}) else ""
@@ -250,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sim-sizes", default="5,10,50,250")
     p.add_argument("--shim-sizes", default="5,10,50,100,250")
     p.add_argument("--no-busy", action="store_true", help="skip the loop cells with the other core busy")
-    p.add_argument("--repeats", type=int, default=1, help="flights of each loop cell (the table gives their spread)")
+    p.add_argument("--repeats", type=int, default=1, help="flights of each loop cell and compiled simulate (the table gives their spread)")
     p.add_argument("--smoke", action="store_true", help="seconds, not minutes: tiny teams, short flights (CI)")
     p.add_argument("--out", help=f"write the rows as JSON here (the dated run: {OUT.relative_to(HERE.parent)})")
     p.add_argument("--table-from", metavar="ROWS.json", help="print the table of rows written by --out; run nothing")
@@ -295,7 +299,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.out:  # written as it goes: a run cut short keeps what it measured
             Path(args.out).write_text(json.dumps(rows, indent=1) + "\n")
     for n in sim_sizes:
-        keep(sim_row(n, 2.0 if args.smoke else (20.0 if n >= 100 else 60.0)))
+        keep(sim_row(n, 2.0 if args.smoke else (20.0 if n >= 100 else 60.0), args.repeats))
     for n in shim_sizes:
         keep(shim_row(n, 0.5 if args.smoke else 2.0))
     for realtime in ((False, True) if args.realtime else (False,)):
