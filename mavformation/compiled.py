@@ -79,10 +79,12 @@ def chunk_ticks(vehicles: int) -> int:
     """Ticks a chunk flies for a team of ``vehicles``: a power of two from 256 to CHUNK_TICKS."""
     fit = CHUNK_VEHICLE_TICKS // max(vehicles, 1)
     return max(256, min(CHUNK_TICKS, 1 << max(fit, 1).bit_length() - 1))
-# LLVM's optimisation level for the loop (numba's default is 3). At 1 the cold compile took 32 s
-# of CPU instead of 44, every paper mission's report was the same bit for bit, and the loop flew
-# as fast (alternating runs, docs/speed.md): no fast-math, so no level may reorder arithmetic
-LLVM_OPT_LEVEL = 1
+# LLVM's optimisation level for the loop: numba's default, 3. Level 1 compiled in 32 s of CPU
+# instead of 44 and flew the paper missions as fast while libm's calls were the loop; with
+# vecmath's loops, level 3 flew the 250-agent chain 309x where 1 flew 266x (medians of nine,
+# alternating), the small missions no slower. No fast-math, so no level may reorder arithmetic:
+# fifteen missions' reports and trajectories were the same at both, bit for bit
+LLVM_OPT_LEVEL = 3
 _compiled: dict[Callable[..., Any], Any] = {}
 
 
