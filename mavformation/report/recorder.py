@@ -19,7 +19,7 @@ from ..laws.geometry import TWO_PI, separation_angle_rad, wrap_pi
 from ..mission import Mission
 from ..plan import Plan
 from ..step import YawRates
-from .metrics import (SEPARATION_TREE_FROM, _Block, _min_separation_rows, _nan_stat, _round, _Track, _Window,
+from .metrics import (_Block, _min_separation_rows, _nan_stat, _round, _Track, _Window,
                       final_block, formation_problems, layer_rows, link_rows, nan_stats_columns, ranges_vs_reports)
 from .writer import REPORT_VERSION, ReportMode
 
@@ -78,8 +78,6 @@ class Recorder:
         # each vehicle's own target position (the same column n times with one target)
         self._tx, self._ty = np.zeros((self._block, n)), np.zeros((self._block, n))
         self._sat = np.zeros((self._block, n), dtype=bool)
-        self._sep_each_tick = n > SEPARATION_TREE_FROM
-        self._sep = np.zeros(self._block)
         self._fill = 0
         # the final window's samples; judged against the target's reports at report time
         # (a report after a sample may arrive after its block was flushed). A mission with
@@ -157,8 +155,6 @@ class Recorder:
         self._x[k], self._y[k], self._psi[k] = x_m, y_m, heading_rad
         self._tx[k], self._ty[k] = target_x_m, target_y_m
         self._sat[k] = saturated
-        if self._sep_each_tick:
-            self._sep[k] = self._separation_rows(self._x[k:k + 1], self._y[k:k + 1])[0]
         if self.ticks % self.record_every == 0:  # history rows: a few per second
             self.history.formation_rps.append(rates.formation_rps.copy())
             self.history.avoidance_rps.append(rates.avoidance_rps.copy())
@@ -181,8 +177,6 @@ class Recorder:
             self._t[buf], self._tx[buf], self._ty[buf] = t_s[rows], target_x_m[rows, None], target_y_m[rows, None]
             self._x[buf], self._y[buf], self._psi[buf] = x_m[rows], y_m[rows], heading_rad[rows]
             self._sat[buf] = saturated[rows]
-            if self._sep_each_tick:
-                self._sep[buf] = self._separation_rows(self._x[buf], self._y[buf])
             kept = done + np.nonzero((self.ticks + np.arange(k)) % self.record_every == 0)[0]
             self.history.formation_rps.extend(formation_rps[kept])
             self.history.avoidance_rps.extend(avoidance_rps[kept])
@@ -223,7 +217,7 @@ class Recorder:
         i, j = plan.link_seeker, plan.link_sought
         angle = separation_angle_rad(bearing[:, i], bearing[:, j])
         dist = np.hypot(x[:, j] - x[:, i], y[:, j] - y[:, i])
-        sep = self._sep[:m].copy() if self._sep_each_tick else self._separation_rows(x, y)
+        sep = self._separation_rows(x, y)  # the sweep above 64 vehicles: a block's rows for the cost of a few
         return _Block(t, x, y, rng, range_err, bearing, angle, dist, sep)
 
     def _separation_rows(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -26,9 +26,11 @@ from .preflight import Preflight
 from .setpoints import SPEED_KP, SPEED_KP_MOVING, attitude_setpoints, heading_setpoints
 from .station import Station
 
-# ticks the recorder buffers before judging them: its metrics over 128 ticks of 250 vehicles were
-# 3-5 ms inside one tick; in blocks of 16 a tick carries an eighth of that (the report is the same)
-LIVE_RECORD_BLOCK = 16
+# ticks the recorder buffers before judging them (the report is the same at any block): its metrics
+# over 128 ticks of 250 vehicles were 3-5 ms inside one tick. Over 4, with each closest pair found
+# in the block too, a 250-vehicle ring's recorder took 0.63 ms at p99 and 0.12 ms on average a
+# tick; over 16 with the closest pair found each tick, 1.0 and 0.33 (docs/speed.md)
+LIVE_RECORD_BLOCK = 4
 
 
 class Tick:
