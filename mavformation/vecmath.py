@@ -104,20 +104,8 @@ def _atan01(t: float) -> float:
     w = (t * SQRT3 - 1.0) / (t + SQRT3)  # computed either way: a division under a branch is not vectorised
     u = w if far else t
     z = u * u
-    p = A14
-    p = A13 + z * p
-    p = A12 + z * p
-    p = A11 + z * p
-    p = A10 + z * p
-    p = A9 + z * p
-    p = A8 + z * p
-    p = A7 + z * p
-    p = A6 + z * p
-    p = A5 + z * p
-    p = A4 + z * p
-    p = A3 + z * p
-    p = A2 + z * p
-    p = A1 + z * p
+    p = A1 + z * (A2 + z * (A3 + z * (A4 + z * (A5 + z * (A6 + z * (A7 + z * (
+        A8 + z * (A9 + z * (A10 + z * (A11 + z * (A12 + z * (A13 + z * A14))))))))))))
     a = u + u * z * p
     return SIXTH_PI + a if far else a
 
