@@ -79,6 +79,8 @@ def chunk_ticks(vehicles: int) -> int:
     """Ticks a chunk flies for a team of ``vehicles``: a power of two from 256 to CHUNK_TICKS."""
     fit = CHUNK_VEHICLE_TICKS // max(vehicles, 1)
     return max(256, min(CHUNK_TICKS, 1 << max(fit, 1).bit_length() - 1))
+
+
 # LLVM's optimisation level for the loop: numba's default, 3. Level 1 compiled in 32 s of CPU
 # instead of 44 and flew the paper missions as fast while libm's calls were the loop; with
 # vecmath's loops, level 3 flew the 250-agent chain 309x where 1 flew 266x (medians of nine,

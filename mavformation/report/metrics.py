@@ -11,7 +11,6 @@ plan and the laws' geometry.
 from __future__ import annotations
 
 import math
-
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Final, Literal, SupportsFloat
@@ -227,12 +226,9 @@ def _circular_columns_deg(angle_rad: np.ndarray) -> list[dict]:
         as_deg(centre + rel.max(axis=1, initial=-np.inf)))]
 
 
-def _stats(values: np.ndarray) -> dict:
-    return {"mean": _round(values.mean()), "min": _round(values.min()), "max": _round(values.max())}
-
-
 def _stats_columns(values: np.ndarray) -> list[dict]:
-    """:func:`_stats` of each column of (samples, k), the same to the bit (as _circular_columns_deg)."""
+    """The mean, min and max of each column of (samples, k), each as one series' own to the bit
+    (as :func:`_circular_columns_deg`)."""
     rows = np.ascontiguousarray(values.T)
     return [{"mean": mean, "min": lo, "max": hi} for mean, lo, hi in zip(
         _rounded(rows.mean(axis=1)), _rounded(rows.min(axis=1, initial=np.inf)),

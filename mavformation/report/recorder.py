@@ -19,7 +19,7 @@ from ..laws.geometry import TWO_PI, separation_angle_rad, wrap_pi
 from ..mission import Mission
 from ..plan import Plan
 from ..step import YawRates
-from .metrics import (_Block, _min_separation_rows, _nan_stat, _round, _Track, _Window,
+from .metrics import (_Block, _min_separation_rows, _round, _Track, _Window,
                       final_block, formation_problems, layer_rows, link_rows, nan_stats_columns, ranges_vs_reports)
 from .writer import REPORT_VERSION, ReportMode
 
