@@ -1,13 +1,14 @@
 """Elementary functions the compiled engine's loops vectorise: its sin, cos, arctan2, arcsin,
 arctan, hypot and wrap_pi in place of the C library's.
 
-A compiled step called about twenty C-library functions an agent, each a call that LLVM cannot
-put in a vector instruction (13 ns each here, most of the 250-agent loop's time). These are the
-same functions as a range reduction and a polynomial, without branches (both sides of each
-choice computed, one kept), so that a loop over the agents runs four or eight of them an
-instruction. The polynomials are Taylor series, cut where the next term is below a thousandth of
-an ulp; the reductions are exact over the arguments checked for (``_REDUCED_UP_TO``). An array with
-any argument outside that range (or not finite) is computed by the C library instead, whole.
+A compiled step called thirteen C-library functions and four modulos an agent, each a call that
+LLVM cannot put in a vector instruction (about 13 ns each here, most of the 250-agent loop's
+time). These are the same functions as a range reduction and a polynomial, without branches (both
+sides of each choice computed, one kept), so that a loop over the agents runs four or eight of
+them an instruction. The polynomials are Taylor series, cut where the next term is below a
+thousandth of an ulp; the reductions are exact over the arguments checked for
+(``_REDUCED_UP_TO``, ``_WRAP_UP_TO``). An array with any argument outside that range (or not
+finite) is computed by the C library instead, whole.
 
 Numerics: within 2 ulp of the C library's (tests/test_vecmath.py, over the ranges the laws use and
 past them), no fused multiply-add, deterministic. ``wrap_pi`` is bit-equal to the laws' own
@@ -52,8 +53,8 @@ TAN_PI_12 = float(2 - Decimal(3).sqrt())
 _REDUCED_UP_TO = 2.0 ** 19
 _WRAP_UP_TO = 2.0 * TWO_PI
 
-# Taylor coefficients: sin r = r + r^3 S1 + ..., cos r = 1 + r^2 C1 + ... on |r| <= pi/4 (the
-# first term left out there is 2e-20 of the sum); atan u = u + u^3 A1 + ... on |u| <= tan(pi/12)
+# Taylor coefficients: sin r = r + r^3 S1 + ..., cos r = 1 + r^2 C1 + ... on |r| <= pi/4, atan u =
+# u + u^3 A1 + ... on |u| <= tan(pi/12); the first term left out is at most 2e-19 of the value
 S1, S2, S3, S4, S5, S6, S7, S8 = ((-1.0) ** k / math.factorial(2 * k + 1) for k in range(1, 9))
 C1, C2, C3, C4, C5, C6, C7, C8, C9 = ((-1.0) ** k / math.factorial(2 * k) for k in range(1, 10))
 (A1, A2, A3, A4, A5, A6, A7, A8, A9, A10, A11, A12, A13, A14) = ((-1.0) ** k / (2 * k + 1) for k in range(1, 15))
