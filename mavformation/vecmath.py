@@ -28,6 +28,9 @@ import numpy as np
 from numba import types as nbtypes
 from numba.extending import overload, register_jitable
 
+from .laws import geometry
+from .laws.geometry import TWO_PI
+
 getcontext().prec = 50
 _PI = Decimal("3.14159265358979323846264338327950288419716939937510")
 
@@ -46,7 +49,6 @@ TWO_OVER_PI = float(2 / _PI)
 PI = float(_PI)
 HALF_PI = float(_PI / 2)
 SIXTH_PI = float(_PI / 6)
-TWO_PI = 2.0 * PI  # as geometry.TWO_PI: 2.0 * np.pi
 SQRT3 = float(Decimal(3).sqrt())
 TAN_PI_12 = float(2 - Decimal(3).sqrt())
 # the reductions' range: k < 2^20 quarter turns for sin and cos; wrap_pi's k in {-2, ..., 1}
@@ -198,7 +200,7 @@ def hypot(y: Any, x: Any) -> Any:  # named as arctan2's: one overload serves bot
 
 
 def wrap_pi(angle_rad: Any) -> Any:
-    return (angle_rad + np.pi) % TWO_PI - np.pi
+    return geometry.wrap_pi(angle_rad)
 
 
 def _unary(fast: Any, fits: Any, exact: Any) -> Any:
@@ -325,6 +327,4 @@ NUMPY.arctan2, NUMPY.hypot = arctan2, hypot  # type: ignore[attr-defined]
 def twins() -> dict[int, Any]:
     """What compiled.jitted puts in place of a law's global, by the global's id: numpy and
     geometry.wrap_pi."""
-    from .laws import geometry
-
     return {id(np): NUMPY, id(geometry.wrap_pi): wrap_pi}

@@ -253,14 +253,14 @@ def nan_stats_columns(values: np.ndarray) -> list[dict[str, float | None]]:
 
 def _rounded(values: np.ndarray, digits: int = 4) -> list[float | None]:
     """:func:`_round` of each value."""
-    return [round(v, digits) if math.isfinite(v) else None for v in values.tolist()]
+    return [_round(v, digits) for v in values.tolist()]
 
 
 def _round(value: SupportsFloat | None, digits: int = 4) -> float | None:
     if value is None:
         return None
     value = float(value)
-    return round(value, digits) if np.isfinite(value) else None
+    return round(value, digits) if math.isfinite(value) else None  # a float's: math's, not numpy's scalar call
 
 
 def formation_problems(report: dict, mission: Mission) -> list[str]:
