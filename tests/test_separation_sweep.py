@@ -16,13 +16,15 @@ from mavformation.report.metrics import SEPARATION_TREE_FROM, SWEEP_MAX_OFFSET, 
 
 
 def all_pairs(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Each row's closest pair by plain loops over every pair (math.sqrt of the squares)."""
+    """Each row's closest pair by plain loops over every pair (math.sqrt of the squares, each square
+    a product: Python's ** 2 is the C library's pow, one ulp off the product in about 1 of 1000)."""
     out = []
     for xs, ys in zip(x.tolist(), y.tolist()):
         best = math.inf
         for i in range(len(xs)):
             for j in range(i + 1, len(xs)):
-                best = min(best, math.sqrt((xs[i] - xs[j]) ** 2 + (ys[i] - ys[j]) ** 2))
+                dx, dy = xs[i] - xs[j], ys[i] - ys[j]
+                best = min(best, math.sqrt(dx * dx + dy * dy))
         out.append(best)
     return np.array(out)
 
