@@ -6,6 +6,11 @@ held here at 4 deg, with every vehicle handed back; the shim streams the wind it
 (tests/test_shim_wind.py). Flown 2026-12-24 from the eight directions: 3.30-4.55 deg, 4.2-5.9 m
 at the fixed 0.6 s lead; 2.86-3.65 deg, 3.7-5.7 m with the lead learned (docs/wind.md). Offline
 the same mission holds the issue's 3 deg (tests/test_wind_flights.py), over the shim not yet.
+
+The suite flies the four diagonals over MAVLink (each wind has an east and a north part, of
+either sign); the offline test flies all eight directions. MAVFORMATION_WIND_ALL=1 flies the
+eight over MAVLink too (what docs/wind.md's figures are): each flight is some 10 s of a core,
+and the suite's time is kept under 10 minutes.
 """
 from __future__ import annotations
 
@@ -13,6 +18,7 @@ import json
 import re
 import subprocess
 import sys
+import os
 from pathlib import Path
 
 import pytest
@@ -20,10 +26,11 @@ import pytest
 from mavformation.wind import wind_towards
 
 MISSION = Path("missions/fixed-wing/cyclic-three.yaml")
+DIRECTIONS_DEG = range(0, 360, 45) if os.environ.get("MAVFORMATION_WIND_ALL") == "1" else range(45, 360, 90)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("from_deg", range(0, 360, 45))
+@pytest.mark.parametrize("from_deg", DIRECTIONS_DEG)
 def test_cyclic_three_wind_holds_in_an_8_mps_wind_over_mavlink(tmp_path, from_deg):
     east, north = wind_towards(8.0, from_deg)
     assert "\nwind:" not in MISSION.read_text()  # shipped for still air: the shim's wind is the mission's
