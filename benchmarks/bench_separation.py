@@ -4,8 +4,9 @@
     python benchmarks/bench_separation.py --smoke    # one small size, for CI
 
 Microseconds a tick, for a block of 16 ticks at once (how `simulate` and a flight's recorder
-flush) and for one tick (how `run` measures each tick above 64 vehicles), best of 5 rounds.
-The three must agree on every distance, which this checks first.
+flush) and for one tick, best of 5 rounds; and, where numba is installed, the compiled sweep
+that simulate --engine compiled's recorder uses, over the block. All must agree on every
+distance, to the bit, which this checks first.
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from mavformation.report.metrics import _nearest_pair_m, _pairs, _swept_rows  # noqa: E402
+from mavformation.report.metrics import _nearest_pair2, _pairs, _swept_rows  # noqa: E402
 
 
 def ring(n: int, ticks: int, seed: int = 1) -> tuple[np.ndarray, np.ndarray]:
@@ -33,7 +34,7 @@ def dense(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 
 def tree(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    return np.array([_nearest_pair_m(x[r], y[r]) for r in range(len(x))])
+    return np.sqrt([_nearest_pair2(x[r], y[r]) for r in range(len(x))])
 
 
 def per_tick_us(fn, x: np.ndarray, y: np.ndarray, rounds: int = 5) -> float:
@@ -47,21 +48,36 @@ def per_tick_us(fn, x: np.ndarray, y: np.ndarray, rounds: int = 5) -> float:
     return best * 1e6
 
 
+def _compiled_sweep():
+    """simulate --engine compiled's sweep (compiled.separation_rows), where numba is installed."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return None
+    from mavformation.compiled import separation_rows
+    return separation_rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--smoke", action="store_true")
     args = ap.parse_args()
     sizes = [100] if args.smoke else [100, 250, 500, 1000]
-    print("| vehicles | sweep, block of 16 | k-d tree, block | all pairs, block | sweep, one tick | k-d tree, one tick |")
-    print("|---:|---:|---:|---:|---:|---:|")
+    compiled = _compiled_sweep()
+    print("| vehicles | sweep, block of 16 | k-d tree, block | all pairs, block | sweep, one tick | k-d tree, one tick |"
+          + (" compiled sweep, block |" if compiled else ""))
+    print("|---:|---:|---:|---:|---:|---:|" + ("---:|" if compiled else ""))
     for n in sizes:
         x, y = ring(n, 16)
         assert np.array_equal(_swept_rows(x, y), dense(x, y)), n
-        np.testing.assert_allclose(tree(x, y), dense(x, y), rtol=1e-12)
+        assert np.array_equal(tree(x, y), dense(x, y)), n   # the tree's pair, measured as the others measure
         one = (x[:1], y[:1])
         cells = [per_tick_us(_swept_rows, x, y), per_tick_us(tree, x, y),
                  per_tick_us(dense, x, y, rounds=1 if n >= 500 else 5),
                  per_tick_us(_swept_rows, *one), per_tick_us(tree, *one)]
+        if compiled:
+            assert np.array_equal(compiled(x, y), dense(x, y)), n
+            cells.append(per_tick_us(compiled, x, y))
         print(f"| {n} | " + " | ".join(f"{c:.1f} us" for c in cells) + " |")
 
 

@@ -389,6 +389,7 @@ def fly(mission: Mission, life: FormationLife, x: np.ndarray, y: np.ndarray, psi
     sat = np.empty((ticks, n), dtype=np.bool_)
     avoid = _avoid_row(mission)
     x, y, psi = (np.array(a, dtype=float) for a in (x, y, psi))
+    life.recorder.separation_rows = separation_rows
 
     def feed(a: int, b: int) -> None:
         life.recorder.observe_ticks(times[a:b], rows["x"][a:b], rows["y"][a:b], rows["psi"][a:b], truth_x[a:b],
@@ -418,3 +419,76 @@ def fly(mission: Mission, life: FormationLife, x: np.ndarray, y: np.ndarray, psi
                 else:
                     check_from = k + 1
     feed(fed, ticks)
+
+
+def separation_rows(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+    """The recorder's closest pair of each row (:func:`report.metrics._min_separation_rows`), the
+    sweep compiled above SEPARATION_TREE_FROM vehicles: the same distances to the bit, in about a
+    third of the time for a 250-agent flight's blocks (the numpy sweep was a fifth of the flight;
+    docs/speed.md). Rows the sweep leaves open go to the same k-d tree; a block with anything not
+    finite, to the numpy sweep."""
+    from .report import metrics
+
+    ticks, n = x_m.shape
+    if n <= metrics.SEPARATION_TREE_FROM or not (np.isfinite(x_m).all() and np.isfinite(y_m).all()):
+        return metrics._min_separation_rows(x_m, y_m)
+    x_m, y_m = np.ascontiguousarray(x_m, dtype=np.float64), np.ascontiguousarray(y_m, dtype=np.float64)
+    best2, left = np.empty(ticks), np.empty(ticks, dtype=np.bool_)
+    jitted(_swept_rows_loops)(x_m, y_m, metrics.SWEEP_MAX_OFFSET, best2, left)
+    for r in np.nonzero(left)[0]:
+        best2[r] = metrics._nearest_pair2(x_m[r], y_m[r])
+    return np.sqrt(best2)
+
+
+# the compiled sweep sorts a row by insertion from the row before's order while that moves each
+# vehicle this many places on average; past it (rows far apart), by a fresh sort
+SORT_SHIFTS_PER_VEHICLE = 4
+
+
+def _swept_rows_loops(x_m: np.ndarray, y_m: np.ndarray, max_offset: int, best2: np.ndarray,
+                      left: np.ndarray) -> None:
+    """metrics._swept_rows as loops: each row sorted along its wider axis (by insertion from the
+    row before's order, nearly sorted a tick later, or anew), then the pairs k apart for k = 1, 2, ... until
+    all of them are at least the best distance apart along that axis. ``best2``: each row's
+    closest squared distance; ``left``: rows still open after ``max_offset`` offsets."""
+    ticks, n = x_m.shape
+    order = np.arange(n)
+    us, vs = np.empty(n), np.empty(n)
+    axis_before = -1
+    for r in range(ticks):
+        x, y = x_m[r], y_m[r]
+        wide_y = (y.max() - y.min()) > (x.max() - x.min())
+        u, v = (y, x) if wide_y else (x, y)
+        shifts = 0 if int(wide_y) == axis_before else SORT_SHIFTS_PER_VEHICLE * n
+        for i in range(1, n):
+            if shifts >= SORT_SHIFTS_PER_VEHICLE * n:
+                break
+            moved, key = order[i], u[order[i]]
+            j = i
+            while j > 0 and u[order[j - 1]] > key:
+                order[j] = order[j - 1]
+                j -= 1
+            order[j] = moved
+            shifts += i - j
+        if shifts >= SORT_SHIFTS_PER_VEHICLE * n:   # another axis, or far from the last order: sorted anew
+            order = np.argsort(u)
+        axis_before = int(wide_y)
+        for i in range(n):
+            us[i], vs[i] = u[order[i]], v[order[i]]
+        best, done, k = math.inf, False, 0
+        for k in range(1, n):
+            for i in range(n - k):
+                du, dv = us[i + k] - us[i], vs[i + k] - vs[i]
+                d2 = du * du + dv * dv
+                if d2 < best:
+                    best = d2
+            done = True
+            for i in range(n - k):
+                du = us[i + k] - us[i]
+                if not du * du >= best:
+                    done = False
+                    break
+            if done or k == max_offset:
+                break
+        best2[r] = best
+        left[r] = not done and k == max_offset

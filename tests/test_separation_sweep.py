@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -61,14 +62,51 @@ def layout(kind: str, rng: np.random.Generator, ticks: int, n: int) -> tuple[np.
 def test_the_sweep_finds_every_pairs_closest(kind, n, ticks, seed):
     x, y = layout(kind, np.random.default_rng(seed), ticks, n)
     got, want = _min_separation_rows(x, y), all_pairs(x, y)
-    if kind == "bunched":   # handed to the k-d tree past SWEEP_MAX_OFFSET: its distance, within a rounding
-        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
-    else:
-        assert np.array_equal(got, want), (kind, got, want)
+    assert np.array_equal(got, want), (kind, got, want)
 
 
 def test_a_bunched_column_still_gets_its_closest_pair():
-    """The case the offset limit is for: without it the sweep would compare nearly every pair."""
+    """The case the offset limit is for: without it the sweep would compare nearly every pair. The
+    k-d tree's pair is measured as the sweep measures: the same to the bit."""
     x, y = layout("bunched", np.random.default_rng(3), 2, 150)
     assert SWEEP_MAX_OFFSET < 150
-    np.testing.assert_allclose(_min_separation_rows(x, y), all_pairs(x, y), rtol=1e-12)
+    assert np.array_equal(_min_separation_rows(x, y), all_pairs(x, y))
+
+
+def flown(kind: str, rng: np.random.Generator, ticks: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """A layout moved a little each tick, as a flight's block is (the compiled sweep sorts a row from
+    the order of the one before); "turning" also swaps which axis is wider halfway."""
+    x, y = layout(kind if kind != "turning" else "ring", rng, 1, n)
+    step = rng.normal(0, 2.0, (ticks, n)).cumsum(axis=0)
+    x, y = x + step, y + rng.normal(0, 2.0, (ticks, n)).cumsum(axis=0)
+    if kind == "turning":
+        x[ticks // 2:] *= 3.0
+    return x, y
+
+
+@settings(max_examples=30, deadline=None)
+@given(kind=st.sampled_from(LAYOUTS + ("turning",)), n=st.integers(SEPARATION_TREE_FROM + 1, 160),
+       ticks=st.integers(1, 12), seed=st.integers(0, 2**32 - 1), moved=st.booleans())
+def test_the_compiled_sweep_finds_what_the_numpy_sweep_does(kind, n, ticks, seed, moved):
+    """compiled.separation_rows (simulate --engine compiled's recorder) against the numpy sweep and
+    all pairs, to the bit: rows drawn anew each tick (the insertion sort's worst case) or moved a
+    little (its usual one)."""
+    compiled = pytest.importorskip("mavformation.compiled")
+    pytest.importorskip("numba", reason="the compiled sweep needs numba (pip install 'mavformation[fast]')")
+    rng = np.random.default_rng(seed)
+    x, y = (flown if moved or kind == "turning" else layout)(kind, rng, ticks, n)
+    got = compiled.separation_rows(x, y)
+    assert np.array_equal(got, _min_separation_rows(x, y)), (kind, moved)
+    assert np.array_equal(got, all_pairs(x, y)), (kind, moved)
+
+
+@pytest.mark.parametrize("kind", LAYOUTS + ("turning",))
+def test_the_compiled_sweep_on_many_blocks_of_each_layout(kind):
+    """Forty blocks of each layout, drawn anew and moved: an ordering slip in the compiled sort shows
+    in a few blocks of a hundred, not in every one (the numpy sweep is checked against all pairs above)."""
+    compiled = pytest.importorskip("mavformation.compiled")
+    pytest.importorskip("numba", reason="the compiled sweep needs numba (pip install 'mavformation[fast]')")
+    for seed in range(40):
+        for make in (layout, flown) if kind != "turning" else (flown,):
+            x, y = make(kind, np.random.default_rng(seed), 8, 100)
+            assert np.array_equal(compiled.separation_rows(x, y), _min_separation_rows(x, y)), (kind, seed, make)

@@ -70,8 +70,9 @@ def _swept_rows(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
     compared for k = 1, 2, ...; a row is done once every pair k apart is at least its best
     distance apart in u alone, since pairs further apart in the order are further apart in u. The
     distance is the dense formula's (sqrt(du^2 + dv^2), and + commutes exactly), so it is the
-    same to the bit. Rows not done within SWEEP_MAX_OFFSET go to the k-d tree (its distance, squared
-    and rooted again: equal within a rounding)."""
+    same to the bit. Rows not done within SWEEP_MAX_OFFSET go to the k-d tree, whose pair is
+    measured by the same formula (:func:`_nearest_pair2`): whichever order the sort left ties in,
+    every row's value is the closest pair's."""
     ticks, n = x_m.shape
     wide_y = np.ptp(y_m, axis=1) > np.ptp(x_m, axis=1)
     u = np.where(wide_y[:, None], y_m, x_m)
@@ -87,7 +88,7 @@ def _swept_rows(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
         if not len(rows):
             break
         if k == SWEEP_MAX_OFFSET:
-            best2[rows] = [_nearest_pair_m(x_m[r], y_m[r]) ** 2 for r in rows]
+            best2[rows] = [_nearest_pair2(x_m[r], y_m[r]) for r in rows]
             break
     return np.sqrt(best2)
 
@@ -99,12 +100,15 @@ def warm_up(vehicles: int) -> None:
         import scipy.spatial  # noqa: F401
 
 
-def _nearest_pair_m(x_m: np.ndarray, y_m: np.ndarray) -> float:
-    """The closest pair's distance from a k-d tree: O(n log n) where all pairs are O(n^2)."""
+def _nearest_pair2(x_m: np.ndarray, y_m: np.ndarray) -> float:
+    """The closest pair's squared distance: each vehicle's nearest by a k-d tree (O(n log n) where
+    all pairs are O(n^2)), measured dx^2 + dy^2 as the sweep and the dense search measure it, not by
+    the tree's own rounding (a vehicle with a twin at its place may be its own neighbour: 0, right)."""
     from scipy.spatial import cKDTree
     xy = np.column_stack((x_m, y_m))
-    dist, _ = cKDTree(xy).query(xy, k=2)
-    return float(dist[:, 1].min())
+    _, nearest = cKDTree(xy).query(xy, k=2)
+    dx, dy = x_m - x_m[nearest[:, 1]], y_m - y_m[nearest[:, 1]]
+    return float((dx * dx + dy * dy).min())
 
 
 @dataclass

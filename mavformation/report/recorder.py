@@ -11,6 +11,7 @@ mission, the plan and the step's yaw rates.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -97,6 +98,9 @@ class Recorder:
         self._last_ok = False
         self._saturated = np.zeros(n)
         self.engaged_at_s: float | None = None
+        # each row's closest pair: numpy's here; the compiled engine puts its compiled sweep, the same
+        # to the bit (compiled.separation_rows)
+        self.separation_rows: Callable[[np.ndarray, np.ndarray], np.ndarray] = _min_separation_rows
         self._configure(plan)
 
     def _configure(self, plan: Plan) -> None:
@@ -227,9 +231,9 @@ class Recorder:
             sep = np.full(len(x), np.inf)
             for band in np.unique(plan.band[act]):
                 cols = act & (plan.band == band)
-                sep = np.minimum(sep, _min_separation_rows(x[:, cols], y[:, cols]))
+                sep = np.minimum(sep, self.separation_rows(x[:, cols], y[:, cols]))
             return sep
-        return _min_separation_rows(x, y) if act.all() else _min_separation_rows(x[:, act], y[:, act])
+        return self.separation_rows(x, y) if act.all() else self.separation_rows(x[:, act], y[:, act])
 
     def _judge(self, b: "_Block") -> None:
         """Which ticks are inside every tolerance: what the settle time is read from."""
