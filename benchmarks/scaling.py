@@ -75,7 +75,7 @@ def fly_cell(n: int, rate_hz: float, seconds: float, profile: str | None = None,
                              RunOptions(view="quiet", preflight_timeout_s=60, lockstep=shim.lockstep,
                                         realtime_priority=rt.PRIORITY if realtime else None),
                              log=lambda *a: None)
-            fly, marks = ctl.fly, {}
+            fly, marks, cpu = ctl.fly, {}, {}
             prof = cProfile.Profile() if profile else None
             io_prof = cProfile.Profile() if profile else None  # the I/O thread: parsing and routing
             if io_prof is not None:
@@ -96,6 +96,7 @@ def fly_cell(n: int, rate_hz: float, seconds: float, profile: str | None = None,
 
             def timed_fly() -> dict:  # the loop alone: preflight and engage are not the question
                 marks["fly"], marks["heard"] = time.monotonic(), heard()
+                cpu["fly"] = cpu_s(shim.proc.pid)
                 if prof is not None:
                     prof.enable()
                 try:
@@ -104,6 +105,7 @@ def fly_cell(n: int, rate_hz: float, seconds: float, profile: str | None = None,
                     if prof is not None:
                         prof.disable()
                     marks["end"], marks["heard"] = time.monotonic(), heard() - marks["heard"]
+                    cpu["end"] = cpu_s(shim.proc.pid)
             ctl.fly = timed_fly  # type: ignore[method-assign]
             rep = ctl.run()
         finally:
@@ -121,8 +123,29 @@ def fly_cell(n: int, rate_hz: float, seconds: float, profile: str | None = None,
             # what the shim beside it kept up: the three streams are asked at these rates
             "heard_per_s": round(marks["heard"] / (marks["end"] - marks["fly"])),
             "streamed_per_s": round(sum(asked_hz(v.telemetry) for v in m.vehicles)),
+            # cores each side used while the loop flew (of the machine's os.cpu_count())
+            **{f"{side}_cores": round((cpu["end"][k] - cpu["fly"][k]) / (marks["end"] - marks["fly"]), 2)
+               for k, side in enumerate(("controller", "shim"))},
             **({"streams": streams} if streams != "control" else {}),
             **({"lockstep": True, "flight_rtf": round(seconds / (marks["end"] - marks["fly"]), 2)} if lockstep else {})}
+
+
+def cpu_s(shim_pid: int) -> tuple[float, float]:
+    """CPU seconds (user + system) so far of this process and of the shim's (it and its parts)."""
+    mine = os.times()
+    return mine.user + mine.system, _tree_cpu_s(shim_pid)
+
+
+def _tree_cpu_s(pid: int) -> float:
+    """A process's CPU seconds and its living children's, from /proc (Linux): the shim's parts are
+    its children. 0 where /proc cannot say."""
+    tick = os.sysconf("SC_CLK_TCK")
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / tick + sum(_tree_cpu_s(int(c)) for c in children)
 
 
 def asked_hz(rates) -> float:
