@@ -104,8 +104,8 @@ class Router:
         while not self._stop.is_set():
             # woken when a tick is due even with nothing to read: standing aside, not in select, the
             # thread is not woken by a datagram during the tick, wanting the GIL, nor by the tick's own
-            # wake at its end (250 vehicles at 50 Hz, the other core busy: that end took 0.3-2.7 ms
-            # at p50 and 7-8 ms at p99, its work 1.6-1.8 and 3.4-6.2; docs/speed.md)
+            # wake at its end (250 vehicles at 50 Hz, radio default, the other core busy: that end
+            # took 5.5-8.5 ms at p99, then 2.5-4.5; docs/speed.md)
             events = self._sel.select(min(0.05, max(0.0, self._ahead_from - time.monotonic())))
             if time.monotonic() >= self._ahead_from:  # a tick is due: stand aside before it (ahead_of)
                 self._wait_for_tick()
