@@ -120,9 +120,9 @@ def jitted(fn: Callable[..., Any]) -> Any:
 def cold() -> bool:
     """True if the loop has not been compiled here for this source: the next flight compiles it
     (numba also compiles again, unannounced, when compiled.py is newer than its cache)."""
-    folder = _loop_cache_dir()
-    return not (os.path.isdir(folder) and any(name.endswith(".nbi") for _, _, names in os.walk(folder)
-                                              for name in names))
+    folder = _loop_cache_dir()   # the recorder's compiled sweep (separation_rows) is cached there too
+    return not (os.path.isdir(folder) and any(name.startswith("compiled._fly-") and name.endswith(".nbi")
+                                              for _, _, names in os.walk(folder) for name in names))
 
 
 def _ours(obj: Any) -> TypeGuard[types.FunctionType]:

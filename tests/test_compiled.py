@@ -164,6 +164,8 @@ def test_a_cold_cache_is_told_apart_from_a_warm_one(tmp_path, monkeypatch):
     assert compiled.cold()
     folder = Path(compiled._cache_dir(compiled._callees(compiled._fly)))
     (folder / "mavformation").mkdir(parents=True)
+    (folder / "mavformation" / "compiled._swept_rows_loops-456.py311.nbi").write_bytes(b"")
+    assert compiled.cold()   # the recorder's sweep, compiled into the same folder, is not the loop
     (folder / "mavformation" / "compiled._fly-123.py311.nbi").write_bytes(b"")
     assert not compiled.cold()
 
