@@ -424,7 +424,7 @@ def fly(mission: Mission, life: FormationLife, x: np.ndarray, y: np.ndarray, psi
 def separation_rows(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
     """The recorder's closest pair of each row (:func:`report.metrics._min_separation_rows`), the
     sweep compiled above SEPARATION_TREE_FROM vehicles: the same distances to the bit, in about a
-    third of the time for a 250-agent flight's blocks (the numpy sweep was a fifth of the flight;
+    fifth of the time for a 250-agent flight's blocks (the numpy sweep was a fifth of the flight;
     docs/speed.md). Rows the sweep leaves open go to the same k-d tree; a block with anything not
     finite, to the numpy sweep."""
     from .report import metrics
@@ -455,13 +455,14 @@ def _swept_rows_loops(x_m: np.ndarray, y_m: np.ndarray, max_offset: int, best2: 
     order = np.arange(n)
     us, vs = np.empty(n), np.empty(n)
     axis_before = -1
+    budget = SORT_SHIFTS_PER_VEHICLE * n
     for r in range(ticks):
         x, y = x_m[r], y_m[r]
         wide_y = (y.max() - y.min()) > (x.max() - x.min())
         u, v = (y, x) if wide_y else (x, y)
-        shifts = 0 if int(wide_y) == axis_before else SORT_SHIFTS_PER_VEHICLE * n
+        shifts = 0 if int(wide_y) == axis_before else budget
         for i in range(1, n):
-            if shifts >= SORT_SHIFTS_PER_VEHICLE * n:
+            if shifts >= budget:
                 break
             moved, key = order[i], u[order[i]]
             j = i
@@ -470,7 +471,7 @@ def _swept_rows_loops(x_m: np.ndarray, y_m: np.ndarray, max_offset: int, best2: 
                 j -= 1
             order[j] = moved
             shifts += i - j
-        if shifts >= SORT_SHIFTS_PER_VEHICLE * n:   # another axis, or far from the last order: sorted anew
+        if shifts >= budget:   # another axis, or far from the last order: sorted anew
             order = np.argsort(u)
         axis_before = int(wide_y)
         for i in range(n):

@@ -73,12 +73,18 @@ def test_a_bunched_column_still_gets_its_closest_pair():
     assert np.array_equal(_min_separation_rows(x, y), all_pairs(x, y))
 
 
+def compiled_sweep():
+    """compiled.separation_rows, simulate --engine compiled's recorder sweep; skips without numba."""
+    pytest.importorskip("numba", reason="the compiled sweep needs numba (pip install 'mavformation[fast]')")
+    from mavformation.compiled import separation_rows
+    return separation_rows
+
+
 def flown(kind: str, rng: np.random.Generator, ticks: int, n: int) -> tuple[np.ndarray, np.ndarray]:
     """A layout moved a little each tick, as a flight's block is (the compiled sweep sorts a row from
     the order of the one before); "turning" also swaps which axis is wider halfway."""
     x, y = layout(kind if kind != "turning" else "ring", rng, 1, n)
-    step = rng.normal(0, 2.0, (ticks, n)).cumsum(axis=0)
-    x, y = x + step, y + rng.normal(0, 2.0, (ticks, n)).cumsum(axis=0)
+    x, y = x + rng.normal(0, 2.0, (ticks, n)).cumsum(axis=0), y + rng.normal(0, 2.0, (ticks, n)).cumsum(axis=0)
     if kind == "turning":
         x[ticks // 2:] *= 3.0
     return x, y
@@ -91,11 +97,10 @@ def test_the_compiled_sweep_finds_what_the_numpy_sweep_does(kind, n, ticks, seed
     """compiled.separation_rows (simulate --engine compiled's recorder) against the numpy sweep and
     all pairs, to the bit: rows drawn anew each tick (the insertion sort's worst case) or moved a
     little (its usual one)."""
-    compiled = pytest.importorskip("mavformation.compiled")
-    pytest.importorskip("numba", reason="the compiled sweep needs numba (pip install 'mavformation[fast]')")
+    separation_rows = compiled_sweep()
     rng = np.random.default_rng(seed)
     x, y = (flown if moved or kind == "turning" else layout)(kind, rng, ticks, n)
-    got = compiled.separation_rows(x, y)
+    got = separation_rows(x, y)
     assert np.array_equal(got, _min_separation_rows(x, y)), (kind, moved)
     assert np.array_equal(got, all_pairs(x, y)), (kind, moved)
 
@@ -104,9 +109,8 @@ def test_the_compiled_sweep_finds_what_the_numpy_sweep_does(kind, n, ticks, seed
 def test_the_compiled_sweep_on_many_blocks_of_each_layout(kind):
     """Forty blocks of each layout, drawn anew and moved: an ordering slip in the compiled sort shows
     in a few blocks of a hundred, not in every one (the numpy sweep is checked against all pairs above)."""
-    compiled = pytest.importorskip("mavformation.compiled")
-    pytest.importorskip("numba", reason="the compiled sweep needs numba (pip install 'mavformation[fast]')")
+    separation_rows = compiled_sweep()
     for seed in range(40):
         for make in (layout, flown) if kind != "turning" else (flown,):
             x, y = make(kind, np.random.default_rng(seed), 8, 100)
-            assert np.array_equal(compiled.separation_rows(x, y), _min_separation_rows(x, y)), (kind, seed, make)
+            assert np.array_equal(separation_rows(x, y), _min_separation_rows(x, y)), (kind, seed, make)
