@@ -14,8 +14,9 @@ Numerics: within 2 ulp of the C library's (tests/test_vecmath.py, over the range
 past them), no fused multiply-add, deterministic. ``wrap_pi`` is bit-equal to the laws' own
 ``(a + pi) % 2 pi - pi``.
 
-Used only by compiled.py: the laws' globals ``np`` and ``wrap_pi`` are rebound to :data:`NUMPY`
-and :func:`wrap_pi` before numba compiles them. Called from Python, each function is numpy's.
+Used only by compiled.py: the laws' globals ``np``, ``wrap_pi`` and ``mod_two_pi`` are rebound to
+:data:`NUMPY`, :func:`wrap_pi` and :func:`mod_two_pi` before numba compiles them. Called from
+Python, each function is numpy's.
 """
 from __future__ import annotations
 
@@ -203,6 +204,10 @@ def wrap_pi(angle_rad: Any) -> Any:
     return geometry.wrap_pi(angle_rad)
 
 
+def mod_two_pi(angle_rad: Any) -> Any:
+    return geometry.mod_two_pi(angle_rad)
+
+
 def _unary(fast: Any, fits: Any, exact: Any) -> Any:
     """numba overload for one argument: a float, or an array of any shape (a new array)."""
     def typer(x):  # numba: the typer's and each impl's signatures must match, annotations too
@@ -301,6 +306,16 @@ def _libm_wrap(a: float) -> float:
     return (a + PI) % TWO_PI - PI
 
 
+@register_jitable(inline="always")
+def _mod_turn(a: float) -> float:
+    return a % TWO_PI   # numba's float modulo is Python's, as the laws' numpy one is
+
+
+@register_jitable(inline="always")
+def _fits_any(a: float) -> bool:
+    return True
+
+
 # error_model "numpy": a division needs no zero check, which would keep the loop from vectorising
 _OPTIONS: Any = {"error_model": "numpy"}
 overload(sin, jit_options=_OPTIONS)(_unary(_sin1, _fits_turn, _libm_sin))
@@ -308,6 +323,7 @@ overload(cos, jit_options=_OPTIONS)(_unary(_cos1, _fits_turn, _libm_cos))
 overload(arcsin, jit_options=_OPTIONS)(_unary(_asin1, _fits_unit, _libm_asin))
 overload(arctan, jit_options=_OPTIONS)(_unary(_atan1, _fits_finite, _libm_atan))
 overload(wrap_pi, jit_options=_OPTIONS)(_unary(_wrap1, _fits_wrap, _libm_wrap))
+overload(mod_two_pi, jit_options=_OPTIONS)(_unary(_mod_turn, _fits_any, _mod_turn))
 overload(arctan2, jit_options=_OPTIONS)(_binary(_atan2_1, _libm_atan2))
 overload(hypot, jit_options=_OPTIONS)(_binary(_hypot1, _libm_hypot))
 
@@ -325,6 +341,6 @@ NUMPY.arctan2, NUMPY.hypot = arctan2, hypot  # type: ignore[attr-defined]
 
 
 def twins() -> dict[int, Any]:
-    """What compiled.jitted puts in place of a law's global, by the global's id: numpy and
-    geometry.wrap_pi."""
-    return {id(np): NUMPY, id(geometry.wrap_pi): wrap_pi}
+    """What compiled.jitted puts in place of a law's global, by the global's id: numpy,
+    geometry.wrap_pi and geometry.mod_two_pi (whose numpy-array test numba would not compile)."""
+    return {id(np): NUMPY, id(geometry.wrap_pi): wrap_pi, id(geometry.mod_two_pi): mod_two_pi}

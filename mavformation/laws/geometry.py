@@ -12,13 +12,36 @@ TWO_PI = 2.0 * np.pi
 Values = Union[np.ndarray, float]
 
 
+# from this many elements mod_two_pi takes C's fmod: below it, a call's own cost is most of the time
+MOD_BY_FMOD_FROM = 1024
+
+
+@overload
+def mod_two_pi(angle_rad: float) -> float: ...
+@overload
+def mod_two_pi(angle_rad: np.ndarray) -> np.ndarray: ...
+def mod_two_pi(angle_rad: Values) -> Values:
+    """``angle_rad % 2 pi``, in [0, 2 pi), the same to the bit.
+
+    numpy's float modulo is a scalar loop (22 ns an element here, most of the recorder's angle
+    work at 250 agents); C's fmod is exact and vectorised, and Python's modulo of a positive
+    divisor is fmod's remainder with one turn added where it is negative (+0.0 where it is zero:
+    -0.0 + 0.0 is +0.0). Small arrays and single values keep numpy's and Python's own.
+    """
+    if not isinstance(angle_rad, np.ndarray) or angle_rad.size < MOD_BY_FMOD_FROM:
+        return angle_rad % TWO_PI
+    turn = np.fmod(angle_rad, TWO_PI)
+    turn += TWO_PI * (turn < 0.0)
+    return turn
+
+
 @overload
 def wrap_pi(angle_rad: float) -> float: ...
 @overload
 def wrap_pi(angle_rad: np.ndarray) -> np.ndarray: ...
 def wrap_pi(angle_rad: Values) -> Values:
     """Wrap angles to [-pi, pi)."""
-    return (angle_rad + np.pi) % TWO_PI - np.pi
+    return mod_two_pi(angle_rad + np.pi) - np.pi
 
 
 def compass_bearing_rad(from_x_m: Values, from_y_m: Values, to_x_m: ArrayLike, to_y_m: ArrayLike) -> np.ndarray:
@@ -92,5 +115,5 @@ def separation_angle_rad(bearing_from_rad: Values, bearing_to_rad: np.ndarray) -
 
     Agents orbit clockwise, so the angle is the compass-bearing increase, in [0, 2 pi).
     """
-    angle: np.ndarray = (bearing_to_rad - bearing_from_rad) % TWO_PI
+    angle: np.ndarray = mod_two_pi(bearing_to_rad - bearing_from_rad)
     return angle
