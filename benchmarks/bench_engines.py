@@ -16,6 +16,7 @@ import sys
 import time
 from pathlib import Path
 
+from mavformation.heap import keep_freed_memory
 from mavformation.mission import Mission, Wind, load_mission
 from mavformation.simulate import simulate
 
@@ -51,6 +52,7 @@ def main() -> int:
     ap.add_argument("--wind", type=parse_wind, default=parse_wind("3,-2,0.5,5,1"),
                     help=f"the wind {WINDY} flies in too: E,N,SD,TAU,SEED (default 3,-2,0.5,5,1; '' for none)")
     args = ap.parse_args()
+    keep_freed_memory()  # as `mavformation simulate` runs
     files = sorted(MISSIONS.glob("*.yaml"))[:1 if args.smoke else None]
     missions = [load_mission(f) for f in files]
     if args.wind is not None:

@@ -178,9 +178,11 @@ def loop_row(n: int, rate_hz: float, seconds: float, busy: bool, limit_s: float,
 
 def sim_row(n: int, duration_s: float, repeats: int = 1) -> dict:
     from bench_core import team
+    from mavformation.heap import keep_freed_memory
     from mavformation.mission import parse_mission
     from mavformation.simulate import simulate
 
+    keep_freed_memory()  # as `mavformation simulate` runs
     m = parse_mission(team(n, "chain_angle", orbit_m=max(200.0, 3.0 * n), duration_s=duration_s), f"<chain-{n}>")
     t0 = time.perf_counter()
     simulate(m)

@@ -63,9 +63,11 @@ def _parse_outage(spec: str, ids: tuple[int, ...]) -> Outage:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    from ..heap import keep_freed_memory
     from ..report import write_report
     from ..simulate import EngineError, simulate
 
+    keep_freed_memory()  # the compiled engine's threads: no page faults and TLB flushes for temporaries
     m = _apply_variant(load(args.mission), args.variant)
     if args.spawn_seed is not None:
         m = m.with_seed(args.spawn_seed)
