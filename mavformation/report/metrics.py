@@ -403,19 +403,19 @@ def link_rows(plan: Plan, w: _Window) -> list[dict]:
     win_angle = w.column("angle", np.zeros((1, len(plan.links))))
     win_dist = w.column("dist", np.zeros((1, len(plan.links))))
     nan_if_none = lambda v: np.nan if v is None else float(v)
-    intended_angle = np.radians([nan_if_none(link.intended_angle_deg) for link in plan.links])
-    intended_dist = np.array([nan_if_none(link.intended_distance_m) for link in plan.links])
-    off_deg = np.degrees(np.abs(wrap_pi(win_angle - intended_angle)).max(axis=0, initial=0.0))
+    intended_angle_deg = np.array([nan_if_none(link.intended_angle_deg) for link in plan.links], dtype=float)
+    intended_dist = np.array([nan_if_none(link.intended_distance_m) for link in plan.links], dtype=float)
+    off_deg = np.degrees(np.abs(wrap_pi(win_angle - np.radians(intended_angle_deg))).max(axis=0, initial=0.0))
     off_m = np.abs(win_dist - intended_dist).max(axis=0, initial=0.0)
+    # None where a link intends nothing (NaN here), as _round(None) gives
     columns = zip(plan.links, _circular_columns_deg(win_angle), _stats_columns(win_dist), _rounded(off_deg),
-                  _rounded(off_m))
+                  _rounded(off_m), _rounded(intended_angle_deg), _rounded(intended_dist))
     return [{"from": link.seeker_id, "to": link.sought_id, "layer": link.layer, "law": link.law,
              "angle_deg": angle, "distance_m": dist,
-             "intended_angle_deg": _round(link.intended_angle_deg),
-             "intended_distance_m": _round(link.intended_distance_m),
+             "intended_angle_deg": angle_set, "intended_distance_m": dist_set,
              "worst_off_deg": worst_deg, "worst_off_m": worst_m,
              "check": link.check}
-            for link, angle, dist, worst_deg, worst_m in columns]
+            for link, angle, dist, worst_deg, worst_m, angle_set, dist_set in columns]
 
 
 def layer_rows(plan: Plan, w: _Window) -> list[dict]:

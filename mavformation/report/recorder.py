@@ -16,11 +16,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..laws.geometry import TWO_PI, separation_angle_rad, wrap_pi
+from ..laws.geometry import TWO_PI, mod_two_pi, separation_angle_rad, wrap_pi
 from ..mission import Mission
 from ..plan import Plan
 from ..step import YawRates
-from .metrics import (_Block, _min_separation_rows, _round, _Track, _Window,
+from .metrics import (_Block, _min_separation_rows, _round, _rounded, _Track, _Window,
                       final_block, formation_problems, layer_rows, link_rows, nan_stats_columns, ranges_vs_reports)
 from .writer import REPORT_VERSION, ReportMode
 
@@ -246,7 +246,7 @@ class Recorder:
         if len(self._dist_idx):
             ok &= np.abs(b.dist[:, self._dist_idx] - self._intended_dist).max(axis=1) <= self._tol_dist
         for chk in plan.balanced:
-            bb = np.sort(b.bearing[:, chk.members] % TWO_PI, axis=1)
+            bb = np.sort(mod_two_pi(b.bearing[:, chk.members]), axis=1)
             gaps = np.diff(np.concatenate((bb, bb[:, :1] + TWO_PI), axis=1), axis=1)
             ok &= np.abs(gaps - TWO_PI / len(chk.members)).max(axis=1) <= self._tol_angle
         bad = np.nonzero(~ok)[0]
@@ -266,7 +266,7 @@ class Recorder:
             "tx": self._tx[:m][win], "ty": self._ty[:m][win],
             # rho_d, NaN for a vehicle judged by nothing
             "orbit": np.broadcast_to(np.where(self.plan.active, self.plan.orbit_m, np.nan), b.x[win].shape).copy(),
-            **{f"rel{c}": (b.bearing[win][:, chk.members] - b.bearing[win][:, chk.members[:1]]) % TWO_PI
+            **{f"rel{c}": mod_two_pi(b.bearing[win][:, chk.members] - b.bearing[win][:, chk.members[:1]])
                for c, chk in enumerate(self.plan.balanced)}})
 
     def _keep_history(self, b: "_Block", m: int) -> None:
@@ -317,8 +317,7 @@ class Recorder:
             "min_separation_m": _round(self._min_sep),
             "min_separation_t_s": _round(self._min_sep_t),
             "settle_time_s": _round(self.settle_time_s()),
-            "saturated_share": {str(vid): _round(self._saturated[k] / max(self.ticks, 1))
-                                for k, vid in enumerate(plan.ids)},
+            "saturated_share": dict(zip(map(str, plan.ids), _rounded(self._saturated / max(self.ticks, 1)))),
             "pursuit_order": {name: list(order) for name, order in plan.layer_orders.items()},
             "initial": self.initial,
             "final": final_block(plan.ids, self._final),
