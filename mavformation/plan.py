@@ -15,6 +15,8 @@ vehicles, not the file.
 """
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass, replace
 from enum import Enum
 from typing import Callable, Literal
@@ -162,8 +164,9 @@ def resolve_order(layer: Layer, bearing_by_id: dict[int, float], head_is_leader:
     return tuple(ring[start:] + ring[:start])
 
 
+@functools.lru_cache(maxsize=4096)   # a pure function of three floats; a layer's links share theirs
 def _chord_m(angle_rad: float, r1: float, r2: float) -> float:
-    return float(np.sqrt(max(r1 * r1 + r2 * r2 - 2 * r1 * r2 * np.cos(angle_rad), 0.0)))
+    return math.sqrt(max(r1 * r1 + r2 * r2 - 2 * r1 * r2 * np.cos(angle_rad), 0.0))  # sqrt: IEEE's, numpy's too
 
 
 def surviving_layers(layers: tuple[Layer, ...], without: frozenset[int]) -> tuple[Layer, ...]:
@@ -236,6 +239,7 @@ class _Compiler:
 
     def __init__(self, index: dict[int, int], orbit: np.ndarray):
         self.index, self.orbit = index, orbit
+        self._orbit_of = dict(zip(index, orbit.tolist()))  # floats by id: a link reads four of them
         # one list per family, in the Enum's order: the order step() sums them in
         self.rows: dict[FamilyKind, list[_Row]] = {kind: [] for kind in FamilyKind}
         self.links: list[Link] = []
@@ -244,7 +248,7 @@ class _Compiler:
         self.orders: dict[str, tuple[int, ...]] = {}
 
     def orbits(self, seeker: int, sought: int) -> tuple[float, float]:
-        return self.orbit[self.index[seeker]], self.orbit[self.index[sought]]
+        return self._orbit_of[seeker], self._orbit_of[sought]
 
     def virtual(self, layer: Layer, seeker: int, sought: int) -> bool:
         """Eq. (11): the seeker steers on the sought agent projected onto its own orbit."""
@@ -315,12 +319,15 @@ def _balanced_link(c: _Compiler, layer: Layer, members: tuple[int, ...], seeker:
 
 def _chain_angle_layer(c: _Compiler, layer: Layer, members: tuple[int, ...]) -> None:
     """(7)/(17): each member behind the head holds beta0 on the one ahead of it."""
+    set_for: dict[tuple[float, float], tuple[float, float]] = {}  # by orbits: most links share theirs
     for k in range(1, len(members)):
         seeker, sought = members[k], members[k - 1]
         ri, rj = c.orbits(seeker, sought)
         r_seen = ri if c.virtual(layer, seeker, sought) else rj  # the orbit of what the seeker steers on
-        beta0 = _chain_beta0_rad(layer, ri)
-        c.add_angle_link(layer, seeker, sought, float(np.cos(beta0)), intended_angle_for_beta0(beta0, ri, r_seen))
+        if (ri, r_seen) not in set_for:
+            beta0 = _chain_beta0_rad(layer, ri)
+            set_for[ri, r_seen] = float(np.cos(beta0)), intended_angle_for_beta0(beta0, ri, r_seen)
+        c.add_angle_link(layer, seeker, sought, *set_for[ri, r_seen])
 
 
 def _chain_beta0_rad(layer: Layer, seeker_orbit_m: float) -> float:
