@@ -308,7 +308,7 @@ def _fly(k0: int, k_end: int, check_from: int, engaged: bool, within_m: float, d
          members: np.ndarray, kappa: np.ndarray, grp_virtual: np.ndarray) -> int:
     """Ticks ``k0`` to ``k_end`` as simulate's loop flies them; the tick to stop at: ``k_end``, or
     the first (from ``check_from``, not engaged) where every vehicle is on its orbit. The state
-    (x, y, psi) is moved in place; each tick's record goes to the ``out_`` rows. ``wind_e``,
+    (x, y, psi) is moved in place; tick k's record goes to row k - k0 of the ``out_`` rows. ``wind_e``,
     ``wind_n``: the wind's truth on every tick, m/s (zeros in calm air: x + 0.0 is x, so a calm
     flight moves as it did when ``advance`` was called without wind)."""
     for k in range(k0, k_end):
@@ -319,8 +319,9 @@ def _fly(k0: int, k_end: int, check_from: int, engaged: bool, within_m: float, d
                                      k1, k2, fam_kind, fam_at, fam_scaled, seeker, sought, gain, setpoint,
                                      cv, scale, grp_at, members, kappa, grp_virtual, avoid)
         command = np.minimum(np.maximum(total, -max_rate), max_rate)
-        out_x[k], out_y[k], out_psi[k] = x, y, psi
-        out_c[k], out_a[k], out_total[k], out_sat[k] = u_c, u_a, total, command != total
+        row = k - k0
+        out_x[row], out_y[row], out_psi[row] = x, y, psi
+        out_c[row], out_a[row], out_total[row], out_sat[row] = u_c, u_a, total, command != total
         nx, ny, npsi = advance(x, y, psi, airspeed, command, dt, wind_e[k], wind_n[k])
         x[:], y[:], psi[:] = nx, ny, npsi
     return k_end
@@ -385,40 +386,49 @@ def fly(mission: Mission, life: FormationLife, x: np.ndarray, y: np.ndarray, psi
         np.ascontiguousarray(w, dtype=np.float64) for w in wind)
     if len(wind_e) != ticks or len(wind_n) != ticks:
         raise ValueError(f"wind for {len(wind_e)}/{len(wind_n)} ticks, not {ticks}")
-    rows = {name: np.empty((ticks, n)) for name in ("x", "y", "psi", "c", "a", "total")}
-    sat = np.empty((ticks, n), dtype=np.bool_)
     avoid = _avoid_row(mission)
     x, y, psi = (np.array(a, dtype=float) for a in (x, y, psi))
     life.recorder.separation_rows = separation_rows
-
-    def feed(a: int, b: int) -> None:
-        life.recorder.observe_ticks(times[a:b], rows["x"][a:b], rows["y"][a:b], rows["psi"][a:b], truth_x[a:b],
-                                    truth_y[a:b], rows["c"][a:b], rows["a"][a:b], rows["total"][a:b], sat[a:b])
-    k, check_from, fed = 0, 0, 0
     flat, chunk = Flat.of(life.active), chunk_ticks(n)
+    # two chunks' rows, whatever the flight's length: the loop writes one while the recorder takes the
+    # other (it copies what it keeps). A whole flight's rows were 24 MB at 250 agents and 20 s, paged
+    # in by the loop as it wrote them
+    names = ("x", "y", "psi", "c", "a", "total")
+    rows = np.empty((2, len(names), chunk, n))
+    sat = np.empty((2, chunk, n), dtype=np.bool_)
+
+    def feed(slot: int, a: int, b: int) -> None:
+        """Ticks a to b into the recorder, from the slot whose chunk began at tick a."""
+        r, m = rows[slot], b - a
+        life.recorder.observe_ticks(times[a:b], r[0, :m], r[1, :m], r[2, :m], truth_x[a:b], truth_y[a:b],
+                                    r[3, :m], r[4, :m], r[5, :m], sat[slot, :m])
+    k, check_from, slot = 0, 0, 0
+    flown: tuple[int, int, int] | None = None  # (slot, first tick, end): rows not yet fed
     with ThreadPoolExecutor(1, thread_name_prefix="compiled-loop") as loop:
         while k < ticks:
             end = min(k + chunk, ticks)
             est = estimates.upto(end)
             flying = loop.submit(fly_ticks, k, end, check_from, life.engaged, mission.engage_within_m,
-                                 mission.step_s, x, y, psi, est, avoid, wind_e, wind_n, rows["x"], rows["y"],
-                                 rows["psi"], rows["c"], rows["a"], rows["total"], sat, *flat.args())
-            feed(fed, k)  # the rows before k, while the loop writes those from k
-            fed = k
+                                 mission.step_s, x, y, psi, est, avoid, wind_e, wind_n, *rows[slot], sat[slot],
+                                 *flat.args())
+            if flown is not None:  # the other slot's ticks, while the loop writes this one
+                feed(*flown)
             estimates.upto(end + chunk)  # rows the loop does not read yet
-            k = flying.result()
+            start, k = k, flying.result()
+            flown, slot = (slot, start, k), 1 - slot
             if progress is not None:
                 progress(k)
             if k < end:  # on their orbits: the life decides (numpy's hypot may see it a tick later)
-                feed(fed, k)
-                fed = k
+                feed(*flown)
+                flown = None
                 e = est[k]
                 if life.try_engage(x, y, TargetEstimate(float(e[0]), float(e[1]), float(e[2]), float(e[3])),
                                    float(times[k])):
                     flat = Flat.of(life.active)
                 else:
                     check_from = k + 1
-    feed(fed, ticks)
+    if flown is not None:
+        feed(*flown)
 
 
 def separation_rows(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:

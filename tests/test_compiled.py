@@ -197,3 +197,40 @@ def test_estimates_made_ahead_in_any_chunks_are_the_filters_tick_by_tick():
     while made.made < len(track.t):
         rows = made.upto(made.made + int(rng.integers(1, 700)))
     assert np.array_equal(rows, np.array(expected))
+
+
+def test_the_loops_rows_do_not_grow_with_the_flight(monkeypatch):
+    """The loop writes two chunks' rows in turn, not the whole flight's: mid-flight, what
+    compiled.py holds (numpy's arrays are traced by tracemalloc) is a fraction of six rows of an
+    80 s flight, and a 20 s flight holds as much."""
+    import tracemalloc
+
+    from mavformation import compiled
+    from mavformation.mission import parse_mission
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_core import team
+
+    def held_mid_flight(seconds: float) -> int:
+        m = parse_mission(team(100, "chain_angle", orbit_m=300.0, duration_s=seconds), "<chain-100>")
+        simulate(dataclasses.replace(m, duration_s=0.1, window_s=0.1), engine="compiled")  # the cache loaded
+        held: list[int] = []
+        fly = compiled.fly
+
+        def counting(*args, **kwargs):
+            def progress(k: int) -> None:   # after each chunk: what compiled.py's lines hold now
+                snap = tracemalloc.take_snapshot().filter_traces([tracemalloc.Filter(True, compiled.__file__)])
+                held.append(sum(stat.size for stat in snap.statistics("filename")))
+            return fly(*args[:9], progress, *args[10:], **kwargs)
+        monkeypatch.setattr(compiled, "fly", counting)
+        tracemalloc.start()
+        try:
+            simulate(m, engine="compiled")
+        finally:
+            tracemalloc.stop()
+            monkeypatch.setattr(compiled, "fly", fly)
+        return max(held)
+    whole_flight_rows = 6 * 8 * 100 * 8000   # six rows of 100 agents over 80 s at 100 Hz: 38 MB
+    long, short = held_mid_flight(80.0), held_mid_flight(20.0)
+    assert long < whole_flight_rows / 4
+    assert long <= 1.1 * short
