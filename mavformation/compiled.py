@@ -408,9 +408,10 @@ def fly(mission: Mission, life: FormationLife, x: np.ndarray, y: np.ndarray, psi
         while k < ticks:
             end = min(k + chunk, ticks)
             est = estimates.upto(end)
+            out = rows[slot]
             flying = loop.submit(fly_ticks, k, end, check_from, life.engaged, mission.engage_within_m,
-                                 mission.step_s, x, y, psi, est, avoid, wind_e, wind_n, *rows[slot], sat[slot],
-                                 *flat.args())
+                                 mission.step_s, x, y, psi, est, avoid, wind_e, wind_n, out[0], out[1], out[2],
+                                 out[3], out[4], out[5], sat[slot], *flat.args())
             if flown is not None:  # the other slot's ticks, while the loop writes this one
                 feed(*flown)
             estimates.upto(end + chunk)  # rows the loop does not read yet
