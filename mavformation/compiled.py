@@ -150,11 +150,9 @@ def _loop_cache_dir() -> str:
 
 def _cache_dir(functions: list[Callable[..., Any]]) -> str:
     """Where numba keeps the compiled loop: a folder named by the source of every function in it.
-
     numba's own cache checks only the compiled function's file, so a changed law (another file)
     would be flown from the old machine code; a new source is a new folder. Under
-    $NUMBA_CACHE_DIR if set, else ~/.cache/mavformation.
-    """
+    $NUMBA_CACHE_DIR if set, else ~/.cache/mavformation."""
     from . import vecmath
 
     digest = hashlib.sha256()
@@ -336,11 +334,9 @@ def _avoid_row(mission: Mission) -> np.ndarray:
 
 class Estimates:
     """The filter's estimate on every tick, (ticks, 4): x, y, vx, vy, as simulate's loop makes them
-    (a report, then the estimate of that tick), the filter run only on the ticks with a report.
-
-    Made on demand, a chunk ahead of the loop (:meth:`upto`): the filter is Python, 5-10 ms of a
-    paper mission, and runs while the loop, which holds no GIL, flies the chunk before.
-    """
+    (a report, then the estimate of that tick), the filter run only on the ticks with a report. Made
+    a chunk ahead (:meth:`upto`): the filter is Python, 5-10 ms of a paper mission, run while the
+    loop (holding no GIL) flies the chunk before."""
 
     def __init__(self, track: Any, estimator: TargetEstimator):
         self._track, self._estimator = track, estimator
@@ -390,11 +386,9 @@ def fly(mission: Mission, life: FormationLife, x: np.ndarray, y: np.ndarray, psi
     x, y, psi = (np.array(a, dtype=float) for a in (x, y, psi))
     life.recorder.separation_rows = separation_rows
     flat, chunk = Flat.of(life.active), chunk_ticks(n)
-    # two chunks' rows, whatever the flight's length: the loop writes one while the recorder takes the
-    # other (it copies what it keeps). A whole flight's rows were 24 MB at 250 agents and 20 s, paged
-    # in by the loop as it wrote them
-    names = ("x", "y", "psi", "c", "a", "total")
-    rows = np.empty((2, len(names), chunk, n))
+    # two chunks' rows in turn, the loop writing one while the recorder takes (and copies) the other:
+    # a whole flight's were 24 MB at 250 agents and 20 s, paged in by the loop as it wrote them
+    rows = np.empty((2, 6, chunk, n))  # x, y, psi, u_c, u_a, the sum (19)
     sat = np.empty((2, chunk, n), dtype=np.bool_)
 
     def feed(slot: int, a: int, b: int) -> None:
@@ -421,8 +415,7 @@ def fly(mission: Mission, life: FormationLife, x: np.ndarray, y: np.ndarray, psi
                 progress(k)
             if k < end:  # on their orbits: the life decides (numpy's hypot may see it a tick later)
                 feed(*flown)
-                flown = None
-                e = est[k]
+                flown, e = None, est[k]
                 if life.try_engage(x, y, TargetEstimate(float(e[0]), float(e[1]), float(e[2]), float(e[3])),
                                    float(times[k])):
                     flat = Flat.of(life.active)
