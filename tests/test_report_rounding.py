@@ -54,6 +54,13 @@ def test_what_is_not_finite_is_none_and_huge_values_are_the_builtins():
         _same(_rounded(values, digits), _python(values, digits))
 
 
+def test_digits_past_what_a_power_of_ten_holds_round_as_the_builtin_does():
+    # 10^22 is the last power of ten that is a double: tiny values at 23 digits and more
+    tiny = np.random.default_rng(23).uniform(-1e-10, 1e-10, 5000)
+    for digits in (22, 23, 25, 30):
+        _same(_rounded(tiny, digits), _python(tiny, digits))
+
+
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), min_size=0, max_size=60),
        st.integers(min_value=-2, max_value=9))

@@ -256,6 +256,7 @@ def nan_stats_columns(values: np.ndarray) -> list[dict[str, float | None]]:
 
 
 _ROUND_EXACT_BELOW = 2.0 ** 51   # |v 10^d| under this: its halves are doubles, its floor exact
+_ROUND_EXACT_DIGITS = 22         # 10^d is a double up to here (5^22 < 2^53)
 
 
 def _rounded(values: np.ndarray, digits: int = 4) -> list[float | None]:
@@ -269,7 +270,7 @@ def _rounded(values: np.ndarray, digits: int = 4) -> list[float | None]:
     k, and k / 10^d, one IEEE division of two exact doubles, is round's result. The rest (a half,
     huge or not finite) go through :func:`_round` itself."""
     v = np.asarray(values, dtype=float)
-    if digits < 0:  # 10^d is not a double then: one by one
+    if not 0 <= digits <= _ROUND_EXACT_DIGITS:  # 10^d is not a double then: one by one
         return [_round(x, digits) for x in v.tolist()]
     scale = 10.0 ** digits
     with np.errstate(over="ignore", invalid="ignore"):  # inf and nan: not safe, rounded one by one
