@@ -47,6 +47,7 @@ from .laws.tracking import tracking_yaw_rate_rps
 from .lifecycle import FormationLife, on_orbits
 from .mission import Mission
 from .model import advance
+from .pairs import pairs_within
 from .plan import FamilyKind, Plan
 
 _COSINE, _DISTANCE, _PHASE = 0, 1, 2  # a family's formula in the compiled step (numba: constants)
@@ -261,25 +262,9 @@ def _step_rates(x: np.ndarray, y: np.ndarray, psi: np.ndarray, tx: float, ty: fl
     return u_c, u_a, nominal
 
 
-def _pairs(x: np.ndarray, y: np.ndarray, band: np.ndarray, radius_m: float, upper: bool,
-           banded: bool) -> tuple[np.ndarray, np.ndarray]:
-    """step.py's close pairs that conflict (one altitude band, if banded): ordered pairs i != j
-    row by row, as np.nonzero orders them; only i < j if ``upper``."""
-    n = len(x)
-    limit = radius_m * radius_m
-    pi, pj = np.empty(n * n, np.int64), np.empty(n * n, np.int64)
-    pairs = 0
-    for i in range(n):
-        for j in range(i + 1 if upper else 0, n):
-            if i != j and (x[i] - x[j]) ** 2 + (y[i] - y[j]) ** 2 < limit and (not banded or band[i] == band[j]):
-                pi[pairs], pj[pairs] = i, j
-                pairs += 1
-    return pi[:pairs], pj[:pairs]
-
-
 def _avoidance(x: np.ndarray, y: np.ndarray, psi: np.ndarray, band: np.ndarray, avoid: np.ndarray) -> np.ndarray:
     """Eq. (18) (or its orbit variant) over the ordered pairs closer than detect_m."""
-    i, j = _pairs(x, y, band, avoid[2], False, avoid[6] > 0)
+    i, j = pairs_within(x, y, band, avoid[2], False, avoid[6] > 0)
     beta = relative_bearing_rad(x[i], y[i], psi[i], x[j], y[j])
     dist = np.hypot(x[j] - x[i], y[j] - y[i])
     if avoid[1] > 0:
@@ -290,7 +275,7 @@ def _avoidance(x: np.ndarray, y: np.ndarray, psi: np.ndarray, band: np.ndarray, 
 def _filtered(nominal: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.ndarray, airspeed: np.ndarray,
               max_rate: np.ndarray, band: np.ndarray, avoid: np.ndarray) -> np.ndarray:
     """The sum through the safety filter, pairs i < j within filter_radius_m (step.py)."""
-    i, j = _pairs(x, y, band, avoid[8], True, avoid[6] > 0)
+    i, j = pairs_within(x, y, band, avoid[8], True, avoid[6] > 0)
     return safety_filter_rps(nominal, i, j, x, y, psi, airspeed, avoid[3], avoid[9], max_rate)
 
 
