@@ -21,7 +21,10 @@ from .laws.standoff import relative_course_rad, standoff_rps, turnable_speed_mps
 from .laws.tracking import tracking_yaw_rate_rps
 from .plan import FamilyKind, LinkFamily, Plan
 
-DENSE_PAIRS_MAX = 400  # above this many agents, close pairs come from a k-d tree
+# above this many agents, close pairs come from a k-d tree: 350 us dense at 250 agents, 111 us so
+# (2.6 ms and 150 us at 400); 63 and 71 us at 100. A flight this big has scipy imported before
+# its first tick (report.warm_up, from SEPARATION_TREE_FROM vehicles)
+DENSE_PAIRS_MAX = 120
 # (F3b) the share of the roll limit's turnable speed the standoff law may fly on the orbit: 0.9 of
 # the speed is 0.81 of the bank's lateral acceleration, the rest left to the heading loop
 TURNABLE_MARGIN = 0.9
@@ -83,8 +86,14 @@ def close_pairs(x_m: np.ndarray, y_m: np.ndarray, radius_m: float) -> tuple[np.n
         i, j = np.nonzero(d2 < radius_m * radius_m)
         return i, j
     from scipy.spatial import cKDTree  # C neighbour search: O(n log n) where dense is O(n^2)
-    pairs = cKDTree(np.column_stack((x_m, y_m))).query_pairs(radius_m, output_type="ndarray")
-    return np.concatenate((pairs[:, 0], pairs[:, 1])), np.concatenate((pairs[:, 1], pairs[:, 0]))
+    # the tree's candidates a hair wider than asked (it keeps d <= r by arithmetic of its own), then
+    # the dense test itself, in its order: the same pairs, summed in the same order, at any size
+    found = cKDTree(np.column_stack((x_m, y_m))).query_pairs(radius_m * (1 + 1e-9), output_type="ndarray")
+    i, j = found[:, 0], found[:, 1]
+    close = (x_m[i] - x_m[j]) ** 2 + (y_m[i] - y_m[j]) ** 2 < radius_m * radius_m
+    i, j = np.concatenate((i[close], j[close])), np.concatenate((j[close], i[close]))
+    order = np.argsort(i * n + j)
+    return i[order], j[order]
 
 
 def _close_pairs_per_seed(x_m: np.ndarray, y_m: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:

@@ -97,3 +97,23 @@ def test_a_position_that_is_not_finite_is_in_no_pair(compiled_pairs, bad):
     assert len(i) > 0 and i.tolist() == want[0].tolist() and j.tolist() == want[1].tolist()
     assert not set(i.tolist()) & {4, 7, 50}
 
+
+@settings(max_examples=60, deadline=None)
+@given(teams(min_size=100, max_size=200), st.sampled_from([1.0, 2.5, 5.0]))
+def test_the_numpy_engines_pairs_from_a_tree_are_the_dense_ones_in_their_order(team, radius_m):
+    """step.close_pairs: a k-d tree above DENSE_PAIRS_MAX agents, whose own d <= r must not
+    decide a pair exactly radius_m apart (the half-metre grid has many)."""
+    from mavformation.step import DENSE_PAIRS_MAX, close_pairs
+    x, y, _ = team
+    assert DENSE_PAIRS_MAX < 200
+    i, j = close_pairs(x, y, radius_m)
+    want_i, want_j = every_pair(x, y, None, radius_m, False, False)
+    assert i.tolist() == want_i.tolist() and j.tolist() == want_j.tolist()
+
+
+def test_a_team_that_needs_the_tree_has_scipy_imported_before_its_first_tick():
+    """Importing scipy takes 1-2 s; report.warm_up imports it for the recorder's team sizes, which
+    must cover the close pairs' tree too, or a live tick would wait for the import."""
+    from mavformation.report.metrics import SEPARATION_TREE_FROM
+    from mavformation.step import DENSE_PAIRS_MAX
+    assert DENSE_PAIRS_MAX >= SEPARATION_TREE_FROM
