@@ -176,19 +176,22 @@ def loop_row(n: int, rate_hz: float, seconds: float, busy: bool, limit_s: float,
     return row
 
 
-def sim_row(n: int, duration_s: float, repeats: int = 1) -> dict:
+def sim_row(n: int, duration_s: float, repeats: int = 1, avoidance: bool = False) -> dict:
     from bench_core import team
     from mavformation.heap import keep_freed_memory
     from mavformation.mission import parse_mission
     from mavformation.simulate import simulate
 
     keep_freed_memory()  # as `mavformation simulate` runs
-    m = parse_mission(team(n, "chain_angle", orbit_m=max(200.0, 3.0 * n), duration_s=duration_s), f"<chain-{n}>")
+    spec = team(n, "chain_angle", orbit_m=max(200.0, 3.0 * n), duration_s=duration_s)
+    if avoidance:  # (18) on every close pair: the pairs are the part of a tick that grows faster than n
+        spec["avoidance"] = {"enabled": True}
+    m = parse_mission(spec, f"<chain-{n}>")
     t0 = time.perf_counter()
     simulate(m)
     wall = time.perf_counter() - t0
     row = {"kind": "simulate", "vehicles": n, "step_hz": round(1 / m.step_s), "sim_s": duration_s,
-           "wall_s": round(wall, 3), "rtf": round(duration_s / wall, 1)}
+           "wall_s": round(wall, 3), "rtf": round(duration_s / wall, 1), **({"avoidance": True} if avoidance else {})}
     if find_spec("numba") is not None:  # the compiled engine, its first flight (cache load, or compile) apart
         simulate(replace(m, duration_s=0.1, window_s=0.1), engine="compiled")
         walls = []
@@ -255,7 +258,8 @@ def markdown(rows: list[dict]) -> str:
     sims = {r["vehicles"]: r for r in rows if r["kind"] == "simulate"}
     shims = {r["vehicles"]: r for r in rows if r["kind"] == "shim"}
     if sims or shims:
-        out += ["", "| vehicles | simulate (chain, 100 Hz): real-time factor, numpy / compiled | shim (10 Hz "
+        law = ", avoidance (18) on" if any(r.get("avoidance") for r in sims.values()) else ""
+        out += ["", f"| vehicles | simulate (chain, 100 Hz{law}): real-time factor, numpy / compiled | shim (10 Hz "
                 f"telemetry), one core: real-time factor | shim as processes (lock-step; one a core from "
                 f"{SHIM_SPLIT_FROM} vehicles) |",
                 "|---:|---:|---:|---:|"]
@@ -280,6 +284,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--shim-sizes", default="5,10,50,100,250")
     p.add_argument("--no-busy", action="store_true", help="skip the loop cells with the other core busy")
     p.add_argument("--repeats", type=int, default=1, help="flights of each loop cell and compiled simulate (the table gives their spread)")
+    p.add_argument("--sim-avoidance", action="store_true", help="the simulate rows with collision avoidance (18) on")
     p.add_argument("--smoke", action="store_true", help="seconds, not minutes: tiny teams, short flights (CI)")
     p.add_argument("--out", help=f"write the rows as JSON here (the dated run: {OUT.relative_to(HERE.parent)})")
     p.add_argument("--table-from", metavar="ROWS.json", help="print the table of rows written by --out; run nothing")
@@ -324,7 +329,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.out:  # written as it goes: a run cut short keeps what it measured
             Path(args.out).write_text(json.dumps(rows, indent=1) + "\n")
     for n in sim_sizes:
-        keep(sim_row(n, 2.0 if args.smoke else (20.0 if n >= 100 else 60.0), args.repeats))
+        keep(sim_row(n, 2.0 if args.smoke else (20.0 if n >= 100 else 60.0), args.repeats, args.sim_avoidance))
     for n in shim_sizes:
         keep(shim_row(n, 0.5 if args.smoke else 2.0))
     for realtime in ((False, True) if args.realtime else (False,)):
