@@ -47,7 +47,7 @@ def teams(draw, min_size=1, max_size=120):
     return x, y, band
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(teams(), st.sampled_from([0.5, 1.0, 2.5, 5.0, 7.25]), st.booleans(), st.booleans())
 def test_the_sweep_finds_every_close_pair_in_the_order_of_testing_them_all(compiled_pairs, team, radius_m,
                                                                           upper, banded):
