@@ -80,7 +80,8 @@ def close_pairs(x_m: np.ndarray, y_m: np.ndarray, radius_m: float) -> tuple[np.n
     if x_m.ndim == 2:
         return _close_pairs_per_seed(x_m, y_m, radius_m)
     n = len(x_m)
-    if n <= DENSE_PAIRS_MAX:
+    # the tree refuses NaN and infinities (ValueError); the dense test keeps such a vehicle in no pair
+    if n <= DENSE_PAIRS_MAX or not (np.isfinite(x_m).all() and np.isfinite(y_m).all()):
         d2 = (x_m[:, None] - x_m[None, :]) ** 2 + (y_m[:, None] - y_m[None, :]) ** 2
         np.fill_diagonal(d2, np.inf)
         i, j = np.nonzero(d2 < radius_m * radius_m)

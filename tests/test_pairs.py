@@ -117,3 +117,18 @@ def test_a_team_that_needs_the_tree_has_scipy_imported_before_its_first_tick():
     from mavformation.report.metrics import SEPARATION_TREE_FROM
     from mavformation.step import DENSE_PAIRS_MAX
     assert DENSE_PAIRS_MAX >= SEPARATION_TREE_FROM
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_the_numpy_engine_keeps_a_position_that_is_not_finite_in_no_pair(bad):
+    """scipy's tree refuses NaN and infinities: past DENSE_PAIRS_MAX such a team is tested densely."""
+    from mavformation.step import DENSE_PAIRS_MAX, close_pairs
+    rng = np.random.default_rng(5)
+    n = DENSE_PAIRS_MAX + 30
+    x, y = rng.uniform(0, 20, n), rng.uniform(0, 20, n)
+    x[3], y[9] = bad, bad
+    with np.errstate(invalid="ignore"):  # inf - inf in the dense test
+        i, j = close_pairs(x, y, 1.0)
+    want = every_pair(x, y, None, 1.0, False, False)
+    assert len(i) > 0 and i.tolist() == want[0].tolist() and j.tolist() == want[1].tolist()
+    assert not set(i.tolist()) & {3, 9}
