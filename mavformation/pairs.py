@@ -1,10 +1,11 @@
-"""The compiled loop's close pairs (avoidance (18) and the safety filter): a sweep along x.
+"""Close pairs in the dense test's order, for both engines; the compiled loop's sweep along x.
 
 Every pair within ``radius_m`` of each other was tested on every tick, 62,500 tests at 250
 agents (about 100 us a tick compiled, four times the rest of a chain's tick). Sorted by x, each
 agent is tested only against those after it that are nearer than ``radius_m`` along x: a sort
-and a short scan. The pairs come out as the dense loops gave them, row by row as np.nonzero
-orders them, so the laws sum them in the same order and fly the same bits.
+and a short scan. Whatever finds the pairs (this sweep, or the numpy engine's k-d tree),
+:func:`in_dense_order` gives them as the dense loops did, row by row as np.nonzero orders them, so
+the laws sum them in the same order and fly the same bits.
 
 Written for numba (compiled.jitted compiles it from this source); it runs as Python too.
 """
@@ -22,11 +23,17 @@ def pairs_within(x: np.ndarray, y: np.ndarray, band: np.ndarray, radius_m: float
     n = len(x)
     if n <= DENSE_UP_TO:
         return _dense(x, y, band, radius_m * radius_m, upper, banded)
-    i, j = _swept(x, y, band, radius_m * radius_m, banded)
+    lo, hi = _swept(x, y, band, radius_m * radius_m, banded)
+    return in_dense_order(lo, hi, n, upper)
+
+
+def in_dense_order(lo: np.ndarray, hi: np.ndarray, n: int, upper: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs found once each as (lower index, higher index), in any order, as the dense test gives
+    them: row by row (np.nonzero's order), each both ways unless ``upper``."""
     if not upper:
-        i, j = np.concatenate((i, j)), np.concatenate((j, i))
-    order = np.argsort(i * n + j)  # the keys are distinct: any sort gives np.nonzero's order
-    return i[order], j[order]
+        lo, hi = np.concatenate((lo, hi)), np.concatenate((hi, lo))
+    order = np.argsort(lo * n + hi)  # the keys are distinct: any sort gives np.nonzero's order
+    return lo[order], hi[order]
 
 
 def _swept(x: np.ndarray, y: np.ndarray, band: np.ndarray, limit: float,

@@ -19,6 +19,7 @@ from .laws.safety import safety_filter_rps
 from .laws.geometry import at, eta_rad, relative_bearing_rad, separation_angle_rad, target_speed_heading
 from .laws.standoff import relative_course_rad, standoff_rps, turnable_speed_mps
 from .laws.tracking import tracking_yaw_rate_rps
+from .pairs import in_dense_order
 from .plan import FamilyKind, LinkFamily, Plan
 
 # above this many agents, close pairs come from a k-d tree: 350 us dense at 250 agents, 111 us so
@@ -92,9 +93,7 @@ def close_pairs(x_m: np.ndarray, y_m: np.ndarray, radius_m: float) -> tuple[np.n
     found = cKDTree(np.column_stack((x_m, y_m))).query_pairs(radius_m * (1 + 1e-9), output_type="ndarray")
     i, j = found[:, 0], found[:, 1]
     close = (x_m[i] - x_m[j]) ** 2 + (y_m[i] - y_m[j]) ** 2 < radius_m * radius_m
-    i, j = np.concatenate((i[close], j[close])), np.concatenate((j[close], i[close]))
-    order = np.argsort(i * n + j)
-    return i[order], j[order]
+    return in_dense_order(i[close], j[close], n, upper=False)
 
 
 def _close_pairs_per_seed(x_m: np.ndarray, y_m: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
