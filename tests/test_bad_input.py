@@ -168,7 +168,9 @@ BASES = [CYCLIC, PAPER, MISSIONS / "paper" / "fig9-avoidance-on.yaml", MISSIONS 
 DOCS = [yaml.safe_load(p.read_text()) for p in BASES]
 
 
-NUMPY_FUZZ_AGENT_STEPS = 30_000       # about 0.5 s of the numpy engine
+# cyclic-three's own 14 400 (the standoff law, numpy only) are 3.8 s of the numpy engine: a
+# mutant twice as long was twice that, and the suite is bound by CPU
+NUMPY_FUZZ_AGENT_STEPS = 15_000
 COMPILED_FUZZ_AGENT_STEPS = 600_000   # about 0.5 s of the compiled one
 
 

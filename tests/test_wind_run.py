@@ -7,10 +7,14 @@ held here at 4 deg, with every vehicle handed back; the shim streams the wind it
 at the fixed 0.6 s lead; 2.86-3.65 deg, 3.7-5.7 m with the lead learned (docs/wind.md). Offline
 the same mission holds the issue's 3 deg (tests/test_wind_flights.py), over the shim not yet.
 
-The suite flies the four diagonals over MAVLink (each wind has an east and a north part, of
-either sign); the offline test flies all eight directions. MAVFORMATION_WIND_ALL=1 flies the
-eight over MAVLink too (what docs/wind.md's figures are): each flight is some 10 s of a core,
-and the suite's time is kept under 10 minutes.
+The suite flies two diagonals 90 deg apart over MAVLink, from 45 and from 315: each wind has an
+east and a north part, and no swap or sign flip of the two leaves both winds as they were, so
+a mix-up of axes or signs on the wire shows in one of them (each checks its wind estimate).
+From 45 the drift is the strongest (the wind against the target's motion, to 60 deg); from 315
+the gaps were the widest of the diagonals recorded with the lead learned, as the mission ships
+(docs/wind.md). The offline
+test flies all eight directions, and MAVFORMATION_WIND_ALL=1 flies the eight over MAVLink too
+(docs/wind.md's figures): each flight is 13-16 s of a core in the suite, which is bound by CPU.
 """
 from __future__ import annotations
 
@@ -26,7 +30,7 @@ import pytest
 from mavformation.wind import wind_towards
 
 MISSION = Path("missions/fixed-wing/cyclic-three.yaml")
-DIRECTIONS_DEG = range(0, 360, 45) if os.environ.get("MAVFORMATION_WIND_ALL") == "1" else range(45, 360, 90)
+DIRECTIONS_DEG = range(0, 360, 45) if os.environ.get("MAVFORMATION_WIND_ALL") == "1" else (45, 315)
 
 
 @pytest.mark.slow
