@@ -167,9 +167,16 @@ def test_companion_mode_one_controller_per_vehicle(tmp_path):
     """Three processes, each flying one vehicle from its neighbours' telemetry, reach the
     same formation as the ground-station mode and as simulate."""
     from mavformation.runtime.sitl import start_shim
+    # 150 s of the mission's 240 (engaged at about 28 s, settled by about 60 s; judged on the last
+    # 40 s, as simulate of the same file is): three controllers are the suite's largest flight, and
+    # the suite is bound by CPU
+    mission = tmp_path / "cyclic-three-150s.yaml"
+    text = open(CYCLIC).read()
+    assert "duration_s: 240\n" in text
+    mission.write_text(text.replace("duration_s: 240\n", "duration_s: 150\n", 1))
     # lock-step shared by the three (the world moves as far as all have asked): the same
     # flight on a quiet machine or a busy one
-    shim = start_shim(CYCLIC, "--lockstep", "--lockstep-clients", "3")
+    shim = start_shim(str(mission), "--lockstep", "--lockstep-clients", "3")
     assert shim.lockstep is not None
     connect = [f"{k}={v}" for k, v in shim.vehicles.items()]
     step = f"{shim.lockstep[0]}:{shim.lockstep[1]}"
@@ -177,7 +184,7 @@ def test_companion_mode_one_controller_per_vehicle(tmp_path):
     try:
         for vid in shim.vehicles:
             procs[vid] = subprocess.Popen(
-                [sys.executable, "-m", "mavformation", "run", CYCLIC, "--companion", str(vid), "--lockstep", step,
+                [sys.executable, "-m", "mavformation", "run", str(mission), "--companion", str(vid), "--lockstep", step,
                  "--connect", *connect, "--target", shim.target[1], "--report", str(tmp_path / f"r{vid}.json")],
                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         outs = {vid: p.communicate(timeout=240) for vid, p in procs.items()}
@@ -186,7 +193,7 @@ def test_companion_mode_one_controller_per_vehicle(tmp_path):
             if p.poll() is None:
                 p.kill()
         shim.stop()
-    sim = sorted(simulate(load_mission(CYCLIC)).report["balanced_layers"][0]["gaps_deg"])
+    sim = sorted(simulate(load_mission(mission)).report["balanced_layers"][0]["gaps_deg"])
     seen: list[list[float]] = []
     for vid, p in procs.items():
         assert p.returncode == 0, outs[vid][1]

@@ -106,20 +106,28 @@ def test_loiter_leaves_the_group_circling_the_last_estimate():
     assert formation_problems(r.report, m) == [f"target B lost at {lost_s:g} s: its group circled its last estimate"]
 
 
-def _fly(tmp_path, *extra):
-    out = tmp_path / "r.json"
-    p = subprocess.run([sys.executable, "-m", "mavformation", "run", str(TWO), "--sitl", "--lockstep",
+def _fly(tmp_path, *extra, duration_s: float | None = None):
+    """two-targets over the shim in lock-step; flown for ``duration_s`` (mission time) if given."""
+    out, mission = tmp_path / "r.json", TWO
+    if duration_s is not None:
+        data = _raw()
+        data["duration_s"] = duration_s
+        mission = tmp_path / "two-targets-short.yaml"
+        mission.write_text(yaml.safe_dump(data))
+    p = subprocess.run([sys.executable, "-m", "mavformation", "run", str(mission), "--sitl", "--lockstep",
                         "--report", str(out), "--quiet", *extra], capture_output=True, text=True, timeout=300)
     return p, (json.loads(out.read_text()) if out.exists() else None)
 
 
 @pytest.mark.slow
 def test_two_rovers_over_the_shim_each_a_system_and_a_ring(tmp_path):
-    p, rep = _fly(tmp_path)
+    # 250 s of the mission's 400: nothing is lost here, both rings are reached and judged on the last
+    # 40 s, and the suite is bound by CPU
+    p, rep = _fly(tmp_path, duration_s=250.0)
     assert p.returncode == 0, p.stderr[-2000:]
     assert {name: t["sysid"] for name, t in rep["targets"].items()} == {"A": 200, "B": 201}
     assert all(t["reports"] > 1000 and t["lost_at_s"] is None for t in rep["targets"].values())
-    assert rep["formation_reached"] is True
+    assert rep["formation_reached"] is True and rep["duration_s"] == pytest.approx(250.0, abs=0.1)
     final = {v["id"]: (v["x_m"], v["y_m"]) for v in rep["final"]["vehicles"]}
     m = load_mission(TWO)
     # the rovers drive on after the mission's 400 s (target_truth keeps the last segment): at the end

@@ -66,8 +66,13 @@ def test_target_given_a_vehicle_port_fails_preflight_before_any_command(shim, tm
 
 
 def test_two_of_three_lost_is_no_success(tmp_path):
-    report = tmp_path / "r.json"
-    p = run(CYCLIC, "--sitl", "--lockstep", "--link-loss", "2@60", "--link-loss", "3@60",
+    """Two radios out for good at 60 s: both lost 3 s later. Flown for 100 s, not the mission's 240:
+    nothing judged here happens after the losses, and the suite is bound by CPU."""
+    report, mission = tmp_path / "r.json", tmp_path / "cyclic-three-100s.yaml"
+    text = open(CYCLIC).read()
+    assert "duration_s: 240\n" in text
+    mission.write_text(text.replace("duration_s: 240\n", "duration_s: 100\n", 1))
+    p = run(str(mission), "--sitl", "--lockstep", "--link-loss", "2@60", "--link-loss", "3@60",
             "--report", str(report), "--quiet")
     rep = json.loads(report.read_text())
     # not reached, and two vehicles whose mode at the end nobody could confirm: the safety code wins
@@ -135,15 +140,15 @@ def restamped(offset_ms: int | None = None, absolute_ms: int | None = None):
     return change
 
 
-def fast_telemetry(tmp_path):
+def fast_telemetry(tmp_path, duration_s: int = 240):
     """cyclic-three with its telemetry and setpoints at 20 Hz: the rows were measured there, where
     reordering, forged runs and replays have frames to work on (at 4 Hz, 50 forged positions
-    would be 12.5 s without one believed, and the vehicle lost)."""
+    would be 12.5 s without one believed, and the vehicle lost); flown for ``duration_s``."""
     text = open(CYCLIC).read()
     radio = "telemetry: {position_hz: 4, attitude_hz: 2, airspeed_hz: 6, setpoint_hz: 4, wind_hz: 1}"
-    assert radio in text
+    assert radio in text and "duration_s: 240\n" in text
     path = tmp_path / "cyclic-three-20hz.yaml"
-    path.write_text(text.replace(radio, "telemetry_hz: 20"))
+    path.write_text(text.replace(radio, "telemetry_hz: 20").replace("duration_s: 240\n", f"duration_s: {duration_s}\n", 1))
     return path
 
 
@@ -151,13 +156,13 @@ class Flight:
     """The shim, a proxy per system, and the CLI flying through them."""
 
     def __init__(self, tmp_path, *shim_args: str, paths: dict | None = None, key: bool = False,
-                 run_args: tuple[str, ...] = ()):
+                 run_args: tuple[str, ...] = (), duration_s: int = 240):
         self.tmp = tmp_path
         self.key_args = []
         if key:
             (tmp_path / "key").write_text(KEY_TEXT)
             self.key_args = ["--key", str(tmp_path / "key")]
-        mission = str(fast_telemetry(tmp_path))
+        mission = str(fast_telemetry(tmp_path, duration_s))
         self.shim = Shim(mission, "--lockstep", *self.key_args, *shim_args)
         timing = ["--lockstep", "%s:%d" % self.shim._shim.lockstep]
         ports = {**{vid: int(c.rsplit(":", 1)[1]) for vid, c in self.shim.vehicles.items()},
@@ -199,7 +204,7 @@ class Flight:
 def test_forged_times_a_flood_and_jitter_change_nothing(tmp_path):
     """No key. A forged target frame stamped 0xFFFFFF00, 30 of vehicle 1's positions (1.5 s) stamped
     1000 s ahead, 20+-5 ms of jitter on vehicle 2's link, and 100 000 datagrams from 1000 source
-    ports at vehicle 3's link, 20 000 a second: the mission runs its 240 s, reaches its formation,
+    ports at vehicle 3's link, 20 000 a second: the flight runs its 150 s, reaches its formation,
     and the flood gets nothing back.
 
     Lock-step: at 10x wall clock a loaded machine (2 cores, the suite beside it) lost vehicles in
@@ -207,12 +212,14 @@ def test_forged_times_a_flood_and_jitter_change_nothing(tmp_path):
     anything the links did. Lock-step keeps every refusal this test counts and takes the clock
     out. The flood comes from a process of its own (impair.flood_apart): from this one it starved
     the proxies' threads. 30 forged, not 50: 50 at 20 Hz were 2.5 s without a position to believe,
-    a breath from the 3 s after which a vehicle is lost."""
+    a breath from the 3 s after which a vehicle is lost. Flown for 150 s of the mission's 240: the
+    forgeries come by the vehicles' 60th second, and every frame here passes through a proxy in
+    Python, so this flight was one of the suite's costliest (the suite is bound by CPU)."""
     target_hook = Hook(200, restamped(absolute_ms=0xFFFFFF00), from_boot_s=40.0, count=1)
     v1_hook = Hook(1, restamped(offset_ms=1_000_000), from_boot_s=60.0, count=30)  # 1.5 s at 20 Hz
     jitter = impair.Impairment(latency_s=0.02, jitter_s=0.005)
     paths = {200: {"rewrite": target_hook}, 1: {"rewrite": v1_hook}, 2: {"down": jitter}}
-    f = Flight(tmp_path, paths=paths)
+    f = Flight(tmp_path, paths=paths, duration_s=150)
     port = f.controller_port(3)
     time.sleep(2.0)
     back = sum(impair.flood_apart(port, datagrams=50_000, source_ports=500, seed=seed, max_s=30.0,
@@ -220,7 +227,7 @@ def test_forged_times_a_flood_and_jitter_change_nothing(tmp_path):
     code, out, err, rep = f.finish()
     assert code == 0, (code, err, rep and rep["verdict_problems"])
     assert back == 0                                   # nothing sent to an address not given
-    assert rep["formation_reached"] and rep["duration_s"] >= 239.0
+    assert rep["formation_reached"] and rep["duration_s"] >= 149.0
     assert target_hook.changed == 1 and v1_hook.changed == 30
     clocks, links = rep["refused"]["clock"], rep["refused"]["links"]
     assert clocks["target 200"]["ahead"] == 1          # the forged stamp refused, the estimate kept
@@ -242,11 +249,12 @@ def test_signed_links_refuse_relayed_and_replayed_frames(tmp_path):
     from a new port; a flood at vehicle 2's link. Nothing forged or replayed is believed:
     vehicle 1 is lost for want of a position it can trust, and the verdict says so.
     Lock-step, as the flood test above and for its reason: at 10x wall clock the flood lost
-    vehicle 2 as well in 2 of 6 runs on this machine, for want of CPU."""
+    vehicle 2 as well in 2 of 6 runs on this machine, for want of CPU. Flown for 150 s of the
+    mission's 240: vehicle 1 is lost by its 104th second, the replays come from the start."""
     relay = Hook(1, impair.PositionOffset(1, 300.0)._frame, from_boot_s=100.0)
     in_path = Appender()
     f_paths = {1: {"rewrite": relay}, 3: {"capture": True, "rewrite": in_path}}
-    f = Flight(tmp_path, paths=f_paths, key=True)
+    f = Flight(tmp_path, paths=f_paths, key=True, duration_s=150)
     port2, port3 = f.controller_port(2), f.controller_port(3)
     time.sleep(3.0)
     captured = list(f.paths[3].captured[:1201])
