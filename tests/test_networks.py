@@ -20,9 +20,12 @@ from mavformation.simulate import simulate
 CYCLIC = MISSIONS / "fixed-wing" / "cyclic-three.yaml"
 
 
-def renamed(tmp_path, ids, sysids):
-    """cyclic-three with its vehicles called ``ids``, each flying as ``sysids`` (None: its id)."""
+def renamed(tmp_path, ids, sysids, duration_s: float | None = None):
+    """cyclic-three with its vehicles called ``ids``, each flying as ``sysids`` (None: its id);
+    flown for ``duration_s`` if given."""
     doc = yaml.safe_load(CYCLIC.read_text())
+    if duration_s is not None:
+        doc["duration_s"] = duration_s
     for v, vid, sysid in zip(doc["vehicles"], ids, sysids):
         v["id"] = vid
         if sysid is not None:
@@ -109,14 +112,16 @@ def _drain(sock):
 @pytest.mark.slow
 def test_a_team_with_a_repeated_system_id_flies_against_the_shim(tmp_path):
     """Vehicles 1, 2 and 301, the last flying as system 1 on a shim port of its own: the run
-    flies all three into the ring that simulate flies with the same mission, and hands each back."""
-    path = renamed(tmp_path, [1, 2, 301], [None, None, 1])
+    flies all three into the ring that simulate flies with the same mission, and hands each back.
+    150 s of the mission's 240: engaged by about 30 s and settled by about 60 (the suite is bound by CPU)."""
+    path = renamed(tmp_path, [1, 2, 301], [None, None, 1], duration_s=150.0)
     report = tmp_path / "r.json"
     p = subprocess.run([sys.executable, "-m", "mavformation", "run", str(path), "--sitl", "--lockstep",
                         "--report", str(report), "--quiet"], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     rep = json.loads(report.read_text())
     assert rep["disengage"] == {"1": "ok", "2": "ok", "301": "ok"}
+    assert rep["formation_reached"] and rep["duration_s"] == pytest.approx(150.0, abs=0.1)
     (layer,) = rep["balanced_layers"]
     sim = simulate(load_mission(path)).report
     for a, b in zip(sorted(layer["gaps_deg"]), sorted(sim["balanced_layers"][0]["gaps_deg"])):
