@@ -25,3 +25,13 @@ def without_keys(path: Path, *keys: str) -> dict:
     for key in keys:
         doc.pop(key, None)
     return doc
+
+
+def cut_short(path: Path | str, folder: Path, duration_s: int) -> Path:
+    """A copy of a mission that says ``duration_s: 240`` flown for ``duration_s`` instead, the rest
+    as it is (its target's motion too): for flights whose judged events come early."""
+    text = Path(path).read_text()
+    assert "duration_s: 240\n" in text, path
+    out = folder / f"{Path(path).stem}-{duration_s}s.yaml"
+    out.write_text(text.replace("duration_s: 240\n", f"duration_s: {duration_s}\n", 1))
+    return out

@@ -17,7 +17,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from mission_files import MISSIONS
+from mission_files import MISSIONS, cut_short
 from process_group import MAVPROXY_GRACE_S, stop_group
 from shim_client import close_world, handle, open_world
 from mavformation.mav.forward import Forwarder, Output, OutputError
@@ -60,10 +60,7 @@ def test_mavproxy_on_the_output_sees_every_vehicle_and_takes_vehicle_2(tmp_path)
     report, tlog = tmp_path / "r.json", tmp_path / "run.tlog"
     # cut to 150 s: 2 is taken at about 28 s, and 1 and 3 were 180 deg apart again by 80 s (gap
     # error 2.0 deg over the last 40 s of a 120 s flight, 2026-12-22); the rest is room for a slow machine
-    mission = tmp_path / "cyclic-three-150s.yaml"
-    text = open(CYCLIC).read()
-    assert "duration_s: 240\n" in text
-    mission.write_text(text.replace("duration_s: 240\n", "duration_s: 150\n", 1))
+    mission = cut_short(CYCLIC, tmp_path, 150)
     run = subprocess.Popen(
         [sys.executable, "-m", "mavformation", "run", str(mission), "--sitl", "--speedup", "5",
          "--out", f"udpout:127.0.0.1:{port}", "--report", str(report), "--tlog", str(tlog), "--json-lines"],

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from mission_files import MISSIONS
+from mission_files import MISSIONS, cut_short
 from mavformation.mission import load_mission
 from mavformation.simulate import simulate
 
@@ -170,10 +170,7 @@ def test_companion_mode_one_controller_per_vehicle(tmp_path):
     # 150 s of the mission's 240 (engaged at about 28 s, settled by about 60 s; judged on the last
     # 40 s, as simulate of the same file is): three controllers are the suite's largest flight, and
     # the suite is bound by CPU
-    mission = tmp_path / "cyclic-three-150s.yaml"
-    text = open(CYCLIC).read()
-    assert "duration_s: 240\n" in text
-    mission.write_text(text.replace("duration_s: 240\n", "duration_s: 150\n", 1))
+    mission = cut_short(CYCLIC, tmp_path, 150)
     # lock-step shared by the three (the world moves as far as all have asked): the same
     # flight on a quiet machine or a busy one
     shim = start_shim(str(mission), "--lockstep", "--lockstep-clients", "3")

@@ -16,7 +16,7 @@ import pytest
 
 import impair
 from shim_client import Shim
-from mission_files import MISSIONS
+from mission_files import MISSIONS, cut_short
 
 pytestmark = pytest.mark.slow  # flights over MAVLink: left out by -m "not slow"
 
@@ -68,10 +68,7 @@ def test_target_given_a_vehicle_port_fails_preflight_before_any_command(shim, tm
 def test_two_of_three_lost_is_no_success(tmp_path):
     """Two radios out for good at 60 s: both lost 3 s later. Flown for 100 s, not the mission's 240:
     nothing judged here happens after the losses, and the suite is bound by CPU."""
-    report, mission = tmp_path / "r.json", tmp_path / "cyclic-three-100s.yaml"
-    text = open(CYCLIC).read()
-    assert "duration_s: 240\n" in text
-    mission.write_text(text.replace("duration_s: 240\n", "duration_s: 100\n", 1))
+    report, mission = tmp_path / "r.json", cut_short(CYCLIC, tmp_path, 100)
     p = run(str(mission), "--sitl", "--lockstep", "--link-loss", "2@60", "--link-loss", "3@60",
             "--report", str(report), "--quiet")
     rep = json.loads(report.read_text())
@@ -144,11 +141,11 @@ def fast_telemetry(tmp_path, duration_s: int = 240):
     """cyclic-three with its telemetry and setpoints at 20 Hz: the rows were measured there, where
     reordering, forged runs and replays have frames to work on (at 4 Hz, 50 forged positions
     would be 12.5 s without one believed, and the vehicle lost); flown for ``duration_s``."""
-    text = open(CYCLIC).read()
+    path = cut_short(CYCLIC, tmp_path, duration_s)
+    text = path.read_text()
     radio = "telemetry: {position_hz: 4, attitude_hz: 2, airspeed_hz: 6, setpoint_hz: 4, wind_hz: 1}"
-    assert radio in text and "duration_s: 240\n" in text
-    path = tmp_path / "cyclic-three-20hz.yaml"
-    path.write_text(text.replace(radio, "telemetry_hz: 20").replace("duration_s: 240\n", f"duration_s: {duration_s}\n", 1))
+    assert radio in text
+    path.write_text(text.replace(radio, "telemetry_hz: 20"))
     return path
 
 
