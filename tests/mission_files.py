@@ -28,10 +28,12 @@ def without_keys(path: Path, *keys: str) -> dict:
 
 
 def cut_short(path: Path | str, folder: Path, duration_s: int) -> Path:
-    """A copy of a mission that says ``duration_s: 240`` flown for ``duration_s`` instead, the rest
-    as it is (its target's motion too): for flights whose judged events come early."""
+    """A copy of a mission file flown for ``duration_s`` instead of its own, the rest as it is
+    (its target's motion too, and the file's text): for flights whose judged events come early."""
+    import yaml
     text = Path(path).read_text()
-    assert "duration_s: 240\n" in text, path
+    line = f"duration_s: {yaml.safe_load(text)['duration_s']}\n"   # the top-level line, as written
+    assert line in text, path
     out = folder / f"{Path(path).stem}-{duration_s}s.yaml"
-    out.write_text(text.replace("duration_s: 240\n", f"duration_s: {duration_s}\n", 1))
+    out.write_text(text.replace(line, f"duration_s: {duration_s}\n", 1))
     return out

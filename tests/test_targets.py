@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from mission_files import MISSIONS
+from mission_files import MISSIONS, cut_short
 from mavformation.mission import MissionError, load_mission, parse_mission
 from mavformation.report import formation_problems
 from mavformation.simulate import simulate
@@ -106,14 +106,10 @@ def test_loiter_leaves_the_group_circling_the_last_estimate():
     assert formation_problems(r.report, m) == [f"target B lost at {lost_s:g} s: its group circled its last estimate"]
 
 
-def _fly(tmp_path, *extra, duration_s: float | None = None):
+def _fly(tmp_path, *extra, duration_s: int | None = None):
     """two-targets over the shim in lock-step; flown for ``duration_s`` (mission time) if given."""
-    out, mission = tmp_path / "r.json", TWO
-    if duration_s is not None:
-        data = _raw()
-        data["duration_s"] = duration_s
-        mission = tmp_path / "two-targets-short.yaml"
-        mission.write_text(yaml.safe_dump(data))
+    out = tmp_path / "r.json"
+    mission = TWO if duration_s is None else cut_short(TWO, tmp_path, duration_s)
     p = subprocess.run([sys.executable, "-m", "mavformation", "run", str(mission), "--sitl", "--lockstep",
                         "--report", str(out), "--quiet", *extra], capture_output=True, text=True, timeout=300)
     return p, (json.loads(out.read_text()) if out.exists() else None)
@@ -123,7 +119,7 @@ def _fly(tmp_path, *extra, duration_s: float | None = None):
 def test_two_rovers_over_the_shim_each_a_system_and_a_ring(tmp_path):
     # 250 s of the mission's 400: nothing is lost here, both rings are reached and judged on the last
     # 40 s, and the suite is bound by CPU
-    p, rep = _fly(tmp_path, duration_s=250.0)
+    p, rep = _fly(tmp_path, duration_s=250)
     assert p.returncode == 0, p.stderr[-2000:]
     assert {name: t["sysid"] for name, t in rep["targets"].items()} == {"A": 200, "B": 201}
     assert all(t["reports"] > 1000 and t["lost_at_s"] is None for t in rep["targets"].values())

@@ -12,9 +12,9 @@ east and a north part, and no swap or sign flip of the two leaves both winds as 
 a mix-up of axes or signs on the wire shows in one of them (each checks its wind estimate).
 From 45 the drift is the strongest (the wind against the target's motion, to 60 deg); from 315
 the gaps were the widest of the diagonals recorded with the lead learned, as the mission ships
-(docs/wind.md). The offline
-test flies all eight directions, and MAVFORMATION_WIND_ALL=1 flies the eight over MAVLink too
-(docs/wind.md's figures): each flight is 13-16 s of a core in the suite, which is bound by CPU.
+(docs/wind.md). The offline test flies all eight directions, and MAVFORMATION_WIND_ALL=1 flies
+the eight over MAVLink too (docs/wind.md's figures): each flight is 13-16 s of a core in the
+suite, which is bound by CPU.
 """
 from __future__ import annotations
 
