@@ -54,11 +54,25 @@ def version() -> str:
         return __version__
 
 
+class _Version(argparse.Action):
+    """--version, the distribution read only when asked: importlib.metadata and the lookup of the
+    installed distribution took 28 ms of every command's start."""
+
+    def __init__(self, option_strings: list[str], dest: str = argparse.SUPPRESS, **kwargs: object):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS,
+                         help="show the installed version and exit")
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: object,
+                 option_string: str | None = None) -> None:
+        print(f"mavformation {version()}")   # on stdout, as argparse's own version action prints
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mavformation", description=DESCRIPTION,
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="examples:\n" + "\n".join(f"  {e}" for e in EXAMPLES.values()))
-    p.add_argument("--version", action="version", version=f"mavformation {version()}")
+    p.add_argument("--version", action=_Version)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     c = sub.add_parser("check", help="validate mission files")
     c.add_argument("missions", nargs="+")
@@ -130,10 +144,12 @@ def _add_run(sub: Subparsers) -> None:
     r = sub.add_parser("run", help="fly a mission over MAVLink (the bundled shim with --sitl, or real vehicles)")
     r.add_argument("mission")
     r.add_argument("--sitl", action="store_true", help="start the SITL shim for the mission and fly it")
-    r.add_argument("--speedup", type=float, default=1.0, help="with --sitl: the shim's speedup")
+    r.add_argument("--speedup", type=float, default=None,
+                   help="with --sitl: the shim's speedup (default 1); with --lockstep: at most this many "
+                        "times real time, a flight to watch on --map (default: as fast as the CPU allows)")
     r.add_argument("--lockstep", nargs="?", const=True, default=None, metavar="HOST:PORT",
                    help="with --sitl: the shim's time moves only when the controller's tick is done: "
-                        "deterministic, and as fast as the CPU allows (--speedup is then ignored); "
+                        "deterministic, and as fast as the CPU allows (or --speedup); "
                         "with --connect: the STEP address of a shim started with --lockstep")
     r.add_argument("--link-loss", action="append", default=[], metavar="SYSID@FROM[-UNTIL]",
                    help="with --sitl: rehearse a radio loss of vehicle SYSID (simulated seconds); repeatable")

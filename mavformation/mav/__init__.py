@@ -10,6 +10,9 @@ import os
 from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported, or it speaks MAVLink 1
+# mavutil's own default is "all": 40-65 ms more of every run's start to import, for messages the
+# dialect read here does not know. Its connections (TCP, serial, logs) then read what this one reads
+os.environ.setdefault("MAVLINK_DIALECT", "ardupilotmega")
 from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
 __all__ = ["mav", "load_key"]
