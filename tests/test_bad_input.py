@@ -119,6 +119,8 @@ def test_a_zero_separation_angle_is_refused(tmp_path, capsys):
     (["--companion", "99", "--connect", "1=udpout:127.0.0.1:9", "2=udpout:127.0.0.1:9",
       "3=udpout:127.0.0.1:9", "--target", "udpout:127.0.0.1:9"], "--companion"),
     (["--sitl", "--speedup", "0"], "--speedup"),
+    (["--sitl", "--speedup", "nan"], "--speedup"),
+    (["--sitl", "--lockstep", "--speedup", "-1"], "--speedup"),
     (["--sitl", "--answer-timeout", "0"], "--answer-timeout"),
     (["--sitl", "--answer-timeout", "nan"], "--answer-timeout"),
     (["--sitl", "--answer-timeout", "11"], "--answer-timeout"),

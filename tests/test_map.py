@@ -83,19 +83,19 @@ def browser():
 
 @pytest.fixture(scope="module")
 def flight(browser, tmp_path_factory):
-    """The lock-step flight with its map, started once the browser is up: cyclic-three flown for
-    600 s, not 240, so that it still moves (some 30 s of wall time) when a page that is slow to
-    first open (a fresh browser profile, a busy machine) is ready; its 240 s were over once.
+    """The lock-step flight with its map, started once the browser is up: cyclic-three's 240 s
+    paced at 8x (--speedup 8), so that it still moves (30 s of wall time at the least) when a page
+    that is slow to first open (a fresh browser profile, a busy machine) is ready; unpaced, its
+    240 s were over once. It was 600 s unpaced before the pace: 2.5 times the CPU for the same wall.
     In a wind of WIND_E_MPS from the west, that the map shows the wind the law flies by."""
     folder = tmp_path_factory.mktemp("map")
     report = folder / "r.json"
     data = yaml.safe_load(Path(CYCLIC).read_text())
-    data["duration_s"] = data["target"]["motion"][0]["duration_s"] = 600
     data["wind"] = {"east_mps": WIND_E_MPS, "north_mps": 0.0}
-    mission = folder / "cyclic-three-600s.yaml"
+    mission = folder / "cyclic-three-wind.yaml"
     mission.write_text(yaml.safe_dump(data))
-    run = Process("run", str(mission), "--sitl", "--lockstep", "--map", "0", "--quiet", "--report", str(report),
-                  "--tlog", str(report.with_suffix(".tlog")))
+    run = Process("run", str(mission), "--sitl", "--lockstep", "--speedup", "8", "--map", "0", "--quiet",
+                  "--report", str(report), "--tlog", str(report.with_suffix(".tlog")))
     run.report = report
     yield run
     run.stop()
@@ -156,16 +156,19 @@ def test_live_map_says_the_phase(browser, tmp_path):
     """phases-three in lock-step with its map: the page's state line names the phase flying, and
     it moves on from the ring to the arc.
 
-    The ring phase is held to 150 s of mission time (the mission's own ends when settled, at 64 s):
-    lock-step, 64 s went by in 2 s of wall time, and a page that took longer to open on a busy
-    machine never saw the ring at all (one suite run)."""
+    The ring phase is held to 150 s of mission time (the mission's own ends when settled, at 64 s)
+    and the flight paced at 10x: unpaced, 64 s went by in 2 s of wall time, and a page that took
+    longer to open on a busy machine never saw the ring at all (one suite run). Once the page
+    shows the arc the run is stopped as an operator stops it (SIGTERM): the rest of its 480 s
+    judges nothing here."""
     text = (MISSIONS / "fixed-wing" / "phases-three.yaml").read_text()
     settled = "start: {settled_for_s: 30, timeout_s: 150}"
     assert settled in text
     mission = tmp_path / "phases-three-long-ring.yaml"
     mission.write_text(text.replace(settled, "start: {at_s: 150}"))
-    run = Process("run", str(mission), "--sitl", "--lockstep", "--map", "0",
-                  "--quiet", "--report", str(tmp_path / "r.json"))
+    report = tmp_path / "r.json"
+    run = Process("run", str(mission), "--sitl", "--lockstep", "--speedup", "10", "--map", "0",
+                  "--quiet", "--report", str(report))
     try:
         page = browser.new_page()
         page.goto(run.url())
@@ -173,7 +176,9 @@ def test_live_map_says_the_phase(browser, tmp_path):
                                timeout=60_000)
         page.wait_for_function("document.getElementById('state').dataset.state.startsWith('phase arc (2/3)')",
                                timeout=120_000)
-        assert run.wait() == 0
+        run.proc.send_signal(signal.SIGTERM)
+        assert run.wait() == 130, "".join(run.lines)[-2000:]
+        assert json.loads(report.read_text())["interrupted"]
     finally:
         run.stop()
 

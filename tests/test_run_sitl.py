@@ -82,6 +82,27 @@ def views_of(stderr: str, vid: int) -> set[str]:
     return modes
 
 
+def test_a_paced_lockstep_flight_is_the_same_flight_no_faster_than_asked(tmp_path):
+    """--lockstep --speedup K: at most K simulated seconds a wall second, and the same report as
+    unpaced (the pace only delays when each step is asked). 40 s at 2x: 20 s of wall at the least,
+    where unpaced this flight took 3 s, and 6 with the suite running beside it (the walls are printed
+    when it fails). The paced one sleeps most of its 20 s: the suite's other workers have the CPU."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
+    from golden_reports import scrub
+    mission = cut_short(CYCLIC, tmp_path, 40)   # not yet engaged at 40 s (exit 5): the approach compared
+    reports, walls, codes = {}, {}, {}
+    for name, pace in (("unpaced", []), ("paced", ["--speedup", "2"])):
+        reports[name] = tmp_path / f"{name}.json"
+        t0 = time.monotonic()
+        p = run(str(mission), "--sitl", "--lockstep", *pace, "--report", str(reports[name]), "--quiet")
+        walls[name], codes[name] = time.monotonic() - t0, p.returncode
+        assert reports[name].exists(), p.stderr
+    assert walls["paced"] >= 40 / 2, walls
+    assert codes["paced"] == codes["unpaced"]
+    unpaced, paced = (scrub(json.loads(reports[k].read_text())) for k in ("unpaced", "paced"))
+    assert paced == unpaced
+
+
 def test_sigterm_disengages_every_vehicle(tmp_path):
     report = tmp_path / "r.json"
     proc = subprocess.Popen([sys.executable, "-m", "mavformation", "run", CYCLIC, "--sitl", "--speedup", "5",

@@ -92,7 +92,7 @@ def _run_sources_problem(args: argparse.Namespace, m: Mission) -> str | None:
     if not args.sitl and not args.connect and not m.links:
         return ("give --sitl, or --connect ID=CONNECTION for every vehicle and --target CONNECTION "
                 "(or a links: section in the mission)")
-    if args.speedup <= 0:
+    if args.speedup is not None and not args.speedup > 0:  # NaN too
         return f"--speedup {args.speedup:g}: expected a number > 0"
     if not 0 < args.answer_timeout <= MAX_ANSWER_TIMEOUT_S:  # NaN fails this too
         return f"--answer-timeout {args.answer_timeout:g}: expected seconds > 0 and at most {MAX_ANSWER_TIMEOUT_S:g}"
@@ -120,7 +120,7 @@ def _run_sitl_problem(args: argparse.Namespace) -> str | None:
 def _start_run_shim(args: argparse.Namespace, m: Mission) -> ShimProcess:
     """The bundled SITL shim for the mission, started with the run's speedup, key and radio rehearsals."""
     from ..runtime.sitl import start_shim
-    shim_args = ["--speedup", str(args.speedup)] + (["--key", args.key] if args.key else [])
+    shim_args = ["--speedup", str(_shim_speedup(args))] + (["--key", args.key] if args.key else [])
     shim_args += ["--lockstep"] if args.lockstep is True else []
     shim_args += [f"--link-loss={spec}" for spec in args.link_loss]
     shim_args += [f"--impair={args.impair}"] if args.impair else []
@@ -161,11 +161,17 @@ def _target_links(given: list[str] | None, m: Mission) -> dict[int, str]:
     return links
 
 
+def _shim_speedup(args: argparse.Namespace) -> float:
+    """How fast the vehicles' clock runs when it is the wall's: --speedup, 1 by default; in
+    lock-step, --speedup is the pace instead (RunOptions.lockstep_pace), and the wall's is 1."""
+    return 1.0 if args.speedup is None or args.lockstep else args.speedup
+
+
 def _run_options(args: argparse.Namespace, m: Mission, key: bytes | None,
                  lockstep: tuple[str, int] | None) -> RunOptions:
     from ..runtime.controller import RunOptions
     view: ViewStyle = "quiet" if args.quiet else ("json" if args.json_lines else "table")
-    return RunOptions(speedup=args.speedup, key=key, tlog_path=args.tlog, companion=args.companion,
+    return RunOptions(speedup=_shim_speedup(args), lockstep_pace=args.speedup if lockstep else None, key=key, tlog_path=args.tlog, companion=args.companion,
                       view=view, preflight_timeout_s=args.preflight_timeout, answer_timeout_s=args.answer_timeout,
                       peer_policy=args.peer, require_signing=args.require_signing, lockstep=lockstep,
                       outputs=tuple(args.out), realtime_priority=_realtime_priority(args),

@@ -73,12 +73,17 @@ class LockstepClock:
     lockstep = True
     speedup = float("inf")
 
-    def __init__(self, address: tuple[str, int], timeout_s: float = 30.0):
+    def __init__(self, address: tuple[str, int], timeout_s: float = 30.0, pace: float | None = None):
+        """``pace``: at most that many simulated seconds a wall second (None: as fast as the CPU
+        allows). Only when a step is asked changes, never what it answers: the same flight, at a
+        speed the live map can be watched at."""
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.connect(address)
         self.sock.settimeout(timeout_s)
         self.t_s = 0.0
+        self.pace = pace
+        self._paced_from: tuple[float, float] | None = None   # (simulated s, wall s) of the first step
 
     def now_s(self) -> float:
         return self.t_s
@@ -91,6 +96,8 @@ class LockstepClock:
 
     def advance_to(self, t_s: float) -> None:
         """Step the shim's world to ``t_s`` (it answers ``AT t``)."""
+        if self.pace is not None:
+            self._wait_for_pace(t_s)
         self.t_s = t_s   # from here on whatever arrives was sent by t_s at the latest
         self.sock.send(b"STEP %.9f" % t_s)
         try:
@@ -100,6 +107,16 @@ class LockstepClock:
                     return
         except (socket.timeout, OSError) as exc:
             raise RuntimeError(f"lock-step: the SITL shim did not step to {t_s:.3f} s ({exc})") from None
+
+    def _wait_for_pace(self, t_s: float) -> None:
+        """Sleep until ``t_s`` is no further ahead of the first step than ``pace`` times the wall time since."""
+        assert self.pace is not None
+        if self._paced_from is None:
+            self._paced_from = (self.t_s, time.monotonic())
+        sim0, wall0 = self._paced_from
+        ahead_s = wall0 + (t_s - sim0) / self.pace - time.monotonic()
+        if ahead_s > 0:
+            time.sleep(ahead_s)
 
     def close(self) -> None:
         self.sock.close()

@@ -50,6 +50,7 @@ class RunOptions:
     peer_policy: PeerPolicy = "first"  # udpin: answer a system at the first address heard, or its latest
     require_signing: bool = False  # refuse to fly a vehicle whose frames are not signed with the key
     lockstep: tuple[str, int] | None = None  # the shim's STEP port: time moves only when we say
+    lockstep_pace: float | None = None     # lock-step at most this many times real time (None: unpaced)
     outputs: tuple[str, ...] = ()  # --out: other ground stations, every vehicle's traffic relayed to each
     realtime_priority: int | None = None  # --realtime: the tick's thread SCHED_FIFO at this priority
     # run --report: the report so far (marked interrupted), its history arrays and plot spec, handed
@@ -70,7 +71,8 @@ class Station:
         if self.opt.require_signing and not self.opt.key:
             raise ValueError("--require-signing needs --key FILE: there is no key to check signatures with")
         self.clock: ControllerClock | LockstepClock = (
-            LockstepClock(self.opt.lockstep) if self.opt.lockstep else ControllerClock(self.opt.speedup))
+            LockstepClock(self.opt.lockstep, pace=self.opt.lockstep_pace) if self.opt.lockstep
+            else ControllerClock(self.opt.speedup))
         # every system the controller knows, and the one link it is flown on
         self.assign = {**{vid: vehicle_links[vid] for vid in mission.vehicle_ids}, **_target_links(mission, target_link)}
         # and the system id it has on that link (a vehicle's sysid, where it gives one)
