@@ -15,13 +15,15 @@ engagement, the two runs may open a chain at different members, which names the
 links differently but gives the same shape.
 """
 import json
+from pathlib import Path
 import subprocess
 import sys
 from collections import defaultdict
 
 import pytest
 
-from mission_files import MISSIONS, paper
+from mission_files import MISSIONS, cut_short, paper
+from mavformation.mission import load_mission
 from mavformation.simulate import simulate
 
 # slow: flights over MAVLink, left out by -m "not slow". Not one xdist group: the five flights
@@ -49,9 +51,21 @@ def shapes(report):
     return {layer: [v[2:] for v in sorted(links)] for layer, links in out.items()}
 
 
-def fly_lockstep(name: str, report) -> dict:
-    """``run --sitl --lockstep`` of a paper mission; its report."""
-    p = subprocess.run([sys.executable, "-m", "mavformation", "run", str(MISSIONS / "paper" / f"{name}.yaml"),
+# mission seconds flown where the whole 90 s is not needed (both sides fly the same cut; the suite
+# is bound by CPU). fig6 settles at 22 s, fig9 with the filter at 63 s (simulate); at these cuts
+# the largest differences were 0.08 m and 0.04 deg (fig6), 0.08 m and 0.42 deg (fig9), of 0.5 and 2
+FLOWN_S = {"fig6-uniform-angle-two-orbits": 45, "fig9-avoidance-safety": 75}
+
+
+def mission_path(name: str, folder) -> Path:
+    """The paper mission's file, cut to FLOWN_S where it says."""
+    path = MISSIONS / "paper" / f"{name}.yaml"
+    return cut_short(path, folder, FLOWN_S[name]) if name in FLOWN_S else path
+
+
+def fly_lockstep(path: Path, report) -> dict:
+    """``run --sitl --lockstep`` of a mission file; its report."""
+    p = subprocess.run([sys.executable, "-m", "mavformation", "run", str(path),
                         "--sitl", "--lockstep", "--report", str(report), "--quiet"],
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 0 and report.exists(), p.stderr
@@ -66,8 +80,9 @@ def fly_lockstep(name: str, report) -> dict:
                                   pytest.param("fig9-avoidance-on", marks=pytest.mark.exhaustive),
                                   "fig9-avoidance-safety"])
 def test_run_sitl_agrees_with_simulate(tmp_path, name):
-    run = fly_lockstep(name, tmp_path / f"{name}.json")
-    sim = simulate(paper(name), seed=0).report
+    path = mission_path(name, tmp_path)
+    run = fly_lockstep(path, tmp_path / f"{name}.json")
+    sim = simulate(load_mission(path), seed=0).report
     for vid, err in run["range_error_m"].items():
         assert abs(err["max"] - sim["range_error_m"][vid]["max"]) <= BAR["range_m"], (vid, err, sim["range_error_m"][vid])
     run_shapes, sim_shapes = shapes(run), shapes(sim)

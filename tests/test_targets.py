@@ -138,7 +138,8 @@ def test_two_rovers_over_the_shim_each_a_system_and_a_ring(tmp_path):
 @pytest.mark.slow
 def test_a_rover_lost_over_the_shim_hands_its_ring_to_the_other(tmp_path):
     """The shim's radio rehearsal silences rover B at 150 s: the controller warns, calls it lost
-    at its lost_after_s, and ring B re-forms about A; the run goes on and ends well."""
+    at its lost_after_s, and ring B re-forms about A; the run goes on and ends well. The whole
+    400 s: cut to 300, ring B's gaps over the shim were still 4.2 deg off in the mean (exit 5)."""
     p, rep = _fly(tmp_path, "--link-loss", "201@150")
     assert p.returncode == 0, p.stderr[-2000:]
     assert 159.0 <= rep["targets"]["B"]["lost_at_s"] <= 161.0 and rep["targets"]["A"]["lost_at_s"] is None
@@ -152,9 +153,11 @@ def test_a_rover_lost_over_the_shim_hands_its_ring_to_the_other(tmp_path):
 
 @pytest.mark.slow
 def test_a_rover_lost_with_loiter_over_the_shim_fails_the_verdict_by_name(tmp_path):
-    """on_lost: loiter: ring B circles B's last estimate; the run names the loss and exits 5."""
+    """on_lost: loiter: ring B circles B's last estimate; the run names the loss and exits 5.
+    200 s of the mission's 400: the loss at 160 s is what is judged."""
     data = _raw()
     data["targets"][1]["on_lost"] = "loiter"
+    data["duration_s"] = 200
     mission = tmp_path / "two-loiter.yaml"
     mission.write_text(yaml.safe_dump(data))
     out = tmp_path / "r.json"
