@@ -26,9 +26,15 @@ def run(*args, timeout=180):
                           text=True, timeout=timeout)
 
 
+FLOWN_S = 150   # of the missions' 240: the companion's three controllers reach the same ring by then
+
+
 @pytest.mark.parametrize("mission", [CYCLIC_PX4, CYCLIC_HEADING], ids=["attitude-ardupilot-and-px4", "heading"])
 def test_run_sitl_reaches_the_simulated_formation_and_hands_back(tmp_path, mission):
-    """Attitude: vehicles 1 and 2 on ArduPlane in GUIDED, 3 on PX4 in OFFBOARD."""
+    """Attitude: vehicles 1 and 2 on ArduPlane in GUIDED, 3 on PX4 in OFFBOARD. Both flown for
+    FLOWN_S and compared with simulate of the same."""
+    px4 = mission == CYCLIC_PX4
+    mission = str(cut_short(mission, tmp_path, FLOWN_S))
     report, tlog, plot = tmp_path / "r.json", tmp_path / "run.tlog", tmp_path / "run.png"
     p = run(mission, "--sitl", "--lockstep", "--report", str(report), "--tlog", str(tlog), "--plot", str(plot))
     assert p.returncode == 0, p.stderr
@@ -44,14 +50,14 @@ def test_run_sitl_reaches_the_simulated_formation_and_hands_back(tmp_path, missi
         key = (msg.get_type(), msg.get_srcSystem())
         seen[key] = seen.get(key, 0) + 1
     assert seen[("GLOBAL_POSITION_INT", 200)] > 500       # the target's reports, received
-    if mission == CYCLIC_PX4:
+    if px4:
         setpoint_hz = load_mission(mission).vehicles[0].telemetry.setpoint_hz   # the radio default's, 4 Hz
-        assert seen[("SET_ATTITUDE_TARGET", 255)] > 0.95 * 3 * 240 * setpoint_hz  # our setpoints, sent
+        assert seen[("SET_ATTITUDE_TARGET", 255)] > 0.95 * 3 * FLOWN_S * setpoint_hz  # our setpoints, sent
         # the live view names each autopilot's own mode
         assert "OFFBOARD" in views_of(p.stderr, 3) and "GUIDED" in views_of(p.stderr, 1)
         assert "engaged: vehicle(s) [1, 2, 3] in GUIDED/OFFBOARD" in p.stderr
     else:
-        assert seen[("COMMAND_LONG", 255)] > 3 * 800  # GUIDED_CHANGE_HEADING at 4 Hz
+        assert seen[("COMMAND_LONG", 255)] > 0.83 * 3 * FLOWN_S * 4  # GUIDED_CHANGE_HEADING at 4 Hz
     assert seen[("HEARTBEAT", 1)] > 100
     replot = tmp_path / "replay.png"  # the log alone, judged against the mission, draws the panels again
     q = subprocess.run([sys.executable, "-m", "mavformation", "plot", str(tlog), "--mission", mission,
@@ -59,10 +65,10 @@ def test_run_sitl_reaches_the_simulated_formation_and_hands_back(tmp_path, missi
     assert q.returncode == 0, q.stderr
     assert replot.read_bytes()[:4] == b"\x89PNG"
     rep = json.loads(report.read_text())
-    assert rep["mode"] == "sitl" and rep["duration_s"] >= 239
+    assert rep["mode"] == "sitl" and rep["duration_s"] >= FLOWN_S - 1
     assert "checkpoint" not in rep and not rep["interrupted"]  # the run's end replaced what it wrote flying
     assert rep["disengage"] == {"1": "ok", "2": "ok", "3": "ok"}  # all back in LOITER, ACKed
-    assert rep["missed_ticks"] < 0.01 * 240 / 0.05
+    assert rep["missed_ticks"] < 0.01 * FLOWN_S / 0.05
     (layer,) = rep["balanced_layers"]
     assert all(abs(g - 120.0) < 5.0 for g in layer["gaps_deg"]), layer
     sim = simulate(load_mission(mission)).report

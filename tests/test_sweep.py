@@ -24,10 +24,12 @@ def test_fig8_pattern_from_20_random_starts(name):
 def test_a_sweep_finds_the_same_across_processes_as_in_one():
     """The paper's own law (7) on Fig. 8(b)'s lines fails from random starts: the same seeds,
     with the same first problem, whether one process flies them or two, in batches of seeds
-    or each seed as its own simulate."""
+    or each seed as its own simulate. 60 s of the mission's 180 (three sweeps of four seeds were 18 s
+    of CPU): every seed fails by then with the same first problem as at 180 s."""
     from dataclasses import replace
     base = paper("fig8b-uniform-line")
-    m = replace(base, layers=tuple(replace(l, variant="paper") if l.law == "chain_angle" else l for l in base.layers))
+    m = replace(base, duration_s=60.0,
+                layers=tuple(replace(l, variant="paper") if l.law == "chain_angle" else l for l in base.layers))
     serial, parallel = list(sweep(m, range(4), jobs=1)), list(sweep(m, range(4), jobs=2))
     unbatched = list(sweep(m, range(4), jobs=2, batched=False))
     assert serial == parallel == unbatched and [s for s, _ in serial] == [0, 1, 2, 3]
