@@ -162,8 +162,8 @@ def _target_links(given: list[str] | None, m: Mission) -> dict[int, str]:
 
 
 def _shim_speedup(args: argparse.Namespace) -> float:
-    """How fast the vehicles' clock runs when it is the wall's: --speedup, 1 by default; in
-    lock-step, --speedup is the pace instead (RunOptions.lockstep_pace), and the wall's is 1."""
+    """The shim's --speedup: the run's, 1 by default. In lock-step the shim's clock is stepped, not
+    the wall's, and the run's --speedup is the pace instead (RunOptions.lockstep_pace)."""
     return 1.0 if args.speedup is None or args.lockstep else args.speedup
 
 
@@ -171,8 +171,9 @@ def _run_options(args: argparse.Namespace, m: Mission, key: bytes | None,
                  lockstep: tuple[str, int] | None) -> RunOptions:
     from ..runtime.controller import RunOptions
     view: ViewStyle = "quiet" if args.quiet else ("json" if args.json_lines else "table")
-    return RunOptions(speedup=_shim_speedup(args), lockstep_pace=args.speedup if lockstep else None, key=key, tlog_path=args.tlog, companion=args.companion,
-                      view=view, preflight_timeout_s=args.preflight_timeout, answer_timeout_s=args.answer_timeout,
+    return RunOptions(speedup=_shim_speedup(args), lockstep_pace=args.speedup if lockstep else None, key=key,
+                      tlog_path=args.tlog, companion=args.companion, view=view,
+                      preflight_timeout_s=args.preflight_timeout, answer_timeout_s=args.answer_timeout,
                       peer_policy=args.peer, require_signing=args.require_signing, lockstep=lockstep,
                       outputs=tuple(args.out), realtime_priority=_realtime_priority(args),
                       checkpoint=_checkpoint_writer(args.report, m) if args.report else None)
