@@ -93,8 +93,7 @@ def test_a_paced_lockstep_flight_is_the_same_flight_no_faster_than_asked(tmp_pat
     unpaced (the pace only delays when each step is asked). 40 s at 2x: 20 s of wall at the least,
     where unpaced this flight took 3 s, and 6 with the suite running beside it (the walls are printed
     when it fails). The paced one sleeps most of its 20 s: the suite's other workers have the CPU."""
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
-    from golden_reports import scrub
+    from test_golden import golden   # scripts/golden_reports.py, loaded once (as its own module)
     mission = cut_short(CYCLIC, tmp_path, 40)   # not yet engaged at 40 s (exit 5): the approach compared
     reports, walls, codes = {}, {}, {}
     for name, pace in (("unpaced", []), ("paced", ["--speedup", "2"])):
@@ -105,7 +104,7 @@ def test_a_paced_lockstep_flight_is_the_same_flight_no_faster_than_asked(tmp_pat
         assert reports[name].exists(), p.stderr
     assert walls["paced"] >= 40 / 2, walls
     assert codes["paced"] == codes["unpaced"]
-    unpaced, paced = (scrub(json.loads(reports[k].read_text())) for k in ("unpaced", "paced"))
+    unpaced, paced = (golden.scrub(json.loads(reports[k].read_text())) for k in ("unpaced", "paced"))
     assert paced == unpaced
 
 
