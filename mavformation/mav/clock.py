@@ -83,7 +83,7 @@ class LockstepClock:
         self.sock.settimeout(timeout_s)
         self.t_s = 0.0
         self.pace = pace
-        self._paced_from: tuple[float, float] | None = None   # (simulated s, wall s) of the first step
+        self._due_wall_s: float | None = None   # when the last step asked was due (monotonic s), paced
 
     def now_s(self) -> float:
         return self.t_s
@@ -97,7 +97,7 @@ class LockstepClock:
     def advance_to(self, t_s: float) -> None:
         """Step the shim's world to ``t_s`` (it answers ``AT t``)."""
         if self.pace is not None:
-            self._wait_for_pace(t_s)
+            self._wait_for_pace(t_s, self.pace)
         self.t_s = t_s   # from here on whatever arrives was sent by t_s at the latest
         self.sock.send(b"STEP %.9f" % t_s)
         try:
@@ -108,15 +108,15 @@ class LockstepClock:
         except (socket.timeout, OSError) as exc:
             raise RuntimeError(f"lock-step: the SITL shim did not step to {t_s:.3f} s ({exc})") from None
 
-    def _wait_for_pace(self, t_s: float) -> None:
-        """Sleep until ``t_s`` is no further ahead of the first step than ``pace`` times the wall time since."""
-        assert self.pace is not None
-        if self._paced_from is None:
-            self._paced_from = (self.t_s, time.monotonic())
-        sim0, wall0 = self._paced_from
-        ahead_s = wall0 + (t_s - sim0) / self.pace - time.monotonic()
-        if ahead_s > 0:
-            time.sleep(ahead_s)
+    def _wait_for_pace(self, t_s: float, pace: float) -> None:
+        """Sleep until the step to ``t_s`` is due: the simulated time since the last step over
+        ``pace`` after that one was due. A step already late is due now, so a stall (a slow tick,
+        a wait for an answer) is not caught up afterwards faster than ``pace``."""
+        now = time.monotonic()
+        due = now if self._due_wall_s is None else max(now, self._due_wall_s + (t_s - self.t_s) / pace)
+        if due > now:
+            time.sleep(due - now)
+        self._due_wall_s = due
 
     def close(self) -> None:
         self.sock.close()
